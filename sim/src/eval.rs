@@ -1,0 +1,344 @@
+//! One evaluation: simulate a genome on a scenario and score it with the paper's Equation 5.
+//!
+//! # Loop
+//! Fixed physics steps of `1/physics_hz`. On a localization tick the error process advances and Σ, u are
+//! updated; on a control tick the controller reads the estimated pose (true pose + current error), adapts the
+//! look-ahead and twist with the genome, and sets the actuators, which then hold until the next control
+//! tick. After every physics step the TRUE pose is projected onto the path; its absolute cross-track error
+//! feeds the time average and maximum, and its arc length is the distance travelled (cutting corners earns
+//! nothing). The run stops when the error exceeds `abort_cross_track_m` (aborted), when the true pose is
+//! within `end_tolerance_m` of the path's end (path end), or at `horizon_s` (horizon).
+//!
+//! # Fitness (Equation 5)
+//! `f = d · npdf(e_avg, 0.25) / npdf(0, 0.25) = d · exp(−e_avg² / (2 · 0.25²))`.
+
+use serde::{Deserialize, Serialize};
+
+use crate::adapt::Genome;
+use crate::control::{PurePursuit, TwistController};
+use crate::error::Result;
+use crate::localization::{Condition, ErrorProcess};
+use crate::path::{Path, Tracker};
+use crate::scenario::Scenario;
+use crate::vehicle::{Actuation, VehicleState, rotate};
+
+/// The σ of the Gaussian in Equation 5, metres.
+pub const FITNESS_SIGMA_M: f64 = 0.25;
+
+/// Equation 5: distance weighted by a Gaussian of the mean cross-track error.
+pub fn fitness(distance_m: f64, mean_cross_track_m: f64) -> f64 {
+    distance_m
+        * libm::exp(
+            -(mean_cross_track_m * mean_cross_track_m) / (2.0 * FITNESS_SIGMA_M * FITNESS_SIGMA_M),
+        )
+}
+
+/// Why an evaluation ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopReason {
+    /// The horizon elapsed.
+    Horizon,
+    /// The vehicle reached the end of the path.
+    PathEnd,
+    /// The cross-track error exceeded the abort threshold.
+    Aborted,
+}
+
+impl StopReason {
+    /// A short lowercase name.
+    pub fn name(self) -> &'static str {
+        match self {
+            StopReason::Horizon => "horizon",
+            StopReason::PathEnd => "path_end",
+            StopReason::Aborted => "aborted",
+        }
+    }
+}
+
+/// The result of one evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Equation 5.
+    pub fitness: f64,
+    /// Arc length of the true pose's final projection, metres.
+    pub distance_m: f64,
+    /// Time average of |cross-track error| of the true pose, metres.
+    pub mean_cross_track_m: f64,
+    /// Largest |cross-track error| of the true pose, metres.
+    pub max_cross_track_m: f64,
+    /// Simulated time until the stop, seconds.
+    pub sim_time_s: f64,
+    /// Why the run stopped.
+    pub stop: StopReason,
+}
+
+/// One control tick of a traced evaluation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct TraceRow {
+    /// Simulated time, seconds.
+    pub t: f64,
+    /// True pose (x, y, θ).
+    pub true_pose: [f64; 3],
+    /// Estimated pose (x, y, θ) the controller used.
+    pub estimated_pose: [f64; 3],
+    /// Uncertainty `u = ‖Σ‖_F`.
+    pub uncertainty: f64,
+    /// Nominal look-ahead `L_b`.
+    pub lookahead_nominal_m: f64,
+    /// Adapted look-ahead.
+    pub lookahead_m: f64,
+    /// Pure-pursuit linear velocity before adaptation.
+    pub v_command: f64,
+    /// Pure-pursuit angular velocity before adaptation.
+    pub omega_command: f64,
+    /// Linear velocity after adaptation.
+    pub v_adapted: f64,
+    /// Angular velocity after adaptation.
+    pub omega_adapted: f64,
+    /// Measured speed of the vehicle.
+    pub speed: f64,
+    /// Signed cross-track error of the true pose (after the previous physics step).
+    pub cross_track_m: f64,
+    /// What the localization was doing.
+    pub condition: Condition,
+}
+
+/// A scenario whose path is built and validated once, for evaluating many genomes.
+#[derive(Debug, Clone)]
+pub struct PreparedScenario {
+    scenario: Scenario,
+    path: Path,
+}
+
+impl PreparedScenario {
+    /// Validates `scenario` and builds its path.
+    pub fn new(scenario: &Scenario) -> Result<Self> {
+        scenario.validate()?;
+        Ok(Self {
+            path: scenario.path.build()?,
+            scenario: scenario.clone(),
+        })
+    }
+
+    /// The scenario.
+    pub fn scenario(&self) -> &Scenario {
+        &self.scenario
+    }
+
+    /// The built path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Evaluates a validated genome.
+    pub fn evaluate(&self, genome: &Genome) -> Result<Metrics> {
+        genome.validate()?;
+        Ok(self.run::<false>(genome, &mut |_| {}))
+    }
+
+    /// Evaluates a validated genome and records every control tick.
+    pub fn evaluate_traced(&self, genome: &Genome) -> Result<(Metrics, Vec<TraceRow>)> {
+        genome.validate()?;
+        let mut trace = Vec::new();
+        let metrics = self.run::<true>(genome, &mut |row| trace.push(row));
+        Ok((metrics, trace))
+    }
+
+    /// The simulation loop. `TRACE` is a compile-time switch so the untraced loop computes no trace rows.
+    fn run<const TRACE: bool>(
+        &self,
+        genome: &Genome,
+        record: &mut impl FnMut(TraceRow),
+    ) -> Metrics {
+        let s = &self.scenario;
+        let path = &self.path;
+        let rates = &s.rates;
+        let dt = 1.0 / rates.physics_hz as f64;
+        let control_every = rates.physics_hz / rates.control_hz;
+        let localize_every = rates.physics_hz / rates.localization_hz;
+        let control_dt = 1.0 / rates.control_hz as f64;
+        let total_steps = (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64;
+        let finish_s = path.length() - s.end_tolerance_m;
+
+        let (start, start_heading) = path.start();
+        let mut vehicle = VehicleState::at_rest(start, start_heading);
+        let mut errors = ErrorProcess::new(
+            &s.localization,
+            1.0 / rates.localization_hz as f64,
+            s.noise_seed,
+            s.horizon_s,
+        );
+        let mut estimate = errors.update(0.0);
+        let mut uncertainty = estimate.uncertainty();
+        let mut heading_error = (
+            libm::cos(estimate.heading_error),
+            libm::sin(estimate.heading_error),
+        );
+        let mut true_tracker = Tracker::new();
+        let mut estimate_tracker = Tracker::new();
+        let mut pursuit = PurePursuit::new();
+        let mut twist_controller = TwistController::new();
+        let mut actuation = Actuation::default();
+
+        let mut sum_abs = 0.0;
+        let mut max_abs: f64 = 0.0;
+        let mut cross_track = 0.0;
+        let mut progress = 0.0;
+        let mut stop = StopReason::Horizon;
+        let mut steps = 0;
+        // Countdowns to the next localization and control ticks (cheaper than a modulo per step).
+        let mut until_localize = localize_every;
+        let mut until_control = 0;
+        while steps < total_steps {
+            let t = steps as f64 * dt;
+            if until_localize == 0 {
+                until_localize = localize_every;
+                estimate = errors.update(t);
+                uncertainty = estimate.uncertainty();
+                heading_error = (
+                    libm::cos(estimate.heading_error),
+                    libm::sin(estimate.heading_error),
+                );
+            }
+            until_localize -= 1;
+            if until_control == 0 {
+                until_control = control_every;
+                let position = [
+                    vehicle.position[0] + estimate.position_error[0],
+                    vehicle.position[1] + estimate.position_error[1],
+                ];
+                let heading = rotate(vehicle.heading, heading_error.0, heading_error.1);
+                let segment = estimate_tracker.project(path, position).segment;
+                let lookahead = genome.lookahead(uncertainty);
+                let (v_command, omega_command) = pursuit.twist(
+                    path,
+                    segment,
+                    position,
+                    heading,
+                    lookahead,
+                    s.controller.target_speed_m_s,
+                );
+                let (v_adapted, omega_adapted) =
+                    genome.twist(v_command, omega_command, uncertainty);
+                actuation = twist_controller.actuate(
+                    &s.controller,
+                    &s.vehicle,
+                    v_adapted,
+                    omega_adapted,
+                    vehicle.speed,
+                    control_dt,
+                );
+                if TRACE {
+                    record(TraceRow {
+                        t,
+                        true_pose: [
+                            vehicle.position[0],
+                            vehicle.position[1],
+                            vehicle.heading_angle(),
+                        ],
+                        estimated_pose: [
+                            position[0],
+                            position[1],
+                            libm::atan2(heading[1], heading[0]),
+                        ],
+                        uncertainty,
+                        lookahead_nominal_m: genome.l_b,
+                        lookahead_m: lookahead,
+                        v_command,
+                        omega_command,
+                        v_adapted,
+                        omega_adapted,
+                        speed: vehicle.speed,
+                        cross_track_m: cross_track,
+                        condition: estimate.condition,
+                    });
+                }
+            }
+            until_control -= 1;
+            vehicle.step(&s.vehicle, actuation, dt);
+            steps += 1;
+            let projection = true_tracker.project(path, vehicle.position);
+            cross_track = projection.cross_track;
+            progress = projection.s;
+            let abs = cross_track.abs();
+            sum_abs += abs;
+            max_abs = max_abs.max(abs);
+            if abs > s.abort_cross_track_m {
+                stop = StopReason::Aborted;
+                break;
+            }
+            if progress >= finish_s {
+                stop = StopReason::PathEnd;
+                break;
+            }
+        }
+        let mean = sum_abs / steps as f64;
+        Metrics {
+            fitness: fitness(progress, mean),
+            distance_m: progress,
+            mean_cross_track_m: mean,
+            max_cross_track_m: max_abs,
+            sim_time_s: steps as f64 * dt,
+            stop,
+        }
+    }
+}
+
+/// Validates and evaluates `genome` on `scenario` (builds the path; use [`PreparedScenario`] for many genomes).
+pub fn evaluate(genome: &Genome, scenario: &Scenario) -> Result<Metrics> {
+    PreparedScenario::new(scenario)?.evaluate(genome)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fitness_matches_equation_5() {
+        assert_eq!(fitness(100.0, 0.0), 100.0);
+        // npdf(0.25, 0.25) / npdf(0, 0.25) = e^(−1/2).
+        assert!((fitness(100.0, 0.25) - 100.0 * (-0.5f64).exp()).abs() < 1e-12);
+    }
+
+    #[test]
+    fn noiseless_run_follows_the_path_to_its_end() {
+        let scenario = Scenario::preset("nominal").expect("preset");
+        let scenario = Scenario {
+            localization: crate::ErrorModel {
+                schedule: crate::Schedule::Constant(0.0),
+                ..scenario.localization
+            },
+            ..scenario
+        };
+        let m = evaluate(&Genome::baseline(), &scenario).expect("valid");
+        assert_eq!(m.stop, StopReason::PathEnd, "{m:?}");
+        assert!(m.mean_cross_track_m < 0.1, "{m:?}");
+        assert!(m.sim_time_s < 240.0);
+    }
+
+    #[test]
+    fn trace_has_one_row_per_control_tick() {
+        let scenario = Scenario {
+            horizon_s: 2.0,
+            ..Scenario::default()
+        };
+        let prepared = PreparedScenario::new(&scenario).expect("valid");
+        let (metrics, trace) = prepared
+            .evaluate_traced(&Genome::baseline())
+            .expect("valid");
+        assert_eq!(trace.len(), 100);
+        assert_eq!(
+            metrics,
+            prepared.evaluate(&Genome::baseline()).expect("valid")
+        );
+        assert!(trace.windows(2).all(|w| w[1].t > w[0].t));
+    }
+
+    #[test]
+    fn invalid_genome_is_refused() {
+        let mut g = Genome::baseline();
+        g.w_v = -1.0;
+        assert!(evaluate(&g, &Scenario::default()).is_err());
+    }
+}

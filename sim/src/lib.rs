@@ -1,0 +1,45 @@
+//! `evoadapt-sim`: the pure, deterministic simulator every fitness evaluation of evoadapt runs.
+//!
+//! A path-following 1:5-scale ground vehicle (a kinematic bicycle with AutoRally's geometry, [`vehicle`])
+//! follows a path ([`path`]) with a two-stage controller ([`control`]: Autoware-style pure pursuit, then a
+//! twist-to-actuator stage with a PID speed loop) from an estimated pose that carries time-varying,
+//! correlated localization error ([`localization`]). An uncertainty adapter ([`adapt`], the paper's Equations
+//! 1–4 in corrected form, nine genes) changes the look-ahead distance and scales the velocity commands as
+//! `u = ‖Σ‖_F` rises. [`eval`] runs the loop and scores it with Equation 5; [`Scenario`] describes one
+//! evaluation completely.
+//!
+//! # What this crate must never do
+//! It performs no I/O (files, network, clocks, environment), spawns no threads and depends on no tokio,
+//! tonic or sqlx. It draws randomness only from seeded streams ([`rng`]) and computes transcendental
+//! functions with the `libm` crate, so the same inputs give bit-identical [`Metrics`] on every thread, run
+//! and machine. Anything that changes results must bump [`SIM_VERSION`].
+//!
+//! # Example
+//! ```
+//! use evoadapt_sim::{Genome, Scenario, StopReason, evaluate};
+//! let metrics = evaluate(&Genome::baseline(), &Scenario::default()).unwrap();
+//! assert_eq!(metrics.stop, StopReason::Aborted); // the non-adapted baseline fails, as in the paper
+//! ```
+
+pub mod adapt;
+pub mod control;
+pub mod error;
+pub mod eval;
+pub mod localization;
+pub mod path;
+pub mod rng;
+pub mod scenario;
+pub mod vehicle;
+
+pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE_ADAPTER};
+pub use control::ControllerParams;
+pub use error::{Result, SimError};
+pub use eval::{Metrics, PreparedScenario, StopReason, TraceRow, evaluate, fitness};
+pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule};
+pub use path::{Path, PathShape, PathSpec};
+pub use scenario::{PRESET_NAMES, Rates, Scenario};
+pub use vehicle::VehicleParams;
+
+/// Version of the simulator's numerical behaviour. Workers and coordinators of different versions refuse
+/// each other, because the same genome would score differently. Bump it whenever results change.
+pub const SIM_VERSION: &str = "evoadapt-sim/1";

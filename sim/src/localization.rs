@@ -1,0 +1,562 @@
+//! Localization error: what the controller believes versus where the vehicle is, and the covariance Σ the
+//! localization reports.
+//!
+//! # Error model
+//! Each of x, y and θ carries a first-order Gauss–Markov drift plus white noise. A [`Schedule`] gives the
+//! position standard deviation σ(t); heading uses `σθ(t) = heading_sigma_per_m · σ(t)`. At every
+//! localization update (period Δ, `φ = exp(−Δ/τ)`), per axis with target variance `q = σ_axis(t)²` and drift
+//! variance `P`:
+//!
+//! ```text
+//! q ≥ P:  e ← φ·e + sqrt((1 − φ²)·q)·N(0,1),   P ← φ²·P + (1 − φ²)·q     (drift grows towards σ)
+//! q < P:  e ← e·sqrt(q/P),                     P ← q                    (a fix pulls the estimate back)
+//! reported error = e + white_fraction·σ_axis(t)·N(0,1)
+//! Σ = diag(P_x + w_x², P_y + w_y², P_θ + w_θ²),  w_axis = white_fraction·σ_axis(t)
+//! ```
+//!
+//! Because `P` is propagated exactly, Σ is the true variance of the injected error at every update, not a
+//! guess: the covariance the adapter reads is consistent with the error the controller suffers. Between
+//! updates the error is held while the true pose moves, as an INS that integrates odometry at a high rate
+//! and is corrected at the localization rate would report it.
+//!
+//! # Schedules
+//! * [`Schedule::Outages`] — the paper-like intermittent outages: nominal RTK-level σ, outages at seeded
+//!   random times during which σ grows linearly (INS drift) up to a cap, then recovery at the outage's end.
+//! * [`Schedule::GnssFixStates`] — a continuous-time Markov chain over RTK fix / RTK float / single point,
+//!   each with its own σ and mean dwell time (the paper's physical test, Fig. 8).
+//! * [`Schedule::Series`] — an explicit time series (t, σ), linearly interpolated, held constant outside.
+//!
+//! Every schedule compiles to a list of [`Piece`]s before the run, so σ(t) during the run is a cursor walk
+//! with no randomness.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, invalid, non_negative, ordered, positive};
+use crate::rng::{SimRng, derive_seed};
+
+/// What the localization is doing during a piece of the schedule.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Condition {
+    /// Nominal accuracy (outage schedule).
+    Nominal,
+    /// An outage: drift growing (outage schedule).
+    Outage,
+    /// GNSS RTK fixed solution.
+    RtkFix,
+    /// GNSS RTK float solution.
+    RtkFloat,
+    /// GNSS single-point positioning.
+    SinglePoint,
+    /// A point of an explicit time series.
+    Series,
+}
+
+impl Condition {
+    /// A short lowercase name, as used in traces and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Condition::Nominal => "nominal",
+            Condition::Outage => "outage",
+            Condition::RtkFix => "rtk_fix",
+            Condition::RtkFloat => "rtk_float",
+            Condition::SinglePoint => "single_point",
+            Condition::Series => "series",
+        }
+    }
+}
+
+/// Parameters of the paper-like outage schedule.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct OutageParams {
+    /// σ outside outages, metres (RTK-level, default 0.02).
+    pub nominal_sigma_m: f64,
+    /// σ growth rate during an outage, m/s (default 0.12).
+    pub growth_m_per_s: f64,
+    /// Cap on σ during an outage, metres (default 1.5).
+    pub max_sigma_m: f64,
+    /// Time before the first outage may start, seconds (the gap is drawn on top of it; default 0).
+    pub first_after_s: f64,
+    /// Shortest and longest gap between outages, seconds (default 15–30).
+    pub gap_s: [f64; 2],
+    /// Shortest and longest outage, seconds (default 12–24).
+    pub duration_s: [f64; 2],
+}
+
+impl Default for OutageParams {
+    fn default() -> Self {
+        Self {
+            nominal_sigma_m: 0.02,
+            growth_m_per_s: 0.15,
+            max_sigma_m: 2.0,
+            first_after_s: 0.0,
+            gap_s: [15.0, 30.0],
+            duration_s: [12.0, 24.0],
+        }
+    }
+}
+
+/// Parameters of the GNSS fix-state Markov chain. Index 0 = RTK fix, 1 = RTK float, 2 = single point.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GnssParams {
+    /// σ of each state, metres (defaults 0.02, 0.4, 2.5: ROS drivers' typical 1-σ horizontal errors).
+    pub sigma_m: [f64; 3],
+    /// Mean dwell time in each state, seconds (defaults 40, 15, 10).
+    pub mean_dwell_s: [f64; 3],
+    /// Row i: probabilities of jumping to each state when leaving state i (the diagonal must be 0).
+    pub transitions: [[f64; 3]; 3],
+    /// The state at t = 0.
+    pub initial_state: usize,
+}
+
+impl Default for GnssParams {
+    fn default() -> Self {
+        Self {
+            sigma_m: [0.02, 0.4, 2.5],
+            mean_dwell_s: [40.0, 15.0, 10.0],
+            transitions: [[0.0, 0.8, 0.2], [0.6, 0.0, 0.4], [0.3, 0.7, 0.0]],
+            initial_state: 0,
+        }
+    }
+}
+
+const GNSS_CONDITIONS: [Condition; 3] = [
+    Condition::RtkFix,
+    Condition::RtkFloat,
+    Condition::SinglePoint,
+];
+
+/// Where σ(t) comes from.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Schedule {
+    /// Constant σ, metres.
+    Constant(f64),
+    /// Paper-like intermittent outages.
+    Outages(OutageParams),
+    /// GNSS fix states as a Markov chain.
+    GnssFixStates(GnssParams),
+    /// An explicit series of (t seconds, σ metres) points with increasing t.
+    Series(Vec<[f64; 2]>),
+}
+
+/// The localization error model.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ErrorModel {
+    /// Time constant τ of the Gauss–Markov drift, seconds (default 5).
+    pub time_constant_s: f64,
+    /// White noise σ as a fraction of the drift σ (default 0.1).
+    pub white_fraction: f64,
+    /// Heading σ per metre of position σ, radians per metre (default 0.05).
+    pub heading_sigma_per_m: f64,
+    /// σ(t).
+    pub schedule: Schedule,
+}
+
+impl Default for ErrorModel {
+    fn default() -> Self {
+        Self {
+            time_constant_s: 5.0,
+            white_fraction: 0.1,
+            heading_sigma_per_m: 0.05,
+            schedule: Schedule::Outages(OutageParams::default()),
+        }
+    }
+}
+
+impl ErrorModel {
+    /// Checks every parameter.
+    pub fn validate(&self) -> Result<()> {
+        positive("localization.time_constant_s", self.time_constant_s)?;
+        non_negative("localization.white_fraction", self.white_fraction)?;
+        non_negative("localization.heading_sigma_per_m", self.heading_sigma_per_m)?;
+        match &self.schedule {
+            Schedule::Constant(sigma) => non_negative("localization.schedule.constant", *sigma),
+            Schedule::Outages(p) => {
+                non_negative(
+                    "localization.schedule.outages.nominal_sigma_m",
+                    p.nominal_sigma_m,
+                )?;
+                non_negative(
+                    "localization.schedule.outages.growth_m_per_s",
+                    p.growth_m_per_s,
+                )?;
+                non_negative("localization.schedule.outages.max_sigma_m", p.max_sigma_m)?;
+                non_negative(
+                    "localization.schedule.outages.first_after_s",
+                    p.first_after_s,
+                )?;
+                positive("localization.schedule.outages.gap_s[0]", p.gap_s[0])?;
+                non_negative(
+                    "localization.schedule.outages.duration_s[0]",
+                    p.duration_s[0],
+                )?;
+                positive("localization.schedule.outages.gap_s[1]", p.gap_s[1])?;
+                non_negative(
+                    "localization.schedule.outages.duration_s[1]",
+                    p.duration_s[1],
+                )?;
+                ordered(
+                    "localization.schedule.outages.gap_s",
+                    p.gap_s[0],
+                    p.gap_s[1],
+                )?;
+                ordered(
+                    "localization.schedule.outages.duration_s",
+                    p.duration_s[0],
+                    p.duration_s[1],
+                )
+            }
+            Schedule::GnssFixStates(p) => {
+                for i in 0..3 {
+                    non_negative(
+                        &format!("localization.schedule.gnss.sigma_m[{i}]"),
+                        p.sigma_m[i],
+                    )?;
+                    positive(
+                        &format!("localization.schedule.gnss.mean_dwell_s[{i}]"),
+                        p.mean_dwell_s[i],
+                    )?;
+                    let row = p.transitions[i];
+                    let field = format!("localization.schedule.gnss.transitions[{i}]");
+                    if row.iter().any(|x| !(x.is_finite() && *x >= 0.0)) || row[i] != 0.0 {
+                        return Err(invalid(&field, "entries must be >= 0 with a zero diagonal"));
+                    }
+                    if (row.iter().sum::<f64>() - 1.0).abs() > 1e-9 {
+                        return Err(invalid(&field, "must sum to 1"));
+                    }
+                }
+                if p.initial_state > 2 {
+                    return Err(invalid(
+                        "localization.schedule.gnss.initial_state",
+                        "must be 0, 1 or 2",
+                    ));
+                }
+                Ok(())
+            }
+            Schedule::Series(points) => {
+                if points.is_empty() {
+                    return Err(invalid(
+                        "localization.schedule.series",
+                        "needs at least one point",
+                    ));
+                }
+                for (i, p) in points.iter().enumerate() {
+                    non_negative(&format!("localization.schedule.series[{i}].t"), p[0])?;
+                    non_negative(&format!("localization.schedule.series[{i}].sigma"), p[1])?;
+                    if i > 0 && p[0] <= points[i - 1][0] {
+                        return Err(invalid(
+                            &format!("localization.schedule.series[{i}].t"),
+                            "times must strictly increase",
+                        ));
+                    }
+                }
+                Ok(())
+            }
+        }
+    }
+}
+
+/// A stretch of σ(t): `σ = min(cap, sigma0 + slope·(t − start))` for `start ≤ t < next piece's start`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Piece {
+    /// Start time, seconds.
+    pub start_s: f64,
+    /// σ at the start, metres.
+    pub sigma0_m: f64,
+    /// dσ/dt, m/s.
+    pub slope: f64,
+    /// Upper bound of σ in this piece.
+    pub cap_m: f64,
+    /// What the localization is doing.
+    pub condition: Condition,
+}
+
+/// A schedule compiled for one run.
+#[derive(Debug, Clone)]
+pub struct SigmaProfile {
+    pieces: Vec<Piece>,
+    cursor: usize,
+}
+
+impl SigmaProfile {
+    /// Compiles `schedule` up to `horizon_s`, drawing its random parts from `seed`.
+    pub fn compile(schedule: &Schedule, seed: u64, horizon_s: f64) -> Self {
+        let flat = |start_s, sigma, condition| Piece {
+            start_s,
+            sigma0_m: sigma,
+            slope: 0.0,
+            cap_m: f64::INFINITY,
+            condition,
+        };
+        let mut rng = SimRng::new(derive_seed(seed, "schedule"));
+        let pieces = match schedule {
+            Schedule::Constant(sigma) => vec![flat(0.0, *sigma, Condition::Nominal)],
+            Schedule::Outages(p) => {
+                let mut pieces = vec![flat(0.0, p.nominal_sigma_m, Condition::Nominal)];
+                let mut t = p.first_after_s;
+                loop {
+                    t += rng.uniform_in(p.gap_s[0], p.gap_s[1]);
+                    if t >= horizon_s {
+                        break;
+                    }
+                    pieces.push(Piece {
+                        start_s: t,
+                        sigma0_m: p.nominal_sigma_m,
+                        slope: p.growth_m_per_s,
+                        cap_m: p.max_sigma_m.max(p.nominal_sigma_m),
+                        condition: Condition::Outage,
+                    });
+                    t += rng.uniform_in(p.duration_s[0], p.duration_s[1]);
+                    pieces.push(flat(t, p.nominal_sigma_m, Condition::Nominal));
+                }
+                pieces
+            }
+            Schedule::GnssFixStates(p) => {
+                let mut state = p.initial_state.min(2);
+                let mut t = 0.0;
+                let mut pieces = Vec::new();
+                while t < horizon_s {
+                    pieces.push(flat(t, p.sigma_m[state], GNSS_CONDITIONS[state]));
+                    t += rng.exponential(p.mean_dwell_s[state]);
+                    let draw = rng.uniform();
+                    let row = p.transitions[state];
+                    state = if draw < row[(state + 1) % 3] {
+                        (state + 1) % 3
+                    } else {
+                        (state + 2) % 3
+                    };
+                    // Rows are validated to sum to one with a zero diagonal, so the two off-diagonal
+                    // entries partition [0, 1).
+                }
+                pieces
+            }
+            Schedule::Series(points) => {
+                let mut pieces = vec![flat(0.0, points[0][1], Condition::Series)];
+                for pair in points.windows(2) {
+                    let (a, b) = (pair[0], pair[1]);
+                    pieces.push(Piece {
+                        start_s: a[0],
+                        sigma0_m: a[1],
+                        slope: (b[1] - a[1]) / (b[0] - a[0]),
+                        cap_m: a[1].max(b[1]),
+                        condition: Condition::Series,
+                    });
+                }
+                let last = points[points.len() - 1];
+                pieces.push(flat(last[0], last[1], Condition::Series));
+                pieces
+            }
+        };
+        Self { pieces, cursor: 0 }
+    }
+
+    /// The compiled pieces.
+    pub fn pieces(&self) -> &[Piece] {
+        &self.pieces
+    }
+
+    /// σ(t) and the condition at `t`; amortized O(1) for non-decreasing `t`.
+    pub fn at(&mut self, t: f64) -> (f64, Condition) {
+        while self.cursor + 1 < self.pieces.len() && self.pieces[self.cursor + 1].start_s <= t {
+            self.cursor += 1;
+        }
+        while self.cursor > 0 && self.pieces[self.cursor].start_s > t {
+            self.cursor -= 1;
+        }
+        let p = self.pieces[self.cursor];
+        let sigma = (p.sigma0_m + p.slope * (t - p.start_s).max(0.0))
+            .min(p.cap_m)
+            .max(0.0);
+        (sigma, p.condition)
+    }
+}
+
+/// The error and reported covariance after one localization update.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Estimate {
+    /// Error added to the true (x, y), metres.
+    pub position_error: [f64; 2],
+    /// Error added to the true heading, radians.
+    pub heading_error: f64,
+    /// The reported covariance of (x, y, θ).
+    pub covariance: nalgebra::Matrix3<f64>,
+    /// What the localization was doing.
+    pub condition: Condition,
+}
+
+impl Estimate {
+    /// The adapter's uncertainty measure `u = ‖Σ‖_F`.
+    pub fn uncertainty(&self) -> f64 {
+        self.covariance.norm()
+    }
+}
+
+/// The running error process of one evaluation.
+#[derive(Debug, Clone)]
+pub struct ErrorProcess {
+    profile: SigmaProfile,
+    rng: SimRng,
+    phi: f64,
+    white_fraction: f64,
+    heading_ratio: f64,
+    drift: [f64; 3],
+    variance: [f64; 3],
+}
+
+impl ErrorProcess {
+    /// Starts the process at t = 0 with the drift drawn from its stationary distribution.
+    pub fn new(model: &ErrorModel, update_period_s: f64, seed: u64, horizon_s: f64) -> Self {
+        let mut profile = SigmaProfile::compile(&model.schedule, seed, horizon_s);
+        let mut rng = SimRng::new(derive_seed(seed, "localization"));
+        let (sigma, _) = profile.at(0.0);
+        let sigmas = [sigma, sigma, model.heading_sigma_per_m * sigma];
+        let variance = sigmas.map(|s| s * s);
+        let drift = sigmas.map(|s| s * rng.normal());
+        Self {
+            profile,
+            rng,
+            phi: libm::exp(-update_period_s / model.time_constant_s),
+            white_fraction: model.white_fraction,
+            heading_ratio: model.heading_sigma_per_m,
+            drift,
+            variance,
+        }
+    }
+
+    /// Advances the process to time `t` (one localization update) and reports the error.
+    pub fn update(&mut self, t: f64) -> Estimate {
+        let (sigma, condition) = self.profile.at(t);
+        let sigmas = [sigma, sigma, self.heading_ratio * sigma];
+        let mut reported = [0.0; 3];
+        let mut diag = [0.0; 3];
+        let phi2 = self.phi * self.phi;
+        for axis in 0..3 {
+            let q = sigmas[axis] * sigmas[axis];
+            if q >= self.variance[axis] {
+                self.drift[axis] =
+                    self.phi * self.drift[axis] + ((1.0 - phi2) * q).sqrt() * self.rng.normal();
+                self.variance[axis] = phi2 * self.variance[axis] + (1.0 - phi2) * q;
+            } else {
+                let shrink = if self.variance[axis] > 0.0 {
+                    (q / self.variance[axis]).sqrt()
+                } else {
+                    0.0
+                };
+                self.drift[axis] *= shrink;
+                self.variance[axis] = q;
+            }
+            let white = self.white_fraction * sigmas[axis];
+            reported[axis] = self.drift[axis] + white * self.rng.normal();
+            diag[axis] = self.variance[axis] + white * white;
+        }
+        Estimate {
+            position_error: [reported[0], reported[1]],
+            heading_error: reported[2],
+            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
+                diag[0], diag[1], diag[2],
+            )),
+            condition,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn outage_profile_ramps_and_recovers() {
+        let schedule = Schedule::Outages(OutageParams::default());
+        let mut profile = SigmaProfile::compile(&schedule, 1, 240.0);
+        let pieces = profile.pieces().to_vec();
+        assert!(pieces.len() >= 5, "several outages in 240 s");
+        let outage = pieces
+            .iter()
+            .position(|p| p.condition == Condition::Outage)
+            .expect("an outage");
+        let start = pieces[outage].start_s;
+        let end = pieces[outage + 1].start_s;
+        assert_eq!(profile.at(start - 0.01).0, 0.02);
+        let (mid, c) = profile.at(start + 5.0);
+        assert_eq!(c, Condition::Outage);
+        let p = OutageParams::default();
+        assert!((mid - (p.nominal_sigma_m + p.growth_m_per_s * 5.0)).abs() < 1e-12);
+        assert!(profile.at(end - 1e-6).0 <= p.max_sigma_m);
+        assert_eq!(profile.at(end).0, 0.02);
+    }
+
+    #[test]
+    fn series_interpolates_and_holds() {
+        let schedule = Schedule::Series(vec![[10.0, 0.1], [20.0, 1.1]]);
+        let mut profile = SigmaProfile::compile(&schedule, 0, 100.0);
+        assert_eq!(profile.at(0.0).0, 0.1);
+        assert!((profile.at(15.0).0 - 0.6).abs() < 1e-12);
+        assert_eq!(profile.at(50.0).0, 1.1);
+    }
+
+    #[test]
+    fn gnss_chain_visits_every_state() {
+        let schedule = Schedule::GnssFixStates(GnssParams::default());
+        let profile = SigmaProfile::compile(&schedule, 3, 2000.0);
+        for c in GNSS_CONDITIONS {
+            assert!(
+                profile.pieces().iter().any(|p| p.condition == c),
+                "{c:?} visited"
+            );
+        }
+        for pair in profile.pieces().windows(2) {
+            assert_ne!(
+                pair[0].condition, pair[1].condition,
+                "a jump always changes state"
+            );
+        }
+    }
+
+    #[test]
+    fn reported_covariance_matches_injected_error() {
+        // Over many independent runs, the empirical variance of the reported x error at a fixed time equals
+        // the reported Σ_xx at that time.
+        let model = ErrorModel {
+            schedule: Schedule::Series(vec![[0.0, 0.05], [10.0, 1.0]]),
+            ..ErrorModel::default()
+        };
+        let runs = 4000;
+        let mut sum_sq = 0.0;
+        let mut reported = 0.0;
+        for seed in 0..runs {
+            let mut process = ErrorProcess::new(&model, 0.05, seed, 20.0);
+            let mut last = None;
+            for k in 1..=100 {
+                last = Some(process.update(k as f64 * 0.05));
+            }
+            let e = last.expect("updated");
+            sum_sq += e.position_error[0] * e.position_error[0];
+            reported = e.covariance[(0, 0)];
+        }
+        let empirical = sum_sq / runs as f64;
+        assert!(
+            (empirical / reported - 1.0).abs() < 0.08,
+            "empirical {empirical} vs reported {reported}"
+        );
+    }
+
+    #[test]
+    fn recovery_pulls_the_error_back() {
+        let model = ErrorModel {
+            schedule: Schedule::Series(vec![[0.0, 2.0], [10.0, 2.0], [10.05, 0.02]]),
+            ..ErrorModel::default()
+        };
+        let mut process = ErrorProcess::new(&model, 0.05, 9, 20.0);
+        let mut e = process.update(0.05);
+        for k in 2..=220 {
+            e = process.update(k as f64 * 0.05);
+        }
+        assert!(
+            e.uncertainty() < 1e-3,
+            "u back to nominal: {}",
+            e.uncertainty()
+        );
+        assert!(e.position_error[0].abs() < 0.2);
+    }
+}

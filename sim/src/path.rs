@@ -1,0 +1,548 @@
+//! Paths: the paper's seeded generator, explicit waypoints, and an arc-length polyline with an incremental
+//! projection query.
+//!
+//! # Generated paths (paper §III-C)
+//! A path is `segments` pieces of equal length `segment_length_m`, each a straight or a 90° arc of radius
+//! `2·ℓ/π` (so the arc is as long as a straight). Starting at the origin heading +X, a segment may turn left
+//! only when the previous one heads +X or −Y, and right only when it heads +X or +Y; headings therefore stay in
+//! {+X, +Y, −Y} and the path never turns back on itself. Each segment picks uniformly among the moves allowed
+//! after the previous one, from a stream derived from the path seed.
+//!
+//! # Representation
+//! Every path is sampled into a polyline with at most `spacing_m` between samples (arcs deviate from their
+//! chords by `spacing²/(8R)`, about a millimetre for the defaults). [`Tracker`] projects a point onto it:
+//! it starts from the segment of its previous answer and moves to a neighbouring segment only while that
+//! one is strictly closer, so a query along a trajectory is amortized O(1), is correct across segment joins
+//! (outside a corner the joint vertex is closest; inside one, the nearer of the two segments), and can never
+//! jump ahead to a later part of the path that happens to pass nearby.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, SimError};
+use crate::rng::{SimRng, derive_seed};
+
+/// One generated segment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum Move {
+    /// Keep the heading.
+    Straight,
+    /// A 90° arc to the left (counter-clockwise).
+    Left,
+    /// A 90° arc to the right (clockwise).
+    Right,
+}
+
+/// The headings a generated path can have.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Heading {
+    /// +X.
+    PosX,
+    /// +Y.
+    PosY,
+    /// −Y.
+    NegY,
+}
+
+impl Heading {
+    /// The moves the paper allows after a segment with this heading.
+    pub fn allowed_moves(self) -> &'static [Move] {
+        match self {
+            Heading::PosX => &[Move::Straight, Move::Left, Move::Right],
+            Heading::PosY => &[Move::Straight, Move::Right],
+            Heading::NegY => &[Move::Straight, Move::Left],
+        }
+    }
+
+    /// The heading after `mv`, or `None` if the paper forbids that move.
+    pub fn after(self, mv: Move) -> Option<Heading> {
+        match (self, mv) {
+            (h, Move::Straight) => Some(h),
+            (Heading::PosX, Move::Left) => Some(Heading::PosY),
+            (Heading::PosX, Move::Right) => Some(Heading::NegY),
+            (Heading::PosY, Move::Right) | (Heading::NegY, Move::Left) => Some(Heading::PosX),
+            (Heading::PosY, Move::Left) | (Heading::NegY, Move::Right) => None,
+        }
+    }
+
+    fn unit(self) -> [f64; 2] {
+        match self {
+            Heading::PosX => [1.0, 0.0],
+            Heading::PosY => [0.0, 1.0],
+            Heading::NegY => [0.0, -1.0],
+        }
+    }
+}
+
+/// Parameters of the paper's path generator.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GeneratorParams {
+    /// Seed of the path; the moves come from the stream `derive_seed(seed, "path")`.
+    pub seed: u64,
+    /// Number of segments.
+    pub segments: u32,
+    /// Length of every segment, in metres.
+    pub segment_length_m: f64,
+}
+
+/// The shape of a path.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum PathShape {
+    /// The paper's seeded generator.
+    Generated(GeneratorParams),
+    /// An explicit polyline through these points (x, y in metres), already parsed by the caller.
+    Waypoints(Vec<[f64; 2]>),
+}
+
+/// A path shape and the resolution at which it is sampled.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PathSpec {
+    /// The geometry.
+    pub shape: PathShape,
+    /// The largest distance between two samples of the polyline, in metres.
+    pub spacing_m: f64,
+}
+
+impl PathSpec {
+    /// A generated path with the default resolution (0.25 m).
+    pub fn generated(seed: u64, segments: u32, segment_length_m: f64) -> Self {
+        Self {
+            shape: PathShape::Generated(GeneratorParams {
+                seed,
+                segments,
+                segment_length_m,
+            }),
+            spacing_m: 0.25,
+        }
+    }
+
+    /// Builds the polyline.
+    pub fn build(&self) -> Result<Path> {
+        if !(self.spacing_m.is_finite() && self.spacing_m > 0.0) {
+            return Err(SimError::InvalidPath(format!(
+                "spacing_m must be a finite number > 0, got {}",
+                self.spacing_m
+            )));
+        }
+        match &self.shape {
+            PathShape::Generated(params) => {
+                if params.segments == 0 {
+                    return Err(SimError::InvalidPath(
+                        "a generated path needs at least one segment".into(),
+                    ));
+                }
+                if !(params.segment_length_m.is_finite() && params.segment_length_m > 0.0) {
+                    return Err(SimError::InvalidPath(format!(
+                        "segment_length_m must be a finite number > 0, got {}",
+                        params.segment_length_m
+                    )));
+                }
+                let moves = generate_moves(params.seed, params.segments);
+                Ok(Path::from_moves(
+                    &moves,
+                    params.segment_length_m,
+                    self.spacing_m,
+                ))
+            }
+            PathShape::Waypoints(points) => Path::from_waypoints(points, self.spacing_m),
+        }
+    }
+}
+
+/// The moves of a generated path: each picked uniformly among those allowed after the previous heading.
+pub fn generate_moves(seed: u64, segments: u32) -> Vec<Move> {
+    let mut rng = SimRng::new(derive_seed(seed, "path"));
+    let mut heading = Heading::PosX;
+    (0..segments)
+        .map(|_| {
+            let allowed = heading.allowed_moves();
+            let mv = allowed[rng.index(allowed.len())];
+            heading = heading
+                .after(mv)
+                .expect("allowed_moves only lists allowed moves");
+            mv
+        })
+        .collect()
+}
+
+/// A path sampled as a polyline with cumulative arc length.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Path {
+    points: Vec<[f64; 2]>,
+    /// Arc length at each point.
+    arc: Vec<f64>,
+    /// Unit direction of the polyline segment from `points[i]` to `points[i + 1]`.
+    dirs: Vec<[f64; 2]>,
+    /// Length of that polyline segment.
+    lens: Vec<f64>,
+    /// Indices of the points where each generated segment (or each given waypoint) lies.
+    corners: Vec<usize>,
+}
+
+impl Path {
+    /// Samples the moves of a generated path.
+    pub fn from_moves(moves: &[Move], segment_length: f64, spacing: f64) -> Path {
+        let radius = 2.0 * segment_length / std::f64::consts::PI;
+        let samples = (segment_length / spacing).ceil().max(1.0) as usize;
+        let mut points = vec![[0.0, 0.0]];
+        let mut corners = vec![0];
+        let mut heading = Heading::PosX;
+        for &mv in moves {
+            let start = *points.last().expect("points starts non-empty");
+            let d = heading.unit();
+            let turn = match mv {
+                Move::Straight => 0.0,
+                Move::Left => 1.0,
+                Move::Right => -1.0,
+            };
+            // The left normal of the heading; a right turn bends towards its negative.
+            let n = [-d[1] * turn, d[0] * turn];
+            for k in 1..=samples {
+                let p = if k == samples {
+                    // The exact end keeps corners on the grid, free of accumulated rounding.
+                    match mv {
+                        Move::Straight => [
+                            start[0] + segment_length * d[0],
+                            start[1] + segment_length * d[1],
+                        ],
+                        _ => [
+                            start[0] + radius * (d[0] + n[0]),
+                            start[1] + radius * (d[1] + n[1]),
+                        ],
+                    }
+                } else {
+                    let f = k as f64 / samples as f64;
+                    match mv {
+                        Move::Straight => [
+                            start[0] + f * segment_length * d[0],
+                            start[1] + f * segment_length * d[1],
+                        ],
+                        _ => {
+                            let phi = f * std::f64::consts::FRAC_PI_2;
+                            let along = radius * libm::sin(phi);
+                            let side = radius * (1.0 - libm::cos(phi));
+                            [
+                                start[0] + along * d[0] + side * n[0],
+                                start[1] + along * d[1] + side * n[1],
+                            ]
+                        }
+                    }
+                };
+                points.push(p);
+            }
+            corners.push(points.len() - 1);
+            heading = heading.after(mv).unwrap_or(heading);
+        }
+        Path::from_points(points, corners)
+    }
+
+    /// A polyline through explicit waypoints, densified so no two samples are more than `spacing` apart.
+    /// Consecutive duplicate points are dropped; fewer than two distinct points is an error.
+    pub fn from_waypoints(waypoints: &[[f64; 2]], spacing: f64) -> Result<Path> {
+        if let Some(bad) = waypoints
+            .iter()
+            .position(|p| !(p[0].is_finite() && p[1].is_finite()))
+        {
+            return Err(SimError::InvalidPath(format!(
+                "waypoint {bad} is not a finite point"
+            )));
+        }
+        let mut distinct: Vec<[f64; 2]> = Vec::with_capacity(waypoints.len());
+        for &p in waypoints {
+            if distinct.last().is_none_or(|q| distance(*q, p) > 1e-9) {
+                distinct.push(p);
+            }
+        }
+        if distinct.len() < 2 {
+            return Err(SimError::InvalidPath(format!(
+                "a waypoint path needs at least two distinct points, got {}",
+                distinct.len()
+            )));
+        }
+        let mut points = vec![distinct[0]];
+        let mut corners = vec![0];
+        for pair in distinct.windows(2) {
+            let (a, b) = (pair[0], pair[1]);
+            let pieces = (distance(a, b) / spacing).ceil().max(1.0) as usize;
+            for k in 1..pieces {
+                let f = k as f64 / pieces as f64;
+                points.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
+            }
+            points.push(b);
+            corners.push(points.len() - 1);
+        }
+        Ok(Path::from_points(points, corners))
+    }
+
+    fn from_points(points: Vec<[f64; 2]>, corners: Vec<usize>) -> Path {
+        let mut arc = Vec::with_capacity(points.len());
+        let mut dirs = Vec::with_capacity(points.len() - 1);
+        let mut lens = Vec::with_capacity(points.len() - 1);
+        arc.push(0.0);
+        for pair in points.windows(2) {
+            let len = distance(pair[0], pair[1]);
+            dirs.push([
+                (pair[1][0] - pair[0][0]) / len,
+                (pair[1][1] - pair[0][1]) / len,
+            ]);
+            lens.push(len);
+            arc.push(arc.last().copied().unwrap_or(0.0) + len);
+        }
+        Path {
+            points,
+            arc,
+            dirs,
+            lens,
+            corners,
+        }
+    }
+
+    /// The polyline's samples.
+    pub fn points(&self) -> &[[f64; 2]] {
+        &self.points
+    }
+
+    /// Arc length at each sample.
+    pub fn arc_lengths(&self) -> &[f64] {
+        &self.arc
+    }
+
+    /// Indices of the samples at segment (or waypoint) boundaries, starting with 0.
+    pub fn corners(&self) -> &[usize] {
+        &self.corners
+    }
+
+    /// Total arc length in metres.
+    pub fn length(&self) -> f64 {
+        self.arc.last().copied().unwrap_or(0.0)
+    }
+
+    /// The first sample and the unit direction of the path there: where a vehicle starts.
+    pub fn start(&self) -> ([f64; 2], [f64; 2]) {
+        (self.points[0], self.dirs[0])
+    }
+
+    /// The last sample.
+    pub fn end(&self) -> [f64; 2] {
+        self.points[self.points.len() - 1]
+    }
+
+    /// Number of polyline segments (samples minus one).
+    pub fn segment_count(&self) -> usize {
+        self.dirs.len()
+    }
+}
+
+/// The answer of a projection query.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Projection {
+    /// Index of the polyline segment the closest point lies on.
+    pub segment: usize,
+    /// The closest point.
+    pub point: [f64; 2],
+    /// Arc length of the closest point.
+    pub s: f64,
+    /// Signed distance to the closest point: positive left of the path's direction, negative right.
+    pub cross_track: f64,
+}
+
+/// Incremental projection onto a [`Path`]; keep one per trajectory.
+#[derive(Debug, Clone, Default)]
+pub struct Tracker {
+    segment: usize,
+}
+
+impl Tracker {
+    /// A tracker starting at the beginning of the path.
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// The polyline segment of the last answer.
+    pub fn segment(&self) -> usize {
+        self.segment
+    }
+
+    /// Projects `p` onto the path, walking from the previous answer's segment.
+    pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
+        let last = path.dirs.len() - 1;
+        let mut i = self.segment.min(last);
+        let mut best = closest_on_segment(path, i, p);
+        // Descend on the distance to neighbouring segments. Strict improvement is required, so the walk
+        // ends, and it only ever moves to an adjacent segment, so it cannot jump along the path.
+        loop {
+            if i < last {
+                let next = closest_on_segment(path, i + 1, p);
+                if next.1 < best.1 {
+                    i += 1;
+                    best = next;
+                    continue;
+                }
+            }
+            if i > 0 {
+                let previous = closest_on_segment(path, i - 1, p);
+                if previous.1 < best.1 {
+                    i -= 1;
+                    best = previous;
+                    continue;
+                }
+            }
+            break;
+        }
+        self.segment = i;
+        let (along, distance_sq) = best;
+        let a = path.points[i];
+        let d = path.dirs[i];
+        let point = [a[0] + along * d[0], a[1] + along * d[1]];
+        let side = d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0]);
+        Projection {
+            segment: i,
+            point,
+            s: path.arc[i] + along,
+            cross_track: distance_sq.sqrt().copysign(side),
+        }
+    }
+}
+
+/// The distance along polyline segment `i` of the point closest to `p`, and the squared distance to it.
+#[inline(always)]
+fn closest_on_segment(path: &Path, i: usize, p: [f64; 2]) -> (f64, f64) {
+    let a = path.points[i];
+    let d = path.dirs[i];
+    let rx = p[0] - a[0];
+    let ry = p[1] - a[1];
+    let along = (rx * d[0] + ry * d[1]).clamp(0.0, path.lens[i]);
+    let ex = rx - along * d[0];
+    let ey = ry - along * d[1];
+    (along, ex * ex + ey * ey)
+}
+
+/// Euclidean distance.
+#[inline]
+pub(crate) fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    distance_sq(a, b).sqrt()
+}
+
+/// Squared Euclidean distance.
+#[inline]
+pub(crate) fn distance_sq(a: [f64; 2], b: [f64; 2]) -> f64 {
+    let dx = b[0] - a[0];
+    let dy = b[1] - a[1];
+    dx * dx + dy * dy
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    #[test]
+    fn straight_path_projection() {
+        let path = Path::from_waypoints(&[[0.0, 0.0], [10.0, 0.0]], 0.25).expect("valid");
+        assert_eq!(path.length(), 10.0);
+        let mut tracker = Tracker::new();
+        let pr = tracker.project(&path, [3.3, 0.5]);
+        assert!((pr.s - 3.3).abs() < 1e-12);
+        assert!((pr.cross_track - 0.5).abs() < 1e-12);
+        let pr = tracker.project(&path, [7.0, -1.25]);
+        assert!((pr.cross_track + 1.25).abs() < 1e-12);
+    }
+
+    #[test]
+    fn corner_vertex_is_closest_outside_a_convex_corner() {
+        // An L-shaped path: along +X, then up +Y. A point beyond the corner, down-right, projects to it.
+        let path = Path::from_waypoints(&[[0.0, 0.0], [5.0, 0.0], [5.0, 5.0]], 1.0).expect("valid");
+        let mut tracker = Tracker::new();
+        let pr = tracker.project(&path, [6.0, -1.0]);
+        assert_eq!(pr.point, [5.0, 0.0]);
+        assert!((pr.cross_track.abs() - 2f64.sqrt()).abs() < 1e-12);
+        assert!(pr.cross_track < 0.0, "right of the path");
+    }
+
+    #[test]
+    fn tracker_does_not_jump_to_a_later_nearby_part() {
+        // A U-turn shaped waypoint path whose return leg passes 1 m from the start.
+        let path = Path::from_waypoints(&[[0.0, 0.0], [20.0, 0.0], [20.0, 1.0], [0.0, 1.0]], 0.25)
+            .expect("valid");
+        let mut tracker = Tracker::new();
+        let pr = tracker.project(&path, [2.0, 0.9]);
+        assert!(pr.s < 3.0, "stayed on the first leg, s = {}", pr.s);
+    }
+
+    #[test]
+    fn waypoint_errors_are_precise() {
+        assert!(matches!(
+            Path::from_waypoints(&[[0.0, 0.0]], 0.25),
+            Err(SimError::InvalidPath(_))
+        ));
+        assert!(matches!(
+            Path::from_waypoints(&[[0.0, 0.0], [f64::NAN, 1.0]], 0.25),
+            Err(SimError::InvalidPath(m)) if m.contains("waypoint 1")
+        ));
+        assert!(Path::from_waypoints(&[[0.0, 0.0], [0.0, 0.0], [1.0, 0.0]], 0.25).is_ok());
+    }
+
+    #[test]
+    fn generated_arcs_end_on_the_grid() {
+        let path = Path::from_moves(
+            &[Move::Left, Move::Right, Move::Right, Move::Left],
+            10.0,
+            0.25,
+        );
+        let r = 20.0 / std::f64::consts::PI;
+        assert_eq!(path.points()[path.corners()[1]], [r, r]);
+        assert_eq!(path.corners().len(), 5);
+    }
+
+    proptest! {
+        #[test]
+        fn generated_paths_make_no_forbidden_turn(seed in any::<u64>(), segments in 1u32..40) {
+            let moves = generate_moves(seed, segments);
+            prop_assert_eq!(moves.len(), segments as usize);
+            let mut h = Heading::PosX;
+            for m in moves {
+                prop_assert!(h.allowed_moves().contains(&m));
+                h = h.after(m).expect("allowed");
+            }
+        }
+
+        #[test]
+        fn generated_segments_have_equal_length(seed in any::<u64>(), segments in 1u32..30, len in 2.0f64..20.0) {
+            let moves = generate_moves(seed, segments);
+            let path = Path::from_moves(&moves, len, 0.25);
+            let r = 2.0 * len / std::f64::consts::PI;
+            // A sampled arc is shorter than the true arc by at most its chord-vs-arc error.
+            let tolerance = len * 0.25 * 0.25 / (24.0 * r * r) + 1e-9;
+            for (k, pair) in path.corners().windows(2).enumerate() {
+                let sampled = path.arc_lengths()[pair[1]] - path.arc_lengths()[pair[0]];
+                prop_assert!((sampled - len).abs() <= tolerance, "segment {} has length {} ({:?})", k, sampled, moves[k]);
+            }
+            // Headings never include -X, so x never decreases along the path.
+            for pair in path.points().windows(2) {
+                prop_assert!(pair[1][0] >= pair[0][0] - 1e-12);
+            }
+        }
+
+        #[test]
+        fn projection_is_monotone_along_the_path(seed in any::<u64>(), offsets in proptest::collection::vec(-1.5f64..1.5, 50)) {
+            let path = Path::from_moves(&generate_moves(seed, 8), 10.0, 0.25);
+            let mut tracker = Tracker::new();
+            let mut last_s = 0.0;
+            let step = path.length() / 400.0;
+            for k in 0..=400 {
+                // Walk along the path with a slowly varying lateral offset.
+                let s = k as f64 * step;
+                let offset = offsets[k % offsets.len()] * 0.5;
+                let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
+                let a = path.points()[i];
+                let d = path.dirs[i];
+                let f = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let p = [a[0] + f * d[0] - offset * d[1], a[1] + f * d[1] + offset * d[0]];
+                let pr = tracker.project(&path, p);
+                prop_assert!(pr.s >= last_s - 1e-9, "s went back from {} to {}", last_s, pr.s);
+                prop_assert!(pr.cross_track.abs() <= offset.abs() + 1e-9, "k {} s {} pr {:?} p {:?}", k, s, pr, p);
+                last_s = pr.s;
+            }
+        }
+    }
+}

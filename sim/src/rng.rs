@@ -1,0 +1,164 @@
+//! Seeded randomness with a documented, platform-independent derivation.
+//!
+//! Every random number in evoadapt comes from a [`SimRng`], a ChaCha8 stream whose output is fixed by the
+//! `rand_chacha` crate's specification (it does not change between platforms or releases of that crate).
+//! Independent streams are derived from one seed with [`derive_seed`]:
+//!
+//! ```text
+//! derive_seed(seed, label) = splitmix64(seed ^ fnv1a64(label))
+//! ```
+//!
+//! so that, for example, the path of a scenario and its localization noise never share a stream, and adding a
+//! new consumer of randomness never shifts the numbers an existing one draws. Uniform floats take the top 53
+//! bits of a `u64`; normal deviates use the Marsaglia polar method with the `libm` crate's `log`, so the same
+//! seed gives bit-identical numbers on every machine.
+
+use rand_chacha::ChaCha8Rng;
+use rand_core::{RngCore, SeedableRng};
+
+/// The 64-bit FNV-1a hash of a label, used to name derived streams.
+const fn fnv1a64(label: &str) -> u64 {
+    let bytes = label.as_bytes();
+    let mut hash = 0xcbf2_9ce4_8422_2325_u64;
+    let mut i = 0;
+    while i < bytes.len() {
+        hash ^= bytes[i] as u64;
+        hash = hash.wrapping_mul(0x0000_0100_0000_01b3);
+        i += 1;
+    }
+    hash
+}
+
+/// The SplitMix64 finalizer: a bijective mix that spreads every input bit over the output.
+pub const fn splitmix64(mut z: u64) -> u64 {
+    z = z.wrapping_add(0x9e37_79b9_7f4a_7c15);
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// Derives the seed of an independent stream named `label` from `seed`.
+pub const fn derive_seed(seed: u64, label: &str) -> u64 {
+    splitmix64(seed ^ fnv1a64(label))
+}
+
+/// Derives the seed of the `index`-th member of a family of streams named `label` (per generation, per
+/// scenario, ...).
+pub const fn derive_indexed_seed(seed: u64, label: &str, index: u64) -> u64 {
+    splitmix64(derive_seed(seed, label) ^ splitmix64(index))
+}
+
+/// A seeded, portable random stream.
+#[derive(Debug, Clone)]
+pub struct SimRng {
+    inner: ChaCha8Rng,
+    /// The second deviate of the last polar-method pair, handed out by the next call.
+    spare_normal: Option<f64>,
+}
+
+impl SimRng {
+    /// A stream seeded with `seed` (use [`derive_seed`] to make independent ones).
+    pub fn new(seed: u64) -> Self {
+        Self {
+            inner: ChaCha8Rng::seed_from_u64(seed),
+            spare_normal: None,
+        }
+    }
+
+    /// The next raw 64-bit value.
+    pub fn next_u64(&mut self) -> u64 {
+        self.inner.next_u64()
+    }
+
+    /// A uniform deviate in `[0, 1)` with 53 random bits.
+    pub fn uniform(&mut self) -> f64 {
+        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+    }
+
+    /// A uniform deviate in `[low, high)`.
+    pub fn uniform_in(&mut self, low: f64, high: f64) -> f64 {
+        low + (high - low) * self.uniform()
+    }
+
+    /// A uniform index in `0..n` (Lemire's multiply-shift; the tiny bias for huge `n` is irrelevant here).
+    ///
+    /// # Panics
+    /// If `n` is zero.
+    pub fn index(&mut self, n: usize) -> usize {
+        assert!(n > 0, "SimRng::index needs a non-empty range");
+        ((self.next_u64() as u128 * n as u128) >> 64) as usize
+    }
+
+    /// `true` with probability `p`.
+    pub fn chance(&mut self, p: f64) -> bool {
+        self.uniform() < p
+    }
+
+    /// A standard normal deviate (Marsaglia polar method, `libm::log`).
+    pub fn normal(&mut self) -> f64 {
+        if let Some(spare) = self.spare_normal.take() {
+            return spare;
+        }
+        loop {
+            let a = 2.0 * self.uniform() - 1.0;
+            let b = 2.0 * self.uniform() - 1.0;
+            let s = a * a + b * b;
+            if s > 0.0 && s < 1.0 {
+                let scale = (-2.0 * libm::log(s) / s).sqrt();
+                self.spare_normal = Some(b * scale);
+                return a * scale;
+            }
+        }
+    }
+
+    /// An exponential deviate with the given mean.
+    pub fn exponential(&mut self, mean: f64) -> f64 {
+        // 1 - U lies in (0, 1], so the logarithm is finite.
+        -mean * libm::log(1.0 - self.uniform())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derived_streams_differ_and_repeat() {
+        assert_eq!(derive_seed(1, "path"), derive_seed(1, "path"));
+        assert_ne!(derive_seed(1, "path"), derive_seed(1, "noise"));
+        assert_ne!(derive_seed(1, "path"), derive_seed(2, "path"));
+        assert_ne!(
+            derive_indexed_seed(1, "gen", 0),
+            derive_indexed_seed(1, "gen", 1)
+        );
+    }
+
+    #[test]
+    fn uniform_stays_in_unit_interval_and_normal_has_unit_variance() {
+        let mut rng = SimRng::new(42);
+        let n = 20_000;
+        let mut sum = 0.0;
+        let mut sum_sq = 0.0;
+        for _ in 0..n {
+            let u = rng.uniform();
+            assert!((0.0..1.0).contains(&u));
+            let z = rng.normal();
+            sum += z;
+            sum_sq += z * z;
+        }
+        let mean = sum / n as f64;
+        let var = sum_sq / n as f64 - mean * mean;
+        assert!(mean.abs() < 0.03, "mean {mean}");
+        assert!((var - 1.0).abs() < 0.05, "variance {var}");
+    }
+
+    #[test]
+    fn index_covers_range() {
+        let mut rng = SimRng::new(7);
+        let mut seen = [false; 5];
+        for _ in 0..200 {
+            seen[rng.index(5)] = true;
+        }
+        assert!(seen.iter().all(|&s| s));
+    }
+}

@@ -1,0 +1,242 @@
+//! [`Scenario`]: everything that determines one evaluation, with a stable content hash.
+//!
+//! A scenario is plain data (serde), so a coordinator can store it and ship it to any worker. Its
+//! [`Scenario::content_hash`] is the SHA-256 of its canonical JSON encoding (fields in declaration order,
+//! floats in shortest round-trip form), so the same scenario has the same hash on every machine. Changing
+//! the schema changes hashes; that is a new [`crate::SIM_VERSION`].
+//!
+//! # Seeds
+//! `noise_seed` drives the localization error: the schedule's random parts use the stream
+//! `derive_seed(noise_seed, "schedule")` and the error process `derive_seed(noise_seed, "localization")`. A
+//! generated path has its own seed inside [`PathSpec`], so the same noise can be replayed on another path and
+//! the other way round.
+
+use serde::{Deserialize, Serialize};
+use sha2::{Digest, Sha256};
+
+use crate::control::ControllerParams;
+use crate::error::{Result, SimError, invalid, positive};
+use crate::localization::{ErrorModel, GnssParams, Schedule};
+use crate::path::PathSpec;
+use crate::vehicle::VehicleParams;
+
+/// Update rates of the simulation loop. Control and localization rates must divide the physics rate.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Rates {
+    /// Physics integration rate, Hz (default 100).
+    pub physics_hz: u32,
+    /// Controller rate, Hz (default 50, as AutoRally's Gazebo commands).
+    pub control_hz: u32,
+    /// Localization update rate, Hz (default 20, AutoRally's GPS).
+    pub localization_hz: u32,
+}
+
+impl Default for Rates {
+    fn default() -> Self {
+        Self {
+            physics_hz: 100,
+            control_hz: 50,
+            localization_hz: 20,
+        }
+    }
+}
+
+/// The path of the paper-like default scenario: 16 generated segments of 10 m.
+pub const DEFAULT_PATH_SEED: u64 = 2;
+/// Noise seed of the default scenario.
+pub const DEFAULT_NOISE_SEED: u64 = 1;
+
+/// A full description of one evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Scenario {
+    /// The path to follow.
+    pub path: PathSpec,
+    /// Vehicle geometry and limits.
+    pub vehicle: VehicleParams,
+    /// Controller parameters.
+    pub controller: ControllerParams,
+    /// Loop rates.
+    pub rates: Rates,
+    /// Localization error model and σ(t) schedule.
+    pub localization: ErrorModel,
+    /// Seed of the localization error.
+    pub noise_seed: u64,
+    /// Simulated time limit, seconds (paper: 240).
+    pub horizon_s: f64,
+    /// Cross-track error that aborts the run, metres (paper: 2.5).
+    pub abort_cross_track_m: f64,
+    /// The run ends when the true pose projects within this distance of the path's end, metres.
+    pub end_tolerance_m: f64,
+}
+
+impl Default for Scenario {
+    /// The paper-like scenario: a fixed 160 m generated path, intermittent outages, 240 s.
+    fn default() -> Self {
+        Self {
+            path: PathSpec::generated(DEFAULT_PATH_SEED, 20, 10.0),
+            vehicle: VehicleParams::default(),
+            controller: ControllerParams::default(),
+            rates: Rates::default(),
+            localization: ErrorModel::default(),
+            noise_seed: DEFAULT_NOISE_SEED,
+            horizon_s: 240.0,
+            abort_cross_track_m: 2.5,
+            end_tolerance_m: 0.25,
+        }
+    }
+}
+
+/// Names of the built-in scenarios, for [`Scenario::preset`].
+pub const PRESET_NAMES: [&str; 4] = ["paper", "gnss", "nominal", "tiny"];
+
+impl Scenario {
+    /// A named preset:
+    /// * `paper` — [`Scenario::default`], intermittent outages;
+    /// * `gnss` — the same path under the GNSS fix-state chain (RTK fix / float / single point);
+    /// * `nominal` — the same path at constant RTK-level σ = 0.02 m (no outage);
+    /// * `tiny` — the paper scenario cut to 0.05 s, for measuring service overhead rather than simulation.
+    pub fn preset(name: &str) -> Result<Scenario> {
+        let base = Scenario::default();
+        match name {
+            "paper" => Ok(base),
+            "gnss" => Ok(Scenario {
+                localization: ErrorModel {
+                    schedule: Schedule::GnssFixStates(GnssParams::default()),
+                    ..ErrorModel::default()
+                },
+                ..base
+            }),
+            "nominal" => Ok(Scenario {
+                localization: ErrorModel {
+                    schedule: Schedule::Constant(0.02),
+                    ..ErrorModel::default()
+                },
+                ..base
+            }),
+            "tiny" => Ok(Scenario {
+                horizon_s: 0.05,
+                ..base
+            }),
+            _ => Err(SimError::UnknownPreset {
+                name: name.to_owned(),
+                known: PRESET_NAMES.join(", "),
+            }),
+        }
+    }
+
+    /// Checks every field; an evaluation of an invalid scenario is refused with the field's name.
+    pub fn validate(&self) -> Result<()> {
+        self.vehicle.validate()?;
+        self.controller.validate()?;
+        self.localization.validate()?;
+        let r = &self.rates;
+        for (field, hz) in [
+            ("rates.physics_hz", r.physics_hz),
+            ("rates.control_hz", r.control_hz),
+            ("rates.localization_hz", r.localization_hz),
+        ] {
+            if hz == 0 {
+                return Err(invalid(field, "must be > 0"));
+            }
+        }
+        if r.physics_hz % r.control_hz != 0 {
+            return Err(invalid(
+                "rates.control_hz",
+                format!("must divide physics_hz ({})", r.physics_hz),
+            ));
+        }
+        if r.physics_hz % r.localization_hz != 0 {
+            return Err(invalid(
+                "rates.localization_hz",
+                format!("must divide physics_hz ({})", r.physics_hz),
+            ));
+        }
+        positive("horizon_s", self.horizon_s)?;
+        if self.horizon_s * r.physics_hz as f64 > 1e9 {
+            return Err(invalid(
+                "horizon_s",
+                "horizon_s × physics_hz exceeds 10⁹ steps",
+            ));
+        }
+        positive("abort_cross_track_m", self.abort_cross_track_m)?;
+        crate::error::non_negative("end_tolerance_m", self.end_tolerance_m)?;
+        self.path.build().map(|_| ())
+    }
+
+    /// The canonical JSON encoding that [`Scenario::content_hash`] hashes.
+    pub fn canonical_json(&self) -> String {
+        serde_json::to_string(self).expect("a scenario is plain data and always serializes")
+    }
+
+    /// Lowercase hex SHA-256 of [`Scenario::canonical_json`].
+    pub fn content_hash(&self) -> String {
+        let digest = Sha256::digest(self.canonical_json().as_bytes());
+        digest.iter().map(|b| format!("{b:02x}")).collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn presets_are_valid_and_distinct() {
+        let mut hashes = Vec::new();
+        for name in PRESET_NAMES {
+            let s = Scenario::preset(name).expect("known preset");
+            s.validate()
+                .unwrap_or_else(|e| panic!("preset {name}: {e}"));
+            hashes.push(s.content_hash());
+        }
+        hashes.sort();
+        hashes.dedup();
+        assert_eq!(hashes.len(), PRESET_NAMES.len());
+        let err = Scenario::preset("papr").expect_err("unknown");
+        assert_eq!(
+            err.to_string(),
+            "unknown scenario preset \"papr\"; known presets: paper, gnss, nominal, tiny"
+        );
+    }
+
+    #[test]
+    fn hash_is_stable_and_round_trips() {
+        let s = Scenario::default();
+        let json = s.canonical_json();
+        let back: Scenario = serde_json::from_str(&json).expect("round trip");
+        assert_eq!(back, s);
+        assert_eq!(back.content_hash(), s.content_hash());
+        let other = Scenario {
+            noise_seed: 99,
+            ..Scenario::default()
+        };
+        assert_ne!(other.content_hash(), s.content_hash());
+    }
+
+    #[test]
+    fn invalid_fields_are_named() {
+        let s = Scenario {
+            rates: Rates {
+                physics_hz: 100,
+                control_hz: 30,
+                localization_hz: 20,
+            },
+            ..Scenario::default()
+        };
+        assert_eq!(
+            s.validate()
+                .expect_err("30 does not divide 100")
+                .to_string(),
+            "scenario field rates.control_hz is invalid: must divide physics_hz (100)"
+        );
+        let s = Scenario {
+            horizon_s: f64::NAN,
+            ..Scenario::default()
+        };
+        assert!(
+            s.validate()
+                .expect_err("NaN")
+                .to_string()
+                .contains("horizon_s")
+        );
+    }
+}

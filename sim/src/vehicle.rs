@@ -1,0 +1,231 @@
+//! The vehicle: a kinematic bicycle about the rear axle with AutoRally's geometry and actuator limits.
+//!
+//! State: rear-axle position (x, y), heading θ, speed v ≥ 0 and front steering angle δ. Per fixed step `dt`:
+//!
+//! ```text
+//! δ ← δ + clamp(δ_cmd − δ, ±steering_rate·dt),  |δ| ≤ max_steering
+//! a = throttle·max_accel (throttle > 0)  or  throttle·max_brake (throttle < 0)
+//! ω = v·tan δ / wheelbase,  θ_mid = θ + ω·dt/2
+//! (x, y) ← (x, y) + v·dt·(cos θ_mid, sin θ_mid),  θ ← θ + ω·dt
+//! v ← clamp(v + a·dt, 0, top_speed)
+//! ```
+//!
+//! The heading is kept as a unit vector and rotated by the small angle `ω·dt/2` with a fifth-order Taylor
+//! series (error below 1e-13 for any reachable step), then renormalised: no sine or cosine per step, and no
+//! dependence on the platform's libm.
+
+use serde::{Deserialize, Serialize};
+
+use crate::error::{Result, non_negative, positive};
+
+/// Geometry and actuator limits of the vehicle. Defaults are AutoRally's (EvoRally's base platform).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct VehicleParams {
+    /// Distance between axles, metres (AutoRally: 0.570).
+    pub wheelbase_m: f64,
+    /// Largest front steering angle, radians (AutoRally: 21° = 0.3665).
+    pub max_steering_rad: f64,
+    /// Steering servo slew rate, radians per second (AutoRally: about 8).
+    pub steering_rate_rad_s: f64,
+    /// Acceleration at full throttle, m/s² (default 2.0).
+    pub max_accel_m_s2: f64,
+    /// Deceleration at full brake, m/s² (default 4.0).
+    pub max_brake_m_s2: f64,
+    /// Top speed, m/s (default 10.0; the controller commands far less).
+    pub top_speed_m_s: f64,
+}
+
+impl Default for VehicleParams {
+    fn default() -> Self {
+        Self {
+            wheelbase_m: 0.570,
+            max_steering_rad: 21.0_f64.to_radians(),
+            steering_rate_rad_s: 8.0,
+            max_accel_m_s2: 2.0,
+            max_brake_m_s2: 4.0,
+            top_speed_m_s: 10.0,
+        }
+    }
+}
+
+impl VehicleParams {
+    /// Checks every parameter is finite and in range.
+    pub fn validate(&self) -> Result<()> {
+        positive("vehicle.wheelbase_m", self.wheelbase_m)?;
+        positive("vehicle.max_steering_rad", self.max_steering_rad)?;
+        if self.max_steering_rad >= std::f64::consts::FRAC_PI_2 {
+            return Err(crate::error::invalid(
+                "vehicle.max_steering_rad",
+                "must be below π/2",
+            ));
+        }
+        positive("vehicle.steering_rate_rad_s", self.steering_rate_rad_s)?;
+        non_negative("vehicle.max_accel_m_s2", self.max_accel_m_s2)?;
+        non_negative("vehicle.max_brake_m_s2", self.max_brake_m_s2)?;
+        positive("vehicle.top_speed_m_s", self.top_speed_m_s)
+    }
+}
+
+/// Actuator commands held over a physics step.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Actuation {
+    /// Wanted steering angle, radians (clamped to the limit by the vehicle).
+    pub steering_rad: f64,
+    /// `tan(steering_rad)`, which the controller knows without a libm call (it is `wheelbase·ω/|v|`); the
+    /// vehicle uses it when the steering reaches the wanted angle within the step.
+    pub tan_steering: f64,
+    /// Throttle in `[0, 1]` when positive, brake in `[-1, 0]` when negative.
+    pub throttle: f64,
+}
+
+impl Actuation {
+    /// Commands for a steering angle and a throttle (positive) or brake (negative).
+    pub fn new(steering_rad: f64, throttle: f64) -> Self {
+        Self {
+            steering_rad,
+            tan_steering: libm::tan(steering_rad),
+            throttle,
+        }
+    }
+}
+
+/// The vehicle's true state.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct VehicleState {
+    /// Rear-axle position, metres.
+    pub position: [f64; 2],
+    /// Heading as a unit vector (cos θ, sin θ).
+    pub heading: [f64; 2],
+    /// Forward speed, m/s.
+    pub speed: f64,
+    /// Front steering angle, radians.
+    pub steering: f64,
+    /// `tan(steering)`, recomputed only when the steering angle changes.
+    tan_steering: f64,
+}
+
+impl VehicleState {
+    /// A vehicle at rest at `position`, facing along the unit vector `heading`.
+    pub fn at_rest(position: [f64; 2], heading: [f64; 2]) -> Self {
+        Self {
+            position,
+            heading,
+            speed: 0.0,
+            steering: 0.0,
+            tan_steering: 0.0,
+        }
+    }
+
+    /// The heading angle θ in radians.
+    pub fn heading_angle(&self) -> f64 {
+        libm::atan2(self.heading[1], self.heading[0])
+    }
+
+    /// Advances the state by one fixed step.
+    #[inline]
+    pub fn step(&mut self, params: &VehicleParams, command: Actuation, dt: f64) {
+        let wanted = command
+            .steering_rad
+            .clamp(-params.max_steering_rad, params.max_steering_rad);
+        if wanted != self.steering {
+            let max_change = params.steering_rate_rad_s * dt;
+            let change = wanted - self.steering;
+            if change.abs() <= max_change && wanted == command.steering_rad {
+                self.steering = wanted;
+                self.tan_steering = command.tan_steering;
+            } else {
+                self.steering += change.clamp(-max_change, max_change);
+                self.tan_steering = libm::tan(self.steering);
+            }
+        }
+        let throttle = command.throttle.clamp(-1.0, 1.0);
+        let accel = if throttle >= 0.0 {
+            throttle * params.max_accel_m_s2
+        } else {
+            throttle * params.max_brake_m_s2
+        };
+
+        let half_turn = 0.5 * self.speed * self.tan_steering / params.wheelbase_m * dt;
+        let (c, s) = small_angle_cos_sin(half_turn);
+        let mid = rotate(self.heading, c, s);
+        self.position[0] += self.speed * dt * mid[0];
+        self.position[1] += self.speed * dt * mid[1];
+        let h = rotate(mid, c, s);
+        // One Newton step towards unit length (1/sqrt(n²) ≈ (3 − n²)/2 for n² near 1) keeps the heading a
+        // unit vector to rounding error without a square root or a division per step.
+        let correction = 1.5 - 0.5 * (h[0] * h[0] + h[1] * h[1]);
+        self.heading = [h[0] * correction, h[1] * correction];
+        self.speed = (self.speed + accel * dt).clamp(0.0, params.top_speed_m_s);
+    }
+}
+
+/// cos and sin of a small angle by their Taylor series to fifth order.
+#[inline]
+fn small_angle_cos_sin(a: f64) -> (f64, f64) {
+    let a2 = a * a;
+    let cos = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
+    let sin = a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
+    (cos, sin)
+}
+
+/// Rotates a vector by the angle whose cosine and sine are given.
+#[inline]
+pub(crate) fn rotate(v: [f64; 2], cos: f64, sin: f64) -> [f64; 2] {
+    [v[0] * cos - v[1] * sin, v[0] * sin + v[1] * cos]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn defaults_are_autorally_and_valid() {
+        let p = VehicleParams::default();
+        assert_eq!(p.wheelbase_m, 0.570);
+        assert!((p.max_steering_rad - 0.366_519).abs() < 1e-6);
+        p.validate().expect("defaults are valid");
+    }
+
+    #[test]
+    fn constant_steering_drives_the_bicycle_circle() {
+        let params = VehicleParams::default();
+        let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
+        v.speed = 1.0;
+        let delta = 0.2;
+        // Let the steering settle, then drive a full circle of radius L / tan δ.
+        v.step(&params, Actuation::new(delta, 0.0), 0.01);
+        let start = v.position;
+        let radius = params.wheelbase_m / libm::tan(delta);
+        let steps = (2.0 * std::f64::consts::PI * radius / 0.01).round() as usize;
+        for _ in 0..steps {
+            v.step(&params, Actuation::new(delta, 0.0), 0.01);
+        }
+        let dx = v.position[0] - start[0];
+        let dy = v.position[1] - start[1];
+        assert!(
+            (dx * dx + dy * dy).sqrt() < 0.01,
+            "closed the circle within 1 cm"
+        );
+        assert!(((v.heading[0].powi(2) + v.heading[1].powi(2)) - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn limits_are_enforced() {
+        let params = VehicleParams::default();
+        let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
+        v.step(&params, Actuation::new(1.0, 5.0), 0.01);
+        assert!((v.steering - 0.08).abs() < 1e-12, "slew-rate limited");
+        for _ in 0..100 {
+            v.step(&params, Actuation::new(1.0, 1.0), 0.01);
+        }
+        assert_eq!(v.steering, params.max_steering_rad);
+        assert!(
+            (v.speed - 2.02).abs() < 1e-9,
+            "full throttle accelerates at max_accel"
+        );
+        for _ in 0..200 {
+            v.step(&params, Actuation::new(0.0, -1.0), 0.01);
+        }
+        assert_eq!(v.speed, 0.0, "brakes to a stop, never reverses");
+    }
+}
