@@ -1,0 +1,398 @@
+//! Campaigns and runs as domain types: what a user asks for, validated, and how it expands into runs.
+//!
+//! A campaign is `seeds × paths × variants`; each combination is one run with its own [`RunConfig`]. A run's
+//! scenario for generation `g` and index `k` is a pure function of its configuration
+//! ([`RunConfig::scenario`]): the variant's scenario, its path replaced according to the path regime, and
+//! its noise seed `derive_indexed_seed(run seed, "noise", k)`.
+
+use evoadapt_sim::rng::{derive_indexed_seed, derive_seed};
+use evoadapt_sim::{PathShape, PathSpec, Scenario};
+use serde::{Deserialize, Serialize};
+
+use crate::error::{CoordinatorError, Result};
+
+/// How a run picks its path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum PathRegime {
+    /// The variant's (or campaign path's) path, always: the paper.
+    #[default]
+    Fixed,
+    /// A generated path drawn from the run seed.
+    PerRun,
+    /// A new generated path every generation.
+    PerGeneration,
+}
+
+/// Parent selection.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum Selection {
+    /// Best of `tournament_size` uniformly drawn individuals.
+    #[default]
+    Tournament,
+    /// Fitness-proportional.
+    Roulette,
+}
+
+/// Mutation operator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum MutationKind {
+    /// Adds Gaussian noise with σ = `mutation_sigma_fraction` × the gene's range.
+    #[default]
+    Gaussian,
+    /// Redraws the gene uniformly inside its bounds.
+    Uniform,
+}
+
+/// Crossover operator.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum CrossoverKind {
+    /// Each gene from either parent with probability ½.
+    #[default]
+    Uniform,
+    /// Genes before a random cut from one parent, after it from the other.
+    OnePoint,
+    /// Each gene a random convex combination of the parents' (BLX-0).
+    Blend,
+}
+
+/// GA parameters (BRIEF §2.6). Defaults are the paper's plus the authors' framework's selection.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct GaConfig {
+    /// Individuals per generation (paper: 50).
+    pub population: u32,
+    /// Generations to evaluate (paper: 25).
+    pub generations: u32,
+    /// Parent selection (default tournament).
+    pub selection: Selection,
+    /// Tournament size (default 2).
+    pub tournament_size: u32,
+    /// Best individuals copied unchanged into the next generation (default 1).
+    pub elites: u32,
+    /// Per-gene mutation probability (paper: 0.075).
+    pub mutation_rate: f64,
+    /// Per-pair crossover probability (paper: 0.05).
+    pub crossover_rate: f64,
+    /// Mutation operator.
+    pub mutation: MutationKind,
+    /// Crossover operator.
+    pub crossover: CrossoverKind,
+    /// σ of Gaussian mutation as a fraction of each gene's range (default 0.1).
+    pub mutation_sigma_fraction: f64,
+}
+
+impl Default for GaConfig {
+    fn default() -> Self {
+        Self {
+            population: 50,
+            generations: 25,
+            selection: Selection::Tournament,
+            tournament_size: 2,
+            elites: 1,
+            mutation_rate: 0.075,
+            crossover_rate: 0.05,
+            mutation: MutationKind::Gaussian,
+            crossover: CrossoverKind::Uniform,
+            mutation_sigma_fraction: 0.1,
+        }
+    }
+}
+
+impl GaConfig {
+    /// Checks every parameter; the error names the field.
+    pub fn validate(&self) -> Result<()> {
+        let bad = |field: &str, reason: String| {
+            Err(CoordinatorError::InvalidConfig(format!(
+                "{field}: {reason}"
+            )))
+        };
+        if self.population == 0 {
+            return bad("ga.population", "must be at least 1".into());
+        }
+        if self.population > 100_000 {
+            return bad(
+                "ga.population",
+                format!("must be at most 100000, got {}", self.population),
+            );
+        }
+        if self.generations == 0 {
+            return bad("ga.generations", "must be at least 1".into());
+        }
+        if self.generations > 100_000 {
+            return bad(
+                "ga.generations",
+                format!("must be at most 100000, got {}", self.generations),
+            );
+        }
+        if self.tournament_size == 0 {
+            return bad("ga.tournament_size", "must be at least 1".into());
+        }
+        if self.elites >= self.population {
+            return bad(
+                "ga.elites",
+                format!(
+                    "must be below the population ({}), got {}",
+                    self.population, self.elites
+                ),
+            );
+        }
+        for (field, rate) in [
+            ("ga.mutation_rate", self.mutation_rate),
+            ("ga.crossover_rate", self.crossover_rate),
+        ] {
+            if !(0.0..=1.0).contains(&rate) {
+                return bad(field, format!("must lie in [0, 1], got {rate}"));
+            }
+        }
+        if !(self.mutation_sigma_fraction.is_finite() && self.mutation_sigma_fraction > 0.0) {
+            return bad(
+                "ga.mutation_sigma_fraction",
+                format!("must be > 0, got {}", self.mutation_sigma_fraction),
+            );
+        }
+        Ok(())
+    }
+}
+
+/// What a user submits: seeds × paths × variants, with GA settings. Serde form is the TOML campaign file.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CampaignSpec {
+    /// A label for people.
+    pub name: String,
+    /// One run per seed (per path, per variant). Paper: 1..=5.
+    pub seeds: Vec<u64>,
+    /// Scenario variants by preset name.
+    pub presets: Vec<String>,
+    /// Scenario variants given in full (after the presets).
+    pub scenarios: Vec<Scenario>,
+    /// Seeds of generated paths replacing each variant's path; empty keeps the variant's path.
+    pub path_seeds: Vec<u64>,
+    /// GA settings.
+    pub ga: GaConfig,
+    /// K: scenarios (noise seeds) per genome; fitness is their mean.
+    pub scenarios_per_genome: u32,
+    /// Path regime.
+    pub path_regime: PathRegime,
+}
+
+impl Default for CampaignSpec {
+    /// The paper's experiment: 5 seeds, population 50, 25 generations, the default scenario.
+    fn default() -> Self {
+        Self {
+            name: "paper".into(),
+            seeds: vec![1, 2, 3, 4, 5],
+            presets: vec!["paper".into()],
+            scenarios: Vec::new(),
+            path_seeds: Vec::new(),
+            ga: GaConfig::default(),
+            scenarios_per_genome: 1,
+            path_regime: PathRegime::Fixed,
+        }
+    }
+}
+
+/// Everything one run needs, stored with the run.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunConfig {
+    /// The run's seed: GA randomness and scenario noise derive from it.
+    pub seed: u64,
+    /// Index of the path in the campaign's `path_seeds` (0 when it has none).
+    pub path_index: u32,
+    /// Index of the variant (presets first, then scenarios).
+    pub variant_index: u32,
+    /// The variant's scenario with the campaign path applied.
+    pub base_scenario: Scenario,
+    /// GA settings.
+    pub ga: GaConfig,
+    /// K.
+    pub scenarios_per_genome: u32,
+    /// Path regime.
+    pub path_regime: PathRegime,
+    /// Simulator version the run started with.
+    pub sim_version: String,
+}
+
+impl CampaignSpec {
+    /// Parses a TOML campaign file.
+    pub fn from_toml(text: &str) -> Result<Self> {
+        toml::from_str(text)
+            .map_err(|e| CoordinatorError::InvalidConfig(format!("campaign file: {e}")))
+    }
+
+    /// The variants' scenarios, presets first; an unknown preset is an error naming the known ones.
+    pub fn variants(&self) -> Result<Vec<Scenario>> {
+        let mut out = Vec::new();
+        for name in &self.presets {
+            out.push(
+                Scenario::preset(name)
+                    .map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?,
+            );
+        }
+        out.extend(self.scenarios.iter().cloned());
+        Ok(out)
+    }
+
+    /// Validates the spec and expands it into one configuration per run.
+    pub fn expand(&self) -> Result<Vec<RunConfig>> {
+        self.ga.validate()?;
+        if self.seeds.is_empty() {
+            return Err(CoordinatorError::InvalidConfig(
+                "seeds: at least one seed is needed".into(),
+            ));
+        }
+        if self.scenarios_per_genome == 0 || self.scenarios_per_genome > 64 {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "scenarios_per_genome: must lie in 1..=64, got {}",
+                self.scenarios_per_genome
+            )));
+        }
+        let variants = self.variants()?;
+        if variants.is_empty() {
+            return Err(CoordinatorError::InvalidConfig(
+                "presets/scenarios: at least one variant is needed".into(),
+            ));
+        }
+        let mut runs = Vec::new();
+        for (variant_index, variant) in variants.iter().enumerate() {
+            variant.validate().map_err(|e| {
+                CoordinatorError::InvalidConfig(format!("scenario variant {variant_index}: {e}"))
+            })?;
+            if self.path_regime != PathRegime::Fixed
+                && !matches!(variant.path.shape, PathShape::Generated(_))
+            {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "path_regime: {:?} needs generated paths, but variant {variant_index} has waypoints",
+                    self.path_regime
+                )));
+            }
+            let paths: Vec<Option<u64>> = if self.path_seeds.is_empty() {
+                vec![None]
+            } else {
+                self.path_seeds.iter().copied().map(Some).collect()
+            };
+            for (path_index, path_seed) in paths.iter().enumerate() {
+                let mut base = variant.clone();
+                if let Some(seed) = path_seed {
+                    base.path = with_path_seed(&base.path, *seed).ok_or_else(|| {
+                        CoordinatorError::InvalidConfig(format!(
+                            "path_seeds: variant {variant_index} has a waypoint path, which has no seed to replace"
+                        ))
+                    })?;
+                }
+                for &seed in &self.seeds {
+                    runs.push(RunConfig {
+                        seed,
+                        path_index: path_index as u32,
+                        variant_index: variant_index as u32,
+                        base_scenario: base.clone(),
+                        ga: self.ga.clone(),
+                        scenarios_per_genome: self.scenarios_per_genome,
+                        path_regime: self.path_regime,
+                        sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
+                    });
+                }
+            }
+        }
+        Ok(runs)
+    }
+}
+
+/// `spec` with its generated path's seed replaced, or `None` for a waypoint path.
+fn with_path_seed(spec: &PathSpec, seed: u64) -> Option<PathSpec> {
+    match &spec.shape {
+        PathShape::Generated(params) => Some(PathSpec {
+            shape: PathShape::Generated(evoadapt_sim::path::GeneratorParams {
+                seed,
+                ..params.clone()
+            }),
+            spacing_m: spec.spacing_m,
+        }),
+        PathShape::Waypoints(_) => None,
+    }
+}
+
+impl RunConfig {
+    /// The scenario of evaluation index `k` in generation `generation`.
+    pub fn scenario(&self, generation: u32, k: u32) -> Scenario {
+        let mut scenario = self.base_scenario.clone();
+        scenario.noise_seed = derive_indexed_seed(self.seed, "noise", u64::from(k));
+        let path_seed = match self.path_regime {
+            PathRegime::Fixed => None,
+            PathRegime::PerRun => Some(derive_seed(self.seed, "run-path")),
+            PathRegime::PerGeneration => Some(derive_indexed_seed(
+                self.seed,
+                "generation-path",
+                u64::from(generation),
+            )),
+        };
+        if let Some(seed) = path_seed {
+            // Validated at expansion: a non-fixed regime only runs on generated paths.
+            if let Some(path) = with_path_seed(&scenario.path, seed) {
+                scenario.path = path;
+            }
+        }
+        scenario
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn default_campaign_is_the_paper() {
+        let runs = CampaignSpec::default().expand().expect("valid");
+        assert_eq!(runs.len(), 5);
+        assert_eq!(runs[0].ga.population, 50);
+        assert_eq!(runs[0].scenario(0, 0).path, Scenario::default().path);
+    }
+
+    #[test]
+    fn bad_configs_are_named() {
+        let mut spec = CampaignSpec::default();
+        spec.ga.population = 0;
+        assert_eq!(
+            spec.expand().expect_err("bad").to_string(),
+            "invalid campaign: ga.population: must be at least 1"
+        );
+        let mut spec = CampaignSpec::default();
+        spec.ga.mutation_rate = 1.5;
+        assert!(
+            spec.expand()
+                .expect_err("bad")
+                .to_string()
+                .contains("ga.mutation_rate")
+        );
+        let spec = CampaignSpec {
+            presets: vec!["nope".into()],
+            ..CampaignSpec::default()
+        };
+        assert!(
+            spec.expand()
+                .expect_err("bad")
+                .to_string()
+                .contains("known presets")
+        );
+        assert!(CampaignSpec::from_toml("seeds = [1]\npopulaton = 3").is_err());
+    }
+
+    #[test]
+    fn toml_round_trip_and_expansion() {
+        let spec = CampaignSpec::from_toml(
+            "name = \"t\"\nseeds = [1, 2]\npath_seeds = [7, 8]\npath_regime = \"per_generation\"\n[ga]\npopulation = 4\ngenerations = 2\n",
+        )
+        .expect("valid");
+        let runs = spec.expand().expect("valid");
+        assert_eq!(runs.len(), 4);
+        assert_ne!(runs[0].scenario(0, 0).path, runs[0].scenario(1, 0).path);
+        assert_ne!(
+            runs[0].scenario(0, 0).noise_seed,
+            runs[0].scenario(0, 1).noise_seed
+        );
+    }
+}

@@ -1,0 +1,399 @@
+//! The one place where wire types (`evoadapt_proto::v1`) and domain types meet. Missing or invalid fields
+//! become [`CoordinatorError::InvalidArgument`] (gRPC `INVALID_ARGUMENT`); nothing here unwraps.
+
+use evoadapt_proto::v1 as pb;
+use evoadapt_sim::{Metrics, Scenario, StopReason};
+
+use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
+use crate::error::{CoordinatorError, Result};
+use crate::model::{GenerationSummary, GenomeRecord, RunInfo, RunStatus};
+
+fn invalid(message: String) -> CoordinatorError {
+    CoordinatorError::InvalidArgument(message)
+}
+
+/// Genes from the wire, in canonical order (not yet validated against bounds).
+pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9]> {
+    let g = genes.ok_or_else(|| invalid(format!("{field} is missing")))?;
+    Ok([
+        g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l,
+    ])
+}
+
+/// Genes to the wire.
+pub fn genes_to(g: [f64; 9]) -> pb::Genes {
+    pb::Genes {
+        w_v: g[0],
+        w_omega: g[1],
+        o_v: g[2],
+        o_omega: g[3],
+        l_b: g[4],
+        l_min: g[5],
+        l_max: g[6],
+        w_l: g[7],
+        o_l: g[8],
+    }
+}
+
+/// Metrics from the wire; an unset or unknown stop reason is invalid.
+pub fn metrics_from(m: Option<&pb::Metrics>, field: &str) -> Result<Metrics> {
+    let m = m.ok_or_else(|| invalid(format!("{field} is missing")))?;
+    let stop = match pb::StopReason::try_from(m.stop) {
+        Ok(pb::StopReason::Horizon) => StopReason::Horizon,
+        Ok(pb::StopReason::PathEnd) => StopReason::PathEnd,
+        Ok(pb::StopReason::Aborted) => StopReason::Aborted,
+        Ok(pb::StopReason::Unspecified) => return Err(invalid(format!("{field}.stop is unset"))),
+        Err(_) => {
+            return Err(invalid(format!(
+                "{field}.stop has unknown value {}",
+                m.stop
+            )));
+        }
+    };
+    Ok(Metrics {
+        fitness: m.fitness,
+        distance_m: m.distance_m,
+        mean_cross_track_m: m.mean_cross_track_m,
+        max_cross_track_m: m.max_cross_track_m,
+        sim_time_s: m.sim_time_s,
+        stop,
+    })
+}
+
+/// Metrics to the wire.
+pub fn metrics_to(m: &Metrics) -> pb::Metrics {
+    let stop = match m.stop {
+        StopReason::Horizon => pb::StopReason::Horizon,
+        StopReason::PathEnd => pb::StopReason::PathEnd,
+        StopReason::Aborted => pb::StopReason::Aborted,
+    };
+    pb::Metrics {
+        fitness: m.fitness,
+        distance_m: m.distance_m,
+        mean_cross_track_m: m.mean_cross_track_m,
+        max_cross_track_m: m.max_cross_track_m,
+        sim_time_s: m.sim_time_s,
+        stop: stop as i32,
+    }
+}
+
+/// Converts an enum field: 0 (unspecified) takes the default, an unknown value is invalid.
+fn enum_field<P: TryFrom<i32>, D>(
+    value: i32,
+    field: &str,
+    default: D,
+    map: impl Fn(P) -> Option<D>,
+) -> Result<D> {
+    if value == 0 {
+        return Ok(default);
+    }
+    P::try_from(value)
+        .ok()
+        .and_then(map)
+        .ok_or_else(|| invalid(format!("{field} has unknown value {value}")))
+}
+
+/// A campaign spec from the wire; zero-valued fields take the paper's defaults.
+pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
+    let s = spec.ok_or_else(|| invalid("spec is missing".into()))?;
+    let defaults = CampaignSpec::default();
+    let mut scenarios = Vec::new();
+    for (i, json) in s.scenarios_json.iter().enumerate() {
+        let scenario: Scenario = serde_json::from_str(json)
+            .map_err(|e| invalid(format!("spec.scenarios_json[{i}]: {e}")))?;
+        scenarios.push(scenario);
+    }
+    let presets = if s.presets.is_empty() && scenarios.is_empty() {
+        defaults.presets.clone()
+    } else {
+        s.presets.clone()
+    };
+    let ga_defaults = GaConfig::default();
+    let ga = match &s.ga {
+        None => ga_defaults,
+        Some(g) => GaConfig {
+            population: g.population,
+            generations: g.generations,
+            selection: enum_field(
+                g.selection,
+                "spec.ga.selection",
+                Selection::Tournament,
+                |v: pb::Selection| match v {
+                    pb::Selection::Tournament => Some(Selection::Tournament),
+                    pb::Selection::Roulette => Some(Selection::Roulette),
+                    pb::Selection::Unspecified => None,
+                },
+            )?,
+            tournament_size: if g.tournament_size == 0 {
+                ga_defaults.tournament_size
+            } else {
+                g.tournament_size
+            },
+            elites: g.elites,
+            mutation_rate: g.mutation_rate,
+            crossover_rate: g.crossover_rate,
+            mutation: enum_field(
+                g.mutation,
+                "spec.ga.mutation",
+                MutationKind::Gaussian,
+                |v: pb::MutationKind| match v {
+                    pb::MutationKind::Gaussian => Some(MutationKind::Gaussian),
+                    pb::MutationKind::Uniform => Some(MutationKind::Uniform),
+                    pb::MutationKind::Unspecified => None,
+                },
+            )?,
+            crossover: enum_field(
+                g.crossover,
+                "spec.ga.crossover",
+                CrossoverKind::Uniform,
+                |v: pb::CrossoverKind| match v {
+                    pb::CrossoverKind::Uniform => Some(CrossoverKind::Uniform),
+                    pb::CrossoverKind::OnePoint => Some(CrossoverKind::OnePoint),
+                    pb::CrossoverKind::Blend => Some(CrossoverKind::Blend),
+                    pb::CrossoverKind::Unspecified => None,
+                },
+            )?,
+            mutation_sigma_fraction: if g.mutation_sigma_fraction == 0.0 {
+                ga_defaults.mutation_sigma_fraction
+            } else {
+                g.mutation_sigma_fraction
+            },
+        },
+    };
+    Ok(CampaignSpec {
+        name: if s.name.is_empty() {
+            "campaign".into()
+        } else {
+            s.name.clone()
+        },
+        seeds: if s.seeds.is_empty() {
+            defaults.seeds
+        } else {
+            s.seeds.clone()
+        },
+        presets,
+        scenarios,
+        path_seeds: s.path_seeds.clone(),
+        ga,
+        scenarios_per_genome: if s.scenarios_per_genome == 0 {
+            1
+        } else {
+            s.scenarios_per_genome
+        },
+        path_regime: enum_field(
+            s.path_regime,
+            "spec.path_regime",
+            PathRegime::Fixed,
+            |v: pb::PathRegime| match v {
+                pb::PathRegime::Fixed => Some(PathRegime::Fixed),
+                pb::PathRegime::PerRun => Some(PathRegime::PerRun),
+                pb::PathRegime::PerGeneration => Some(PathRegime::PerGeneration),
+                pb::PathRegime::Unspecified => None,
+            },
+        )?,
+    })
+}
+
+/// A campaign spec to the wire (every field explicit).
+pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
+    let g = &spec.ga;
+    pb::CampaignSpec {
+        name: spec.name.clone(),
+        seeds: spec.seeds.clone(),
+        presets: spec.presets.clone(),
+        scenarios_json: spec
+            .scenarios
+            .iter()
+            .map(Scenario::canonical_json)
+            .collect(),
+        path_seeds: spec.path_seeds.clone(),
+        ga: Some(pb::GaConfig {
+            population: g.population,
+            generations: g.generations,
+            selection: match g.selection {
+                Selection::Tournament => pb::Selection::Tournament,
+                Selection::Roulette => pb::Selection::Roulette,
+            } as i32,
+            tournament_size: g.tournament_size,
+            elites: g.elites,
+            mutation_rate: g.mutation_rate,
+            crossover_rate: g.crossover_rate,
+            mutation: match g.mutation {
+                MutationKind::Gaussian => pb::MutationKind::Gaussian,
+                MutationKind::Uniform => pb::MutationKind::Uniform,
+            } as i32,
+            crossover: match g.crossover {
+                CrossoverKind::Uniform => pb::CrossoverKind::Uniform,
+                CrossoverKind::OnePoint => pb::CrossoverKind::OnePoint,
+                CrossoverKind::Blend => pb::CrossoverKind::Blend,
+            } as i32,
+            mutation_sigma_fraction: g.mutation_sigma_fraction,
+        }),
+        scenarios_per_genome: spec.scenarios_per_genome,
+        path_regime: match spec.path_regime {
+            PathRegime::Fixed => pb::PathRegime::Fixed,
+            PathRegime::PerRun => pb::PathRegime::PerRun,
+            PathRegime::PerGeneration => pb::PathRegime::PerGeneration,
+        } as i32,
+    }
+}
+
+fn status_to(s: RunStatus) -> pb::RunStatus {
+    match s {
+        RunStatus::Running => pb::RunStatus::Running,
+        RunStatus::Paused => pb::RunStatus::Paused,
+        RunStatus::Cancelled => pb::RunStatus::Cancelled,
+        RunStatus::Finished => pb::RunStatus::Finished,
+    }
+}
+
+/// A run to the wire.
+pub fn run_to(r: &RunInfo) -> pb::Run {
+    pb::Run {
+        run_id: r.run_id as u64,
+        campaign_id: r.campaign_id as u64,
+        seed: r.seed,
+        path_index: r.path_index,
+        variant_index: r.variant_index,
+        status: status_to(r.status) as i32,
+        generations_done: r.generations_done,
+        generations: r.generations,
+        best_fitness: r.best_fitness.unwrap_or(0.0),
+        best_genome_id: r.best_genome_id.unwrap_or(0) as u64,
+        sim_version: r.sim_version.clone(),
+        config_json: r.config_json.clone(),
+    }
+}
+
+/// A run from the wire.
+pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
+    let status = match pb::RunStatus::try_from(r.status) {
+        Ok(pb::RunStatus::Running) => RunStatus::Running,
+        Ok(pb::RunStatus::Paused) => RunStatus::Paused,
+        Ok(pb::RunStatus::Cancelled) => RunStatus::Cancelled,
+        Ok(pb::RunStatus::Finished) => RunStatus::Finished,
+        _ => {
+            return Err(invalid(format!(
+                "run.status has unknown value {}",
+                r.status
+            )));
+        }
+    };
+    Ok(RunInfo {
+        run_id: r.run_id as i64,
+        campaign_id: r.campaign_id as i64,
+        seed: r.seed,
+        path_index: r.path_index,
+        variant_index: r.variant_index,
+        status,
+        generations_done: r.generations_done,
+        generations: r.generations,
+        best_fitness: (r.generations_done > 0).then_some(r.best_fitness),
+        best_genome_id: (r.best_genome_id != 0).then_some(r.best_genome_id as i64),
+        sim_version: r.sim_version.clone(),
+        config_json: r.config_json.clone(),
+    })
+}
+
+/// A generation summary to the wire.
+pub fn generation_to(g: &GenerationSummary) -> pb::GenerationSummary {
+    pb::GenerationSummary {
+        generation: g.generation,
+        best_fitness: g.best_fitness,
+        mean_fitness: g.mean_fitness,
+        min_fitness: g.min_fitness,
+        std_fitness: g.std_fitness,
+        best_genome_id: g.best_genome_id as u64,
+    }
+}
+
+/// A generation summary from the wire.
+pub fn generation_from(g: &pb::GenerationSummary) -> GenerationSummary {
+    GenerationSummary {
+        generation: g.generation,
+        best_fitness: g.best_fitness,
+        mean_fitness: g.mean_fitness,
+        min_fitness: g.min_fitness,
+        std_fitness: g.std_fitness,
+        best_genome_id: g.best_genome_id as i64,
+    }
+}
+
+/// A genome to the wire.
+pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
+    pb::Genome {
+        genome_id: g.genome_id as u64,
+        run_id: g.run_id as u64,
+        generation: g.generation,
+        genes: Some(genes_to(g.genes)),
+        operator: g.operator.clone(),
+        parent_ids: g.parent_ids.iter().map(|p| *p as u64).collect(),
+        fitness: g.fitness,
+        mean_metrics: g.mean_metrics.as_ref().map(metrics_to),
+    }
+}
+
+/// A genome from the wire.
+pub fn genome_from(g: &pb::Genome) -> Result<GenomeRecord> {
+    Ok(GenomeRecord {
+        genome_id: g.genome_id as i64,
+        run_id: g.run_id as i64,
+        generation: g.generation,
+        genes: genes_from(g.genes.as_ref(), "genome.genes")?,
+        operator: g.operator.clone(),
+        parent_ids: g.parent_ids.iter().map(|p| *p as i64).collect(),
+        fitness: g.fitness,
+        mean_metrics: g
+            .mean_metrics
+            .as_ref()
+            .map(|m| metrics_from(Some(m), "genome.mean_metrics"))
+            .transpose()?,
+    })
+}
+
+/// A positive id from the wire (0 means "missing").
+pub fn id_from(id: u64, field: &str) -> Result<i64> {
+    if id == 0 || id > i64::MAX as u64 {
+        Err(invalid(format!("{field} must be a positive id, got {id}")))
+    } else {
+        Ok(id as i64)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn campaign_round_trips() {
+        let spec = CampaignSpec::default();
+        assert_eq!(
+            campaign_from(Some(&campaign_to(&spec))).expect("valid"),
+            spec
+        );
+    }
+
+    #[test]
+    fn unknown_enums_and_missing_fields_are_invalid() {
+        let mut wire = campaign_to(&CampaignSpec::default());
+        wire.path_regime = 42;
+        assert!(
+            campaign_from(Some(&wire))
+                .expect_err("bad")
+                .to_string()
+                .contains("spec.path_regime")
+        );
+        assert!(campaign_from(None).is_err());
+        let m = pb::Metrics {
+            stop: 9,
+            ..Default::default()
+        };
+        assert!(
+            metrics_from(Some(&m), "m")
+                .expect_err("bad")
+                .to_string()
+                .contains("unknown value 9")
+        );
+        assert!(id_from(0, "run_id").is_err());
+    }
+}

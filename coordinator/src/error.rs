@@ -1,0 +1,58 @@
+//! The coordinator's error type and its one mapping to `tonic::Status`.
+
+/// Everything the coordinator can refuse or fail at.
+#[derive(Debug, thiserror::Error)]
+pub enum CoordinatorError {
+    /// A request field is missing or invalid.
+    #[error("{0}")]
+    InvalidArgument(String),
+    /// A campaign configuration is invalid.
+    #[error("invalid campaign: {0}")]
+    InvalidConfig(String),
+    /// An id names nothing.
+    #[error("{0}")]
+    NotFound(String),
+    /// The caller is not allowed to act on this object (e.g. another worker's lease).
+    #[error("{0}")]
+    PermissionDenied(String),
+    /// The request cannot be served in the current state (versions differ, run finished, ...).
+    #[error("{0}")]
+    FailedPrecondition(String),
+    /// The database file is not an evoadapt database or cannot be opened.
+    #[error("database {path}: {reason}")]
+    Database {
+        /// The file.
+        path: String,
+        /// What went wrong.
+        reason: String,
+    },
+    /// A query failed.
+    #[error("database error: {0}")]
+    Sql(#[from] sqlx::Error),
+    /// Applying migrations failed.
+    #[error("database migration failed: {0}")]
+    Migrate(#[from] sqlx::migrate::MigrateError),
+    /// The server could not start or stopped with an error.
+    #[error("server error: {0}")]
+    Server(String),
+}
+
+/// Shorthand for results of this crate.
+pub type Result<T> = std::result::Result<T, CoordinatorError>;
+
+impl From<CoordinatorError> for tonic::Status {
+    fn from(error: CoordinatorError) -> Self {
+        use CoordinatorError as E;
+        let message = error.to_string();
+        match error {
+            E::InvalidArgument(_) | E::InvalidConfig(_) => tonic::Status::invalid_argument(message),
+            E::NotFound(_) => tonic::Status::not_found(message),
+            E::PermissionDenied(_) => tonic::Status::permission_denied(message),
+            E::FailedPrecondition(_) => tonic::Status::failed_precondition(message),
+            E::Database { .. } | E::Sql(_) | E::Migrate(_) | E::Server(_) => {
+                tracing::error!(%message, "internal error");
+                tonic::Status::internal(message)
+            }
+        }
+    }
+}

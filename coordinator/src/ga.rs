@@ -1,0 +1,283 @@
+//! The genetic algorithm, as pure functions of (configuration, run seed, generation, previous population).
+//!
+//! Generation 0 is drawn uniformly inside Table I's bounds and repaired. Each later generation copies the
+//! `elites` best individuals unchanged, then fills the rest as DEAP's `varAnd` does: select parents, pair
+//! them, cross each pair with probability `crossover_rate`, mutate each gene with probability
+//! `mutation_rate`, repair. All randomness of generation `g` comes from
+//! `derive_indexed_seed(run_seed, "ga", g)`, so a generation is reproducible from the database alone, on
+//! any machine and after any interruption.
+
+use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
+use evoadapt_sim::{GENE_BOUNDS, Genome};
+
+use crate::campaign::{CrossoverKind, GaConfig, MutationKind, Selection};
+
+/// How an individual came to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Operator {
+    /// Drawn at random in generation 0.
+    Init,
+    /// Copied unchanged as one of the best of its parents' generation.
+    Elite,
+    /// A selected parent, copied without variation.
+    Copy,
+    /// Crossover of two selected parents.
+    Crossover,
+    /// Mutation of one selected parent.
+    Mutation,
+    /// Crossover, then mutation.
+    CrossoverMutation,
+}
+
+impl Operator {
+    /// The name stored in the database.
+    pub fn name(self) -> &'static str {
+        match self {
+            Operator::Init => "init",
+            Operator::Elite => "elite",
+            Operator::Copy => "copy",
+            Operator::Crossover => "crossover",
+            Operator::Mutation => "mutation",
+            Operator::CrossoverMutation => "crossover+mutation",
+        }
+    }
+}
+
+/// An evaluated member of the previous generation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Parent {
+    /// Database id.
+    pub id: i64,
+    /// Genes in canonical order.
+    pub genes: [f64; 9],
+    /// Mean fitness over the run's scenarios.
+    pub fitness: f64,
+}
+
+/// A member of the next generation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Offspring {
+    /// Genes in canonical order, repaired.
+    pub genes: [f64; 9],
+    /// How it was made.
+    pub operator: Operator,
+    /// Ids of the parents it came from (none for `Init`).
+    pub parents: Vec<i64>,
+}
+
+/// Generation 0: uniform inside the bounds, repaired.
+pub fn initial_population(config: &GaConfig, run_seed: u64) -> Vec<Offspring> {
+    let mut rng = SimRng::new(derive_indexed_seed(run_seed, "ga", 0));
+    (0..config.population)
+        .map(|_| {
+            let genes = std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1));
+            Offspring {
+                genes: Genome::from_array(genes).repaired().to_array(),
+                operator: Operator::Init,
+                parents: vec![],
+            }
+        })
+        .collect()
+}
+
+/// Generation `generation` (≥ 1) from the evaluated previous generation, in population order.
+pub fn next_generation(
+    config: &GaConfig,
+    run_seed: u64,
+    generation: u32,
+    previous: &[Parent],
+) -> Vec<Offspring> {
+    let mut rng = SimRng::new(derive_indexed_seed(run_seed, "ga", u64::from(generation)));
+    let n = config.population as usize;
+    let mut ranked: Vec<usize> = (0..previous.len()).collect();
+    // Best first; ties keep population order, so the ranking is total and deterministic.
+    ranked.sort_by(|&a, &b| {
+        previous[b]
+            .fitness
+            .total_cmp(&previous[a].fitness)
+            .then(a.cmp(&b))
+    });
+    let elites = (config.elites as usize).min(n).min(previous.len());
+    let mut out: Vec<Offspring> = ranked[..elites]
+        .iter()
+        .map(|&i| Offspring {
+            genes: previous[i].genes,
+            operator: Operator::Elite,
+            parents: vec![previous[i].id],
+        })
+        .collect();
+
+    let selected: Vec<usize> = (0..n - elites)
+        .map(|_| select(config, previous, &mut rng))
+        .collect();
+    for pair in selected.chunks(2) {
+        let (a, b) = (pair[0], pair.get(1).copied());
+        let mut children = vec![(previous[a].genes, vec![previous[a].id], false)];
+        if let Some(b) = b {
+            children.push((previous[b].genes, vec![previous[b].id], false));
+            if rng.chance(config.crossover_rate) {
+                let (x, y) = crossover(
+                    config.crossover,
+                    &previous[a].genes,
+                    &previous[b].genes,
+                    &mut rng,
+                );
+                let parents = vec![previous[a].id, previous[b].id];
+                children = vec![(x, parents.clone(), true), (y, parents, true)];
+            }
+        }
+        for (mut genes, parents, crossed) in children {
+            let mutated = mutate(config, &mut genes, &mut rng);
+            let operator = match (crossed, mutated) {
+                (false, false) => Operator::Copy,
+                (true, false) => Operator::Crossover,
+                (false, true) => Operator::Mutation,
+                (true, true) => Operator::CrossoverMutation,
+            };
+            out.push(Offspring {
+                genes: Genome::from_array(genes).repaired().to_array(),
+                operator,
+                parents,
+            });
+        }
+    }
+    out.truncate(n);
+    out
+}
+
+fn select(config: &GaConfig, population: &[Parent], rng: &mut SimRng) -> usize {
+    match config.selection {
+        Selection::Tournament => {
+            let mut best = rng.index(population.len());
+            for _ in 1..config.tournament_size {
+                let contender = rng.index(population.len());
+                if population[contender].fitness > population[best].fitness {
+                    best = contender;
+                }
+            }
+            best
+        }
+        Selection::Roulette => {
+            let total: f64 = population.iter().map(|p| p.fitness.max(0.0)).sum();
+            if total <= 0.0 {
+                return rng.index(population.len());
+            }
+            let mut target = rng.uniform() * total;
+            for (i, p) in population.iter().enumerate() {
+                target -= p.fitness.max(0.0);
+                if target < 0.0 {
+                    return i;
+                }
+            }
+            population.len() - 1
+        }
+    }
+}
+
+fn crossover(
+    kind: CrossoverKind,
+    a: &[f64; 9],
+    b: &[f64; 9],
+    rng: &mut SimRng,
+) -> ([f64; 9], [f64; 9]) {
+    let mut x = *a;
+    let mut y = *b;
+    match kind {
+        CrossoverKind::Uniform => {
+            for i in 0..9 {
+                if rng.chance(0.5) {
+                    std::mem::swap(&mut x[i], &mut y[i]);
+                }
+            }
+        }
+        CrossoverKind::OnePoint => {
+            let cut = 1 + rng.index(8);
+            for i in cut..9 {
+                std::mem::swap(&mut x[i], &mut y[i]);
+            }
+        }
+        CrossoverKind::Blend => {
+            for i in 0..9 {
+                let w = rng.uniform();
+                x[i] = w * a[i] + (1.0 - w) * b[i];
+                y[i] = (1.0 - w) * a[i] + w * b[i];
+            }
+        }
+    }
+    (x, y)
+}
+
+/// Mutates `genes` in place; returns whether any gene changed.
+fn mutate(config: &GaConfig, genes: &mut [f64; 9], rng: &mut SimRng) -> bool {
+    let mut mutated = false;
+    for (gene, (min, max)) in genes.iter_mut().zip(GENE_BOUNDS) {
+        if rng.chance(config.mutation_rate) {
+            *gene = match config.mutation {
+                MutationKind::Gaussian => {
+                    *gene + config.mutation_sigma_fraction * (max - min) * rng.normal()
+                }
+                MutationKind::Uniform => rng.uniform_in(min, max),
+            };
+            mutated = true;
+        }
+    }
+    mutated
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    fn evaluated(offspring: &[Offspring]) -> Vec<Parent> {
+        offspring
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Parent {
+                id: i as i64 + 1,
+                genes: o.genes,
+                fitness: o.genes[0] * 10.0 + i as f64 * 0.01,
+            })
+            .collect()
+    }
+
+    #[test]
+    fn generations_are_reproducible_and_valid() {
+        let config = GaConfig {
+            population: 20,
+            ..GaConfig::default()
+        };
+        let g0 = initial_population(&config, 7);
+        assert_eq!(g0, initial_population(&config, 7));
+        assert_ne!(g0, initial_population(&config, 8));
+        let g1 = next_generation(&config, 7, 1, &evaluated(&g0));
+        assert_eq!(g1, next_generation(&config, 7, 1, &evaluated(&g0)));
+        assert_eq!(g1.len(), 20);
+        assert_eq!(g1[0].operator, Operator::Elite);
+        let best = evaluated(&g0)
+            .into_iter()
+            .max_by(|a, b| a.fitness.total_cmp(&b.fitness))
+            .expect("non-empty");
+        assert_eq!(g1[0].genes, best.genes, "the elite is the best");
+    }
+
+    proptest! {
+        #[test]
+        fn offspring_are_always_valid(seed in any::<u64>(), population in 2u32..30, mutation_rate in 0.0f64..1.0, crossover_rate in 0.0f64..1.0, kind in 0usize..3) {
+            let config = GaConfig {
+                population,
+                mutation_rate,
+                crossover_rate,
+                crossover: [CrossoverKind::Uniform, CrossoverKind::OnePoint, CrossoverKind::Blend][kind],
+                mutation: if kind == 1 { MutationKind::Uniform } else { MutationKind::Gaussian },
+                ..GaConfig::default()
+            };
+            let g0 = initial_population(&config, seed);
+            let g1 = next_generation(&config, seed, 1, &evaluated(&g0));
+            prop_assert_eq!(g1.len(), population as usize);
+            for o in g0.iter().chain(&g1) {
+                prop_assert!(Genome::from_array(o.genes).validate().is_ok());
+            }
+        }
+    }
+}

@@ -1,0 +1,28 @@
+//! `evoadapt-coordinator`: owns the GA populations of many runs and the SQLite lineage store, and farms
+//! genome evaluations out to stateless workers over gRPC.
+//!
+//! * [`campaign`] — what users submit (seeds × paths × variants, GA settings) and how it expands into runs;
+//! * [`ga`] — the genetic algorithm as pure functions of (config, run seed, generation, population);
+//! * [`store`] — the SQLite schema's reads and writes (sqlx, migrations from `migrations/`);
+//! * [`scheduler`] — in-memory leases, fairness, validation, and the single batching writer;
+//! * [`service`] / [`convert`] — the gRPC services and the one wire↔domain conversion layer;
+//! * [`server`] — start-up (resume every unfinished run), health, reflection, shutdown.
+//!
+//! # What this crate must never do
+//! It never simulates (workers do), never lets anything but its writer task write the database, and never
+//! answers a submission before its results are committed.
+
+pub mod campaign;
+pub mod convert;
+pub mod error;
+pub mod ga;
+pub mod model;
+pub mod scheduler;
+pub mod server;
+pub mod service;
+pub mod store;
+
+pub use campaign::{CampaignSpec, GaConfig, PathRegime, RunConfig};
+pub use error::{CoordinatorError, Result};
+pub use server::{CoordinatorConfig, RunningCoordinator, start};
+pub use store::Store;

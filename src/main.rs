@@ -1,0 +1,788 @@
+//! The `evoadapt` command line: coordinator, worker, embedded evolution, campaign submission and queries.
+//!
+//! Exit codes: 0 success; 1 runtime failure; 2 usage error (clap); 3 invalid input (bad configuration,
+//! unknown id, refused request); 4 unavailable (coordinator unreachable, database unreadable).
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Context, Result, anyhow};
+use clap::{Args, Parser, Subcommand};
+use evoadapt_coordinator::convert;
+use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError, RunConfig, Store};
+use evoadapt_proto::v1 as pb;
+use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
+use evoadapt_sim::{GENE_NAMES, Genome, Metrics, PreparedScenario};
+use tonic::transport::Channel;
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "evoadapt",
+    version,
+    about = "Evolve localization-uncertainty adapters for path-following robots."
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run the paper's experiment (or a configured campaign) in one process on a local SQLite file.
+    ///
+    /// Example: evoadapt evolve --db paper.db
+    Evolve(EvolveArgs),
+    /// Serve campaigns to workers over gRPC, storing everything in a SQLite file.
+    ///
+    /// Example: evoadapt coordinator --db evoadapt.db --listen 0.0.0.0:50051
+    Coordinator(CoordinatorArgs),
+    /// Evaluate genomes for a coordinator on all cores.
+    ///
+    /// Example: evoadapt worker --coordinator http://10.0.0.5:50051
+    Worker(WorkerArgs),
+    /// Submit a campaign to a running coordinator.
+    ///
+    /// Example: evoadapt submit --coordinator http://127.0.0.1:50051 --seeds 1,2 --generations 10
+    Submit(SubmitArgs),
+    /// Follow a campaign's progress until it ends.
+    ///
+    /// Example: evoadapt watch 1 --coordinator http://127.0.0.1:50051
+    Watch(WatchArgs),
+    /// List runs.
+    ///
+    /// Example: evoadapt runs --db evoadapt.db
+    Runs(QueryArgs),
+    /// Fitness history of a run, one row per generation.
+    ///
+    /// Example: evoadapt history 1 --db evoadapt.db --json
+    History(RunQuery),
+    /// A genome and all its ancestors.
+    ///
+    /// Example: evoadapt lineage 1099512676352 --db evoadapt.db
+    Lineage(GenomeQuery),
+    /// The best genomes of a run.
+    ///
+    /// Example: evoadapt best 1 --db evoadapt.db --limit 5
+    Best(BestQuery),
+}
+
+/// Campaign settings shared by `evolve` and `submit`; flags override the TOML file.
+#[derive(Debug, Args)]
+struct CampaignArgs {
+    /// A TOML campaign file (see README, "Campaign file").
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Comma-separated run seeds [default: 1,2,3,4,5].
+    #[arg(long, value_delimiter = ',')]
+    seeds: Option<Vec<u64>>,
+    /// Scenario presets, comma separated: paper, gnss, nominal, tiny [default: paper].
+    #[arg(long, value_delimiter = ',')]
+    preset: Option<Vec<String>>,
+    /// Population size [default: 50].
+    #[arg(long)]
+    population: Option<u32>,
+    /// Generations [default: 25].
+    #[arg(long)]
+    generations: Option<u32>,
+    /// Scenarios (noise seeds) per genome [default: 1].
+    #[arg(long)]
+    scenarios_per_genome: Option<u32>,
+    /// A campaign name.
+    #[arg(long)]
+    name: Option<String>,
+}
+
+impl CampaignArgs {
+    fn spec(&self) -> Result<CampaignSpec> {
+        let mut spec = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .with_context(|| format!("cannot read {}", path.display()))?;
+                CampaignSpec::from_toml(&text)?
+            }
+            None => CampaignSpec::default(),
+        };
+        if let Some(seeds) = &self.seeds {
+            spec.seeds = seeds.clone();
+        }
+        if let Some(presets) = &self.preset {
+            spec.presets = presets.clone();
+        }
+        if let Some(p) = self.population {
+            spec.ga.population = p;
+        }
+        if let Some(g) = self.generations {
+            spec.ga.generations = g;
+        }
+        if let Some(k) = self.scenarios_per_genome {
+            spec.scenarios_per_genome = k;
+        }
+        if let Some(name) = &self.name {
+            spec.name = name.clone();
+        }
+        spec.expand()?;
+        Ok(spec)
+    }
+}
+
+#[derive(Debug, Args)]
+struct EvolveArgs {
+    /// The SQLite database; re-running on the same file continues its unfinished campaign.
+    #[arg(long, default_value = "evoadapt.db")]
+    db: PathBuf,
+    /// Only continue an interrupted campaign; never start a new one.
+    #[arg(long)]
+    resume: bool,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    campaign: CampaignArgs,
+}
+
+#[derive(Debug, Args)]
+struct CoordinatorArgs {
+    /// The SQLite database (created if missing).
+    #[arg(long, default_value = "evoadapt.db")]
+    db: PathBuf,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    listen: SocketAddr,
+    /// Lease lifetime without a heartbeat, milliseconds.
+    #[arg(long, default_value_t = 30_000)]
+    lease_timeout_ms: u64,
+    /// Largest request accepted, bytes.
+    #[arg(long, default_value_t = 4 * 1024 * 1024)]
+    max_message_bytes: usize,
+}
+
+#[derive(Debug, Args)]
+struct WorkerArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    coordinator: String,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+    /// A name for the coordinator's workers table [default: the host name].
+    #[arg(long)]
+    name: Option<String>,
+}
+
+#[derive(Debug, Args)]
+struct SubmitArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    coordinator: String,
+    /// Print the answer as JSON.
+    #[arg(long)]
+    json: bool,
+    #[command(flatten)]
+    campaign: CampaignArgs,
+}
+
+#[derive(Debug, Args)]
+struct WatchArgs {
+    /// Campaign id (from `submit`).
+    campaign: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    coordinator: String,
+}
+
+/// Where a query reads: a live coordinator or a database file.
+#[derive(Debug, Args)]
+struct Source {
+    /// Ask a live coordinator at this URL.
+    #[arg(long, conflicts_with = "db")]
+    coordinator: Option<String>,
+    /// Read a database file (read-only) [default: evoadapt.db].
+    #[arg(long)]
+    db: Option<PathBuf>,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
+struct QueryArgs {
+    #[command(flatten)]
+    source: Source,
+}
+
+#[derive(Debug, Args)]
+struct RunQuery {
+    /// Run id.
+    run: u64,
+    #[command(flatten)]
+    source: Source,
+}
+
+#[derive(Debug, Args)]
+struct GenomeQuery {
+    /// Genome id.
+    genome: u64,
+    #[command(flatten)]
+    source: Source,
+}
+
+#[derive(Debug, Args)]
+struct BestQuery {
+    /// Run id.
+    run: u64,
+    /// How many genomes.
+    #[arg(long, default_value_t = 1)]
+    limit: u32,
+    #[command(flatten)]
+    source: Source,
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    // Services log their lifecycle by default; one-shot commands only warnings. EVOADAPT_LOG overrides.
+    let default_filter = match cli.command {
+        Command::Coordinator(_) | Command::Worker(_) => "warn,evoadapt=info",
+        _ => "warn",
+    };
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_env("EVOADAPT_LOG")
+                .unwrap_or_else(|_| default_filter.into()),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    let runtime = match tokio::runtime::Runtime::new() {
+        Ok(r) => r,
+        Err(e) => {
+            eprintln!("error: cannot start the async runtime: {e}");
+            return ExitCode::from(1);
+        }
+    };
+    match runtime.block_on(dispatch(cli.command)) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(error) => {
+            eprintln!("error: {}", one_line(&error));
+            ExitCode::from(exit_code(&error))
+        }
+    }
+}
+
+fn one_line(error: &anyhow::Error) -> String {
+    error
+        .chain()
+        .map(ToString::to_string)
+        .collect::<Vec<_>>()
+        .join(": ")
+}
+
+/// Maps an error to the documented exit codes.
+fn exit_code(error: &anyhow::Error) -> u8 {
+    for cause in error.chain() {
+        if let Some(e) = cause.downcast_ref::<CoordinatorError>() {
+            return match e {
+                CoordinatorError::InvalidArgument(_)
+                | CoordinatorError::InvalidConfig(_)
+                | CoordinatorError::NotFound(_)
+                | CoordinatorError::PermissionDenied(_)
+                | CoordinatorError::FailedPrecondition(_) => 3,
+                CoordinatorError::Database { .. } => 4,
+                _ => 1,
+            };
+        }
+        if let Some(status) = cause.downcast_ref::<tonic::Status>() {
+            return match status.code() {
+                tonic::Code::Unavailable | tonic::Code::DeadlineExceeded => 4,
+                tonic::Code::Internal | tonic::Code::Unknown => 1,
+                _ => 3,
+            };
+        }
+        if cause.downcast_ref::<tonic::transport::Error>().is_some() {
+            return 4;
+        }
+        if let Some(e) = cause.downcast_ref::<evoadapt_worker::WorkerError>() {
+            return match e {
+                evoadapt_worker::WorkerError::Refused(_)
+                | evoadapt_worker::WorkerError::InvalidConfig(_)
+                | evoadapt_worker::WorkerError::InvalidAddress { .. } => 3,
+            };
+        }
+        if cause.downcast_ref::<std::io::Error>().is_some() {
+            return 3;
+        }
+    }
+    1
+}
+
+async fn dispatch(command: Command) -> Result<()> {
+    match command {
+        Command::Evolve(args) => evolve(args).await,
+        Command::Coordinator(args) => coordinator(args).await,
+        Command::Worker(args) => worker(args).await,
+        Command::Submit(args) => submit(args).await,
+        Command::Watch(args) => {
+            let mut client = connect(&args.coordinator).await?;
+            watch(&mut client, args.campaign).await
+        }
+        Command::Runs(args) => {
+            let runs = match source(&args.source).await? {
+                Backend::Live(mut c) => c
+                    .list_runs(pb::ListRunsRequest { campaign_id: 0 })
+                    .await?
+                    .into_inner()
+                    .runs
+                    .iter()
+                    .map(convert::run_from)
+                    .collect::<Result<Vec<_>, _>>()?,
+                Backend::File(store) => store.list_runs(None).await?,
+            };
+            print_runs(&runs, args.source.json)
+        }
+        Command::History(args) => {
+            let run_id = positive(args.run, "run id")?;
+            let history = match source(&args.source).await? {
+                Backend::Live(mut c) => c
+                    .fitness_history(pb::RunRequest { run_id: args.run })
+                    .await?
+                    .into_inner()
+                    .generations
+                    .iter()
+                    .map(convert::generation_from)
+                    .collect(),
+                Backend::File(store) => store.history(run_id).await?,
+            };
+            print_history(&history, args.source.json)
+        }
+        Command::Lineage(args) => {
+            let genome_id = positive(args.genome, "genome id")?;
+            let genomes = match source(&args.source).await? {
+                Backend::Live(mut c) => genomes_from(
+                    c.lineage(pb::LineageRequest {
+                        genome_id: args.genome,
+                    })
+                    .await?
+                    .into_inner()
+                    .genomes,
+                )?,
+                Backend::File(store) => store.lineage(genome_id).await?,
+            };
+            print_genomes(&genomes, args.source.json)
+        }
+        Command::Best(args) => {
+            let run_id = positive(args.run, "run id")?;
+            let genomes = match source(&args.source).await? {
+                Backend::Live(mut c) => genomes_from(
+                    c.best_genomes(pb::BestGenomesRequest {
+                        run_id: args.run,
+                        limit: args.limit,
+                    })
+                    .await?
+                    .into_inner()
+                    .genomes,
+                )?,
+                Backend::File(store) => store.best_genomes(run_id, args.limit).await?,
+            };
+            print_genomes(&genomes, args.source.json)
+        }
+    }
+}
+
+fn positive(id: u64, what: &str) -> Result<i64> {
+    Ok(convert::id_from(id, what)?)
+}
+
+fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
+    Ok(wire
+        .iter()
+        .map(convert::genome_from)
+        .collect::<Result<Vec<_>, _>>()?)
+}
+
+enum Backend {
+    Live(CampaignServiceClient<Channel>),
+    File(Store),
+}
+
+async fn source(source: &Source) -> Result<Backend> {
+    match (&source.coordinator, &source.db) {
+        (Some(url), _) => Ok(Backend::Live(connect(url).await?)),
+        (None, db) => {
+            let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
+            Ok(Backend::File(Store::open_read_only(&path).await?))
+        }
+    }
+}
+
+async fn connect(url: &str) -> Result<CampaignServiceClient<Channel>> {
+    let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
+        .map_err(|e| {
+            CoordinatorError::InvalidArgument(format!("invalid coordinator address {url:?}: {e}"))
+        })?
+        .connect_timeout(Duration::from_secs(5));
+    let channel = endpoint.connect().await.with_context(|| {
+        format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?")
+    })?;
+    Ok(CampaignServiceClient::new(channel).max_decoding_message_size(64 * 1024 * 1024))
+}
+
+async fn coordinator(args: CoordinatorArgs) -> Result<()> {
+    let config = CoordinatorConfig {
+        db: args.db,
+        listen: args.listen,
+        lease_timeout: Duration::from_millis(args.lease_timeout_ms),
+        max_message_bytes: args.max_message_bytes,
+        ..CoordinatorConfig::default()
+    };
+    let running = evoadapt_coordinator::start(config).await?;
+    eprintln!("coordinator listening on {}", running.addr);
+    let stopper = running.stopper();
+    tokio::spawn(async move {
+        shutdown_signal().await;
+        stopper.notify_one();
+    });
+    running.wait().await?;
+    Ok(())
+}
+
+async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        let mut term =
+            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+                Ok(s) => s,
+                Err(_) => return std::future::pending().await,
+            };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+}
+
+fn worker_config(
+    coordinator: String,
+    threads: Option<usize>,
+    name: Option<String>,
+) -> evoadapt_worker::WorkerConfig {
+    let defaults = evoadapt_worker::WorkerConfig::default();
+    evoadapt_worker::WorkerConfig {
+        coordinator,
+        threads: threads.unwrap_or(defaults.threads),
+        name: name
+            .or_else(|| std::env::var("HOSTNAME").ok())
+            .unwrap_or_else(|| format!("worker-{}", std::process::id())),
+        ..defaults
+    }
+}
+
+async fn worker(args: WorkerArgs) -> Result<()> {
+    let config = worker_config(args.coordinator, args.threads, args.name);
+    eprintln!(
+        "worker with {} threads for {}",
+        config.threads, config.coordinator
+    );
+    let stats = evoadapt_worker::run(config, Arc::default(), shutdown_signal()).await?;
+    eprintln!(
+        "worker stopped: {} evaluated, {} accepted, {} duplicates, {} dropped",
+        stats.evaluated, stats.accepted, stats.duplicates, stats.dropped
+    );
+    Ok(())
+}
+
+async fn submit(args: SubmitArgs) -> Result<()> {
+    let spec = args.campaign.spec()?;
+    let mut client = connect(&args.coordinator).await?;
+    let response = client
+        .create_campaign(pb::CreateCampaignRequest {
+            spec: Some(convert::campaign_to(&spec)),
+        })
+        .await?
+        .into_inner();
+    if args.json {
+        println!(
+            "{}",
+            serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids })
+        );
+    } else {
+        println!(
+            "campaign {} with runs {:?}",
+            response.campaign_id, response.run_ids
+        );
+        println!(
+            "follow it with: evoadapt watch {} --coordinator {}",
+            response.campaign_id, args.coordinator
+        );
+    }
+    Ok(())
+}
+
+async fn watch(client: &mut CampaignServiceClient<Channel>, campaign_id: u64) -> Result<()> {
+    let mut stream = client
+        .watch_campaign(pb::WatchCampaignRequest { campaign_id })
+        .await?
+        .into_inner();
+    let mut last = String::new();
+    while let Some(progress) = stream.message().await? {
+        let runs: Vec<RunInfo> = progress
+            .runs
+            .iter()
+            .map(convert::run_from)
+            .collect::<Result<_, _>>()?;
+        let done: u32 = runs.iter().map(|r| r.generations_done).sum();
+        let total: u32 = runs.iter().map(|r| r.generations).sum();
+        let best = runs
+            .iter()
+            .filter_map(|r| r.best_fitness)
+            .fold(f64::NAN, f64::max);
+        let line =
+            format!("campaign {campaign_id}: {done}/{total} generations, best fitness {best:.3}");
+        if line != last {
+            eprintln!("{line}");
+            last = line;
+        }
+        if progress.finished {
+            break;
+        }
+    }
+    Ok(())
+}
+
+async fn evolve(args: EvolveArgs) -> Result<()> {
+    let existing = if args.db.exists() {
+        Some(Store::open(&args.db).await?)
+    } else {
+        None
+    };
+    let unfinished = match &existing {
+        Some(store) => store
+            .list_runs(None)
+            .await?
+            .into_iter()
+            .filter(|r| !r.status.is_final())
+            .collect(),
+        None => Vec::new(),
+    };
+    drop(existing);
+    let running = evoadapt_coordinator::start(CoordinatorConfig {
+        db: args.db.clone(),
+        listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+        lease_timeout: Duration::from_secs(10),
+        ..CoordinatorConfig::default()
+    })
+    .await?;
+    let url = format!("http://{}", running.addr);
+    let mut client = connect(&url).await?;
+    let campaign_id = if let Some(run) = unfinished.first() {
+        eprintln!(
+            "continuing campaign {} from {} ({} unfinished runs)",
+            run.campaign_id,
+            args.db.display(),
+            unfinished.len()
+        );
+        run.campaign_id as u64
+    } else if args.resume {
+        return Err(CoordinatorError::FailedPrecondition(format!(
+            "nothing to resume: {} has no unfinished campaign",
+            args.db.display()
+        ))
+        .into());
+    } else {
+        let spec = args.campaign.spec()?;
+        let response = client
+            .create_campaign(pb::CreateCampaignRequest {
+                spec: Some(convert::campaign_to(&spec)),
+            })
+            .await?
+            .into_inner();
+        eprintln!(
+            "campaign {}: {} runs × population {} × {} generations, database {}",
+            response.campaign_id,
+            response.run_ids.len(),
+            spec.ga.population,
+            spec.ga.generations,
+            args.db.display()
+        );
+        response.campaign_id
+    };
+    let (stop_workers, stopped) = tokio::sync::oneshot::channel::<()>();
+    let worker = tokio::spawn(evoadapt_worker::run(
+        worker_config(url.clone(), args.threads, Some("embedded".into())),
+        Arc::default(),
+        async move {
+            let _ = stopped.await;
+        },
+    ));
+    let watched = tokio::select! {
+        w = watch(&mut client, campaign_id) => w,
+        _ = shutdown_signal() => Err(anyhow!("interrupted; run the same command again to continue")),
+    };
+    let _ = stop_workers.send(());
+    worker
+        .await
+        .map_err(|e| anyhow!("worker task failed: {e}"))??;
+    let store = running.scheduler.store().clone();
+    running.shutdown().await?;
+    watched?;
+    summary(&store, campaign_id as i64, args.json).await
+}
+
+/// The Table II analog: each run's best genome, then the baseline on the same scenarios.
+async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
+    let runs = store.list_runs(Some(campaign_id)).await?;
+    let mut rows = Vec::new();
+    for run in &runs {
+        let best = store.best_genomes(run.run_id, 1).await?.into_iter().next();
+        let config: RunConfig = serde_json::from_str(&run.config_json)?;
+        let baseline = baseline_metrics(&config)?;
+        rows.push((run, best, baseline));
+    }
+    if json {
+        let out: Vec<_> = rows
+            .iter()
+            .map(|(run, best, baseline)| {
+                serde_json::json!({ "run": run.run_id, "seed": run.seed, "status": run.status, "best": best, "baseline": baseline })
+            })
+            .collect();
+        println!("{}", serde_json::to_string_pretty(&out)?);
+        return Ok(());
+    }
+    println!(
+        "{:<6} {:>6} {:>10} {:>11} {:>14} {:>11}  best genome",
+        "run", "seed", "fitness", "distance", "avg xte", "max xte"
+    );
+    for (run, best, _) in &rows {
+        match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
+            Some((b, m)) => println!(
+                "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  {}",
+                run.run_id,
+                run.seed,
+                m.fitness,
+                m.distance_m,
+                m.mean_cross_track_m,
+                m.max_cross_track_m,
+                b.genome_id
+            ),
+            None => println!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-"),
+        }
+    }
+    for (run, _, m) in &rows {
+        println!(
+            "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  ({})",
+            "base",
+            run.seed,
+            m.fitness,
+            m.distance_m,
+            m.mean_cross_track_m,
+            m.max_cross_track_m,
+            m.stop.name()
+        );
+    }
+    Ok(())
+}
+
+/// The non-adapted baseline averaged over a run's generation-0 scenarios.
+fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
+    let k = config.scenarios_per_genome.max(1);
+    let mut all = Vec::new();
+    for i in 0..k {
+        let prepared = PreparedScenario::new(&config.scenario(0, i))?;
+        all.push(prepared.evaluate(&Genome::baseline())?);
+    }
+    let mean = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / f64::from(k);
+    Ok(Metrics {
+        fitness: mean(|m| m.fitness),
+        distance_m: mean(|m| m.distance_m),
+        mean_cross_track_m: mean(|m| m.mean_cross_track_m),
+        max_cross_track_m: mean(|m| m.max_cross_track_m),
+        sim_time_s: mean(|m| m.sim_time_s),
+        stop: all[0].stop,
+    })
+}
+
+fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(runs)?);
+        return Ok(());
+    }
+    println!(
+        "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>12} {:>12}",
+        "run", "campaign", "seed", "path", "variant", "status", "generations", "best"
+    );
+    for r in runs {
+        println!(
+            "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>5}/{:<6} {:>12}",
+            r.run_id,
+            r.campaign_id,
+            r.seed,
+            r.path_index,
+            r.variant_index,
+            r.status.name(),
+            r.generations_done,
+            r.generations,
+            r.best_fitness
+                .map(|f| format!("{f:.3}"))
+                .unwrap_or_else(|| "-".into())
+        );
+    }
+    Ok(())
+}
+
+fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(history)?);
+        return Ok(());
+    }
+    println!(
+        "{:>10} {:>10} {:>10} {:>10} {:>10}  best genome",
+        "generation", "best", "mean", "min", "std"
+    );
+    for g in history {
+        println!(
+            "{:>10} {:>10.3} {:>10.3} {:>10.3} {:>10.3}  {}",
+            g.generation,
+            g.best_fitness,
+            g.mean_fitness,
+            g.min_fitness,
+            g.std_fitness,
+            g.best_genome_id
+        );
+    }
+    Ok(())
+}
+
+fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string_pretty(genomes)?);
+        return Ok(());
+    }
+    for g in genomes {
+        let genes: Vec<String> = GENE_NAMES
+            .iter()
+            .zip(g.genes)
+            .map(|(n, v)| format!("{n}={v:.4}"))
+            .collect();
+        println!(
+            "genome {} run {} gen {} {} parents {:?} fitness {}",
+            g.genome_id,
+            g.run_id,
+            g.generation,
+            g.operator,
+            g.parent_ids,
+            g.fitness
+                .map(|f| format!("{f:.3}"))
+                .unwrap_or_else(|| "-".into())
+        );
+        println!("  {}", genes.join(" "));
+    }
+    Ok(())
+}
