@@ -2,10 +2,7 @@
 use prost::Message;
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
-    let files = [
-        "proto/evoadapt/v1/worker.proto",
-        "proto/evoadapt/v1/campaign.proto",
-    ];
+    let files = ["proto/evoadapt/v1/worker.proto", "proto/evoadapt/v1/campaign.proto"];
     for file in files {
         println!("cargo:rerun-if-changed={file}");
     }

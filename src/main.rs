@@ -20,11 +20,7 @@ use evoadapt_sim::{GENE_NAMES, Genome, Metrics, PreparedScenario};
 use tonic::transport::Channel;
 
 #[derive(Debug, Parser)]
-#[command(
-    name = "evoadapt",
-    version,
-    about = "Evolve localization-uncertainty adapters for path-following robots."
-)]
+#[command(name = "evoadapt", version, about = "Evolve localization-uncertainty adapters for path-following robots.")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -100,8 +96,7 @@ impl CampaignArgs {
     fn spec(&self) -> Result<CampaignSpec> {
         let mut spec = match &self.config {
             Some(path) => {
-                let text = std::fs::read_to_string(path)
-                    .with_context(|| format!("cannot read {}", path.display()))?;
+                let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
                 CampaignSpec::from_toml(&text)?
             }
             None => CampaignSpec::default(),
@@ -174,6 +169,10 @@ struct WorkerArgs {
     /// A name for the coordinator's workers table [default: the host name].
     #[arg(long)]
     name: Option<String>,
+    /// Work per lease, in seconds of evaluation per thread: larger batches mean fewer round trips,
+    /// smaller ones less work redone if this worker dies.
+    #[arg(long, default_value_t = 0.5)]
+    batch_seconds: f64,
 }
 
 #[derive(Debug, Args)]
@@ -253,8 +252,7 @@ fn main() -> ExitCode {
     };
     tracing_subscriber::fmt()
         .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_env("EVOADAPT_LOG")
-                .unwrap_or_else(|_| default_filter.into()),
+            tracing_subscriber::EnvFilter::try_from_env("EVOADAPT_LOG").unwrap_or_else(|_| default_filter.into()),
         )
         .with_writer(std::io::stderr)
         .init();
@@ -275,11 +273,7 @@ fn main() -> ExitCode {
 }
 
 fn one_line(error: &anyhow::Error) -> String {
-    error
-        .chain()
-        .map(ToString::to_string)
-        .collect::<Vec<_>>()
-        .join(": ")
+    error.chain().map(ToString::to_string).collect::<Vec<_>>().join(": ")
 }
 
 /// Maps an error to the documented exit codes.
@@ -362,14 +356,9 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Lineage(args) => {
             let genome_id = positive(args.genome, "genome id")?;
             let genomes = match source(&args.source).await? {
-                Backend::Live(mut c) => genomes_from(
-                    c.lineage(pb::LineageRequest {
-                        genome_id: args.genome,
-                    })
-                    .await?
-                    .into_inner()
-                    .genomes,
-                )?,
+                Backend::Live(mut c) => {
+                    genomes_from(c.lineage(pb::LineageRequest { genome_id: args.genome }).await?.into_inner().genomes)?
+                }
                 Backend::File(store) => store.lineage(genome_id).await?,
             };
             print_genomes(&genomes, args.source.json)
@@ -378,13 +367,10 @@ async fn dispatch(command: Command) -> Result<()> {
             let run_id = positive(args.run, "run id")?;
             let genomes = match source(&args.source).await? {
                 Backend::Live(mut c) => genomes_from(
-                    c.best_genomes(pb::BestGenomesRequest {
-                        run_id: args.run,
-                        limit: args.limit,
-                    })
-                    .await?
-                    .into_inner()
-                    .genomes,
+                    c.best_genomes(pb::BestGenomesRequest { run_id: args.run, limit: args.limit })
+                        .await?
+                        .into_inner()
+                        .genomes,
                 )?,
                 Backend::File(store) => store.best_genomes(run_id, args.limit).await?,
             };
@@ -398,10 +384,7 @@ fn positive(id: u64, what: &str) -> Result<i64> {
 }
 
 fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
-    Ok(wire
-        .iter()
-        .map(convert::genome_from)
-        .collect::<Result<Vec<_>, _>>()?)
+    Ok(wire.iter().map(convert::genome_from).collect::<Result<Vec<_>, _>>()?)
 }
 
 enum Backend {
@@ -421,13 +404,12 @@ async fn source(source: &Source) -> Result<Backend> {
 
 async fn connect(url: &str) -> Result<CampaignServiceClient<Channel>> {
     let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-        .map_err(|e| {
-            CoordinatorError::InvalidArgument(format!("invalid coordinator address {url:?}: {e}"))
-        })?
+        .map_err(|e| CoordinatorError::InvalidArgument(format!("invalid coordinator address {url:?}: {e}")))?
         .connect_timeout(Duration::from_secs(5));
-    let channel = endpoint.connect().await.with_context(|| {
-        format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?")
-    })?;
+    let channel = endpoint
+        .connect()
+        .await
+        .with_context(|| format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?"))?;
     Ok(CampaignServiceClient::new(channel).max_decoding_message_size(64 * 1024 * 1024))
 }
 
@@ -453,11 +435,10 @@ async fn coordinator(args: CoordinatorArgs) -> Result<()> {
 async fn shutdown_signal() {
     #[cfg(unix)]
     {
-        let mut term =
-            match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
-                Ok(s) => s,
-                Err(_) => return std::future::pending().await,
-            };
+        let mut term = match tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => return std::future::pending().await,
+        };
         tokio::select! {
             _ = tokio::signal::ctrl_c() => {}
             _ = term.recv() => {}
@@ -469,11 +450,7 @@ async fn shutdown_signal() {
     }
 }
 
-fn worker_config(
-    coordinator: String,
-    threads: Option<usize>,
-    name: Option<String>,
-) -> evoadapt_worker::WorkerConfig {
+fn worker_config(coordinator: String, threads: Option<usize>, name: Option<String>) -> evoadapt_worker::WorkerConfig {
     let defaults = evoadapt_worker::WorkerConfig::default();
     evoadapt_worker::WorkerConfig {
         coordinator,
@@ -486,11 +463,11 @@ fn worker_config(
 }
 
 async fn worker(args: WorkerArgs) -> Result<()> {
-    let config = worker_config(args.coordinator, args.threads, args.name);
-    eprintln!(
-        "worker with {} threads for {}",
-        config.threads, config.coordinator
-    );
+    let config = evoadapt_worker::WorkerConfig {
+        batch_seconds: args.batch_seconds,
+        ..worker_config(args.coordinator, args.threads, args.name)
+    };
+    eprintln!("worker with {} threads for {}", config.threads, config.coordinator);
     let stats = evoadapt_worker::run(config, Arc::default(), shutdown_signal()).await?;
     eprintln!(
         "worker stopped: {} evaluated, {} accepted, {} duplicates, {} dropped",
@@ -503,49 +480,27 @@ async fn submit(args: SubmitArgs) -> Result<()> {
     let spec = args.campaign.spec()?;
     let mut client = connect(&args.coordinator).await?;
     let response = client
-        .create_campaign(pb::CreateCampaignRequest {
-            spec: Some(convert::campaign_to(&spec)),
-        })
+        .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
         .await?
         .into_inner();
     if args.json {
-        println!(
-            "{}",
-            serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids })
-        );
+        println!("{}", serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids }));
     } else {
-        println!(
-            "campaign {} with runs {:?}",
-            response.campaign_id, response.run_ids
-        );
-        println!(
-            "follow it with: evoadapt watch {} --coordinator {}",
-            response.campaign_id, args.coordinator
-        );
+        println!("campaign {} with runs {:?}", response.campaign_id, response.run_ids);
+        println!("follow it with: evoadapt watch {} --coordinator {}", response.campaign_id, args.coordinator);
     }
     Ok(())
 }
 
 async fn watch(client: &mut CampaignServiceClient<Channel>, campaign_id: u64) -> Result<()> {
-    let mut stream = client
-        .watch_campaign(pb::WatchCampaignRequest { campaign_id })
-        .await?
-        .into_inner();
+    let mut stream = client.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await?.into_inner();
     let mut last = String::new();
     while let Some(progress) = stream.message().await? {
-        let runs: Vec<RunInfo> = progress
-            .runs
-            .iter()
-            .map(convert::run_from)
-            .collect::<Result<_, _>>()?;
+        let runs: Vec<RunInfo> = progress.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
         let done: u32 = runs.iter().map(|r| r.generations_done).sum();
         let total: u32 = runs.iter().map(|r| r.generations).sum();
-        let best = runs
-            .iter()
-            .filter_map(|r| r.best_fitness)
-            .fold(f64::NAN, f64::max);
-        let line =
-            format!("campaign {campaign_id}: {done}/{total} generations, best fitness {best:.3}");
+        let best = runs.iter().filter_map(|r| r.best_fitness).fold(f64::NAN, f64::max);
+        let line = format!("campaign {campaign_id}: {done}/{total} generations, best fitness {best:.3}");
         if line != last {
             eprintln!("{line}");
             last = line;
@@ -558,18 +513,9 @@ async fn watch(client: &mut CampaignServiceClient<Channel>, campaign_id: u64) ->
 }
 
 async fn evolve(args: EvolveArgs) -> Result<()> {
-    let existing = if args.db.exists() {
-        Some(Store::open(&args.db).await?)
-    } else {
-        None
-    };
+    let existing = if args.db.exists() { Some(Store::open(&args.db).await?) } else { None };
     let unfinished = match &existing {
-        Some(store) => store
-            .list_runs(None)
-            .await?
-            .into_iter()
-            .filter(|r| !r.status.is_final())
-            .collect(),
+        Some(store) => store.list_runs(None).await?.into_iter().filter(|r| !r.status.is_final()).collect(),
         None => Vec::new(),
     };
     drop(existing);
@@ -599,9 +545,7 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
     } else {
         let spec = args.campaign.spec()?;
         let response = client
-            .create_campaign(pb::CreateCampaignRequest {
-                spec: Some(convert::campaign_to(&spec)),
-            })
+            .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
             .await?
             .into_inner();
         eprintln!(
@@ -627,9 +571,7 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
         _ = shutdown_signal() => Err(anyhow!("interrupted; run the same command again to continue")),
     };
     let _ = stop_workers.send(());
-    worker
-        .await
-        .map_err(|e| anyhow!("worker task failed: {e}"))??;
+    worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
     let store = running.scheduler.store().clone();
     running.shutdown().await?;
     watched?;
@@ -664,13 +606,7 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
         match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
             Some((b, m)) => println!(
                 "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  {}",
-                run.run_id,
-                run.seed,
-                m.fitness,
-                m.distance_m,
-                m.mean_cross_track_m,
-                m.max_cross_track_m,
-                b.genome_id
+                run.run_id, run.seed, m.fitness, m.distance_m, m.mean_cross_track_m, m.max_cross_track_m, b.genome_id
             ),
             None => println!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-"),
         }
@@ -729,9 +665,7 @@ fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
             r.status.name(),
             r.generations_done,
             r.generations,
-            r.best_fitness
-                .map(|f| format!("{f:.3}"))
-                .unwrap_or_else(|| "-".into())
+            r.best_fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
         );
     }
     Ok(())
@@ -742,19 +676,11 @@ fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
         println!("{}", serde_json::to_string_pretty(history)?);
         return Ok(());
     }
-    println!(
-        "{:>10} {:>10} {:>10} {:>10} {:>10}  best genome",
-        "generation", "best", "mean", "min", "std"
-    );
+    println!("{:>10} {:>10} {:>10} {:>10} {:>10}  best genome", "generation", "best", "mean", "min", "std");
     for g in history {
         println!(
             "{:>10} {:>10.3} {:>10.3} {:>10.3} {:>10.3}  {}",
-            g.generation,
-            g.best_fitness,
-            g.mean_fitness,
-            g.min_fitness,
-            g.std_fitness,
-            g.best_genome_id
+            g.generation, g.best_fitness, g.mean_fitness, g.min_fitness, g.std_fitness, g.best_genome_id
         );
     }
     Ok(())
@@ -766,11 +692,7 @@ fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
         return Ok(());
     }
     for g in genomes {
-        let genes: Vec<String> = GENE_NAMES
-            .iter()
-            .zip(g.genes)
-            .map(|(n, v)| format!("{n}={v:.4}"))
-            .collect();
+        let genes: Vec<String> = GENE_NAMES.iter().zip(g.genes).map(|(n, v)| format!("{n}={v:.4}")).collect();
         println!(
             "genome {} run {} gen {} {} parents {:?} fitness {}",
             g.genome_id,
@@ -778,9 +700,7 @@ fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
             g.generation,
             g.operator,
             g.parent_ids,
-            g.fitness
-                .map(|f| format!("{f:.3}"))
-                .unwrap_or_else(|| "-".into())
+            g.fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
         );
         println!("  {}", genes.join(" "));
     }

@@ -6,7 +6,7 @@
 //! its noise seed `derive_indexed_seed(run seed, "noise", k)`.
 
 use evoadapt_sim::rng::{derive_indexed_seed, derive_seed};
-use evoadapt_sim::{PathShape, PathSpec, Scenario};
+use evoadapt_sim::{Genome, PathShape, PathSpec, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoordinatorError, Result};
@@ -105,28 +105,18 @@ impl Default for GaConfig {
 impl GaConfig {
     /// Checks every parameter; the error names the field.
     pub fn validate(&self) -> Result<()> {
-        let bad = |field: &str, reason: String| {
-            Err(CoordinatorError::InvalidConfig(format!(
-                "{field}: {reason}"
-            )))
-        };
+        let bad = |field: &str, reason: String| Err(CoordinatorError::InvalidConfig(format!("{field}: {reason}")));
         if self.population == 0 {
             return bad("ga.population", "must be at least 1".into());
         }
         if self.population > 100_000 {
-            return bad(
-                "ga.population",
-                format!("must be at most 100000, got {}", self.population),
-            );
+            return bad("ga.population", format!("must be at most 100000, got {}", self.population));
         }
         if self.generations == 0 {
             return bad("ga.generations", "must be at least 1".into());
         }
         if self.generations > 100_000 {
-            return bad(
-                "ga.generations",
-                format!("must be at most 100000, got {}", self.generations),
-            );
+            return bad("ga.generations", format!("must be at most 100000, got {}", self.generations));
         }
         if self.tournament_size == 0 {
             return bad("ga.tournament_size", "must be at least 1".into());
@@ -134,25 +124,16 @@ impl GaConfig {
         if self.elites >= self.population {
             return bad(
                 "ga.elites",
-                format!(
-                    "must be below the population ({}), got {}",
-                    self.population, self.elites
-                ),
+                format!("must be below the population ({}), got {}", self.population, self.elites),
             );
         }
-        for (field, rate) in [
-            ("ga.mutation_rate", self.mutation_rate),
-            ("ga.crossover_rate", self.crossover_rate),
-        ] {
+        for (field, rate) in [("ga.mutation_rate", self.mutation_rate), ("ga.crossover_rate", self.crossover_rate)] {
             if !(0.0..=1.0).contains(&rate) {
                 return bad(field, format!("must lie in [0, 1], got {rate}"));
             }
         }
         if !(self.mutation_sigma_fraction.is_finite() && self.mutation_sigma_fraction > 0.0) {
-            return bad(
-                "ga.mutation_sigma_fraction",
-                format!("must be > 0, got {}", self.mutation_sigma_fraction),
-            );
+            return bad("ga.mutation_sigma_fraction", format!("must be > 0, got {}", self.mutation_sigma_fraction));
         }
         Ok(())
     }
@@ -178,6 +159,9 @@ pub struct CampaignSpec {
     pub scenarios_per_genome: u32,
     /// Path regime.
     pub path_regime: PathRegime,
+    /// Known adapters that take the first places of every run's generation 0 (the rest is random), e.g. the
+    /// best of an earlier campaign.
+    pub initial_genomes: Vec<Genome>,
 }
 
 impl Default for CampaignSpec {
@@ -192,6 +176,7 @@ impl Default for CampaignSpec {
             ga: GaConfig::default(),
             scenarios_per_genome: 1,
             path_regime: PathRegime::Fixed,
+            initial_genomes: Vec::new(),
         }
     }
 }
@@ -213,6 +198,9 @@ pub struct RunConfig {
     pub scenarios_per_genome: u32,
     /// Path regime.
     pub path_regime: PathRegime,
+    /// Adapters placed first in generation 0.
+    #[serde(default)]
+    pub initial_genomes: Vec<Genome>,
     /// Simulator version the run started with.
     pub sim_version: String,
 }
@@ -220,18 +208,14 @@ pub struct RunConfig {
 impl CampaignSpec {
     /// Parses a TOML campaign file.
     pub fn from_toml(text: &str) -> Result<Self> {
-        toml::from_str(text)
-            .map_err(|e| CoordinatorError::InvalidConfig(format!("campaign file: {e}")))
+        toml::from_str(text).map_err(|e| CoordinatorError::InvalidConfig(format!("campaign file: {e}")))
     }
 
     /// The variants' scenarios, presets first; an unknown preset is an error naming the known ones.
     pub fn variants(&self) -> Result<Vec<Scenario>> {
         let mut out = Vec::new();
         for name in &self.presets {
-            out.push(
-                Scenario::preset(name)
-                    .map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?,
-            );
+            out.push(Scenario::preset(name).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?);
         }
         out.extend(self.scenarios.iter().cloned());
         Ok(out)
@@ -241,9 +225,7 @@ impl CampaignSpec {
     pub fn expand(&self) -> Result<Vec<RunConfig>> {
         self.ga.validate()?;
         if self.seeds.is_empty() {
-            return Err(CoordinatorError::InvalidConfig(
-                "seeds: at least one seed is needed".into(),
-            ));
+            return Err(CoordinatorError::InvalidConfig("seeds: at least one seed is needed".into()));
         }
         if self.scenarios_per_genome == 0 || self.scenarios_per_genome > 64 {
             return Err(CoordinatorError::InvalidConfig(format!(
@@ -251,20 +233,26 @@ impl CampaignSpec {
                 self.scenarios_per_genome
             )));
         }
+        for (i, genome) in self.initial_genomes.iter().enumerate() {
+            genome.validate().map_err(|e| CoordinatorError::InvalidConfig(format!("initial_genomes[{i}]: {e}")))?;
+        }
+        if self.initial_genomes.len() > self.ga.population as usize {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "initial_genomes: {} genomes do not fit in a population of {}",
+                self.initial_genomes.len(),
+                self.ga.population
+            )));
+        }
         let variants = self.variants()?;
         if variants.is_empty() {
-            return Err(CoordinatorError::InvalidConfig(
-                "presets/scenarios: at least one variant is needed".into(),
-            ));
+            return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
         }
         let mut runs = Vec::new();
         for (variant_index, variant) in variants.iter().enumerate() {
-            variant.validate().map_err(|e| {
-                CoordinatorError::InvalidConfig(format!("scenario variant {variant_index}: {e}"))
-            })?;
-            if self.path_regime != PathRegime::Fixed
-                && !matches!(variant.path.shape, PathShape::Generated(_))
-            {
+            variant
+                .validate()
+                .map_err(|e| CoordinatorError::InvalidConfig(format!("scenario variant {variant_index}: {e}")))?;
+            if self.path_regime != PathRegime::Fixed && !matches!(variant.path.shape, PathShape::Generated(_)) {
                 return Err(CoordinatorError::InvalidConfig(format!(
                     "path_regime: {:?} needs generated paths, but variant {variant_index} has waypoints",
                     self.path_regime
@@ -293,6 +281,7 @@ impl CampaignSpec {
                         ga: self.ga.clone(),
                         scenarios_per_genome: self.scenarios_per_genome,
                         path_regime: self.path_regime,
+                        initial_genomes: self.initial_genomes.clone(),
                         sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
                     });
                 }
@@ -306,10 +295,7 @@ impl CampaignSpec {
 fn with_path_seed(spec: &PathSpec, seed: u64) -> Option<PathSpec> {
     match &spec.shape {
         PathShape::Generated(params) => Some(PathSpec {
-            shape: PathShape::Generated(evoadapt_sim::path::GeneratorParams {
-                seed,
-                ..params.clone()
-            }),
+            shape: PathShape::Generated(evoadapt_sim::path::GeneratorParams { seed, ..params.clone() }),
             spacing_m: spec.spacing_m,
         }),
         PathShape::Waypoints(_) => None,
@@ -324,11 +310,7 @@ impl RunConfig {
         let path_seed = match self.path_regime {
             PathRegime::Fixed => None,
             PathRegime::PerRun => Some(derive_seed(self.seed, "run-path")),
-            PathRegime::PerGeneration => Some(derive_indexed_seed(
-                self.seed,
-                "generation-path",
-                u64::from(generation),
-            )),
+            PathRegime::PerGeneration => Some(derive_indexed_seed(self.seed, "generation-path", u64::from(generation))),
         };
         if let Some(seed) = path_seed {
             // Validated at expansion: a non-fixed regime only runs on generated paths.
@@ -356,29 +338,20 @@ mod tests {
     fn bad_configs_are_named() {
         let mut spec = CampaignSpec::default();
         spec.ga.population = 0;
-        assert_eq!(
-            spec.expand().expect_err("bad").to_string(),
-            "invalid campaign: ga.population: must be at least 1"
-        );
+        assert_eq!(spec.expand().expect_err("bad").to_string(), "invalid campaign: ga.population: must be at least 1");
         let mut spec = CampaignSpec::default();
         spec.ga.mutation_rate = 1.5;
-        assert!(
-            spec.expand()
-                .expect_err("bad")
-                .to_string()
-                .contains("ga.mutation_rate")
-        );
-        let spec = CampaignSpec {
-            presets: vec!["nope".into()],
-            ..CampaignSpec::default()
-        };
-        assert!(
-            spec.expand()
-                .expect_err("bad")
-                .to_string()
-                .contains("known presets")
-        );
+        assert!(spec.expand().expect_err("bad").to_string().contains("ga.mutation_rate"));
+        let spec = CampaignSpec { presets: vec!["nope".into()], ..CampaignSpec::default() };
+        assert!(spec.expand().expect_err("bad").to_string().contains("known presets"));
         assert!(CampaignSpec::from_toml("seeds = [1]\npopulaton = 3").is_err());
+        let mut bad = Genome::baseline();
+        bad.w_v = f64::NAN;
+        let spec = CampaignSpec { initial_genomes: vec![bad], ..CampaignSpec::default() };
+        assert_eq!(
+            spec.expand().expect_err("bad").to_string(),
+            "invalid campaign: initial_genomes[0]: gene w_v is not a finite number (NaN)"
+        );
     }
 
     #[test]
@@ -390,9 +363,6 @@ mod tests {
         let runs = spec.expand().expect("valid");
         assert_eq!(runs.len(), 4);
         assert_ne!(runs[0].scenario(0, 0).path, runs[0].scenario(1, 0).path);
-        assert_ne!(
-            runs[0].scenario(0, 0).noise_seed,
-            runs[0].scenario(0, 1).noise_seed
-        );
+        assert_ne!(runs[0].scenario(0, 0).noise_seed, runs[0].scenario(0, 1).noise_seed);
     }
 }

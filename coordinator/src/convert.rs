@@ -2,7 +2,7 @@
 //! become [`CoordinatorError::InvalidArgument`] (gRPC `INVALID_ARGUMENT`); nothing here unwraps.
 
 use evoadapt_proto::v1 as pb;
-use evoadapt_sim::{Metrics, Scenario, StopReason};
+use evoadapt_sim::{Genome, Metrics, Scenario, StopReason};
 
 use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
 use crate::error::{CoordinatorError, Result};
@@ -15,9 +15,7 @@ fn invalid(message: String) -> CoordinatorError {
 /// Genes from the wire, in canonical order (not yet validated against bounds).
 pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9]> {
     let g = genes.ok_or_else(|| invalid(format!("{field} is missing")))?;
-    Ok([
-        g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l,
-    ])
+    Ok([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l])
 }
 
 /// Genes to the wire.
@@ -44,10 +42,7 @@ pub fn metrics_from(m: Option<&pb::Metrics>, field: &str) -> Result<Metrics> {
         Ok(pb::StopReason::Aborted) => StopReason::Aborted,
         Ok(pb::StopReason::Unspecified) => return Err(invalid(format!("{field}.stop is unset"))),
         Err(_) => {
-            return Err(invalid(format!(
-                "{field}.stop has unknown value {}",
-                m.stop
-            )));
+            return Err(invalid(format!("{field}.stop has unknown value {}", m.stop)));
         }
     };
     Ok(Metrics {
@@ -78,19 +73,11 @@ pub fn metrics_to(m: &Metrics) -> pb::Metrics {
 }
 
 /// Converts an enum field: 0 (unspecified) takes the default, an unknown value is invalid.
-fn enum_field<P: TryFrom<i32>, D>(
-    value: i32,
-    field: &str,
-    default: D,
-    map: impl Fn(P) -> Option<D>,
-) -> Result<D> {
+fn enum_field<P: TryFrom<i32>, D>(value: i32, field: &str, default: D, map: impl Fn(P) -> Option<D>) -> Result<D> {
     if value == 0 {
         return Ok(default);
     }
-    P::try_from(value)
-        .ok()
-        .and_then(map)
-        .ok_or_else(|| invalid(format!("{field} has unknown value {value}")))
+    P::try_from(value).ok().and_then(map).ok_or_else(|| invalid(format!("{field} has unknown value {value}")))
 }
 
 /// A campaign spec from the wire; zero-valued fields take the paper's defaults.
@@ -99,98 +86,74 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
     let defaults = CampaignSpec::default();
     let mut scenarios = Vec::new();
     for (i, json) in s.scenarios_json.iter().enumerate() {
-        let scenario: Scenario = serde_json::from_str(json)
-            .map_err(|e| invalid(format!("spec.scenarios_json[{i}]: {e}")))?;
+        let scenario: Scenario =
+            serde_json::from_str(json).map_err(|e| invalid(format!("spec.scenarios_json[{i}]: {e}")))?;
         scenarios.push(scenario);
     }
-    let presets = if s.presets.is_empty() && scenarios.is_empty() {
-        defaults.presets.clone()
-    } else {
-        s.presets.clone()
-    };
+    let presets =
+        if s.presets.is_empty() && scenarios.is_empty() { defaults.presets.clone() } else { s.presets.clone() };
     let ga_defaults = GaConfig::default();
-    let ga = match &s.ga {
-        None => ga_defaults,
-        Some(g) => GaConfig {
-            population: g.population,
-            generations: g.generations,
-            selection: enum_field(
-                g.selection,
-                "spec.ga.selection",
-                Selection::Tournament,
-                |v: pb::Selection| match v {
-                    pb::Selection::Tournament => Some(Selection::Tournament),
-                    pb::Selection::Roulette => Some(Selection::Roulette),
-                    pb::Selection::Unspecified => None,
+    let ga =
+        match &s.ga {
+            None => ga_defaults,
+            Some(g) => GaConfig {
+                population: g.population,
+                generations: g.generations,
+                selection: enum_field(g.selection, "spec.ga.selection", Selection::Tournament, |v: pb::Selection| {
+                    match v {
+                        pb::Selection::Tournament => Some(Selection::Tournament),
+                        pb::Selection::Roulette => Some(Selection::Roulette),
+                        pb::Selection::Unspecified => None,
+                    }
+                })?,
+                tournament_size: if g.tournament_size == 0 { ga_defaults.tournament_size } else { g.tournament_size },
+                elites: g.elites,
+                mutation_rate: g.mutation_rate,
+                crossover_rate: g.crossover_rate,
+                mutation: enum_field(g.mutation, "spec.ga.mutation", MutationKind::Gaussian, |v: pb::MutationKind| {
+                    match v {
+                        pb::MutationKind::Gaussian => Some(MutationKind::Gaussian),
+                        pb::MutationKind::Uniform => Some(MutationKind::Uniform),
+                        pb::MutationKind::Unspecified => None,
+                    }
+                })?,
+                crossover: enum_field(
+                    g.crossover,
+                    "spec.ga.crossover",
+                    CrossoverKind::Uniform,
+                    |v: pb::CrossoverKind| match v {
+                        pb::CrossoverKind::Uniform => Some(CrossoverKind::Uniform),
+                        pb::CrossoverKind::OnePoint => Some(CrossoverKind::OnePoint),
+                        pb::CrossoverKind::Blend => Some(CrossoverKind::Blend),
+                        pb::CrossoverKind::Unspecified => None,
+                    },
+                )?,
+                mutation_sigma_fraction: if g.mutation_sigma_fraction == 0.0 {
+                    ga_defaults.mutation_sigma_fraction
+                } else {
+                    g.mutation_sigma_fraction
                 },
-            )?,
-            tournament_size: if g.tournament_size == 0 {
-                ga_defaults.tournament_size
-            } else {
-                g.tournament_size
             },
-            elites: g.elites,
-            mutation_rate: g.mutation_rate,
-            crossover_rate: g.crossover_rate,
-            mutation: enum_field(
-                g.mutation,
-                "spec.ga.mutation",
-                MutationKind::Gaussian,
-                |v: pb::MutationKind| match v {
-                    pb::MutationKind::Gaussian => Some(MutationKind::Gaussian),
-                    pb::MutationKind::Uniform => Some(MutationKind::Uniform),
-                    pb::MutationKind::Unspecified => None,
-                },
-            )?,
-            crossover: enum_field(
-                g.crossover,
-                "spec.ga.crossover",
-                CrossoverKind::Uniform,
-                |v: pb::CrossoverKind| match v {
-                    pb::CrossoverKind::Uniform => Some(CrossoverKind::Uniform),
-                    pb::CrossoverKind::OnePoint => Some(CrossoverKind::OnePoint),
-                    pb::CrossoverKind::Blend => Some(CrossoverKind::Blend),
-                    pb::CrossoverKind::Unspecified => None,
-                },
-            )?,
-            mutation_sigma_fraction: if g.mutation_sigma_fraction == 0.0 {
-                ga_defaults.mutation_sigma_fraction
-            } else {
-                g.mutation_sigma_fraction
-            },
-        },
-    };
+        };
     Ok(CampaignSpec {
-        name: if s.name.is_empty() {
-            "campaign".into()
-        } else {
-            s.name.clone()
-        },
-        seeds: if s.seeds.is_empty() {
-            defaults.seeds
-        } else {
-            s.seeds.clone()
-        },
+        name: if s.name.is_empty() { "campaign".into() } else { s.name.clone() },
+        seeds: if s.seeds.is_empty() { defaults.seeds } else { s.seeds.clone() },
         presets,
         scenarios,
         path_seeds: s.path_seeds.clone(),
         ga,
-        scenarios_per_genome: if s.scenarios_per_genome == 0 {
-            1
-        } else {
-            s.scenarios_per_genome
-        },
-        path_regime: enum_field(
-            s.path_regime,
-            "spec.path_regime",
-            PathRegime::Fixed,
-            |v: pb::PathRegime| match v {
-                pb::PathRegime::Fixed => Some(PathRegime::Fixed),
-                pb::PathRegime::PerRun => Some(PathRegime::PerRun),
-                pb::PathRegime::PerGeneration => Some(PathRegime::PerGeneration),
-                pb::PathRegime::Unspecified => None,
-            },
-        )?,
+        scenarios_per_genome: if s.scenarios_per_genome == 0 { 1 } else { s.scenarios_per_genome },
+        initial_genomes: s
+            .initial_genomes
+            .iter()
+            .map(|g| genes_from(Some(g), "spec.initial_genomes").map(Genome::from_array))
+            .collect::<Result<_>>()?,
+        path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
+            pb::PathRegime::Fixed => Some(PathRegime::Fixed),
+            pb::PathRegime::PerRun => Some(PathRegime::PerRun),
+            pb::PathRegime::PerGeneration => Some(PathRegime::PerGeneration),
+            pb::PathRegime::Unspecified => None,
+        })?,
     })
 }
 
@@ -201,11 +164,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
         name: spec.name.clone(),
         seeds: spec.seeds.clone(),
         presets: spec.presets.clone(),
-        scenarios_json: spec
-            .scenarios
-            .iter()
-            .map(Scenario::canonical_json)
-            .collect(),
+        scenarios_json: spec.scenarios.iter().map(Scenario::canonical_json).collect(),
         path_seeds: spec.path_seeds.clone(),
         ga: Some(pb::GaConfig {
             population: g.population,
@@ -235,6 +194,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             PathRegime::PerRun => pb::PathRegime::PerRun,
             PathRegime::PerGeneration => pb::PathRegime::PerGeneration,
         } as i32,
+        initial_genomes: spec.initial_genomes.iter().map(|g| genes_to(g.to_array())).collect(),
     }
 }
 
@@ -273,10 +233,7 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         Ok(pb::RunStatus::Cancelled) => RunStatus::Cancelled,
         Ok(pb::RunStatus::Finished) => RunStatus::Finished,
         _ => {
-            return Err(invalid(format!(
-                "run.status has unknown value {}",
-                r.status
-            )));
+            return Err(invalid(format!("run.status has unknown value {}", r.status)));
         }
     };
     Ok(RunInfo {
@@ -343,11 +300,7 @@ pub fn genome_from(g: &pb::Genome) -> Result<GenomeRecord> {
         operator: g.operator.clone(),
         parent_ids: g.parent_ids.iter().map(|p| *p as i64).collect(),
         fitness: g.fitness,
-        mean_metrics: g
-            .mean_metrics
-            .as_ref()
-            .map(|m| metrics_from(Some(m), "genome.mean_metrics"))
-            .transpose()?,
+        mean_metrics: g.mean_metrics.as_ref().map(|m| metrics_from(Some(m), "genome.mean_metrics")).transpose()?,
     })
 }
 
@@ -367,33 +320,17 @@ mod tests {
     #[test]
     fn campaign_round_trips() {
         let spec = CampaignSpec::default();
-        assert_eq!(
-            campaign_from(Some(&campaign_to(&spec))).expect("valid"),
-            spec
-        );
+        assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
     }
 
     #[test]
     fn unknown_enums_and_missing_fields_are_invalid() {
         let mut wire = campaign_to(&CampaignSpec::default());
         wire.path_regime = 42;
-        assert!(
-            campaign_from(Some(&wire))
-                .expect_err("bad")
-                .to_string()
-                .contains("spec.path_regime")
-        );
+        assert!(campaign_from(Some(&wire)).expect_err("bad").to_string().contains("spec.path_regime"));
         assert!(campaign_from(None).is_err());
-        let m = pb::Metrics {
-            stop: 9,
-            ..Default::default()
-        };
-        assert!(
-            metrics_from(Some(&m), "m")
-                .expect_err("bad")
-                .to_string()
-                .contains("unknown value 9")
-        );
+        let m = pb::Metrics { stop: 9, ..Default::default() };
+        assert!(metrics_from(Some(&m), "m").expect_err("bad").to_string().contains("unknown value 9"));
         assert!(id_from(0, "run_id").is_err());
     }
 }

@@ -17,6 +17,8 @@ use crate::campaign::{CrossoverKind, GaConfig, MutationKind, Selection};
 pub enum Operator {
     /// Drawn at random in generation 0.
     Init,
+    /// Given by the user for generation 0.
+    Seeded,
     /// Copied unchanged as one of the best of its parents' generation.
     Elite,
     /// A selected parent, copied without variation.
@@ -34,6 +36,7 @@ impl Operator {
     pub fn name(self) -> &'static str {
         match self {
             Operator::Init => "init",
+            Operator::Seeded => "seeded",
             Operator::Elite => "elite",
             Operator::Copy => "copy",
             Operator::Crossover => "crossover",
@@ -65,63 +68,48 @@ pub struct Offspring {
     pub parents: Vec<i64>,
 }
 
-/// Generation 0: uniform inside the bounds, repaired.
-pub fn initial_population(config: &GaConfig, run_seed: u64) -> Vec<Offspring> {
+/// Generation 0: the `seeded` genomes first, the rest uniform inside the bounds, repaired.
+pub fn initial_population(config: &GaConfig, run_seed: u64, seeded: &[Genome]) -> Vec<Offspring> {
     let mut rng = SimRng::new(derive_indexed_seed(run_seed, "ga", 0));
-    (0..config.population)
-        .map(|_| {
+    (0..config.population as usize)
+        .map(|slot| {
+            // Draw for every slot, seeded or not, so seeding changes nothing about the random individuals.
             let genes = std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1));
-            Offspring {
-                genes: Genome::from_array(genes).repaired().to_array(),
-                operator: Operator::Init,
-                parents: vec![],
+            match seeded.get(slot) {
+                Some(genome) => {
+                    Offspring { genes: genome.repaired().to_array(), operator: Operator::Seeded, parents: vec![] }
+                }
+                None => Offspring {
+                    genes: Genome::from_array(genes).repaired().to_array(),
+                    operator: Operator::Init,
+                    parents: vec![],
+                },
             }
         })
         .collect()
 }
 
 /// Generation `generation` (≥ 1) from the evaluated previous generation, in population order.
-pub fn next_generation(
-    config: &GaConfig,
-    run_seed: u64,
-    generation: u32,
-    previous: &[Parent],
-) -> Vec<Offspring> {
+pub fn next_generation(config: &GaConfig, run_seed: u64, generation: u32, previous: &[Parent]) -> Vec<Offspring> {
     let mut rng = SimRng::new(derive_indexed_seed(run_seed, "ga", u64::from(generation)));
     let n = config.population as usize;
     let mut ranked: Vec<usize> = (0..previous.len()).collect();
     // Best first; ties keep population order, so the ranking is total and deterministic.
-    ranked.sort_by(|&a, &b| {
-        previous[b]
-            .fitness
-            .total_cmp(&previous[a].fitness)
-            .then(a.cmp(&b))
-    });
+    ranked.sort_by(|&a, &b| previous[b].fitness.total_cmp(&previous[a].fitness).then(a.cmp(&b)));
     let elites = (config.elites as usize).min(n).min(previous.len());
     let mut out: Vec<Offspring> = ranked[..elites]
         .iter()
-        .map(|&i| Offspring {
-            genes: previous[i].genes,
-            operator: Operator::Elite,
-            parents: vec![previous[i].id],
-        })
+        .map(|&i| Offspring { genes: previous[i].genes, operator: Operator::Elite, parents: vec![previous[i].id] })
         .collect();
 
-    let selected: Vec<usize> = (0..n - elites)
-        .map(|_| select(config, previous, &mut rng))
-        .collect();
+    let selected: Vec<usize> = (0..n - elites).map(|_| select(config, previous, &mut rng)).collect();
     for pair in selected.chunks(2) {
         let (a, b) = (pair[0], pair.get(1).copied());
         let mut children = vec![(previous[a].genes, vec![previous[a].id], false)];
         if let Some(b) = b {
             children.push((previous[b].genes, vec![previous[b].id], false));
             if rng.chance(config.crossover_rate) {
-                let (x, y) = crossover(
-                    config.crossover,
-                    &previous[a].genes,
-                    &previous[b].genes,
-                    &mut rng,
-                );
+                let (x, y) = crossover(config.crossover, &previous[a].genes, &previous[b].genes, &mut rng);
                 let parents = vec![previous[a].id, previous[b].id];
                 children = vec![(x, parents.clone(), true), (y, parents, true)];
             }
@@ -134,11 +122,7 @@ pub fn next_generation(
                 (false, true) => Operator::Mutation,
                 (true, true) => Operator::CrossoverMutation,
             };
-            out.push(Offspring {
-                genes: Genome::from_array(genes).repaired().to_array(),
-                operator,
-                parents,
-            });
+            out.push(Offspring { genes: Genome::from_array(genes).repaired().to_array(), operator, parents });
         }
     }
     out.truncate(n);
@@ -174,12 +158,7 @@ fn select(config: &GaConfig, population: &[Parent], rng: &mut SimRng) -> usize {
     }
 }
 
-fn crossover(
-    kind: CrossoverKind,
-    a: &[f64; 9],
-    b: &[f64; 9],
-    rng: &mut SimRng,
-) -> ([f64; 9], [f64; 9]) {
+fn crossover(kind: CrossoverKind, a: &[f64; 9], b: &[f64; 9], rng: &mut SimRng) -> ([f64; 9], [f64; 9]) {
     let mut x = *a;
     let mut y = *b;
     match kind {
@@ -213,9 +192,7 @@ fn mutate(config: &GaConfig, genes: &mut [f64; 9], rng: &mut SimRng) -> bool {
     for (gene, (min, max)) in genes.iter_mut().zip(GENE_BOUNDS) {
         if rng.chance(config.mutation_rate) {
             *gene = match config.mutation {
-                MutationKind::Gaussian => {
-                    *gene + config.mutation_sigma_fraction * (max - min) * rng.normal()
-                }
+                MutationKind::Gaussian => *gene + config.mutation_sigma_fraction * (max - min) * rng.normal(),
                 MutationKind::Uniform => rng.uniform_in(min, max),
             };
             mutated = true;
@@ -233,31 +210,21 @@ mod tests {
         offspring
             .iter()
             .enumerate()
-            .map(|(i, o)| Parent {
-                id: i as i64 + 1,
-                genes: o.genes,
-                fitness: o.genes[0] * 10.0 + i as f64 * 0.01,
-            })
+            .map(|(i, o)| Parent { id: i as i64 + 1, genes: o.genes, fitness: o.genes[0] * 10.0 + i as f64 * 0.01 })
             .collect()
     }
 
     #[test]
     fn generations_are_reproducible_and_valid() {
-        let config = GaConfig {
-            population: 20,
-            ..GaConfig::default()
-        };
-        let g0 = initial_population(&config, 7);
-        assert_eq!(g0, initial_population(&config, 7));
-        assert_ne!(g0, initial_population(&config, 8));
+        let config = GaConfig { population: 20, ..GaConfig::default() };
+        let g0 = initial_population(&config, 7, &[]);
+        assert_eq!(g0, initial_population(&config, 7, &[]));
+        assert_ne!(g0, initial_population(&config, 8, &[]));
         let g1 = next_generation(&config, 7, 1, &evaluated(&g0));
         assert_eq!(g1, next_generation(&config, 7, 1, &evaluated(&g0)));
         assert_eq!(g1.len(), 20);
         assert_eq!(g1[0].operator, Operator::Elite);
-        let best = evaluated(&g0)
-            .into_iter()
-            .max_by(|a, b| a.fitness.total_cmp(&b.fitness))
-            .expect("non-empty");
+        let best = evaluated(&g0).into_iter().max_by(|a, b| a.fitness.total_cmp(&b.fitness)).expect("non-empty");
         assert_eq!(g1[0].genes, best.genes, "the elite is the best");
     }
 
@@ -272,7 +239,7 @@ mod tests {
                 mutation: if kind == 1 { MutationKind::Uniform } else { MutationKind::Gaussian },
                 ..GaConfig::default()
             };
-            let g0 = initial_population(&config, seed);
+            let g0 = initial_population(&config, seed, &[]);
             let g1 = next_generation(&config, seed, 1, &evaluated(&g0));
             prop_assert_eq!(g1.len(), population as usize);
             for o in g0.iter().chain(&g1) {

@@ -39,14 +39,9 @@ impl RunStatus {
 
     /// Parses a stored name.
     pub fn parse(name: &str) -> Option<RunStatus> {
-        [
-            RunStatus::Running,
-            RunStatus::Paused,
-            RunStatus::Cancelled,
-            RunStatus::Finished,
-        ]
-        .into_iter()
-        .find(|s| s.name() == name)
+        [RunStatus::Running, RunStatus::Paused, RunStatus::Cancelled, RunStatus::Finished]
+            .into_iter()
+            .find(|s| s.name() == name)
     }
 
     /// Whether the run can make no more progress.
@@ -106,15 +101,9 @@ impl GenerationSummary {
     pub fn of(generation: u32, fitness: &[(i64, f64)]) -> GenerationSummary {
         let n = fitness.len() as f64;
         let mean = fitness.iter().map(|f| f.1).sum::<f64>() / n;
-        let variance = fitness
-            .iter()
-            .map(|f| (f.1 - mean) * (f.1 - mean))
-            .sum::<f64>()
-            / n;
+        let variance = fitness.iter().map(|f| (f.1 - mean) * (f.1 - mean)).sum::<f64>() / n;
         // The first of equal bests wins, so the choice does not depend on anything but the population.
-        let best = fitness
-            .iter()
-            .fold(fitness[0], |best, f| if f.1 > best.1 { *f } else { best });
+        let best = fitness.iter().fold(fitness[0], |best, f| if f.1 > best.1 { *f } else { best });
         GenerationSummary {
             generation,
             best_fitness: best.1,
@@ -149,13 +138,7 @@ pub struct GenomeRecord {
 
 /// Parses a stored stop-reason name.
 pub fn parse_stop(name: &str) -> Option<StopReason> {
-    [
-        StopReason::Horizon,
-        StopReason::PathEnd,
-        StopReason::Aborted,
-    ]
-    .into_iter()
-    .find(|s| s.name() == name)
+    [StopReason::Horizon, StopReason::PathEnd, StopReason::Aborted].into_iter().find(|s| s.name() == name)
 }
 
 #[cfg(test)]
@@ -173,13 +156,7 @@ mod tests {
     fn summary_statistics() {
         let s = GenerationSummary::of(3, &[(10, 1.0), (11, 3.0), (12, 3.0), (13, 1.0)]);
         assert_eq!(
-            (
-                s.best_fitness,
-                s.mean_fitness,
-                s.min_fitness,
-                s.std_fitness,
-                s.best_genome_id
-            ),
+            (s.best_fitness, s.mean_fitness, s.min_fitness, s.std_fitness, s.best_genome_id),
             (3.0, 2.0, 1.0, 1.0, 11)
         );
     }

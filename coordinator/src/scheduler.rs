@@ -98,16 +98,11 @@ struct GenerationScenarios {
 
 impl GenerationScenarios {
     fn of(config: &RunConfig, generation: u32) -> Result<Self> {
-        let mut out = GenerationScenarios {
-            hashes: vec![],
-            json: vec![],
-            path_lengths: vec![],
-            scenarios: vec![],
-        };
+        let mut out = GenerationScenarios { hashes: vec![], json: vec![], path_lengths: vec![], scenarios: vec![] };
         for k in 0..config.scenarios_per_genome {
             let scenario = config.scenario(generation, k);
-            let prepared = PreparedScenario::new(&scenario)
-                .map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
+            let prepared =
+                PreparedScenario::new(&scenario).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
             out.path_lengths.push(prepared.path().length());
             out.hashes.push(scenario.content_hash());
             out.json.push(scenario.canonical_json());
@@ -186,11 +181,7 @@ impl std::fmt::Debug for Command {
 
 impl Scheduler {
     /// Builds the scheduler from the database and starts the writer. `fatal` fires if a write fails.
-    pub async fn resume(
-        store: Store,
-        config: SchedulerConfig,
-        fatal: Arc<Notify>,
-    ) -> Result<Arc<Scheduler>> {
+    pub async fn resume(store: Store, config: SchedulerConfig, fatal: Arc<Notify>) -> Result<Arc<Scheduler>> {
         let (writer, commands) = mpsc::unbounded_channel();
         tokio::spawn(writer_loop(store.clone(), commands, fatal));
         let epoch = std::time::SystemTime::now()
@@ -225,9 +216,7 @@ impl Scheduler {
 
     fn lock(&self) -> MutexGuard<'_, State> {
         // A panic while holding the lock would be a bug; the state is still the best we have.
-        self.state
-            .lock()
-            .unwrap_or_else(|poisoned| poisoned.into_inner())
+        self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
     }
 
     /// The store (for read queries).
@@ -252,8 +241,7 @@ impl Scheduler {
     }
 
     async fn committed(rx: oneshot::Receiver<Result<()>>) -> Result<()> {
-        rx.await
-            .map_err(|_| CoordinatorError::Server("the database writer stopped".into()))?
+        rx.await.map_err(|_| CoordinatorError::Server("the database writer stopped".into()))?
     }
 
     fn install_loaded(&self, state: &mut State, run: LoadedRun) -> Result<()> {
@@ -270,8 +258,7 @@ impl Scheduler {
             config: run.config,
         };
         for e in run.evaluations {
-            rs.attempts
-                .insert((e.genome_id, e.scenario_index), e.attempt);
+            rs.attempts.insert((e.genome_id, e.scenario_index), e.attempt);
             rs.done.insert((e.genome_id, e.scenario_index), e.metrics);
         }
         self.install(state, run.run_id, rs);
@@ -297,39 +284,25 @@ impl Scheduler {
         let configs = spec.expand()?;
         for config in &configs {
             if config.ga.population > MAX_INDEX {
-                return Err(CoordinatorError::InvalidConfig(format!(
-                    "ga.population: at most {MAX_INDEX}"
-                )));
+                return Err(CoordinatorError::InvalidConfig(format!("ga.population: at most {MAX_INDEX}")));
             }
         }
         let plans: Vec<(Vec<Offspring>, GenerationScenarios)> = configs
             .iter()
-            .map(|c| {
-                Ok((
-                    ga::initial_population(&c.ga, c.seed),
-                    GenerationScenarios::of(c, 0)?,
-                ))
-            })
+            .map(|c| Ok((ga::initial_population(&c.ga, c.seed, &c.initial_genomes), GenerationScenarios::of(c, 0)?)))
             .collect::<Result<_>>()?;
         let (campaign_id, run_ids) = self
             .store
             .create_campaign(spec, &configs, |run_id, config| {
-                let index = configs
-                    .iter()
-                    .position(|c| std::ptr::eq(c, config))
-                    .unwrap_or(0);
+                let index = configs.iter().position(|c| std::ptr::eq(c, config)).unwrap_or(0);
                 generation_op(run_id, 0, &plans[index].0, &plans[index].1)
             })
             .await?;
         {
             let mut state = self.lock();
-            for ((run_id, config), (offspring, scenarios)) in run_ids.iter().zip(configs).zip(plans)
-            {
-                let genomes = offspring
-                    .iter()
-                    .enumerate()
-                    .map(|(i, o)| (genome_id(*run_id, 0, i as u32), o.genes))
-                    .collect();
+            for ((run_id, config), (offspring, scenarios)) in run_ids.iter().zip(configs).zip(plans) {
+                let genomes =
+                    offspring.iter().enumerate().map(|(i, o)| (genome_id(*run_id, 0, i as u32), o.genes)).collect();
                 let rs = RunState {
                     campaign_id,
                     config,
@@ -349,13 +322,7 @@ impl Scheduler {
     }
 
     /// Registers a worker after checking its versions.
-    pub async fn register(
-        &self,
-        name: &str,
-        threads: u32,
-        protocol: &str,
-        sim: &str,
-    ) -> Result<String> {
+    pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<String> {
         if protocol != evoadapt_proto::PROTOCOL_VERSION || sim != evoadapt_sim::SIM_VERSION {
             return Err(CoordinatorError::FailedPrecondition(format!(
                 "version mismatch: this coordinator speaks protocol {} with simulator {}, the worker has protocol {protocol:?} with simulator {sim:?}; run the same evoadapt release on both",
@@ -367,15 +334,9 @@ impl Scheduler {
             let mut state = self.lock();
             let id = format!(
                 "w{:016x}",
-                evoadapt_sim::rng::derive_indexed_seed(
-                    self.epoch,
-                    "worker",
-                    state.workers.len() as u64
-                )
+                evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
             );
-            state
-                .workers
-                .insert(id.clone(), (protocol.to_owned(), sim.to_owned()));
+            state.workers.insert(id.clone(), (protocol.to_owned(), sim.to_owned()));
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),
                 name: name.to_owned(),
@@ -393,19 +354,12 @@ impl Scheduler {
         if state.workers.contains_key(worker_id) {
             Ok(())
         } else {
-            Err(CoordinatorError::NotFound(format!(
-                "unknown worker id {worker_id:?}; register first"
-            )))
+            Err(CoordinatorError::NotFound(format!("unknown worker id {worker_id:?}; register first")))
         }
     }
 
     /// Leases up to `max_tasks` evaluations, waiting up to `wait` for work.
-    pub async fn lease(
-        &self,
-        worker_id: &str,
-        max_tasks: u32,
-        wait: Duration,
-    ) -> Result<Option<Grant>> {
+    pub async fn lease(&self, worker_id: &str, max_tasks: u32, wait: Duration) -> Result<Option<Grant>> {
         let deadline = Instant::now() + wait.min(self.config.max_wait);
         loop {
             let notified = self.work_available.notified();
@@ -436,10 +390,7 @@ impl Scheduler {
             return Ok(None);
         }
         // Fair across runs: take one task from each runnable run in turn, starting after the last served.
-        let start = runnable
-            .iter()
-            .position(|id| *id > state.cursor)
-            .unwrap_or(0);
+        let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
         let mut picked: Vec<(i64, TaskKey)> = Vec::new();
         let mut exhausted = HashSet::new();
         let mut i = start;
@@ -468,22 +419,10 @@ impl Scheduler {
         let mut scenarios = HashMap::new();
         for (run_id, (genome, k)) in &picked {
             let run = &state.runs[run_id];
-            let genes = run
-                .genomes
-                .iter()
-                .find(|g| g.0 == *genome)
-                .map(|g| g.1)
-                .expect("pending genomes exist");
+            let genes = run.genomes.iter().find(|g| g.0 == *genome).map(|g| g.1).expect("pending genomes exist");
             let hash = run.scenarios.hashes[*k as usize].clone();
-            scenarios
-                .entry(hash.clone())
-                .or_insert_with(|| run.scenarios.json[*k as usize].clone());
-            tasks.push(LeasedTask {
-                genome_id: *genome,
-                scenario_index: *k,
-                scenario_hash: hash,
-                genes,
-            });
+            scenarios.entry(hash.clone()).or_insert_with(|| run.scenarios.json[*k as usize].clone());
+            tasks.push(LeasedTask { genome_id: *genome, scenario_index: *k, scenario_hash: hash, genes });
         }
         state.leases.insert(
             lease_id.clone(),
@@ -494,11 +433,7 @@ impl Scheduler {
                 expired: false,
             },
         );
-        Ok(Some(Grant {
-            lease_id,
-            tasks,
-            scenarios,
-        }))
+        Ok(Some(Grant { lease_id, tasks, scenarios }))
     }
 
     /// Extends the worker's named leases; returns the ids that are unknown or expired.
@@ -509,9 +444,7 @@ impl Scheduler {
         let mut unknown = Vec::new();
         for id in lease_ids {
             match state.leases.get_mut(id) {
-                Some(lease) if lease.worker_id == worker_id && !lease.expired => {
-                    lease.expires = expires
-                }
+                Some(lease) if lease.worker_id == worker_id && !lease.expired => lease.expires = expires,
                 _ => unknown.push(id.clone()),
             }
         }
@@ -524,12 +457,10 @@ impl Scheduler {
         Self::check_worker(&state, worker_id)?;
         let owner = state.leases.get(lease_id).map(|l| l.worker_id.clone());
         match owner {
-            None => Err(CoordinatorError::NotFound(format!(
-                "unknown lease id {lease_id:?}"
-            ))),
-            Some(owner) if owner != worker_id => Err(CoordinatorError::PermissionDenied(format!(
-                "lease {lease_id} belongs to another worker"
-            ))),
+            None => Err(CoordinatorError::NotFound(format!("unknown lease id {lease_id:?}"))),
+            Some(owner) if owner != worker_id => {
+                Err(CoordinatorError::PermissionDenied(format!("lease {lease_id} belongs to another worker")))
+            }
             Some(_) => {
                 let lease = state.leases.remove(lease_id).expect("checked above");
                 if !lease.expired {
@@ -570,25 +501,18 @@ impl Scheduler {
     }
 
     /// Validates and stores results; acknowledges after they are committed.
-    pub async fn submit(
-        &self,
-        worker_id: &str,
-        lease_id: &str,
-        results: &[Submitted],
-    ) -> Result<SubmitOutcome> {
+    pub async fn submit(&self, worker_id: &str, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
         let (outcome, commit, touched) = {
             let mut state = self.lock();
             Self::check_worker(&state, worker_id)?;
-            let lease = state.leases.get(lease_id).ok_or_else(|| {
-                CoordinatorError::NotFound(format!("unknown lease id {lease_id:?}"))
-            })?;
+            let lease = state
+                .leases
+                .get(lease_id)
+                .ok_or_else(|| CoordinatorError::NotFound(format!("unknown lease id {lease_id:?}")))?;
             if lease.worker_id != worker_id {
-                return Err(CoordinatorError::PermissionDenied(format!(
-                    "lease {lease_id} belongs to another worker"
-                )));
+                return Err(CoordinatorError::PermissionDenied(format!("lease {lease_id} belongs to another worker")));
             }
-            let leased: HashMap<TaskKey, i64> =
-                lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+            let leased: HashMap<TaskKey, i64> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
             // Validate everything before changing anything: a bad result rejects the whole request.
             let mut seen = HashSet::new();
             for r in results {
@@ -665,11 +589,7 @@ impl Scheduler {
             if !rows.is_empty() {
                 ops.insert(0, WriteOp::InsertEvaluations(rows));
             }
-            let commit = if ops.is_empty() {
-                None
-            } else {
-                Some(self.send(ops))
-            };
+            let commit = if ops.is_empty() { None } else { Some(self.send(ops)) };
             touched.sort_unstable();
             touched.dedup();
             for run_id in &touched {
@@ -701,11 +621,7 @@ impl Scheduler {
             .iter()
             .map(|(id, genes)| {
                 let total: f64 = (0..k).map(|i| run.done[&(*id, i)].fitness).sum();
-                Parent {
-                    id: *id,
-                    genes: *genes,
-                    fitness: total / f64::from(k),
-                }
+                Parent { id: *id, genes: *genes, fitness: total / f64::from(k) }
             })
             .collect();
         let fitness: Vec<(i64, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
@@ -732,11 +648,8 @@ impl Scheduler {
             let offspring = ga::next_generation(&config.ga, config.seed, next, &parents);
             let scenarios = GenerationScenarios::of(&config, next)?;
             ops.push(generation_op(run_id, next, &offspring, &scenarios));
-            let genomes = offspring
-                .iter()
-                .enumerate()
-                .map(|(i, o)| (genome_id(run_id, next, i as u32), o.genes))
-                .collect();
+            let genomes =
+                offspring.iter().enumerate().map(|(i, o)| (genome_id(run_id, next, i as u32), o.genes)).collect();
             let rs = RunState {
                 campaign_id,
                 config,
@@ -777,10 +690,7 @@ impl Scheduler {
                 }
             }
             self.work_available.notify_waiters();
-            self.send(vec![WriteOp::SetStatus {
-                run_id,
-                status: wanted,
-            }])
+            self.send(vec![WriteOp::SetStatus { run_id, status: wanted }])
         };
         Self::committed(commit).await?;
         self.bump_progress();
@@ -790,12 +700,7 @@ impl Scheduler {
     /// Evaluations stored so far in the current generations of a campaign's live runs.
     pub fn evaluations_in_flight(&self, campaign_id: i64) -> u64 {
         let state = self.lock();
-        state
-            .runs
-            .values()
-            .filter(|r| r.campaign_id == campaign_id)
-            .map(|r| r.done.len() as u64)
-            .sum()
+        state.runs.values().filter(|r| r.campaign_id == campaign_id).map(|r| r.done.len() as u64).sum()
     }
 
     /// Waits until every queued write is committed (used at shutdown and by tests).
@@ -812,22 +717,14 @@ fn requeue(state: &mut State, tasks: &[(i64, TaskKey)]) {
     // Front of the queue, in their original order, so re-leased work goes out first.
     for (run_id, key) in tasks.iter().rev() {
         if let Some(run) = state.runs.get_mut(run_id) {
-            if !run.done.contains_key(key)
-                && !run.pending.contains(key)
-                && run.genomes.iter().any(|g| g.0 == key.0)
-            {
+            if !run.done.contains_key(key) && !run.pending.contains(key) && run.genomes.iter().any(|g| g.0 == key.0) {
                 run.pending.push_front(*key);
             }
         }
     }
 }
 
-fn generation_op(
-    run_id: i64,
-    generation: u32,
-    offspring: &[Offspring],
-    scenarios: &GenerationScenarios,
-) -> WriteOp {
+fn generation_op(run_id: i64, generation: u32, offspring: &[Offspring], scenarios: &GenerationScenarios) -> WriteOp {
     WriteOp::InsertGeneration {
         run_id,
         generation,
@@ -842,12 +739,7 @@ fn generation_op(
                 parents: o.parents.clone(),
             })
             .collect(),
-        scenarios: scenarios
-            .hashes
-            .iter()
-            .cloned()
-            .zip(scenarios.json.iter().cloned())
-            .collect(),
+        scenarios: scenarios.hashes.iter().cloned().zip(scenarios.json.iter().cloned()).collect(),
     }
 }
 
@@ -862,11 +754,7 @@ fn same_bits(a: &Metrics, b: &Metrics) -> bool {
 
 /// Checks a result is physically possible for its scenario before it is stored.
 fn validate_metrics(m: &Metrics, scenarios: &GenerationScenarios, k: u32) -> Result<()> {
-    let bad = |reason: String| {
-        Err(CoordinatorError::InvalidArgument(format!(
-            "invalid metrics: {reason}"
-        )))
-    };
+    let bad = |reason: String| Err(CoordinatorError::InvalidArgument(format!("invalid metrics: {reason}")));
     for (name, value) in [
         ("fitness", m.fitness),
         ("distance_m", m.distance_m),
@@ -881,10 +769,7 @@ fn validate_metrics(m: &Metrics, scenarios: &GenerationScenarios, k: u32) -> Res
     let scenario = &scenarios.scenarios[k as usize];
     let length = scenarios.path_lengths[k as usize];
     if m.distance_m > length + 1e-9 {
-        return bad(format!(
-            "distance_m {} exceeds the path length {length}",
-            m.distance_m
-        ));
+        return bad(format!("distance_m {} exceeds the path length {length}", m.distance_m));
     }
     if m.mean_cross_track_m > m.max_cross_track_m {
         return bad(format!(
@@ -894,10 +779,7 @@ fn validate_metrics(m: &Metrics, scenarios: &GenerationScenarios, k: u32) -> Res
     }
     let step = 1.0 / f64::from(scenario.rates.physics_hz);
     if m.sim_time_s <= 0.0 || m.sim_time_s > scenario.horizon_s + step {
-        return bad(format!(
-            "sim_time_s {} lies outside (0, {}]",
-            m.sim_time_s, scenario.horizon_s
-        ));
+        return bad(format!("sim_time_s {} lies outside (0, {}]", m.sim_time_s, scenario.horizon_s));
     }
     let expected = evoadapt_sim::fitness(m.distance_m, m.mean_cross_track_m);
     if expected.to_bits() != m.fitness.to_bits() {
@@ -907,15 +789,11 @@ fn validate_metrics(m: &Metrics, scenarios: &GenerationScenarios, k: u32) -> Res
         ));
     }
     match m.stop {
-        StopReason::Aborted if m.max_cross_track_m <= scenario.abort_cross_track_m => bad(format!(
-            "stop is aborted but max_cross_track_m {} is within the threshold",
-            m.max_cross_track_m
-        )),
+        StopReason::Aborted if m.max_cross_track_m <= scenario.abort_cross_track_m => {
+            bad(format!("stop is aborted but max_cross_track_m {} is within the threshold", m.max_cross_track_m))
+        }
         StopReason::PathEnd if m.distance_m < length - scenario.end_tolerance_m - 1e-9 => {
-            bad(format!(
-                "stop is path_end but distance_m {} is short of the end",
-                m.distance_m
-            ))
+            bad(format!("stop is path_end but distance_m {} is short of the end", m.distance_m))
         }
         _ => Ok(()),
     }
@@ -924,18 +802,12 @@ fn validate_metrics(m: &Metrics, scenarios: &GenerationScenarios, k: u32) -> Res
 /// Validates genes sent by a client (e.g. for replay), naming the gene.
 pub fn validate_genes(genes: [f64; 9]) -> Result<Genome> {
     let genome = Genome::from_array(genes);
-    genome
-        .validate()
-        .map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?;
+    genome.validate().map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?;
     Ok(genome)
 }
 
 /// Batches queued writes into transactions: whatever has accumulated is committed together.
-async fn writer_loop(
-    store: Store,
-    mut commands: mpsc::UnboundedReceiver<Command>,
-    fatal: Arc<Notify>,
-) {
+async fn writer_loop(store: Store, mut commands: mpsc::UnboundedReceiver<Command>, fatal: Arc<Notify>) {
     let mut last_checkpoint = Instant::now();
     while let Some(first) = commands.recv().await {
         let mut batch = vec![first];
@@ -951,11 +823,7 @@ async fn writer_loop(
             ops.extend(o);
             acks.extend(ack);
         }
-        let result = if ops.is_empty() {
-            Ok(())
-        } else {
-            store.write(&ops).await
-        };
+        let result = if ops.is_empty() { Ok(()) } else { store.write(&ops).await };
         match result {
             Ok(()) => {
                 for ack in acks {
@@ -965,9 +833,7 @@ async fn writer_loop(
             Err(e) => {
                 tracing::error!(error = %e, "database write failed; stopping the coordinator");
                 for ack in acks {
-                    let _ = ack.send(Err(CoordinatorError::Server(format!(
-                        "database write failed: {e}"
-                    ))));
+                    let _ = ack.send(Err(CoordinatorError::Server(format!("database write failed: {e}"))));
                 }
                 fatal.notify_one();
                 return;

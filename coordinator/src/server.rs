@@ -46,19 +46,13 @@ impl CoordinatorConfig {
     /// Checks the settings.
     pub fn validate(&self) -> Result<()> {
         if self.lease_timeout < Duration::from_millis(100) {
-            return Err(CoordinatorError::InvalidArgument(
-                "lease timeout must be at least 100 ms".into(),
-            ));
+            return Err(CoordinatorError::InvalidArgument("lease timeout must be at least 100 ms".into()));
         }
         if self.max_message_bytes < 1024 {
-            return Err(CoordinatorError::InvalidArgument(
-                "max message size must be at least 1024 bytes".into(),
-            ));
+            return Err(CoordinatorError::InvalidArgument("max message size must be at least 1024 bytes".into()));
         }
         if self.max_lease_tasks == 0 {
-            return Err(CoordinatorError::InvalidArgument(
-                "max lease tasks must be at least 1".into(),
-            ));
+            return Err(CoordinatorError::InvalidArgument("max lease tasks must be at least 1".into()));
         }
         Ok(())
     }
@@ -84,10 +78,7 @@ impl RunningCoordinator {
 
     /// Waits until the server stops by itself (a fatal database error) or is shut down.
     pub async fn wait(self) -> Result<()> {
-        let result = self
-            .task
-            .await
-            .map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        let result = self.task.await.map_err(|e| CoordinatorError::Server(e.to_string()))?;
         self.scheduler.flush().await.ok();
         result
     }
@@ -115,16 +106,11 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     .await?;
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
-        .map_err(|e| {
-            CoordinatorError::Server(format!("cannot listen on {}: {e}", config.listen))
-        })?;
-    let addr = listener
-        .local_addr()
-        .map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        .map_err(|e| CoordinatorError::Server(format!("cannot listen on {}: {e}", config.listen)))?;
+    let addr = listener.local_addr().map_err(|e| CoordinatorError::Server(e.to_string()))?;
 
     let reaper = scheduler.clone();
-    let reap_every =
-        (config.lease_timeout / 4).clamp(Duration::from_millis(50), Duration::from_secs(1));
+    let reap_every = (config.lease_timeout / 4).clamp(Duration::from_millis(50), Duration::from_secs(1));
     tokio::spawn(async move {
         let mut tick = tokio::time::interval(reap_every);
         loop {
@@ -134,26 +120,18 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     });
 
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
-    health_reporter
-        .set_serving::<pb::worker_service_server::WorkerServiceServer<WorkerApi>>()
-        .await;
-    health_reporter
-        .set_serving::<pb::campaign_service_server::CampaignServiceServer<CampaignApi>>()
-        .await;
+    health_reporter.set_serving::<pb::worker_service_server::WorkerServiceServer<WorkerApi>>().await;
+    health_reporter.set_serving::<pb::campaign_service_server::CampaignServiceServer<CampaignApi>>().await;
     let reflection = tonic_reflection::server::Builder::configure()
         .register_encoded_file_descriptor_set(evoadapt_proto::FILE_DESCRIPTOR_SET)
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| CoordinatorError::Server(e.to_string()))?;
-    let worker_api = pb::worker_service_server::WorkerServiceServer::new(WorkerApi::new(
-        scheduler.clone(),
-        config.lease_timeout,
-    ))
-    .max_decoding_message_size(config.max_message_bytes);
-    let campaign_api = pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(
-        scheduler.clone(),
-    ))
-    .max_decoding_message_size(config.max_message_bytes);
+    let worker_api =
+        pb::worker_service_server::WorkerServiceServer::new(WorkerApi::new(scheduler.clone(), config.lease_timeout))
+            .max_decoding_message_size(config.max_message_bytes);
+    let campaign_api = pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(scheduler.clone()))
+        .max_decoding_message_size(config.max_message_bytes);
 
     let signal = stop.clone();
     let task = tokio::spawn(async move {
@@ -162,20 +140,12 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             .add_service(reflection)
             .add_service(worker_api)
             .add_service(campaign_api)
-            .serve_with_incoming_shutdown(
-                tokio_stream::wrappers::TcpListenerStream::new(listener),
-                async move {
-                    signal.notified().await;
-                },
-            )
+            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
+                signal.notified().await;
+            })
             .await
             .map_err(|e| CoordinatorError::Server(e.to_string()))
     });
     tracing::info!(%addr, db = %config.db.display(), "coordinator listening");
-    Ok(RunningCoordinator {
-        addr,
-        scheduler,
-        stop,
-        task,
-    })
+    Ok(RunningCoordinator { addr, scheduler, stop, task })
 }

@@ -24,60 +24,29 @@ pub struct WorkerApi {
 impl WorkerApi {
     /// A service over `scheduler`.
     pub fn new(scheduler: Arc<Scheduler>, lease_timeout: Duration) -> Self {
-        Self {
-            scheduler,
-            lease_timeout_ms: lease_timeout.as_millis().min(u128::from(u32::MAX)) as u32,
-        }
+        Self { scheduler, lease_timeout_ms: lease_timeout.as_millis().min(u128::from(u32::MAX)) as u32 }
     }
 }
 
 fn required<'a>(value: &'a str, field: &str) -> Result<&'a str, CoordinatorError> {
-    if value.is_empty() {
-        Err(CoordinatorError::InvalidArgument(format!(
-            "{field} is missing"
-        )))
-    } else {
-        Ok(value)
-    }
+    if value.is_empty() { Err(CoordinatorError::InvalidArgument(format!("{field} is missing"))) } else { Ok(value) }
 }
 
 #[tonic::async_trait]
 impl pb::worker_service_server::WorkerService for WorkerApi {
-    async fn register(
-        &self,
-        request: Request<pb::RegisterRequest>,
-    ) -> Result<Response<pb::RegisterResponse>, Status> {
+    async fn register(&self, request: Request<pb::RegisterRequest>) -> Result<Response<pb::RegisterResponse>, Status> {
         let r = request.into_inner();
-        let id = self
-            .scheduler
-            .register(&r.name, r.threads, &r.protocol_version, &r.sim_version)
-            .await?;
+        let id = self.scheduler.register(&r.name, r.threads, &r.protocol_version, &r.sim_version).await?;
         tracing::info!(worker = %id, name = %r.name, threads = r.threads, "worker registered");
-        Ok(Response::new(pb::RegisterResponse {
-            worker_id: id,
-            lease_timeout_ms: self.lease_timeout_ms,
-        }))
+        Ok(Response::new(pb::RegisterResponse { worker_id: id, lease_timeout_ms: self.lease_timeout_ms }))
     }
 
-    async fn lease(
-        &self,
-        request: Request<pb::LeaseRequest>,
-    ) -> Result<Response<pb::LeaseResponse>, Status> {
+    async fn lease(&self, request: Request<pb::LeaseRequest>) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
         let worker = required(&r.worker_id, "worker_id")?;
-        let grant = self
-            .scheduler
-            .lease(
-                worker,
-                r.max_tasks,
-                Duration::from_millis(u64::from(r.wait_ms)),
-            )
-            .await?;
+        let grant = self.scheduler.lease(worker, r.max_tasks, Duration::from_millis(u64::from(r.wait_ms))).await?;
         let response = match grant {
-            None => pb::LeaseResponse {
-                lease_timeout_ms: self.lease_timeout_ms,
-                ..Default::default()
-            },
+            None => pb::LeaseResponse { lease_timeout_ms: self.lease_timeout_ms, ..Default::default() },
             Some(g) => pb::LeaseResponse {
                 lease_id: g.lease_id,
                 tasks: g
@@ -102,18 +71,11 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
         request: Request<pb::HeartbeatRequest>,
     ) -> Result<Response<pb::HeartbeatResponse>, Status> {
         let r = request.into_inner();
-        let unknown = self
-            .scheduler
-            .heartbeat(required(&r.worker_id, "worker_id")?, &r.lease_ids)?;
-        Ok(Response::new(pb::HeartbeatResponse {
-            unknown_lease_ids: unknown,
-        }))
+        let unknown = self.scheduler.heartbeat(required(&r.worker_id, "worker_id")?, &r.lease_ids)?;
+        Ok(Response::new(pb::HeartbeatResponse { unknown_lease_ids: unknown }))
     }
 
-    async fn submit(
-        &self,
-        request: Request<pb::SubmitRequest>,
-    ) -> Result<Response<pb::SubmitResponse>, Status> {
+    async fn submit(&self, request: Request<pb::SubmitRequest>) -> Result<Response<pb::SubmitResponse>, Status> {
         let r = request.into_inner();
         let worker = required(&r.worker_id, "worker_id")?;
         let lease = required(&r.lease_id, "lease_id")?;
@@ -125,10 +87,7 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
                 Ok(Submitted {
                     genome_id: convert::id_from(res.genome_id, &format!("results[{i}].genome_id"))?,
                     scenario_index: res.scenario_index,
-                    metrics: convert::metrics_from(
-                        res.metrics.as_ref(),
-                        &format!("results[{i}].metrics"),
-                    )?,
+                    metrics: convert::metrics_from(res.metrics.as_ref(), &format!("results[{i}].metrics"))?,
                 })
             })
             .collect::<Result<Vec<_>, CoordinatorError>>()?;
@@ -140,15 +99,9 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
         }))
     }
 
-    async fn release(
-        &self,
-        request: Request<pb::ReleaseRequest>,
-    ) -> Result<Response<pb::ReleaseResponse>, Status> {
+    async fn release(&self, request: Request<pb::ReleaseRequest>) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = request.into_inner();
-        self.scheduler.release(
-            required(&r.worker_id, "worker_id")?,
-            required(&r.lease_id, "lease_id")?,
-        )?;
+        self.scheduler.release(required(&r.worker_id, "worker_id")?, required(&r.lease_id, "lease_id")?)?;
         Ok(Response::new(pb::ReleaseResponse {}))
     }
 }
@@ -182,14 +135,11 @@ impl CampaignApi {
     ) -> Result<Response<pb::Run>, Status> {
         let run_id = convert::id_from(request.into_inner().run_id, "run_id")?;
         self.scheduler.set_status(run_id, status).await?;
-        Ok(Response::new(convert::run_to(
-            &self.scheduler.store().get_run(run_id).await?,
-        )))
+        Ok(Response::new(convert::run_to(&self.scheduler.store().get_run(run_id).await?)))
     }
 }
 
-type ProgressStream =
-    Pin<Box<dyn Stream<Item = Result<pb::CampaignProgress, Status>> + Send + 'static>>;
+type ProgressStream = Pin<Box<dyn Stream<Item = Result<pb::CampaignProgress, Status>> + Send + 'static>>;
 
 #[tonic::async_trait]
 impl pb::campaign_service_server::CampaignService for CampaignApi {
@@ -206,45 +156,27 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         }))
     }
 
-    async fn list_runs(
-        &self,
-        request: Request<pb::ListRunsRequest>,
-    ) -> Result<Response<pb::ListRunsResponse>, Status> {
+    async fn list_runs(&self, request: Request<pb::ListRunsRequest>) -> Result<Response<pb::ListRunsResponse>, Status> {
         let campaign = request.into_inner().campaign_id;
-        let campaign = (campaign != 0)
-            .then(|| convert::id_from(campaign, "campaign_id"))
-            .transpose()?;
+        let campaign = (campaign != 0).then(|| convert::id_from(campaign, "campaign_id")).transpose()?;
         let runs = self.scheduler.store().list_runs(campaign).await?;
-        Ok(Response::new(pb::ListRunsResponse {
-            runs: runs.iter().map(convert::run_to).collect(),
-        }))
+        Ok(Response::new(pb::ListRunsResponse { runs: runs.iter().map(convert::run_to).collect() }))
     }
 
     async fn get_run(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::Run>, Status> {
         let run_id = convert::id_from(request.into_inner().run_id, "run_id")?;
-        Ok(Response::new(convert::run_to(
-            &self.scheduler.store().get_run(run_id).await?,
-        )))
+        Ok(Response::new(convert::run_to(&self.scheduler.store().get_run(run_id).await?)))
     }
 
-    async fn pause_run(
-        &self,
-        request: Request<pb::RunRequest>,
-    ) -> Result<Response<pb::Run>, Status> {
+    async fn pause_run(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::Run>, Status> {
         self.change_status(request, RunStatus::Paused).await
     }
 
-    async fn resume_run(
-        &self,
-        request: Request<pb::RunRequest>,
-    ) -> Result<Response<pb::Run>, Status> {
+    async fn resume_run(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::Run>, Status> {
         self.change_status(request, RunStatus::Running).await
     }
 
-    async fn cancel_run(
-        &self,
-        request: Request<pb::RunRequest>,
-    ) -> Result<Response<pb::Run>, Status> {
+    async fn cancel_run(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::Run>, Status> {
         self.change_status(request, RunStatus::Cancelled).await
     }
 
@@ -256,9 +188,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<Self::WatchCampaignStream>, Status> {
         let campaign_id = convert::id_from(request.into_inner().campaign_id, "campaign_id")?;
         if !self.scheduler.store().campaign_exists(campaign_id).await? {
-            return Err(
-                CoordinatorError::NotFound(format!("no campaign with id {campaign_id}")).into(),
-            );
+            return Err(CoordinatorError::NotFound(format!("no campaign with id {campaign_id}")).into());
         }
         let api = self.clone();
         let mut changes = self.scheduler.subscribe();
@@ -275,9 +205,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
                 let _ = tokio::time::timeout(Duration::from_secs(2), changes.changed()).await;
             }
         });
-        Ok(Response::new(Box::pin(
-            tokio_stream::wrappers::ReceiverStream::new(rx),
-        )))
+        Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
     }
 
     async fn fitness_history(
@@ -291,15 +219,10 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         }))
     }
 
-    async fn lineage(
-        &self,
-        request: Request<pb::LineageRequest>,
-    ) -> Result<Response<pb::LineageResponse>, Status> {
+    async fn lineage(&self, request: Request<pb::LineageRequest>) -> Result<Response<pb::LineageResponse>, Status> {
         let genome_id = convert::id_from(request.into_inner().genome_id, "genome_id")?;
         let genomes = self.scheduler.store().lineage(genome_id).await?;
-        Ok(Response::new(pb::LineageResponse {
-            genomes: genomes.iter().map(convert::genome_to).collect(),
-        }))
+        Ok(Response::new(pb::LineageResponse { genomes: genomes.iter().map(convert::genome_to).collect() }))
     }
 
     async fn best_genomes(
@@ -310,9 +233,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let run_id = convert::id_from(r.run_id, "run_id")?;
         let limit = if r.limit == 0 { 1 } else { r.limit.min(1000) };
         let genomes = self.scheduler.store().best_genomes(run_id, limit).await?;
-        Ok(Response::new(pb::BestGenomesResponse {
-            genomes: genomes.iter().map(convert::genome_to).collect(),
-        }))
+        Ok(Response::new(pb::BestGenomesResponse { genomes: genomes.iter().map(convert::genome_to).collect() }))
     }
 
     async fn get_scenario(
@@ -321,8 +242,6 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<pb::GetScenarioResponse>, Status> {
         let hash = request.into_inner().scenario_hash;
         let hash = required(&hash, "scenario_hash")?;
-        Ok(Response::new(pb::GetScenarioResponse {
-            scenario_json: self.scheduler.store().scenario(hash).await?,
-        }))
+        Ok(Response::new(pb::GetScenarioResponse { scenario_json: self.scheduler.store().scenario(hash).await? }))
     }
 }

@@ -12,8 +12,7 @@ use std::time::Duration;
 
 use evoadapt_sim::{Metrics, StopReason};
 use sqlx::sqlite::{
-    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow,
-    SqliteSynchronous,
+    SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
 };
 use sqlx::{Row, Sqlite, Transaction};
 
@@ -158,10 +157,7 @@ impl Store {
             .max_connections(4)
             .connect_with(options)
             .await
-            .map_err(|e| CoordinatorError::Database {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?;
         Self::check_foreign(&pool, path, true).await?;
         MIGRATOR.run(&pool).await?;
         Ok(Store { pool })
@@ -170,49 +166,37 @@ impl Store {
     /// Opens an existing database read-only (queries from the command line).
     pub async fn open_read_only(path: &Path) -> Result<Store> {
         if !path.exists() {
-            return Err(CoordinatorError::Database {
-                path: path.display().to_string(),
-                reason: "no such file".into(),
-            });
+            return Err(CoordinatorError::Database { path: path.display().to_string(), reason: "no such file".into() });
         }
         let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
-            .map_err(|e| CoordinatorError::Database {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?
+            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?
             .read_only(true)
             .busy_timeout(Duration::from_secs(10));
         let pool = SqlitePoolOptions::new()
             .max_connections(2)
             .connect_with(options)
             .await
-            .map_err(|e| CoordinatorError::Database {
-                path: path.display().to_string(),
-                reason: e.to_string(),
-            })?;
+            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?;
         Self::check_foreign(&pool, path, false).await?;
         Ok(Store { pool })
     }
 
     /// Refuses files that are not SQLite or hold another program's tables.
     async fn check_foreign(pool: &SqlitePool, path: &Path, allow_empty: bool) -> Result<()> {
-        let tables: Vec<String> =
-            sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table'")
-                .fetch_all(pool)
-                .await
-                .map_err(|e| CoordinatorError::Database {
-                    path: path.display().to_string(),
-                    reason: format!("not a SQLite database ({e})"),
-                })?;
-        let ours =
-            tables.iter().any(|t| t == "runs") && tables.iter().any(|t| t == "_sqlx_migrations");
+        let tables: Vec<String> = sqlx::query_scalar("SELECT name FROM sqlite_master WHERE type = 'table'")
+            .fetch_all(pool)
+            .await
+            .map_err(|e| CoordinatorError::Database {
+                path: path.display().to_string(),
+                reason: format!("not a SQLite database ({e})"),
+            })?;
+        let ours = tables.iter().any(|t| t == "runs") && tables.iter().any(|t| t == "_sqlx_migrations");
         if ours || (allow_empty && tables.is_empty()) {
             Ok(())
         } else {
             Err(CoordinatorError::Database {
                 path: path.display().to_string(),
-                reason: "not an evoadapt database (it has other tables and no evoadapt schema)"
-                    .into(),
+                reason: "not an evoadapt database (it has other tables and no evoadapt schema)".into(),
             })
         }
     }
@@ -225,19 +209,16 @@ impl Store {
         generation_zero: impl Fn(i64, &RunConfig) -> WriteOp,
     ) -> Result<(i64, Vec<i64>)> {
         let mut tx = self.pool.begin().await?;
-        let spec_json = serde_json::to_string(spec)
-            .map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
-        let campaign_id: i64 = sqlx::query_scalar(
-            "INSERT INTO campaigns (name, spec_json) VALUES (?, ?) RETURNING id",
-        )
-        .bind(&spec.name)
-        .bind(spec_json)
-        .fetch_one(&mut *tx)
-        .await?;
+        let spec_json = serde_json::to_string(spec).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
+        let campaign_id: i64 = sqlx::query_scalar("INSERT INTO campaigns (name, spec_json) VALUES (?, ?) RETURNING id")
+            .bind(&spec.name)
+            .bind(spec_json)
+            .fetch_one(&mut *tx)
+            .await?;
         let mut run_ids = Vec::new();
         for config in runs {
-            let config_json = serde_json::to_string(config)
-                .map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
+            let config_json =
+                serde_json::to_string(config).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
             let run_id: i64 = sqlx::query_scalar(
                 "INSERT INTO runs (campaign_id, seed, path_index, variant_index, config_json, sim_version, status)
                  VALUES (?, ?, ?, ?, ?, ?, 'running') RETURNING id",
@@ -269,17 +250,13 @@ impl Store {
 
     /// Checkpoints the WAL into the database file and truncates it.
     pub async fn checkpoint(&self) -> Result<()> {
-        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)")
-            .execute(&self.pool)
-            .await?;
+        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&self.pool).await?;
         Ok(())
     }
 
     /// `PRAGMA integrity_check`'s answer (`"ok"` when healthy).
     pub async fn integrity_check(&self) -> Result<String> {
-        Ok(sqlx::query_scalar("PRAGMA integrity_check")
-            .fetch_one(&self.pool)
-            .await?)
+        Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)
     }
 
     /// Every run that is running or paused, with the state needed to continue it.
@@ -332,23 +309,16 @@ impl Store {
 
     /// Registered workers: (id, protocol version, simulator version).
     pub async fn workers(&self) -> Result<Vec<(String, String, String)>> {
-        let rows = sqlx::query("SELECT id, protocol_version, sim_version FROM workers")
-            .fetch_all(&self.pool)
-            .await?;
-        Ok(rows
-            .iter()
-            .map(|r| (r.get("id"), r.get("protocol_version"), r.get("sim_version")))
-            .collect())
+        let rows = sqlx::query("SELECT id, protocol_version, sim_version FROM workers").fetch_all(&self.pool).await?;
+        Ok(rows.iter().map(|r| (r.get("id"), r.get("protocol_version"), r.get("sim_version"))).collect())
     }
 
     /// Runs of one campaign, or of all when `campaign_id` is `None`, by id.
     pub async fn list_runs(&self, campaign_id: Option<i64>) -> Result<Vec<RunInfo>> {
-        let rows = sqlx::query(&format!(
-            "{RUN_SELECT} WHERE (?1 IS NULL OR r.campaign_id = ?1) ORDER BY r.id"
-        ))
-        .bind(campaign_id)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = sqlx::query(&format!("{RUN_SELECT} WHERE (?1 IS NULL OR r.campaign_id = ?1) ORDER BY r.id"))
+            .bind(campaign_id)
+            .fetch_all(&self.pool)
+            .await?;
         rows.iter().map(run_of).collect()
     }
 
@@ -407,9 +377,7 @@ impl Store {
         .fetch_all(&self.pool)
         .await?;
         if rows.is_empty() {
-            return Err(CoordinatorError::NotFound(format!(
-                "no genome with id {genome_id}"
-            )));
+            return Err(CoordinatorError::NotFound(format!("no genome with id {genome_id}")));
         }
         rows.iter().map(genome_of).collect()
     }
@@ -432,12 +400,10 @@ impl Store {
     /// Every genome of a run with lineage links, by id (for exports and exact comparisons).
     pub async fn genomes_of_run(&self, run_id: i64) -> Result<Vec<GenomeRecord>> {
         self.get_run(run_id).await?;
-        let rows = sqlx::query(&format!(
-            "{GENOME_SELECT} WHERE g.run_id = ? GROUP BY g.id ORDER BY g.id"
-        ))
-        .bind(run_id)
-        .fetch_all(&self.pool)
-        .await?;
+        let rows = sqlx::query(&format!("{GENOME_SELECT} WHERE g.run_id = ? GROUP BY g.id ORDER BY g.id"))
+            .bind(run_id)
+            .fetch_all(&self.pool)
+            .await?;
         rows.iter().map(genome_of).collect()
     }
 
@@ -461,11 +427,14 @@ impl Store {
         Ok((row.get("n"), row.get("d")))
     }
 
+    /// The largest attempt number of any stored evaluation (above 1 when some work was re-leased).
+    pub async fn max_attempt(&self) -> Result<i64> {
+        Ok(sqlx::query_scalar("SELECT COALESCE(MAX(attempt), 0) FROM evaluations").fetch_one(&self.pool).await?)
+    }
+
     /// Number of recorded mismatching duplicates.
     pub async fn mismatch_count(&self) -> Result<i64> {
-        Ok(sqlx::query_scalar("SELECT COUNT(*) FROM evaluation_errors")
-            .fetch_one(&self.pool)
-            .await?)
+        Ok(sqlx::query_scalar("SELECT COUNT(*) FROM evaluation_errors").fetch_one(&self.pool).await?)
     }
 }
 
@@ -480,12 +449,7 @@ const GENOME_SELECT: &str = "SELECT g.*, COUNT(e.genome_id) AS evaluations, AVG(
 
 async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
     match op {
-        WriteOp::InsertGeneration {
-            run_id,
-            generation,
-            genomes,
-            scenarios,
-        } => {
+        WriteOp::InsertGeneration { run_id, generation, genomes, scenarios } => {
             for (hash, json) in scenarios {
                 sqlx::query("INSERT OR IGNORE INTO scenarios (hash, json) VALUES (?, ?)")
                     .bind(hash)
@@ -498,11 +462,7 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                  VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
             );
             for g in genomes {
-                let mut q = sqlx::query(&sql)
-                    .bind(g.id)
-                    .bind(run_id)
-                    .bind(generation)
-                    .bind(g.idx);
+                let mut q = sqlx::query(&sql).bind(g.id).bind(run_id).bind(generation).bind(g.idx);
                 for gene in g.genes {
                     q = q.bind(gene);
                 }
@@ -535,13 +495,7 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                 .await?;
             }
         }
-        WriteOp::CompleteGeneration {
-            run_id,
-            fitness,
-            summary,
-            expected_evaluations,
-            finished,
-        } => {
+        WriteOp::CompleteGeneration { run_id, fitness, summary, expected_evaluations, finished } => {
             let stored: i64 = sqlx::query_scalar(
                 "SELECT COUNT(*) FROM evaluations e JOIN genomes g ON g.id = e.genome_id WHERE g.run_id = ? AND g.generation = ?",
             )
@@ -556,11 +510,7 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                 )));
             }
             for (id, f) in fitness {
-                sqlx::query("UPDATE genomes SET fitness = ? WHERE id = ?")
-                    .bind(f)
-                    .bind(id)
-                    .execute(&mut **tx)
-                    .await?;
+                sqlx::query("UPDATE genomes SET fitness = ? WHERE id = ?").bind(f).bind(id).execute(&mut **tx).await?;
             }
             sqlx::query(
                 "INSERT INTO generations (run_id, generation, best_fitness, mean_fitness, min_fitness, std_fitness, best_genome_id)
@@ -595,13 +545,7 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                 .execute(&mut **tx)
                 .await?;
         }
-        WriteOp::RegisterWorker {
-            id,
-            name,
-            threads,
-            protocol_version,
-            sim_version,
-        } => {
+        WriteOp::RegisterWorker { id, name, threads, protocol_version, sim_version } => {
             sqlx::query("INSERT OR REPLACE INTO workers (id, name, threads, protocol_version, sim_version) VALUES (?, ?, ?, ?, ?)")
                 .bind(id)
                 .bind(name)
@@ -611,33 +555,28 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                 .execute(&mut **tx)
                 .await?;
         }
-        WriteOp::RecordMismatch {
-            genome_id,
-            scenario_index,
-            worker_id,
-            message,
-        } => {
-            sqlx::query("INSERT INTO evaluation_errors (genome_id, scenario_index, worker_id, message) VALUES (?, ?, ?, ?)")
-                .bind(genome_id)
-                .bind(scenario_index)
-                .bind(worker_id)
-                .bind(message)
-                .execute(&mut **tx)
-                .await?;
+        WriteOp::RecordMismatch { genome_id, scenario_index, worker_id, message } => {
+            sqlx::query(
+                "INSERT INTO evaluation_errors (genome_id, scenario_index, worker_id, message) VALUES (?, ?, ?, ?)",
+            )
+            .bind(genome_id)
+            .bind(scenario_index)
+            .bind(worker_id)
+            .bind(message)
+            .execute(&mut **tx)
+            .await?;
         }
     }
     Ok(())
 }
 
 fn parse_config(json: String, run_id: i64) -> Result<RunConfig> {
-    serde_json::from_str(&json).map_err(|e| {
-        CoordinatorError::Server(format!("run {run_id} has an unreadable configuration: {e}"))
-    })
+    serde_json::from_str(&json)
+        .map_err(|e| CoordinatorError::Server(format!("run {run_id} has an unreadable configuration: {e}")))
 }
 
 fn parse_status(name: String) -> Result<RunStatus> {
-    RunStatus::parse(&name)
-        .ok_or_else(|| CoordinatorError::Server(format!("unknown run status {name:?} in database")))
+    RunStatus::parse(&name).ok_or_else(|| CoordinatorError::Server(format!("unknown run status {name:?} in database")))
 }
 
 fn genes_of(row: &SqliteRow) -> [f64; 9] {
@@ -656,9 +595,8 @@ fn evaluation_of(row: &SqliteRow) -> Result<EvaluationRow> {
             mean_cross_track_m: row.get("mean_cross_track_m"),
             max_cross_track_m: row.get("max_cross_track_m"),
             sim_time_s: row.get("sim_time_s"),
-            stop: parse_stop(&stop).ok_or_else(|| {
-                CoordinatorError::Server(format!("unknown stop reason {stop:?} in database"))
-            })?,
+            stop: parse_stop(&stop)
+                .ok_or_else(|| CoordinatorError::Server(format!("unknown stop reason {stop:?} in database")))?,
         },
         worker_id: row.get("worker_id"),
         attempt: row.get("attempt"),
@@ -685,10 +623,7 @@ fn run_of(row: &SqliteRow) -> Result<RunInfo> {
 }
 
 fn genome_of(row: &SqliteRow) -> Result<GenomeRecord> {
-    let parents = [
-        row.get::<Option<i64>, _>("parent1"),
-        row.get::<Option<i64>, _>("parent2"),
-    ];
+    let parents = [row.get::<Option<i64>, _>("parent1"), row.get::<Option<i64>, _>("parent2")];
     let evaluations: i64 = row.get("evaluations");
     let mean_metrics = if evaluations > 0 {
         let stop: String = row.get("stop");

@@ -13,8 +13,7 @@ pub mod v1 {
 }
 
 /// The encoded file descriptor set of every `evoadapt.v1` file, for gRPC server reflection.
-pub const FILE_DESCRIPTOR_SET: &[u8] =
-    include_bytes!(concat!(env!("OUT_DIR"), "/evoadapt_descriptor.bin"));
+pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/evoadapt_descriptor.bin"));
 
 /// Version of the wire protocol. Workers and coordinators of different protocol versions refuse each other.
 pub const PROTOCOL_VERSION: &str = "evoadapt.v1/1";

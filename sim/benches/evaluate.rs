@@ -17,11 +17,7 @@ fn evaluate_default(c: &mut Criterion) {
         b.iter(|| prepared.evaluate(black_box(&genome)).expect("valid"))
     });
     c.bench_function("evaluate/default_scenario/baseline", |b| {
-        b.iter(|| {
-            prepared
-                .evaluate(black_box(&Genome::baseline()))
-                .expect("valid")
-        })
+        b.iter(|| prepared.evaluate(black_box(&Genome::baseline())).expect("valid"))
     });
     c.bench_function("prepare/default_scenario", |b| {
         b.iter(|| PreparedScenario::new(black_box(&scenario)).expect("valid"))

@@ -19,23 +19,12 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, SimError};
 
 /// Names of the nine genes in their canonical order (Table I).
-pub const GENE_NAMES: [&str; 9] = [
-    "w_v", "w_omega", "o_v", "o_omega", "l_b", "l_min", "l_max", "w_l", "o_l",
-];
+pub const GENE_NAMES: [&str; 9] = ["w_v", "w_omega", "o_v", "o_omega", "l_b", "l_min", "l_max", "w_l", "o_l"];
 
 /// Absolute bounds of each gene in canonical order. The look-ahead genes additionally satisfy
 /// `l_min <= l_b <= l_max`.
-pub const GENE_BOUNDS: [(f64, f64); 9] = [
-    (0.0, 10.0),
-    (0.0, 10.0),
-    (0.0, 1.0),
-    (0.0, 1.0),
-    (0.5, 10.0),
-    (0.5, 10.0),
-    (0.5, 10.0),
-    (-5.0, 5.0),
-    (0.0, 1.0),
-];
+pub const GENE_BOUNDS: [(f64, f64); 9] =
+    [(0.0, 10.0), (0.0, 10.0), (0.0, 1.0), (0.0, 1.0), (0.5, 10.0), (0.5, 10.0), (0.5, 10.0), (-5.0, 5.0), (0.0, 1.0)];
 
 /// The look-ahead distance of the paper's non-adapted baseline, metres.
 pub const BASELINE_LOOKAHEAD_M: f64 = 2.65;
@@ -44,20 +33,12 @@ pub const BASELINE_LOOKAHEAD_M: f64 = 2.65;
 /// (rounded to one decimal), it slows to a stop when `u` exceeds about 1.3 (σ ≈ 1 m), keeps full speed
 /// below `u` = 0.9, and lengthens its look-ahead from 1.6 m up to 3.0 m as `u` rises above 0.3. Used by the tests and
 /// the benchmark as "a genome that completes".
-pub const REFERENCE_ADAPTER: Genome = Genome {
-    w_v: 2.3,
-    w_omega: 2.5,
-    o_v: 0.9,
-    o_omega: 0.9,
-    l_b: 1.6,
-    l_min: 1.5,
-    l_max: 3.0,
-    w_l: -2.3,
-    o_l: 0.3,
-};
+pub const REFERENCE_ADAPTER: Genome =
+    Genome { w_v: 2.3, w_omega: 2.5, o_v: 0.9, o_omega: 0.9, l_b: 1.6, l_min: 1.5, l_max: 3.0, w_l: -2.3, o_l: 0.3 };
 
 /// One adapter: the nine Table I genes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Genome {
     /// Weight of the linear-velocity reduction (paper W_x), `[0, 10]`.
     pub w_v: f64,
@@ -98,17 +79,7 @@ impl Genome {
 
     /// The genes in canonical order ([`GENE_NAMES`]).
     pub fn to_array(&self) -> [f64; 9] {
-        [
-            self.w_v,
-            self.w_omega,
-            self.o_v,
-            self.o_omega,
-            self.l_b,
-            self.l_min,
-            self.l_max,
-            self.w_l,
-            self.o_l,
-        ]
+        [self.w_v, self.w_omega, self.o_v, self.o_omega, self.l_b, self.l_min, self.l_max, self.w_l, self.o_l]
     }
 
     /// A genome from genes in canonical order, without validation.
@@ -128,10 +99,8 @@ impl Genome {
 
     /// A validated genome from a slice of genes in canonical order.
     pub fn from_slice(genes: &[f64]) -> Result<Genome> {
-        let array: [f64; 9] = genes.try_into().map_err(|_| SimError::GeneCount {
-            expected: GENE_NAMES.len(),
-            got: genes.len(),
-        })?;
+        let array: [f64; 9] =
+            genes.try_into().map_err(|_| SimError::GeneCount { expected: GENE_NAMES.len(), got: genes.len() })?;
         let genome = Genome::from_array(array);
         genome.validate()?;
         Ok(genome)
@@ -144,20 +113,11 @@ impl Genome {
                 return Err(SimError::GeneNotFinite { gene: name, value });
             }
             if !(min..=max).contains(&value) {
-                return Err(SimError::GeneOutOfRange {
-                    gene: name,
-                    value,
-                    min,
-                    max,
-                });
+                return Err(SimError::GeneOutOfRange { gene: name, value, min, max });
             }
         }
         if !(self.l_min <= self.l_b && self.l_b <= self.l_max) {
-            return Err(SimError::LookaheadOrder {
-                l_min: self.l_min,
-                l_b: self.l_b,
-                l_max: self.l_max,
-            });
+            return Err(SimError::LookaheadOrder { l_min: self.l_min, l_b: self.l_b, l_max: self.l_max });
         }
         Ok(())
     }
@@ -167,11 +127,7 @@ impl Genome {
     pub fn repaired(&self) -> Genome {
         let mut g = self.to_array();
         for (value, (min, max)) in g.iter_mut().zip(GENE_BOUNDS) {
-            *value = if value.is_finite() {
-                value.clamp(min, max)
-            } else {
-                0.5 * (min + max)
-            };
+            *value = if value.is_finite() { value.clamp(min, max) } else { 0.5 * (min + max) };
         }
         let mut lookahead = [g[4], g[5], g[6]];
         lookahead.sort_by(f64::total_cmp);
@@ -192,8 +148,7 @@ impl Genome {
     pub fn twist(&self, v: f64, omega: f64, u: f64) -> (f64, f64) {
         let v_hat = (v * (1.0 - self.w_v * relu(u - self.o_v))).clamp(0.0, v);
         let magnitude = omega.abs();
-        let omega_hat =
-            (magnitude * (1.0 - self.w_omega * relu(u - self.o_omega))).clamp(0.0, magnitude);
+        let omega_hat = (magnitude * (1.0 - self.w_omega * relu(u - self.o_omega))).clamp(0.0, magnitude);
         (v_hat, omega_hat.copysign(omega))
     }
 }
@@ -220,30 +175,15 @@ mod tests {
     fn validation_names_the_gene() {
         let mut g = Genome::baseline();
         g.w_omega = f64::NAN;
-        assert!(matches!(
-            g.validate(),
-            Err(SimError::GeneNotFinite {
-                gene: "w_omega",
-                ..
-            })
-        ));
+        assert!(matches!(g.validate(), Err(SimError::GeneNotFinite { gene: "w_omega", .. })));
         let mut g = Genome::baseline();
         g.o_l = 1.5;
         let err = g.validate().expect_err("out of range");
-        assert_eq!(
-            err.to_string(),
-            "gene o_l = 1.5 is outside its bounds [0, 1]"
-        );
+        assert_eq!(err.to_string(), "gene o_l = 1.5 is outside its bounds [0, 1]");
         let mut g = Genome::baseline();
         g.l_b = 5.0;
         assert!(matches!(g.validate(), Err(SimError::LookaheadOrder { .. })));
-        assert!(matches!(
-            Genome::from_slice(&[0.0; 8]),
-            Err(SimError::GeneCount {
-                expected: 9,
-                got: 8
-            })
-        ));
+        assert!(matches!(Genome::from_slice(&[0.0; 8]), Err(SimError::GeneCount { expected: 9, got: 8 })));
     }
 
     #[test]
@@ -258,17 +198,7 @@ mod tests {
 
     #[test]
     fn repair_handles_non_finite_genes() {
-        let g = Genome::from_array([
-            f64::NAN,
-            f64::INFINITY,
-            -1.0,
-            2.0,
-            9.0,
-            3.0,
-            1.0,
-            f64::NEG_INFINITY,
-            0.5,
-        ]);
+        let g = Genome::from_array([f64::NAN, f64::INFINITY, -1.0, 2.0, 9.0, 3.0, 1.0, f64::NEG_INFINITY, 0.5]);
         let r = g.repaired();
         r.validate().expect("repaired genome is valid");
         assert_eq!((r.l_min, r.l_b, r.l_max), (1.0, 3.0, 9.0));

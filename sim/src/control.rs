@@ -37,13 +37,7 @@ pub struct ControllerParams {
 
 impl Default for ControllerParams {
     fn default() -> Self {
-        Self {
-            target_speed_m_s: 1.0,
-            speed_kp: 1.0,
-            speed_ki: 0.2,
-            speed_kd: 0.0,
-            integral_limit: 0.5,
-        }
+        Self { target_speed_m_s: 1.0, speed_kp: 1.0, speed_ki: 0.2, speed_kd: 0.0, integral_limit: 0.5 }
     }
 }
 
@@ -169,14 +163,8 @@ impl TwistController {
         }
         let derivative = (error - self.last_error) / dt;
         self.last_error = error;
-        let throttle = params.speed_kp * error
-            + params.speed_ki * self.integral
-            + params.speed_kd * derivative;
-        Actuation {
-            steering_rad: self.steering,
-            tan_steering: self.tan_steering,
-            throttle: throttle.clamp(-1.0, 1.0),
-        }
+        let throttle = params.speed_kp * error + params.speed_ki * self.integral + params.speed_kd * derivative;
+        Actuation { steering_rad: self.steering, tan_steering: self.tan_steering, throttle: throttle.clamp(-1.0, 1.0) }
     }
 }
 

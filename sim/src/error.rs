@@ -24,9 +24,7 @@ pub enum SimError {
         max: f64,
     },
     /// The look-ahead genes violate `l_min <= l_b <= l_max`.
-    #[error(
-        "look-ahead genes must satisfy l_min <= l_b <= l_max, got l_min = {l_min}, l_b = {l_b}, l_max = {l_max}"
-    )]
+    #[error("look-ahead genes must satisfy l_min <= l_b <= l_max, got l_min = {l_min}, l_b = {l_b}, l_max = {l_max}")]
     LookaheadOrder {
         /// Minimum look-ahead.
         l_min: f64,
@@ -69,10 +67,7 @@ pub type Result<T> = std::result::Result<T, SimError>;
 
 /// Builds an [`SimError::InvalidScenario`].
 pub(crate) fn invalid(field: &str, reason: impl Into<String>) -> SimError {
-    SimError::InvalidScenario {
-        field: field.to_owned(),
-        reason: reason.into(),
-    }
+    SimError::InvalidScenario { field: field.to_owned(), reason: reason.into() }
 }
 
 /// Checks that `value` is finite and strictly positive.
@@ -80,10 +75,7 @@ pub(crate) fn positive(field: &str, value: f64) -> Result<()> {
     if value.is_finite() && value > 0.0 {
         Ok(())
     } else {
-        Err(invalid(
-            field,
-            format!("must be a finite number > 0, got {value}"),
-        ))
+        Err(invalid(field, format!("must be a finite number > 0, got {value}")))
     }
 }
 
@@ -92,18 +84,11 @@ pub(crate) fn non_negative(field: &str, value: f64) -> Result<()> {
     if value.is_finite() && value >= 0.0 {
         Ok(())
     } else {
-        Err(invalid(
-            field,
-            format!("must be a finite number >= 0, got {value}"),
-        ))
+        Err(invalid(field, format!("must be a finite number >= 0, got {value}")))
     }
 }
 
 /// Checks that `low <= high` for a range given as two fields.
 pub(crate) fn ordered(field: &str, low: f64, high: f64) -> Result<()> {
-    if low <= high {
-        Ok(())
-    } else {
-        Err(invalid(field, format!("range is inverted: {low} > {high}")))
-    }
+    if low <= high { Ok(()) } else { Err(invalid(field, format!("range is inverted: {low} > {high}"))) }
 }

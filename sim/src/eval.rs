@@ -27,10 +27,7 @@ pub const FITNESS_SIGMA_M: f64 = 0.25;
 
 /// Equation 5: distance weighted by a Gaussian of the mean cross-track error.
 pub fn fitness(distance_m: f64, mean_cross_track_m: f64) -> f64 {
-    distance_m
-        * libm::exp(
-            -(mean_cross_track_m * mean_cross_track_m) / (2.0 * FITNESS_SIGMA_M * FITNESS_SIGMA_M),
-        )
+    distance_m * libm::exp(-(mean_cross_track_m * mean_cross_track_m) / (2.0 * FITNESS_SIGMA_M * FITNESS_SIGMA_M))
 }
 
 /// Why an evaluation ended.
@@ -115,10 +112,7 @@ impl PreparedScenario {
     /// Validates `scenario` and builds its path.
     pub fn new(scenario: &Scenario) -> Result<Self> {
         scenario.validate()?;
-        Ok(Self {
-            path: scenario.path.build()?,
-            scenario: scenario.clone(),
-        })
+        Ok(Self { path: scenario.path.build()?, scenario: scenario.clone() })
     }
 
     /// The scenario.
@@ -146,11 +140,7 @@ impl PreparedScenario {
     }
 
     /// The simulation loop. `TRACE` is a compile-time switch so the untraced loop computes no trace rows.
-    fn run<const TRACE: bool>(
-        &self,
-        genome: &Genome,
-        record: &mut impl FnMut(TraceRow),
-    ) -> Metrics {
+    fn run<const TRACE: bool>(&self, genome: &Genome, record: &mut impl FnMut(TraceRow)) -> Metrics {
         let s = &self.scenario;
         let path = &self.path;
         let rates = &s.rates;
@@ -163,18 +153,11 @@ impl PreparedScenario {
 
         let (start, start_heading) = path.start();
         let mut vehicle = VehicleState::at_rest(start, start_heading);
-        let mut errors = ErrorProcess::new(
-            &s.localization,
-            1.0 / rates.localization_hz as f64,
-            s.noise_seed,
-            s.horizon_s,
-        );
+        let mut errors =
+            ErrorProcess::new(&s.localization, 1.0 / rates.localization_hz as f64, s.noise_seed, s.horizon_s);
         let mut estimate = errors.update(0.0);
         let mut uncertainty = estimate.uncertainty();
-        let mut heading_error = (
-            libm::cos(estimate.heading_error),
-            libm::sin(estimate.heading_error),
-        );
+        let mut heading_error = (libm::cos(estimate.heading_error), libm::sin(estimate.heading_error));
         let mut true_tracker = Tracker::new();
         let mut estimate_tracker = Tracker::new();
         let mut pursuit = PurePursuit::new();
@@ -196,10 +179,7 @@ impl PreparedScenario {
                 until_localize = localize_every;
                 estimate = errors.update(t);
                 uncertainty = estimate.uncertainty();
-                heading_error = (
-                    libm::cos(estimate.heading_error),
-                    libm::sin(estimate.heading_error),
-                );
+                heading_error = (libm::cos(estimate.heading_error), libm::sin(estimate.heading_error));
             }
             until_localize -= 1;
             if until_control == 0 {
@@ -211,16 +191,9 @@ impl PreparedScenario {
                 let heading = rotate(vehicle.heading, heading_error.0, heading_error.1);
                 let segment = estimate_tracker.project(path, position).segment;
                 let lookahead = genome.lookahead(uncertainty);
-                let (v_command, omega_command) = pursuit.twist(
-                    path,
-                    segment,
-                    position,
-                    heading,
-                    lookahead,
-                    s.controller.target_speed_m_s,
-                );
-                let (v_adapted, omega_adapted) =
-                    genome.twist(v_command, omega_command, uncertainty);
+                let (v_command, omega_command) =
+                    pursuit.twist(path, segment, position, heading, lookahead, s.controller.target_speed_m_s);
+                let (v_adapted, omega_adapted) = genome.twist(v_command, omega_command, uncertainty);
                 actuation = twist_controller.actuate(
                     &s.controller,
                     &s.vehicle,
@@ -232,16 +205,8 @@ impl PreparedScenario {
                 if TRACE {
                     record(TraceRow {
                         t,
-                        true_pose: [
-                            vehicle.position[0],
-                            vehicle.position[1],
-                            vehicle.heading_angle(),
-                        ],
-                        estimated_pose: [
-                            position[0],
-                            position[1],
-                            libm::atan2(heading[1], heading[0]),
-                        ],
+                        true_pose: [vehicle.position[0], vehicle.position[1], vehicle.heading_angle()],
+                        estimated_pose: [position[0], position[1], libm::atan2(heading[1], heading[0])],
                         uncertainty,
                         lookahead_nominal_m: genome.l_b,
                         lookahead_m: lookahead,
@@ -305,10 +270,7 @@ mod tests {
     fn noiseless_run_follows_the_path_to_its_end() {
         let scenario = Scenario::preset("nominal").expect("preset");
         let scenario = Scenario {
-            localization: crate::ErrorModel {
-                schedule: crate::Schedule::Constant(0.0),
-                ..scenario.localization
-            },
+            localization: crate::ErrorModel { schedule: crate::Schedule::Constant(0.0), ..scenario.localization },
             ..scenario
         };
         let m = evaluate(&Genome::baseline(), &scenario).expect("valid");
@@ -319,19 +281,11 @@ mod tests {
 
     #[test]
     fn trace_has_one_row_per_control_tick() {
-        let scenario = Scenario {
-            horizon_s: 2.0,
-            ..Scenario::default()
-        };
+        let scenario = Scenario { horizon_s: 2.0, ..Scenario::default() };
         let prepared = PreparedScenario::new(&scenario).expect("valid");
-        let (metrics, trace) = prepared
-            .evaluate_traced(&Genome::baseline())
-            .expect("valid");
+        let (metrics, trace) = prepared.evaluate_traced(&Genome::baseline()).expect("valid");
         assert_eq!(trace.len(), 100);
-        assert_eq!(
-            metrics,
-            prepared.evaluate(&Genome::baseline()).expect("valid")
-        );
+        assert_eq!(metrics, prepared.evaluate(&Genome::baseline()).expect("valid"));
         assert!(trace.windows(2).all(|w| w[1].t > w[0].t));
     }
 

@@ -120,11 +120,7 @@ impl Default for GnssParams {
     }
 }
 
-const GNSS_CONDITIONS: [Condition; 3] = [
-    Condition::RtkFix,
-    Condition::RtkFloat,
-    Condition::SinglePoint,
-];
+const GNSS_CONDITIONS: [Condition; 3] = [Condition::RtkFix, Condition::RtkFloat, Condition::SinglePoint];
 
 /// Where σ(t) comes from.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -173,50 +169,21 @@ impl ErrorModel {
         match &self.schedule {
             Schedule::Constant(sigma) => non_negative("localization.schedule.constant", *sigma),
             Schedule::Outages(p) => {
-                non_negative(
-                    "localization.schedule.outages.nominal_sigma_m",
-                    p.nominal_sigma_m,
-                )?;
-                non_negative(
-                    "localization.schedule.outages.growth_m_per_s",
-                    p.growth_m_per_s,
-                )?;
+                non_negative("localization.schedule.outages.nominal_sigma_m", p.nominal_sigma_m)?;
+                non_negative("localization.schedule.outages.growth_m_per_s", p.growth_m_per_s)?;
                 non_negative("localization.schedule.outages.max_sigma_m", p.max_sigma_m)?;
-                non_negative(
-                    "localization.schedule.outages.first_after_s",
-                    p.first_after_s,
-                )?;
+                non_negative("localization.schedule.outages.first_after_s", p.first_after_s)?;
                 positive("localization.schedule.outages.gap_s[0]", p.gap_s[0])?;
-                non_negative(
-                    "localization.schedule.outages.duration_s[0]",
-                    p.duration_s[0],
-                )?;
+                non_negative("localization.schedule.outages.duration_s[0]", p.duration_s[0])?;
                 positive("localization.schedule.outages.gap_s[1]", p.gap_s[1])?;
-                non_negative(
-                    "localization.schedule.outages.duration_s[1]",
-                    p.duration_s[1],
-                )?;
-                ordered(
-                    "localization.schedule.outages.gap_s",
-                    p.gap_s[0],
-                    p.gap_s[1],
-                )?;
-                ordered(
-                    "localization.schedule.outages.duration_s",
-                    p.duration_s[0],
-                    p.duration_s[1],
-                )
+                non_negative("localization.schedule.outages.duration_s[1]", p.duration_s[1])?;
+                ordered("localization.schedule.outages.gap_s", p.gap_s[0], p.gap_s[1])?;
+                ordered("localization.schedule.outages.duration_s", p.duration_s[0], p.duration_s[1])
             }
             Schedule::GnssFixStates(p) => {
                 for i in 0..3 {
-                    non_negative(
-                        &format!("localization.schedule.gnss.sigma_m[{i}]"),
-                        p.sigma_m[i],
-                    )?;
-                    positive(
-                        &format!("localization.schedule.gnss.mean_dwell_s[{i}]"),
-                        p.mean_dwell_s[i],
-                    )?;
+                    non_negative(&format!("localization.schedule.gnss.sigma_m[{i}]"), p.sigma_m[i])?;
+                    positive(&format!("localization.schedule.gnss.mean_dwell_s[{i}]"), p.mean_dwell_s[i])?;
                     let row = p.transitions[i];
                     let field = format!("localization.schedule.gnss.transitions[{i}]");
                     if row.iter().any(|x| !(x.is_finite() && *x >= 0.0)) || row[i] != 0.0 {
@@ -227,19 +194,13 @@ impl ErrorModel {
                     }
                 }
                 if p.initial_state > 2 {
-                    return Err(invalid(
-                        "localization.schedule.gnss.initial_state",
-                        "must be 0, 1 or 2",
-                    ));
+                    return Err(invalid("localization.schedule.gnss.initial_state", "must be 0, 1 or 2"));
                 }
                 Ok(())
             }
             Schedule::Series(points) => {
                 if points.is_empty() {
-                    return Err(invalid(
-                        "localization.schedule.series",
-                        "needs at least one point",
-                    ));
+                    return Err(invalid("localization.schedule.series", "needs at least one point"));
                 }
                 for (i, p) in points.iter().enumerate() {
                     non_negative(&format!("localization.schedule.series[{i}].t"), p[0])?;
@@ -282,13 +243,8 @@ pub struct SigmaProfile {
 impl SigmaProfile {
     /// Compiles `schedule` up to `horizon_s`, drawing its random parts from `seed`.
     pub fn compile(schedule: &Schedule, seed: u64, horizon_s: f64) -> Self {
-        let flat = |start_s, sigma, condition| Piece {
-            start_s,
-            sigma0_m: sigma,
-            slope: 0.0,
-            cap_m: f64::INFINITY,
-            condition,
-        };
+        let flat =
+            |start_s, sigma, condition| Piece { start_s, sigma0_m: sigma, slope: 0.0, cap_m: f64::INFINITY, condition };
         let mut rng = SimRng::new(derive_seed(seed, "schedule"));
         let pieces = match schedule {
             Schedule::Constant(sigma) => vec![flat(0.0, *sigma, Condition::Nominal)],
@@ -321,11 +277,7 @@ impl SigmaProfile {
                     t += rng.exponential(p.mean_dwell_s[state]);
                     let draw = rng.uniform();
                     let row = p.transitions[state];
-                    state = if draw < row[(state + 1) % 3] {
-                        (state + 1) % 3
-                    } else {
-                        (state + 2) % 3
-                    };
+                    state = if draw < row[(state + 1) % 3] { (state + 1) % 3 } else { (state + 2) % 3 };
                     // Rows are validated to sum to one with a zero diagonal, so the two off-diagonal
                     // entries partition [0, 1).
                 }
@@ -365,9 +317,7 @@ impl SigmaProfile {
             self.cursor -= 1;
         }
         let p = self.pieces[self.cursor];
-        let sigma = (p.sigma0_m + p.slope * (t - p.start_s).max(0.0))
-            .min(p.cap_m)
-            .max(0.0);
+        let sigma = (p.sigma0_m + p.slope * (t - p.start_s).max(0.0)).min(p.cap_m).max(0.0);
         (sigma, p.condition)
     }
 }
@@ -434,15 +384,10 @@ impl ErrorProcess {
         for axis in 0..3 {
             let q = sigmas[axis] * sigmas[axis];
             if q >= self.variance[axis] {
-                self.drift[axis] =
-                    self.phi * self.drift[axis] + ((1.0 - phi2) * q).sqrt() * self.rng.normal();
+                self.drift[axis] = self.phi * self.drift[axis] + ((1.0 - phi2) * q).sqrt() * self.rng.normal();
                 self.variance[axis] = phi2 * self.variance[axis] + (1.0 - phi2) * q;
             } else {
-                let shrink = if self.variance[axis] > 0.0 {
-                    (q / self.variance[axis]).sqrt()
-                } else {
-                    0.0
-                };
+                let shrink = if self.variance[axis] > 0.0 { (q / self.variance[axis]).sqrt() } else { 0.0 };
                 self.drift[axis] *= shrink;
                 self.variance[axis] = q;
             }
@@ -453,9 +398,7 @@ impl ErrorProcess {
         Estimate {
             position_error: [reported[0], reported[1]],
             heading_error: reported[2],
-            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(
-                diag[0], diag[1], diag[2],
-            )),
+            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(diag[0], diag[1], diag[2])),
             condition,
         }
     }
@@ -471,10 +414,7 @@ mod tests {
         let mut profile = SigmaProfile::compile(&schedule, 1, 240.0);
         let pieces = profile.pieces().to_vec();
         assert!(pieces.len() >= 5, "several outages in 240 s");
-        let outage = pieces
-            .iter()
-            .position(|p| p.condition == Condition::Outage)
-            .expect("an outage");
+        let outage = pieces.iter().position(|p| p.condition == Condition::Outage).expect("an outage");
         let start = pieces[outage].start_s;
         let end = pieces[outage + 1].start_s;
         assert_eq!(profile.at(start - 0.01).0, 0.02);
@@ -500,16 +440,10 @@ mod tests {
         let schedule = Schedule::GnssFixStates(GnssParams::default());
         let profile = SigmaProfile::compile(&schedule, 3, 2000.0);
         for c in GNSS_CONDITIONS {
-            assert!(
-                profile.pieces().iter().any(|p| p.condition == c),
-                "{c:?} visited"
-            );
+            assert!(profile.pieces().iter().any(|p| p.condition == c), "{c:?} visited");
         }
         for pair in profile.pieces().windows(2) {
-            assert_ne!(
-                pair[0].condition, pair[1].condition,
-                "a jump always changes state"
-            );
+            assert_ne!(pair[0].condition, pair[1].condition, "a jump always changes state");
         }
     }
 
@@ -517,10 +451,7 @@ mod tests {
     fn reported_covariance_matches_injected_error() {
         // Over many independent runs, the empirical variance of the reported x error at a fixed time equals
         // the reported Σ_xx at that time.
-        let model = ErrorModel {
-            schedule: Schedule::Series(vec![[0.0, 0.05], [10.0, 1.0]]),
-            ..ErrorModel::default()
-        };
+        let model = ErrorModel { schedule: Schedule::Series(vec![[0.0, 0.05], [10.0, 1.0]]), ..ErrorModel::default() };
         let runs = 4000;
         let mut sum_sq = 0.0;
         let mut reported = 0.0;
@@ -535,10 +466,7 @@ mod tests {
             reported = e.covariance[(0, 0)];
         }
         let empirical = sum_sq / runs as f64;
-        assert!(
-            (empirical / reported - 1.0).abs() < 0.08,
-            "empirical {empirical} vs reported {reported}"
-        );
+        assert!((empirical / reported - 1.0).abs() < 0.08, "empirical {empirical} vs reported {reported}");
     }
 
     #[test]
@@ -552,11 +480,7 @@ mod tests {
         for k in 2..=220 {
             e = process.update(k as f64 * 0.05);
         }
-        assert!(
-            e.uncertainty() < 1e-3,
-            "u back to nominal: {}",
-            e.uncertainty()
-        );
+        assert!(e.uncertainty() < 1e-3, "u back to nominal: {}", e.uncertainty());
         assert!(e.position_error[0].abs() < 0.2);
     }
 }

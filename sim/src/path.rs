@@ -106,14 +106,7 @@ pub struct PathSpec {
 impl PathSpec {
     /// A generated path with the default resolution (0.25 m).
     pub fn generated(seed: u64, segments: u32, segment_length_m: f64) -> Self {
-        Self {
-            shape: PathShape::Generated(GeneratorParams {
-                seed,
-                segments,
-                segment_length_m,
-            }),
-            spacing_m: 0.25,
-        }
+        Self { shape: PathShape::Generated(GeneratorParams { seed, segments, segment_length_m }), spacing_m: 0.25 }
     }
 
     /// Builds the polyline.
@@ -127,9 +120,7 @@ impl PathSpec {
         match &self.shape {
             PathShape::Generated(params) => {
                 if params.segments == 0 {
-                    return Err(SimError::InvalidPath(
-                        "a generated path needs at least one segment".into(),
-                    ));
+                    return Err(SimError::InvalidPath("a generated path needs at least one segment".into()));
                 }
                 if !(params.segment_length_m.is_finite() && params.segment_length_m > 0.0) {
                     return Err(SimError::InvalidPath(format!(
@@ -138,11 +129,7 @@ impl PathSpec {
                     )));
                 }
                 let moves = generate_moves(params.seed, params.segments);
-                Ok(Path::from_moves(
-                    &moves,
-                    params.segment_length_m,
-                    self.spacing_m,
-                ))
+                Ok(Path::from_moves(&moves, params.segment_length_m, self.spacing_m))
             }
             PathShape::Waypoints(points) => Path::from_waypoints(points, self.spacing_m),
         }
@@ -157,9 +144,7 @@ pub fn generate_moves(seed: u64, segments: u32) -> Vec<Move> {
         .map(|_| {
             let allowed = heading.allowed_moves();
             let mv = allowed[rng.index(allowed.len())];
-            heading = heading
-                .after(mv)
-                .expect("allowed_moves only lists allowed moves");
+            heading = heading.after(mv).expect("allowed_moves only lists allowed moves");
             mv
         })
         .collect()
@@ -201,30 +186,18 @@ impl Path {
                 let p = if k == samples {
                     // The exact end keeps corners on the grid, free of accumulated rounding.
                     match mv {
-                        Move::Straight => [
-                            start[0] + segment_length * d[0],
-                            start[1] + segment_length * d[1],
-                        ],
-                        _ => [
-                            start[0] + radius * (d[0] + n[0]),
-                            start[1] + radius * (d[1] + n[1]),
-                        ],
+                        Move::Straight => [start[0] + segment_length * d[0], start[1] + segment_length * d[1]],
+                        _ => [start[0] + radius * (d[0] + n[0]), start[1] + radius * (d[1] + n[1])],
                     }
                 } else {
                     let f = k as f64 / samples as f64;
                     match mv {
-                        Move::Straight => [
-                            start[0] + f * segment_length * d[0],
-                            start[1] + f * segment_length * d[1],
-                        ],
+                        Move::Straight => [start[0] + f * segment_length * d[0], start[1] + f * segment_length * d[1]],
                         _ => {
                             let phi = f * std::f64::consts::FRAC_PI_2;
                             let along = radius * libm::sin(phi);
                             let side = radius * (1.0 - libm::cos(phi));
-                            [
-                                start[0] + along * d[0] + side * n[0],
-                                start[1] + along * d[1] + side * n[1],
-                            ]
+                            [start[0] + along * d[0] + side * n[0], start[1] + along * d[1] + side * n[1]]
                         }
                     }
                 };
@@ -239,13 +212,8 @@ impl Path {
     /// A polyline through explicit waypoints, densified so no two samples are more than `spacing` apart.
     /// Consecutive duplicate points are dropped; fewer than two distinct points is an error.
     pub fn from_waypoints(waypoints: &[[f64; 2]], spacing: f64) -> Result<Path> {
-        if let Some(bad) = waypoints
-            .iter()
-            .position(|p| !(p[0].is_finite() && p[1].is_finite()))
-        {
-            return Err(SimError::InvalidPath(format!(
-                "waypoint {bad} is not a finite point"
-            )));
+        if let Some(bad) = waypoints.iter().position(|p| !(p[0].is_finite() && p[1].is_finite())) {
+            return Err(SimError::InvalidPath(format!("waypoint {bad} is not a finite point")));
         }
         let mut distinct: Vec<[f64; 2]> = Vec::with_capacity(waypoints.len());
         for &p in waypoints {
@@ -281,20 +249,11 @@ impl Path {
         arc.push(0.0);
         for pair in points.windows(2) {
             let len = distance(pair[0], pair[1]);
-            dirs.push([
-                (pair[1][0] - pair[0][0]) / len,
-                (pair[1][1] - pair[0][1]) / len,
-            ]);
+            dirs.push([(pair[1][0] - pair[0][0]) / len, (pair[1][1] - pair[0][1]) / len]);
             lens.push(len);
             arc.push(arc.last().copied().unwrap_or(0.0) + len);
         }
-        Path {
-            points,
-            arc,
-            dirs,
-            lens,
-            corners,
-        }
+        Path { points, arc, dirs, lens, corners }
     }
 
     /// The polyline's samples.
@@ -395,12 +354,7 @@ impl Tracker {
         let d = path.dirs[i];
         let point = [a[0] + along * d[0], a[1] + along * d[1]];
         let side = d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0]);
-        Projection {
-            segment: i,
-            point,
-            s: path.arc[i] + along,
-            cross_track: distance_sq.sqrt().copysign(side),
-        }
+        Projection { segment: i, point, s: path.arc[i] + along, cross_track: distance_sq.sqrt().copysign(side) }
     }
 }
 
@@ -462,8 +416,7 @@ mod tests {
     #[test]
     fn tracker_does_not_jump_to_a_later_nearby_part() {
         // A U-turn shaped waypoint path whose return leg passes 1 m from the start.
-        let path = Path::from_waypoints(&[[0.0, 0.0], [20.0, 0.0], [20.0, 1.0], [0.0, 1.0]], 0.25)
-            .expect("valid");
+        let path = Path::from_waypoints(&[[0.0, 0.0], [20.0, 0.0], [20.0, 1.0], [0.0, 1.0]], 0.25).expect("valid");
         let mut tracker = Tracker::new();
         let pr = tracker.project(&path, [2.0, 0.9]);
         assert!(pr.s < 3.0, "stayed on the first leg, s = {}", pr.s);
@@ -471,10 +424,7 @@ mod tests {
 
     #[test]
     fn waypoint_errors_are_precise() {
-        assert!(matches!(
-            Path::from_waypoints(&[[0.0, 0.0]], 0.25),
-            Err(SimError::InvalidPath(_))
-        ));
+        assert!(matches!(Path::from_waypoints(&[[0.0, 0.0]], 0.25), Err(SimError::InvalidPath(_))));
         assert!(matches!(
             Path::from_waypoints(&[[0.0, 0.0], [f64::NAN, 1.0]], 0.25),
             Err(SimError::InvalidPath(m)) if m.contains("waypoint 1")
@@ -484,11 +434,7 @@ mod tests {
 
     #[test]
     fn generated_arcs_end_on_the_grid() {
-        let path = Path::from_moves(
-            &[Move::Left, Move::Right, Move::Right, Move::Left],
-            10.0,
-            0.25,
-        );
+        let path = Path::from_moves(&[Move::Left, Move::Right, Move::Right, Move::Left], 10.0, 0.25);
         let r = 20.0 / std::f64::consts::PI;
         assert_eq!(path.points()[path.corners()[1]], [r, r]);
         assert_eq!(path.corners().len(), 5);

@@ -59,10 +59,7 @@ pub struct SimRng {
 impl SimRng {
     /// A stream seeded with `seed` (use [`derive_seed`] to make independent ones).
     pub fn new(seed: u64) -> Self {
-        Self {
-            inner: ChaCha8Rng::seed_from_u64(seed),
-            spare_normal: None,
-        }
+        Self { inner: ChaCha8Rng::seed_from_u64(seed), spare_normal: None }
     }
 
     /// The next raw 64-bit value.
@@ -127,10 +124,7 @@ mod tests {
         assert_eq!(derive_seed(1, "path"), derive_seed(1, "path"));
         assert_ne!(derive_seed(1, "path"), derive_seed(1, "noise"));
         assert_ne!(derive_seed(1, "path"), derive_seed(2, "path"));
-        assert_ne!(
-            derive_indexed_seed(1, "gen", 0),
-            derive_indexed_seed(1, "gen", 1)
-        );
+        assert_ne!(derive_indexed_seed(1, "gen", 0), derive_indexed_seed(1, "gen", 1));
     }
 
     #[test]

@@ -33,11 +33,7 @@ pub struct Rates {
 
 impl Default for Rates {
     fn default() -> Self {
-        Self {
-            physics_hz: 100,
-            control_hz: 50,
-            localization_hz: 20,
-        }
+        Self { physics_hz: 100, control_hz: 50, localization_hz: 20 }
     }
 }
 
@@ -107,20 +103,11 @@ impl Scenario {
                 ..base
             }),
             "nominal" => Ok(Scenario {
-                localization: ErrorModel {
-                    schedule: Schedule::Constant(0.02),
-                    ..ErrorModel::default()
-                },
+                localization: ErrorModel { schedule: Schedule::Constant(0.02), ..ErrorModel::default() },
                 ..base
             }),
-            "tiny" => Ok(Scenario {
-                horizon_s: 0.05,
-                ..base
-            }),
-            _ => Err(SimError::UnknownPreset {
-                name: name.to_owned(),
-                known: PRESET_NAMES.join(", "),
-            }),
+            "tiny" => Ok(Scenario { horizon_s: 0.05, ..base }),
+            _ => Err(SimError::UnknownPreset { name: name.to_owned(), known: PRESET_NAMES.join(", ") }),
         }
     }
 
@@ -140,23 +127,14 @@ impl Scenario {
             }
         }
         if r.physics_hz % r.control_hz != 0 {
-            return Err(invalid(
-                "rates.control_hz",
-                format!("must divide physics_hz ({})", r.physics_hz),
-            ));
+            return Err(invalid("rates.control_hz", format!("must divide physics_hz ({})", r.physics_hz)));
         }
         if r.physics_hz % r.localization_hz != 0 {
-            return Err(invalid(
-                "rates.localization_hz",
-                format!("must divide physics_hz ({})", r.physics_hz),
-            ));
+            return Err(invalid("rates.localization_hz", format!("must divide physics_hz ({})", r.physics_hz)));
         }
         positive("horizon_s", self.horizon_s)?;
         if self.horizon_s * r.physics_hz as f64 > 1e9 {
-            return Err(invalid(
-                "horizon_s",
-                "horizon_s × physics_hz exceeds 10⁹ steps",
-            ));
+            return Err(invalid("horizon_s", "horizon_s × physics_hz exceeds 10⁹ steps"));
         }
         positive("abort_cross_track_m", self.abort_cross_track_m)?;
         crate::error::non_negative("end_tolerance_m", self.end_tolerance_m)?;
@@ -184,18 +162,14 @@ mod tests {
         let mut hashes = Vec::new();
         for name in PRESET_NAMES {
             let s = Scenario::preset(name).expect("known preset");
-            s.validate()
-                .unwrap_or_else(|e| panic!("preset {name}: {e}"));
+            s.validate().unwrap_or_else(|e| panic!("preset {name}: {e}"));
             hashes.push(s.content_hash());
         }
         hashes.sort();
         hashes.dedup();
         assert_eq!(hashes.len(), PRESET_NAMES.len());
         let err = Scenario::preset("papr").expect_err("unknown");
-        assert_eq!(
-            err.to_string(),
-            "unknown scenario preset \"papr\"; known presets: paper, gnss, nominal, tiny"
-        );
+        assert_eq!(err.to_string(), "unknown scenario preset \"papr\"; known presets: paper, gnss, nominal, tiny");
     }
 
     #[test]
@@ -205,38 +179,19 @@ mod tests {
         let back: Scenario = serde_json::from_str(&json).expect("round trip");
         assert_eq!(back, s);
         assert_eq!(back.content_hash(), s.content_hash());
-        let other = Scenario {
-            noise_seed: 99,
-            ..Scenario::default()
-        };
+        let other = Scenario { noise_seed: 99, ..Scenario::default() };
         assert_ne!(other.content_hash(), s.content_hash());
     }
 
     #[test]
     fn invalid_fields_are_named() {
-        let s = Scenario {
-            rates: Rates {
-                physics_hz: 100,
-                control_hz: 30,
-                localization_hz: 20,
-            },
-            ..Scenario::default()
-        };
+        let s =
+            Scenario { rates: Rates { physics_hz: 100, control_hz: 30, localization_hz: 20 }, ..Scenario::default() };
         assert_eq!(
-            s.validate()
-                .expect_err("30 does not divide 100")
-                .to_string(),
+            s.validate().expect_err("30 does not divide 100").to_string(),
             "scenario field rates.control_hz is invalid: must divide physics_hz (100)"
         );
-        let s = Scenario {
-            horizon_s: f64::NAN,
-            ..Scenario::default()
-        };
-        assert!(
-            s.validate()
-                .expect_err("NaN")
-                .to_string()
-                .contains("horizon_s")
-        );
+        let s = Scenario { horizon_s: f64::NAN, ..Scenario::default() };
+        assert!(s.validate().expect_err("NaN").to_string().contains("horizon_s"));
     }
 }

@@ -54,10 +54,7 @@ impl VehicleParams {
         positive("vehicle.wheelbase_m", self.wheelbase_m)?;
         positive("vehicle.max_steering_rad", self.max_steering_rad)?;
         if self.max_steering_rad >= std::f64::consts::FRAC_PI_2 {
-            return Err(crate::error::invalid(
-                "vehicle.max_steering_rad",
-                "must be below π/2",
-            ));
+            return Err(crate::error::invalid("vehicle.max_steering_rad", "must be below π/2"));
         }
         positive("vehicle.steering_rate_rad_s", self.steering_rate_rad_s)?;
         non_negative("vehicle.max_accel_m_s2", self.max_accel_m_s2)?;
@@ -81,11 +78,7 @@ pub struct Actuation {
 impl Actuation {
     /// Commands for a steering angle and a throttle (positive) or brake (negative).
     pub fn new(steering_rad: f64, throttle: f64) -> Self {
-        Self {
-            steering_rad,
-            tan_steering: libm::tan(steering_rad),
-            throttle,
-        }
+        Self { steering_rad, tan_steering: libm::tan(steering_rad), throttle }
     }
 }
 
@@ -107,13 +100,7 @@ pub struct VehicleState {
 impl VehicleState {
     /// A vehicle at rest at `position`, facing along the unit vector `heading`.
     pub fn at_rest(position: [f64; 2], heading: [f64; 2]) -> Self {
-        Self {
-            position,
-            heading,
-            speed: 0.0,
-            steering: 0.0,
-            tan_steering: 0.0,
-        }
+        Self { position, heading, speed: 0.0, steering: 0.0, tan_steering: 0.0 }
     }
 
     /// The heading angle θ in radians.
@@ -124,9 +111,7 @@ impl VehicleState {
     /// Advances the state by one fixed step.
     #[inline]
     pub fn step(&mut self, params: &VehicleParams, command: Actuation, dt: f64) {
-        let wanted = command
-            .steering_rad
-            .clamp(-params.max_steering_rad, params.max_steering_rad);
+        let wanted = command.steering_rad.clamp(-params.max_steering_rad, params.max_steering_rad);
         if wanted != self.steering {
             let max_change = params.steering_rate_rad_s * dt;
             let change = wanted - self.steering;
@@ -139,11 +124,7 @@ impl VehicleState {
             }
         }
         let throttle = command.throttle.clamp(-1.0, 1.0);
-        let accel = if throttle >= 0.0 {
-            throttle * params.max_accel_m_s2
-        } else {
-            throttle * params.max_brake_m_s2
-        };
+        let accel = if throttle >= 0.0 { throttle * params.max_accel_m_s2 } else { throttle * params.max_brake_m_s2 };
 
         let half_turn = 0.5 * self.speed * self.tan_steering / params.wheelbase_m * dt;
         let (c, s) = small_angle_cos_sin(half_turn);
@@ -202,10 +183,7 @@ mod tests {
         }
         let dx = v.position[0] - start[0];
         let dy = v.position[1] - start[1];
-        assert!(
-            (dx * dx + dy * dy).sqrt() < 0.01,
-            "closed the circle within 1 cm"
-        );
+        assert!((dx * dx + dy * dy).sqrt() < 0.01, "closed the circle within 1 cm");
         assert!(((v.heading[0].powi(2) + v.heading[1].powi(2)) - 1.0).abs() < 1e-12);
     }
 
@@ -219,10 +197,7 @@ mod tests {
             v.step(&params, Actuation::new(1.0, 1.0), 0.01);
         }
         assert_eq!(v.steering, params.max_steering_rad);
-        assert!(
-            (v.speed - 2.02).abs() < 1e-9,
-            "full throttle accelerates at max_accel"
-        );
+        assert!((v.speed - 2.02).abs() < 1e-9, "full throttle accelerates at max_accel");
         for _ in 0..200 {
             v.step(&params, Actuation::new(0.0, -1.0), 0.01);
         }

@@ -49,11 +49,7 @@ fn metrics_match_golden_values() {
         std::fs::write(&file, text).expect("write golden file");
         return;
     }
-    let text = std::fs::read_to_string(&file)
-        .expect("golden file exists; run with EVOADAPT_BLESS=1 to create");
+    let text = std::fs::read_to_string(&file).expect("golden file exists; run with EVOADAPT_BLESS=1 to create");
     let expected: Value = serde_json::from_str(&text).expect("golden file is JSON");
-    assert_eq!(
-        actual, expected,
-        "simulator output changed; see sim/tests/golden.rs for how to regenerate"
-    );
+    assert_eq!(actual, expected, "simulator output changed; see sim/tests/golden.rs for how to regenerate");
 }

@@ -3,8 +3,7 @@
 
 use evoadapt_sim::rng::SimRng;
 use evoadapt_sim::{
-    Condition, GENE_BOUNDS, Genome, PreparedScenario, REFERENCE_ADAPTER, Scenario, StopReason,
-    evaluate,
+    Condition, GENE_BOUNDS, Genome, PreparedScenario, REFERENCE_ADAPTER, Scenario, StopReason, evaluate,
 };
 
 #[test]
@@ -31,9 +30,7 @@ fn a_small_random_search_finds_finishing_adapters() {
     let best = (0..48)
         .map(|_| {
             let genes = std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1));
-            prepared
-                .evaluate(&Genome::from_array(genes).repaired())
-                .expect("repaired genome is valid")
+            prepared.evaluate(&Genome::from_array(genes).repaired()).expect("repaired genome is valid")
         })
         .max_by(|a, b| a.fitness.total_cmp(&b.fitness))
         .expect("non-empty");
@@ -46,22 +43,12 @@ fn finishing_requires_slowing_down_but_not_stopping() {
     // An adapter that stops whenever u leaves its nominal level never aborts but covers little ground;
     // one that never slows is the baseline and aborts. The reference adapter beats both.
     let scenario = Scenario::default();
-    let timid = Genome {
-        w_v: 10.0,
-        o_v: 0.0,
-        ..Genome::baseline()
-    };
+    let timid = Genome { w_v: 10.0, o_v: 0.0, ..Genome::baseline() };
     let timid = evaluate(&timid, &scenario).expect("valid");
     let reference = evaluate(&REFERENCE_ADAPTER, &scenario).expect("valid");
     let baseline = evaluate(&Genome::baseline(), &scenario).expect("valid");
-    assert!(
-        reference.fitness > timid.fitness,
-        "{reference:?} vs {timid:?}"
-    );
-    assert!(
-        reference.fitness > baseline.fitness,
-        "{reference:?} vs {baseline:?}"
-    );
+    assert!(reference.fitness > timid.fitness, "{reference:?} vs {timid:?}");
+    assert!(reference.fitness > baseline.fitness, "{reference:?} vs {baseline:?}");
 }
 
 #[test]
@@ -69,31 +56,12 @@ fn adapter_cuts_commands_as_uncertainty_rises() {
     let prepared = PreparedScenario::new(&Scenario::default()).expect("valid");
     let (_, trace) = prepared.evaluate_traced(&REFERENCE_ADAPTER).expect("valid");
     let mean = |rows: Vec<f64>| rows.iter().sum::<f64>() / rows.len().max(1) as f64;
-    let calm = mean(
-        trace
-            .iter()
-            .filter(|r| r.uncertainty < 0.5)
-            .map(|r| r.v_adapted)
-            .collect(),
-    );
-    let uncertain = mean(
-        trace
-            .iter()
-            .filter(|r| r.uncertainty > 1.5)
-            .map(|r| r.v_adapted)
-            .collect(),
-    );
+    let calm = mean(trace.iter().filter(|r| r.uncertainty < 0.5).map(|r| r.v_adapted).collect());
+    let uncertain = mean(trace.iter().filter(|r| r.uncertainty > 1.5).map(|r| r.v_adapted).collect());
     assert!(calm > 0.9, "near full speed when certain: {calm}");
-    assert!(
-        uncertain < 0.05,
-        "nearly stopped when uncertain: {uncertain}"
-    );
+    assert!(uncertain < 0.05, "nearly stopped when uncertain: {uncertain}");
     assert!(trace.iter().any(|r| r.condition == Condition::Outage));
-    assert!(
-        trace
-            .iter()
-            .all(|r| r.omega_adapted.abs() <= r.omega_command.abs())
-    );
+    assert!(trace.iter().all(|r| r.omega_adapted.abs() <= r.omega_command.abs()));
 }
 
 #[test]
@@ -101,19 +69,12 @@ fn evaluation_is_identical_on_every_thread() {
     let scenario = Scenario::default();
     let reference = evaluate(&REFERENCE_ADAPTER, &scenario).expect("valid");
     let results: Vec<_> = std::thread::scope(|scope| {
-        let handles: Vec<_> = (0..4)
-            .map(|_| scope.spawn(|| evaluate(&REFERENCE_ADAPTER, &scenario).expect("valid")))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("no panic"))
-            .collect()
+        let handles: Vec<_> =
+            (0..4).map(|_| scope.spawn(|| evaluate(&REFERENCE_ADAPTER, &scenario).expect("valid"))).collect();
+        handles.into_iter().map(|h| h.join().expect("no panic")).collect()
     });
     for m in results {
         assert_eq!(m.fitness.to_bits(), reference.fitness.to_bits());
-        assert_eq!(
-            m.mean_cross_track_m.to_bits(),
-            reference.mean_cross_track_m.to_bits()
-        );
+        assert_eq!(m.mean_cross_track_m.to_bits(), reference.mean_cross_track_m.to_bits());
     }
 }

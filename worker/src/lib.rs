@@ -60,9 +60,7 @@ impl Default for WorkerConfig {
     fn default() -> Self {
         Self {
             coordinator: "http://127.0.0.1:50051".into(),
-            threads: std::thread::available_parallelism()
-                .map(|n| n.get())
-                .unwrap_or(1),
+            threads: std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1),
             name: "worker".into(),
             max_backoff: Duration::from_secs(10),
             batch_seconds: 0.5,
@@ -74,22 +72,13 @@ impl WorkerConfig {
     /// Checks the settings.
     pub fn validate(&self) -> Result<(), WorkerError> {
         if self.threads == 0 || self.threads > 1024 {
-            return Err(WorkerError::InvalidConfig(format!(
-                "threads must lie in 1..=1024, got {}",
-                self.threads
-            )));
+            return Err(WorkerError::InvalidConfig(format!("threads must lie in 1..=1024, got {}", self.threads)));
         }
         if !(self.batch_seconds.is_finite() && self.batch_seconds > 0.0) {
-            return Err(WorkerError::InvalidConfig(
-                "batch seconds must be > 0".into(),
-            ));
+            return Err(WorkerError::InvalidConfig("batch seconds must be > 0".into()));
         }
-        Endpoint::from_shared(self.coordinator.clone()).map_err(|e| {
-            WorkerError::InvalidAddress {
-                url: self.coordinator.clone(),
-                reason: e.to_string(),
-            }
-        })?;
+        Endpoint::from_shared(self.coordinator.clone())
+            .map_err(|e| WorkerError::InvalidAddress { url: self.coordinator.clone(), reason: e.to_string() })?;
         Ok(())
     }
 }
@@ -127,10 +116,7 @@ pub async fn run(
         let _ = stop_tx.send(true);
     });
     let endpoint = Endpoint::from_shared(config.coordinator.clone())
-        .map_err(|e| WorkerError::InvalidAddress {
-            url: config.coordinator.clone(),
-            reason: e.to_string(),
-        })?
+        .map_err(|e| WorkerError::InvalidAddress { url: config.coordinator.clone(), reason: e.to_string() })?
         .connect_timeout(Duration::from_secs(3))
         .tcp_nodelay(true);
     let mut stats = WorkerStats::default();
@@ -142,8 +128,7 @@ pub async fn run(
             return Ok(stats);
         }
         let channel = endpoint.connect_lazy();
-        let mut client =
-            WorkerServiceClient::new(channel.clone()).max_decoding_message_size(64 * 1024 * 1024);
+        let mut client = WorkerServiceClient::new(channel.clone()).max_decoding_message_size(64 * 1024 * 1024);
         let registered = client
             .register(pb::RegisterRequest {
                 protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
@@ -155,21 +140,12 @@ pub async fn run(
         let (worker_id, lease_timeout) = match registered {
             Ok(r) => {
                 let r = r.into_inner();
-                (
-                    r.worker_id,
-                    Duration::from_millis(u64::from(r.lease_timeout_ms.max(100))),
-                )
+                (r.worker_id, Duration::from_millis(u64::from(r.lease_timeout_ms.max(100))))
             }
-            Err(status)
-                if status.code() == Code::FailedPrecondition
-                    || status.code() == Code::InvalidArgument =>
-            {
+            Err(status) if status.code() == Code::FailedPrecondition || status.code() == Code::InvalidArgument => {
                 return Err(WorkerError::Refused(status.message().to_owned()));
             }
-            Err(status)
-                if status.code() == Code::Unauthenticated
-                    || status.code() == Code::PermissionDenied =>
-            {
+            Err(status) if status.code() == Code::Unauthenticated || status.code() == Code::PermissionDenied => {
                 return Err(WorkerError::Refused(status.message().to_owned()));
             }
             Err(status) => {
@@ -186,13 +162,8 @@ pub async fn run(
             if *stop.borrow() {
                 return Ok(stats);
             }
-            let wanted =
-                ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 64) * config.threads;
-            let request = pb::LeaseRequest {
-                worker_id: worker_id.clone(),
-                max_tasks: wanted as u32,
-                wait_ms: 2000,
-            };
+            let wanted = ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 64) * config.threads;
+            let request = pb::LeaseRequest { worker_id: worker_id.clone(), max_tasks: wanted as u32, wait_ms: 2000 };
             let mut watcher = stop.clone();
             let leased = tokio::select! {
                 leased = client.lease(request) => leased,
@@ -214,19 +185,12 @@ pub async fn run(
             }
             let deadline = Instant::now() + lease_timeout;
             let started = Instant::now();
-            let heartbeat = spawn_heartbeat(
-                client.clone(),
-                worker_id.clone(),
-                lease.lease_id.clone(),
-                lease_timeout,
-            );
+            let heartbeat = spawn_heartbeat(client.clone(), worker_id.clone(), lease.lease_id.clone(), lease_timeout);
             let threads = config.threads;
             let evaluate_counters = counters.clone();
             let task_count = lease.tasks.len();
-            let evaluated = tokio::task::spawn_blocking(move || {
-                evaluate_lease(&lease, threads, &evaluate_counters)
-            })
-            .await;
+            let evaluated =
+                tokio::task::spawn_blocking(move || evaluate_lease(&lease, threads, &evaluate_counters)).await;
             heartbeat.abort();
             let (lease_id, results) = match evaluated {
                 Ok(Ok(done)) => done,
@@ -243,11 +207,7 @@ pub async fn run(
             let per_task = started.elapsed().as_secs_f64() * threads as f64 / task_count as f64;
             seconds_per_task = 0.7 * seconds_per_task + 0.3 * per_task.max(1e-6);
             // Deliver, retrying while the lease still stands; a late result would be redone elsewhere anyway.
-            let request = pb::SubmitRequest {
-                worker_id: worker_id.clone(),
-                lease_id,
-                results,
-            };
+            let request = pb::SubmitRequest { worker_id: worker_id.clone(), lease_id, results };
             loop {
                 match client.submit(request.clone()).await {
                     Ok(r) => {
@@ -259,25 +219,16 @@ pub async fn run(
                     Err(status)
                         if matches!(
                             status.code(),
-                            Code::Unavailable
-                                | Code::Unknown
-                                | Code::Cancelled
-                                | Code::DeadlineExceeded
+                            Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded
                         ) =>
                     {
                         if Instant::now() >= deadline {
-                            tracing::warn!(
-                                "could not deliver results before the lease ended; dropping them"
-                            );
+                            tracing::warn!("could not deliver results before the lease ended; dropping them");
                             stats.dropped += request.results.len() as u64;
                             continue 'connect;
                         }
-                        tokio::time::sleep(
-                            backoff
-                                .next()
-                                .min(deadline.saturating_duration_since(Instant::now())),
-                        )
-                        .await;
+                        tokio::time::sleep(backoff.next().min(deadline.saturating_duration_since(Instant::now())))
+                            .await;
                     }
                     Err(status) => {
                         // The lease or worker is unknown (the coordinator restarted) or the results were
@@ -304,10 +255,7 @@ fn spawn_heartbeat(
         tick.tick().await;
         loop {
             tick.tick().await;
-            let request = pb::HeartbeatRequest {
-                worker_id: worker_id.clone(),
-                lease_ids: vec![lease_id.clone()],
-            };
+            let request = pb::HeartbeatRequest { worker_id: worker_id.clone(), lease_ids: vec![lease_id.clone()] };
             if let Err(status) = client.heartbeat(request).await {
                 tracing::debug!(code = ?status.code(), "heartbeat failed");
             }
@@ -323,22 +271,15 @@ fn evaluate_lease(
 ) -> Result<(String, Vec<pb::EvaluationResult>), String> {
     let mut prepared = std::collections::HashMap::new();
     for (hash, json) in &lease.scenarios {
-        let scenario: Scenario =
-            serde_json::from_str(json).map_err(|e| format!("scenario {hash}: {e}"))?;
+        let scenario: Scenario = serde_json::from_str(json).map_err(|e| format!("scenario {hash}: {e}"))?;
         if scenario.content_hash() != *hash {
             return Err(format!("scenario {hash} does not match its content hash"));
         }
-        prepared.insert(
-            hash.clone(),
-            PreparedScenario::new(&scenario).map_err(|e| format!("scenario {hash}: {e}"))?,
-        );
+        prepared.insert(hash.clone(), PreparedScenario::new(&scenario).map_err(|e| format!("scenario {hash}: {e}"))?);
     }
     let next = AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<Metrics, String>>>> = lease
-        .tasks
-        .iter()
-        .map(|_| std::sync::Mutex::new(None))
-        .collect();
+    let slots: Vec<std::sync::Mutex<Option<Result<Metrics, String>>>> =
+        lease.tasks.iter().map(|_| std::sync::Mutex::new(None)).collect();
     std::thread::scope(|scope| {
         for _ in 0..threads.min(lease.tasks.len()) {
             scope.spawn(|| {
@@ -358,9 +299,7 @@ fn evaluate_lease(
     });
     let mut results = Vec::with_capacity(lease.tasks.len());
     for (task, slot) in lease.tasks.iter().zip(slots) {
-        let outcome = slot
-            .into_inner()
-            .map_err(|_| "evaluation thread panicked".to_owned())?;
+        let outcome = slot.into_inner().map_err(|_| "evaluation thread panicked".to_owned())?;
         let metrics = outcome.ok_or("task not evaluated")??;
         results.push(pb::EvaluationResult {
             genome_id: task.genome_id,
@@ -375,16 +314,11 @@ fn evaluate_task(
     task: &pb::Task,
     prepared: &std::collections::HashMap<String, PreparedScenario>,
 ) -> Result<Metrics, String> {
-    let scenario = prepared
-        .get(&task.scenario_hash)
-        .ok_or_else(|| format!("lease lacks scenario {}", task.scenario_hash))?;
+    let scenario =
+        prepared.get(&task.scenario_hash).ok_or_else(|| format!("lease lacks scenario {}", task.scenario_hash))?;
     let g = task.genes.as_ref().ok_or("task without genes")?;
-    let genome = Genome::from_array([
-        g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l,
-    ]);
-    scenario
-        .evaluate(&genome)
-        .map_err(|e| format!("genome {}: {e}", task.genome_id))
+    let genome = Genome::from_array([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l]);
+    scenario.evaluate(&genome).map_err(|e| format!("genome {}: {e}", task.genome_id))
 }
 
 fn metrics_to_wire(m: &Metrics) -> pb::Metrics {
@@ -421,10 +355,7 @@ struct Backoff {
 
 impl Backoff {
     fn new(max: Duration) -> Self {
-        Self {
-            current: Duration::from_millis(100),
-            max,
-        }
+        Self { current: Duration::from_millis(100), max }
     }
 
     fn next(&mut self) -> Duration {
@@ -453,24 +384,8 @@ mod tests {
 
     #[test]
     fn config_is_validated() {
-        assert!(
-            WorkerConfig {
-                threads: 0,
-                ..WorkerConfig::default()
-            }
-            .validate()
-            .is_err()
-        );
-        assert!(
-            WorkerConfig {
-                coordinator: "not a url".into(),
-                ..WorkerConfig::default()
-            }
-            .validate()
-            .is_err()
-        );
-        WorkerConfig::default()
-            .validate()
-            .expect("defaults are valid");
+        assert!(WorkerConfig { threads: 0, ..WorkerConfig::default() }.validate().is_err());
+        assert!(WorkerConfig { coordinator: "not a url".into(), ..WorkerConfig::default() }.validate().is_err());
+        WorkerConfig::default().validate().expect("defaults are valid");
     }
 }

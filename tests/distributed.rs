@@ -1,0 +1,113 @@
+//! End-to-end: a coordinator and worker processes on loopback complete campaigns; results do not depend
+//! on the number of workers or on coordinator crashes; killed workers' work is re-leased exactly once.
+
+mod common;
+
+use std::time::Duration;
+
+use common::*;
+
+/// 2 seeds × 2 paths, small population: 4 runs.
+const SMALL: &str = r#"
+name = "small"
+seeds = [1, 2]
+path_seeds = [11, 12]
+scenarios_per_genome = 2
+[ga]
+population = 8
+generations = 4
+"#;
+
+const SMALL_EVALUATIONS: i64 = 4 * 8 * 2 * 4;
+
+fn finish(coordinator: &Coordinator, limit: Duration) {
+    wait_until(limit, "the campaign to finish", || all_finished(&coordinator.db));
+}
+
+#[test]
+fn coordinator_and_two_workers_complete_a_campaign() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("c.db"), "127.0.0.1:0", &[]);
+    let _w1 = start_worker(&coordinator.url, 1, &[]);
+    let _w2 = start_worker(&coordinator.url, 1, &[]);
+    let campaign = submit(&coordinator.url, dir.path(), SMALL);
+    let watched = run(&["watch", &campaign.to_string(), "--coordinator", &coordinator.url]);
+    assert!(watched.status.success(), "{}", String::from_utf8_lossy(&watched.stderr));
+    finish(&coordinator, Duration::from_secs(60));
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
+    let snap = snapshot(&coordinator.db);
+    assert_eq!(snap.runs.len(), 4);
+    assert!(snap.history.iter().all(|h| h.len() == 4));
+    // Elitism keeps the best: best fitness never decreases within a run.
+    for h in &snap.history {
+        assert!(h.windows(2).all(|w| w[1].best_fitness >= w[0].best_fitness), "{h:?}");
+    }
+    // The live query answers what the file says.
+    let live = run(&["runs", "--coordinator", &coordinator.url, "--json"]);
+    let file = run(&["runs", "--db", coordinator.db.to_str().expect("utf-8"), "--json"]);
+    assert!(live.status.success() && file.status.success());
+    assert_eq!(live.stdout, file.stdout);
+}
+
+#[test]
+fn results_do_not_depend_on_workers_or_coordinator_crashes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+
+    // One worker.
+    let one = start_coordinator(&dir.path().join("one.db"), "127.0.0.1:0", &[]);
+    let _w = start_worker(&one.url, 1, &[]);
+    submit(&one.url, dir.path(), SMALL);
+    finish(&one, Duration::from_secs(60));
+
+    // Three workers.
+    let three = start_coordinator(&dir.path().join("three.db"), "127.0.0.1:0", &[]);
+    let _ws: Vec<_> = (0..3).map(|_| start_worker(&three.url, 1, &[])).collect();
+    submit(&three.url, dir.path(), SMALL);
+    finish(&three, Duration::from_secs(60));
+
+    // A coordinator SIGKILLed mid-run, restarted on the same port and database.
+    let db = dir.path().join("crash.db");
+    let mut crash = start_coordinator(&db, "127.0.0.1:0", &["--lease-timeout-ms", "1000"]);
+    let listen = crash.url.trim_start_matches("http://").to_owned();
+    let _w = start_worker(&crash.url, 1, &[]);
+    submit(&crash.url, dir.path(), SMALL);
+    let mut kills = 0;
+    for _ in 0..3 {
+        wait_until(Duration::from_secs(60), "progress before the kill", || {
+            let done: u32 = runs(&db).iter().map(|r| r.generations_done).sum();
+            done > kills * 3
+        });
+        if all_finished(&db) {
+            break;
+        }
+        crash.proc.kill();
+        kills += 1;
+        crash = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
+    }
+    assert!(kills >= 1, "the coordinator was killed at least once mid-run");
+    finish(&crash, Duration::from_secs(60));
+
+    let reference = snapshot(&one.db);
+    assert_eq!(reference.runs.len(), 4);
+    assert_eq!(snapshot(&three.db), reference, "3 workers vs 1");
+    assert_eq!(snapshot(&db), reference, "crashed and resumed vs uninterrupted");
+    let (stored, distinct, _) = evaluation_stats(&db);
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
+}
+
+#[test]
+fn killed_worker_work_is_re_leased_exactly_once() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("w.db"), "127.0.0.1:0", &["--lease-timeout-ms", "1000"]);
+    // Large batches, so the worker is almost surely in the middle of one when it dies.
+    let mut doomed = start_worker(&coordinator.url, 1, &["--batch-seconds", "5"]);
+    submit(&coordinator.url, dir.path(), SMALL);
+    wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
+    doomed.kill();
+    let _rescuer = start_worker(&coordinator.url, 2, &[]);
+    finish(&coordinator, Duration::from_secs(90));
+    let (stored, distinct, max_attempt) = evaluation_stats(&coordinator.db);
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "exactly one per genome × scenario");
+    assert!(max_attempt >= 2, "the killed worker's lease was re-leased");
+}
