@@ -29,12 +29,22 @@ pub const GENE_BOUNDS: [(f64, f64); 9] =
 /// The look-ahead distance of the paper's non-adapted baseline, metres.
 pub const BASELINE_LOOKAHEAD_M: f64 = 2.65;
 
-/// A documented adapter that completes the default scenario: found by a seeded random search of 400 genomes
-/// (rounded to one decimal), it slows to a stop when `u` exceeds about 1.3 (σ ≈ 1 m), keeps full speed
-/// below `u` = 0.9, and lengthens its look-ahead from 1.6 m up to 3.0 m as `u` rises above 0.3. Used by the tests and
-/// the benchmark as "a genome that completes".
-pub const REFERENCE_ADAPTER: Genome =
-    Genome { w_v: 2.3, w_omega: 2.5, o_v: 0.9, o_omega: 0.9, l_b: 1.6, l_min: 1.5, l_max: 3.0, w_l: -2.3, o_l: 0.3 };
+/// A documented adapter that completes the default scenario. Found by a seeded random search of 600
+/// genomes (genes rounded to 0.1) for the best mean fitness over 12 noise seeds, it finished every one of
+/// 60 other noise seeds without aborting and with mean cross-track error ≤ 0.15 m. It keeps full speed
+/// below u = 0.2, slows linearly above it and stops at u ≈ 0.34 (σ ≈ 0.5 m), and lengthens its look-ahead
+/// from 2.2 m to 2.7 m as u rises. Tests and the benchmark use it as "a genome that completes".
+pub const REFERENCE_ADAPTER: Genome = Genome {
+    w_v: 7.2,
+    w_omega: 3.8,
+    o_v: 0.2,
+    o_omega: 0.2,
+    l_b: 2.2,
+    l_min: 0.6,
+    l_max: 2.7,
+    w_l: -1.9,
+    o_l: 0.0,
+};
 
 /// One adapter: the nine Table I genes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -71,9 +71,9 @@ impl Condition {
 pub struct OutageParams {
     /// σ outside outages, metres (RTK-level, default 0.02).
     pub nominal_sigma_m: f64,
-    /// σ growth rate during an outage, m/s (default 0.12).
+    /// σ growth rate during an outage, m/s (default 0.2).
     pub growth_m_per_s: f64,
-    /// Cap on σ during an outage, metres (default 1.5).
+    /// Cap on σ during an outage, metres (default 3.0).
     pub max_sigma_m: f64,
     /// Time before the first outage may start, seconds (the gap is drawn on top of it; default 0).
     pub first_after_s: f64,
@@ -87,8 +87,8 @@ impl Default for OutageParams {
     fn default() -> Self {
         Self {
             nominal_sigma_m: 0.02,
-            growth_m_per_s: 0.15,
-            max_sigma_m: 2.0,
+            growth_m_per_s: 0.2,
+            max_sigma_m: 3.0,
             first_after_s: 0.0,
             gap_s: [15.0, 30.0],
             duration_s: [12.0, 24.0],
