@@ -34,17 +34,8 @@ pub const BASELINE_LOOKAHEAD_M: f64 = 2.65;
 /// 60 other noise seeds without aborting and with mean cross-track error ≤ 0.15 m. It keeps full speed
 /// below u = 0.2, slows linearly above it and stops at u ≈ 0.34 (σ ≈ 0.5 m), and lengthens its look-ahead
 /// from 2.2 m to 2.7 m as u rises. Tests and the benchmark use it as "a genome that completes".
-pub const REFERENCE_ADAPTER: Genome = Genome {
-    w_v: 7.2,
-    w_omega: 3.8,
-    o_v: 0.2,
-    o_omega: 0.2,
-    l_b: 2.2,
-    l_min: 0.6,
-    l_max: 2.7,
-    w_l: -1.9,
-    o_l: 0.0,
-};
+pub const REFERENCE_ADAPTER: Genome =
+    Genome { w_v: 7.2, w_omega: 3.8, o_v: 0.2, o_omega: 0.2, l_b: 2.2, l_min: 0.6, l_max: 2.7, w_l: -1.9, o_l: 0.0 };
 
 /// One adapter: the nine Table I genes.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]

@@ -20,7 +20,7 @@ use crate::error::Result;
 use crate::localization::{Condition, ErrorProcess};
 use crate::path::{Path, Tracker};
 use crate::scenario::Scenario;
-use crate::vehicle::{Actuation, VehicleState, rotate};
+use crate::vehicle::{Actuation, StepConstants, VehicleState, rotate};
 
 /// The σ of the Gaussian in Equation 5, metres.
 pub const FITNESS_SIGMA_M: f64 = 0.25;
@@ -153,6 +153,7 @@ impl PreparedScenario {
 
         let (start, start_heading) = path.start();
         let mut vehicle = VehicleState::at_rest(start, start_heading);
+        let step_constants = StepConstants::new(&s.vehicle, dt);
         let mut errors =
             ErrorProcess::new(&s.localization, 1.0 / rates.localization_hz as f64, s.noise_seed, s.horizon_s);
         let mut estimate = errors.update(0.0);
@@ -184,6 +185,7 @@ impl PreparedScenario {
             until_localize -= 1;
             if until_control == 0 {
                 until_control = control_every;
+                vehicle.renormalize();
                 let position = [
                     vehicle.position[0] + estimate.position_error[0],
                     vehicle.position[1] + estimate.position_error[1],
@@ -221,7 +223,7 @@ impl PreparedScenario {
                 }
             }
             until_control -= 1;
-            vehicle.step(&s.vehicle, actuation, dt);
+            vehicle.step(&step_constants, actuation);
             steps += 1;
             let projection = true_tracker.project(path, vehicle.position);
             cross_track = projection.cross_track;

@@ -162,6 +162,9 @@ pub struct Path {
     lens: Vec<f64>,
     /// Indices of the points where each generated segment (or each given waypoint) lies.
     corners: Vec<usize>,
+    /// `|dirs[i] − dirs[i − 1]|²` at each interior sample `i` (0 at the ends): how sharply the polyline
+    /// bends there, which bounds how close a neighbouring segment can be (see [`Tracker::project`]).
+    kinks: Vec<f64>,
 }
 
 impl Path {
@@ -253,7 +256,13 @@ impl Path {
             lens.push(len);
             arc.push(arc.last().copied().unwrap_or(0.0) + len);
         }
-        Path { points, arc, dirs, lens, corners }
+        let mut kinks = vec![0.0; points.len()];
+        for i in 1..dirs.len() {
+            let dx = dirs[i][0] - dirs[i - 1][0];
+            let dy = dirs[i][1] - dirs[i - 1][1];
+            kinks[i] = dx * dx + dy * dy;
+        }
+        Path { points, arc, dirs, lens, corners, kinks }
     }
 
     /// The polyline's samples.
@@ -323,33 +332,47 @@ impl Tracker {
     }
 
     /// Projects `p` onto the path, walking from the previous answer's segment.
+    ///
+    /// The walk descends on distance to neighbouring segments: it moves only to a strictly closer adjacent
+    /// segment, so it ends, and cannot jump along the path. Most calls look at one segment only: with
+    /// `a` the projection's distance along segment `i` (within `[0, len]`) and `r = p − points[i]`, the
+    /// previous segment can only be strictly closer if `2a ≤ |r|·|dᵢ − dᵢ₋₁|` (the two segments lie on
+    /// rays from their shared vertex, and the nearer ray is the one at the smaller angle to `r`); the same
+    /// bound at the far vertex decides whether the next segment needs a look.
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
         let last = path.dirs.len() - 1;
         let mut i = self.segment.min(last);
-        let mut best = closest_on_segment(path, i, p);
-        // Descend on the distance to neighbouring segments. Strict improvement is required, so the walk
-        // ends, and it only ever moves to an adjacent segment, so it cannot jump along the path.
         loop {
+            let a = path.points[i];
+            let d = path.dirs[i];
+            let len = path.lens[i];
+            let rx = p[0] - a[0];
+            let ry = p[1] - a[1];
+            let along = rx * d[0] + ry * d[1];
+            let inside = along >= 0.0 && along <= len;
             if i < last {
-                let next = closest_on_segment(path, i + 1, p);
-                if next.1 < best.1 {
-                    i += 1;
-                    best = next;
-                    continue;
+                let wx = rx - len * d[0];
+                let wy = ry - len * d[1];
+                let ahead = len - along;
+                if !inside || 4.0 * ahead * ahead <= (wx * wx + wy * wy) * path.kinks[i + 1] {
+                    let here = closest_on_segment(path, i, p).1;
+                    if closest_on_segment(path, i + 1, p).1 < here {
+                        i += 1;
+                        continue;
+                    }
                 }
             }
-            if i > 0 {
-                let previous = closest_on_segment(path, i - 1, p);
-                if previous.1 < best.1 {
+            if i > 0 && (!inside || 4.0 * along * along <= (rx * rx + ry * ry) * path.kinks[i]) {
+                let here = closest_on_segment(path, i, p).1;
+                if closest_on_segment(path, i - 1, p).1 < here {
                     i -= 1;
-                    best = previous;
                     continue;
                 }
             }
             break;
         }
         self.segment = i;
-        let (along, distance_sq) = best;
+        let (along, distance_sq) = closest_on_segment(path, i, p);
         let a = path.points[i];
         let d = path.dirs[i];
         let point = [a[0] + along * d[0], a[1] + along * d[1]];
@@ -365,7 +388,7 @@ fn closest_on_segment(path: &Path, i: usize, p: [f64; 2]) -> (f64, f64) {
     let d = path.dirs[i];
     let rx = p[0] - a[0];
     let ry = p[1] - a[1];
-    let along = (rx * d[0] + ry * d[1]).clamp(0.0, path.lens[i]);
+    let along = (rx * d[0] + ry * d[1]).max(0.0).min(path.lens[i]);
     let ex = rx - along * d[0];
     let ey = ry - along * d[1];
     (along, ex * ex + ey * ey)
@@ -466,6 +489,26 @@ mod tests {
             // Headings never include -X, so x never decreases along the path.
             for pair in path.points().windows(2) {
                 prop_assert!(pair[1][0] >= pair[0][0] - 1e-12);
+            }
+        }
+
+        #[test]
+        fn projection_finds_the_nearest_segment_near_the_path(seed in any::<u64>(), offsets in proptest::collection::vec((-2.0f64..2.0, 0.0f64..1.0), 30)) {
+            // Against brute force: a point within 2 m of the path, approached from its nearest segment's
+            // neighbourhood, projects to the globally nearest distance.
+            let path = Path::from_moves(&generate_moves(seed, 6), 10.0, 0.25);
+            let mut tracker = Tracker::new();
+            for (offset, f) in offsets {
+                let s = f * path.length();
+                let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
+                let a = path.points()[i];
+                let d = path.dirs[i];
+                let t = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let p = [a[0] + t * d[0] - offset * d[1], a[1] + t * d[1] + offset * d[0]];
+                tracker.segment = i;
+                let pr = tracker.project(&path, p);
+                let best = (0..path.segment_count()).map(|k| closest_on_segment(&path, k, p).1).fold(f64::INFINITY, f64::min);
+                prop_assert!((pr.cross_track * pr.cross_track - best).abs() < 1e-9, "{} vs {}", pr.cross_track.abs(), best.sqrt());
             }
         }
 

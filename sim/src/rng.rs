@@ -10,8 +10,8 @@
 //!
 //! so that, for example, the path of a scenario and its localization noise never share a stream, and adding a
 //! new consumer of randomness never shifts the numbers an existing one draws. Uniform floats take the top 53
-//! bits of a `u64`; normal deviates use the Marsaglia polar method with the `libm` crate's `log`, so the same
-//! seed gives bit-identical numbers on every machine.
+//! bits of a `u64`; normal deviates use a 256-layer ziggurat whose tables and tail use the `libm` crate, so
+//! the same seed gives bit-identical numbers on every machine.
 
 use rand_chacha::ChaCha8Rng;
 use rand_core::{RngCore, SeedableRng};
@@ -48,18 +48,42 @@ pub const fn derive_indexed_seed(seed: u64, label: &str, index: u64) -> u64 {
     splitmix64(derive_seed(seed, label) ^ splitmix64(index))
 }
 
+/// Where the ziggurat's base layer meets the tail (Marsaglia & Tsang, 256 layers).
+const ZIGGURAT_R: f64 = 3.654_152_885_361_009;
+/// The area of each ziggurat layer.
+const ZIGGURAT_AREA: f64 = 0.004_928_673_233_99;
+
+/// Layer edges `x[i]` (decreasing, `x[1] = R`, `x[256] = 0`) and `f[i] = exp(−x[i]²/2)`, computed once with
+/// `libm` so they are the same on every machine.
+fn ziggurat_tables() -> &'static ([f64; 257], [f64; 257]) {
+    static TABLES: std::sync::OnceLock<([f64; 257], [f64; 257])> = std::sync::OnceLock::new();
+    TABLES.get_or_init(|| {
+        let pdf = |x: f64| libm::exp(-0.5 * x * x);
+        let mut x = [0.0; 257];
+        x[0] = ZIGGURAT_AREA / pdf(ZIGGURAT_R);
+        x[1] = ZIGGURAT_R;
+        for i in 1..255 {
+            x[i + 1] = (-2.0 * libm::log(ZIGGURAT_AREA / x[i] + pdf(x[i]))).sqrt();
+        }
+        x[256] = 0.0;
+        let mut f = [0.0; 257];
+        for i in 0..257 {
+            f[i] = pdf(x[i]);
+        }
+        (x, f)
+    })
+}
+
 /// A seeded, portable random stream.
 #[derive(Debug, Clone)]
 pub struct SimRng {
     inner: ChaCha8Rng,
-    /// The second deviate of the last polar-method pair, handed out by the next call.
-    spare_normal: Option<f64>,
 }
 
 impl SimRng {
     /// A stream seeded with `seed` (use [`derive_seed`] to make independent ones).
     pub fn new(seed: u64) -> Self {
-        Self { inner: ChaCha8Rng::seed_from_u64(seed), spare_normal: None }
+        Self { inner: ChaCha8Rng::seed_from_u64(seed) }
     }
 
     /// The next raw 64-bit value.
@@ -91,19 +115,30 @@ impl SimRng {
         self.uniform() < p
     }
 
-    /// A standard normal deviate (Marsaglia polar method, `libm::log`).
+    /// A standard normal deviate (256-layer ziggurat; tables and tail use `libm`).
     pub fn normal(&mut self) -> f64 {
-        if let Some(spare) = self.spare_normal.take() {
-            return spare;
-        }
+        let (x, f) = ziggurat_tables();
         loop {
-            let a = 2.0 * self.uniform() - 1.0;
-            let b = 2.0 * self.uniform() - 1.0;
-            let s = a * a + b * b;
-            if s > 0.0 && s < 1.0 {
-                let scale = (-2.0 * libm::log(s) / s).sqrt();
-                self.spare_normal = Some(b * scale);
-                return a * scale;
+            let bits = self.next_u64();
+            let layer = (bits & 0xff) as usize;
+            // The top 53 bits make a uniform deviate in (-1, 1), independent of the layer bits.
+            let u = 2.0 * ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64) - 1.0;
+            let candidate = u * x[layer];
+            if candidate.abs() < x[layer + 1] {
+                return candidate;
+            }
+            if layer == 0 {
+                // The base layer's part beyond R: Marsaglia's exact tail method.
+                loop {
+                    let t = -libm::log(1.0 - self.uniform()) / ZIGGURAT_R;
+                    let y = -libm::log(1.0 - self.uniform());
+                    if 2.0 * y >= t * t {
+                        return (ZIGGURAT_R + t).copysign(u);
+                    }
+                }
+            }
+            if f[layer + 1] + (f[layer] - f[layer + 1]) * self.uniform() < libm::exp(-0.5 * candidate * candidate) {
+                return candidate;
             }
         }
     }
@@ -144,6 +179,20 @@ mod tests {
         let var = sum_sq / n as f64 - mean * mean;
         assert!(mean.abs() < 0.03, "mean {mean}");
         assert!((var - 1.0).abs() < 0.05, "variance {var}");
+    }
+
+    #[test]
+    fn normal_tails_match_the_gaussian() {
+        let mut rng = SimRng::new(3);
+        let n = 400_000;
+        let samples: Vec<f64> = (0..n).map(|_| rng.normal()).collect();
+        let beyond = |t: f64| samples.iter().filter(|z| z.abs() > t).count() as f64 / n as f64;
+        // P(|Z| > 1) = 0.3173, P(|Z| > 2) = 0.0455, P(|Z| > 3.654) = 2.58e-4 (the ziggurat's tail region).
+        assert!((beyond(1.0) - 0.3173).abs() < 0.004, "{}", beyond(1.0));
+        assert!((beyond(2.0) - 0.0455).abs() < 0.0015, "{}", beyond(2.0));
+        assert!((beyond(3.654) - 2.58e-4).abs() < 1.2e-4, "{}", beyond(3.654));
+        let kurtosis = samples.iter().map(|z| z.powi(4)).sum::<f64>() / n as f64;
+        assert!((kurtosis - 3.0).abs() < 0.06, "fourth moment {kurtosis}");
     }
 
     #[test]

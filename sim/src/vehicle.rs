@@ -10,9 +10,9 @@
 //! v ← clamp(v + a·dt, 0, top_speed)
 //! ```
 //!
-//! The heading is kept as a unit vector and rotated by the small angle `ω·dt/2` with a fifth-order Taylor
-//! series (error below 1e-13 for any reachable step), then renormalised: no sine or cosine per step, and no
-//! dependence on the platform's libm.
+//! The heading is kept as a unit vector and rotated by small angles from a fifth-order Taylor series of
+//! `ω·dt/2` (error below 1e-13 for any reachable step), and renormalised once per control tick: no sine or
+//! cosine per step, and no dependence on the platform's libm.
 
 use serde::{Deserialize, Serialize};
 
@@ -103,6 +103,16 @@ impl VehicleState {
         Self { position, heading, speed: 0.0, steering: 0.0, tan_steering: 0.0 }
     }
 
+    /// Rescales the heading to unit length. Each step's rotation preserves length to about 1e-16, so the
+    /// simulation loop calls this once per control tick rather than every step; one Newton step
+    /// (1/|h| ≈ (3 − |h|²)/2 near 1) avoids a square root and a division.
+    #[inline]
+    pub fn renormalize(&mut self) {
+        let h = self.heading;
+        let correction = 1.5 - 0.5 * (h[0] * h[0] + h[1] * h[1]);
+        self.heading = [h[0] * correction, h[1] * correction];
+    }
+
     /// The heading angle θ in radians.
     pub fn heading_angle(&self) -> f64 {
         libm::atan2(self.heading[1], self.heading[0])
@@ -110,33 +120,59 @@ impl VehicleState {
 
     /// Advances the state by one fixed step.
     #[inline]
-    pub fn step(&mut self, params: &VehicleParams, command: Actuation, dt: f64) {
-        let wanted = command.steering_rad.clamp(-params.max_steering_rad, params.max_steering_rad);
+    pub fn step(&mut self, k: &StepConstants, command: Actuation) {
+        let wanted = command.steering_rad.max(-k.max_steering).min(k.max_steering);
         if wanted != self.steering {
-            let max_change = params.steering_rate_rad_s * dt;
             let change = wanted - self.steering;
-            if change.abs() <= max_change && wanted == command.steering_rad {
+            if change.abs() <= k.max_steering_change && wanted == command.steering_rad {
                 self.steering = wanted;
                 self.tan_steering = command.tan_steering;
             } else {
-                self.steering += change.clamp(-max_change, max_change);
+                self.steering += change.max(-k.max_steering_change).min(k.max_steering_change);
                 self.tan_steering = libm::tan(self.steering);
             }
         }
-        let throttle = command.throttle.clamp(-1.0, 1.0);
-        let accel = if throttle >= 0.0 { throttle * params.max_accel_m_s2 } else { throttle * params.max_brake_m_s2 };
+        let throttle = command.throttle.max(-1.0).min(1.0);
+        let accel = if throttle >= 0.0 { throttle * k.max_accel } else { throttle * k.max_brake };
 
-        let half_turn = 0.5 * self.speed * self.tan_steering / params.wheelbase_m * dt;
+        let half_turn = self.speed * self.tan_steering * k.half_dt_per_wheelbase;
         let (c, s) = small_angle_cos_sin(half_turn);
+        // The midpoint heading moves the position; the full turn (double angle, computed beside it rather
+        // than as a second rotation after it) moves the heading.
         let mid = rotate(self.heading, c, s);
-        self.position[0] += self.speed * dt * mid[0];
-        self.position[1] += self.speed * dt * mid[1];
-        let h = rotate(mid, c, s);
-        // One Newton step towards unit length (1/sqrt(n²) ≈ (3 − n²)/2 for n² near 1) keeps the heading a
-        // unit vector to rounding error without a square root or a division per step.
-        let correction = 1.5 - 0.5 * (h[0] * h[0] + h[1] * h[1]);
-        self.heading = [h[0] * correction, h[1] * correction];
-        self.speed = (self.speed + accel * dt).clamp(0.0, params.top_speed_m_s);
+        let travel = self.speed * k.dt;
+        self.position[0] += travel * mid[0];
+        self.position[1] += travel * mid[1];
+        self.heading = rotate(self.heading, c * c - s * s, 2.0 * c * s);
+        self.speed = (self.speed + accel * k.dt).max(0.0).min(k.top_speed);
+    }
+}
+
+/// Per-step constants derived once from [`VehicleParams`] and the step length, so the step itself divides
+/// nothing.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepConstants {
+    dt: f64,
+    half_dt_per_wheelbase: f64,
+    max_steering: f64,
+    max_steering_change: f64,
+    max_accel: f64,
+    max_brake: f64,
+    top_speed: f64,
+}
+
+impl StepConstants {
+    /// Constants for steps of `dt` seconds.
+    pub fn new(params: &VehicleParams, dt: f64) -> Self {
+        Self {
+            dt,
+            half_dt_per_wheelbase: 0.5 * dt / params.wheelbase_m,
+            max_steering: params.max_steering_rad,
+            max_steering_change: params.steering_rate_rad_s * dt,
+            max_accel: params.max_accel_m_s2,
+            max_brake: params.max_brake_m_s2,
+            top_speed: params.top_speed_m_s,
+        }
     }
 }
 
@@ -170,16 +206,17 @@ mod tests {
     #[test]
     fn constant_steering_drives_the_bicycle_circle() {
         let params = VehicleParams::default();
+        let k = StepConstants::new(&params, 0.01);
         let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
         v.speed = 1.0;
         let delta = 0.2;
         // Let the steering settle, then drive a full circle of radius L / tan δ.
-        v.step(&params, Actuation::new(delta, 0.0), 0.01);
+        v.step(&k, Actuation::new(delta, 0.0));
         let start = v.position;
         let radius = params.wheelbase_m / libm::tan(delta);
         let steps = (2.0 * std::f64::consts::PI * radius / 0.01).round() as usize;
         for _ in 0..steps {
-            v.step(&params, Actuation::new(delta, 0.0), 0.01);
+            v.step(&k, Actuation::new(delta, 0.0));
         }
         let dx = v.position[0] - start[0];
         let dy = v.position[1] - start[1];
@@ -190,16 +227,17 @@ mod tests {
     #[test]
     fn limits_are_enforced() {
         let params = VehicleParams::default();
+        let k = StepConstants::new(&params, 0.01);
         let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
-        v.step(&params, Actuation::new(1.0, 5.0), 0.01);
+        v.step(&k, Actuation::new(1.0, 5.0));
         assert!((v.steering - 0.08).abs() < 1e-12, "slew-rate limited");
         for _ in 0..100 {
-            v.step(&params, Actuation::new(1.0, 1.0), 0.01);
+            v.step(&k, Actuation::new(1.0, 1.0));
         }
         assert_eq!(v.steering, params.max_steering_rad);
         assert!((v.speed - 2.02).abs() < 1e-9, "full throttle accelerates at max_accel");
         for _ in 0..200 {
-            v.step(&params, Actuation::new(0.0, -1.0), 0.01);
+            v.step(&k, Actuation::new(0.0, -1.0));
         }
         assert_eq!(v.speed, 0.0, "brakes to a stop, never reverses");
     }
