@@ -566,12 +566,20 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
             let _ = stopped.await;
         },
     ));
+    let started = std::time::Instant::now();
     let watched = tokio::select! {
         w = watch(&mut client, campaign_id) => w,
         _ = shutdown_signal() => Err(anyhow!("interrupted; run the same command again to continue")),
     };
+    let elapsed = started.elapsed();
     let _ = stop_workers.send(());
-    worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
+    let stats = worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
+    eprintln!(
+        "{} evaluations in {:.2} s ({:.0} per second)",
+        stats.accepted,
+        elapsed.as_secs_f64(),
+        stats.accepted as f64 / elapsed.as_secs_f64()
+    );
     let store = running.scheduler.store().clone();
     running.shutdown().await?;
     watched?;

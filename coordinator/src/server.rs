@@ -37,7 +37,7 @@ impl Default for CoordinatorConfig {
             listen: SocketAddr::from(([127, 0, 0, 1], 50051)),
             lease_timeout: Duration::from_secs(30),
             max_message_bytes: 4 * 1024 * 1024,
-            max_lease_tasks: 256,
+            max_lease_tasks: 4096,
         }
     }
 }

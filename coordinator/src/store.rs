@@ -14,7 +14,7 @@ use evoadapt_sim::{Metrics, StopReason};
 use sqlx::sqlite::{
     SqliteConnectOptions, SqliteJournalMode, SqlitePool, SqlitePoolOptions, SqliteRow, SqliteSynchronous,
 };
-use sqlx::{Row, Sqlite, Transaction};
+use sqlx::{QueryBuilder, Row, Sqlite, Transaction};
 
 use crate::campaign::{CampaignSpec, RunConfig};
 use crate::error::{CoordinatorError, Result};
@@ -140,6 +140,9 @@ pub struct LoadedRun {
 pub struct Store {
     pool: SqlitePool,
 }
+
+/// Rows per multi-row statement: well under SQLite's limit of 32766 bound parameters at 16 columns.
+const ROWS_PER_STATEMENT: usize = 1000;
 
 const GENE_COLUMNS: &str = "w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l";
 
@@ -457,42 +460,44 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                     .execute(&mut **tx)
                     .await?;
             }
-            let sql = format!(
-                "INSERT INTO genomes (id, run_id, generation, idx, {GENE_COLUMNS}, operator, parent1, parent2)
-                 VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)"
-            );
-            for g in genomes {
-                let mut q = sqlx::query(&sql).bind(g.id).bind(run_id).bind(generation).bind(g.idx);
-                for gene in g.genes {
-                    q = q.bind(gene);
-                }
-                q.bind(g.operator)
-                    .bind(g.parents.first().copied())
-                    .bind(g.parents.get(1).copied())
-                    .execute(&mut **tx)
-                    .await?;
+            // Multi-row statements: the sqlite driver runs each statement on its own thread, so one
+            // statement per row would cost two context switches per row.
+            for chunk in genomes.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new(format!(
+                    "INSERT INTO genomes (id, run_id, generation, idx, {GENE_COLUMNS}, operator, parent1, parent2) "
+                ));
+                q.push_values(chunk, |mut row, g| {
+                    row.push_bind(g.id).push_bind(run_id).push_bind(generation).push_bind(g.idx);
+                    for gene in g.genes {
+                        row.push_bind(gene);
+                    }
+                    row.push_bind(g.operator)
+                        .push_bind(g.parents.first().copied())
+                        .push_bind(g.parents.get(1).copied());
+                });
+                q.build().execute(&mut **tx).await?;
             }
         }
         WriteOp::InsertEvaluations(rows) => {
-            for e in rows {
-                sqlx::query(
+            for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new(
                     "INSERT INTO evaluations (genome_id, scenario_index, scenario_hash, fitness, distance_m,
-                     mean_cross_track_m, max_cross_track_m, sim_time_s, stop, worker_id, attempt)
-                     VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                )
-                .bind(e.genome_id)
-                .bind(e.scenario_index)
-                .bind(&e.scenario_hash)
-                .bind(e.metrics.fitness)
-                .bind(e.metrics.distance_m)
-                .bind(e.metrics.mean_cross_track_m)
-                .bind(e.metrics.max_cross_track_m)
-                .bind(e.metrics.sim_time_s)
-                .bind(e.metrics.stop.name())
-                .bind(&e.worker_id)
-                .bind(e.attempt)
-                .execute(&mut **tx)
-                .await?;
+                     mean_cross_track_m, max_cross_track_m, sim_time_s, stop, worker_id, attempt) ",
+                );
+                q.push_values(chunk, |mut row, e| {
+                    row.push_bind(e.genome_id)
+                        .push_bind(e.scenario_index)
+                        .push_bind(&e.scenario_hash)
+                        .push_bind(e.metrics.fitness)
+                        .push_bind(e.metrics.distance_m)
+                        .push_bind(e.metrics.mean_cross_track_m)
+                        .push_bind(e.metrics.max_cross_track_m)
+                        .push_bind(e.metrics.sim_time_s)
+                        .push_bind(e.metrics.stop.name())
+                        .push_bind(&e.worker_id)
+                        .push_bind(e.attempt);
+                });
+                q.build().execute(&mut **tx).await?;
             }
         }
         WriteOp::CompleteGeneration { run_id, fitness, summary, expected_evaluations, finished } => {
@@ -509,8 +514,13 @@ async fn apply(tx: &mut Transaction<'_, Sqlite>, op: &WriteOp) -> Result<()> {
                     summary.generation
                 )));
             }
-            for (id, f) in fitness {
-                sqlx::query("UPDATE genomes SET fitness = ? WHERE id = ?").bind(f).bind(id).execute(&mut **tx).await?;
+            for chunk in fitness.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new("WITH v(id, fitness) AS (");
+                q.push_values(chunk, |mut row, (id, f)| {
+                    row.push_bind(id).push_bind(f);
+                });
+                q.push(") UPDATE genomes SET fitness = v.fitness FROM v WHERE genomes.id = v.id");
+                q.build().execute(&mut **tx).await?;
             }
             sqlx::query(
                 "INSERT INTO generations (run_id, generation, best_fitness, mean_fitness, min_fitness, std_fitness, best_genome_id)

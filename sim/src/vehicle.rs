@@ -132,7 +132,7 @@ impl VehicleState {
                 self.tan_steering = libm::tan(self.steering);
             }
         }
-        let throttle = command.throttle.max(-1.0).min(1.0);
+        let throttle = command.throttle.clamp(-1.0, 1.0);
         let accel = if throttle >= 0.0 { throttle * k.max_accel } else { throttle * k.max_brake };
 
         let half_turn = self.speed * self.tan_steering * k.half_dt_per_wheelbase;

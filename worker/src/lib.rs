@@ -162,7 +162,7 @@ pub async fn run(
             if *stop.borrow() {
                 return Ok(stats);
             }
-            let wanted = ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 64) * config.threads;
+            let wanted = ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 2048) * config.threads;
             let request = pb::LeaseRequest { worker_id: worker_id.clone(), max_tasks: wanted as u32, wait_ms: 2000 };
             let mut watcher = stop.clone();
             let leased = tokio::select! {
