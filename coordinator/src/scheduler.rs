@@ -143,14 +143,21 @@ struct Lease {
     expired: bool,
 }
 
+#[derive(Debug)]
+struct WorkerSeen {
+    threads: u32,
+    /// Last lease, heartbeat or submission; `None` until the first call after a coordinator start.
+    last_seen: Option<Instant>,
+}
+
 #[derive(Debug, Default)]
 struct State {
     runs: BTreeMap<i64, RunState>,
     /// Genome id → run id for the current generations.
     genome_runs: HashMap<i64, i64>,
     leases: HashMap<String, Lease>,
-    /// Registered workers: id → (protocol version, simulator version).
-    workers: HashMap<String, (String, String)>,
+    /// Registered workers (versions were checked at registration).
+    workers: HashMap<String, WorkerSeen>,
     next_lease: u64,
     /// Round-robin position over runs, for fairness.
     cursor: i64,
@@ -201,8 +208,8 @@ impl Scheduler {
         let workers = store.workers().await?;
         {
             let mut state = scheduler.lock();
-            for (id, protocol, sim) in workers {
-                state.workers.insert(id, (protocol, sim));
+            for (id, threads) in workers {
+                state.workers.insert(id, WorkerSeen { threads, last_seen: None });
             }
             for run in loaded {
                 let run_id = run.run_id;
@@ -336,7 +343,7 @@ impl Scheduler {
                 "w{:016x}",
                 evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
             );
-            state.workers.insert(id.clone(), (protocol.to_owned(), sim.to_owned()));
+            state.workers.insert(id.clone(), WorkerSeen { threads, last_seen: Some(Instant::now()) });
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),
                 name: name.to_owned(),
@@ -350,12 +357,30 @@ impl Scheduler {
         Ok(rx.1)
     }
 
-    fn check_worker(state: &State, worker_id: &str) -> Result<()> {
-        if state.workers.contains_key(worker_id) {
-            Ok(())
-        } else {
-            Err(CoordinatorError::NotFound(format!("unknown worker id {worker_id:?}; register first")))
+    /// Checks the worker is registered and records that it is alive.
+    fn check_worker(state: &mut State, worker_id: &str) -> Result<()> {
+        match state.workers.get_mut(worker_id) {
+            Some(worker) => {
+                worker.last_seen = Some(Instant::now());
+                Ok(())
+            }
+            None => Err(CoordinatorError::NotFound(format!("unknown worker id {worker_id:?}; register first"))),
         }
+    }
+
+    /// The most tasks this worker should take now: its share, by threads, of the pending work among the
+    /// workers seen within a lease timeout. Without the cap the first worker to ask would take a whole
+    /// generation and leave the others idle until the next one.
+    fn fair_share(&self, state: &State, worker_id: &str, pending: usize) -> usize {
+        let now = Instant::now();
+        let active: u64 = state
+            .workers
+            .values()
+            .filter(|w| w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
+            .map(|w| u64::from(w.threads.max(1)))
+            .sum();
+        let mine = state.workers.get(worker_id).map_or(1, |w| u64::from(w.threads.max(1)));
+        ((pending as u64 * mine).div_ceil(active.max(mine)) as usize).max(1)
     }
 
     /// Leases up to `max_tasks` evaluations, waiting up to `wait` for work.
@@ -378,8 +403,7 @@ impl Scheduler {
 
     fn try_lease(&self, worker_id: &str, max_tasks: u32) -> Result<Option<Grant>> {
         let mut state = self.lock();
-        Self::check_worker(&state, worker_id)?;
-        let max = max_tasks.clamp(1, self.config.max_lease_tasks) as usize;
+        Self::check_worker(&mut state, worker_id)?;
         let runnable: Vec<i64> = state
             .runs
             .iter()
@@ -389,6 +413,9 @@ impl Scheduler {
         if runnable.is_empty() {
             return Ok(None);
         }
+        let pending: usize = runnable.iter().map(|id| state.runs[id].pending.len()).sum();
+        let max =
+            (max_tasks.clamp(1, self.config.max_lease_tasks) as usize).min(self.fair_share(&state, worker_id, pending));
         // Fair across runs: take one task from each runnable run in turn, starting after the last served.
         let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
         let mut picked: Vec<(i64, TaskKey)> = Vec::new();
@@ -439,7 +466,7 @@ impl Scheduler {
     /// Extends the worker's named leases; returns the ids that are unknown or expired.
     pub fn heartbeat(&self, worker_id: &str, lease_ids: &[String]) -> Result<Vec<String>> {
         let mut state = self.lock();
-        Self::check_worker(&state, worker_id)?;
+        Self::check_worker(&mut state, worker_id)?;
         let expires = Instant::now() + self.config.lease_timeout;
         let mut unknown = Vec::new();
         for id in lease_ids {
@@ -454,7 +481,7 @@ impl Scheduler {
     /// Gives a lease back: its unfinished tasks are re-queued at once.
     pub fn release(&self, worker_id: &str, lease_id: &str) -> Result<()> {
         let mut state = self.lock();
-        Self::check_worker(&state, worker_id)?;
+        Self::check_worker(&mut state, worker_id)?;
         let owner = state.leases.get(lease_id).map(|l| l.worker_id.clone());
         match owner {
             None => Err(CoordinatorError::NotFound(format!("unknown lease id {lease_id:?}"))),
@@ -504,7 +531,7 @@ impl Scheduler {
     pub async fn submit(&self, worker_id: &str, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
         let (outcome, commit, touched) = {
             let mut state = self.lock();
-            Self::check_worker(&state, worker_id)?;
+            Self::check_worker(&mut state, worker_id)?;
             let lease = state
                 .leases
                 .get(lease_id)

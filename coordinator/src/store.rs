@@ -310,10 +310,15 @@ impl Store {
         Ok(out)
     }
 
-    /// Registered workers: (id, protocol version, simulator version).
-    pub async fn workers(&self) -> Result<Vec<(String, String, String)>> {
-        let rows = sqlx::query("SELECT id, protocol_version, sim_version FROM workers").fetch_all(&self.pool).await?;
-        Ok(rows.iter().map(|r| (r.get("id"), r.get("protocol_version"), r.get("sim_version"))).collect())
+    /// Registered workers of this protocol and simulator version: (id, threads). Workers of other versions
+    /// (registered by an older coordinator) must register again.
+    pub async fn workers(&self) -> Result<Vec<(String, u32)>> {
+        let rows = sqlx::query("SELECT id, threads FROM workers WHERE protocol_version = ? AND sim_version = ?")
+            .bind(evoadapt_proto::PROTOCOL_VERSION)
+            .bind(evoadapt_sim::SIM_VERSION)
+            .fetch_all(&self.pool)
+            .await?;
+        Ok(rows.iter().map(|r| (r.get("id"), r.get("threads"))).collect())
     }
 
     /// Runs of one campaign, or of all when `campaign_id` is `None`, by id.

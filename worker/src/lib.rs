@@ -123,9 +123,10 @@ pub async fn run(
     let mut backoff = Backoff::new(config.max_backoff);
     // Seconds per evaluation, smoothed; sizes batches so a lease is about `batch_seconds` of work.
     let mut seconds_per_task = 0.01;
+    let mut in_flight: Option<tokio::task::JoinHandle<Delivery>> = None;
     'connect: loop {
         if *stop.borrow() {
-            return Ok(stats);
+            return Ok(finish(stats, in_flight.take()).await);
         }
         let channel = endpoint.connect_lazy();
         let mut client = WorkerServiceClient::new(channel.clone()).max_decoding_message_size(64 * 1024 * 1024);
@@ -151,7 +152,7 @@ pub async fn run(
             Err(status) => {
                 tracing::warn!(code = ?status.code(), message = status.message(), "coordinator unreachable; retrying");
                 if wait_or_stop(&stop, backoff.next()).await {
-                    return Ok(stats);
+                    return Ok(finish(stats, in_flight.take()).await);
                 }
                 continue 'connect;
             }
@@ -160,22 +161,25 @@ pub async fn run(
         tracing::info!(%worker_id, threads = config.threads, "registered");
         loop {
             if *stop.borrow() {
-                return Ok(stats);
+                return Ok(finish(stats, in_flight.take()).await);
             }
             let wanted = ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 2048) * config.threads;
             let request = pb::LeaseRequest { worker_id: worker_id.clone(), max_tasks: wanted as u32, wait_ms: 2000 };
             let mut watcher = stop.clone();
             let leased = tokio::select! {
-                leased = client.lease(request) => leased,
+                leased = client.lease(request) => Some(leased),
                 // Nothing is leased yet, so stopping here loses nothing.
-                _ = watcher.wait_for(|s| *s) => return Ok(stats),
+                _ = watcher.wait_for(|s| *s) => None,
+            };
+            let Some(leased) = leased else {
+                return Ok(finish(stats, in_flight.take()).await);
             };
             let lease = match leased {
                 Ok(l) => l.into_inner(),
                 Err(status) => {
                     tracing::warn!(code = ?status.code(), message = status.message(), "lease failed; reconnecting");
                     if wait_or_stop(&stop, backoff.next()).await {
-                        return Ok(stats);
+                        return Ok(finish(stats, in_flight.take()).await);
                     }
                     continue 'connect;
                 }
@@ -183,7 +187,6 @@ pub async fn run(
             if lease.lease_id.is_empty() || lease.tasks.is_empty() {
                 continue;
             }
-            let deadline = Instant::now() + lease_timeout;
             let started = Instant::now();
             let heartbeat = spawn_heartbeat(client.clone(), worker_id.clone(), lease.lease_id.clone(), lease_timeout);
             let threads = config.threads;
@@ -191,14 +194,15 @@ pub async fn run(
             let task_count = lease.tasks.len();
             let evaluated =
                 tokio::task::spawn_blocking(move || evaluate_lease(&lease, threads, &evaluate_counters)).await;
-            heartbeat.abort();
             let (lease_id, results) = match evaluated {
                 Ok(Ok(done)) => done,
                 Ok(Err(message)) => {
+                    heartbeat.abort();
                     tracing::error!(%message, "lease could not be evaluated; leaving it to expire");
                     continue;
                 }
                 Err(join) => {
+                    heartbeat.abort();
                     tracing::error!(error = %join, "evaluation thread failed");
                     continue;
                 }
@@ -206,42 +210,90 @@ pub async fn run(
             stats.evaluated += results.len() as u64;
             let per_task = started.elapsed().as_secs_f64() * threads as f64 / task_count as f64;
             seconds_per_task = 0.7 * seconds_per_task + 0.3 * per_task.max(1e-6);
-            // Deliver, retrying while the lease still stands; a late result would be redone elsewhere anyway.
+            // Deliver in the background while the next lease is evaluated, so the cores do not wait for
+            // the coordinator's commit. At most one delivery is in flight.
+            let reconnect = match in_flight.take() {
+                Some(previous) => absorb(&mut stats, previous.await),
+                None => false,
+            };
             let request = pb::SubmitRequest { worker_id: worker_id.clone(), lease_id, results };
-            loop {
-                match client.submit(request.clone()).await {
-                    Ok(r) => {
-                        let r = r.into_inner();
-                        stats.accepted += u64::from(r.accepted);
-                        stats.duplicates += u64::from(r.duplicates + r.mismatches);
-                        break;
-                    }
-                    Err(status)
-                        if matches!(
-                            status.code(),
-                            Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded
-                        ) =>
-                    {
-                        if Instant::now() >= deadline {
-                            tracing::warn!("could not deliver results before the lease ended; dropping them");
-                            stats.dropped += request.results.len() as u64;
-                            continue 'connect;
-                        }
-                        tokio::time::sleep(backoff.next().min(deadline.saturating_duration_since(Instant::now())))
-                            .await;
-                    }
-                    Err(status) => {
-                        // The lease or worker is unknown (the coordinator restarted) or the results were
-                        // refused: nothing to retry. Register again and carry on.
-                        tracing::warn!(code = ?status.code(), message = status.message(), "results not accepted");
-                        stats.dropped += request.results.len() as u64;
-                        continue 'connect;
-                    }
-                }
+            in_flight = Some(tokio::spawn(deliver(client.clone(), request, heartbeat, lease_timeout)));
+            if reconnect {
+                continue 'connect;
             }
             backoff.reset();
         }
     }
+}
+
+/// Waits for the last delivery before the worker exits.
+async fn finish(mut stats: WorkerStats, in_flight: Option<tokio::task::JoinHandle<Delivery>>) -> WorkerStats {
+    if let Some(delivery) = in_flight {
+        absorb(&mut stats, delivery.await);
+    }
+    stats
+}
+
+/// How a delivery ended.
+#[derive(Debug)]
+enum Delivery {
+    /// The coordinator answered.
+    Done { accepted: u32, duplicates: u32 },
+    /// The results could not be delivered (dropped) and the worker should register again.
+    Dropped(usize),
+}
+
+/// Adds a finished delivery to the statistics; returns whether the worker must reconnect.
+fn absorb(stats: &mut WorkerStats, delivery: Result<Delivery, tokio::task::JoinError>) -> bool {
+    match delivery {
+        Ok(Delivery::Done { accepted, duplicates }) => {
+            stats.accepted += u64::from(accepted);
+            stats.duplicates += u64::from(duplicates);
+            false
+        }
+        Ok(Delivery::Dropped(n)) => {
+            stats.dropped += n as u64;
+            true
+        }
+        Err(_) => true,
+    }
+}
+
+/// Submits results, retrying transient failures while the lease still stands (the heartbeat keeps it alive
+/// until the delivery ends); a result that cannot be delivered by then is dropped, because the coordinator
+/// will re-lease the work.
+async fn deliver(
+    mut client: WorkerServiceClient<Channel>,
+    request: pb::SubmitRequest,
+    heartbeat: tokio::task::JoinHandle<()>,
+    lease_timeout: Duration,
+) -> Delivery {
+    let deadline = Instant::now() + lease_timeout;
+    let mut backoff = Backoff::new(lease_timeout / 4);
+    let outcome = loop {
+        match client.submit(request.clone()).await {
+            Ok(r) => {
+                let r = r.into_inner();
+                break Delivery::Done { accepted: r.accepted, duplicates: r.duplicates + r.mismatches };
+            }
+            Err(status)
+                if matches!(
+                    status.code(),
+                    Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded
+                ) && Instant::now() < deadline =>
+            {
+                tokio::time::sleep(backoff.next().min(deadline.saturating_duration_since(Instant::now()))).await;
+            }
+            Err(status) => {
+                // The lease or worker is unknown (the coordinator restarted), the results were refused, or
+                // the lease ran out: nothing to retry.
+                tracing::warn!(code = ?status.code(), message = status.message(), "results not delivered");
+                break Delivery::Dropped(request.results.len());
+            }
+        }
+    };
+    heartbeat.abort();
+    outcome
 }
 
 fn spawn_heartbeat(
