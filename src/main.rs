@@ -48,6 +48,18 @@ enum Command {
     ///
     /// Example: evoadapt watch 1 --coordinator http://127.0.0.1:50051
     Watch(WatchArgs),
+    /// Pause a run: no more of its evaluations are leased until it is resumed.
+    ///
+    /// Example: evoadapt pause 3 --coordinator http://127.0.0.1:50051
+    Pause(RunControl),
+    /// Resume a paused run.
+    ///
+    /// Example: evoadapt resume 3 --coordinator http://127.0.0.1:50051
+    Resume(RunControl),
+    /// Cancel a run for good.
+    ///
+    /// Example: evoadapt cancel 3 --coordinator http://127.0.0.1:50051
+    Cancel(RunControl),
     /// List runs.
     ///
     /// Example: evoadapt runs --db evoadapt.db
@@ -188,6 +200,18 @@ struct SubmitArgs {
 }
 
 #[derive(Debug, Args)]
+struct RunControl {
+    /// Run id.
+    run: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    coordinator: String,
+    /// Print the run as JSON.
+    #[arg(long)]
+    json: bool,
+}
+
+#[derive(Debug, Args)]
 struct WatchArgs {
     /// Campaign id (from `submit`).
     campaign: u64,
@@ -324,6 +348,9 @@ async fn dispatch(command: Command) -> Result<()> {
             let mut client = connect(&args.coordinator).await?;
             watch(&mut client, args.campaign).await
         }
+        Command::Pause(args) => control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
+        Command::Resume(args) => control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
+        Command::Cancel(args) => control(args, |mut c, r| Box::pin(async move { c.cancel_run(r).await })).await,
         Command::Runs(args) => {
             let runs = match source(&args.source).await? {
                 Backend::Live(mut c) => c
@@ -377,6 +404,19 @@ async fn dispatch(command: Command) -> Result<()> {
             print_genomes(&genomes, args.source.json)
         }
     }
+}
+
+type RunCall = std::pin::Pin<Box<dyn std::future::Future<Output = Result<tonic::Response<pb::Run>, tonic::Status>>>>;
+
+/// Pause, resume or cancel: one request naming a run, answered with the run.
+async fn control(
+    args: RunControl,
+    call: impl FnOnce(CampaignServiceClient<Channel>, pb::RunRequest) -> RunCall,
+) -> Result<()> {
+    positive(args.run, "run id")?;
+    let client = connect(&args.coordinator).await?;
+    let run = convert::run_from(&call(client, pb::RunRequest { run_id: args.run }).await?.into_inner())?;
+    print_runs(&[run], args.json)
 }
 
 fn positive(id: u64, what: &str) -> Result<i64> {

@@ -31,7 +31,7 @@ fn coordinator_and_two_workers_complete_a_campaign() {
     let _w1 = start_worker(&coordinator.url, 1, &[]);
     let _w2 = start_worker(&coordinator.url, 1, &[]);
     let campaign = submit(&coordinator.url, dir.path(), SMALL);
-    let watched = run(&["watch", &campaign.to_string(), "--coordinator", &coordinator.url]);
+    let watched = run_cli(&["watch", &campaign.to_string(), "--coordinator", &coordinator.url]);
     assert!(watched.status.success(), "{}", String::from_utf8_lossy(&watched.stderr));
     finish(&coordinator, Duration::from_secs(60));
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
@@ -44,8 +44,8 @@ fn coordinator_and_two_workers_complete_a_campaign() {
         assert!(h.windows(2).all(|w| w[1].best_fitness >= w[0].best_fitness), "{h:?}");
     }
     // The live query answers what the file says.
-    let live = run(&["runs", "--coordinator", &coordinator.url, "--json"]);
-    let file = run(&["runs", "--db", coordinator.db.to_str().expect("utf-8"), "--json"]);
+    let live = run_cli(&["runs", "--coordinator", &coordinator.url, "--json"]);
+    let file = run_cli(&["runs", "--db", coordinator.db.to_str().expect("utf-8"), "--json"]);
     assert!(live.status.success() && file.status.success());
     assert_eq!(live.stdout, file.stdout);
 }
@@ -110,4 +110,32 @@ fn killed_worker_work_is_re_leased_exactly_once() {
     let (stored, distinct, max_attempt) = evaluation_stats(&coordinator.db);
     assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "exactly one per genome × scenario");
     assert!(max_attempt >= 2, "the killed worker's lease was re-leased");
+}
+
+#[test]
+fn runs_can_be_paused_resumed_and_cancelled() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("p.db"), "127.0.0.1:0", &[]);
+    submit(&coordinator.url, dir.path(), SMALL);
+    let control = |verb: &str, run: &str| run_cli(&[verb, run, "--coordinator", &coordinator.url]);
+    assert!(control("pause", "1").status.success());
+    assert!(control("cancel", "2").status.success());
+    let _worker = start_worker(&coordinator.url, 2, &[]);
+    wait_until(Duration::from_secs(60), "the other runs to finish", || {
+        runs(&coordinator.db).iter().filter(|r| r.status.name() == "finished").count() == 2
+    });
+    let status: Vec<(String, u32)> =
+        runs(&coordinator.db).iter().map(|r| (r.status.name().to_owned(), r.generations_done)).collect();
+    assert_eq!(status[0], ("paused".to_owned(), 0), "a paused run gets no work");
+    assert_eq!(status[1], ("cancelled".to_owned(), 0));
+    let again = control("cancel", "2");
+    assert_eq!(again.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&again.stderr).contains("run 2 is cancelled and can no longer change"));
+    let unknown = control("pause", "99");
+    assert_eq!(unknown.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&unknown.stderr).contains("no run with id 99"));
+    assert!(control("resume", "1").status.success());
+    wait_until(Duration::from_secs(60), "the resumed run to finish", || {
+        runs(&coordinator.db)[0].status.name() == "finished"
+    });
 }

@@ -1,8 +1,9 @@
 //! The one place where wire types (`evoadapt_proto::v1`) and domain types meet. Missing or invalid fields
 //! become [`CoordinatorError::InvalidArgument`] (gRPC `INVALID_ARGUMENT`); nothing here unwraps.
 
+use evoadapt_proto::convert::{self as wire, WireError};
 use evoadapt_proto::v1 as pb;
-use evoadapt_sim::{Genome, Metrics, Scenario, StopReason};
+use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
 use crate::error::{CoordinatorError, Result};
@@ -12,65 +13,23 @@ fn invalid(message: String) -> CoordinatorError {
     CoordinatorError::InvalidArgument(message)
 }
 
-/// Genes from the wire, in canonical order (not yet validated against bounds).
-pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9]> {
-    let g = genes.ok_or_else(|| invalid(format!("{field} is missing")))?;
-    Ok([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l])
+impl From<WireError> for CoordinatorError {
+    fn from(e: WireError) -> Self {
+        CoordinatorError::InvalidArgument(e.0)
+    }
 }
 
-/// Genes to the wire.
-pub fn genes_to(g: [f64; 9]) -> pb::Genes {
-    pb::Genes {
-        w_v: g[0],
-        w_omega: g[1],
-        o_v: g[2],
-        o_omega: g[3],
-        l_b: g[4],
-        l_min: g[5],
-        l_max: g[6],
-        w_l: g[7],
-        o_l: g[8],
-    }
+/// Genes from the wire, in canonical order (not yet validated against bounds).
+pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9]> {
+    Ok(wire::genes_from(genes, field)?)
 }
 
 /// Metrics from the wire; an unset or unknown stop reason is invalid.
 pub fn metrics_from(m: Option<&pb::Metrics>, field: &str) -> Result<Metrics> {
-    let m = m.ok_or_else(|| invalid(format!("{field} is missing")))?;
-    let stop = match pb::StopReason::try_from(m.stop) {
-        Ok(pb::StopReason::Horizon) => StopReason::Horizon,
-        Ok(pb::StopReason::PathEnd) => StopReason::PathEnd,
-        Ok(pb::StopReason::Aborted) => StopReason::Aborted,
-        Ok(pb::StopReason::Unspecified) => return Err(invalid(format!("{field}.stop is unset"))),
-        Err(_) => {
-            return Err(invalid(format!("{field}.stop has unknown value {}", m.stop)));
-        }
-    };
-    Ok(Metrics {
-        fitness: m.fitness,
-        distance_m: m.distance_m,
-        mean_cross_track_m: m.mean_cross_track_m,
-        max_cross_track_m: m.max_cross_track_m,
-        sim_time_s: m.sim_time_s,
-        stop,
-    })
+    Ok(wire::metrics_from(m, field)?)
 }
 
-/// Metrics to the wire.
-pub fn metrics_to(m: &Metrics) -> pb::Metrics {
-    let stop = match m.stop {
-        StopReason::Horizon => pb::StopReason::Horizon,
-        StopReason::PathEnd => pb::StopReason::PathEnd,
-        StopReason::Aborted => pb::StopReason::Aborted,
-    };
-    pb::Metrics {
-        fitness: m.fitness,
-        distance_m: m.distance_m,
-        mean_cross_track_m: m.mean_cross_track_m,
-        max_cross_track_m: m.max_cross_track_m,
-        sim_time_s: m.sim_time_s,
-        stop: stop as i32,
-    }
-}
+pub use wire::{genes_to, metrics_to};
 
 /// Converts an enum field: 0 (unspecified) takes the default, an unknown value is invalid.
 fn enum_field<P: TryFrom<i32>, D>(value: i32, field: &str, default: D, map: impl Fn(P) -> Option<D>) -> Result<D> {

@@ -17,7 +17,7 @@ pub fn binary() -> &'static str {
 }
 
 /// Runs `evoadapt args...` to completion with a time limit.
-pub fn run(args: &[&str]) -> Output {
+pub fn run_cli(args: &[&str]) -> Output {
     let mut child = Command::new(binary())
         .args(args)
         .stdout(Stdio::piped())
@@ -122,7 +122,7 @@ pub fn start_worker(url: &str, threads: u32, extra: &[&str]) -> Proc {
 pub fn submit(url: &str, dir: &Path, toml: &str) -> u64 {
     let file = dir.join("campaign.toml");
     std::fs::write(&file, toml).expect("write campaign");
-    let out = run(&["submit", "--coordinator", url, "--config", file.to_str().expect("utf-8"), "--json"]);
+    let out = run_cli(&["submit", "--coordinator", url, "--config", file.to_str().expect("utf-8"), "--json"]);
     assert!(out.status.success(), "submit failed: {}", String::from_utf8_lossy(&out.stderr));
     let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     v["campaign_id"].as_u64().expect("campaign id")

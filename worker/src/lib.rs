@@ -17,7 +17,7 @@ use std::time::{Duration, Instant};
 
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
-use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario, StopReason};
+use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 use tokio::sync::watch;
 use tonic::Code;
 use tonic::transport::{Channel, Endpoint};
@@ -356,7 +356,7 @@ fn evaluate_lease(
         results.push(pb::EvaluationResult {
             genome_id: task.genome_id,
             scenario_index: task.scenario_index,
-            metrics: Some(metrics_to_wire(&metrics)),
+            metrics: Some(evoadapt_proto::convert::metrics_to(&metrics)),
         });
     }
     Ok((lease.lease_id.clone(), results))
@@ -368,25 +368,9 @@ fn evaluate_task(
 ) -> Result<Metrics, String> {
     let scenario =
         prepared.get(&task.scenario_hash).ok_or_else(|| format!("lease lacks scenario {}", task.scenario_hash))?;
-    let g = task.genes.as_ref().ok_or("task without genes")?;
-    let genome = Genome::from_array([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l]);
+    let genes = evoadapt_proto::convert::genes_from(task.genes.as_ref(), "task.genes").map_err(|e| e.0)?;
+    let genome = Genome::from_array(genes);
     scenario.evaluate(&genome).map_err(|e| format!("genome {}: {e}", task.genome_id))
-}
-
-fn metrics_to_wire(m: &Metrics) -> pb::Metrics {
-    let stop = match m.stop {
-        StopReason::Horizon => pb::StopReason::Horizon,
-        StopReason::PathEnd => pb::StopReason::PathEnd,
-        StopReason::Aborted => pb::StopReason::Aborted,
-    };
-    pb::Metrics {
-        fitness: m.fitness,
-        distance_m: m.distance_m,
-        mean_cross_track_m: m.mean_cross_track_m,
-        max_cross_track_m: m.max_cross_track_m,
-        sim_time_s: m.sim_time_s,
-        stop: stop as i32,
-    }
 }
 
 /// Sleeps `duration` unless asked to stop first; returns whether to stop.
