@@ -19,6 +19,30 @@ use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use evoadapt_sim::{GENE_NAMES, Genome, Metrics, PreparedScenario};
 use tonic::transport::Channel;
 
+/// Writes a line to standard output through [`write_stdout`].
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::write_stdout(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+
+mod plot;
+mod replay;
+
+/// Writes to standard output. When the reader has gone (`evoadapt runs | head`) the process ends quietly
+/// with success, as command-line tools do on SIGPIPE, instead of panicking.
+fn write_stdout(text: &str) {
+    use std::io::Write;
+    let mut out = std::io::stdout().lock();
+    if let Err(e) = out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        if e.kind() == std::io::ErrorKind::BrokenPipe {
+            std::process::exit(0);
+        }
+        eprintln!("error: cannot write to standard output: {e}");
+        std::process::exit(1);
+    }
+}
+
 #[derive(Debug, Parser)]
 #[command(name = "evoadapt", version, about = "Evolve localization-uncertainty adapters for path-following robots.")]
 struct Cli {
@@ -60,6 +84,20 @@ enum Command {
     ///
     /// Example: evoadapt cancel 3 --coordinator http://127.0.0.1:50051
     Cancel(RunControl),
+    /// Replay one evaluation of a genome (or the baseline) and print its metrics.
+    ///
+    /// Example: evoadapt simulate --baseline --preset gnss --trace baseline.csv
+    Simulate(replay::SimulateArgs),
+    /// Draw a figure as SVG.
+    ///
+    /// Example: evoadapt plot history 1 2 --db evoadapt.db --out history.svg
+    #[command(subcommand)]
+    Plot(replay::PlotCommand),
+    /// Export runs, history, genomes or evaluations (CSV, JSON), or a genome as ROS 2 parameters.
+    ///
+    /// Example: evoadapt export genomes 1 --db evoadapt.db --format csv --out genomes.csv
+    #[command(subcommand)]
+    Export(replay::ExportCommand),
     /// List runs.
     ///
     /// Example: evoadapt runs --db evoadapt.db
@@ -351,6 +389,9 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Pause(args) => control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
         Command::Resume(args) => control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
         Command::Cancel(args) => control(args, |mut c, r| Box::pin(async move { c.cancel_run(r).await })).await,
+        Command::Simulate(args) => replay::simulate(args).await,
+        Command::Plot(command) => replay::plot(command).await,
+        Command::Export(command) => replay::export(command).await,
         Command::Runs(args) => {
             let runs = match source(&args.source).await? {
                 Backend::Live(mut c) => c
@@ -524,10 +565,10 @@ async fn submit(args: SubmitArgs) -> Result<()> {
         .await?
         .into_inner();
     if args.json {
-        println!("{}", serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids }));
+        outln!("{}", serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids }));
     } else {
-        println!("campaign {} with runs {:?}", response.campaign_id, response.run_ids);
-        println!("follow it with: evoadapt watch {} --coordinator {}", response.campaign_id, args.coordinator);
+        outln!("campaign {} with runs {:?}", response.campaign_id, response.run_ids);
+        outln!("follow it with: evoadapt watch {} --coordinator {}", response.campaign_id, args.coordinator);
     }
     Ok(())
 }
@@ -643,24 +684,35 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
                 serde_json::json!({ "run": run.run_id, "seed": run.seed, "status": run.status, "best": best, "baseline": baseline })
             })
             .collect();
-        println!("{}", serde_json::to_string_pretty(&out)?);
+        outln!("{}", serde_json::to_string_pretty(&out)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "{:<6} {:>6} {:>10} {:>11} {:>14} {:>11}  best genome",
-        "run", "seed", "fitness", "distance", "avg xte", "max xte"
+        "run",
+        "seed",
+        "fitness",
+        "distance",
+        "avg xte",
+        "max xte"
     );
     for (run, best, _) in &rows {
         match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
-            Some((b, m)) => println!(
+            Some((b, m)) => outln!(
                 "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  {}",
-                run.run_id, run.seed, m.fitness, m.distance_m, m.mean_cross_track_m, m.max_cross_track_m, b.genome_id
+                run.run_id,
+                run.seed,
+                m.fitness,
+                m.distance_m,
+                m.mean_cross_track_m,
+                m.max_cross_track_m,
+                b.genome_id
             ),
-            None => println!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-"),
+            None => outln!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-"),
         }
     }
     for (run, _, m) in &rows {
-        println!(
+        outln!(
             "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  ({})",
             "base",
             run.seed,
@@ -695,15 +747,22 @@ fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
 
 fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(runs)?);
+        outln!("{}", serde_json::to_string_pretty(runs)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>12} {:>12}",
-        "run", "campaign", "seed", "path", "variant", "status", "generations", "best"
+        "run",
+        "campaign",
+        "seed",
+        "path",
+        "variant",
+        "status",
+        "generations",
+        "best"
     );
     for r in runs {
-        println!(
+        outln!(
             "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>5}/{:<6} {:>12}",
             r.run_id,
             r.campaign_id,
@@ -721,14 +780,19 @@ fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
 
 fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(history)?);
+        outln!("{}", serde_json::to_string_pretty(history)?);
         return Ok(());
     }
-    println!("{:>10} {:>10} {:>10} {:>10} {:>10}  best genome", "generation", "best", "mean", "min", "std");
+    outln!("{:>10} {:>10} {:>10} {:>10} {:>10}  best genome", "generation", "best", "mean", "min", "std");
     for g in history {
-        println!(
+        outln!(
             "{:>10} {:>10.3} {:>10.3} {:>10.3} {:>10.3}  {}",
-            g.generation, g.best_fitness, g.mean_fitness, g.min_fitness, g.std_fitness, g.best_genome_id
+            g.generation,
+            g.best_fitness,
+            g.mean_fitness,
+            g.min_fitness,
+            g.std_fitness,
+            g.best_genome_id
         );
     }
     Ok(())
@@ -736,12 +800,12 @@ fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
 
 fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string_pretty(genomes)?);
+        outln!("{}", serde_json::to_string_pretty(genomes)?);
         return Ok(());
     }
     for g in genomes {
         let genes: Vec<String> = GENE_NAMES.iter().zip(g.genes).map(|(n, v)| format!("{n}={v:.4}")).collect();
-        println!(
+        outln!(
             "genome {} run {} gen {} {} parents {:?} fitness {}",
             g.genome_id,
             g.run_id,
@@ -750,7 +814,7 @@ fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
             g.parent_ids,
             g.fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
         );
-        println!("  {}", genes.join(" "));
+        outln!("  {}", genes.join(" "));
     }
     Ok(())
 }

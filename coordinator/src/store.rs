@@ -415,6 +415,29 @@ impl Store {
         rows.iter().map(genome_of).collect()
     }
 
+    /// One genome.
+    pub async fn genome(&self, genome_id: i64) -> Result<GenomeRecord> {
+        let row = sqlx::query(&format!("{GENOME_SELECT} WHERE g.id = ? GROUP BY g.id"))
+            .bind(genome_id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| CoordinatorError::NotFound(format!("no genome with id {genome_id}")))?;
+        genome_of(&row)
+    }
+
+    /// Every stored evaluation of a run's genomes, by genome and scenario index.
+    pub async fn evaluations_of_run(&self, run_id: i64) -> Result<Vec<EvaluationRow>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(
+            "SELECT e.* FROM evaluations e JOIN genomes g ON g.id = e.genome_id WHERE g.run_id = ?
+             ORDER BY e.genome_id, e.scenario_index",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(evaluation_of).collect()
+    }
+
     /// A scenario's canonical JSON by content hash.
     pub async fn scenario(&self, hash: &str) -> Result<String> {
         sqlx::query_scalar("SELECT json FROM scenarios WHERE hash = ?")

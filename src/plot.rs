@@ -1,0 +1,232 @@
+//! Figures as SVG (plotters): fitness history (paper Fig. 6), trajectories against the path (Fig. 4),
+//! commands and uncertainty over time (Figs. 5 and 8), and a path with its start and end (Fig. 3).
+//!
+//! Every function returns the SVG document as a string; the command line writes it to a file.
+
+use anyhow::{Result, anyhow};
+use evoadapt_coordinator::model::GenerationSummary;
+use evoadapt_sim::TraceRow;
+use plotters::prelude::*;
+
+const SIZE: (u32, u32) = (960, 640);
+const COLORS: [RGBColor; 6] = [
+    RGBColor(31, 119, 180),
+    RGBColor(214, 39, 40),
+    RGBColor(44, 160, 44),
+    RGBColor(255, 127, 14),
+    RGBColor(148, 103, 189),
+    RGBColor(140, 86, 75),
+];
+
+fn plot_error<E: std::fmt::Debug>(e: E) -> anyhow::Error {
+    anyhow!("cannot draw the figure: {e:?}")
+}
+
+/// The range of `values` with a margin, never empty.
+fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
+    let (lo, hi) =
+        values.filter(|v| v.is_finite()).fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), v| (lo.min(v), hi.max(v)));
+    if !lo.is_finite() {
+        return 0.0..1.0;
+    }
+    let pad = ((hi - lo) * 0.05).max(1e-3);
+    (lo - pad)..(hi + pad)
+}
+
+/// Max and mean fitness per generation, one pair of series per run.
+pub fn fitness_history(runs: &[(String, Vec<GenerationSummary>)]) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let generations = runs.iter().flat_map(|r| r.1.iter().map(|g| g.generation)).max().unwrap_or(1).max(1);
+        let y = range(runs.iter().flat_map(|r| r.1.iter().flat_map(|g| [g.best_fitness, g.mean_fitness])));
+        let mut chart = ChartBuilder::on(&root)
+            .caption("Fitness history: max (solid) and mean (dashed) per generation", ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..f64::from(generations), y)
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("generation").y_desc("fitness").draw().map_err(plot_error)?;
+        for (i, (label, history)) in runs.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            let max: Vec<(f64, f64)> = history.iter().map(|g| (f64::from(g.generation), g.best_fitness)).collect();
+            let mean: Vec<(f64, f64)> = history.iter().map(|g| (f64::from(g.generation), g.mean_fitness)).collect();
+            chart
+                .draw_series(LineSeries::new(max, color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(format!("{label} max"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            chart
+                .draw_series(DashedLineSeries::new(mean, 6, 4, color.stroke_width(1)))
+                .map_err(plot_error)?
+                .label(format!("{label} mean"))
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
+        }
+        chart
+            .configure_series_labels()
+            .position(SeriesLabelPosition::LowerRight)
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// The path with start and end marked, and the true trajectory of each named trace.
+pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let xs = path.iter().map(|p| p[0]).chain(traces.iter().flat_map(|t| t.1.iter().map(|r| r.true_pose[0])));
+        let ys = path.iter().map(|p| p[1]).chain(traces.iter().flat_map(|t| t.1.iter().map(|r| r.true_pose[1])));
+        let (x, y) = square(range(xs), range(ys));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x, y)
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(plot_error)?;
+        let path_series: Vec<(f64, f64)> = path.iter().map(|p| (p[0], p[1])).collect();
+        chart
+            .draw_series(LineSeries::new(path_series, BLACK.mix(0.5).stroke_width(3)))
+            .map_err(plot_error)?
+            .label("path")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5).stroke_width(3)));
+        if let (Some(start), Some(end)) = (path.first(), path.last()) {
+            chart
+                .draw_series([Circle::new((start[0], start[1]), 7, GREEN.filled())])
+                .map_err(plot_error)?
+                .label("start")
+                .legend(|(x, y)| Circle::new((x + 10, y), 5, GREEN.filled()));
+            chart
+                .draw_series([TriangleMarker::new((end[0], end[1]), 9, RED.filled())])
+                .map_err(plot_error)?
+                .label("end")
+                .legend(|(x, y)| TriangleMarker::new((x + 10, y), 6, RED.filled()));
+        }
+        for (i, (label, rows)) in traces.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            let series: Vec<(f64, f64)> = rows.iter().map(|r| (r.true_pose[0], r.true_pose[1])).collect();
+            chart
+                .draw_series(LineSeries::new(series, color.stroke_width(2)))
+                .map_err(plot_error)?
+                .label(label.as_str())
+                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+        }
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.85))
+            .border_style(BLACK)
+            .draw()
+            .map_err(plot_error)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Equal scales on both axes, so paths are not distorted.
+fn square(x: std::ops::Range<f64>, y: std::ops::Range<f64>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
+    let aspect = f64::from(SIZE.0) / f64::from(SIZE.1);
+    let (w, h) = (x.end - x.start, y.end - y.start);
+    if w / h > aspect {
+        let grow = (w / aspect - h) / 2.0;
+        (x, (y.start - grow)..(y.end + grow))
+    } else {
+        let grow = (h * aspect - w) / 2.0;
+        ((x.start - grow)..(x.end + grow), y)
+    }
+}
+
+/// Three panels over time: commanded and adapted linear velocity; commanded and adapted angular velocity;
+/// nominal and adapted look-ahead with the uncertainty u.
+pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 * 3 / 2)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let root = root.titled(title, ("sans-serif", 22)).map_err(plot_error)?;
+        let panels = root.split_evenly((3, 1));
+        let t_end = rows.last().map_or(1.0, |r| r.t.max(1e-3));
+        type Series<'a> = (&'a str, Box<dyn Fn(&TraceRow) -> f64>, RGBColor);
+        let specs: [(&str, Vec<Series>); 3] = [
+            (
+                "linear velocity (m/s)",
+                vec![
+                    ("v commanded", Box::new(|r: &TraceRow| r.v_command), COLORS[0]),
+                    ("v adapted", Box::new(|r: &TraceRow| r.v_adapted), COLORS[1]),
+                ],
+            ),
+            (
+                "angular velocity (rad/s)",
+                vec![
+                    ("ω commanded", Box::new(|r: &TraceRow| r.omega_command), COLORS[0]),
+                    ("ω adapted", Box::new(|r: &TraceRow| r.omega_adapted), COLORS[1]),
+                ],
+            ),
+            (
+                "look-ahead (m) and uncertainty u",
+                vec![
+                    ("look-ahead nominal", Box::new(|r: &TraceRow| r.lookahead_nominal_m), COLORS[0]),
+                    ("look-ahead adapted", Box::new(|r: &TraceRow| r.lookahead_m), COLORS[1]),
+                    ("u = ‖Σ‖_F", Box::new(|r: &TraceRow| r.uncertainty), COLORS[2]),
+                ],
+            ),
+        ];
+        for (panel, (label, series)) in panels.iter().zip(specs) {
+            let y = range(series.iter().flat_map(|(_, f, _)| rows.iter().map(f)));
+            let mut chart = ChartBuilder::on(panel)
+                .margin(10)
+                .x_label_area_size(30)
+                .y_label_area_size(60)
+                .build_cartesian_2d(0f64..t_end, y)
+                .map_err(plot_error)?;
+            chart.configure_mesh().x_desc("time (s)").y_desc(label).draw().map_err(plot_error)?;
+            for (name, f, color) in &series {
+                let color = *color;
+                chart
+                    .draw_series(LineSeries::new(rows.iter().map(|r| (r.t, f(r))), color.stroke_width(1)))
+                    .map_err(plot_error)?
+                    .label(*name)
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            }
+            chart
+                .configure_series_labels()
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(plot_error)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn history_svg_has_every_series() {
+        let h = |g: u32, b: f64| GenerationSummary {
+            generation: g,
+            best_fitness: b,
+            mean_fitness: b / 2.0,
+            min_fitness: 0.0,
+            std_fitness: 1.0,
+            best_genome_id: 1,
+        };
+        let svg = fitness_history(&[("run 1".into(), vec![h(0, 10.0), h(1, 20.0)]), ("run 2".into(), vec![h(0, 5.0)])])
+            .expect("drawn");
+        assert!(svg.starts_with("<svg"));
+        for label in ["run 1 max", "run 1 mean", "run 2 max", "run 2 mean", "generation"] {
+            assert!(svg.contains(label), "missing {label}");
+        }
+    }
+}
