@@ -27,6 +27,7 @@ macro_rules! outln {
 }
 
 mod plot;
+mod progress;
 mod replay;
 
 /// Writes to standard output. When the reader has gone (`evoadapt runs | head`) the process ends quietly
@@ -147,7 +148,12 @@ impl CampaignArgs {
         let mut spec = match &self.config {
             Some(path) => {
                 let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {}", path.display()))?;
-                CampaignSpec::from_toml(&text)?
+                CampaignSpec::from_toml(&text).map_err(|e| match e {
+                    CoordinatorError::InvalidConfig(m) => {
+                        CoordinatorError::InvalidConfig(format!("campaign file {}: {m}", path.display()))
+                    }
+                    other => other,
+                })?
             }
             None => CampaignSpec::default(),
         };
@@ -549,7 +555,13 @@ async fn worker(args: WorkerArgs) -> Result<()> {
         ..worker_config(args.coordinator, args.threads, args.name)
     };
     eprintln!("worker with {} threads for {}", config.threads, config.coordinator);
-    let stats = evoadapt_worker::run(config, Arc::default(), shutdown_signal()).await?;
+    let counters = Arc::new(evoadapt_worker::Counters::default());
+    let display = progress::worker_throughput(counters.clone());
+    let stats = evoadapt_worker::run(config, counters, shutdown_signal()).await;
+    if let Some(display) = display {
+        display.abort();
+    }
+    let stats = stats?;
     eprintln!(
         "worker stopped: {} evaluated, {} accepted, {} duplicates, {} dropped",
         stats.evaluated, stats.accepted, stats.duplicates, stats.dropped
@@ -575,21 +587,15 @@ async fn submit(args: SubmitArgs) -> Result<()> {
 
 async fn watch(client: &mut CampaignServiceClient<Channel>, campaign_id: u64) -> Result<()> {
     let mut stream = client.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await?.into_inner();
-    let mut last = String::new();
-    while let Some(progress) = stream.message().await? {
-        let runs: Vec<RunInfo> = progress.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
-        let done: u32 = runs.iter().map(|r| r.generations_done).sum();
-        let total: u32 = runs.iter().map(|r| r.generations).sum();
-        let best = runs.iter().filter_map(|r| r.best_fitness).fold(f64::NAN, f64::max);
-        let line = format!("campaign {campaign_id}: {done}/{total} generations, best fitness {best:.3}");
-        if line != last {
-            eprintln!("{line}");
-            last = line;
-        }
-        if progress.finished {
+    let mut display = progress::CampaignProgress::new(campaign_id);
+    while let Some(update) = stream.message().await? {
+        let runs: Vec<RunInfo> = update.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
+        display.update(&runs, update.evaluations_done);
+        if update.finished {
             break;
         }
     }
+    display.finish();
     Ok(())
 }
 

@@ -53,7 +53,7 @@ fn read_structured<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> R
     let parsed = if path.extension().is_some_and(|e| e == "json") {
         serde_json::from_str(&text).map_err(|e| e.to_string())
     } else {
-        toml::from_str(&text).map_err(|e| e.to_string())
+        toml::from_str(&text).map_err(|e| evoadapt_coordinator::campaign::toml_error_line(&text, &e))
     };
     parsed.map_err(|e| CoordinatorError::InvalidArgument(format!("{what} file {}: {e}", path.display())).into())
 }

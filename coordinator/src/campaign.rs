@@ -208,7 +208,7 @@ pub struct RunConfig {
 impl CampaignSpec {
     /// Parses a TOML campaign file.
     pub fn from_toml(text: &str) -> Result<Self> {
-        toml::from_str(text).map_err(|e| CoordinatorError::InvalidConfig(format!("campaign file: {e}")))
+        toml::from_str(text).map_err(|e| CoordinatorError::InvalidConfig(toml_error_line(text, &e)))
     }
 
     /// The variants' scenarios, presets first; an unknown preset is an error naming the known ones.
@@ -302,6 +302,21 @@ fn with_path_seed(spec: &PathSpec, seed: u64) -> Option<PathSpec> {
     }
 }
 
+/// A TOML error on one line: `line L, column C: message` (the toml crate's own rendering spans several
+/// lines with a source excerpt).
+pub fn toml_error_line(text: &str, error: &toml::de::Error) -> String {
+    let message = error.message().trim().replace('\n', " ");
+    match error.span() {
+        Some(span) => {
+            let before = &text[..span.start.min(text.len())];
+            let line = before.matches('\n').count() + 1;
+            let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+            format!("line {line}, column {column}: {message}")
+        }
+        None => message,
+    }
+}
+
 impl RunConfig {
     /// The scenario of evaluation index `k` in generation `generation`.
     pub fn scenario(&self, generation: u32, k: u32) -> Scenario {
@@ -344,7 +359,8 @@ mod tests {
         assert!(spec.expand().expect_err("bad").to_string().contains("ga.mutation_rate"));
         let spec = CampaignSpec { presets: vec!["nope".into()], ..CampaignSpec::default() };
         assert!(spec.expand().expect_err("bad").to_string().contains("known presets"));
-        assert!(CampaignSpec::from_toml("seeds = [1]\npopulaton = 3").is_err());
+        let err = CampaignSpec::from_toml("seeds = [1]\npopulaton = 3").expect_err("unknown field");
+        assert!(err.to_string().starts_with("invalid campaign: line 2, column 1: unknown field `populaton`"), "{err}");
         let mut bad = Genome::baseline();
         bad.w_v = f64::NAN;
         let spec = CampaignSpec { initial_genomes: vec![bad], ..CampaignSpec::default() };

@@ -7,7 +7,6 @@
 //! ([`Store::checkpoint`]) so the file does not grow without bound.
 
 use std::path::Path;
-use std::str::FromStr;
 use std::time::Duration;
 
 use evoadapt_sim::{Metrics, StopReason};
@@ -149,6 +148,13 @@ const GENE_COLUMNS: &str = "w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, 
 impl Store {
     /// Opens (creating if needed) a database for the coordinator and applies migrations.
     pub async fn open(path: &Path) -> Result<Store> {
+        if path.exists() {
+            // Look before touching: opening read-write would switch a foreign file to WAL mode.
+            let pool = Self::read_only_pool(path).await?;
+            let checked = Self::check_foreign(&pool, path, true).await;
+            pool.close().await;
+            checked?;
+        }
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -161,27 +167,27 @@ impl Store {
             .connect_with(options)
             .await
             .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?;
-        Self::check_foreign(&pool, path, true).await?;
         MIGRATOR.run(&pool).await?;
         Ok(Store { pool })
     }
 
-    /// Opens an existing database read-only (queries from the command line).
+    /// Opens an existing evoadapt database read-only (queries from the command line).
     pub async fn open_read_only(path: &Path) -> Result<Store> {
+        let pool = Self::read_only_pool(path).await?;
+        Self::check_foreign(&pool, path, false).await?;
+        Ok(Store { pool })
+    }
+
+    async fn read_only_pool(path: &Path) -> Result<SqlitePool> {
         if !path.exists() {
             return Err(CoordinatorError::Database { path: path.display().to_string(), reason: "no such file".into() });
         }
-        let options = SqliteConnectOptions::from_str(&format!("sqlite://{}", path.display()))
-            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?
-            .read_only(true)
-            .busy_timeout(Duration::from_secs(10));
-        let pool = SqlitePoolOptions::new()
+        let options = SqliteConnectOptions::new().filename(path).read_only(true).busy_timeout(Duration::from_secs(10));
+        SqlitePoolOptions::new()
             .max_connections(2)
             .connect_with(options)
             .await
-            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })?;
-        Self::check_foreign(&pool, path, false).await?;
-        Ok(Store { pool })
+            .map_err(|e| CoordinatorError::Database { path: path.display().to_string(), reason: e.to_string() })
     }
 
     /// Refuses files that are not SQLite or hold another program's tables.
@@ -194,12 +200,13 @@ impl Store {
                 reason: format!("not a SQLite database ({e})"),
             })?;
         let ours = tables.iter().any(|t| t == "runs") && tables.iter().any(|t| t == "_sqlx_migrations");
+        // For the coordinator an empty file is a new database, not a foreign one.
         if ours || (allow_empty && tables.is_empty()) {
             Ok(())
         } else {
             Err(CoordinatorError::Database {
                 path: path.display().to_string(),
-                reason: "not an evoadapt database (it has other tables and no evoadapt schema)".into(),
+                reason: "not an evoadapt database (it holds no evoadapt schema)".into(),
             })
         }
     }

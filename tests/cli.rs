@@ -1,0 +1,233 @@
+//! The command line, as a user runs it: each subcommand's happy path, and bad input with its exit code and
+//! a one-line message.
+
+mod common;
+
+use std::path::{Path, PathBuf};
+use std::process::Output;
+use std::sync::OnceLock;
+
+use common::*;
+
+/// One small evolved database shared by the tests of this file (created once, kept for the process).
+fn evolved() -> &'static Path {
+    static DB: OnceLock<PathBuf> = OnceLock::new();
+    DB.get_or_init(|| {
+        let dir = tempfile::tempdir().expect("tempdir").keep();
+        let db = dir.join("cli.db");
+        let out = run_cli(&[
+            "evolve",
+            "--db",
+            s(&db),
+            "--seeds",
+            "1,2",
+            "--population",
+            "6",
+            "--generations",
+            "3",
+            "--threads",
+            "2",
+        ]);
+        assert!(out.status.success(), "evolve failed: {}", stderr(&out));
+        let table = stdout(&out);
+        assert!(table.contains("fitness") && table.contains("base"), "Table II-style summary: {table}");
+        db
+    })
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().expect("utf-8 path")
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+/// Asserts a failure with `code` and a single-line message containing `needle`.
+fn fails(out: &Output, code: i32, needle: &str) {
+    let err = stderr(out);
+    assert_eq!(out.status.code(), Some(code), "stderr: {err}");
+    assert!(err.contains(needle), "stderr {err:?} should contain {needle:?}");
+    assert_eq!(err.trim_end().lines().count(), 1, "one line, no backtrace: {err:?}");
+}
+
+fn best_genome(db: &Path) -> String {
+    let out = run_cli(&["best", "1", "--db", s(db), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    v[0]["genome_id"].as_u64().expect("genome id").to_string()
+}
+
+#[test]
+fn every_subcommand_has_help_with_an_example() {
+    for sub in [
+        "evolve",
+        "coordinator",
+        "worker",
+        "submit",
+        "watch",
+        "pause",
+        "resume",
+        "cancel",
+        "simulate",
+        "plot",
+        "export",
+        "runs",
+        "history",
+        "lineage",
+        "best",
+    ] {
+        let out = run_cli(&[sub, "--help"]);
+        assert!(out.status.success(), "{sub} --help");
+        assert!(stdout(&out).contains("Example: evoadapt"), "{sub} --help shows an example");
+    }
+    let out = run_cli(&["frobnicate"]);
+    assert_eq!(out.status.code(), Some(2));
+}
+
+#[test]
+fn queries_answer_from_a_database_file() {
+    let db = evolved();
+    let runs = run_cli(&["runs", "--db", s(db)]);
+    assert!(runs.status.success() && stdout(&runs).contains("finished"), "{}", stdout(&runs));
+    let json: serde_json::Value =
+        serde_json::from_slice(&run_cli(&["runs", "--db", s(db), "--json"]).stdout).expect("json");
+    assert_eq!(json.as_array().map(Vec::len), Some(2));
+    let history: serde_json::Value =
+        serde_json::from_slice(&run_cli(&["history", "1", "--db", s(db), "--json"]).stdout).expect("json");
+    assert_eq!(history.as_array().map(Vec::len), Some(3));
+    let genome = best_genome(db);
+    let lineage = run_cli(&["lineage", &genome, "--db", s(db)]);
+    assert!(lineage.status.success());
+    assert!(stdout(&lineage).contains(&format!("genome {genome}")));
+    assert!(stdout(&lineage).contains("gen 0"), "lineage reaches generation 0: {}", stdout(&lineage));
+}
+
+#[test]
+fn simulate_replays_genomes_and_writes_a_trace() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = run_cli(&["simulate", "--baseline"]);
+    assert!(out.status.success());
+    assert!(stdout(&out).contains("stop aborted"), "the baseline aborts on the default scenario: {}", stdout(&out));
+    let genome = dir.path().join("g.toml");
+    std::fs::write(&genome, "w_v = 7.2\nw_omega = 3.8\no_v = 0.2\no_omega = 0.2\nl_b = 2.2\nl_min = 0.6\nl_max = 2.7\nw_l = -1.9\no_l = 0.0\n")
+        .expect("write");
+    let trace = dir.path().join("t.csv");
+    let out = run_cli(&["simulate", "--genome", s(&genome), "--trace", s(&trace), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    assert_eq!(v["metrics"]["stop"], "horizon");
+    let csv = std::fs::read_to_string(&trace).expect("trace");
+    assert!(csv.starts_with("t,true_x,true_y"));
+    assert_eq!(csv.lines().count(), 1 + 240 * 50, "one row per control tick");
+    let stored = run_cli(&["simulate", "--genome-id", &best_genome(evolved()), "--db", s(evolved()), "--json"]);
+    assert!(stored.status.success(), "{}", stderr(&stored));
+}
+
+#[test]
+fn figures_are_svg_with_their_series() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = evolved();
+    let genome = best_genome(db);
+    let cases: [(&str, Vec<&str>, &[&str]); 4] = [
+        (
+            "history.svg",
+            vec!["plot", "history", "1", "2", "--db", s(db)],
+            &["run 1 (seed 1) max", "run 2 (seed 2) mean"],
+        ),
+        (
+            "trajectory.svg",
+            vec!["plot", "trajectory", "--genome-id", &genome, "--db", s(db)],
+            &["path", "baseline", "start", "end"],
+        ),
+        (
+            "commands.svg",
+            vec!["plot", "commands", "--baseline", "--preset", "gnss"],
+            &["v commanded", "ω adapted", "u = ‖Σ‖_F"],
+        ),
+        ("path.svg", vec!["plot", "path", "--preset", "paper"], &["path: 200 m", "start", "end"]),
+    ];
+    for (file, mut args, labels) in cases {
+        let out_path = dir.path().join(file);
+        args.extend(["--out", s(&out_path)]);
+        let out = run_cli(&args);
+        assert!(out.status.success(), "{args:?}: {}", stderr(&out));
+        let svg = std::fs::read_to_string(&out_path).expect("svg written");
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"), "{file} is an SVG document");
+        for label in labels {
+            assert!(svg.contains(label), "{file} shows {label:?}");
+        }
+    }
+}
+
+#[test]
+fn exports_in_every_format() {
+    let db = evolved();
+    let runs = run_cli(&["export", "runs", "--db", s(db)]);
+    assert!(stdout(&runs).starts_with("run_id,campaign_id,seed"));
+    assert_eq!(stdout(&runs).lines().count(), 3);
+    let genomes = run_cli(&["export", "genomes", "1", "--db", s(db), "--format", "json"]);
+    let v: serde_json::Value = serde_json::from_slice(&genomes.stdout).expect("json");
+    assert_eq!(v.as_array().map(Vec::len), Some(18), "6 genomes × 3 generations");
+    let evaluations = run_cli(&["export", "evaluations", "1", "--db", s(db)]);
+    assert_eq!(stdout(&evaluations).lines().count(), 1 + 18);
+    let history = run_cli(&["export", "history", "2", "--db", s(db), "--format", "csv"]);
+    assert_eq!(stdout(&history).lines().count(), 1 + 3);
+    let ros = run_cli(&["export", "ros2", "--genome-id", &best_genome(db), "--db", s(db), "--node", "adapter"]);
+    let yaml = stdout(&ros);
+    assert!(yaml.contains("adapter:\n  ros__parameters:\n    w_v: "), "{yaml}");
+    assert_eq!(yaml.lines().filter(|l| l.starts_with("    ")).count(), 9);
+}
+
+#[test]
+fn bad_input_gets_an_exit_code_and_one_line() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = evolved();
+    fails(&run_cli(&["history", "42", "--db", s(db)]), 3, "no run with id 42");
+    fails(&run_cli(&["lineage", "7", "--db", s(db)]), 3, "no genome with id 7");
+    let bad = dir.path().join("bad.toml");
+    std::fs::write(&bad, "seeds = [1]\n[ga]\npopulation = 0\n").expect("write");
+    fails(
+        &run_cli(&["evolve", "--db", s(&dir.path().join("x.db")), "--config", s(&bad)]),
+        3,
+        "ga.population: must be at least 1",
+    );
+    std::fs::write(&bad, "seeds = [1\n").expect("write");
+    fails(&run_cli(&["evolve", "--db", s(&dir.path().join("x.db")), "--config", s(&bad)]), 3, "campaign file");
+    fails(&run_cli(&["runs", "--db", s(&dir.path().join("missing.db"))]), 4, "no such file");
+    let garbage = dir.path().join("garbage.db");
+    std::fs::write(&garbage, vec![0x42u8; 8192]).expect("write");
+    fails(&run_cli(&["runs", "--db", s(&garbage)]), 4, "not a SQLite database");
+    let foreign = dir.path().join("foreign.db");
+    block_on(async {
+        use sqlx::ConnectOptions;
+        let mut c = sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(&foreign)
+            .create_if_missing(true)
+            .connect()
+            .await
+            .expect("create");
+        sqlx::query("CREATE TABLE invoices (id INTEGER)").execute(&mut c).await.expect("table");
+    });
+    fails(&run_cli(&["runs", "--db", s(&foreign)]), 4, "not an evoadapt database");
+    fails(&run_cli(&["evolve", "--db", s(&foreign)]), 4, "not an evoadapt database");
+    fails(&run_cli(&["runs", "--coordinator", "http://127.0.0.1:9"]), 4, "cannot reach the coordinator");
+    fails(
+        &run_cli(&["submit", "--coordinator", "http://127.0.0.1:9", "--seeds", "1"]),
+        4,
+        "cannot reach the coordinator",
+    );
+    fails(&run_cli(&["simulate", "--preset", "papr", "--baseline"]), 3, "unknown scenario preset");
+    fails(&run_cli(&["simulate"]), 3, "name a genome");
+    let genome = dir.path().join("g.json");
+    std::fs::write(
+        &genome,
+        r#"{"w_v": 99, "w_omega": 0, "o_v": 0, "o_omega": 0, "l_b": 2, "l_min": 1, "l_max": 3, "w_l": 0, "o_l": 0}"#,
+    )
+    .expect("write");
+    fails(&run_cli(&["simulate", "--genome", s(&genome)]), 3, "gene w_v = 99 is outside its bounds [0, 10]");
+}
