@@ -113,7 +113,7 @@ pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: 
         }
         for (i, (label, rows)) in traces.iter().enumerate() {
             let color = COLORS[i % COLORS.len()];
-            let series: Vec<(f64, f64)> = rows.iter().map(|r| (r.true_pose[0], r.true_pose[1])).collect();
+            let series: Vec<(f64, f64)> = thinned(rows).map(|r| (r.true_pose[0], r.true_pose[1])).collect();
             chart
                 .draw_series(LineSeries::new(series, color.stroke_width(2)))
                 .map_err(plot_error)?
@@ -142,6 +142,12 @@ fn square(x: std::ops::Range<f64>, y: std::ops::Range<f64>) -> (std::ops::Range<
         let grow = (h * aspect - w) / 2.0;
         ((x.start - grow)..(x.end + grow), y)
     }
+}
+
+/// Every `n`-th row, so a 240 s trace at 50 Hz (12 000 ticks) draws about 3 000 points per series: the
+/// figure looks the same and the file is a quarter of the size.
+fn thinned(rows: &[TraceRow]) -> impl Iterator<Item = &TraceRow> {
+    rows.iter().step_by(rows.len().div_ceil(3000).max(1))
 }
 
 /// Three panels over time: commanded and adapted linear velocity; commanded and adapted angular velocity;
@@ -191,7 +197,7 @@ pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
             for (name, f, color) in &series {
                 let color = *color;
                 chart
-                    .draw_series(LineSeries::new(rows.iter().map(|r| (r.t, f(r))), color.stroke_width(1)))
+                    .draw_series(LineSeries::new(thinned(rows).map(|r| (r.t, f(r))), color.stroke_width(1)))
                     .map_err(plot_error)?
                     .label(*name)
                     .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));

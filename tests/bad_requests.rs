@@ -225,3 +225,38 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
         assert_eq!(evaluation_stats(&f.coordinator.db).0, 1);
     });
 }
+
+#[test]
+fn health_checking_and_reflection_answer_any_grpc_client() {
+    use tonic_health::pb::health_check_response::ServingStatus;
+    use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;
+    use tonic_reflection::pb::v1::server_reflection_response::MessageResponse;
+    use tonic_reflection::pb::v1::{ServerReflectionRequest, server_reflection_client::ServerReflectionClient};
+
+    let f = fixture();
+    let url = f.coordinator.url.clone();
+    block_on(async move {
+        let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel.clone());
+        for service in ["", "evoadapt.v1.WorkerService", "evoadapt.v1.CampaignService"] {
+            let request = tonic_health::pb::HealthCheckRequest { service: service.into() };
+            let status = health.check(request).await.expect("health").into_inner().status;
+            assert_eq!(status, ServingStatus::Serving as i32, "{service:?}");
+        }
+        let mut reflection = ServerReflectionClient::new(channel);
+        let request = ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut answers =
+            reflection.server_reflection_info(tokio_stream::iter([request])).await.expect("reflection").into_inner();
+        let answer = answers.message().await.expect("answer").expect("one message");
+        let Some(MessageResponse::ListServicesResponse(list)) = answer.message_response else {
+            panic!("unexpected reflection answer {answer:?}")
+        };
+        let names: Vec<String> = list.service.into_iter().map(|s| s.name).collect();
+        for wanted in ["evoadapt.v1.WorkerService", "evoadapt.v1.CampaignService", "grpc.health.v1.Health"] {
+            assert!(names.iter().any(|n| n == wanted), "{wanted} in {names:?}");
+        }
+    });
+}
