@@ -14,9 +14,11 @@ use clap::{Args, Parser, Subcommand};
 use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError, RunConfig, Store};
+use evoadapt_proto::auth::{ClientAuth, Token};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use evoadapt_sim::{GENE_NAMES, Genome, Metrics, PreparedScenario};
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
 /// Writes a line to standard output through [`write_stdout`].
@@ -198,6 +200,33 @@ struct EvolveArgs {
     campaign: CampaignArgs,
 }
 
+/// The coordinator's shared bearer token.
+#[derive(Debug, Args)]
+struct TokenArgs {
+    /// Bearer token the coordinator requires (prefer the EVOADAPT_TOKEN variable or --token-file: command
+    /// lines are visible to other users of the machine).
+    #[arg(long, env = "EVOADAPT_TOKEN", hide_env_values = true, value_parser = parse_token)]
+    token: Option<Token>,
+    /// A file holding the bearer token (takes precedence over --token and EVOADAPT_TOKEN).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+}
+
+fn parse_token(text: &str) -> Result<Token, String> {
+    Token::new(text).map_err(|e| e.to_string())
+}
+
+impl TokenArgs {
+    fn resolve(&self) -> Result<Option<Token>> {
+        match &self.token_file {
+            Some(path) => {
+                Ok(Some(Token::from_file(path).map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?))
+            }
+            None => Ok(self.token.clone()),
+        }
+    }
+}
+
 #[derive(Debug, Args)]
 struct CoordinatorArgs {
     /// The SQLite database (created if missing).
@@ -212,6 +241,8 @@ struct CoordinatorArgs {
     /// Largest request accepted, bytes.
     #[arg(long, default_value_t = 4 * 1024 * 1024)]
     max_message_bytes: usize,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 #[derive(Debug, Args)]
@@ -229,6 +260,8 @@ struct WorkerArgs {
     /// smaller ones less work redone if this worker dies.
     #[arg(long, default_value_t = 0.5)]
     batch_seconds: f64,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 #[derive(Debug, Args)]
@@ -241,6 +274,8 @@ struct SubmitArgs {
     json: bool,
     #[command(flatten)]
     campaign: CampaignArgs,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 #[derive(Debug, Args)]
@@ -253,6 +288,8 @@ struct RunControl {
     /// Print the run as JSON.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 #[derive(Debug, Args)]
@@ -262,6 +299,8 @@ struct WatchArgs {
     /// The coordinator's URL.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     coordinator: String,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 /// Where a query reads: a live coordinator or a database file.
@@ -276,6 +315,8 @@ struct Source {
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
+    #[command(flatten)]
+    auth: TokenArgs,
 }
 
 #[derive(Debug, Args)]
@@ -323,6 +364,7 @@ fn main() -> ExitCode {
             tracing_subscriber::EnvFilter::try_from_env("EVOADAPT_LOG").unwrap_or_else(|_| default_filter.into()),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     let runtime = match tokio::runtime::Runtime::new() {
         Ok(r) => r,
@@ -389,7 +431,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Worker(args) => worker(args).await,
         Command::Submit(args) => submit(args).await,
         Command::Watch(args) => {
-            let mut client = connect(&args.coordinator).await?;
+            let mut client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
             watch(&mut client, args.campaign).await
         }
         Command::Pause(args) => control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
@@ -456,12 +498,9 @@ async fn dispatch(command: Command) -> Result<()> {
 type RunCall = std::pin::Pin<Box<dyn std::future::Future<Output = Result<tonic::Response<pb::Run>, tonic::Status>>>>;
 
 /// Pause, resume or cancel: one request naming a run, answered with the run.
-async fn control(
-    args: RunControl,
-    call: impl FnOnce(CampaignServiceClient<Channel>, pb::RunRequest) -> RunCall,
-) -> Result<()> {
+async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> RunCall) -> Result<()> {
     positive(args.run, "run id")?;
-    let client = connect(&args.coordinator).await?;
+    let client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
     let run = convert::run_from(&call(client, pb::RunRequest { run_id: args.run }).await?.into_inner())?;
     print_runs(&[run], args.json)
 }
@@ -475,13 +514,13 @@ fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
 }
 
 enum Backend {
-    Live(CampaignServiceClient<Channel>),
+    Live(Client),
     File(Store),
 }
 
 async fn source(source: &Source) -> Result<Backend> {
     match (&source.coordinator, &source.db) {
-        (Some(url), _) => Ok(Backend::Live(connect(url).await?)),
+        (Some(url), _) => Ok(Backend::Live(connect(url, source.auth.resolve()?.as_ref()).await?)),
         (None, db) => {
             let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
             Ok(Backend::File(Store::open_read_only(&path).await?))
@@ -489,7 +528,10 @@ async fn source(source: &Source) -> Result<Backend> {
     }
 }
 
-async fn connect(url: &str) -> Result<CampaignServiceClient<Channel>> {
+/// The command line's gRPC client, with the bearer token added to every call.
+type Client = CampaignServiceClient<InterceptedService<Channel, ClientAuth>>;
+
+async fn connect(url: &str, token: Option<&Token>) -> Result<Client> {
     let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
         .map_err(|e| CoordinatorError::InvalidArgument(format!("invalid coordinator address {url:?}: {e}")))?
         .connect_timeout(Duration::from_secs(5));
@@ -497,7 +539,8 @@ async fn connect(url: &str) -> Result<CampaignServiceClient<Channel>> {
         .connect()
         .await
         .with_context(|| format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?"))?;
-    Ok(CampaignServiceClient::new(channel).max_decoding_message_size(64 * 1024 * 1024))
+    Ok(CampaignServiceClient::with_interceptor(channel, ClientAuth::new(token))
+        .max_decoding_message_size(64 * 1024 * 1024))
 }
 
 async fn coordinator(args: CoordinatorArgs) -> Result<()> {
@@ -506,6 +549,7 @@ async fn coordinator(args: CoordinatorArgs) -> Result<()> {
         listen: args.listen,
         lease_timeout: Duration::from_millis(args.lease_timeout_ms),
         max_message_bytes: args.max_message_bytes,
+        token: args.auth.resolve()?,
         ..CoordinatorConfig::default()
     };
     let running = evoadapt_coordinator::start(config).await?;
@@ -552,6 +596,7 @@ fn worker_config(coordinator: String, threads: Option<usize>, name: Option<Strin
 async fn worker(args: WorkerArgs) -> Result<()> {
     let config = evoadapt_worker::WorkerConfig {
         batch_seconds: args.batch_seconds,
+        token: args.auth.resolve()?,
         ..worker_config(args.coordinator, args.threads, args.name)
     };
     eprintln!("worker with {} threads for {}", config.threads, config.coordinator);
@@ -571,7 +616,7 @@ async fn worker(args: WorkerArgs) -> Result<()> {
 
 async fn submit(args: SubmitArgs) -> Result<()> {
     let spec = args.campaign.spec()?;
-    let mut client = connect(&args.coordinator).await?;
+    let mut client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
     let response = client
         .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
         .await?
@@ -585,7 +630,7 @@ async fn submit(args: SubmitArgs) -> Result<()> {
     Ok(())
 }
 
-async fn watch(client: &mut CampaignServiceClient<Channel>, campaign_id: u64) -> Result<()> {
+async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
     let mut stream = client.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await?.into_inner();
     let mut display = progress::CampaignProgress::new(campaign_id);
     while let Some(update) = stream.message().await? {
@@ -614,7 +659,7 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
     })
     .await?;
     let url = format!("http://{}", running.addr);
-    let mut client = connect(&url).await?;
+    let mut client = connect(&url, None).await?;
     let campaign_id = if let Some(run) = unfinished.first() {
         eprintln!(
             "continuing campaign {} from {} ({} unfinished runs)",

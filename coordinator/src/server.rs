@@ -9,6 +9,7 @@ use std::time::Duration;
 use evoadapt_proto::v1 as pb;
 use tokio::sync::Notify;
 use tokio::task::JoinHandle;
+use tonic::service::interceptor::InterceptedService;
 
 use crate::error::{CoordinatorError, Result};
 use crate::scheduler::{Scheduler, SchedulerConfig};
@@ -28,6 +29,8 @@ pub struct CoordinatorConfig {
     pub max_message_bytes: usize,
     /// Most tasks in one lease.
     pub max_lease_tasks: u32,
+    /// When set, every RPC but health checking needs `authorization: Bearer <token>`.
+    pub token: Option<evoadapt_proto::auth::Token>,
 }
 
 impl Default for CoordinatorConfig {
@@ -38,6 +41,7 @@ impl Default for CoordinatorConfig {
             lease_timeout: Duration::from_secs(30),
             max_message_bytes: 4 * 1024 * 1024,
             max_lease_tasks: 4096,
+            token: None,
         }
     }
 }
@@ -127,11 +131,18 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
         .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
         .build_v1()
         .map_err(|e| CoordinatorError::Server(e.to_string()))?;
-    let worker_api =
+    let auth = evoadapt_proto::auth::ServerAuth::new(config.token.clone());
+    let worker_api = InterceptedService::new(
         pb::worker_service_server::WorkerServiceServer::new(WorkerApi::new(scheduler.clone(), config.lease_timeout))
-            .max_decoding_message_size(config.max_message_bytes);
-    let campaign_api = pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(scheduler.clone()))
-        .max_decoding_message_size(config.max_message_bytes);
+            .max_decoding_message_size(config.max_message_bytes),
+        auth.clone(),
+    );
+    let campaign_api = InterceptedService::new(
+        pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(scheduler.clone()))
+            .max_decoding_message_size(config.max_message_bytes),
+        auth.clone(),
+    );
+    let reflection = InterceptedService::new(reflection, auth);
 
     let signal = stop.clone();
     let task = tokio::spawn(async move {
@@ -146,6 +157,6 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             .await
             .map_err(|e| CoordinatorError::Server(e.to_string()))
     });
-    tracing::info!(%addr, db = %config.db.display(), "coordinator listening");
+    tracing::info!(%addr, db = %config.db.display(), token = config.token.is_some(), "coordinator listening");
     Ok(RunningCoordinator { addr, scheduler, stop, task })
 }

@@ -5,6 +5,8 @@
 //! conversions of the two value types both sides share ([`convert`]); it must never contain domain logic
 //! (the coordinator's `convert` module maps everything else).
 
+pub mod auth;
+
 /// The `evoadapt.v1` package.
 #[allow(missing_docs)] // Generated code; the .proto files document it.
 pub mod v1 {

@@ -15,12 +15,17 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
+use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
 use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 use tokio::sync::watch;
 use tonic::Code;
+use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
+
+/// The worker's gRPC client, with the bearer token added to every call.
+type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
 
 /// Worker errors that end the worker (everything else is retried).
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +59,8 @@ pub struct WorkerConfig {
     pub max_backoff: Duration,
     /// How much work to lease per batch, in seconds of evaluation per thread.
     pub batch_seconds: f64,
+    /// The coordinator's bearer token, if it requires one.
+    pub token: Option<evoadapt_proto::auth::Token>,
 }
 
 impl Default for WorkerConfig {
@@ -64,6 +71,7 @@ impl Default for WorkerConfig {
             name: "worker".into(),
             max_backoff: Duration::from_secs(10),
             batch_seconds: 0.5,
+            token: None,
         }
     }
 }
@@ -129,7 +137,8 @@ pub async fn run(
             return Ok(finish(stats, in_flight.take()).await);
         }
         let channel = endpoint.connect_lazy();
-        let mut client = WorkerServiceClient::new(channel.clone()).max_decoding_message_size(64 * 1024 * 1024);
+        let mut client = WorkerServiceClient::with_interceptor(channel, ClientAuth::new(config.token.as_ref()))
+            .max_decoding_message_size(64 * 1024 * 1024);
         let registered = client
             .register(pb::RegisterRequest {
                 protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
@@ -146,7 +155,7 @@ pub async fn run(
             Err(status) if status.code() == Code::FailedPrecondition || status.code() == Code::InvalidArgument => {
                 return Err(WorkerError::Refused(status.message().to_owned()));
             }
-            Err(status) if status.code() == Code::Unauthenticated || status.code() == Code::PermissionDenied => {
+            Err(status) if matches!(status.code(), Code::Unauthenticated | Code::PermissionDenied) => {
                 return Err(WorkerError::Refused(status.message().to_owned()));
             }
             Err(status) => {
@@ -263,7 +272,7 @@ fn absorb(stats: &mut WorkerStats, delivery: Result<Delivery, tokio::task::JoinE
 /// until the delivery ends); a result that cannot be delivered by then is dropped, because the coordinator
 /// will re-lease the work.
 async fn deliver(
-    mut client: WorkerServiceClient<Channel>,
+    mut client: Client,
     request: pb::SubmitRequest,
     heartbeat: tokio::task::JoinHandle<()>,
     lease_timeout: Duration,
@@ -297,7 +306,7 @@ async fn deliver(
 }
 
 fn spawn_heartbeat(
-    mut client: WorkerServiceClient<Channel>,
+    mut client: Client,
     worker_id: String,
     lease_id: String,
     lease_timeout: Duration,

@@ -1,0 +1,97 @@
+//! A shared bearer token guards every RPC but health checking, and never shows up in logs.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+use common::*;
+
+const SECRET: &str = "correct-horse-battery-staple-42";
+
+#[test]
+fn a_token_is_required_everywhere_but_health() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, format!("{SECRET}\n")).expect("write token");
+    let token_arg = token_file.to_str().expect("utf-8");
+    let db = dir.path().join("a.db");
+    // Verbose logs, captured, to check the secret never appears in them.
+    let log = dir.path().join("coordinator.log");
+    let mut coordinator = Command::new(binary())
+        .args([
+            "coordinator",
+            "--db",
+            db.to_str().expect("utf-8"),
+            "--listen",
+            "127.0.0.1:0",
+            "--token-file",
+            token_arg,
+        ])
+        .env("EVOADAPT_LOG", "debug")
+        .stdout(Stdio::null())
+        .stderr(std::fs::File::create(&log).expect("log file"))
+        .spawn()
+        .expect("spawn");
+    let mut url = String::new();
+    wait_until(Duration::from_secs(30), "the coordinator to listen", || {
+        let text = std::fs::read_to_string(&log).unwrap_or_default();
+        if let Some(line) = text.lines().find_map(|l| l.strip_prefix("coordinator listening on ")) {
+            url = format!("http://{line}");
+            true
+        } else {
+            false
+        }
+    });
+
+    let missing = run_cli(&["runs", "--coordinator", &url]);
+    assert_eq!(missing.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&missing.stderr).contains("missing bearer token"));
+    let wrong = Command::new(binary())
+        .args(["runs", "--coordinator", &url])
+        .env("EVOADAPT_TOKEN", "guess")
+        .output()
+        .expect("run");
+    assert_eq!(wrong.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&wrong.stderr).contains("invalid bearer token"));
+    let refused = run_cli(&["worker", "--coordinator", &url, "--threads", "1"]);
+    assert_eq!(refused.status.code(), Some(3), "a worker without the token is refused and exits");
+    assert!(String::from_utf8_lossy(&refused.stderr).contains("missing bearer token"));
+
+    // With the token everything works: submit, a worker, queries.
+    let toml = dir.path().join("c.toml");
+    std::fs::write(&toml, "seeds = [1]\npresets = [\"tiny\"]\n[ga]\npopulation = 4\ngenerations = 2\n").expect("write");
+    let submitted = run_cli(&[
+        "submit",
+        "--coordinator",
+        &url,
+        "--token-file",
+        token_arg,
+        "--config",
+        toml.to_str().expect("utf-8"),
+    ]);
+    assert!(submitted.status.success(), "{}", String::from_utf8_lossy(&submitted.stderr));
+    let _worker = start_worker(&url, 1, &["--token-file", token_arg]);
+    wait_until(Duration::from_secs(60), "the campaign to finish", || all_finished(&db));
+    let listed = Command::new(binary())
+        .args(["runs", "--coordinator", &url, "--json"])
+        .env("EVOADAPT_TOKEN", SECRET)
+        .output()
+        .expect("run");
+    assert!(listed.status.success(), "{}", String::from_utf8_lossy(&listed.stderr));
+
+    // Health checking needs no token.
+    block_on(async {
+        let channel =
+            tonic::transport::Endpoint::from_shared(url.clone()).expect("url").connect().await.expect("connect");
+        let mut health = tonic_health::pb::health_client::HealthClient::new(channel);
+        let answer = health.check(tonic_health::pb::HealthCheckRequest { service: String::new() }).await;
+        assert!(answer.is_ok(), "{answer:?}");
+    });
+
+    let _ = coordinator.kill();
+    let _ = coordinator.wait();
+    let logs = std::fs::read_to_string(&log).expect("log");
+    assert!(logs.contains("token=true"), "the log says a token is required");
+    assert!(!logs.contains(SECRET), "the secret never appears in logs");
+}
