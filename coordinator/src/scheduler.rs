@@ -529,7 +529,7 @@ impl Scheduler {
 
     /// Validates and stores results; acknowledges after they are committed.
     pub async fn submit(&self, worker_id: &str, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
-        let (outcome, commit, touched) = {
+        let (mut outcome, commit, touched, stale) = {
             let mut state = self.lock();
             Self::check_worker(&mut state, worker_id)?;
             let lease = state
@@ -561,20 +561,21 @@ impl Scheduler {
                 }
             }
             let mut outcome = SubmitOutcome::default();
+            let mut stale = Vec::new();
             let mut rows = Vec::new();
             let mut ops = Vec::new();
             let mut touched = Vec::new();
             for r in results {
                 let key = (r.genome_id, r.scenario_index);
                 let run_id = leased[&key];
+                // A run that has moved on (its generation completed) or ended keeps its results only in the
+                // database: those are compared after the lock is released.
                 let Some(run) = state.runs.get_mut(&run_id) else {
-                    // The run has moved on (its generation completed) or ended: the result is a duplicate
-                    // of work already stored.
-                    outcome.duplicates += 1;
+                    stale.push(*r);
                     continue;
                 };
                 if run.generation != generation_of(r.genome_id) {
-                    outcome.duplicates += 1;
+                    stale.push(*r);
                     continue;
                 }
                 match run.done.get(&key) {
@@ -622,15 +623,56 @@ impl Scheduler {
             for run_id in &touched {
                 self.advance_if_complete(&mut state, *run_id)?;
             }
-            (outcome, commit, touched)
+            (outcome, commit, touched, stale)
         };
         if let Some(commit) = commit {
             Self::committed(commit).await?;
+        }
+        if !stale.is_empty() {
+            self.compare_with_stored(worker_id, &stale, &mut outcome).await?;
         }
         if !touched.is_empty() {
             self.bump_progress();
         }
         Ok(outcome)
+    }
+
+    /// Compares late results of completed generations with what the database holds. Results of cancelled
+    /// runs, which were never stored, are ignored.
+    async fn compare_with_stored(
+        &self,
+        worker_id: &str,
+        late: &[Submitted],
+        outcome: &mut SubmitOutcome,
+    ) -> Result<()> {
+        // Everything queued so far (the generation's own results among it) must be readable first.
+        self.flush().await?;
+        let mut mismatches = Vec::new();
+        for r in late {
+            match self.store.evaluation_metrics(r.genome_id, r.scenario_index).await? {
+                Some(stored) if same_bits(&stored, &r.metrics) => outcome.duplicates += 1,
+                Some(stored) => {
+                    outcome.mismatches += 1;
+                    tracing::warn!(
+                        genome = r.genome_id,
+                        k = r.scenario_index,
+                        worker = worker_id,
+                        "late result differs"
+                    );
+                    mismatches.push(WriteOp::RecordMismatch {
+                        genome_id: r.genome_id,
+                        scenario_index: r.scenario_index,
+                        worker_id: worker_id.to_owned(),
+                        message: format!("stored {stored:?}, received {:?}", r.metrics),
+                    });
+                }
+                None => {}
+            }
+        }
+        if !mismatches.is_empty() {
+            Self::committed(self.send(mismatches)).await?;
+        }
+        Ok(())
     }
 
     /// If the run's current generation is fully evaluated, completes it and starts the next, queuing the

@@ -432,6 +432,16 @@ impl Store {
         genome_of(&row)
     }
 
+    /// The stored metrics of one evaluation, if any.
+    pub async fn evaluation_metrics(&self, genome_id: i64, scenario_index: u32) -> Result<Option<Metrics>> {
+        let row = sqlx::query("SELECT * FROM evaluations WHERE genome_id = ? AND scenario_index = ?")
+            .bind(genome_id)
+            .bind(scenario_index)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(|r| evaluation_of(r).map(|e| e.metrics)).transpose()
+    }
+
     /// Every stored evaluation of a run's genomes, by genome and scenario index.
     pub async fn evaluations_of_run(&self, run_id: i64) -> Result<Vec<EvaluationRow>> {
         self.get_run(run_id).await?;

@@ -1,0 +1,176 @@
+//! Faults: coordinator crashes at many points, worker churn, a stalled worker, an unreachable coordinator.
+//! Every test is seeded (where it picks moments) and bounded in count and time.
+
+mod common;
+
+use std::net::TcpListener;
+use std::time::{Duration, Instant};
+
+use common::*;
+use evoadapt_sim::rng::SimRng;
+
+const CAMPAIGN: &str = r#"
+seeds = [1, 2]
+path_seeds = [21, 22]
+scenarios_per_genome = 2
+[ga]
+population = 8
+generations = 4
+"#;
+const EVALUATIONS: i64 = 4 * 8 * 2 * 4;
+
+fn free_port() -> String {
+    let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
+    listener.local_addr().expect("addr").to_string()
+}
+
+fn uninterrupted(dir: &std::path::Path) -> Snapshot {
+    let reference = start_coordinator(&dir.join("reference.db"), "127.0.0.1:0", &[]);
+    let _worker = start_worker(&reference.url, 2, &[]);
+    submit(&reference.url, dir, CAMPAIGN);
+    wait_until(Duration::from_secs(90), "the reference campaign", || all_finished(&reference.db));
+    snapshot(&reference.db)
+}
+
+fn integrity(db: &std::path::Path) -> String {
+    block_on(async {
+        let store = evoadapt_coordinator::Store::open_read_only(db).await.expect("open");
+        store.integrity_check().await.expect("check")
+    })
+}
+
+/// CPU time (user + system, in clock ticks) a process has used, from /proc.
+fn cpu_ticks(pid: u32) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("process alive");
+    let fields: Vec<&str> = stat.rsplit_once(')').expect("stat format").1.split_whitespace().collect();
+    fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime")
+}
+
+#[test]
+fn coordinator_killed_at_twenty_points_loses_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let reference = uninterrupted(dir.path());
+
+    let db = dir.path().join("crashes.db");
+    let listen = free_port();
+    let mut coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "500"]);
+    let url = coordinator.url.clone();
+    // Small batches so that some work is acknowledged between kills.
+    let _worker = start_worker(&url, 2, &["--batch-seconds", "0.02"]);
+    submit(&url, dir.path(), CAMPAIGN);
+    let mut rng = SimRng::new(20);
+    let mut kills = 0;
+    while kills < 20 && !all_finished(&db) {
+        std::thread::sleep(Duration::from_millis(20 + rng.index(180) as u64));
+        coordinator.proc.kill();
+        kills += 1;
+        assert_eq!(integrity(&db), "ok", "after kill {kills}");
+        coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "500"]);
+    }
+    assert!(kills >= 5, "killed {kills} times before the campaign ended");
+    wait_until(Duration::from_secs(120), "the campaign to finish after the kills", || all_finished(&db));
+    assert_eq!(integrity(&db), "ok");
+    let (stored, distinct, _) = evaluation_stats(&db);
+    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS), "nothing lost, nothing doubled");
+    assert_eq!(snapshot(&db), reference, "identical to the uninterrupted run");
+}
+
+#[test]
+fn worker_churn_completes_with_exactly_one_evaluation_each() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("churn.db"), "127.0.0.1:0", &["--lease-timeout-ms", "500"]);
+    let mut workers: Vec<Proc> =
+        (0..3).map(|_| start_worker(&coordinator.url, 1, &["--batch-seconds", "0.1"])).collect();
+    submit(&coordinator.url, dir.path(), CAMPAIGN);
+    let mut rng = SimRng::new(7);
+    let deadline = Instant::now() + Duration::from_secs(90);
+    let mut restarts = 0;
+    while !all_finished(&coordinator.db) {
+        assert!(Instant::now() < deadline, "campaign did not finish under churn");
+        std::thread::sleep(Duration::from_millis(100 + rng.index(300) as u64));
+        if restarts < 15 {
+            let victim = rng.index(workers.len());
+            workers[victim].kill();
+            workers[victim] = start_worker(&coordinator.url, 1, &["--batch-seconds", "0.1"]);
+            restarts += 1;
+        }
+    }
+    assert!(restarts >= 3, "workers were restarted {restarts} times");
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS));
+}
+
+#[test]
+fn stalled_worker_results_are_recognised_as_duplicates() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "800"]);
+    let mut stalled = Proc {
+        child: std::process::Command::new(binary())
+            .args(["worker", "--coordinator", &coordinator.url, "--threads", "1", "--batch-seconds", "30"])
+            .env("EVOADAPT_LOG", "error")
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .expect("spawn"),
+    };
+    submit(&coordinator.url, dir.path(), CAMPAIGN);
+    // The first lease is small (the worker has not measured itself yet); wait until it holds a big one.
+    wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
+    std::thread::sleep(Duration::from_millis(200));
+    stalled.signal("STOP");
+    let _rescuer = start_worker(&coordinator.url, 2, &[]);
+    wait_until(Duration::from_secs(90), "the rescuer to finish the campaign", || all_finished(&coordinator.db));
+    stalled.signal("CONT");
+    // Let it deliver its late batch, then stop it and read its account.
+    std::thread::sleep(Duration::from_millis(1500));
+    stalled.signal("TERM");
+    let status = stalled.wait_for_exit(Duration::from_secs(30)).expect("worker exits on SIGTERM");
+    assert!(status.success());
+    let mut err = String::new();
+    std::io::Read::read_to_string(stalled.child.stderr.as_mut().expect("stderr"), &mut err).expect("read");
+    let duplicates: u64 = err
+        .split("accepted, ")
+        .nth(1)
+        .and_then(|rest| rest.split(' ').next())
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("worker summary in {err:?}"));
+    assert!(duplicates > 0, "late results were compared as duplicates: {err}");
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS), "nothing stored twice");
+    let mismatches = block_on(async {
+        evoadapt_coordinator::Store::open_read_only(&coordinator.db)
+            .await
+            .expect("open")
+            .mismatch_count()
+            .await
+            .expect("count")
+    });
+    assert_eq!(mismatches, 0, "the late results matched bit for bit");
+}
+
+#[test]
+fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let listen = free_port();
+    let url = format!("http://{listen}");
+    let early = start_worker(&url, 1, &[]);
+    std::thread::sleep(Duration::from_millis(1500));
+    let before = cpu_ticks(early.child.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(early.child.id()) - before;
+    assert!(used < 20, "a waiting worker used {used} ticks of CPU in 2 s");
+
+    let db = dir.path().join("late.db");
+    let mut coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
+    submit(&url, dir.path(), CAMPAIGN);
+    wait_until(Duration::from_secs(60), "progress", || evaluation_stats(&db).0 > 0);
+    coordinator.proc.kill();
+    let before = cpu_ticks(early.child.id());
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(early.child.id()) - before;
+    assert!(used < 20, "a worker waiting for a restart used {used} ticks of CPU in 2 s");
+    let _coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
+    wait_until(Duration::from_secs(90), "the campaign to finish after the restart", || all_finished(&db));
+    let (stored, distinct, _) = evaluation_stats(&db);
+    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS));
+}
