@@ -15,6 +15,7 @@ use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError, RunConfig, Store};
 use evoadapt_proto::auth::{ClientAuth, Token};
+use evoadapt_proto::tls::{ClientTls, ServerTls};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use evoadapt_sim::{GENE_NAMES, Genome, Metrics, PreparedScenario};
@@ -227,6 +228,37 @@ impl TokenArgs {
     }
 }
 
+/// How a client reaches a coordinator that requires a token or TLS.
+#[derive(Debug, Args)]
+struct ConnectArgs {
+    #[command(flatten)]
+    token: TokenArgs,
+    /// The CA certificate (PEM) that signed the coordinator's certificate; needed for https:// addresses.
+    #[arg(long)]
+    tls_ca: Option<PathBuf>,
+    /// This process's certificate (PEM): for a client, presented to coordinators that require one.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// This process's private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// The name in the coordinator's certificate, when it differs from the address's host.
+    #[arg(long)]
+    tls_domain: Option<String>,
+}
+
+impl ConnectArgs {
+    fn tls(&self) -> Result<ClientTls> {
+        ClientTls::from_files(
+            self.tls_ca.as_deref(),
+            self.tls_cert.as_deref(),
+            self.tls_key.as_deref(),
+            self.tls_domain.clone(),
+        )
+        .map_err(|e| CoordinatorError::InvalidArgument(e.to_string()).into())
+    }
+}
+
 #[derive(Debug, Args)]
 struct CoordinatorArgs {
     /// The SQLite database (created if missing).
@@ -243,6 +275,15 @@ struct CoordinatorArgs {
     max_message_bytes: usize,
     #[command(flatten)]
     auth: TokenArgs,
+    /// This process's certificate (PEM): for the coordinator, its server certificate; enables TLS.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// This process's private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+    /// Require client certificates signed by this CA (mutual TLS).
+    #[arg(long, requires = "tls_cert")]
+    tls_client_ca: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -261,7 +302,7 @@ struct WorkerArgs {
     #[arg(long, default_value_t = 0.5)]
     batch_seconds: f64,
     #[command(flatten)]
-    auth: TokenArgs,
+    auth: ConnectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -275,7 +316,7 @@ struct SubmitArgs {
     #[command(flatten)]
     campaign: CampaignArgs,
     #[command(flatten)]
-    auth: TokenArgs,
+    auth: ConnectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -289,7 +330,7 @@ struct RunControl {
     #[arg(long)]
     json: bool,
     #[command(flatten)]
-    auth: TokenArgs,
+    auth: ConnectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -300,7 +341,7 @@ struct WatchArgs {
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     coordinator: String,
     #[command(flatten)]
-    auth: TokenArgs,
+    auth: ConnectArgs,
 }
 
 /// Where a query reads: a live coordinator or a database file.
@@ -316,7 +357,7 @@ struct Source {
     #[arg(long)]
     json: bool,
     #[command(flatten)]
-    auth: TokenArgs,
+    auth: ConnectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -431,7 +472,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Worker(args) => worker(args).await,
         Command::Submit(args) => submit(args).await,
         Command::Watch(args) => {
-            let mut client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
+            let mut client = connect(&args.coordinator, Some(&args.auth)).await?;
             watch(&mut client, args.campaign).await
         }
         Command::Pause(args) => control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
@@ -500,7 +541,7 @@ type RunCall = std::pin::Pin<Box<dyn std::future::Future<Output = Result<tonic::
 /// Pause, resume or cancel: one request naming a run, answered with the run.
 async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> RunCall) -> Result<()> {
     positive(args.run, "run id")?;
-    let client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
+    let client = connect(&args.coordinator, Some(&args.auth)).await?;
     let run = convert::run_from(&call(client, pb::RunRequest { run_id: args.run }).await?.into_inner())?;
     print_runs(&[run], args.json)
 }
@@ -520,7 +561,7 @@ enum Backend {
 
 async fn source(source: &Source) -> Result<Backend> {
     match (&source.coordinator, &source.db) {
-        (Some(url), _) => Ok(Backend::Live(connect(url, source.auth.resolve()?.as_ref()).await?)),
+        (Some(url), _) => Ok(Backend::Live(connect(url, Some(&source.auth)).await?)),
         (None, db) => {
             let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
             Ok(Backend::File(Store::open_read_only(&path).await?))
@@ -531,15 +572,19 @@ async fn source(source: &Source) -> Result<Backend> {
 /// The command line's gRPC client, with the bearer token added to every call.
 type Client = CampaignServiceClient<InterceptedService<Channel, ClientAuth>>;
 
-async fn connect(url: &str, token: Option<&Token>) -> Result<Client> {
-    let endpoint = tonic::transport::Endpoint::from_shared(url.to_owned())
-        .map_err(|e| CoordinatorError::InvalidArgument(format!("invalid coordinator address {url:?}: {e}")))?
+async fn connect(url: &str, security: Option<&ConnectArgs>) -> Result<Client> {
+    let (token, tls) = match security {
+        Some(s) => (s.token.resolve()?, s.tls()?),
+        None => (None, ClientTls::default()),
+    };
+    let endpoint = evoadapt_proto::tls::endpoint(url, &tls)
+        .map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?
         .connect_timeout(Duration::from_secs(5));
     let channel = endpoint
         .connect()
         .await
         .with_context(|| format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?"))?;
-    Ok(CampaignServiceClient::with_interceptor(channel, ClientAuth::new(token))
+    Ok(CampaignServiceClient::with_interceptor(channel, ClientAuth::new(token.as_ref()))
         .max_decoding_message_size(64 * 1024 * 1024))
 }
 
@@ -550,6 +595,13 @@ async fn coordinator(args: CoordinatorArgs) -> Result<()> {
         lease_timeout: Duration::from_millis(args.lease_timeout_ms),
         max_message_bytes: args.max_message_bytes,
         token: args.auth.resolve()?,
+        tls: match (&args.tls_cert, &args.tls_key) {
+            (Some(cert), Some(key)) => Some(
+                ServerTls::from_files(cert, key, args.tls_client_ca.as_deref())
+                    .map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?,
+            ),
+            _ => None,
+        },
         ..CoordinatorConfig::default()
     };
     let running = evoadapt_coordinator::start(config).await?;
@@ -596,7 +648,8 @@ fn worker_config(coordinator: String, threads: Option<usize>, name: Option<Strin
 async fn worker(args: WorkerArgs) -> Result<()> {
     let config = evoadapt_worker::WorkerConfig {
         batch_seconds: args.batch_seconds,
-        token: args.auth.resolve()?,
+        token: args.auth.token.resolve()?,
+        tls: args.auth.tls()?,
         ..worker_config(args.coordinator, args.threads, args.name)
     };
     eprintln!("worker with {} threads for {}", config.threads, config.coordinator);
@@ -616,7 +669,7 @@ async fn worker(args: WorkerArgs) -> Result<()> {
 
 async fn submit(args: SubmitArgs) -> Result<()> {
     let spec = args.campaign.spec()?;
-    let mut client = connect(&args.coordinator, args.auth.resolve()?.as_ref()).await?;
+    let mut client = connect(&args.coordinator, Some(&args.auth)).await?;
     let response = client
         .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
         .await?

@@ -95,3 +95,69 @@ fn a_token_is_required_everywhere_but_health() {
     assert!(logs.contains("token=true"), "the log says a token is required");
     assert!(!logs.contains(SECRET), "the secret never appears in logs");
 }
+
+/// A CA, a server certificate for "localhost" and a client certificate, as PEM files in `dir`.
+fn certificates(dir: &std::path::Path) {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+    let ca_key = KeyPair::generate().expect("key");
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).expect("params");
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca_params.distinguished_name.push(DnType::CommonName, "evoadapt test CA");
+    let ca_cert = ca_params.self_signed(&ca_key).expect("CA");
+    let issuer = Issuer::new(ca_params, ca_key);
+    for (name, sans) in [("server", vec!["localhost".to_owned()]), ("client", vec!["worker-1".to_owned()])] {
+        let key = KeyPair::generate().expect("key");
+        let cert = CertificateParams::new(sans).expect("params").signed_by(&key, &issuer).expect("signed");
+        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).expect("write");
+        std::fs::write(dir.join(format!("{name}.key")), key.serialize_pem()).expect("write");
+    }
+    std::fs::write(dir.join("ca.pem"), ca_cert.pem()).expect("write");
+}
+
+#[test]
+fn tls_and_mutual_tls_with_generated_certificates() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    certificates(dir.path());
+    let p = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_owned();
+    let (ca, server_cert, server_key, client_cert, client_key) =
+        (p("ca.pem"), p("server.pem"), p("server.key"), p("client.pem"), p("client.key"));
+
+    // TLS: the server presents a certificate; clients verify it against the CA.
+    let tls = start_coordinator(
+        &dir.path().join("tls.db"),
+        "127.0.0.1:0",
+        &["--tls-cert", &server_cert, "--tls-key", &server_key],
+    );
+    let https = tls.url.replace("http://", "https://");
+    let trusted = ["--tls-ca", ca.as_str(), "--tls-domain", "localhost"];
+    let ok = run_cli(&[&["runs", "--coordinator", &https][..], &trusted[..]].concat());
+    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let no_ca = run_cli(&["runs", "--coordinator", &https]);
+    assert_eq!(no_ca.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&no_ca.stderr).contains("--tls-ca"));
+    let plaintext = run_cli(&["runs", "--coordinator", &tls.url]);
+    assert_ne!(plaintext.status.code(), Some(0), "plaintext to a TLS coordinator fails");
+
+    // Mutual TLS: clients must also present a certificate signed by the client CA.
+    let dir2 = dir.path().join("m");
+    std::fs::create_dir(&dir2).expect("mkdir");
+    let mtls = start_coordinator(
+        &dir2.join("mtls.db"),
+        "127.0.0.1:0",
+        &["--tls-cert", &server_cert, "--tls-key", &server_key, "--tls-client-ca", &ca],
+    );
+    let https = mtls.url.replace("http://", "https://");
+    let anonymous = run_cli(&[&["runs", "--coordinator", &https][..], &trusted[..]].concat());
+    assert_ne!(anonymous.status.code(), Some(0), "no client certificate, no access");
+    let identified =
+        [&trusted[..], &["--tls-cert", client_cert.as_str(), "--tls-key", client_key.as_str()][..]].concat();
+    let toml = dir2.join("c.toml");
+    std::fs::write(&toml, "seeds = [1]\npresets = [\"tiny\"]\n[ga]\npopulation = 4\ngenerations = 2\n").expect("write");
+    let submitted = run_cli(
+        &[&["submit", "--coordinator", &https, "--config", toml.to_str().expect("utf-8")][..], &identified[..]]
+            .concat(),
+    );
+    assert!(submitted.status.success(), "{}", String::from_utf8_lossy(&submitted.stderr));
+    let _worker = start_worker(&https, 1, &identified);
+    wait_until(std::time::Duration::from_secs(60), "the campaign over mutual TLS", || all_finished(&mtls.db));
+}

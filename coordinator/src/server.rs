@@ -31,6 +31,8 @@ pub struct CoordinatorConfig {
     pub max_lease_tasks: u32,
     /// When set, every RPC but health checking needs `authorization: Bearer <token>`.
     pub token: Option<evoadapt_proto::auth::Token>,
+    /// When set, the server speaks TLS (and, with a client CA, requires client certificates).
+    pub tls: Option<evoadapt_proto::tls::ServerTls>,
 }
 
 impl Default for CoordinatorConfig {
@@ -42,6 +44,7 @@ impl Default for CoordinatorConfig {
             max_message_bytes: 4 * 1024 * 1024,
             max_lease_tasks: 4096,
             token: None,
+            tls: None,
         }
     }
 }
@@ -144,9 +147,13 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     );
     let reflection = InterceptedService::new(reflection, auth);
 
+    let mut builder = tonic::transport::Server::builder();
+    if let Some(tls) = &config.tls {
+        builder = builder.tls_config(tls.config()).map_err(|e| CoordinatorError::Server(format!("TLS: {e}")))?;
+    }
     let signal = stop.clone();
     let task = tokio::spawn(async move {
-        tonic::transport::Server::builder()
+        builder
             .add_service(health_service)
             .add_service(reflection)
             .add_service(worker_api)
@@ -157,6 +164,13 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             .await
             .map_err(|e| CoordinatorError::Server(e.to_string()))
     });
-    tracing::info!(%addr, db = %config.db.display(), token = config.token.is_some(), "coordinator listening");
+    tracing::info!(
+        %addr,
+        db = %config.db.display(),
+        token = config.token.is_some(),
+        tls = config.tls.is_some(),
+        mutual_tls = config.tls.as_ref().is_some_and(|t| t.mutual()),
+        "coordinator listening"
+    );
     Ok(RunningCoordinator { addr, scheduler, stop, task })
 }

@@ -6,6 +6,7 @@
 //! (the coordinator's `convert` module maps everything else).
 
 pub mod auth;
+pub mod tls;
 
 /// The `evoadapt.v1` package.
 #[allow(missing_docs)] // Generated code; the .proto files document it.

@@ -22,7 +22,7 @@ use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 use tokio::sync::watch;
 use tonic::Code;
 use tonic::service::interceptor::InterceptedService;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
 /// The worker's gRPC client, with the bearer token added to every call.
 type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
@@ -61,6 +61,8 @@ pub struct WorkerConfig {
     pub batch_seconds: f64,
     /// The coordinator's bearer token, if it requires one.
     pub token: Option<evoadapt_proto::auth::Token>,
+    /// TLS settings for an `https://` coordinator.
+    pub tls: evoadapt_proto::tls::ClientTls,
 }
 
 impl Default for WorkerConfig {
@@ -72,6 +74,7 @@ impl Default for WorkerConfig {
             max_backoff: Duration::from_secs(10),
             batch_seconds: 0.5,
             token: None,
+            tls: evoadapt_proto::tls::ClientTls::default(),
         }
     }
 }
@@ -85,7 +88,7 @@ impl WorkerConfig {
         if !(self.batch_seconds.is_finite() && self.batch_seconds > 0.0) {
             return Err(WorkerError::InvalidConfig("batch seconds must be > 0".into()));
         }
-        Endpoint::from_shared(self.coordinator.clone())
+        evoadapt_proto::tls::endpoint(&self.coordinator, &self.tls)
             .map_err(|e| WorkerError::InvalidAddress { url: self.coordinator.clone(), reason: e.to_string() })?;
         Ok(())
     }
@@ -123,7 +126,7 @@ pub async fn run(
         shutdown.await;
         let _ = stop_tx.send(true);
     });
-    let endpoint = Endpoint::from_shared(config.coordinator.clone())
+    let endpoint = evoadapt_proto::tls::endpoint(&config.coordinator, &config.tls)
         .map_err(|e| WorkerError::InvalidAddress { url: config.coordinator.clone(), reason: e.to_string() })?
         .connect_timeout(Duration::from_secs(3))
         .tcp_nodelay(true);
