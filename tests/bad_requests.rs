@@ -136,6 +136,18 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
         let mut spec = small_campaign();
         spec.initial_genomes = vec![pb::Genes { w_l: 7.0, l_b: 2.0, l_min: 1.0, l_max: 3.0, ..Default::default() }];
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "gene w_l = 7");
+        let mut inverted = evoadapt_sim::Scenario::default();
+        if let evoadapt_sim::Schedule::Outages(p) = &mut inverted.localization.schedule {
+            p.gap_s = [30.0, 15.0];
+        }
+        let mut spec = small_campaign();
+        spec.presets.clear();
+        spec.scenarios_json = vec![inverted.canonical_json()];
+        assert_status(
+            campaigns.create_campaign(bad(spec)).await,
+            Code::InvalidArgument,
+            "gap_s is invalid: range is inverted",
+        );
         let mut spec = small_campaign();
         spec.scenarios_json = vec!["{\"not\": \"a scenario\"}".into()];
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "scenarios_json[0]");
@@ -214,7 +226,8 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
         let mut huge = submit_one(&alice, &lease, metrics);
         huge.worker_id = "x".repeat(100_000);
         let status = worker.submit(huge).await.expect_err("oversized");
-        assert!(matches!(status.code(), Code::OutOfRange | Code::ResourceExhausted), "{status:?}");
+        assert_eq!(status.code(), Code::OutOfRange, "{status:?}");
+        assert!(status.message().contains("limit"), "{status:?}");
 
         // Nothing stored yet; the coordinator still serves, and the valid result is accepted once.
         assert_eq!(evaluation_stats(&f.coordinator.db).0, 0);
