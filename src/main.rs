@@ -32,6 +32,7 @@ macro_rules! outln {
 mod plot;
 mod progress;
 mod replay;
+mod reproduce;
 
 /// Writes to standard output. When the reader has gone (`evoadapt runs | head`) the process ends quietly
 /// with success, as command-line tools do on SIGPIPE, instead of panicking.
@@ -88,6 +89,11 @@ enum Command {
     ///
     /// Example: evoadapt cancel 3 --coordinator http://127.0.0.1:50051
     Cancel(RunControl),
+    /// Regenerate docs/REPRODUCTION.md and its figures: the paper's experiment and findings, then
+    /// generalization, per-generation paths and GNSS fix states.
+    ///
+    /// Example: evoadapt reproduce --out docs
+    Reproduce(reproduce::ReproduceArgs),
     /// Replay one evaluation of a genome (or the baseline) and print its metrics.
     ///
     /// Example: evoadapt simulate --baseline --preset gnss --trace baseline.csv
@@ -478,6 +484,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Pause(args) => control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
         Command::Resume(args) => control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
         Command::Cancel(args) => control(args, |mut c, r| Box::pin(async move { c.cancel_run(r).await })).await,
+        Command::Reproduce(args) => reproduce::reproduce(args).await,
         Command::Simulate(args) => replay::simulate(args).await,
         Command::Plot(command) => replay::plot(command).await,
         Command::Export(command) => replay::export(command).await,
@@ -546,7 +553,7 @@ async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> 
     print_runs(&[run], args.json)
 }
 
-fn positive(id: u64, what: &str) -> Result<i64> {
+pub(crate) fn positive(id: u64, what: &str) -> Result<i64> {
     Ok(convert::id_from(id, what)?)
 }
 
@@ -698,14 +705,27 @@ async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
 }
 
 async fn evolve(args: EvolveArgs) -> Result<()> {
-    let existing = if args.db.exists() { Some(Store::open(&args.db).await?) } else { None };
+    let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
+    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads).await?;
+    summary(&store, campaign_id, args.json).await
+}
+
+/// Runs a campaign to its end in this process: a coordinator on a loopback port and a worker with
+/// `threads` threads, talking gRPC as separate machines would. An unfinished campaign in `db` is continued;
+/// otherwise `spec` starts a new one. Returns the store (still readable) and the campaign id.
+pub(crate) async fn run_embedded(
+    db: &std::path::Path,
+    spec: Option<&CampaignSpec>,
+    threads: Option<usize>,
+) -> Result<(Store, i64)> {
+    let existing = if db.exists() { Some(Store::open(db).await?) } else { None };
     let unfinished = match &existing {
         Some(store) => store.list_runs(None).await?.into_iter().filter(|r| !r.status.is_final()).collect(),
         None => Vec::new(),
     };
     drop(existing);
     let running = evoadapt_coordinator::start(CoordinatorConfig {
-        db: args.db.clone(),
+        db: db.to_owned(),
         listen: SocketAddr::from(([127, 0, 0, 1], 0)),
         lease_timeout: Duration::from_secs(10),
         ..CoordinatorConfig::default()
@@ -713,39 +733,42 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
     .await?;
     let url = format!("http://{}", running.addr);
     let mut client = connect(&url, None).await?;
-    let campaign_id = if let Some(run) = unfinished.first() {
-        eprintln!(
-            "continuing campaign {} from {} ({} unfinished runs)",
-            run.campaign_id,
-            args.db.display(),
-            unfinished.len()
-        );
-        run.campaign_id as u64
-    } else if args.resume {
-        return Err(CoordinatorError::FailedPrecondition(format!(
-            "nothing to resume: {} has no unfinished campaign",
-            args.db.display()
-        ))
-        .into());
-    } else {
-        let spec = args.campaign.spec()?;
-        let response = client
-            .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
-            .await?
-            .into_inner();
-        eprintln!(
-            "campaign {}: {} runs × population {} × {} generations, database {}",
-            response.campaign_id,
-            response.run_ids.len(),
-            spec.ga.population,
-            spec.ga.generations,
-            args.db.display()
-        );
-        response.campaign_id
+    let campaign_id = match (unfinished.first(), spec) {
+        (Some(run), _) => {
+            eprintln!(
+                "continuing campaign {} from {} ({} unfinished runs)",
+                run.campaign_id,
+                db.display(),
+                unfinished.len()
+            );
+            run.campaign_id as u64
+        }
+        (None, None) => {
+            return Err(CoordinatorError::FailedPrecondition(format!(
+                "nothing to resume: {} has no unfinished campaign",
+                db.display()
+            ))
+            .into());
+        }
+        (None, Some(spec)) => {
+            let response = client
+                .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(spec)) })
+                .await?
+                .into_inner();
+            eprintln!(
+                "campaign {}: {} runs × population {} × {} generations, database {}",
+                response.campaign_id,
+                response.run_ids.len(),
+                spec.ga.population,
+                spec.ga.generations,
+                db.display()
+            );
+            response.campaign_id
+        }
     };
     let (stop_workers, stopped) = tokio::sync::oneshot::channel::<()>();
     let worker = tokio::spawn(evoadapt_worker::run(
-        worker_config(url.clone(), args.threads, Some("embedded".into())),
+        worker_config(url.clone(), threads, Some("embedded".into())),
         Arc::default(),
         async move {
             let _ = stopped.await;
@@ -768,7 +791,7 @@ async fn evolve(args: EvolveArgs) -> Result<()> {
     let store = running.scheduler.store().clone();
     running.shutdown().await?;
     watched?;
-    summary(&store, campaign_id as i64, args.json).await
+    Ok((store, campaign_id as i64))
 }
 
 /// The Table II analog: each run's best genome, then the baseline on the same scenarios.
@@ -831,7 +854,7 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
 }
 
 /// The non-adapted baseline averaged over a run's generation-0 scenarios.
-fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
+pub(crate) fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
     let k = config.scenarios_per_genome.max(1);
     let mut all = Vec::new();
     for i in 0..k {

@@ -231,3 +231,36 @@ fn bad_input_gets_an_exit_code_and_one_line() {
     .expect("write");
     fails(&run_cli(&["simulate", "--genome", s(&genome)]), 3, "gene w_v = 99 is outside its bounds [0, 10]");
 }
+
+#[test]
+fn reproduce_writes_the_document_and_its_figures() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out = run_cli(&[
+        "reproduce",
+        "--out",
+        s(dir.path()),
+        "--seeds",
+        "2",
+        "--population",
+        "6",
+        "--generations",
+        "2",
+        "--held-out",
+        "3",
+    ]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let doc = std::fs::read_to_string(dir.path().join("REPRODUCTION.md")).expect("written");
+    for section in [
+        "## Table II analog",
+        "## The paper's findings, checked",
+        "### Generalization",
+        "### GNSS fix states",
+        "--seeds 2 --population 6",
+    ] {
+        assert!(doc.contains(section), "REPRODUCTION.md has {section:?}");
+    }
+    for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg"] {
+        let svg = std::fs::read_to_string(dir.path().join("figures").join(figure)).expect("figure written");
+        assert!(svg.starts_with("<svg"), "{figure}");
+    }
+}

@@ -1,0 +1,442 @@
+//! `evoadapt reproduce`: regenerates every number and figure of `docs/REPRODUCTION.md` from scratch — the
+//! paper's Table II analog and findings, then generalization, per-generation paths and the GNSS
+//! fix-state transfer test the paper left as future work.
+
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
+use clap::Args;
+use evoadapt_coordinator::model::GenomeRecord;
+use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
+use evoadapt_sim::{
+    Condition, GENE_NAMES, Genome, Metrics, PathSpec, PreparedScenario, SIM_VERSION, Scenario, StopReason,
+};
+
+use crate::plot;
+
+/// `evoadapt reproduce`.
+#[derive(Debug, Args)]
+pub struct ReproduceArgs {
+    /// Where REPRODUCTION.md and figures/ are written.
+    #[arg(long, default_value = "docs")]
+    out: PathBuf,
+    /// Seeds (runs per experiment).
+    #[arg(long, default_value_t = 5)]
+    seeds: u64,
+    /// Population size.
+    #[arg(long, default_value_t = 50)]
+    population: u32,
+    /// Generations.
+    #[arg(long, default_value_t = 25)]
+    generations: u32,
+    /// Held-out scenarios for the generalization test.
+    #[arg(long, default_value_t = 20)]
+    held_out: u64,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// A run's chosen adapter: the best genome of its last generation (an elite under the default settings).
+struct Evolved {
+    seed: u64,
+    record: GenomeRecord,
+    run_scenario: Scenario,
+    baseline: Metrics,
+}
+
+async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
+    let mut out = Vec::new();
+    for run in store.list_runs(Some(campaign_id)).await? {
+        let history = store.history(run.run_id).await?;
+        let last = history.last().context("a finished run has generations")?;
+        let record = store.genome(last.best_genome_id).await?;
+        let config: RunConfig = serde_json::from_str(&run.config_json)?;
+        out.push(Evolved {
+            seed: run.seed,
+            baseline: crate::baseline_metrics(&config)?,
+            run_scenario: config.scenario(record.generation, 0),
+            record,
+        });
+    }
+    Ok(out)
+}
+
+fn spec(args: &ReproduceArgs, name: &str, regime: PathRegime) -> CampaignSpec {
+    CampaignSpec {
+        name: name.into(),
+        seeds: (1..=args.seeds).collect(),
+        ga: GaConfig { population: args.population, generations: args.generations, ..GaConfig::default() },
+        path_regime: regime,
+        ..CampaignSpec::default()
+    }
+}
+
+/// The held-out set: the default scenario on path seeds 1000.. and noise seeds 2000.., never used in
+/// evolution.
+fn held_out(n: u64) -> Vec<Scenario> {
+    (0..n)
+        .map(|i| Scenario {
+            path: PathSpec::generated(1000 + i, 20, 10.0),
+            noise_seed: 2000 + i,
+            ..Scenario::default()
+        })
+        .collect()
+}
+
+struct Generalization {
+    completed: usize,
+    total: usize,
+    mean_xte: f64,
+    max_xte: f64,
+    distance: f64,
+}
+
+fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<Generalization> {
+    let metrics: Vec<Metrics> = scenarios.iter().map(|s| s.evaluate(genome)).collect::<Result<_, _>>()?;
+    let n = metrics.len() as f64;
+    Ok(Generalization {
+        completed: metrics.iter().filter(|m| m.stop != StopReason::Aborted).count(),
+        total: metrics.len(),
+        mean_xte: metrics.iter().map(|m| m.mean_cross_track_m).sum::<f64>() / n,
+        max_xte: metrics.iter().map(|m| m.max_cross_track_m).fold(0.0, f64::max),
+        distance: metrics.iter().map(|m| m.distance_m).sum::<f64>() / n,
+    })
+}
+
+/// σ (m) at which u = ‖Σ‖_F reaches `u` when x and y carry σ² each (heading's share is negligible).
+fn sigma_at(u: f64) -> f64 {
+    (u.max(0.0) / std::f64::consts::SQRT_2).sqrt()
+}
+
+/// Regenerates REPRODUCTION.md and its figures.
+pub async fn reproduce(args: ReproduceArgs) -> Result<()> {
+    let started = std::time::Instant::now();
+    let figures = args.out.join("figures");
+    std::fs::create_dir_all(&figures).with_context(|| format!("cannot create {}", figures.display()))?;
+    let work = std::env::temp_dir().join(format!("evoadapt-reproduce-{}", std::process::id()));
+    std::fs::create_dir_all(&work)?;
+    let result = run(&args, &figures, &work).await;
+    let _ = std::fs::remove_dir_all(&work);
+    let doc = result?;
+    let path = args.out.join("REPRODUCTION.md");
+    std::fs::write(&path, doc).with_context(|| format!("cannot write {}", path.display()))?;
+    eprintln!("wrote {} and {} in {:.0} s", path.display(), figures.display(), started.elapsed().as_secs_f64());
+    Ok(())
+}
+
+async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String> {
+    let command = format!(
+        "evoadapt reproduce --out {} --seeds {} --population {} --generations {} --held-out {}",
+        args.out.display(),
+        args.seeds,
+        args.population,
+        args.generations,
+        args.held_out
+    );
+    let mut doc = String::new();
+    writeln!(doc, "# Reproducing the paper\n")?;
+    writeln!(
+        doc,
+        "Generated by `{command}` with simulator `{SIM_VERSION}`. Every number and figure below comes from that \
+         one command; nothing is edited by hand. GA: population {}, {} generations, tournament of 2, 1 elite, \
+         mutation 7.5 % per gene (Gaussian, σ = 10 % of the range), crossover 5 % (uniform). Each run's \
+         scenario is the default (paper-like) scenario with the noise seed derived from the run seed; the \
+         baseline is the non-adapted controller (fixed look-ahead 2.65 m) on the same scenario.\n",
+        args.population, args.generations
+    )?;
+
+    // 1. Table II analog.
+    let paper = spec(args, "paper", PathRegime::Fixed);
+    let (store, campaign) = crate::run_embedded(&work.join("paper.db"), Some(&paper), args.threads).await?;
+    let adapters = evolved(&store, campaign).await?;
+    writeln!(doc, "## Table II analog\n")?;
+    writeln!(doc, "| run (seed) | fitness | distance | avg. cross-track | max cross-track | stop |")?;
+    writeln!(doc, "|---|---|---|---|---|---|")?;
+    for e in &adapters {
+        let m = e.record.mean_metrics.context("evaluated genome")?;
+        writeln!(
+            doc,
+            "| {} | {:.3} | {:.2} m | {:.3} m | {:.3} m | {} |",
+            e.seed,
+            m.fitness,
+            m.distance_m,
+            m.mean_cross_track_m,
+            m.max_cross_track_m,
+            m.stop.name()
+        )?;
+    }
+    for e in &adapters {
+        let m = e.baseline;
+        writeln!(
+            doc,
+            "| baseline ({}) | {:.3} | {:.2} m | {:.3} m | {:.3} m | {} |",
+            e.seed,
+            m.fitness,
+            m.distance_m,
+            m.mean_cross_track_m,
+            m.max_cross_track_m,
+            m.stop.name()
+        )?;
+    }
+    writeln!(
+        doc,
+        "\nThe paper's absolute numbers are not the target (its own Table II fitness column does not follow \
+         from its distance and error columns except for the baseline row); its findings are.\n"
+    )?;
+
+    // 2. Findings.
+    writeln!(doc, "## The paper's findings, checked\n")?;
+    let aborted = adapters
+        .iter()
+        .filter(|e| e.baseline.stop == StopReason::Aborted && e.baseline.max_cross_track_m > 2.5)
+        .count();
+    writeln!(
+        doc,
+        "1. **The baseline aborts above 2.5 m**: on {aborted} of {} runs' scenarios the baseline exceeded 2.5 m \
+         and aborted{}.",
+        adapters.len(),
+        if aborted == adapters.len() {
+            ""
+        } else {
+            " (on the others it survived the outages: the finding holds on most, not all, noise seeds)"
+        }
+    )?;
+    let good = adapters
+        .iter()
+        .filter(|e| {
+            e.record.mean_metrics.is_some_and(|m| m.stop != StopReason::Aborted && m.mean_cross_track_m <= 0.15)
+        })
+        .count();
+    writeln!(
+        doc,
+        "2. **Evolved adapters finish with mean cross-track error ≤ 0.15 m**: {good} of {} (table above).",
+        adapters.len()
+    )?;
+    writeln!(
+        doc,
+        "3. **Adapters cut v and ω as u rises** (paper Fig. 5): mean adapted/commanded ratio (of magnitudes, \
+         for ω) per band of u = ‖Σ‖_F, over each run's adapter on its own scenario:\n"
+    )?;
+    let bands = [(0.0, 0.05), (0.05, 0.2), (0.2, 1.0), (1.0, 5.0), (5.0, f64::INFINITY)];
+    let mut header = "| seed |".to_owned();
+    let mut rule = "|---|".to_owned();
+    for (lo, hi) in bands {
+        let label = if hi.is_finite() { format!("{lo} ≤ u < {hi}") } else { format!("u ≥ {lo}") };
+        write!(header, " v̂/v, ω̂/ω ({label}) |")?;
+        rule.push_str("---|");
+    }
+    writeln!(doc, "{header}\n{rule}")?;
+    for e in &adapters {
+        let (_, trace) =
+            PreparedScenario::new(&e.run_scenario)?.evaluate_traced(&Genome::from_array(e.record.genes))?;
+        let mut row = format!("| {} |", e.seed);
+        for (lo, hi) in bands {
+            let rows: Vec<_> =
+                trace.iter().filter(|r| r.uncertainty >= lo && r.uncertainty < hi && r.v_command > 0.0).collect();
+            if rows.is_empty() {
+                row.push_str(" — |");
+                continue;
+            }
+            let v = rows.iter().map(|r| r.v_adapted / r.v_command).sum::<f64>() / rows.len() as f64;
+            let turning: Vec<_> = rows.iter().filter(|r| r.omega_command.abs() > 1e-6).collect();
+            let w = turning.iter().map(|r| r.omega_adapted.abs() / r.omega_command.abs()).sum::<f64>()
+                / turning.len().max(1) as f64;
+            write!(row, " {v:.2}, {w:.2} |")?;
+        }
+        writeln!(doc, "{row}")?;
+    }
+    let positive = adapters.iter().filter(|e| e.record.genes[7] > 0.0).count();
+    writeln!(
+        doc,
+        "\n4. **The sign of W_L varies**: {positive} of {} adapters have W_L > 0 (look-ahead shrinks as u \
+         rises), {} have W_L ≤ 0 (it grows). The paper saw both signs.\n",
+        adapters.len(),
+        adapters.len() - positive
+    )?;
+    writeln!(
+        doc,
+        "5. **Offsets as sensitivity thresholds**: each offset O is the uncertainty at which its adaptation \
+         starts; below, the σ at which u reaches it (u ≈ √2·σ² for equal x and y variance). The linear \
+         velocity stops entirely at u = O_v + 1/W_v.\n"
+    )?;
+    write!(doc, "| seed |")?;
+    for name in GENE_NAMES {
+        write!(doc, " {name} |")?;
+    }
+    writeln!(doc, " v starts to drop at σ | v stops at σ | ω starts to drop at σ | L starts to change at σ |")?;
+    writeln!(doc, "|---|{}---|---|---|---|", "---|".repeat(GENE_NAMES.len()))?;
+    for e in &adapters {
+        let g = Genome::from_array(e.record.genes);
+        write!(doc, "| {} |", e.seed)?;
+        for v in e.record.genes {
+            write!(doc, " {v:.3} |")?;
+        }
+        let stop = if g.w_v > 0.0 { format!("{:.2} m", sigma_at(g.o_v + 1.0 / g.w_v)) } else { "never".into() };
+        writeln!(
+            doc,
+            " {:.2} m | {stop} | {:.2} m | {:.2} m |",
+            sigma_at(g.o_v),
+            sigma_at(g.o_omega),
+            sigma_at(g.o_l)
+        )?;
+    }
+
+    // 3. Figures.
+    let mut series = Vec::new();
+    for run in store.list_runs(Some(campaign)).await? {
+        series.push((format!("seed {}", run.seed), store.history(run.run_id).await?));
+    }
+    std::fs::write(figures.join("fitness_history.svg"), plot::fitness_history(&series)?)?;
+    let best = adapters
+        .iter()
+        .max_by(|a, b| a.record.fitness.unwrap_or(0.0).total_cmp(&b.record.fitness.unwrap_or(0.0)))
+        .context("at least one run")?;
+    let prepared = PreparedScenario::new(&best.run_scenario)?;
+    let genome = Genome::from_array(best.record.genes);
+    let (adapted, adapted_trace) = prepared.evaluate_traced(&genome)?;
+    let (baseline, baseline_trace) = prepared.evaluate_traced(&Genome::baseline())?;
+    let title = format!(
+        "seed {}: adapted {:.1} m, mean xte {:.3} m vs baseline {:.1} m ({})",
+        best.seed,
+        adapted.distance_m,
+        adapted.mean_cross_track_m,
+        baseline.distance_m,
+        baseline.stop.name()
+    );
+    let traces = [
+        (format!("adapted (seed {})", best.seed), adapted_trace.as_slice()),
+        ("baseline".into(), baseline_trace.as_slice()),
+    ];
+    std::fs::write(figures.join("trajectory.svg"), plot::trajectories(prepared.path().points(), &traces, &title)?)?;
+    std::fs::write(
+        figures.join("commands.svg"),
+        plot::commands(&adapted_trace, &format!("seed {}: commands and uncertainty over time", best.seed))?,
+    )?;
+    let default_path = PreparedScenario::new(&Scenario::default())?;
+    let path_title = format!("default path: {:.0} m", default_path.path().length());
+    std::fs::write(figures.join("path.svg"), plot::trajectories(default_path.path().points(), &[], &path_title)?)?;
+    writeln!(doc, "\n## Figures\n")?;
+    writeln!(doc, "The default scenario's path (paper Fig. 3):\n\n![path](figures/path.svg)\n")?;
+    writeln!(doc, "Fitness history of every run (paper Fig. 6):\n\n![fitness history](figures/fitness_history.svg)\n")?;
+    writeln!(
+        doc,
+        "The best run's adapter (seed {}, genome {}) and the baseline on that run's scenario (paper Fig. 4):\n\n\
+         ![trajectory](figures/trajectory.svg)\n",
+        best.seed, best.record.genome_id
+    )?;
+    writeln!(doc, "Its commands, look-ahead and u over time (paper Fig. 5):\n\n![commands](figures/commands.svg)\n")?;
+
+    // 4. Past the paper: generalization.
+    let held = held_out(args.held_out);
+    let held_prepared: Vec<PreparedScenario> = held.iter().map(PreparedScenario::new).collect::<Result<_, _>>()?;
+    let per_generation = spec(args, "per-generation paths", PathRegime::PerGeneration);
+    let (pg_store, pg_campaign) =
+        crate::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads).await?;
+    let pg_adapters = evolved(&pg_store, pg_campaign).await?;
+    writeln!(doc, "## Past the paper\n")?;
+    writeln!(
+        doc,
+        "### Generalization to unseen paths and noise\n\n{} held-out scenarios: the default scenario on \
+         generated path seeds 1000–{} and noise seeds 2000–{}, none seen during evolution. \"Fixed path\" \
+         adapters evolved on the default path (the paper's setup); \"new path per generation\" adapters \
+         evolved with a new generated path every generation (same seeds, population and generations). \
+         Completed = not aborted.\n",
+        held.len(),
+        999 + held.len(),
+        1999 + held.len()
+    )?;
+    writeln!(doc, "| controller | completed | mean distance | mean avg. cross-track | worst max cross-track |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let mut line = |label: String, g: &Generalization| {
+        writeln!(
+            doc,
+            "| {label} | {}/{} | {:.1} m | {:.3} m | {:.3} m |",
+            g.completed, g.total, g.distance, g.mean_xte, g.max_xte
+        )
+    };
+    line("baseline".into(), &generalize(&Genome::baseline(), &held_prepared)?)?;
+    for e in &adapters {
+        line(
+            format!("fixed path, seed {}", e.seed),
+            &generalize(&Genome::from_array(e.record.genes), &held_prepared)?,
+        )?;
+    }
+    for e in &pg_adapters {
+        line(
+            format!("new path per generation, seed {}", e.seed),
+            &generalize(&Genome::from_array(e.record.genes), &held_prepared)?,
+        )?;
+    }
+
+    // 5. GNSS fix states (the paper's physical test, Fig. 8), as a transfer test.
+    writeln!(
+        doc,
+        "\n### GNSS fix states (paper §V, Fig. 8)\n\nThe adapters evolved on outages, transferred unchanged to \
+         the `gnss` preset (RTK fix σ = 0.02 m, RTK float 0.4 m, single point 2.5 m, as a Markov chain), on \
+         noise seeds 1–{}. Mean adapted speed command and look-ahead per fix state, over all control ticks in \
+         that state:\n",
+        args.seeds
+    )?;
+    writeln!(doc, "| controller | RTK fix: v, L | RTK float: v, L | single point: v, L | aborted |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let states = [Condition::RtkFix, Condition::RtkFloat, Condition::SinglePoint];
+    let gnss: Vec<PreparedScenario> = (1..=args.seeds)
+        .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..Scenario::preset("gnss").expect("preset") }))
+        .collect::<Result<_, _>>()?;
+    let per_state = |genome: &Genome| -> Result<([(f64, f64); 3], usize)> {
+        let mut sums = [(0.0, 0.0, 0usize); 3];
+        let mut aborted = 0;
+        for scenario in &gnss {
+            let (m, trace) = scenario.evaluate_traced(genome)?;
+            aborted += usize::from(m.stop == StopReason::Aborted);
+            for r in &trace {
+                if let Some(i) = states.iter().position(|c| *c == r.condition) {
+                    sums[i].0 += r.v_adapted;
+                    sums[i].1 += r.lookahead_m;
+                    sums[i].2 += 1;
+                }
+            }
+        }
+        Ok((sums.map(|(v, l, n)| if n == 0 { (f64::NAN, f64::NAN) } else { (v / n as f64, l / n as f64) }), aborted))
+    };
+    let mut verdicts = Vec::new();
+    let mut row = |label: String, genome: &Genome, doc: &mut String| -> Result<()> {
+        let (means, aborted) = per_state(genome)?;
+        writeln!(
+            doc,
+            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {aborted}/{} |",
+            means[0].0,
+            means[0].1,
+            means[1].0,
+            means[1].1,
+            means[2].0,
+            means[2].1,
+            gnss.len()
+        )?;
+        Ok(verdicts.push((label, means)))
+    };
+    row("baseline".into(), &Genome::baseline(), &mut doc)?;
+    for e in &adapters {
+        row(format!("adapter, seed {}", e.seed), &Genome::from_array(e.record.genes), &mut doc)?;
+    }
+    let adapters_only = &verdicts[1..];
+    let stops = adapters_only.iter().filter(|(_, m)| m[2].0 < 0.05).count();
+    let slows = adapters_only.iter().filter(|(_, m)| m[1].0 < m[0].0 - 0.05).count();
+    writeln!(
+        doc,
+        "\nOn the real car the adapter stopped in single point and drove slower in float. Here {stops} of {} \
+         adapters nearly stop in single point (mean v < 0.05 m/s) and {slows} of {} drive slower in float than \
+         in fix (float's σ = 0.4 m gives u ≈ 0.23, below most evolved velocity offsets in the table above: \
+         the outages they were evolved on never lingered at that level); the baseline does not adapt.\n",
+        adapters_only.len(),
+        adapters_only.len()
+    )?;
+    writeln!(
+        doc,
+        "## How to regenerate\n\n```sh\ncargo run --release -- reproduce --out docs\n```\n\nThe run is deterministic: \
+         the same command on any machine gives the same tables and figures (`{SIM_VERSION}`)."
+    )?;
+    Ok(doc)
+}
