@@ -415,7 +415,8 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
             means[2].1,
             gnss.len()
         )?;
-        Ok(verdicts.push((label, means)))
+        verdicts.push((label, means));
+        Ok(())
     };
     row("baseline".into(), &Genome::baseline(), &mut doc)?;
     for e in &adapters {
