@@ -6,6 +6,7 @@
 use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::GenerationSummary;
 use evoadapt_sim::TraceRow;
+use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (960, 640);
@@ -20,6 +21,30 @@ const COLORS: [RGBColor; 6] = [
 
 fn plot_error<E: std::fmt::Debug>(e: E) -> anyhow::Error {
     anyhow!("cannot draw the figure: {e:?}")
+}
+
+/// Every chart here: SVG, f64 on both axes.
+type Chart<'a, 'b> = ChartContext<'a, SVGBackend<'b>, Cartesian2d<RangedCoordf64, RangedCoordf64>>;
+
+/// Draws a solid line with its legend entry.
+fn line(chart: &mut Chart, points: Vec<(f64, f64)>, color: RGBColor, width: u32, label: &str) -> Result<()> {
+    chart
+        .draw_series(LineSeries::new(points, color.stroke_width(width)))
+        .map_err(plot_error)?
+        .label(label)
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(width.max(2))));
+    Ok(())
+}
+
+/// Draws the legend box.
+fn legend<'a, 'b: 'a>(chart: &mut Chart<'a, 'b>, position: SeriesLabelPosition) -> Result<()> {
+    chart
+        .configure_series_labels()
+        .position(position)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()
+        .map_err(plot_error)
 }
 
 /// The range of `values` with a margin, never empty.
@@ -53,24 +78,14 @@ pub fn fitness_history(runs: &[(String, Vec<GenerationSummary>)]) -> Result<Stri
             let color = COLORS[i % COLORS.len()];
             let max: Vec<(f64, f64)> = history.iter().map(|g| (f64::from(g.generation), g.best_fitness)).collect();
             let mean: Vec<(f64, f64)> = history.iter().map(|g| (f64::from(g.generation), g.mean_fitness)).collect();
-            chart
-                .draw_series(LineSeries::new(max, color.stroke_width(2)))
-                .map_err(plot_error)?
-                .label(format!("{label} max"))
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            line(&mut chart, max, color, 2, &format!("{label} max"))?;
             chart
                 .draw_series(DashedLineSeries::new(mean, 6, 4, color.stroke_width(1)))
                 .map_err(plot_error)?
                 .label(format!("{label} mean"))
                 .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(1)));
         }
-        chart
-            .configure_series_labels()
-            .position(SeriesLabelPosition::LowerRight)
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -93,12 +108,7 @@ pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: 
             .build_cartesian_2d(x, y)
             .map_err(plot_error)?;
         chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(plot_error)?;
-        let path_series: Vec<(f64, f64)> = path.iter().map(|p| (p[0], p[1])).collect();
-        chart
-            .draw_series(LineSeries::new(path_series, BLACK.mix(0.5).stroke_width(3)))
-            .map_err(plot_error)?
-            .label("path")
-            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], BLACK.mix(0.5).stroke_width(3)));
+        line(&mut chart, path.iter().map(|p| (p[0], p[1])).collect(), RGBColor(128, 128, 128), 3, "path")?;
         if let (Some(start), Some(end)) = (path.first(), path.last()) {
             chart
                 .draw_series([Circle::new((start[0], start[1]), 7, GREEN.filled())])
@@ -113,19 +123,9 @@ pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: 
         }
         for (i, (label, rows)) in traces.iter().enumerate() {
             let color = COLORS[i % COLORS.len()];
-            let series: Vec<(f64, f64)> = thinned(rows).map(|r| (r.true_pose[0], r.true_pose[1])).collect();
-            chart
-                .draw_series(LineSeries::new(series, color.stroke_width(2)))
-                .map_err(plot_error)?
-                .label(label.as_str())
-                .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+            line(&mut chart, thinned(rows).map(|r| (r.true_pose[0], r.true_pose[1])).collect(), color, 2, label)?;
         }
-        chart
-            .configure_series_labels()
-            .background_style(WHITE.mix(0.85))
-            .border_style(BLACK)
-            .draw()
-            .map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
@@ -195,19 +195,9 @@ pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
                 .map_err(plot_error)?;
             chart.configure_mesh().x_desc("time (s)").y_desc(label).draw().map_err(plot_error)?;
             for (name, f, color) in &series {
-                let color = *color;
-                chart
-                    .draw_series(LineSeries::new(thinned(rows).map(|r| (r.t, f(r))), color.stroke_width(1)))
-                    .map_err(plot_error)?
-                    .label(*name)
-                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], color.stroke_width(2)));
+                line(&mut chart, thinned(rows).map(|r| (r.t, f(r))).collect(), *color, 1, name)?;
             }
-            chart
-                .configure_series_labels()
-                .background_style(WHITE.mix(0.85))
-                .border_style(BLACK)
-                .draw()
-                .map_err(plot_error)?;
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
         }
         root.present().map_err(plot_error)?;
     }

@@ -154,31 +154,21 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     writeln!(doc, "## Table II analog\n")?;
     writeln!(doc, "| run (seed) | fitness | distance | avg. cross-track | max cross-track | stop |")?;
     writeln!(doc, "|---|---|---|---|---|---|")?;
-    for e in &adapters {
-        let m = e.record.mean_metrics.context("evaluated genome")?;
-        writeln!(
-            doc,
-            "| {} | {:.3} | {:.2} m | {:.3} m | {:.3} m | {} |",
-            e.seed,
+    let row = |label: String, m: &Metrics| {
+        format!(
+            "| {label} | {:.3} | {:.2} m | {:.3} m | {:.3} m | {} |",
             m.fitness,
             m.distance_m,
             m.mean_cross_track_m,
             m.max_cross_track_m,
             m.stop.name()
-        )?;
+        )
+    };
+    for e in &adapters {
+        writeln!(doc, "{}", row(e.seed.to_string(), &e.record.mean_metrics.context("evaluated genome")?))?;
     }
     for e in &adapters {
-        let m = e.baseline;
-        writeln!(
-            doc,
-            "| baseline ({}) | {:.3} | {:.2} m | {:.3} m | {:.3} m | {} |",
-            e.seed,
-            m.fitness,
-            m.distance_m,
-            m.mean_cross_track_m,
-            m.max_cross_track_m,
-            m.stop.name()
-        )?;
+        writeln!(doc, "{}", row(format!("baseline ({})", e.seed), &e.baseline))?;
     }
     writeln!(
         doc,

@@ -584,18 +584,7 @@ impl Scheduler {
                             outcome.duplicates += 1;
                         } else {
                             outcome.mismatches += 1;
-                            tracing::warn!(
-                                genome = r.genome_id,
-                                k = r.scenario_index,
-                                worker = worker_id,
-                                "duplicate result differs"
-                            );
-                            ops.push(WriteOp::RecordMismatch {
-                                genome_id: r.genome_id,
-                                scenario_index: r.scenario_index,
-                                worker_id: worker_id.to_owned(),
-                                message: format!("stored {stored:?}, received {:?}", r.metrics),
-                            });
+                            ops.push(mismatch(worker_id, r, stored));
                         }
                     }
                     None => {
@@ -653,18 +642,7 @@ impl Scheduler {
                 Some(stored) if same_bits(&stored, &r.metrics) => outcome.duplicates += 1,
                 Some(stored) => {
                     outcome.mismatches += 1;
-                    tracing::warn!(
-                        genome = r.genome_id,
-                        k = r.scenario_index,
-                        worker = worker_id,
-                        "late result differs"
-                    );
-                    mismatches.push(WriteOp::RecordMismatch {
-                        genome_id: r.genome_id,
-                        scenario_index: r.scenario_index,
-                        worker_id: worker_id.to_owned(),
-                        message: format!("stored {stored:?}, received {:?}", r.metrics),
-                    });
+                    mismatches.push(mismatch(worker_id, r, &stored));
                 }
                 None => {}
             }
@@ -809,6 +787,22 @@ fn generation_op(run_id: i64, generation: u32, offspring: &[Offspring], scenario
             })
             .collect(),
         scenarios: scenarios.hashes.iter().cloned().zip(scenarios.json.iter().cloned()).collect(),
+    }
+}
+
+/// Logs a duplicate that differs from the stored result and returns the write that records it.
+fn mismatch(worker_id: &str, result: &Submitted, stored: &Metrics) -> WriteOp {
+    tracing::warn!(
+        genome = result.genome_id,
+        k = result.scenario_index,
+        worker = worker_id,
+        "duplicate result differs"
+    );
+    WriteOp::RecordMismatch {
+        genome_id: result.genome_id,
+        scenario_index: result.scenario_index,
+        worker_id: worker_id.to_owned(),
+        message: format!("stored {stored:?}, received {:?}", result.metrics),
     }
 }
 
