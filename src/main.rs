@@ -350,20 +350,27 @@ struct WatchArgs {
     auth: ConnectArgs,
 }
 
-/// Where a query reads: a live coordinator or a database file.
+/// Where stored records come from: a live coordinator or a database file.
 #[derive(Debug, Args)]
-struct Source {
+pub(crate) struct Location {
     /// Ask a live coordinator at this URL.
     #[arg(long, conflicts_with = "db")]
     coordinator: Option<String>,
     /// Read a database file (read-only) [default: evoadapt.db].
     #[arg(long)]
     db: Option<PathBuf>,
+    #[command(flatten)]
+    auth: ConnectArgs,
+}
+
+/// A query's location and output format.
+#[derive(Debug, Args)]
+struct Source {
+    #[command(flatten)]
+    location: Location,
     /// Print JSON instead of a table.
     #[arg(long)]
     json: bool,
-    #[command(flatten)]
-    auth: ConnectArgs,
 }
 
 #[derive(Debug, Args)]
@@ -489,55 +496,19 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Plot(command) => replay::plot(command).await,
         Command::Export(command) => replay::export(command).await,
         Command::Runs(args) => {
-            let runs = match source(&args.source).await? {
-                Backend::Live(mut c) => c
-                    .list_runs(pb::ListRunsRequest { campaign_id: 0 })
-                    .await?
-                    .into_inner()
-                    .runs
-                    .iter()
-                    .map(convert::run_from)
-                    .collect::<Result<Vec<_>, _>>()?,
-                Backend::File(store) => store.list_runs(None).await?,
-            };
+            let runs = args.source.location.open().await?.list_runs().await?;
             print_runs(&runs, args.source.json)
         }
         Command::History(args) => {
-            let run_id = positive(args.run, "run id")?;
-            let history = match source(&args.source).await? {
-                Backend::Live(mut c) => c
-                    .fitness_history(pb::RunRequest { run_id: args.run })
-                    .await?
-                    .into_inner()
-                    .generations
-                    .iter()
-                    .map(convert::generation_from)
-                    .collect(),
-                Backend::File(store) => store.history(run_id).await?,
-            };
+            let history = args.source.location.open().await?.history(positive(args.run, "run id")?).await?;
             print_history(&history, args.source.json)
         }
         Command::Lineage(args) => {
-            let genome_id = positive(args.genome, "genome id")?;
-            let genomes = match source(&args.source).await? {
-                Backend::Live(mut c) => {
-                    genomes_from(c.lineage(pb::LineageRequest { genome_id: args.genome }).await?.into_inner().genomes)?
-                }
-                Backend::File(store) => store.lineage(genome_id).await?,
-            };
+            let genomes = args.source.location.open().await?.lineage(positive(args.genome, "genome id")?).await?;
             print_genomes(&genomes, args.source.json)
         }
         Command::Best(args) => {
-            let run_id = positive(args.run, "run id")?;
-            let genomes = match source(&args.source).await? {
-                Backend::Live(mut c) => genomes_from(
-                    c.best_genomes(pb::BestGenomesRequest { run_id: args.run, limit: args.limit })
-                        .await?
-                        .into_inner()
-                        .genomes,
-                )?,
-                Backend::File(store) => store.best_genomes(run_id, args.limit).await?,
-            };
+            let genomes = args.source.location.open().await?.best(positive(args.run, "run id")?, args.limit).await?;
             print_genomes(&genomes, args.source.json)
         }
     }
@@ -561,17 +532,88 @@ fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
     Ok(wire.iter().map(convert::genome_from).collect::<Result<Vec<_>, _>>()?)
 }
 
-enum Backend {
-    Live(Client),
+/// An open [`Location`]: every query answers the same from either.
+pub(crate) enum Backend {
+    Live(Box<Client>),
     File(Store),
 }
 
-async fn source(source: &Source) -> Result<Backend> {
-    match (&source.coordinator, &source.db) {
-        (Some(url), _) => Ok(Backend::Live(connect(url, Some(&source.auth)).await?)),
-        (None, db) => {
-            let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
-            Ok(Backend::File(Store::open_read_only(&path).await?))
+impl Location {
+    /// Connects to the coordinator or opens the database file read-only.
+    pub(crate) async fn open(&self) -> Result<Backend> {
+        match (&self.coordinator, &self.db) {
+            (Some(url), _) => Ok(Backend::Live(Box::new(connect(url, Some(&self.auth)).await?))),
+            (None, db) => {
+                let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
+                Ok(Backend::File(Store::open_read_only(&path).await?))
+            }
+        }
+    }
+}
+
+impl Backend {
+    pub(crate) async fn list_runs(&mut self) -> Result<Vec<RunInfo>> {
+        match self {
+            Backend::Live(c) => Ok(c
+                .list_runs(pb::ListRunsRequest { campaign_id: 0 })
+                .await?
+                .into_inner()
+                .runs
+                .iter()
+                .map(convert::run_from)
+                .collect::<Result<_, _>>()?),
+            Backend::File(store) => Ok(store.list_runs(None).await?),
+        }
+    }
+
+    pub(crate) async fn run(&mut self, run_id: i64) -> Result<RunInfo> {
+        match self {
+            Backend::Live(c) => {
+                Ok(convert::run_from(&c.get_run(pb::RunRequest { run_id: run_id as u64 }).await?.into_inner())?)
+            }
+            Backend::File(store) => Ok(store.get_run(run_id).await?),
+        }
+    }
+
+    pub(crate) async fn history(&mut self, run_id: i64) -> Result<Vec<GenerationSummary>> {
+        match self {
+            Backend::Live(c) => Ok(c
+                .fitness_history(pb::RunRequest { run_id: run_id as u64 })
+                .await?
+                .into_inner()
+                .generations
+                .iter()
+                .map(convert::generation_from)
+                .collect()),
+            Backend::File(store) => Ok(store.history(run_id).await?),
+        }
+    }
+
+    pub(crate) async fn lineage(&mut self, genome_id: i64) -> Result<Vec<GenomeRecord>> {
+        match self {
+            Backend::Live(c) => {
+                genomes_from(c.lineage(pb::LineageRequest { genome_id: genome_id as u64 }).await?.into_inner().genomes)
+            }
+            Backend::File(store) => Ok(store.lineage(genome_id).await?),
+        }
+    }
+
+    pub(crate) async fn best(&mut self, run_id: i64, limit: u32) -> Result<Vec<GenomeRecord>> {
+        match self {
+            Backend::Live(c) => genomes_from(
+                c.best_genomes(pb::BestGenomesRequest { run_id: run_id as u64, limit }).await?.into_inner().genomes,
+            ),
+            Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
+        }
+    }
+
+    /// One genome (the first record of its lineage).
+    pub(crate) async fn genome(&mut self, genome_id: i64) -> Result<GenomeRecord> {
+        match self {
+            Backend::Live(_) => {
+                self.lineage(genome_id).await?.into_iter().next().context("the coordinator answered an empty lineage")
+            }
+            Backend::File(store) => Ok(store.genome(genome_id).await?),
         }
     }
 }

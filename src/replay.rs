@@ -17,15 +17,14 @@ pub struct GenomeSource {
     /// l_max, w_l, o_l).
     #[arg(long, conflicts_with_all = ["genome_id", "baseline"])]
     genome: Option<PathBuf>,
-    /// A genome stored in `--db`; its run's scenario is the default scenario.
-    #[arg(long, requires = "db", conflicts_with = "baseline")]
+    /// A stored genome, read from `--db` or `--coordinator`; its run's scenario is the default scenario.
+    #[arg(long, conflicts_with = "baseline")]
     genome_id: Option<u64>,
     /// The paper's non-adapted baseline (fixed look-ahead 2.65 m).
     #[arg(long)]
     baseline: bool,
-    /// The database `--genome-id` refers to.
-    #[arg(long)]
-    db: Option<PathBuf>,
+    #[command(flatten)]
+    location: crate::Location,
 }
 
 /// Which scenario to replay on.
@@ -66,10 +65,9 @@ impl GenomeSource {
             return Ok(Resolved { label: "adapted".into(), genome, run_scenario: None, record: None });
         }
         if let Some(id) = self.genome_id {
-            let db = self.db.as_deref().context("--genome-id needs --db")?;
-            let store = Store::open_read_only(db).await?;
-            let record = store.genome(crate::positive(id, "genome id")?).await?;
-            let run = store.get_run(record.run_id).await?;
+            let mut backend = self.location.open().await?;
+            let record = backend.genome(crate::positive(id, "genome id")?).await?;
+            let run = backend.run(record.run_id).await?;
             let config: RunConfig = serde_json::from_str(&run.config_json)?;
             return Ok(Resolved {
                 label: format!("genome {id}"),
@@ -230,9 +228,8 @@ pub enum PlotCommand {
         /// Run ids.
         #[arg(required = true)]
         runs: Vec<u64>,
-        /// The database.
-        #[arg(long, default_value = "evoadapt.db")]
-        db: PathBuf,
+        #[command(flatten)]
+        location: crate::Location,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,
@@ -276,12 +273,12 @@ pub enum PlotCommand {
 /// Draws a figure.
 pub async fn plot(command: PlotCommand) -> Result<()> {
     let (out, svg) = match command {
-        PlotCommand::History { runs, db, out } => {
-            let store = Store::open_read_only(&db).await?;
+        PlotCommand::History { runs, location, out } => {
+            let mut backend = location.open().await?;
             let mut series = Vec::new();
             for run in runs {
-                let info = store.get_run(crate::positive(run, "run id")?).await?;
-                series.push((format!("run {run} (seed {})", info.seed), store.history(info.run_id).await?));
+                let info = backend.run(crate::positive(run, "run id")?).await?;
+                series.push((format!("run {run} (seed {})", info.seed), backend.history(info.run_id).await?));
             }
             (out, plot::fitness_history(&series)?)
         }
@@ -335,6 +332,7 @@ pub enum Format {
 
 /// `evoadapt export`.
 #[derive(Debug, Subcommand)]
+#[allow(clippy::large_enum_variant)] // Parsed once per process; boxing would not pay for itself.
 pub enum ExportCommand {
     /// Every run.
     ///

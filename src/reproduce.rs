@@ -151,7 +151,11 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let paper = spec(args, "paper", PathRegime::Fixed);
     let (store, campaign) = crate::run_embedded(&work.join("paper.db"), Some(&paper), args.threads).await?;
     let adapters = evolved(&store, campaign).await?;
-    writeln!(doc, "## Table II analog\n")?;
+    let provenance = format!(
+        "*Produced by `{command}` (`{SIM_VERSION}`): {} seeds × population {} × {} generations.*\n",
+        args.seeds, args.population, args.generations
+    );
+    writeln!(doc, "## Table II analog\n\n{provenance}")?;
     writeln!(doc, "| run (seed) | fitness | distance | avg. cross-track | max cross-track | stop |")?;
     writeln!(doc, "|---|---|---|---|---|---|")?;
     let row = |label: String, m: &Metrics| {
@@ -177,7 +181,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     )?;
 
     // 2. Findings.
-    writeln!(doc, "## The paper's findings, checked\n")?;
+    writeln!(doc, "## The paper's findings, checked\n\n{provenance}")?;
     let aborted = adapters
         .iter()
         .filter(|e| e.baseline.stop == StopReason::Aborted && e.baseline.max_cross_track_m > 2.5)
@@ -307,7 +311,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let default_path = PreparedScenario::new(&Scenario::default())?;
     let path_title = format!("default path: {:.0} m", default_path.path().length());
     std::fs::write(figures.join("path.svg"), plot::trajectories(default_path.path().points(), &[], &path_title)?)?;
-    writeln!(doc, "\n## Figures\n")?;
+    writeln!(doc, "\n## Figures\n\n{provenance}")?;
     writeln!(doc, "The default scenario's path (paper Fig. 3):\n\n![path](figures/path.svg)\n")?;
     writeln!(doc, "Fitness history of every run (paper Fig. 6):\n\n![fitness history](figures/fitness_history.svg)\n")?;
     writeln!(
@@ -325,7 +329,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let (pg_store, pg_campaign) =
         crate::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads).await?;
     let pg_adapters = evolved(&pg_store, pg_campaign).await?;
-    writeln!(doc, "## Past the paper\n")?;
+    writeln!(doc, "## Past the paper\n\n{provenance}")?;
     writeln!(
         doc,
         "### Generalization to unseen paths and noise\n\n{} held-out scenarios: the default scenario on \

@@ -48,6 +48,36 @@ fn coordinator_and_two_workers_complete_a_campaign() {
     let file = run_cli(&["runs", "--db", coordinator.db.to_str().expect("utf-8"), "--json"]);
     assert!(live.status.success() && file.status.success());
     assert_eq!(live.stdout, file.stdout);
+    // A newcomer's last step: plot the history and the best adapter's trajectory from the live coordinator.
+    let history_svg = dir.path().join("history.svg");
+    let plotted = run_cli(&[
+        "plot",
+        "history",
+        "1",
+        "2",
+        "--coordinator",
+        &coordinator.url,
+        "--out",
+        history_svg.to_str().expect("utf-8"),
+    ]);
+    assert!(plotted.status.success(), "{}", String::from_utf8_lossy(&plotted.stderr));
+    assert!(std::fs::read_to_string(&history_svg).expect("svg").contains("run 2 (seed 2) max"));
+    let best = run_cli(&["best", "1", "--coordinator", &coordinator.url, "--json"]);
+    let best: serde_json::Value = serde_json::from_slice(&best.stdout).expect("json");
+    let genome = best[0]["genome_id"].as_u64().expect("id").to_string();
+    let trajectory_svg = dir.path().join("trajectory.svg");
+    let plotted = run_cli(&[
+        "plot",
+        "trajectory",
+        "--genome-id",
+        &genome,
+        "--coordinator",
+        &coordinator.url,
+        "--out",
+        trajectory_svg.to_str().expect("utf-8"),
+    ]);
+    assert!(plotted.status.success(), "{}", String::from_utf8_lossy(&plotted.stderr));
+    assert!(std::fs::read_to_string(&trajectory_svg).expect("svg").contains("baseline"));
 }
 
 #[test]
