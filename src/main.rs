@@ -824,13 +824,15 @@ pub(crate) async fn run_embedded(
     let elapsed = started.elapsed();
     let _ = stop_workers.send(());
     let stats = worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
+    let store = running.scheduler.store().clone();
+    let (total, reused) = store.campaign_evaluation_counts(campaign_id as i64).await?;
     eprintln!(
-        "{} evaluations in {:.2} s ({:.0} per second)",
+        "{total} evaluations stored ({reused} reused from identical parents); this session simulated {} in {:.2} s \
+         ({:.0} per second)",
         stats.accepted,
         elapsed.as_secs_f64(),
         stats.accepted as f64 / elapsed.as_secs_f64()
     );
-    let store = running.scheduler.store().clone();
     running.shutdown().await?;
     watched?;
     Ok((store, campaign_id as i64))

@@ -27,6 +27,9 @@ use crate::ga::{self, Offspring, Parent};
 use crate::model::{GenerationSummary, MAX_INDEX, RunStatus, genome_id};
 use crate::store::{EvaluationRow, LoadedRun, NewGenome, Store, WriteOp};
 
+/// The `worker_id` of an evaluation copied from an identical genome of the previous generation.
+pub const REUSED: &str = "reused";
+
 /// Key of one evaluation: (genome id, scenario index).
 pub type TaskKey = (i64, u32);
 
@@ -153,8 +156,6 @@ struct WorkerSeen {
 #[derive(Debug, Default)]
 struct State {
     runs: BTreeMap<i64, RunState>,
-    /// Genome id → run id for the current generations.
-    genome_runs: HashMap<i64, i64>,
     leases: HashMap<String, Lease>,
     /// Registered workers (versions were checked at registration).
     workers: HashMap<String, WorkerSeen>,
@@ -275,7 +276,6 @@ impl Scheduler {
     fn install(&self, state: &mut State, run_id: i64, mut rs: RunState) {
         rs.pending.clear();
         for (id, _) in &rs.genomes {
-            state.genome_runs.insert(*id, run_id);
             for k in 0..rs.config.scenarios_per_genome {
                 if !rs.done.contains_key(&(*id, k)) {
                     rs.pending.push_back((*id, k));
@@ -656,11 +656,18 @@ impl Scheduler {
     /// If the run's current generation is fully evaluated, completes it and starts the next, queuing the
     /// writes (after the evaluations already queued).
     fn advance_if_complete(&self, state: &mut State, run_id: i64) -> Result<()> {
+        // A generation made only of copies of the previous one is complete as soon as it exists.
+        while self.advance_once(state, run_id)? {}
+        Ok(())
+    }
+
+    /// Completes the run's generation if it is fully evaluated; returns whether it did and the run goes on.
+    fn advance_once(&self, state: &mut State, run_id: i64) -> Result<bool> {
         let Some(run) = state.runs.get(&run_id) else {
-            return Ok(());
+            return Ok(false);
         };
         if !run.is_complete() || run.status.is_final() {
-            return Ok(());
+            return Ok(false);
         }
         let k = run.config.scenarios_per_genome;
         let parents: Vec<Parent> = run
@@ -685,9 +692,18 @@ impl Scheduler {
         let config = run.config.clone();
         let campaign_id = run.campaign_id;
         let status = run.status;
-        for (id, _) in &run.genomes {
-            state.genome_runs.remove(id);
-        }
+        // Evaluation is a pure function of (genes, scenario): a genome of the next generation identical to
+        // one of this generation (elites, unvaried copies — about half of each generation at the paper's
+        // rates) on the same scenario gets the stored metrics instead of a second simulation.
+        let known: HashMap<([u64; 9], &str), Metrics> = run
+            .genomes
+            .iter()
+            .flat_map(|(id, genes)| {
+                let hashes = &run.scenarios.hashes;
+                (0..k).map(move |i| ((genes.map(f64::to_bits), hashes[i as usize].as_str()), run.done[&(*id, i)]))
+            })
+            .collect();
+        let mut advanced = false;
         if finished {
             state.runs.remove(&run_id);
             tracing::info!(run = run_id, best = summary.best_fitness, "run finished");
@@ -695,8 +711,29 @@ impl Scheduler {
             let offspring = ga::next_generation(&config.ga, config.seed, next, &parents);
             let scenarios = GenerationScenarios::of(&config, next)?;
             ops.push(generation_op(run_id, next, &offspring, &scenarios));
-            let genomes =
+            let genomes: Vec<(i64, [f64; 9])> =
                 offspring.iter().enumerate().map(|(i, o)| (genome_id(run_id, next, i as u32), o.genes)).collect();
+            let mut done = HashMap::new();
+            let mut reused = Vec::new();
+            for (id, genes) in &genomes {
+                for i in 0..k {
+                    let hash = &scenarios.hashes[i as usize];
+                    if let Some(metrics) = known.get(&(genes.map(f64::to_bits), hash.as_str())) {
+                        done.insert((*id, i), *metrics);
+                        reused.push(EvaluationRow {
+                            genome_id: *id,
+                            scenario_index: i,
+                            scenario_hash: hash.clone(),
+                            metrics: *metrics,
+                            worker_id: REUSED.to_owned(),
+                            attempt: 0,
+                        });
+                    }
+                }
+            }
+            if !reused.is_empty() {
+                ops.push(WriteOp::InsertEvaluations(reused));
+            }
             let rs = RunState {
                 campaign_id,
                 config,
@@ -704,14 +741,15 @@ impl Scheduler {
                 generation: next,
                 genomes,
                 scenarios,
-                done: HashMap::new(),
+                done,
                 pending: VecDeque::new(),
                 attempts: HashMap::new(),
             };
+            advanced = rs.is_complete();
             self.install(state, run_id, rs);
         }
         let _ = self.writer.send(Command::Write(ops, None));
-        Ok(())
+        Ok(advanced)
     }
 
     /// Pauses, resumes or cancels a run.
@@ -730,11 +768,7 @@ impl Scheduler {
                 run.status = wanted;
             }
             if wanted == RunStatus::Cancelled {
-                if let Some(run) = state.runs.remove(&run_id) {
-                    for (id, _) in &run.genomes {
-                        state.genome_runs.remove(id);
-                    }
-                }
+                state.runs.remove(&run_id);
             }
             self.work_available.notify_waiters();
             self.send(vec![WriteOp::SetStatus { run_id, status: wanted }])

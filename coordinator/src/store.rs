@@ -480,6 +480,21 @@ impl Store {
         Ok(sqlx::query_scalar("SELECT COALESCE(MAX(attempt), 0) FROM evaluations").fetch_one(&self.pool).await?)
     }
 
+    /// Evaluations stored for a campaign's runs, and how many of them were reused from an identical genome
+    /// of the previous generation rather than simulated.
+    pub async fn campaign_evaluation_counts(&self, campaign_id: i64) -> Result<(i64, i64)> {
+        let row = sqlx::query(
+            "SELECT COUNT(*) AS total, COALESCE(SUM(e.worker_id = ?), 0) AS reused
+             FROM evaluations e JOIN genomes g ON g.id = e.genome_id JOIN runs r ON r.id = g.run_id
+             WHERE r.campaign_id = ?",
+        )
+        .bind(crate::scheduler::REUSED)
+        .bind(campaign_id)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok((row.get("total"), row.get("reused")))
+    }
+
     /// Number of recorded mismatching duplicates.
     pub async fn mismatch_count(&self) -> Result<i64> {
         Ok(sqlx::query_scalar("SELECT COUNT(*) FROM evaluation_errors").fetch_one(&self.pool).await?)
