@@ -38,6 +38,25 @@ pub struct ScenarioSource {
     preset: Option<String>,
 }
 
+/// A genome and a scenario to replay it on.
+#[derive(Debug, Args)]
+pub struct Replay {
+    #[command(flatten)]
+    genome: GenomeSource,
+    #[command(flatten)]
+    scenario: ScenarioSource,
+}
+
+impl Replay {
+    /// The genome and its scenario (the genome's run's, unless one is named), built and validated.
+    async fn prepare(&self) -> Result<(Resolved, PreparedScenario)> {
+        let resolved = self.genome.resolve().await?;
+        let scenario = self.scenario.resolve(resolved.run_scenario.clone())?;
+        let prepared = PreparedScenario::new(&scenario)?;
+        Ok((resolved, prepared))
+    }
+}
+
 /// A genome ready to evaluate, with where it came from.
 struct Resolved {
     label: String,
@@ -109,9 +128,7 @@ impl ScenarioSource {
 #[derive(Debug, Args)]
 pub struct SimulateArgs {
     #[command(flatten)]
-    genome: GenomeSource,
-    #[command(flatten)]
-    scenario: ScenarioSource,
+    replay: Replay,
     /// Write every control tick to this CSV file.
     #[arg(long)]
     trace: Option<PathBuf>,
@@ -122,9 +139,8 @@ pub struct SimulateArgs {
 
 /// Replays one evaluation and prints its metrics.
 pub async fn simulate(args: SimulateArgs) -> Result<()> {
-    let resolved = args.genome.resolve().await?;
-    let scenario = args.scenario.resolve(resolved.run_scenario.clone())?;
-    let prepared = PreparedScenario::new(&scenario)?;
+    let (resolved, prepared) = args.replay.prepare().await?;
+    let scenario = prepared.scenario();
     let (metrics, trace) = prepared.evaluate_traced(&resolved.genome)?;
     if let Some(path) = &args.trace {
         write_file(path, &trace_csv(&trace))?;
@@ -239,9 +255,7 @@ pub enum PlotCommand {
     /// Example: evoadapt plot trajectory --genome-id 1099537842189 --db evoadapt.db --out trajectory.svg
     Trajectory {
         #[command(flatten)]
-        genome: GenomeSource,
-        #[command(flatten)]
-        scenario: ScenarioSource,
+        replay: Replay,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,
@@ -251,9 +265,7 @@ pub enum PlotCommand {
     /// Example: evoadapt plot commands --genome best.toml --preset gnss --out commands.svg
     Commands {
         #[command(flatten)]
-        genome: GenomeSource,
-        #[command(flatten)]
-        scenario: ScenarioSource,
+        replay: Replay,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,
@@ -282,10 +294,8 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
             }
             (out, plot::fitness_history(&series)?)
         }
-        PlotCommand::Trajectory { genome, scenario, out } => {
-            let resolved = genome.resolve().await?;
-            let scenario = scenario.resolve(resolved.run_scenario.clone())?;
-            let prepared = PreparedScenario::new(&scenario)?;
+        PlotCommand::Trajectory { replay, out } => {
+            let (resolved, prepared) = replay.prepare().await?;
             let (adapted, adapted_trace) = prepared.evaluate_traced(&resolved.genome)?;
             let (baseline, baseline_trace) = prepared.evaluate_traced(&Genome::baseline())?;
             let title = format!(
@@ -303,10 +313,9 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
             ];
             (out, plot::trajectories(prepared.path().points(), &traces, &title)?)
         }
-        PlotCommand::Commands { genome, scenario, out } => {
-            let resolved = genome.resolve().await?;
-            let scenario = scenario.resolve(resolved.run_scenario.clone())?;
-            let (_, trace) = PreparedScenario::new(&scenario)?.evaluate_traced(&resolved.genome)?;
+        PlotCommand::Commands { replay, out } => {
+            let (resolved, prepared) = replay.prepare().await?;
+            let (_, trace) = prepared.evaluate_traced(&resolved.genome)?;
             (out, plot::commands(&trace, &format!("{}: commands and uncertainty over time", resolved.label))?)
         }
         PlotCommand::Path { scenario, out } => {

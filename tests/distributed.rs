@@ -7,19 +7,6 @@ use std::time::Duration;
 
 use common::*;
 
-/// 2 seeds × 2 paths, small population: 4 runs.
-const SMALL: &str = r#"
-name = "small"
-seeds = [1, 2]
-path_seeds = [11, 12]
-scenarios_per_genome = 2
-[ga]
-population = 8
-generations = 4
-"#;
-
-const SMALL_EVALUATIONS: i64 = 4 * 8 * 2 * 4;
-
 fn finish(coordinator: &Coordinator, limit: Duration) {
     wait_until(limit, "the campaign to finish", || all_finished(&coordinator.db));
 }
@@ -30,7 +17,7 @@ fn coordinator_and_two_workers_complete_a_campaign() {
     let coordinator = start_coordinator(&dir.path().join("c.db"), "127.0.0.1:0", &[]);
     let _w1 = start_worker(&coordinator.url, 1, &[]);
     let _w2 = start_worker(&coordinator.url, 1, &[]);
-    let campaign = submit(&coordinator.url, dir.path(), SMALL);
+    let campaign = submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     let watched = run_cli(&["watch", &campaign.to_string(), "--coordinator", &coordinator.url]);
     assert!(watched.status.success(), "{}", String::from_utf8_lossy(&watched.stderr));
     finish(&coordinator, Duration::from_secs(60));
@@ -87,13 +74,13 @@ fn results_do_not_depend_on_workers_or_coordinator_crashes() {
     // One worker.
     let one = start_coordinator(&dir.path().join("one.db"), "127.0.0.1:0", &[]);
     let _w = start_worker(&one.url, 1, &[]);
-    submit(&one.url, dir.path(), SMALL);
+    submit(&one.url, dir.path(), SMALL_CAMPAIGN);
     finish(&one, Duration::from_secs(60));
 
     // Three workers.
     let three = start_coordinator(&dir.path().join("three.db"), "127.0.0.1:0", &[]);
     let _ws: Vec<_> = (0..3).map(|_| start_worker(&three.url, 1, &[])).collect();
-    submit(&three.url, dir.path(), SMALL);
+    submit(&three.url, dir.path(), SMALL_CAMPAIGN);
     finish(&three, Duration::from_secs(60));
 
     // A coordinator SIGKILLed mid-run, restarted on the same port and database.
@@ -101,7 +88,7 @@ fn results_do_not_depend_on_workers_or_coordinator_crashes() {
     let mut crash = start_coordinator(&db, "127.0.0.1:0", &["--lease-timeout-ms", "1000"]);
     let listen = crash.url.trim_start_matches("http://").to_owned();
     let _w = start_worker(&crash.url, 1, &[]);
-    submit(&crash.url, dir.path(), SMALL);
+    submit(&crash.url, dir.path(), SMALL_CAMPAIGN);
     let mut kills = 0;
     for _ in 0..3 {
         wait_until(Duration::from_secs(60), "progress before the kill", || {
@@ -132,7 +119,7 @@ fn killed_worker_work_is_re_leased_exactly_once() {
     let coordinator = start_coordinator(&dir.path().join("w.db"), "127.0.0.1:0", &["--lease-timeout-ms", "1000"]);
     // Large batches, so the worker is almost surely in the middle of one when it dies.
     let mut doomed = start_worker(&coordinator.url, 1, &["--batch-seconds", "5"]);
-    submit(&coordinator.url, dir.path(), SMALL);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
     doomed.kill();
     let _rescuer = start_worker(&coordinator.url, 2, &[]);
@@ -146,7 +133,7 @@ fn killed_worker_work_is_re_leased_exactly_once() {
 fn runs_can_be_paused_resumed_and_cancelled() {
     let dir = tempfile::tempdir().expect("tempdir");
     let coordinator = start_coordinator(&dir.path().join("p.db"), "127.0.0.1:0", &[]);
-    submit(&coordinator.url, dir.path(), SMALL);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     let control = |verb: &str, run: &str| run_cli(&[verb, run, "--coordinator", &coordinator.url]);
     assert!(control("pause", "1").status.success());
     assert!(control("cancel", "2").status.success());

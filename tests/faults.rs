@@ -9,16 +9,6 @@ use std::time::{Duration, Instant};
 use common::*;
 use evoadapt_sim::rng::SimRng;
 
-const CAMPAIGN: &str = r#"
-seeds = [1, 2]
-path_seeds = [21, 22]
-scenarios_per_genome = 2
-[ga]
-population = 8
-generations = 4
-"#;
-const EVALUATIONS: i64 = 4 * 8 * 2 * 4;
-
 fn free_port() -> String {
     let listener = TcpListener::bind("127.0.0.1:0").expect("bind");
     listener.local_addr().expect("addr").to_string()
@@ -27,7 +17,7 @@ fn free_port() -> String {
 fn uninterrupted(dir: &std::path::Path) -> Snapshot {
     let reference = start_coordinator(&dir.join("reference.db"), "127.0.0.1:0", &[]);
     let _worker = start_worker(&reference.url, 2, &[]);
-    submit(&reference.url, dir, CAMPAIGN);
+    submit(&reference.url, dir, SMALL_CAMPAIGN);
     wait_until(Duration::from_secs(90), "the reference campaign", || all_finished(&reference.db));
     snapshot(&reference.db)
 }
@@ -57,7 +47,7 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
     let url = coordinator.url.clone();
     // Small batches so that some work is acknowledged between kills.
     let _worker = start_worker(&url, 2, &["--batch-seconds", "0.02"]);
-    submit(&url, dir.path(), CAMPAIGN);
+    submit(&url, dir.path(), SMALL_CAMPAIGN);
     let mut rng = SimRng::new(20);
     let mut kills = 0;
     while kills < 20 && !all_finished(&db) {
@@ -71,7 +61,7 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
     wait_until(Duration::from_secs(120), "the campaign to finish after the kills", || all_finished(&db));
     assert_eq!(integrity(&db), "ok");
     let (stored, distinct, _) = evaluation_stats(&db);
-    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS), "nothing lost, nothing doubled");
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "nothing lost, nothing doubled");
     assert_eq!(snapshot(&db), reference, "identical to the uninterrupted run");
 }
 
@@ -81,7 +71,7 @@ fn worker_churn_completes_with_exactly_one_evaluation_each() {
     let coordinator = start_coordinator(&dir.path().join("churn.db"), "127.0.0.1:0", &["--lease-timeout-ms", "500"]);
     let mut workers: Vec<Proc> =
         (0..3).map(|_| start_worker(&coordinator.url, 1, &["--batch-seconds", "0.1"])).collect();
-    submit(&coordinator.url, dir.path(), CAMPAIGN);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     let mut rng = SimRng::new(7);
     let deadline = Instant::now() + Duration::from_secs(90);
     let mut restarts = 0;
@@ -97,7 +87,7 @@ fn worker_churn_completes_with_exactly_one_evaluation_each() {
     }
     assert!(restarts >= 3, "workers were restarted {restarts} times");
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
-    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS));
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
 }
 
 #[test]
@@ -113,7 +103,7 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
             .spawn()
             .expect("spawn"),
     };
-    submit(&coordinator.url, dir.path(), CAMPAIGN);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     // The first lease is small (the worker has not measured itself yet); wait until it holds a big one.
     wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
     std::thread::sleep(Duration::from_millis(200));
@@ -136,7 +126,7 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
         .unwrap_or_else(|| panic!("worker summary in {err:?}"));
     assert!(duplicates > 0, "late results were compared as duplicates: {err}");
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
-    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS), "nothing stored twice");
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "nothing stored twice");
     let mismatches = block_on(async {
         evoadapt_coordinator::Store::open_read_only(&coordinator.db)
             .await
@@ -162,7 +152,7 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
 
     let db = dir.path().join("late.db");
     let mut coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
-    submit(&url, dir.path(), CAMPAIGN);
+    submit(&url, dir.path(), SMALL_CAMPAIGN);
     wait_until(Duration::from_secs(60), "progress", || evaluation_stats(&db).0 > 0);
     coordinator.proc.kill();
     let before = cpu_ticks(early.child.id());
@@ -172,5 +162,5 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     let _coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
     wait_until(Duration::from_secs(90), "the campaign to finish after the restart", || all_finished(&db));
     let (stored, distinct, _) = evaluation_stats(&db);
-    assert_eq!((stored, distinct), (EVALUATIONS, EVALUATIONS));
+    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
 }

@@ -11,6 +11,20 @@ use std::time::{Duration, Instant};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
 
+/// 2 seeds × 2 paths, K = 2, population 8, 4 generations: 4 runs, small but real.
+pub const SMALL_CAMPAIGN: &str = r#"
+name = "small"
+seeds = [1, 2]
+path_seeds = [11, 12]
+scenarios_per_genome = 2
+[ga]
+population = 8
+generations = 4
+"#;
+
+/// Evaluations of [`SMALL_CAMPAIGN`]: runs × population × K × generations.
+pub const SMALL_EVALUATIONS: i64 = 4 * 8 * 2 * 4;
+
 /// The binary under test.
 pub fn binary() -> &'static str {
     env!("CARGO_BIN_EXE_evoadapt")
