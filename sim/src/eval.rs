@@ -101,6 +101,22 @@ pub struct TraceRow {
     pub condition: Condition,
 }
 
+/// cos and sin of a heading error. Errors are small (σθ is a few hundredths of a radian per metre of
+/// position σ), where Taylor series to the 10th/11th order are within 1e-12 of the exact values and need no
+/// libm call; larger angles use `libm`.
+#[inline]
+fn cos_sin(a: f64) -> (f64, f64) {
+    if a.abs() >= 0.5 {
+        return (libm::cos(a), libm::sin(a));
+    }
+    let a2 = a * a;
+    // Multiplying by constant reciprocals (folded at compile time) instead of dividing keeps this cheap.
+    let term = |x: f64, n: f64| a2 * (1.0 / n) * x;
+    let cos = 1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 90.0), 56.0), 30.0), 12.0), 2.0);
+    let sin = a * (1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 110.0), 72.0), 42.0), 20.0), 6.0));
+    (cos, sin)
+}
+
 /// A scenario whose path is built and validated once, for evaluating many genomes.
 #[derive(Debug, Clone)]
 pub struct PreparedScenario {
@@ -158,7 +174,7 @@ impl PreparedScenario {
             ErrorProcess::new(&s.localization, 1.0 / rates.localization_hz as f64, s.noise_seed, s.horizon_s);
         let mut estimate = errors.update(0.0);
         let mut uncertainty = estimate.uncertainty();
-        let mut heading_error = (libm::cos(estimate.heading_error), libm::sin(estimate.heading_error));
+        let mut heading_error = cos_sin(estimate.heading_error);
         let mut true_tracker = Tracker::new();
         let mut estimate_tracker = Tracker::new();
         let mut pursuit = PurePursuit::new();
@@ -180,7 +196,7 @@ impl PreparedScenario {
                 until_localize = localize_every;
                 estimate = errors.update(t);
                 uncertainty = estimate.uncertainty();
-                heading_error = (libm::cos(estimate.heading_error), libm::sin(estimate.heading_error));
+                heading_error = cos_sin(estimate.heading_error);
             }
             until_localize -= 1;
             if until_control == 0 {
@@ -260,6 +276,16 @@ pub fn evaluate(genome: &Genome, scenario: &Scenario) -> Result<Metrics> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn small_angle_cos_sin_matches_libm() {
+        for k in -500..=500 {
+            let a = k as f64 * 0.001;
+            let (c, s) = cos_sin(a);
+            assert!((c - libm::cos(a)).abs() < 1e-12 && (s - libm::sin(a)).abs() < 1e-12, "{a}");
+        }
+        assert_eq!(cos_sin(0.7), (libm::cos(0.7), libm::sin(0.7)));
+    }
 
     #[test]
     fn fitness_matches_equation_5() {

@@ -342,7 +342,7 @@ impl Tracker {
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
         let last = path.dirs.len() - 1;
         let mut i = self.segment.min(last);
-        loop {
+        let (along, inside, side) = loop {
             let a = path.points[i];
             let d = path.dirs[i];
             let len = path.lens[i];
@@ -369,15 +369,21 @@ impl Tracker {
                     continue;
                 }
             }
-            break;
-        }
+            break (along, inside, d[0] * ry - d[1] * rx);
+        };
         self.segment = i;
-        let (along, distance_sq) = closest_on_segment(path, i, p);
         let a = path.points[i];
         let d = path.dirs[i];
+        // Inside the segment the perpendicular (cross-product) distance is exact and needs no square root;
+        // only beyond an end is the distance to the end point computed.
+        let (along, magnitude) = if inside {
+            (along, side.abs())
+        } else {
+            let (clamped, distance_sq) = closest_on_segment(path, i, p);
+            (clamped, distance_sq.sqrt())
+        };
         let point = [a[0] + along * d[0], a[1] + along * d[1]];
-        let side = d[0] * (p[1] - a[1]) - d[1] * (p[0] - a[0]);
-        Projection { segment: i, point, s: path.arc[i] + along, cross_track: distance_sq.sqrt().copysign(side) }
+        Projection { segment: i, point, s: path.arc[i] + along, cross_track: magnitude.copysign(side) }
     }
 }
 
