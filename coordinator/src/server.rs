@@ -151,6 +151,8 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     if let Some(tls) = &config.tls {
         builder = builder.tls_config(tls.config()).map_err(|e| CoordinatorError::Server(format!("TLS: {e}")))?;
     }
+    // Without TCP_NODELAY, Nagle's algorithm and delayed ACKs hold small responses back ~40 ms.
+    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
     let signal = stop.clone();
     let task = tokio::spawn(async move {
         builder
@@ -158,7 +160,7 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             .add_service(reflection)
             .add_service(worker_api)
             .add_service(campaign_api)
-            .serve_with_incoming_shutdown(tokio_stream::wrappers::TcpListenerStream::new(listener), async move {
+            .serve_with_incoming_shutdown(incoming, async move {
                 signal.notified().await;
             })
             .await
