@@ -164,8 +164,10 @@ struct State {
     cursor: i64,
 }
 
-enum Command {
-    Write(Vec<WriteOp>, Option<oneshot::Sender<Result<()>>>),
+/// Writes for the writer task, with an acknowledgement channel when the sender waits for the commit.
+struct Command {
+    ops: Vec<WriteOp>,
+    ack: Option<oneshot::Sender<Result<()>>>,
 }
 
 /// The shared coordinator core used by both gRPC services.
@@ -244,7 +246,7 @@ impl Scheduler {
     fn send(&self, ops: Vec<WriteOp>) -> oneshot::Receiver<Result<()>> {
         let (tx, rx) = oneshot::channel();
         // The writer lives as long as the runtime; if it is gone the receiver reports the failure.
-        let _ = self.writer.send(Command::Write(ops, Some(tx)));
+        let _ = self.writer.send(Command { ops, ack: Some(tx) });
         rx
     }
 
@@ -337,7 +339,7 @@ impl Scheduler {
                 evoadapt_sim::SIM_VERSION
             )));
         }
-        let rx = {
+        let (commit, id) = {
             let mut state = self.lock();
             let id = format!(
                 "w{:016x}",
@@ -353,8 +355,8 @@ impl Scheduler {
             };
             (self.send(vec![op]), id)
         };
-        Self::committed(rx.0).await?;
-        Ok(rx.1)
+        Self::committed(commit).await?;
+        Ok(id)
     }
 
     /// Checks the worker is registered and records that it is alive.
@@ -748,7 +750,7 @@ impl Scheduler {
             advanced = rs.is_complete();
             self.install(state, run_id, rs);
         }
-        let _ = self.writer.send(Command::Write(ops, None));
+        let _ = self.writer.send(Command { ops, ack: None });
         Ok(advanced)
     }
 
@@ -916,9 +918,9 @@ async fn writer_loop(store: Store, mut commands: mpsc::UnboundedReceiver<Command
         }
         let mut ops = Vec::new();
         let mut acks = Vec::new();
-        for Command::Write(o, ack) in batch {
-            ops.extend(o);
-            acks.extend(ack);
+        for command in batch {
+            ops.extend(command.ops);
+            acks.extend(command.ack);
         }
         let result = if ops.is_empty() { Ok(()) } else { store.write(&ops).await };
         match result {
