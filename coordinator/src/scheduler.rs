@@ -418,30 +418,30 @@ impl Scheduler {
         let pending: usize = runnable.iter().map(|id| state.runs[id].pending.len()).sum();
         let max =
             (max_tasks.clamp(1, self.config.max_lease_tasks) as usize).min(self.fair_share(&state, worker_id, pending));
-        // Fair across runs: take one task from each runnable run in turn, starting after the last served.
+        // Fair across runs over time: each lease starts with the run after the one the previous lease started
+        // with, and drains runs in turn from there. Taking a whole run's share together (rather than one task
+        // of every run) lets that run's generation complete, and its next one become leasable, while the
+        // other runs are still being evaluated, so workers do not all wait at one barrier.
         let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
         let mut picked: Vec<(i64, TaskKey)> = Vec::new();
-        let mut exhausted = HashSet::new();
-        let mut i = start;
-        while picked.len() < max && exhausted.len() < runnable.len() {
-            let run_id = runnable[i % runnable.len()];
-            i += 1;
-            if exhausted.contains(&run_id) {
-                continue;
-            }
+        for offset in 0..runnable.len() {
+            let run_id = runnable[(start + offset) % runnable.len()];
             let run = state.runs.get_mut(&run_id).expect("listed above");
-            match run.pending.pop_front() {
-                Some(key) if run.done.contains_key(&key) => {}
-                Some(key) => {
-                    *run.attempts.entry(key).or_insert(0) += 1;
-                    picked.push((run_id, key));
+            while picked.len() < max {
+                match run.pending.pop_front() {
+                    Some(key) if run.done.contains_key(&key) => {}
+                    Some(key) => {
+                        *run.attempts.entry(key).or_insert(0) += 1;
+                        picked.push((run_id, key));
+                    }
+                    None => break,
                 }
-                None => {
-                    exhausted.insert(run_id);
-                }
+            }
+            if picked.len() >= max {
+                break;
             }
         }
-        state.cursor = picked.last().map(|p| p.0).unwrap_or(state.cursor);
+        state.cursor = runnable[start];
         state.next_lease += 1;
         let lease_id = format!("l{:016x}-{}", self.epoch, state.next_lease);
         let mut tasks = Vec::with_capacity(picked.len());
