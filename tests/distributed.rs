@@ -117,15 +117,21 @@ fn results_do_not_depend_on_workers_or_coordinator_crashes() {
 fn killed_worker_work_is_re_leased_exactly_once() {
     let dir = tempfile::tempdir().expect("tempdir");
     let coordinator = start_coordinator(&dir.path().join("w.db"), "127.0.0.1:0", &["--lease-timeout-ms", "1000"]);
-    // Large batches, so the worker is almost surely in the middle of one when it dies.
-    let mut doomed = start_worker(&coordinator.url, 1, &["--batch-seconds", "5"]);
-    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
-    wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
+    // A lone registered worker takes all of generation 0 in one lease the moment the campaign exists, and
+    // needs a few hundred milliseconds to evaluate it: killed 100 ms in, it dies in the middle of it.
+    let mut doomed = start_worker(&coordinator.url, 1, &[]);
+    wait_for_workers(&coordinator.db, 1);
+    submit(&coordinator.url, dir.path(), LONG_LEASE_CAMPAIGN);
+    std::thread::sleep(Duration::from_millis(100));
     doomed.kill();
     let _rescuer = start_worker(&coordinator.url, 2, &[]);
     finish(&coordinator, Duration::from_secs(90));
     let (stored, distinct, max_attempt) = evaluation_stats(&coordinator.db);
-    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "exactly one per genome × scenario");
+    assert_eq!(
+        (stored, distinct),
+        (LONG_LEASE_EVALUATIONS, LONG_LEASE_EVALUATIONS),
+        "exactly one per genome × scenario"
+    );
     assert!(max_attempt >= 2, "the killed worker's lease was re-leased");
 }
 

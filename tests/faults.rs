@@ -57,6 +57,7 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
         assert_eq!(integrity(&db), "ok", "after kill {kills}");
         coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "500"]);
     }
+    eprintln!("killed the coordinator {kills} times");
     assert!(kills >= 5, "killed {kills} times before the campaign ended");
     wait_until(Duration::from_secs(120), "the campaign to finish after the kills", || all_finished(&db));
     assert_eq!(integrity(&db), "ok");
@@ -96,17 +97,17 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
     let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "800"]);
     let mut stalled = Proc {
         child: std::process::Command::new(binary())
-            .args(["worker", "--coordinator", &coordinator.url, "--threads", "1", "--batch-seconds", "30"])
+            .args(["worker", "--coordinator", &coordinator.url, "--threads", "1"])
             .env("EVOADAPT_LOG", "error")
             .stdout(std::process::Stdio::null())
             .stderr(std::process::Stdio::piped())
             .spawn()
             .expect("spawn"),
     };
-    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
-    // The first lease is small (the worker has not measured itself yet); wait until it holds a big one.
-    wait_until(Duration::from_secs(60), "the first results", || evaluation_stats(&coordinator.db).0 > 0);
-    std::thread::sleep(Duration::from_millis(200));
+    // As in the killed-worker test: stopped 100 ms into its one long lease of generation 0.
+    wait_for_workers(&coordinator.db, 1);
+    submit(&coordinator.url, dir.path(), LONG_LEASE_CAMPAIGN);
+    std::thread::sleep(Duration::from_millis(100));
     stalled.signal("STOP");
     let _rescuer = start_worker(&coordinator.url, 2, &[]);
     wait_until(Duration::from_secs(90), "the rescuer to finish the campaign", || all_finished(&coordinator.db));
@@ -126,7 +127,7 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
         .unwrap_or_else(|| panic!("worker summary in {err:?}"));
     assert!(duplicates > 0, "late results were compared as duplicates: {err}");
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
-    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "nothing stored twice");
+    assert_eq!((stored, distinct), (LONG_LEASE_EVALUATIONS, LONG_LEASE_EVALUATIONS), "nothing stored twice");
     let mismatches = block_on(async {
         evoadapt_coordinator::Store::open_read_only(&coordinator.db)
             .await
@@ -155,6 +156,8 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     submit(&url, dir.path(), SMALL_CAMPAIGN);
     wait_until(Duration::from_secs(60), "progress", || evaluation_stats(&db).0 > 0);
     coordinator.proc.kill();
+    // The worker first finishes the batch in hand (about half a second of work), then waits.
+    std::thread::sleep(Duration::from_millis(1500));
     let before = cpu_ticks(early.child.id());
     std::thread::sleep(Duration::from_secs(2));
     let used = cpu_ticks(early.child.id()) - before;

@@ -25,6 +25,32 @@ generations = 4
 /// Evaluations of [`SMALL_CAMPAIGN`]: runs × population × K × generations.
 pub const SMALL_EVALUATIONS: i64 = 4 * 8 * 2 * 4;
 
+/// Like [`SMALL_CAMPAIGN`] with population 30 and 2 generations, so that generation 0 (240 evaluations,
+/// a few hundred milliseconds on one thread) is one long lease for a lone worker.
+pub const LONG_LEASE_CAMPAIGN: &str = r#"
+seeds = [1, 2]
+path_seeds = [11, 12]
+scenarios_per_genome = 2
+[ga]
+population = 30
+generations = 2
+"#;
+
+/// Evaluations of [`LONG_LEASE_CAMPAIGN`].
+pub const LONG_LEASE_EVALUATIONS: i64 = 4 * 30 * 2 * 2;
+
+/// Waits until `n` workers have registered with the coordinator writing `db`.
+pub fn wait_for_workers(db: &Path, n: usize) {
+    wait_until(Duration::from_secs(30), "workers to register", || {
+        block_on(async {
+            match Store::open_read_only(db).await {
+                Ok(store) => store.workers().await.map(|w| w.len() >= n).unwrap_or(false),
+                Err(_) => false,
+            }
+        })
+    });
+}
+
 /// The binary under test.
 pub fn binary() -> &'static str {
     env!("CARGO_BIN_EXE_evoadapt")
