@@ -128,10 +128,10 @@ impl Scenario {
                 return Err(invalid(field, "must be > 0"));
             }
         }
-        if r.physics_hz % r.control_hz != 0 {
+        if !r.physics_hz.is_multiple_of(r.control_hz) {
             return Err(invalid("rates.control_hz", format!("must divide physics_hz ({})", r.physics_hz)));
         }
-        if r.physics_hz % r.localization_hz != 0 {
+        if !r.physics_hz.is_multiple_of(r.localization_hz) {
             return Err(invalid("rates.localization_hz", format!("must divide physics_hz ({})", r.physics_hz)));
         }
         positive("horizon_s", self.horizon_s)?;
