@@ -799,10 +799,12 @@ fn generation_of(genome_id: i64) -> u32 {
 fn requeue(state: &mut State, tasks: &[(i64, TaskKey)]) {
     // Front of the queue, in their original order, so re-leased work goes out first.
     for (run_id, key) in tasks.iter().rev() {
-        if let Some(run) = state.runs.get_mut(run_id) {
-            if !run.done.contains_key(key) && !run.pending.contains(key) && run.genomes.iter().any(|g| g.0 == key.0) {
-                run.pending.push_front(*key);
-            }
+        if let Some(run) = state.runs.get_mut(run_id)
+            && !run.done.contains_key(key)
+            && !run.pending.contains(key)
+            && run.genomes.iter().any(|g| g.0 == key.0)
+        {
+            run.pending.push_front(*key);
         }
     }
 }
