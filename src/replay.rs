@@ -2,12 +2,14 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use evoadapt_coordinator::model::GenomeRecord;
-use evoadapt_coordinator::{CoordinatorError, RunConfig, Store};
+use evoadapt_coordinator::{RunConfig, Store};
 use evoadapt_sim::{GENE_NAMES, Genome, PreparedScenario, SIM_VERSION, Scenario, TraceRow};
 
+use crate::exit::CliError;
+use crate::output::{outln, write_stdout};
 use crate::plot;
 
 /// Which genome to replay.
@@ -24,7 +26,7 @@ pub struct GenomeSource {
     #[arg(long)]
     baseline: bool,
     #[command(flatten)]
-    location: crate::Location,
+    location: crate::cli::Location,
 }
 
 /// Which scenario to replay on.
@@ -67,25 +69,26 @@ struct Resolved {
 }
 
 fn read_structured<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
-    let text = std::fs::read_to_string(path).with_context(|| format!("cannot read {what} file {}", path.display()))?;
+    let text = std::fs::read_to_string(path)
+        .map_err(|e| CliError::bad_input(format!("cannot read {what} file {}: {e}", path.display())))?;
     let parsed = if path.extension().is_some_and(|e| e == "json") {
         serde_json::from_str(&text).map_err(|e| e.to_string())
     } else {
         toml::from_str(&text).map_err(|e| evoadapt_coordinator::campaign::toml_error_line(&text, &e))
     };
-    parsed.map_err(|e| CoordinatorError::InvalidArgument(format!("{what} file {}: {e}", path.display())).into())
+    parsed.map_err(|e| CliError::bad_input(format!("{what} file {}: {e}", path.display())).into())
 }
 
 impl GenomeSource {
     async fn resolve(&self) -> Result<Resolved> {
         if let Some(path) = &self.genome {
             let genome: Genome = read_structured(path, "genome")?;
-            genome.validate().map_err(|e| CoordinatorError::InvalidArgument(format!("{}: {e}", path.display())))?;
+            genome.validate().map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
             return Ok(Resolved { label: "adapted".into(), genome, run_scenario: None, record: None });
         }
         if let Some(id) = self.genome_id {
             let mut backend = self.location.open().await?;
-            let record = backend.genome(crate::positive(id, "genome id")?).await?;
+            let record = backend.genome(crate::backend::positive(id, "genome id")?).await?;
             let run = backend.run(record.run_id).await?;
             let config: RunConfig = serde_json::from_str(&run.config_json)?;
             return Ok(Resolved {
@@ -103,9 +106,7 @@ impl GenomeSource {
                 record: None,
             });
         }
-        bail!(CoordinatorError::InvalidArgument(
-            "name a genome: --genome FILE, --genome-id ID --db FILE, or --baseline".into()
-        ))
+        bail!(CliError::bad_input("name a genome: --genome FILE, --genome-id ID --db FILE, or --baseline"))
     }
 }
 
@@ -113,13 +114,11 @@ impl ScenarioSource {
     fn resolve(&self, fallback: Option<Scenario>) -> Result<Scenario> {
         let scenario = match (&self.scenario, &self.preset, fallback) {
             (Some(path), _, _) => read_structured(path, "scenario")?,
-            (None, Some(name), _) => {
-                Scenario::preset(name).map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?
-            }
+            (None, Some(name), _) => Scenario::preset(name).map_err(|e| CliError::bad_input(e.to_string()))?,
             (None, None, Some(run)) => run,
             (None, None, None) => Scenario::default(),
         };
-        scenario.validate().map_err(|e| CoordinatorError::InvalidArgument(e.to_string()))?;
+        scenario.validate().map_err(|e| CliError::bad_input(e.to_string()))?;
         Ok(scenario)
     }
 }
@@ -154,9 +153,9 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
                 "sim_version": SIM_VERSION,
                 "metrics": metrics,
             }))?
-        );
+        )?;
     } else {
-        outln!("{} on scenario {}", resolved.label, &scenario.content_hash()[..12]);
+        outln!("{} on scenario {}", resolved.label, &scenario.content_hash()[..12])?;
         outln!(
             "fitness {:.3}  distance {:.2} m  mean xte {:.3} m  max xte {:.3} m  time {:.2} s  stop {}",
             metrics.fitness,
@@ -165,13 +164,14 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
             metrics.max_cross_track_m,
             metrics.sim_time_s,
             metrics.stop.name()
-        );
+        )?;
     }
     Ok(())
 }
 
 fn write_file(path: &Path, contents: &str) -> Result<()> {
-    std::fs::write(path, contents).with_context(|| format!("cannot write {}", path.display()))
+    std::fs::write(path, contents)
+        .map_err(|e| CliError::failure(format!("cannot write {}: {e}", path.display())).into())
 }
 
 /// CSV text: a header and rows, fields quoted when they contain a comma or a quote.
@@ -245,7 +245,7 @@ pub enum PlotCommand {
         #[arg(required = true)]
         runs: Vec<u64>,
         #[command(flatten)]
-        location: crate::Location,
+        location: crate::cli::Location,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,
@@ -289,7 +289,7 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
             let mut backend = location.open().await?;
             let mut series = Vec::new();
             for run in runs {
-                let info = backend.run(crate::positive(run, "run id")?).await?;
+                let info = backend.run(crate::backend::positive(run, "run id")?).await?;
                 series.push((format!("run {run} (seed {})", info.seed), backend.history(info.run_id).await?));
             }
             (out, plot::fitness_history(&series)?)
@@ -400,10 +400,7 @@ pub struct RunExport {
 fn emit(out: Option<&Path>, text: &str) -> Result<()> {
     match out {
         Some(path) => write_file(path, text),
-        None => {
-            crate::write_stdout(text);
-            Ok(())
-        }
+        None => write_stdout(text),
     }
 }
 
@@ -459,7 +456,8 @@ pub async fn export(command: ExportCommand) -> Result<()> {
             emit(a.out.as_deref(), &text)
         }
         ExportCommand::History(r) => {
-            let history = Store::open_read_only(&r.common.db).await?.history(crate::positive(r.run, "run id")?).await?;
+            let history =
+                Store::open_read_only(&r.common.db).await?.history(crate::backend::positive(r.run, "run id")?).await?;
             let header = ["generation", "best_fitness", "mean_fitness", "min_fitness", "std_fitness", "best_genome_id"];
             let text = table(r.common.format, &header, &history, |g| {
                 vec![
@@ -474,8 +472,10 @@ pub async fn export(command: ExportCommand) -> Result<()> {
             emit(r.common.out.as_deref(), &text)
         }
         ExportCommand::Genomes(r) => {
-            let genomes =
-                Store::open_read_only(&r.common.db).await?.genomes_of_run(crate::positive(r.run, "run id")?).await?;
+            let genomes = Store::open_read_only(&r.common.db)
+                .await?
+                .genomes_of_run(crate::backend::positive(r.run, "run id")?)
+                .await?;
             let mut header = vec!["genome_id", "run_id", "generation", "operator", "parent1", "parent2", "fitness"];
             header.extend(GENE_NAMES);
             let text = table(r.common.format, &header, &genomes, |g| {
@@ -496,7 +496,7 @@ pub async fn export(command: ExportCommand) -> Result<()> {
         ExportCommand::Evaluations(r) => {
             let rows = Store::open_read_only(&r.common.db)
                 .await?
-                .evaluations_of_run(crate::positive(r.run, "run id")?)
+                .evaluations_of_run(crate::backend::positive(r.run, "run id")?)
                 .await?;
             let header = [
                 "genome_id",

@@ -1,0 +1,134 @@
+//! Where the command line's records come from: a live coordinator over gRPC ([`connect`]) or a database
+//! file opened read-only. Every query answers the same from either ([`Backend`]).
+
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::{Context, Result};
+use evoadapt_coordinator::Store;
+use evoadapt_coordinator::convert;
+use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_proto::auth::ClientAuth;
+use evoadapt_proto::tls::ClientTls;
+use evoadapt_proto::v1 as pb;
+use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+use crate::cli::{ConnectArgs, Location};
+use crate::exit::CliError;
+
+/// An id given on the command line, which must be positive.
+pub(crate) fn positive(id: u64, what: &str) -> Result<i64> {
+    Ok(convert::id_from(id, what)?)
+}
+
+fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
+    Ok(wire.iter().map(convert::genome_from).collect::<Result<Vec<_>, _>>()?)
+}
+
+/// An open [`Location`]: every query answers the same from either.
+pub(crate) enum Backend {
+    Live(Box<Client>),
+    File(Store),
+}
+
+impl Location {
+    /// Connects to the coordinator or opens the database file read-only.
+    pub(crate) async fn open(&self) -> Result<Backend> {
+        match (&self.coordinator, &self.db) {
+            (Some(url), _) => Ok(Backend::Live(Box::new(connect(url, Some(&self.auth)).await?))),
+            (None, db) => {
+                let path = db.clone().unwrap_or_else(|| PathBuf::from("evoadapt.db"));
+                Ok(Backend::File(Store::open_read_only(&path).await?))
+            }
+        }
+    }
+}
+
+impl Backend {
+    pub(crate) async fn list_runs(&mut self) -> Result<Vec<RunInfo>> {
+        match self {
+            Backend::Live(c) => Ok(c
+                .list_runs(pb::ListRunsRequest { campaign_id: 0 })
+                .await?
+                .into_inner()
+                .runs
+                .iter()
+                .map(convert::run_from)
+                .collect::<Result<_, _>>()?),
+            Backend::File(store) => Ok(store.list_runs(None).await?),
+        }
+    }
+
+    pub(crate) async fn run(&mut self, run_id: i64) -> Result<RunInfo> {
+        match self {
+            Backend::Live(c) => {
+                Ok(convert::run_from(&c.get_run(pb::RunRequest { run_id: run_id as u64 }).await?.into_inner())?)
+            }
+            Backend::File(store) => Ok(store.get_run(run_id).await?),
+        }
+    }
+
+    pub(crate) async fn history(&mut self, run_id: i64) -> Result<Vec<GenerationSummary>> {
+        match self {
+            Backend::Live(c) => Ok(c
+                .fitness_history(pb::RunRequest { run_id: run_id as u64 })
+                .await?
+                .into_inner()
+                .generations
+                .iter()
+                .map(convert::generation_from)
+                .collect()),
+            Backend::File(store) => Ok(store.history(run_id).await?),
+        }
+    }
+
+    pub(crate) async fn lineage(&mut self, genome_id: i64) -> Result<Vec<GenomeRecord>> {
+        match self {
+            Backend::Live(c) => {
+                genomes_from(c.lineage(pb::LineageRequest { genome_id: genome_id as u64 }).await?.into_inner().genomes)
+            }
+            Backend::File(store) => Ok(store.lineage(genome_id).await?),
+        }
+    }
+
+    pub(crate) async fn best(&mut self, run_id: i64, limit: u32) -> Result<Vec<GenomeRecord>> {
+        match self {
+            Backend::Live(c) => genomes_from(
+                c.best_genomes(pb::BestGenomesRequest { run_id: run_id as u64, limit }).await?.into_inner().genomes,
+            ),
+            Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
+        }
+    }
+
+    /// One genome (the first record of its lineage).
+    pub(crate) async fn genome(&mut self, genome_id: i64) -> Result<GenomeRecord> {
+        match self {
+            Backend::Live(_) => {
+                self.lineage(genome_id).await?.into_iter().next().context("the coordinator answered an empty lineage")
+            }
+            Backend::File(store) => Ok(store.genome(genome_id).await?),
+        }
+    }
+}
+
+/// The command line's gRPC client, with the bearer token added to every call.
+pub(crate) type Client = CampaignServiceClient<InterceptedService<Channel, ClientAuth>>;
+
+/// Connects to the coordinator at `url` with the token and TLS settings of `security`.
+pub(crate) async fn connect(url: &str, security: Option<&ConnectArgs>) -> Result<Client> {
+    let (token, tls) = match security {
+        Some(s) => (s.token.resolve()?, s.tls()?),
+        None => (None, ClientTls::default()),
+    };
+    let endpoint = evoadapt_proto::tls::endpoint(url, &tls)
+        .map_err(|e| CliError::bad_input(e.to_string()))?
+        .connect_timeout(Duration::from_secs(5));
+    let channel = endpoint
+        .connect()
+        .await
+        .with_context(|| format!("cannot reach the coordinator at {url}; is `evoadapt coordinator` running there?"))?;
+    Ok(CampaignServiceClient::with_interceptor(channel, ClientAuth::new(token.as_ref()))
+        .max_decoding_message_size(64 * 1024 * 1024))
+}

@@ -1,0 +1,425 @@
+//! The command line's clap structs and their conversion into the library configuration types
+//! ([`CampaignSpec`], [`CoordinatorConfig`], [`evoadapt_worker::WorkerConfig`]); validation stays in those
+//! types, so a flag and a field of a campaign file are checked by the same code.
+
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::time::Duration;
+
+use anyhow::Result;
+use clap::{Args, Parser, Subcommand};
+use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError};
+use evoadapt_proto::auth::Token;
+use evoadapt_proto::tls::{ClientTls, ServerTls};
+use evoadapt_worker::WorkerConfig;
+
+use crate::exit::CliError;
+use crate::{replay, reproduce};
+
+#[derive(Debug, Parser)]
+#[command(name = "evoadapt", version, about = "Evolve localization-uncertainty adapters for path-following robots.")]
+pub(crate) struct Cli {
+    #[command(subcommand)]
+    pub(crate) command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+pub(crate) enum Command {
+    /// Run the paper's experiment (or a configured campaign) in one process on a local SQLite file.
+    ///
+    /// Example: evoadapt evolve --db paper.db
+    Evolve(EvolveArgs),
+    /// Serve campaigns to workers over gRPC, storing everything in a SQLite file.
+    ///
+    /// Example: evoadapt coordinator --db evoadapt.db --listen 0.0.0.0:50051
+    Coordinator(CoordinatorArgs),
+    /// Evaluate genomes for a coordinator on all cores.
+    ///
+    /// Example: evoadapt worker --coordinator http://10.0.0.5:50051
+    Worker(WorkerArgs),
+    /// Submit a campaign to a running coordinator.
+    ///
+    /// Example: evoadapt submit --coordinator http://127.0.0.1:50051 --seeds 1,2 --generations 10
+    Submit(SubmitArgs),
+    /// Follow a campaign's progress until it ends.
+    ///
+    /// Example: evoadapt watch 1 --coordinator http://127.0.0.1:50051
+    Watch(WatchArgs),
+    /// Pause a run: no more of its evaluations are leased until it is resumed.
+    ///
+    /// Example: evoadapt pause 3 --coordinator http://127.0.0.1:50051
+    Pause(RunControl),
+    /// Resume a paused run.
+    ///
+    /// Example: evoadapt resume 3 --coordinator http://127.0.0.1:50051
+    Resume(RunControl),
+    /// Cancel a run for good.
+    ///
+    /// Example: evoadapt cancel 3 --coordinator http://127.0.0.1:50051
+    Cancel(RunControl),
+    /// Regenerate docs/REPRODUCTION.md and its figures: the paper's experiment and findings, then
+    /// generalization, per-generation paths and GNSS fix states.
+    ///
+    /// Example: evoadapt reproduce --out docs
+    Reproduce(reproduce::ReproduceArgs),
+    /// Replay one evaluation of a genome (or the baseline) and print its metrics.
+    ///
+    /// Example: evoadapt simulate --baseline --preset gnss --trace baseline.csv
+    Simulate(replay::SimulateArgs),
+    /// Draw a figure as SVG.
+    ///
+    /// Example: evoadapt plot history 1 2 --db evoadapt.db --out history.svg
+    #[command(subcommand)]
+    Plot(replay::PlotCommand),
+    /// Export runs, history, genomes or evaluations (CSV, JSON), or a genome as ROS 2 parameters.
+    ///
+    /// Example: evoadapt export genomes 1 --db evoadapt.db --format csv --out genomes.csv
+    #[command(subcommand)]
+    Export(replay::ExportCommand),
+    /// List runs.
+    ///
+    /// Example: evoadapt runs --db evoadapt.db
+    Runs(QueryArgs),
+    /// Fitness history of a run, one row per generation.
+    ///
+    /// Example: evoadapt history 1 --db evoadapt.db --json
+    History(RunQuery),
+    /// A genome and all its ancestors.
+    ///
+    /// Example: evoadapt lineage 1099512676352 --db evoadapt.db
+    Lineage(GenomeQuery),
+    /// The best genomes of a run.
+    ///
+    /// Example: evoadapt best 1 --db evoadapt.db --limit 5
+    Best(BestQuery),
+}
+
+/// Campaign settings shared by `evolve` and `submit`; flags override the TOML file.
+#[derive(Debug, Args)]
+pub(crate) struct CampaignArgs {
+    /// A TOML campaign file (see README, "Campaign file").
+    #[arg(long)]
+    pub(crate) config: Option<PathBuf>,
+    /// Comma-separated run seeds [default: 1,2,3,4,5].
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) seeds: Option<Vec<u64>>,
+    /// Scenario presets, comma separated: paper, gnss, nominal, tiny [default: paper].
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) preset: Option<Vec<String>>,
+    /// Population size [default: 50].
+    #[arg(long)]
+    pub(crate) population: Option<u32>,
+    /// Generations [default: 25].
+    #[arg(long)]
+    pub(crate) generations: Option<u32>,
+    /// Scenarios (noise seeds) per genome [default: 1].
+    #[arg(long)]
+    pub(crate) scenarios_per_genome: Option<u32>,
+    /// A campaign name.
+    #[arg(long)]
+    pub(crate) name: Option<String>,
+}
+
+impl CampaignArgs {
+    /// The campaign: the file (if any), then each flag over it, validated by expanding it.
+    pub(crate) fn spec(&self) -> Result<CampaignSpec> {
+        let mut spec = match &self.config {
+            Some(path) => {
+                let text = std::fs::read_to_string(path)
+                    .map_err(|e| CliError::bad_input(format!("cannot read campaign file {}: {e}", path.display())))?;
+                CampaignSpec::from_toml(&text).map_err(|e| match e {
+                    CoordinatorError::InvalidConfig(m) => {
+                        CoordinatorError::InvalidConfig(format!("campaign file {}: {m}", path.display()))
+                    }
+                    other => other,
+                })?
+            }
+            None => CampaignSpec::default(),
+        };
+        if let Some(seeds) = &self.seeds {
+            spec.seeds = seeds.clone();
+        }
+        if let Some(presets) = &self.preset {
+            spec.presets = presets.clone();
+        }
+        if let Some(p) = self.population {
+            spec.ga.population = p;
+        }
+        if let Some(g) = self.generations {
+            spec.ga.generations = g;
+        }
+        if let Some(k) = self.scenarios_per_genome {
+            spec.scenarios_per_genome = k;
+        }
+        if let Some(name) = &self.name {
+            spec.name = name.clone();
+        }
+        spec.expand()?;
+        Ok(spec)
+    }
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct EvolveArgs {
+    /// The SQLite database; re-running on the same file continues its unfinished campaign.
+    #[arg(long, default_value = "evoadapt.db")]
+    pub(crate) db: PathBuf,
+    /// Only continue an interrupted campaign; never start a new one.
+    #[arg(long)]
+    pub(crate) resume: bool,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) campaign: CampaignArgs,
+}
+
+/// The coordinator's shared bearer token.
+#[derive(Debug, Args)]
+pub(crate) struct TokenArgs {
+    /// Bearer token the coordinator requires (prefer the EVOADAPT_TOKEN variable or --token-file: command
+    /// lines are visible to other users of the machine).
+    #[arg(long, env = "EVOADAPT_TOKEN", hide_env_values = true, value_parser = parse_token)]
+    pub(crate) token: Option<Token>,
+    /// A file holding the bearer token (takes precedence over --token and EVOADAPT_TOKEN).
+    #[arg(long)]
+    pub(crate) token_file: Option<PathBuf>,
+}
+
+fn parse_token(text: &str) -> Result<Token, String> {
+    Token::new(text).map_err(|e| e.to_string())
+}
+
+impl TokenArgs {
+    /// The token: from the file when one is named, else from the flag or the environment.
+    pub(crate) fn resolve(&self) -> Result<Option<Token>> {
+        match &self.token_file {
+            Some(path) => Ok(Some(Token::from_file(path).map_err(|e| CliError::bad_input(e.to_string()))?)),
+            None => Ok(self.token.clone()),
+        }
+    }
+}
+
+/// How a client reaches a coordinator that requires a token or TLS.
+#[derive(Debug, Args)]
+pub(crate) struct ConnectArgs {
+    #[command(flatten)]
+    pub(crate) token: TokenArgs,
+    /// The CA certificate (PEM) that signed the coordinator's certificate; needed for https:// addresses.
+    #[arg(long)]
+    pub(crate) tls_ca: Option<PathBuf>,
+    /// This process's certificate (PEM): for a client, presented to coordinators that require one.
+    #[arg(long, requires = "tls_key")]
+    pub(crate) tls_cert: Option<PathBuf>,
+    /// This process's private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub(crate) tls_key: Option<PathBuf>,
+    /// The name in the coordinator's certificate, when it differs from the address's host.
+    #[arg(long)]
+    pub(crate) tls_domain: Option<String>,
+}
+
+impl ConnectArgs {
+    /// The client's TLS settings, read from the named files.
+    pub(crate) fn tls(&self) -> Result<ClientTls> {
+        ClientTls::from_files(
+            self.tls_ca.as_deref(),
+            self.tls_cert.as_deref(),
+            self.tls_key.as_deref(),
+            self.tls_domain.clone(),
+        )
+        .map_err(|e| CliError::bad_input(e.to_string()).into())
+    }
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct CoordinatorArgs {
+    /// The SQLite database (created if missing).
+    #[arg(long, default_value = "evoadapt.db")]
+    pub(crate) db: PathBuf,
+    /// Address to listen on.
+    #[arg(long, default_value = "127.0.0.1:50051")]
+    pub(crate) listen: SocketAddr,
+    /// Lease lifetime without a heartbeat, milliseconds.
+    #[arg(long, default_value_t = 30_000)]
+    pub(crate) lease_timeout_ms: u64,
+    /// Largest request accepted, bytes.
+    #[arg(long, default_value_t = 4 * 1024 * 1024)]
+    pub(crate) max_message_bytes: usize,
+    #[command(flatten)]
+    pub(crate) auth: TokenArgs,
+    /// This process's certificate (PEM): for the coordinator, its server certificate; enables TLS.
+    #[arg(long, requires = "tls_key")]
+    pub(crate) tls_cert: Option<PathBuf>,
+    /// This process's private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub(crate) tls_key: Option<PathBuf>,
+    /// Require client certificates signed by this CA (mutual TLS).
+    #[arg(long, requires = "tls_cert")]
+    pub(crate) tls_client_ca: Option<PathBuf>,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct WorkerArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// A name for the coordinator's workers table [default: the host name].
+    #[arg(long)]
+    pub(crate) name: Option<String>,
+    /// Work per lease, in seconds of evaluation per thread: larger batches mean fewer round trips,
+    /// smaller ones less work redone if this worker dies.
+    #[arg(long, default_value_t = 0.5)]
+    pub(crate) batch_seconds: f64,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+impl CoordinatorArgs {
+    /// The coordinator's configuration (validated when the coordinator starts).
+    pub(crate) fn config(&self) -> Result<CoordinatorConfig> {
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => Some(
+                ServerTls::from_files(cert, key, self.tls_client_ca.as_deref())
+                    .map_err(|e| CliError::bad_input(e.to_string()))?,
+            ),
+            _ => None,
+        };
+        Ok(CoordinatorConfig {
+            db: self.db.clone(),
+            listen: self.listen,
+            lease_timeout: Duration::from_millis(self.lease_timeout_ms),
+            max_message_bytes: self.max_message_bytes,
+            token: self.auth.resolve()?,
+            tls,
+            ..CoordinatorConfig::default()
+        })
+    }
+}
+
+impl WorkerArgs {
+    /// The worker's configuration (validated when the worker starts).
+    pub(crate) fn config(&self) -> Result<WorkerConfig> {
+        Ok(WorkerConfig {
+            batch_seconds: self.batch_seconds,
+            token: self.auth.token.resolve()?,
+            tls: self.auth.tls()?,
+            ..worker_config(self.coordinator.clone(), self.threads, self.name.clone())
+        })
+    }
+}
+
+/// A worker's settings from what every worker is given, `evolve`'s embedded one included: threads default
+/// to all cores and the name to the host name.
+pub(crate) fn worker_config(coordinator: String, threads: Option<usize>, name: Option<String>) -> WorkerConfig {
+    let defaults = WorkerConfig::default();
+    WorkerConfig {
+        coordinator,
+        threads: threads.unwrap_or(defaults.threads),
+        name: name
+            .or_else(|| std::env::var("HOSTNAME").ok())
+            .unwrap_or_else(|| format!("worker-{}", std::process::id())),
+        ..defaults
+    }
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct SubmitArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    /// Print the answer as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) campaign: CampaignArgs,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RunControl {
+    /// Run id.
+    pub(crate) run: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    /// Print the run as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct WatchArgs {
+    /// Campaign id (from `submit`).
+    pub(crate) campaign: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+/// Where stored records come from: a live coordinator or a database file.
+#[derive(Debug, Args)]
+pub(crate) struct Location {
+    /// Ask a live coordinator at this URL.
+    #[arg(long, conflicts_with = "db")]
+    pub(crate) coordinator: Option<String>,
+    /// Read a database file (read-only) [default: evoadapt.db].
+    #[arg(long)]
+    pub(crate) db: Option<PathBuf>,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+/// A query's location and output format.
+#[derive(Debug, Args)]
+pub(crate) struct Source {
+    #[command(flatten)]
+    pub(crate) location: Location,
+    /// Print JSON instead of a table.
+    #[arg(long)]
+    pub(crate) json: bool,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct QueryArgs {
+    #[command(flatten)]
+    pub(crate) source: Source,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RunQuery {
+    /// Run id.
+    pub(crate) run: u64,
+    #[command(flatten)]
+    pub(crate) source: Source,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct GenomeQuery {
+    /// Genome id.
+    pub(crate) genome: u64,
+    #[command(flatten)]
+    pub(crate) source: Source,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct BestQuery {
+    /// Run id.
+    pub(crate) run: u64,
+    /// How many genomes.
+    #[arg(long, default_value_t = 1)]
+    pub(crate) limit: u32,
+    #[command(flatten)]
+    pub(crate) source: Source,
+}

@@ -1,0 +1,192 @@
+//! `evoadapt evolve`: a whole campaign in one process, and the Table II-style summary it ends with.
+
+use std::net::SocketAddr;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::{Result, anyhow};
+use evoadapt_coordinator::model::RunInfo;
+use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, convert};
+use evoadapt_proto::v1 as pb;
+use evoadapt_sim::{Genome, Metrics, PreparedScenario};
+
+use crate::backend::connect;
+use crate::cli::{EvolveArgs, worker_config};
+use crate::exit::CliError;
+use crate::output::outln;
+use crate::remote::watch;
+use crate::serve::shutdown_signal;
+
+/// `evoadapt evolve`: runs (or continues) the campaign, then prints the summary.
+pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
+    let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
+    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads).await?;
+    summary(&store, campaign_id, args.json).await
+}
+
+/// Runs a campaign to its end in this process: a coordinator on a loopback port and a worker with
+/// `threads` threads, talking gRPC as separate machines would. An unfinished campaign in `db` is continued;
+/// otherwise `spec` starts a new one. Returns the store (still readable) and the campaign id.
+pub(crate) async fn run_embedded(
+    db: &std::path::Path,
+    spec: Option<&CampaignSpec>,
+    threads: Option<usize>,
+) -> Result<(Store, i64)> {
+    // The embedded coordinator is the only writer of `db`; this function reads it only through it.
+    let running = evoadapt_coordinator::start(CoordinatorConfig {
+        db: db.to_owned(),
+        listen: SocketAddr::from(([127, 0, 0, 1], 0)),
+        lease_timeout: Duration::from_secs(10),
+        ..CoordinatorConfig::default()
+    })
+    .await?;
+    let url = format!("http://{}", running.addr);
+    let mut client = connect(&url, None).await?;
+    let unfinished: Vec<RunInfo> = client
+        .list_runs(pb::ListRunsRequest { campaign_id: 0 })
+        .await?
+        .into_inner()
+        .runs
+        .iter()
+        .map(convert::run_from)
+        .collect::<Result<Vec<_>, _>>()?
+        .into_iter()
+        .filter(|r| !r.status.is_final())
+        .collect();
+    let campaign_id = match (unfinished.first(), spec) {
+        (Some(run), _) => {
+            eprintln!(
+                "continuing campaign {} from {} ({} unfinished runs)",
+                run.campaign_id,
+                db.display(),
+                unfinished.len()
+            );
+            run.campaign_id as u64
+        }
+        (None, None) => {
+            return Err(
+                CliError::bad_input(format!("nothing to resume: {} has no unfinished campaign", db.display())).into()
+            );
+        }
+        (None, Some(spec)) => {
+            let response = client
+                .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(spec)) })
+                .await?
+                .into_inner();
+            eprintln!(
+                "campaign {}: {} runs × population {} × {} generations, database {}",
+                response.campaign_id,
+                response.run_ids.len(),
+                spec.ga.population,
+                spec.ga.generations,
+                db.display()
+            );
+            response.campaign_id
+        }
+    };
+    let (stop_workers, stopped) = tokio::sync::oneshot::channel::<()>();
+    let worker = tokio::spawn(evoadapt_worker::run(
+        worker_config(url.clone(), threads, Some("embedded".into())),
+        Arc::default(),
+        async move {
+            let _ = stopped.await;
+        },
+    ));
+    let started = std::time::Instant::now();
+    let watched = tokio::select! {
+        w = watch(&mut client, campaign_id) => w,
+        _ = shutdown_signal() => Err(anyhow!("interrupted; run the same command again to continue")),
+    };
+    let elapsed = started.elapsed();
+    let _ = stop_workers.send(());
+    let stats = worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
+    let store = running.scheduler.store().clone();
+    let (total, reused) = store.campaign_evaluation_counts(campaign_id as i64).await?;
+    eprintln!(
+        "{total} evaluations stored ({reused} reused from identical parents); this session simulated {} in {:.2} s \
+         ({:.0} per second)",
+        stats.accepted,
+        elapsed.as_secs_f64(),
+        stats.accepted as f64 / elapsed.as_secs_f64()
+    );
+    running.shutdown().await?;
+    watched?;
+    Ok((store, campaign_id as i64))
+}
+
+/// The Table II analog: each run's best genome, then the baseline on the same scenarios.
+async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
+    let runs = store.list_runs(Some(campaign_id)).await?;
+    let mut rows = Vec::new();
+    for run in &runs {
+        let best = store.best_genomes(run.run_id, 1).await?.into_iter().next();
+        let config: RunConfig = serde_json::from_str(&run.config_json)?;
+        let baseline = baseline_metrics(&config)?;
+        rows.push((run, best, baseline));
+    }
+    if json {
+        let out: Vec<_> = rows
+            .iter()
+            .map(|(run, best, baseline)| {
+                serde_json::json!({ "run": run.run_id, "seed": run.seed, "status": run.status, "best": best, "baseline": baseline })
+            })
+            .collect();
+        return outln!("{}", serde_json::to_string_pretty(&out)?);
+    }
+    outln!(
+        "{:<6} {:>6} {:>10} {:>11} {:>14} {:>11}  best genome",
+        "run",
+        "seed",
+        "fitness",
+        "distance",
+        "avg xte",
+        "max xte"
+    )?;
+    for (run, best, _) in &rows {
+        match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
+            Some((b, m)) => outln!(
+                "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  {}",
+                run.run_id,
+                run.seed,
+                m.fitness,
+                m.distance_m,
+                m.mean_cross_track_m,
+                m.max_cross_track_m,
+                b.genome_id
+            )?,
+            None => outln!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-")?,
+        }
+    }
+    for (run, _, m) in &rows {
+        outln!(
+            "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  ({})",
+            "base",
+            run.seed,
+            m.fitness,
+            m.distance_m,
+            m.mean_cross_track_m,
+            m.max_cross_track_m,
+            m.stop.name()
+        )?;
+    }
+    Ok(())
+}
+
+/// The non-adapted baseline averaged over a run's generation-0 scenarios.
+pub(crate) fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
+    let k = config.scenarios_per_genome.max(1);
+    let mut all = Vec::new();
+    for i in 0..k {
+        let prepared = PreparedScenario::new(&config.scenario(0, i))?;
+        all.push(prepared.evaluate(&Genome::baseline())?);
+    }
+    let mean = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / f64::from(k);
+    Ok(Metrics {
+        fitness: mean(|m| m.fitness),
+        distance_m: mean(|m| m.distance_m),
+        mean_cross_track_m: mean(|m| m.mean_cross_track_m),
+        max_cross_track_m: mean(|m| m.max_cross_track_m),
+        sim_time_s: mean(|m| m.sim_time_s),
+        stop: all[0].stop,
+    })
+}

@@ -1,0 +1,103 @@
+//! Everything the command line prints on standard output: the one writer and the tables of runs,
+//! generation summaries and genomes (or their JSON).
+
+use std::io::Write;
+
+use anyhow::Result;
+use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_sim::GENE_NAMES;
+
+use crate::exit::CliError;
+
+/// Writes a line to standard output through [`write_stdout`]; evaluates to its `Result`.
+macro_rules! outln {
+    ($($arg:tt)*) => {
+        $crate::output::write_stdout(&format!("{}\n", format_args!($($arg)*)))
+    };
+}
+pub(crate) use outln;
+
+/// Writes to standard output. When the reader has gone (`evoadapt runs | head`) the error says so, and the
+/// command ends quietly with success, as command-line tools do on SIGPIPE.
+pub fn write_stdout(text: &str) -> Result<()> {
+    let mut out = std::io::stdout().lock();
+    match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+        Ok(()) => Ok(()),
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(CliError::reader_gone().into()),
+        Err(e) => Err(CliError::failure(format!("cannot write to standard output: {e}")).into()),
+    }
+}
+
+/// Prints runs as a table or JSON.
+pub fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
+    if json {
+        return outln!("{}", serde_json::to_string_pretty(runs)?);
+    }
+    outln!(
+        "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>12} {:>12}",
+        "run",
+        "campaign",
+        "seed",
+        "path",
+        "variant",
+        "status",
+        "generations",
+        "best"
+    )?;
+    for r in runs {
+        outln!(
+            "{:<6} {:<9} {:>6} {:>5} {:>8} {:<10} {:>5}/{:<6} {:>12}",
+            r.run_id,
+            r.campaign_id,
+            r.seed,
+            r.path_index,
+            r.variant_index,
+            r.status.name(),
+            r.generations_done,
+            r.generations,
+            r.best_fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
+        )?;
+    }
+    Ok(())
+}
+
+/// Prints a run's fitness history as a table or JSON.
+pub fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
+    if json {
+        return outln!("{}", serde_json::to_string_pretty(history)?);
+    }
+    outln!("{:>10} {:>10} {:>10} {:>10} {:>10}  best genome", "generation", "best", "mean", "min", "std")?;
+    for g in history {
+        outln!(
+            "{:>10} {:>10.3} {:>10.3} {:>10.3} {:>10.3}  {}",
+            g.generation,
+            g.best_fitness,
+            g.mean_fitness,
+            g.min_fitness,
+            g.std_fitness,
+            g.best_genome_id
+        )?;
+    }
+    Ok(())
+}
+
+/// Prints genomes with their lineage links and genes, or JSON.
+pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
+    if json {
+        return outln!("{}", serde_json::to_string_pretty(genomes)?);
+    }
+    for g in genomes {
+        let genes: Vec<String> = GENE_NAMES.iter().zip(g.genes).map(|(n, v)| format!("{n}={v:.4}")).collect();
+        outln!(
+            "genome {} run {} gen {} {} parents {:?} fitness {}",
+            g.genome_id,
+            g.run_id,
+            g.generation,
+            g.operator,
+            g.parent_ids,
+            g.fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
+        )?;
+        outln!("  {}", genes.join(" "))?;
+    }
+    Ok(())
+}

@@ -1,0 +1,56 @@
+//! Commands that act on a live coordinator: `submit`, `watch`, and `pause`/`resume`/`cancel`.
+
+use std::future::Future;
+use std::pin::Pin;
+
+use anyhow::Result;
+use evoadapt_coordinator::convert;
+use evoadapt_coordinator::model::RunInfo;
+use evoadapt_proto::v1 as pb;
+
+use crate::backend::{Client, connect, positive};
+use crate::cli::{RunControl, SubmitArgs};
+use crate::output::{outln, print_runs};
+use crate::progress;
+
+/// `evoadapt submit`: sends the campaign and prints its id and runs.
+pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
+    let spec = args.campaign.spec()?;
+    let mut client = connect(&args.coordinator, Some(&args.auth)).await?;
+    let response = client
+        .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
+        .await?
+        .into_inner();
+    if args.json {
+        outln!("{}", serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids }))
+    } else {
+        outln!("campaign {} with runs {:?}", response.campaign_id, response.run_ids)?;
+        outln!("follow it with: evoadapt watch {} --coordinator {}", response.campaign_id, args.coordinator)
+    }
+}
+
+/// Follows a campaign's progress until every run has ended.
+pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
+    let mut stream = client.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await?.into_inner();
+    let mut display = progress::CampaignProgress::new(campaign_id);
+    while let Some(update) = stream.message().await? {
+        let runs: Vec<RunInfo> = update.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
+        display.update(&runs, update.evaluations_done);
+        if update.finished {
+            break;
+        }
+    }
+    display.finish();
+    Ok(())
+}
+
+/// One of the run-control calls of the campaign service.
+pub(crate) type RunCall = Pin<Box<dyn Future<Output = Result<tonic::Response<pb::Run>, tonic::Status>>>>;
+
+/// Pause, resume or cancel: one request naming a run, answered with the run.
+pub(crate) async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> RunCall) -> Result<()> {
+    positive(args.run, "run id")?;
+    let client = connect(&args.coordinator, Some(&args.auth)).await?;
+    let run = convert::run_from(&call(client, pb::RunRequest { run_id: args.run }).await?.into_inner())?;
+    print_runs(&[run], args.json)
+}
