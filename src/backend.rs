@@ -7,10 +7,9 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::convert;
-use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_coordinator::model::{GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo};
 use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::tls::ClientTls;
-use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
@@ -18,13 +17,14 @@ use tonic::transport::Channel;
 use crate::cli::{ConnectArgs, Location};
 use crate::exit::CliError;
 
-/// An id given on the command line, which must be positive.
-pub(crate) fn positive(id: u64, what: &str) -> Result<i64> {
-    Ok(convert::id_from(id, what)?)
+/// A run id given on the command line, which must be positive.
+pub(crate) fn run_id(id: u64) -> Result<RunId> {
+    Ok(convert::run_id_from(id, "run id")?)
 }
 
-fn genomes_from(wire: Vec<pb::Genome>) -> Result<Vec<GenomeRecord>> {
-    Ok(wire.iter().map(convert::genome_from).collect::<Result<Vec<_>, _>>()?)
+/// A genome id given on the command line, which must be positive.
+pub(crate) fn genome_id(id: u64) -> Result<GenomeId> {
+    Ok(convert::genome_id_from(id, "genome id")?)
 }
 
 /// An open [`Location`]: every query answers the same from either.
@@ -47,63 +47,54 @@ impl Location {
 }
 
 impl Backend {
+    /// Every run.
     pub(crate) async fn list_runs(&mut self) -> Result<Vec<RunInfo>> {
         match self {
-            Backend::Live(c) => Ok(c
-                .list_runs(pb::ListRunsRequest { campaign_id: 0 })
-                .await?
-                .into_inner()
-                .runs
-                .iter()
-                .map(convert::run_from)
-                .collect::<Result<_, _>>()?),
+            Backend::Live(c) => Ok(convert::runs_from(c.list_runs(convert::list_runs_request(None)).await?.get_ref())?),
             Backend::File(store) => Ok(store.list_runs(None).await?),
         }
     }
 
-    pub(crate) async fn run(&mut self, run_id: i64) -> Result<RunInfo> {
+    /// One run.
+    pub(crate) async fn run(&mut self, run_id: RunId) -> Result<RunInfo> {
         match self {
-            Backend::Live(c) => {
-                Ok(convert::run_from(&c.get_run(pb::RunRequest { run_id: run_id as u64 }).await?.into_inner())?)
-            }
+            Backend::Live(c) => Ok(convert::run_from(c.get_run(convert::run_request(run_id)).await?.get_ref())?),
             Backend::File(store) => Ok(store.get_run(run_id).await?),
         }
     }
 
-    pub(crate) async fn history(&mut self, run_id: i64) -> Result<Vec<GenerationSummary>> {
+    /// A run's generation summaries.
+    pub(crate) async fn history(&mut self, run_id: RunId) -> Result<Vec<GenerationSummary>> {
         match self {
-            Backend::Live(c) => Ok(c
-                .fitness_history(pb::RunRequest { run_id: run_id as u64 })
-                .await?
-                .into_inner()
-                .generations
-                .iter()
-                .map(convert::generation_from)
-                .collect()),
+            Backend::Live(c) => {
+                Ok(convert::history_from(c.fitness_history(convert::run_request(run_id)).await?.get_ref()))
+            }
             Backend::File(store) => Ok(store.history(run_id).await?),
         }
     }
 
-    pub(crate) async fn lineage(&mut self, genome_id: i64) -> Result<Vec<GenomeRecord>> {
+    /// A genome and its ancestors.
+    pub(crate) async fn lineage(&mut self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
         match self {
             Backend::Live(c) => {
-                genomes_from(c.lineage(pb::LineageRequest { genome_id: genome_id as u64 }).await?.into_inner().genomes)
+                Ok(convert::genomes_from(&c.lineage(convert::lineage_request(genome_id)).await?.get_ref().genomes)?)
             }
             Backend::File(store) => Ok(store.lineage(genome_id).await?),
         }
     }
 
-    pub(crate) async fn best(&mut self, run_id: i64, limit: u32) -> Result<Vec<GenomeRecord>> {
+    /// A run's best genomes.
+    pub(crate) async fn best(&mut self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
         match self {
-            Backend::Live(c) => genomes_from(
-                c.best_genomes(pb::BestGenomesRequest { run_id: run_id as u64, limit }).await?.into_inner().genomes,
-            ),
+            Backend::Live(c) => Ok(convert::genomes_from(
+                &c.best_genomes(convert::best_request(run_id, limit)).await?.get_ref().genomes,
+            )?),
             Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
         }
     }
 
     /// One genome (the first record of its lineage).
-    pub(crate) async fn genome(&mut self, genome_id: i64) -> Result<GenomeRecord> {
+    pub(crate) async fn genome(&mut self, genome_id: GenomeId) -> Result<GenomeRecord> {
         match self {
             Backend::Live(_) => {
                 self.lineage(genome_id).await?.into_iter().next().context("the coordinator answered an empty lineage")

@@ -7,7 +7,6 @@ use std::time::Duration;
 use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::RunInfo;
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, convert};
-use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, PreparedScenario};
 
 use crate::backend::connect;
@@ -42,17 +41,11 @@ pub(crate) async fn run_embedded(
     .await?;
     let url = format!("http://{}", running.addr);
     let mut client = connect(&url, None).await?;
-    let unfinished: Vec<RunInfo> = client
-        .list_runs(pb::ListRunsRequest { campaign_id: 0 })
-        .await?
-        .into_inner()
-        .runs
-        .iter()
-        .map(convert::run_from)
-        .collect::<Result<Vec<_>, _>>()?
-        .into_iter()
-        .filter(|r| !r.status.is_final())
-        .collect();
+    let unfinished: Vec<RunInfo> =
+        convert::runs_from(client.list_runs(convert::list_runs_request(None)).await?.get_ref())?
+            .into_iter()
+            .filter(|r| !r.status.is_final())
+            .collect();
     let campaign_id = match (unfinished.first(), spec) {
         (Some(run), _) => {
             eprintln!(
@@ -69,10 +62,7 @@ pub(crate) async fn run_embedded(
             );
         }
         (None, Some(spec)) => {
-            let response = client
-                .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(spec)) })
-                .await?
-                .into_inner();
+            let response = client.create_campaign(convert::create_campaign_request(spec)).await?.into_inner();
             eprintln!(
                 "campaign {}: {} runs × population {} × {} generations, database {}",
                 response.campaign_id,

@@ -6,7 +6,7 @@
 //! | 1 | [`ExitKind::Failure`] | runtime failure: a bug, an I/O failure, a database that failed while in use |
 //! | 2 | — | usage error: unknown flag or subcommand (clap reports it and exits before anything runs) |
 //! | 3 | [`ExitKind::BadInput`] | invalid input: bad campaign, configuration or file, unknown id, request refused |
-//! | 4 | [`ExitKind::Unavailable`] | coordinator unreachable, database missing or not an evoadapt database |
+//! | 4 | [`ExitKind::Unavailable`] | coordinator unreachable; database missing, not an evoadapt database, or holding a value that cannot be read |
 //!
 //! Library errors carry their own kind ([`CoordinatorError`], [`WorkerError`], [`SimError`], gRPC status
 //! codes); errors the command line raises itself are [`CliError`]s that name their kind.
@@ -82,14 +82,14 @@ fn kind_of_cause(cause: &(dyn std::error::Error + 'static)) -> Option<ExitKind> 
             | CoordinatorError::NotFound(_)
             | CoordinatorError::PermissionDenied(_)
             | CoordinatorError::FailedPrecondition(_) => ExitKind::BadInput,
-            CoordinatorError::Database { .. } => ExitKind::Unavailable,
+            CoordinatorError::Database { .. } | CoordinatorError::Corrupt(_) => ExitKind::Unavailable,
             _ => ExitKind::Failure,
         });
     }
     if let Some(status) = cause.downcast_ref::<tonic::Status>() {
         return Some(match status.code() {
-            tonic::Code::Unavailable | tonic::Code::DeadlineExceeded => ExitKind::Unavailable,
-            tonic::Code::Internal | tonic::Code::Unknown | tonic::Code::DataLoss => ExitKind::Failure,
+            tonic::Code::Unavailable | tonic::Code::DeadlineExceeded | tonic::Code::DataLoss => ExitKind::Unavailable,
+            tonic::Code::Internal | tonic::Code::Unknown => ExitKind::Failure,
             _ => ExitKind::BadInput,
         });
     }

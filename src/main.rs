@@ -20,7 +20,7 @@ mod replay;
 mod reproduce;
 mod serve;
 
-use backend::positive;
+use backend::{genome_id, run_id};
 use cli::{Cli, Command};
 use exit::ExitKind;
 use output::{print_genomes, print_history, print_runs};
@@ -80,15 +80,15 @@ async fn dispatch(command: Command) -> Result<()> {
             print_runs(&runs, args.source.json)
         }
         Command::History(args) => {
-            let history = args.source.location.open().await?.history(positive(args.run, "run id")?).await?;
+            let history = args.source.location.open().await?.history(run_id(args.run)?).await?;
             print_history(&history, args.source.json)
         }
         Command::Lineage(args) => {
-            let genomes = args.source.location.open().await?.lineage(positive(args.genome, "genome id")?).await?;
+            let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?).await?;
             print_genomes(&genomes, args.source.json)
         }
         Command::Best(args) => {
-            let genomes = args.source.location.open().await?.best(positive(args.run, "run id")?, args.limit).await?;
+            let genomes = args.source.location.open().await?.best(run_id(args.run)?, args.limit).await?;
             print_genomes(&genomes, args.source.json)
         }
     }

@@ -87,7 +87,8 @@ pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
         return outln!("{}", serde_json::to_string_pretty(genomes)?);
     }
     for g in genomes {
-        let genes: Vec<String> = GENE_NAMES.iter().zip(g.genes).map(|(n, v)| format!("{n}={v:.4}")).collect();
+        let genes: Vec<String> =
+            GENE_NAMES.iter().zip(g.genes.to_array()).map(|(n, v)| format!("{n}={v:.4}")).collect();
         outln!(
             "genome {} run {} gen {} {} parents {:?} fitness {}",
             g.genome_id,

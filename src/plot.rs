@@ -216,7 +216,7 @@ mod tests {
             mean_fitness: b / 2.0,
             min_fitness: 0.0,
             std_fitness: 1.0,
-            best_genome_id: 1,
+            best_genome_id: evoadapt_coordinator::model::GenomeId(1),
         };
         let svg = fitness_history(&[("run 1".into(), vec![h(0, 10.0), h(1, 20.0)]), ("run 2".into(), vec![h(0, 5.0)])])
             .expect("drawn");

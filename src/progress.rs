@@ -6,13 +6,13 @@ use std::sync::Arc;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use evoadapt_coordinator::model::RunInfo;
+use evoadapt_coordinator::model::{RunId, RunInfo};
 use indicatif::{MultiProgress, ProgressBar, ProgressStyle};
 
 /// Progress of one campaign: an overall bar and one bar per run, each with its best fitness so far.
 pub struct CampaignProgress {
     campaign_id: u64,
-    bars: Option<(MultiProgress, ProgressBar, BTreeMap<i64, ProgressBar>)>,
+    bars: Option<(MultiProgress, ProgressBar, BTreeMap<RunId, ProgressBar>)>,
     last_line: String,
 }
 

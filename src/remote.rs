@@ -8,7 +8,7 @@ use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::RunInfo;
 use evoadapt_proto::v1 as pb;
 
-use crate::backend::{Client, connect, positive};
+use crate::backend::{Client, connect, run_id};
 use crate::cli::{RunControl, SubmitArgs};
 use crate::output::{outln, print_runs};
 use crate::progress;
@@ -17,10 +17,7 @@ use crate::progress;
 pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
     let spec = args.campaign.spec()?;
     let mut client = connect(&args.coordinator, Some(&args.auth)).await?;
-    let response = client
-        .create_campaign(pb::CreateCampaignRequest { spec: Some(convert::campaign_to(&spec)) })
-        .await?
-        .into_inner();
+    let response = client.create_campaign(convert::create_campaign_request(&spec)).await?.into_inner();
     if args.json {
         outln!("{}", serde_json::json!({ "campaign_id": response.campaign_id, "run_ids": response.run_ids }))
     } else {
@@ -31,7 +28,7 @@ pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
 
 /// Follows a campaign's progress until every run has ended.
 pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
-    let mut stream = client.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await?.into_inner();
+    let mut stream = client.watch_campaign(convert::watch_request(campaign_id)).await?.into_inner();
     let mut display = progress::CampaignProgress::new(campaign_id);
     while let Some(update) = stream.message().await? {
         let runs: Vec<RunInfo> = update.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
@@ -49,8 +46,8 @@ pub(crate) type RunCall = Pin<Box<dyn Future<Output = Result<tonic::Response<pb:
 
 /// Pause, resume or cancel: one request naming a run, answered with the run.
 pub(crate) async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> RunCall) -> Result<()> {
-    positive(args.run, "run id")?;
+    let run_id = run_id(args.run)?;
     let client = connect(&args.coordinator, Some(&args.auth)).await?;
-    let run = convert::run_from(&call(client, pb::RunRequest { run_id: args.run }).await?.into_inner())?;
+    let run = convert::run_from(&call(client, convert::run_request(run_id)).await?.into_inner())?;
     print_runs(&[run], args.json)
 }

@@ -88,12 +88,12 @@ impl GenomeSource {
         }
         if let Some(id) = self.genome_id {
             let mut backend = self.location.open().await?;
-            let record = backend.genome(crate::backend::positive(id, "genome id")?).await?;
+            let record = backend.genome(crate::backend::genome_id(id)?).await?;
             let run = backend.run(record.run_id).await?;
             let config: RunConfig = serde_json::from_str(&run.config_json)?;
             return Ok(Resolved {
                 label: format!("genome {id}"),
-                genome: Genome::from_array(record.genes),
+                genome: record.genes,
                 run_scenario: Some(config.scenario(record.generation, 0)),
                 record: Some(record),
             });
@@ -289,7 +289,7 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
             let mut backend = location.open().await?;
             let mut series = Vec::new();
             for run in runs {
-                let info = backend.run(crate::backend::positive(run, "run id")?).await?;
+                let info = backend.run(crate::backend::run_id(run)?).await?;
                 series.push((format!("run {run} (seed {})", info.seed), backend.history(info.run_id).await?));
             }
             (out, plot::fitness_history(&series)?)
@@ -456,8 +456,7 @@ pub async fn export(command: ExportCommand) -> Result<()> {
             emit(a.out.as_deref(), &text)
         }
         ExportCommand::History(r) => {
-            let history =
-                Store::open_read_only(&r.common.db).await?.history(crate::backend::positive(r.run, "run id")?).await?;
+            let history = Store::open_read_only(&r.common.db).await?.history(crate::backend::run_id(r.run)?).await?;
             let header = ["generation", "best_fitness", "mean_fitness", "min_fitness", "std_fitness", "best_genome_id"];
             let text = table(r.common.format, &header, &history, |g| {
                 vec![
@@ -472,10 +471,8 @@ pub async fn export(command: ExportCommand) -> Result<()> {
             emit(r.common.out.as_deref(), &text)
         }
         ExportCommand::Genomes(r) => {
-            let genomes = Store::open_read_only(&r.common.db)
-                .await?
-                .genomes_of_run(crate::backend::positive(r.run, "run id")?)
-                .await?;
+            let genomes =
+                Store::open_read_only(&r.common.db).await?.genomes_of_run(crate::backend::run_id(r.run)?).await?;
             let mut header = vec!["genome_id", "run_id", "generation", "operator", "parent1", "parent2", "fitness"];
             header.extend(GENE_NAMES);
             let text = table(r.common.format, &header, &genomes, |g| {
@@ -488,16 +485,14 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                     opt(g.parent_ids.get(1)),
                     opt(g.fitness.map(|f| format!("{f:?}"))),
                 ];
-                row.extend(g.genes.iter().map(|v| format!("{v:?}")));
+                row.extend(g.genes.to_array().iter().map(|v| format!("{v:?}")));
                 row
             })?;
             emit(r.common.out.as_deref(), &text)
         }
         ExportCommand::Evaluations(r) => {
-            let rows = Store::open_read_only(&r.common.db)
-                .await?
-                .evaluations_of_run(crate::backend::positive(r.run, "run id")?)
-                .await?;
+            let rows =
+                Store::open_read_only(&r.common.db).await?.evaluations_of_run(crate::backend::run_id(r.run)?).await?;
             let header = [
                 "genome_id",
                 "scenario_index",

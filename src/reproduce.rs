@@ -223,8 +223,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     }
     writeln!(doc, "{header}\n{rule}")?;
     for e in &adapters {
-        let (_, trace) =
-            PreparedScenario::new(&e.run_scenario)?.evaluate_traced(&Genome::from_array(e.record.genes))?;
+        let (_, trace) = PreparedScenario::new(&e.run_scenario)?.evaluate_traced(&e.record.genes)?;
         let mut row = format!("| {} |", e.seed);
         for (lo, hi) in bands {
             let rows: Vec<_> =
@@ -241,7 +240,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         }
         writeln!(doc, "{row}")?;
     }
-    let positive = adapters.iter().filter(|e| e.record.genes[7] > 0.0).count();
+    let positive = adapters.iter().filter(|e| e.record.genes.w_l > 0.0).count();
     writeln!(
         doc,
         "\n4. **The sign of W_L varies**: {positive} of {} adapters have W_L > 0 (look-ahead shrinks as u \
@@ -262,9 +261,9 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     writeln!(doc, " v starts to drop at σ | v stops at σ | ω starts to drop at σ | L starts to change at σ |")?;
     writeln!(doc, "|---|{}---|---|---|---|", "---|".repeat(GENE_NAMES.len()))?;
     for e in &adapters {
-        let g = Genome::from_array(e.record.genes);
+        let g = e.record.genes;
         write!(doc, "| {} |", e.seed)?;
-        for v in e.record.genes {
+        for v in e.record.genes.to_array() {
             write!(doc, " {v:.3} |")?;
         }
         let stop = if g.w_v > 0.0 { format!("{:.2} m", sigma_at(g.o_v + 1.0 / g.w_v)) } else { "never".into() };
@@ -288,7 +287,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         .max_by(|a, b| a.record.fitness.unwrap_or(0.0).total_cmp(&b.record.fitness.unwrap_or(0.0)))
         .context("at least one run")?;
     let prepared = PreparedScenario::new(&best.run_scenario)?;
-    let genome = Genome::from_array(best.record.genes);
+    let genome = best.record.genes;
     let (adapted, adapted_trace) = prepared.evaluate_traced(&genome)?;
     let (baseline, baseline_trace) = prepared.evaluate_traced(&Genome::baseline())?;
     let title = format!(
@@ -352,16 +351,10 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     };
     line("baseline".into(), &generalize(&Genome::baseline(), &held_prepared)?)?;
     for e in &adapters {
-        line(
-            format!("fixed path, seed {}", e.seed),
-            &generalize(&Genome::from_array(e.record.genes), &held_prepared)?,
-        )?;
+        line(format!("fixed path, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
     }
     for e in &pg_adapters {
-        line(
-            format!("new path per generation, seed {}", e.seed),
-            &generalize(&Genome::from_array(e.record.genes), &held_prepared)?,
-        )?;
+        line(format!("new path per generation, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
     }
 
     // 5. GNSS fix states (the paper's physical test, Fig. 8), as a transfer test.
@@ -414,7 +407,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     };
     row("baseline".into(), &Genome::baseline(), &mut doc)?;
     for e in &adapters {
-        row(format!("adapter, seed {}", e.seed), &Genome::from_array(e.record.genes), &mut doc)?;
+        row(format!("adapter, seed {}", e.seed), &e.record.genes, &mut doc)?;
     }
     let adapters_only = &verdicts[1..];
     let stops = adapters_only.iter().filter(|(_, m)| m[2].0 < 0.05).count();

@@ -271,19 +271,16 @@ fn reused_evaluations_equal_a_fresh_simulation() {
     block_on(async {
         let store = evoadapt_coordinator::Store::open_read_only(db).await.expect("open");
         let mut checked = 0;
-        for run in [1, 2] {
+        for run in [1, 2].map(evoadapt_coordinator::model::RunId) {
             for e in store.evaluations_of_run(run).await.expect("evaluations") {
-                if e.worker_id != evoadapt_coordinator::scheduler::REUSED {
+                if e.worker_id != evoadapt_coordinator::model::REUSED {
                     continue;
                 }
                 let genome = store.genome(e.genome_id).await.expect("genome");
                 let scenario: evoadapt_sim::Scenario =
                     serde_json::from_str(&store.scenario(&e.scenario_hash).await.expect("scenario")).expect("json");
-                let fresh =
-                    evoadapt_sim::evaluate(&evoadapt_sim::Genome::from_array(genome.genes), &scenario).expect("valid");
-                assert_eq!(fresh.fitness.to_bits(), e.metrics.fitness.to_bits(), "genome {}", e.genome_id);
-                assert_eq!(fresh.mean_cross_track_m.to_bits(), e.metrics.mean_cross_track_m.to_bits());
-                assert_eq!(fresh.stop, e.metrics.stop);
+                let fresh = evoadapt_sim::evaluate(&genome.genes, &scenario).expect("valid");
+                assert!(fresh.bit_eq(&e.metrics), "genome {}: {fresh:?} != {:?}", e.genome_id, e.metrics);
                 checked += 1;
             }
         }

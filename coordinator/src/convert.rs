@@ -7,7 +7,8 @@ use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
 use crate::error::{CoordinatorError, Result};
-use crate::model::{GenerationSummary, GenomeRecord, RunInfo, RunStatus};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
+use crate::scheduler::{Grant, SubmitOutcome, Submitted};
 
 fn invalid(message: String) -> CoordinatorError {
     CoordinatorError::InvalidArgument(message)
@@ -19,9 +20,9 @@ impl From<WireError> for CoordinatorError {
     }
 }
 
-/// Genes from the wire, in canonical order (not yet validated against bounds).
-pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9]> {
-    Ok(wire::genes_from(genes, field)?)
+/// Genes from the wire (not yet validated against bounds).
+pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<Genome> {
+    Ok(Genome::from_array(wire::genes_from(genes, field)?))
 }
 
 /// Metrics from the wire; an unset or unknown stop reason is invalid.
@@ -105,7 +106,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
         initial_genomes: s
             .initial_genomes
             .iter()
-            .map(|g| genes_from(Some(g), "spec.initial_genomes").map(Genome::from_array))
+            .map(|g| genes_from(Some(g), "spec.initial_genomes"))
             .collect::<Result<_>>()?,
         path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
             pb::PathRegime::Fixed => Some(PathRegime::Fixed),
@@ -169,7 +170,7 @@ fn status_to(s: RunStatus) -> pb::RunStatus {
 /// A run to the wire.
 pub fn run_to(r: &RunInfo) -> pb::Run {
     pb::Run {
-        run_id: r.run_id as u64,
+        run_id: r.run_id.0 as u64,
         campaign_id: r.campaign_id as u64,
         seed: r.seed,
         path_index: r.path_index,
@@ -178,7 +179,7 @@ pub fn run_to(r: &RunInfo) -> pb::Run {
         generations_done: r.generations_done,
         generations: r.generations,
         best_fitness: r.best_fitness.unwrap_or(0.0),
-        best_genome_id: r.best_genome_id.unwrap_or(0) as u64,
+        best_genome_id: r.best_genome_id.map_or(0, |g| g.0 as u64),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
     }
@@ -196,7 +197,7 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         }
     };
     Ok(RunInfo {
-        run_id: r.run_id as i64,
+        run_id: RunId(r.run_id as i64),
         campaign_id: r.campaign_id as i64,
         seed: r.seed,
         path_index: r.path_index,
@@ -205,7 +206,7 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         generations_done: r.generations_done,
         generations: r.generations,
         best_fitness: (r.generations_done > 0).then_some(r.best_fitness),
-        best_genome_id: (r.best_genome_id != 0).then_some(r.best_genome_id as i64),
+        best_genome_id: (r.best_genome_id != 0).then_some(GenomeId(r.best_genome_id as i64)),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
     })
@@ -219,7 +220,7 @@ pub fn generation_to(g: &GenerationSummary) -> pb::GenerationSummary {
         mean_fitness: g.mean_fitness,
         min_fitness: g.min_fitness,
         std_fitness: g.std_fitness,
-        best_genome_id: g.best_genome_id as u64,
+        best_genome_id: g.best_genome_id.0 as u64,
     }
 }
 
@@ -231,19 +232,19 @@ pub fn generation_from(g: &pb::GenerationSummary) -> GenerationSummary {
         mean_fitness: g.mean_fitness,
         min_fitness: g.min_fitness,
         std_fitness: g.std_fitness,
-        best_genome_id: g.best_genome_id as i64,
+        best_genome_id: GenomeId(g.best_genome_id as i64),
     }
 }
 
 /// A genome to the wire.
 pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
     pb::Genome {
-        genome_id: g.genome_id as u64,
-        run_id: g.run_id as u64,
+        genome_id: g.genome_id.0 as u64,
+        run_id: g.run_id.0 as u64,
         generation: g.generation,
-        genes: Some(genes_to(g.genes)),
+        genes: Some(genes_to(g.genes.to_array())),
         operator: g.operator.clone(),
-        parent_ids: g.parent_ids.iter().map(|p| *p as u64).collect(),
+        parent_ids: g.parent_ids.iter().map(|p| p.0 as u64).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(metrics_to),
     }
@@ -252,12 +253,12 @@ pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
 /// A genome from the wire.
 pub fn genome_from(g: &pb::Genome) -> Result<GenomeRecord> {
     Ok(GenomeRecord {
-        genome_id: g.genome_id as i64,
-        run_id: g.run_id as i64,
+        genome_id: GenomeId(g.genome_id as i64),
+        run_id: RunId(g.run_id as i64),
         generation: g.generation,
         genes: genes_from(g.genes.as_ref(), "genome.genes")?,
         operator: g.operator.clone(),
-        parent_ids: g.parent_ids.iter().map(|p| *p as i64).collect(),
+        parent_ids: g.parent_ids.iter().map(|p| GenomeId(*p as i64)).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(|m| metrics_from(Some(m), "genome.mean_metrics")).transpose()?,
     })
@@ -270,6 +271,167 @@ pub fn id_from(id: u64, field: &str) -> Result<i64> {
     } else {
         Ok(id as i64)
     }
+}
+
+/// A run id from the wire.
+pub fn run_id_from(id: u64, field: &str) -> Result<RunId> {
+    id_from(id, field).map(RunId)
+}
+
+/// A genome id from the wire.
+pub fn genome_id_from(id: u64, field: &str) -> Result<GenomeId> {
+    id_from(id, field).map(GenomeId)
+}
+
+/// A lease to the wire; `None` is the empty answer of a long poll that found no work.
+pub fn lease_to(grant: Option<Grant>, lease_timeout_ms: u32) -> pb::LeaseResponse {
+    let Some(grant) = grant else {
+        return pb::LeaseResponse { lease_timeout_ms, ..Default::default() };
+    };
+    pb::LeaseResponse {
+        lease_id: grant.lease_id,
+        tasks: grant
+            .tasks
+            .into_iter()
+            .map(|t| pb::Task {
+                genome_id: t.key.genome.0 as u64,
+                scenario_index: t.key.scenario,
+                scenario_hash: t.scenario_hash,
+                genes: Some(genes_to(t.genome.to_array())),
+            })
+            .collect(),
+        scenarios: grant.scenarios.into_iter().collect(),
+        lease_timeout_ms,
+    }
+}
+
+/// A submission's results from the wire, each field checked.
+pub fn submitted_from(results: &[pb::EvaluationResult]) -> Result<Vec<Submitted>> {
+    results
+        .iter()
+        .enumerate()
+        .map(|(i, res)| {
+            Ok(Submitted {
+                key: EvalKey {
+                    genome: genome_id_from(res.genome_id, &format!("results[{i}].genome_id"))?,
+                    scenario: res.scenario_index,
+                },
+                metrics: metrics_from(res.metrics.as_ref(), &format!("results[{i}].metrics"))?,
+            })
+        })
+        .collect()
+}
+
+/// A submission's outcome to the wire.
+pub fn submit_outcome_to(outcome: SubmitOutcome) -> pb::SubmitResponse {
+    pb::SubmitResponse { accepted: outcome.accepted, duplicates: outcome.duplicates, mismatches: outcome.mismatches }
+}
+
+/// A heartbeat's answer: the leases that are not (or no longer) the worker's.
+pub fn heartbeat_to(unknown_lease_ids: Vec<String>) -> pb::HeartbeatResponse {
+    pb::HeartbeatResponse { unknown_lease_ids }
+}
+
+/// A release's (empty) answer.
+pub fn released_to() -> pb::ReleaseResponse {
+    pb::ReleaseResponse {}
+}
+
+/// A registration's answer to the wire.
+pub fn registered_to(worker_id: String, lease_timeout_ms: u32) -> pb::RegisterResponse {
+    pb::RegisterResponse { worker_id, lease_timeout_ms }
+}
+
+/// A campaign's progress to the wire.
+pub fn progress_to(runs: &[RunInfo], evaluations_done: u64) -> pb::CampaignProgress {
+    pb::CampaignProgress {
+        runs: runs.iter().map(run_to).collect(),
+        evaluations_done,
+        finished: runs.iter().all(|r| r.status.is_final()),
+    }
+}
+
+/// A list of runs to the wire.
+pub fn runs_to(runs: &[RunInfo]) -> pb::ListRunsResponse {
+    pb::ListRunsResponse { runs: runs.iter().map(run_to).collect() }
+}
+
+/// A fitness history to the wire.
+pub fn history_to(history: &[GenerationSummary]) -> pb::FitnessHistoryResponse {
+    pb::FitnessHistoryResponse { generations: history.iter().map(generation_to).collect() }
+}
+
+/// A lineage to the wire.
+pub fn lineage_to(genomes: &[GenomeRecord]) -> pb::LineageResponse {
+    pb::LineageResponse { genomes: genomes.iter().map(genome_to).collect() }
+}
+
+/// Best genomes to the wire.
+pub fn best_to(genomes: &[GenomeRecord]) -> pb::BestGenomesResponse {
+    pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect() }
+}
+
+/// A new campaign's ids to the wire.
+pub fn created_to(campaign_id: i64, run_ids: &[RunId]) -> pb::CreateCampaignResponse {
+    pb::CreateCampaignResponse {
+        campaign_id: campaign_id as u64,
+        run_ids: run_ids.iter().map(|id| id.0 as u64).collect(),
+    }
+}
+
+/// A stored scenario to the wire.
+pub fn scenario_to(scenario_json: String) -> pb::GetScenarioResponse {
+    pb::GetScenarioResponse { scenario_json }
+}
+
+/// The request naming one run.
+pub fn run_request(run_id: RunId) -> pb::RunRequest {
+    pb::RunRequest { run_id: run_id.0 as u64 }
+}
+
+/// The request listing runs, of one campaign or (with `None`) of all.
+pub fn list_runs_request(campaign_id: Option<i64>) -> pb::ListRunsRequest {
+    pb::ListRunsRequest { campaign_id: campaign_id.map_or(0, |id| id as u64) }
+}
+
+/// The request for a genome's lineage.
+pub fn lineage_request(genome_id: GenomeId) -> pb::LineageRequest {
+    pb::LineageRequest { genome_id: genome_id.0 as u64 }
+}
+
+/// The request for a run's best genomes.
+pub fn best_request(run_id: RunId, limit: u32) -> pb::BestGenomesRequest {
+    pb::BestGenomesRequest { run_id: run_id.0 as u64, limit }
+}
+
+/// The request creating a campaign.
+pub fn create_campaign_request(spec: &CampaignSpec) -> pb::CreateCampaignRequest {
+    pb::CreateCampaignRequest { spec: Some(campaign_to(spec)) }
+}
+
+/// The request following a campaign.
+pub fn watch_request(campaign_id: u64) -> pb::WatchCampaignRequest {
+    pb::WatchCampaignRequest { campaign_id }
+}
+
+/// Runs from the wire.
+pub fn runs_from(response: &pb::ListRunsResponse) -> Result<Vec<RunInfo>> {
+    response.runs.iter().map(run_from).collect()
+}
+
+/// A fitness history from the wire.
+pub fn history_from(response: &pb::FitnessHistoryResponse) -> Vec<GenerationSummary> {
+    response.generations.iter().map(generation_from).collect()
+}
+
+/// Genomes from the wire.
+pub fn genomes_from(genomes: &[pb::Genome]) -> Result<Vec<GenomeRecord>> {
+    genomes.iter().map(genome_from).collect()
+}
+
+/// A required string field: empty means missing.
+pub fn required<'a>(value: &'a str, field: &str) -> Result<&'a str> {
+    if value.is_empty() { Err(invalid(format!("{field} is missing"))) } else { Ok(value) }
 }
 
 #[cfg(test)]

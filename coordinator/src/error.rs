@@ -26,6 +26,10 @@ pub enum CoordinatorError {
         /// What went wrong.
         reason: String,
     },
+    /// The database holds a value evoadapt cannot read (a hand-edited, damaged or foreign file); the
+    /// message names the table and column.
+    #[error("the database holds an unreadable value: {0}")]
+    Corrupt(String),
     /// A query failed.
     #[error("database error: {0}")]
     Sql(#[from] sqlx::Error),
@@ -49,6 +53,10 @@ impl From<CoordinatorError> for tonic::Status {
             E::NotFound(_) => tonic::Status::not_found(message),
             E::PermissionDenied(_) => tonic::Status::permission_denied(message),
             E::FailedPrecondition(_) => tonic::Status::failed_precondition(message),
+            E::Corrupt(_) => {
+                tracing::error!(%message, "unreadable database value");
+                tonic::Status::data_loss(message)
+            }
             E::Database { .. } | E::Sql(_) | E::Migrate(_) | E::Server(_) => {
                 tracing::error!(%message, "internal error");
                 tonic::Status::internal(message)

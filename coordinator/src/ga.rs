@@ -11,6 +11,7 @@ use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use evoadapt_sim::{GENE_BOUNDS, Genome};
 
 use crate::campaign::{CrossoverKind, GaConfig, MutationKind, Selection};
+use crate::model::GenomeId;
 
 /// How an individual came to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -49,10 +50,10 @@ impl Operator {
 /// An evaluated member of the previous generation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Parent {
-    /// Database id.
-    pub id: i64,
-    /// Genes in canonical order.
-    pub genes: [f64; 9],
+    /// Its id.
+    pub id: GenomeId,
+    /// Its genes.
+    pub genome: Genome,
     /// Mean fitness over the run's scenarios.
     pub fitness: f64,
 }
@@ -60,12 +61,12 @@ pub struct Parent {
 /// A member of the next generation.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Offspring {
-    /// Genes in canonical order, repaired.
-    pub genes: [f64; 9],
+    /// Its genes, repaired.
+    pub genome: Genome,
     /// How it was made.
     pub operator: Operator,
     /// Ids of the parents it came from (none for `Init`).
-    pub parents: Vec<i64>,
+    pub parents: Vec<GenomeId>,
 }
 
 /// Generation 0: the `seeded` genomes first, the rest uniform inside the bounds, repaired.
@@ -76,11 +77,9 @@ pub fn initial_population(config: &GaConfig, run_seed: u64, seeded: &[Genome]) -
             // Draw for every slot, seeded or not, so seeding changes nothing about the random individuals.
             let genes = std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1));
             match seeded.get(slot) {
-                Some(genome) => {
-                    Offspring { genes: genome.repaired().to_array(), operator: Operator::Seeded, parents: vec![] }
-                }
+                Some(genome) => Offspring { genome: genome.repaired(), operator: Operator::Seeded, parents: vec![] },
                 None => Offspring {
-                    genes: Genome::from_array(genes).repaired().to_array(),
+                    genome: Genome::from_array(genes).repaired(),
                     operator: Operator::Init,
                     parents: vec![],
                 },
@@ -99,17 +98,19 @@ pub fn next_generation(config: &GaConfig, run_seed: u64, generation: u32, previo
     let elites = (config.elites as usize).min(n).min(previous.len());
     let mut out: Vec<Offspring> = ranked[..elites]
         .iter()
-        .map(|&i| Offspring { genes: previous[i].genes, operator: Operator::Elite, parents: vec![previous[i].id] })
+        .map(|&i| Offspring { genome: previous[i].genome, operator: Operator::Elite, parents: vec![previous[i].id] })
         .collect();
 
     let selected: Vec<usize> = (0..n - elites).map(|_| select(config, previous, &mut rng)).collect();
     for pair in selected.chunks(2) {
         let (a, b) = (pair[0], pair.get(1).copied());
-        let mut children = vec![(previous[a].genes, vec![previous[a].id], false)];
+        // Variation works on the genes as an array in canonical order.
+        let genes = |i: usize| previous[i].genome.to_array();
+        let mut children = vec![(genes(a), vec![previous[a].id], false)];
         if let Some(b) = b {
-            children.push((previous[b].genes, vec![previous[b].id], false));
+            children.push((genes(b), vec![previous[b].id], false));
             if rng.chance(config.crossover_rate) {
-                let (x, y) = crossover(config.crossover, &previous[a].genes, &previous[b].genes, &mut rng);
+                let (x, y) = crossover(config.crossover, &genes(a), &genes(b), &mut rng);
                 let parents = vec![previous[a].id, previous[b].id];
                 children = vec![(x, parents.clone(), true), (y, parents, true)];
             }
@@ -122,7 +123,7 @@ pub fn next_generation(config: &GaConfig, run_seed: u64, generation: u32, previo
                 (false, true) => Operator::Mutation,
                 (true, true) => Operator::CrossoverMutation,
             };
-            out.push(Offspring { genes: Genome::from_array(genes).repaired().to_array(), operator, parents });
+            out.push(Offspring { genome: Genome::from_array(genes).repaired(), operator, parents });
         }
     }
     out.truncate(n);
@@ -210,7 +211,11 @@ mod tests {
         offspring
             .iter()
             .enumerate()
-            .map(|(i, o)| Parent { id: i as i64 + 1, genes: o.genes, fitness: o.genes[0] * 10.0 + i as f64 * 0.01 })
+            .map(|(i, o)| Parent {
+                id: GenomeId(i as i64 + 1),
+                genome: o.genome,
+                fitness: o.genome.w_v * 10.0 + i as f64 * 0.01,
+            })
             .collect()
     }
 
@@ -225,7 +230,7 @@ mod tests {
         assert_eq!(g1.len(), 20);
         assert_eq!(g1[0].operator, Operator::Elite);
         let best = evaluated(&g0).into_iter().max_by(|a, b| a.fitness.total_cmp(&b.fitness)).expect("non-empty");
-        assert_eq!(g1[0].genes, best.genes, "the elite is the best");
+        assert_eq!(g1[0].genome, best.genome, "the elite is the best");
     }
 
     proptest! {
@@ -243,7 +248,7 @@ mod tests {
             let g1 = next_generation(&config, seed, 1, &evaluated(&g0));
             prop_assert_eq!(g1.len(), population as usize);
             for o in g0.iter().chain(&g1) {
-                prop_assert!(Genome::from_array(o.genes).validate().is_ok());
+                prop_assert!(o.genome.validate().is_ok());
             }
         }
     }

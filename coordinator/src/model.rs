@@ -1,15 +1,69 @@
 //! Domain records the store returns and the services and command line show.
 
-use evoadapt_sim::{Metrics, StopReason};
+use evoadapt_sim::{Genome, Metrics, StopReason};
 use serde::{Deserialize, Serialize};
 
 /// Largest population and generation count: genome ids pack (run, generation, index) into 64 bits.
 pub const MAX_INDEX: u32 = (1 << 20) - 1;
 
-/// The id of the `idx`-th genome of `generation` in run `run_id`: deterministic, so two executions of the
-/// same campaign give the same ids, whatever the order in which runs progressed.
-pub fn genome_id(run_id: i64, generation: u32, idx: u32) -> i64 {
-    (run_id << 40) | (i64::from(generation) << 20) | i64::from(idx)
+/// The `worker_id` of an evaluation copied from an identical genome of the previous generation.
+pub const REUSED: &str = "reused";
+
+/// A run's id: the database's row id, positive (the default, 0, names no run).
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type)]
+#[serde(transparent)]
+#[sqlx(transparent)]
+pub struct RunId(pub i64);
+
+impl std::fmt::Display for RunId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+/// A genome's id: (run, generation, index in the population) packed into 64 bits, so two executions of
+/// the same campaign give the same ids whatever the order in which runs progressed, and ids sort by run,
+/// then generation, then index.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type)]
+#[serde(transparent)]
+#[sqlx(transparent)]
+pub struct GenomeId(pub i64);
+
+impl GenomeId {
+    /// The id of the `index`-th genome of `generation` in `run`.
+    pub fn new(run: RunId, generation: u32, index: u32) -> GenomeId {
+        GenomeId((run.0 << 40) | (i64::from(generation & MAX_INDEX) << 20) | i64::from(index & MAX_INDEX))
+    }
+
+    /// The run it belongs to.
+    pub fn run(self) -> RunId {
+        RunId(self.0 >> 40)
+    }
+
+    /// Its generation.
+    pub fn generation(self) -> u32 {
+        ((self.0 >> 20) & i64::from(MAX_INDEX)) as u32
+    }
+
+    /// Its index in its generation's population.
+    pub fn index(self) -> u32 {
+        (self.0 & i64::from(MAX_INDEX)) as u32
+    }
+}
+
+impl std::fmt::Display for GenomeId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        self.0.fmt(f)
+    }
+}
+
+/// One evaluation: a genome on one of its run's scenarios (index k of the generation's K scenarios).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct EvalKey {
+    /// The genome.
+    pub genome: GenomeId,
+    /// The scenario index k.
+    pub scenario: u32,
 }
 
 /// Status of a run.
@@ -54,7 +108,7 @@ impl RunStatus {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunInfo {
     /// Run id.
-    pub run_id: i64,
+    pub run_id: RunId,
     /// Campaign id.
     pub campaign_id: i64,
     /// Run seed.
@@ -72,7 +126,7 @@ pub struct RunInfo {
     /// Best fitness of any completed generation.
     pub best_fitness: Option<f64>,
     /// The genome that had it.
-    pub best_genome_id: Option<i64>,
+    pub best_genome_id: Option<GenomeId>,
     /// Simulator version the run started with.
     pub sim_version: String,
     /// Full configuration as JSON.
@@ -93,12 +147,12 @@ pub struct GenerationSummary {
     /// Population standard deviation of fitness.
     pub std_fitness: f64,
     /// Id of the best genome.
-    pub best_genome_id: i64,
+    pub best_genome_id: GenomeId,
 }
 
 impl GenerationSummary {
     /// Summarises a generation's fitnesses (in population order, with their genome ids).
-    pub fn of(generation: u32, fitness: &[(i64, f64)]) -> GenerationSummary {
+    pub fn of(generation: u32, fitness: &[(GenomeId, f64)]) -> GenerationSummary {
         let n = fitness.len() as f64;
         let mean = fitness.iter().map(|f| f.1).sum::<f64>() / n;
         let variance = fitness.iter().map(|f| (f.1 - mean) * (f.1 - mean)).sum::<f64>() / n;
@@ -119,21 +173,37 @@ impl GenerationSummary {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct GenomeRecord {
     /// Genome id.
-    pub genome_id: i64,
+    pub genome_id: GenomeId,
     /// Run id.
-    pub run_id: i64,
+    pub run_id: RunId,
     /// Generation.
     pub generation: u32,
-    /// Genes in canonical order.
-    pub genes: [f64; 9],
+    /// The genes (as an array in canonical order in JSON, as stored).
+    #[serde(with = "genes_as_array")]
+    pub genes: Genome,
     /// Operator name.
     pub operator: String,
     /// Parent ids.
-    pub parent_ids: Vec<i64>,
+    pub parent_ids: Vec<GenomeId>,
     /// Mean fitness over the run's scenarios.
     pub fitness: Option<f64>,
     /// Mean of each metric over the scenarios (stop reason of the first scenario).
     pub mean_metrics: Option<Metrics>,
+}
+
+/// Genes serialized as the array of [`evoadapt_sim::GENE_NAMES`] order, the format `--json` has always
+/// printed.
+mod genes_as_array {
+    use evoadapt_sim::Genome;
+    use serde::{Deserialize, Deserializer, Serialize, Serializer};
+
+    pub fn serialize<S: Serializer>(genome: &Genome, serializer: S) -> Result<S::Ok, S::Error> {
+        genome.to_array().serialize(serializer)
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(deserializer: D) -> Result<Genome, D::Error> {
+        <[f64; 9]>::deserialize(deserializer).map(Genome::from_array)
+    }
 }
 
 /// Parses a stored stop-reason name.
@@ -143,21 +213,36 @@ pub fn parse_stop(name: &str) -> Option<StopReason> {
 
 #[cfg(test)]
 mod tests {
+    use proptest::prelude::*;
+
     use super::*;
 
     #[test]
     fn genome_ids_pack_and_order() {
-        assert!(genome_id(1, 0, 0) < genome_id(1, 0, 1));
-        assert!(genome_id(1, 0, MAX_INDEX) < genome_id(1, 1, 0));
-        assert!(genome_id(1, MAX_INDEX, MAX_INDEX) < genome_id(2, 0, 0));
+        let id = |run, generation, index| GenomeId::new(RunId(run), generation, index);
+        assert!(id(1, 0, 0) < id(1, 0, 1));
+        assert!(id(1, 0, MAX_INDEX) < id(1, 1, 0));
+        assert!(id(1, MAX_INDEX, MAX_INDEX) < id(2, 0, 0));
+        assert_eq!(id(1, 0, 0).0, 1 << 40, "the packing is part of the stored data and must not change");
+    }
+
+    proptest! {
+        #[test]
+        fn genome_id_accessors_invert_new(run in 1i64..(1 << 22), generation in 0..=MAX_INDEX, index in 0..=MAX_INDEX) {
+            let id = GenomeId::new(RunId(run), generation, index);
+            prop_assert_eq!((id.run(), id.generation(), id.index()), (RunId(run), generation, index));
+        }
     }
 
     #[test]
     fn summary_statistics() {
-        let s = GenerationSummary::of(3, &[(10, 1.0), (11, 3.0), (12, 3.0), (13, 1.0)]);
+        let s = GenerationSummary::of(
+            3,
+            &[(GenomeId(10), 1.0), (GenomeId(11), 3.0), (GenomeId(12), 3.0), (GenomeId(13), 1.0)],
+        );
         assert_eq!(
             (s.best_fitness, s.mean_fitness, s.min_fitness, s.std_fitness, s.best_genome_id),
-            (3.0, 2.0, 1.0, 1.0, 11)
+            (3.0, 2.0, 1.0, 1.0, GenomeId(11))
         );
     }
 }

@@ -99,10 +99,11 @@ impl RunningCoordinator {
 /// Opens the database, resumes every unfinished run and starts serving.
 pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     config.validate()?;
-    let store = Store::open(&config.db).await?;
+    let (store, connection) = Store::open(&config.db).await?;
     let stop = Arc::new(Notify::new());
     let scheduler = Scheduler::resume(
         store,
+        connection,
         SchedulerConfig {
             lease_timeout: config.lease_timeout,
             max_lease_tasks: config.max_lease_tasks,

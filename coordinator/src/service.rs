@@ -1,5 +1,6 @@
-//! The gRPC services: thin adapters from wire requests (through [`crate::convert`]) to the [`Scheduler`]
-//! and the store's queries, and from [`CoordinatorError`] to `tonic::Status`.
+//! The gRPC services: thin adapters from wire requests (through [`crate::convert`], which builds and
+//! checks every wire message) to the [`Scheduler`] and the store's queries, and from [`CoordinatorError`]
+//! to `tonic::Status`. Nothing here reads or builds a wire message's fields itself.
 
 use std::pin::Pin;
 use std::sync::Arc;
@@ -9,10 +10,13 @@ use evoadapt_proto::v1 as pb;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
-use crate::convert;
+use crate::convert::{self, required};
 use crate::error::CoordinatorError;
-use crate::model::RunStatus;
-use crate::scheduler::{Scheduler, Submitted};
+use crate::model::{RunId, RunStatus};
+use crate::scheduler::Scheduler;
+
+/// Largest `BestGenomes` answer.
+const MAX_BEST: u32 = 1000;
 
 /// Implements `evoadapt.v1.WorkerService`.
 #[derive(Debug, Clone)]
@@ -28,42 +32,20 @@ impl WorkerApi {
     }
 }
 
-fn required<'a>(value: &'a str, field: &str) -> Result<&'a str, CoordinatorError> {
-    if value.is_empty() { Err(CoordinatorError::InvalidArgument(format!("{field} is missing"))) } else { Ok(value) }
-}
-
 #[tonic::async_trait]
 impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn register(&self, request: Request<pb::RegisterRequest>) -> Result<Response<pb::RegisterResponse>, Status> {
         let r = request.into_inner();
         let id = self.scheduler.register(&r.name, r.threads, &r.protocol_version, &r.sim_version).await?;
         tracing::info!(worker = %id, name = %r.name, threads = r.threads, "worker registered");
-        Ok(Response::new(pb::RegisterResponse { worker_id: id, lease_timeout_ms: self.lease_timeout_ms }))
+        Ok(Response::new(convert::registered_to(id, self.lease_timeout_ms)))
     }
 
     async fn lease(&self, request: Request<pb::LeaseRequest>) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
         let worker = required(&r.worker_id, "worker_id")?;
         let grant = self.scheduler.lease(worker, r.max_tasks, Duration::from_millis(u64::from(r.wait_ms))).await?;
-        let response = match grant {
-            None => pb::LeaseResponse { lease_timeout_ms: self.lease_timeout_ms, ..Default::default() },
-            Some(g) => pb::LeaseResponse {
-                lease_id: g.lease_id,
-                tasks: g
-                    .tasks
-                    .into_iter()
-                    .map(|t| pb::Task {
-                        genome_id: t.genome_id as u64,
-                        scenario_index: t.scenario_index,
-                        scenario_hash: t.scenario_hash,
-                        genes: Some(convert::genes_to(t.genes)),
-                    })
-                    .collect(),
-                scenarios: g.scenarios.into_iter().collect(),
-                lease_timeout_ms: self.lease_timeout_ms,
-            },
-        };
-        Ok(Response::new(response))
+        Ok(Response::new(convert::lease_to(grant, self.lease_timeout_ms)))
     }
 
     async fn heartbeat(
@@ -72,37 +54,22 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
     ) -> Result<Response<pb::HeartbeatResponse>, Status> {
         let r = request.into_inner();
         let unknown = self.scheduler.heartbeat(required(&r.worker_id, "worker_id")?, &r.lease_ids)?;
-        Ok(Response::new(pb::HeartbeatResponse { unknown_lease_ids: unknown }))
+        Ok(Response::new(convert::heartbeat_to(unknown)))
     }
 
     async fn submit(&self, request: Request<pb::SubmitRequest>) -> Result<Response<pb::SubmitResponse>, Status> {
         let r = request.into_inner();
         let worker = required(&r.worker_id, "worker_id")?;
         let lease = required(&r.lease_id, "lease_id")?;
-        let results = r
-            .results
-            .iter()
-            .enumerate()
-            .map(|(i, res)| {
-                Ok(Submitted {
-                    genome_id: convert::id_from(res.genome_id, &format!("results[{i}].genome_id"))?,
-                    scenario_index: res.scenario_index,
-                    metrics: convert::metrics_from(res.metrics.as_ref(), &format!("results[{i}].metrics"))?,
-                })
-            })
-            .collect::<Result<Vec<_>, CoordinatorError>>()?;
+        let results = convert::submitted_from(&r.results)?;
         let outcome = self.scheduler.submit(worker, lease, &results).await?;
-        Ok(Response::new(pb::SubmitResponse {
-            accepted: outcome.accepted,
-            duplicates: outcome.duplicates,
-            mismatches: outcome.mismatches,
-        }))
+        Ok(Response::new(convert::submit_outcome_to(outcome)))
     }
 
     async fn release(&self, request: Request<pb::ReleaseRequest>) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = request.into_inner();
         self.scheduler.release(required(&r.worker_id, "worker_id")?, required(&r.lease_id, "lease_id")?)?;
-        Ok(Response::new(pb::ReleaseResponse {}))
+        Ok(Response::new(convert::released_to()))
     }
 }
 
@@ -120,12 +87,7 @@ impl CampaignApi {
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
         let runs = self.scheduler.store().list_runs(Some(campaign_id)).await?;
-        let finished = runs.iter().all(|r| r.status.is_final());
-        Ok(pb::CampaignProgress {
-            runs: runs.iter().map(convert::run_to).collect(),
-            evaluations_done: self.scheduler.evaluations_in_flight(campaign_id),
-            finished,
-        })
+        Ok(convert::progress_to(&runs, self.scheduler.evaluations_in_flight(campaign_id)))
     }
 
     async fn change_status(
@@ -133,10 +95,14 @@ impl CampaignApi {
         request: Request<pb::RunRequest>,
         status: RunStatus,
     ) -> Result<Response<pb::Run>, Status> {
-        let run_id = convert::id_from(request.into_inner().run_id, "run_id")?;
+        let run_id = run_of(&request.into_inner())?;
         self.scheduler.set_status(run_id, status).await?;
         Ok(Response::new(convert::run_to(&self.scheduler.store().get_run(run_id).await?)))
     }
+}
+
+fn run_of(request: &pb::RunRequest) -> Result<RunId, CoordinatorError> {
+    convert::run_id_from(request.run_id, "run_id")
 }
 
 type ProgressStream = Pin<Box<dyn Stream<Item = Result<pb::CampaignProgress, Status>> + Send + 'static>>;
@@ -150,21 +116,19 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let spec = convert::campaign_from(request.into_inner().spec.as_ref())?;
         let (campaign_id, run_ids) = self.scheduler.create_campaign(&spec).await?;
         tracing::info!(campaign = campaign_id, runs = run_ids.len(), name = %spec.name, "campaign created");
-        Ok(Response::new(pb::CreateCampaignResponse {
-            campaign_id: campaign_id as u64,
-            run_ids: run_ids.into_iter().map(|id| id as u64).collect(),
-        }))
+        Ok(Response::new(convert::created_to(campaign_id, &run_ids)))
     }
 
     async fn list_runs(&self, request: Request<pb::ListRunsRequest>) -> Result<Response<pb::ListRunsResponse>, Status> {
         let campaign = request.into_inner().campaign_id;
+        // 0 (unset) lists every campaign's runs.
         let campaign = (campaign != 0).then(|| convert::id_from(campaign, "campaign_id")).transpose()?;
         let runs = self.scheduler.store().list_runs(campaign).await?;
-        Ok(Response::new(pb::ListRunsResponse { runs: runs.iter().map(convert::run_to).collect() }))
+        Ok(Response::new(convert::runs_to(&runs)))
     }
 
     async fn get_run(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::Run>, Status> {
-        let run_id = convert::id_from(request.into_inner().run_id, "run_id")?;
+        let run_id = run_of(&request.into_inner())?;
         Ok(Response::new(convert::run_to(&self.scheduler.store().get_run(run_id).await?)))
     }
 
@@ -212,17 +176,13 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         &self,
         request: Request<pb::RunRequest>,
     ) -> Result<Response<pb::FitnessHistoryResponse>, Status> {
-        let run_id = convert::id_from(request.into_inner().run_id, "run_id")?;
-        let history = self.scheduler.store().history(run_id).await?;
-        Ok(Response::new(pb::FitnessHistoryResponse {
-            generations: history.iter().map(convert::generation_to).collect(),
-        }))
+        let run_id = run_of(&request.into_inner())?;
+        Ok(Response::new(convert::history_to(&self.scheduler.store().history(run_id).await?)))
     }
 
     async fn lineage(&self, request: Request<pb::LineageRequest>) -> Result<Response<pb::LineageResponse>, Status> {
-        let genome_id = convert::id_from(request.into_inner().genome_id, "genome_id")?;
-        let genomes = self.scheduler.store().lineage(genome_id).await?;
-        Ok(Response::new(pb::LineageResponse { genomes: genomes.iter().map(convert::genome_to).collect() }))
+        let genome_id = convert::genome_id_from(request.into_inner().genome_id, "genome_id")?;
+        Ok(Response::new(convert::lineage_to(&self.scheduler.store().lineage(genome_id).await?)))
     }
 
     async fn best_genomes(
@@ -230,10 +190,9 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         request: Request<pb::BestGenomesRequest>,
     ) -> Result<Response<pb::BestGenomesResponse>, Status> {
         let r = request.into_inner();
-        let run_id = convert::id_from(r.run_id, "run_id")?;
-        let limit = if r.limit == 0 { 1 } else { r.limit.min(1000) };
-        let genomes = self.scheduler.store().best_genomes(run_id, limit).await?;
-        Ok(Response::new(pb::BestGenomesResponse { genomes: genomes.iter().map(convert::genome_to).collect() }))
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let limit = if r.limit == 0 { 1 } else { r.limit.min(MAX_BEST) };
+        Ok(Response::new(convert::best_to(&self.scheduler.store().best_genomes(run_id, limit).await?)))
     }
 
     async fn get_scenario(
@@ -242,6 +201,6 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<pb::GetScenarioResponse>, Status> {
         let hash = request.into_inner().scenario_hash;
         let hash = required(&hash, "scenario_hash")?;
-        Ok(Response::new(pb::GetScenarioResponse { scenario_json: self.scheduler.store().scenario(hash).await? }))
+        Ok(Response::new(convert::scenario_to(self.scheduler.store().scenario(hash).await?)))
     }
 }

@@ -43,6 +43,14 @@ pub enum StopReason {
 }
 
 impl StopReason {
+    /// Every stop reason.
+    pub const ALL: [StopReason; 3] = [StopReason::Horizon, StopReason::PathEnd, StopReason::Aborted];
+
+    /// The stop reason with this [`StopReason::name`].
+    pub fn from_name(name: &str) -> Option<StopReason> {
+        StopReason::ALL.into_iter().find(|s| s.name() == name)
+    }
+
     /// A short lowercase name.
     pub fn name(self) -> &'static str {
         match self {
@@ -68,6 +76,47 @@ pub struct Metrics {
     pub sim_time_s: f64,
     /// Why the run stopped.
     pub stop: StopReason,
+}
+
+/// Names of the numeric metrics in the order of [`Metrics::numbers`]; stored columns and exported fields
+/// carry these names. The one place that lists them, with the two functions below.
+pub const METRIC_NAMES: [&str; 5] = ["fitness", "distance_m", "mean_cross_track_m", "max_cross_track_m", "sim_time_s"];
+
+impl Metrics {
+    /// The numeric metrics in [`METRIC_NAMES`] order.
+    pub fn numbers(&self) -> [f64; 5] {
+        [self.fitness, self.distance_m, self.mean_cross_track_m, self.max_cross_track_m, self.sim_time_s]
+    }
+
+    /// Metrics from numbers in [`METRIC_NAMES`] order.
+    pub fn from_numbers(n: [f64; 5], stop: StopReason) -> Metrics {
+        Metrics {
+            fitness: n[0],
+            distance_m: n[1],
+            mean_cross_track_m: n[2],
+            max_cross_track_m: n[3],
+            sim_time_s: n[4],
+            stop,
+        }
+    }
+
+    /// Whether two results are the same bit for bit (`==` would call `0.0` and `-0.0` equal): how
+    /// duplicate evaluations are compared, since evaluation is deterministic.
+    pub fn bit_eq(&self, other: &Metrics) -> bool {
+        self.numbers().map(f64::to_bits) == other.numbers().map(f64::to_bits) && self.stop == other.stop
+    }
+
+    /// The mean of each numeric metric over `all`, with the stop reason of the first; `None` when empty.
+    pub fn mean(all: &[Metrics]) -> Option<Metrics> {
+        let first = all.first()?;
+        let mut sums = [0.0; 5];
+        for m in all {
+            for (sum, value) in sums.iter_mut().zip(m.numbers()) {
+                *sum += value;
+            }
+        }
+        Some(Metrics::from_numbers(sums.map(|s| s / all.len() as f64), first.stop))
+    }
 }
 
 /// One control tick of a traced evaluation.
@@ -276,6 +325,22 @@ pub fn evaluate(genome: &Genome, scenario: &Scenario) -> Result<Metrics> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn metrics_numbers_round_trip_and_compare_by_bits() {
+        let m = Metrics::from_numbers([1.0, 2.0, 0.5, 0.75, 3.0], StopReason::PathEnd);
+        assert_eq!(Metrics::from_numbers(m.numbers(), m.stop), m);
+        assert!(m.bit_eq(&m));
+        let negative_zero = Metrics { fitness: -0.0, ..Metrics { fitness: 0.0, ..m } };
+        assert!(!negative_zero.bit_eq(&Metrics { fitness: 0.0, ..m }), "bits, not values");
+        assert!(!m.bit_eq(&Metrics { stop: StopReason::Aborted, ..m }));
+        let mean = Metrics::mean(&[m, Metrics::from_numbers([3.0; 5], StopReason::Horizon)]).expect("two");
+        assert_eq!((mean.numbers(), mean.stop), ([2.0, 2.5, 1.75, 1.875, 3.0], StopReason::PathEnd));
+        assert_eq!(Metrics::mean(&[]), None);
+        for stop in StopReason::ALL {
+            assert_eq!(StopReason::from_name(stop.name()), Some(stop));
+        }
+    }
 
     #[test]
     fn small_angle_cos_sin_matches_libm() {

@@ -1,0 +1,145 @@
+//! Completing a generation: its summary, the next generation (a pure function of the run's configuration
+//! and the finished generation, [`crate::ga`]), and the reuse of known results for genomes identical to
+//! one of their parents.
+
+use std::collections::HashMap;
+
+use evoadapt_sim::Metrics;
+
+use crate::error::Result;
+use crate::ga::{self, Offspring, Parent};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId};
+use crate::scheduler::Scheduler;
+use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
+use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
+
+/// A generation's rows, with each genome's id derived from (run, generation, index): the one place that
+/// numbers genomes.
+pub(super) fn generation_rows(
+    run_id: RunId,
+    generation: u32,
+    offspring: &[Offspring],
+    scenarios: Vec<(String, String)>,
+) -> GenerationRows {
+    GenerationRows {
+        run_id,
+        generation,
+        genomes: offspring
+            .iter()
+            .enumerate()
+            .map(|(i, o)| NewGenome {
+                id: GenomeId::new(run_id, generation, i as u32),
+                genome: o.genome,
+                operator: o.operator.name(),
+                parents: o.parents.clone(),
+            })
+            .collect(),
+        scenarios,
+    }
+}
+
+/// The (hash, canonical JSON) rows of a generation's scenarios.
+pub(super) fn scenario_rows(scenarios: &[ScenarioSlot]) -> Vec<(String, String)> {
+    scenarios.iter().map(|s| (s.hash.clone(), s.json.clone())).collect()
+}
+
+/// The (id, genes) of each genome of a generation, for the scheduler's memory.
+pub(super) fn members(rows: &GenerationRows) -> Vec<(GenomeId, evoadapt_sim::Genome)> {
+    rows.genomes.iter().map(|g| (g.id, g.genome)).collect()
+}
+
+impl Scheduler {
+    /// If the run's current generation is fully evaluated, completes it and starts the next, queuing the
+    /// writes (after the evaluations already queued).
+    pub(super) fn advance_if_complete(&self, state: &mut State, run_id: RunId) -> Result<()> {
+        // A generation made only of copies of the previous one is complete as soon as it exists.
+        while self.advance_once(state, run_id)? {}
+        Ok(())
+    }
+
+    /// Completes the run's generation if it is fully evaluated; returns whether it did and the next
+    /// generation is complete already.
+    fn advance_once(&self, state: &mut State, run_id: RunId) -> Result<bool> {
+        let Some(run) = state.runs.get(&run_id) else {
+            return Ok(false);
+        };
+        if !run.is_complete() || run.status.is_final() {
+            return Ok(false);
+        }
+        let k = run.config.scenarios_per_genome;
+        let parents: Vec<Parent> = run
+            .genomes
+            .iter()
+            .map(|(id, genome)| {
+                let total: f64 = (0..k).map(|scenario| run.done[&EvalKey { genome: *id, scenario }].fitness).sum();
+                Parent { id: *id, genome: *genome, fitness: total / f64::from(k) }
+            })
+            .collect();
+        let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
+        let summary = GenerationSummary::of(run.generation, &fitness);
+        let next = run.generation + 1;
+        let finished = next >= run.config.ga.generations;
+        let mut ops = vec![WriteOp::CompleteGeneration {
+            run_id,
+            fitness,
+            summary,
+            expected_evaluations: run.task_count() as i64,
+            finished,
+        }];
+        let mut advanced = false;
+        if finished {
+            state.runs.remove(&run_id);
+            tracing::info!(run = %run_id, best = summary.best_fitness, "run finished");
+        } else {
+            let offspring = ga::next_generation(&run.config.ga, run.config.seed, next, &parents);
+            let scenarios = generation_scenarios(&run.config, next)?;
+            let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
+            let (done, reused) = reuse_known(run, &rows);
+            let next_run =
+                RunState::new(run.campaign_id, run.config.clone(), run.status, next, members(&rows), scenarios, done);
+            ops.push(WriteOp::InsertGeneration(rows));
+            if !reused.is_empty() {
+                ops.push(WriteOp::InsertEvaluations(reused));
+            }
+            advanced = next_run.is_complete();
+            self.install(state, run_id, next_run);
+        }
+        self.writer.queue(ops);
+        Ok(advanced)
+    }
+}
+
+/// Results of the next generation that are already known. Evaluation is a pure function of (genes,
+/// scenario): a genome of the next generation identical to one of the finished generation (elites,
+/// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
+/// gets the stored metrics instead of a second simulation.
+fn reuse_known(finished: &RunState, next: &GenerationRows) -> (HashMap<EvalKey, Metrics>, Vec<EvaluationRow>) {
+    let known: HashMap<([u64; 9], &str), Metrics> = finished
+        .keys()
+        .filter_map(|key| {
+            let genome = finished.genome(key.genome)?;
+            let hash = finished.scenarios[key.scenario as usize].hash.as_str();
+            Some(((genome.to_array().map(f64::to_bits), hash), *finished.done.get(&key)?))
+        })
+        .collect();
+    let mut done = HashMap::new();
+    let mut rows = Vec::new();
+    for genome in &next.genomes {
+        let bits = genome.genome.to_array().map(f64::to_bits);
+        for (scenario, (hash, _)) in next.scenarios.iter().enumerate() {
+            if let Some(metrics) = known.get(&(bits, hash.as_str())) {
+                let key = EvalKey { genome: genome.id, scenario: scenario as u32 };
+                done.insert(key, *metrics);
+                rows.push(EvaluationRow {
+                    genome_id: genome.id,
+                    scenario_index: key.scenario,
+                    scenario_hash: hash.clone(),
+                    metrics: *metrics,
+                    worker_id: REUSED.to_owned(),
+                    attempt: 0,
+                });
+            }
+        }
+    }
+    (done, rows)
+}

@@ -1,0 +1,317 @@
+//! The coordinator's in-memory state: runs' current generations, pending evaluations, leases.
+//!
+//! * [`state`] — what is kept behind the one lock;
+//! * [`lease`] — leases, fair share, heartbeats, releases, the reaper;
+//! * [`submit`] — checking and storing results, comparing duplicates;
+//! * [`advance`] — completing a generation and starting the next, with reuse of known results.
+//!
+//! # Consistency
+//! The database is the truth; memory is rebuilt from it at start-up ([`Scheduler::resume`]). Every state
+//! change that must be durable is queued to the writer *while the state lock is held*, so writes reach the
+//! database in the order the state changed: a generation's completion is always written after all of its
+//! evaluations. A submission is acknowledged only after the writer has committed its results. If the
+//! writer ever fails, the coordinator stops (crash-only): a restart rebuilds memory from what was
+//! committed, so nothing acknowledged is lost and nothing unacknowledged is believed.
+//!
+//! # Determinism
+//! The next generation is a pure function of the run's configuration and the finished generation
+//! ([`crate::ga`]); genome ids are derived from (run, generation, index). So the order in which workers
+//! return results, and how many there are, changes nothing in what is stored.
+
+mod advance;
+mod lease;
+mod state;
+mod submit;
+#[cfg(test)]
+mod tests;
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex, MutexGuard};
+use std::time::{Duration, Instant};
+
+use evoadapt_sim::{Genome, Metrics};
+use tokio::sync::{Notify, watch};
+
+use crate::campaign::CampaignSpec;
+use crate::error::{CoordinatorError, Result};
+use crate::ga;
+use crate::model::{EvalKey, MAX_INDEX, RunId, RunStatus};
+use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
+use advance::{generation_rows, members, scenario_rows};
+pub use state::ScenarioSlot;
+use state::{RunState, State, WorkerSeen, generation_scenarios};
+pub use submit::validate_metrics;
+
+/// A record as stored JSON.
+fn json<T: serde::Serialize>(value: &T) -> Result<String> {
+    serde_json::to_string(value).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))
+}
+
+/// A leased evaluation, as handed to a worker.
+#[derive(Debug, Clone)]
+pub struct LeasedTask {
+    /// The evaluation.
+    pub key: EvalKey,
+    /// Content hash of its scenario.
+    pub scenario_hash: String,
+    /// The genome's genes.
+    pub genome: Genome,
+}
+
+/// A granted lease.
+#[derive(Debug, Clone)]
+pub struct Grant {
+    /// Lease id.
+    pub lease_id: String,
+    /// The tasks.
+    pub tasks: Vec<LeasedTask>,
+    /// Canonical JSON of each scenario the tasks use, by hash.
+    pub scenarios: HashMap<String, String>,
+}
+
+/// A submitted result.
+#[derive(Debug, Clone, Copy)]
+pub struct Submitted {
+    /// The evaluation.
+    pub key: EvalKey,
+    /// Metrics.
+    pub metrics: Metrics,
+}
+
+/// Outcome of a submission.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct SubmitOutcome {
+    /// Newly stored.
+    pub accepted: u32,
+    /// Already stored, bit-identical.
+    pub duplicates: u32,
+    /// Already stored, different (recorded as an error).
+    pub mismatches: u32,
+}
+
+/// Scheduler tuning.
+#[derive(Debug, Clone)]
+pub struct SchedulerConfig {
+    /// How long a lease lives without a heartbeat.
+    pub lease_timeout: Duration,
+    /// Most tasks in one lease.
+    pub max_lease_tasks: u32,
+    /// Longest long-poll wait.
+    pub max_wait: Duration,
+}
+
+/// The shared coordinator core used by both gRPC services.
+#[derive(Debug)]
+pub struct Scheduler {
+    state: Mutex<State>,
+    store: Store,
+    writer: WriterHandle,
+    config: SchedulerConfig,
+    work_available: Notify,
+    progress: watch::Sender<u64>,
+    /// Random per process start, so lease ids of a previous coordinator are never mistaken for current ones.
+    epoch: u64,
+}
+
+impl Scheduler {
+    /// Builds the scheduler from the database and starts the writer on `connection`, the database's one
+    /// write connection. `fatal` fires if a write fails.
+    pub async fn resume(
+        store: Store,
+        connection: WriteConnection,
+        config: SchedulerConfig,
+        fatal: Arc<Notify>,
+    ) -> Result<Arc<Scheduler>> {
+        let writer = writer::spawn(connection, fatal);
+        let epoch = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_nanos() as u64)
+            .unwrap_or(0);
+        let scheduler = Arc::new(Scheduler {
+            state: Mutex::new(State::default()),
+            store: store.clone(),
+            writer,
+            config,
+            work_available: Notify::new(),
+            progress: watch::channel(0).0,
+            epoch: evoadapt_sim::rng::splitmix64(epoch),
+        });
+        let loaded = store.load_unfinished().await?;
+        let workers = store.workers().await?;
+        {
+            let mut state = scheduler.lock();
+            // Workers registered with another protocol or simulator version must register again.
+            for worker in workers.into_iter().filter(|w| {
+                w.protocol_version == evoadapt_proto::PROTOCOL_VERSION && w.sim_version == evoadapt_sim::SIM_VERSION
+            }) {
+                state.workers.insert(worker.id, WorkerSeen { threads: worker.threads, last_seen: None });
+            }
+            for run in loaded {
+                let run_id = run.run_id;
+                let loaded = Self::loaded_state(run)?;
+                scheduler.install(&mut state, run_id, loaded);
+                // A crash between a generation's last result and its completion leaves it complete here.
+                scheduler.advance_if_complete(&mut state, run_id)?;
+            }
+        }
+        Ok(scheduler)
+    }
+
+    fn lock(&self) -> MutexGuard<'_, State> {
+        // A panic while holding the lock would be a bug; the state is still the best we have.
+        self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The store (for read queries).
+    pub fn store(&self) -> &Store {
+        &self.store
+    }
+
+    /// Subscribes to progress: the value changes whenever a generation completes or a status changes.
+    pub fn subscribe(&self) -> watch::Receiver<u64> {
+        self.progress.subscribe()
+    }
+
+    fn bump_progress(&self) {
+        self.progress.send_modify(|v| *v += 1);
+    }
+
+    fn loaded_state(run: LoadedRun) -> Result<RunState> {
+        let scenarios = generation_scenarios(&run.config, run.generation)?;
+        let done = run
+            .evaluations
+            .iter()
+            .map(|e| (EvalKey { genome: e.genome_id, scenario: e.scenario_index }, e.metrics))
+            .collect();
+        let mut state =
+            RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
+        state.attempts = run
+            .evaluations
+            .iter()
+            .map(|e| (EvalKey { genome: e.genome_id, scenario: e.scenario_index }, e.attempt))
+            .collect();
+        Ok(state)
+    }
+
+    fn install(&self, state: &mut State, run_id: RunId, run: RunState) {
+        state.runs.insert(run_id, run);
+        self.work_available.notify_waiters();
+    }
+
+    /// Creates a campaign: validates, stores it with every run's generation 0, and starts scheduling.
+    pub async fn create_campaign(&self, spec: &CampaignSpec) -> Result<(i64, Vec<RunId>)> {
+        let configs = spec.expand()?;
+        for config in &configs {
+            if config.ga.population > MAX_INDEX {
+                return Err(CoordinatorError::InvalidConfig(format!("ga.population: at most {MAX_INDEX}")));
+            }
+        }
+        let runs = configs
+            .iter()
+            .map(|c| {
+                Ok(NewRun {
+                    seed: c.seed,
+                    path_index: c.path_index,
+                    variant_index: c.variant_index,
+                    config_json: json(c)?,
+                    sim_version: c.sim_version.clone(),
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        // Generation 0 of every run is computed before anything is written, so a campaign whose scenarios
+        // cannot be built is refused whole.
+        let scenarios: Vec<Vec<ScenarioSlot>> =
+            configs.iter().map(|c| generation_scenarios(c, 0)).collect::<Result<_>>()?;
+        let scenario_json: Vec<Vec<(String, String)>> = scenarios.iter().map(|s| scenario_rows(s)).collect();
+        let offspring: Vec<Vec<ga::Offspring>> =
+            configs.iter().map(|c| ga::initial_population(&c.ga, c.seed, &c.initial_genomes)).collect();
+        let (campaign_id, generations) = self
+            .writer
+            .create_campaign(NewCampaign {
+                name: spec.name.clone(),
+                spec_json: json(spec)?,
+                runs,
+                generation_zero: Box::new(move |run_id, i| {
+                    generation_rows(run_id, 0, &offspring[i], scenario_json[i].clone())
+                }),
+            })
+            .await?;
+        let run_ids: Vec<RunId> = generations.iter().map(|g| g.run_id).collect();
+        {
+            let mut state = self.lock();
+            for ((rows, config), scenarios) in generations.iter().zip(configs).zip(scenarios) {
+                let run =
+                    RunState::new(campaign_id, config, RunStatus::Running, 0, members(rows), scenarios, HashMap::new());
+                self.install(&mut state, rows.run_id, run);
+            }
+        }
+        self.bump_progress();
+        Ok((campaign_id, run_ids))
+    }
+
+    /// Registers a worker after checking its versions.
+    pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<String> {
+        if protocol != evoadapt_proto::PROTOCOL_VERSION || sim != evoadapt_sim::SIM_VERSION {
+            return Err(CoordinatorError::FailedPrecondition(format!(
+                "version mismatch: this coordinator speaks protocol {} with simulator {}, the worker has protocol {protocol:?} with simulator {sim:?}; run the same evoadapt release on both",
+                evoadapt_proto::PROTOCOL_VERSION,
+                evoadapt_sim::SIM_VERSION
+            )));
+        }
+        let (commit, id) = {
+            let mut state = self.lock();
+            let id = format!(
+                "w{:016x}",
+                evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
+            );
+            state.workers.insert(id.clone(), WorkerSeen { threads, last_seen: Some(Instant::now()) });
+            let op = WriteOp::RegisterWorker {
+                id: id.clone(),
+                name: name.to_owned(),
+                threads,
+                protocol_version: protocol.to_owned(),
+                sim_version: sim.to_owned(),
+            };
+            (self.writer.send(vec![op]), id)
+        };
+        WriterHandle::committed(commit).await?;
+        Ok(id)
+    }
+
+    /// Pauses, resumes or cancels a run.
+    pub async fn set_status(&self, run_id: RunId, wanted: RunStatus) -> Result<()> {
+        let current = self.store.get_run(run_id).await?.status;
+        let commit = {
+            let mut state = self.lock();
+            let live = state.runs.get(&run_id).map(|r| r.status).unwrap_or(current);
+            if live.is_final() {
+                return Err(CoordinatorError::FailedPrecondition(format!(
+                    "run {run_id} is {} and can no longer change",
+                    live.name()
+                )));
+            }
+            if let Some(run) = state.runs.get_mut(&run_id) {
+                run.status = wanted;
+            }
+            if wanted == RunStatus::Cancelled {
+                state.runs.remove(&run_id);
+            }
+            self.work_available.notify_waiters();
+            self.writer.send(vec![WriteOp::SetStatus { run_id, status: wanted }])
+        };
+        WriterHandle::committed(commit).await?;
+        self.bump_progress();
+        Ok(())
+    }
+
+    /// Evaluations stored so far in the current generations of a campaign's live runs.
+    pub fn evaluations_in_flight(&self, campaign_id: i64) -> u64 {
+        let state = self.lock();
+        state.runs.values().filter(|r| r.campaign_id == campaign_id).map(|r| r.done.len() as u64).sum()
+    }
+
+    /// Waits until every queued write is committed (used at shutdown and by tests).
+    pub async fn flush(&self) -> Result<()> {
+        self.writer.flush().await
+    }
+}

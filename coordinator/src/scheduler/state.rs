@@ -1,0 +1,200 @@
+//! What the scheduler keeps in memory, behind its one lock: each live run's current generation with its
+//! queue of pending evaluations, the leases out, and the registered workers.
+
+use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::time::Instant;
+
+use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
+
+use crate::campaign::RunConfig;
+use crate::error::{CoordinatorError, Result};
+use crate::model::{EvalKey, GenomeId, RunId, RunStatus};
+
+/// One of a generation's K scenarios, prepared for handing out and for checking results.
+#[derive(Debug)]
+pub struct ScenarioSlot {
+    /// Content hash.
+    pub(crate) hash: String,
+    /// Canonical JSON, as workers receive it.
+    pub(crate) json: String,
+    /// Length of its path, metres (a result cannot have driven further).
+    pub(crate) path_length: f64,
+    /// The scenario.
+    pub(crate) scenario: Scenario,
+}
+
+impl ScenarioSlot {
+    /// Prepares a scenario: builds its path (which also checks it can be built).
+    pub fn prepare(scenario: Scenario) -> Result<ScenarioSlot> {
+        let prepared = PreparedScenario::new(&scenario).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))?;
+        Ok(ScenarioSlot {
+            hash: scenario.content_hash(),
+            json: scenario.canonical_json(),
+            path_length: prepared.path().length(),
+            scenario,
+        })
+    }
+}
+
+/// The K scenarios of a run's generation, in scenario-index order.
+pub(super) fn generation_scenarios(config: &RunConfig, generation: u32) -> Result<Vec<ScenarioSlot>> {
+    (0..config.scenarios_per_genome).map(|k| ScenarioSlot::prepare(config.scenario(generation, k))).collect()
+}
+
+/// A live run: its current generation and how far its evaluation has come.
+#[derive(Debug)]
+pub(super) struct RunState {
+    pub campaign_id: i64,
+    pub config: RunConfig,
+    pub status: RunStatus,
+    pub generation: u32,
+    /// The generation's genomes; a genome's position is its id's index.
+    pub genomes: Vec<(GenomeId, Genome)>,
+    pub scenarios: Vec<ScenarioSlot>,
+    /// Results known for this generation (stored, or queued to the writer).
+    pub done: HashMap<EvalKey, Metrics>,
+    /// Evaluations to lease, in order; `queued` holds the same keys, for constant-time membership.
+    pending: VecDeque<EvalKey>,
+    queued: HashSet<EvalKey>,
+    /// How many times each evaluation has been leased.
+    pub attempts: HashMap<EvalKey, u32>,
+}
+
+impl RunState {
+    /// A run's generation with the results already known; everything else is pending, in population
+    /// order then scenario order.
+    pub fn new(
+        campaign_id: i64,
+        config: RunConfig,
+        status: RunStatus,
+        generation: u32,
+        genomes: Vec<(GenomeId, Genome)>,
+        scenarios: Vec<ScenarioSlot>,
+        done: HashMap<EvalKey, Metrics>,
+    ) -> RunState {
+        let mut run = RunState {
+            campaign_id,
+            status,
+            generation,
+            genomes,
+            scenarios,
+            done,
+            pending: VecDeque::new(),
+            queued: HashSet::new(),
+            attempts: HashMap::new(),
+            config,
+        };
+        let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
+        for key in keys {
+            run.queued.insert(key);
+            run.pending.push_back(key);
+        }
+        run
+    }
+
+    /// Every evaluation of the generation, in population order then scenario order.
+    pub fn keys(&self) -> impl Iterator<Item = EvalKey> + '_ {
+        self.genomes.iter().flat_map(move |(genome, _)| {
+            (0..self.config.scenarios_per_genome).map(move |scenario| EvalKey { genome: *genome, scenario })
+        })
+    }
+
+    /// Evaluations in a generation.
+    pub fn task_count(&self) -> usize {
+        self.genomes.len() * self.config.scenarios_per_genome as usize
+    }
+
+    /// Whether every evaluation of the generation has a result.
+    pub fn is_complete(&self) -> bool {
+        self.done.len() == self.task_count()
+    }
+
+    /// Whether `key` is an evaluation of this generation.
+    pub fn contains(&self, key: EvalKey) -> bool {
+        self.genome(key.genome).is_some() && key.scenario < self.config.scenarios_per_genome
+    }
+
+    /// The genes of one of the generation's genomes.
+    pub fn genome(&self, id: GenomeId) -> Option<&Genome> {
+        self.genomes.get(id.index() as usize).filter(|(g, _)| *g == id).map(|(_, genome)| genome)
+    }
+
+    /// Evaluations waiting to be leased.
+    pub fn pending_len(&self) -> usize {
+        self.pending.len()
+    }
+
+    /// The next evaluation to lease that has no result yet.
+    pub fn pop_pending(&mut self) -> Option<EvalKey> {
+        while let Some(key) = self.pending.pop_front() {
+            self.queued.remove(&key);
+            if !self.done.contains_key(&key) {
+                return Some(key);
+            }
+        }
+        None
+    }
+
+    /// Puts an evaluation back at the front of the queue, unless it has a result, is queued already or is
+    /// not part of this generation.
+    pub fn requeue_front(&mut self, key: EvalKey) {
+        if !self.done.contains_key(&key) && self.contains(key) && self.queued.insert(key) {
+            self.pending.push_front(key);
+        }
+    }
+}
+
+/// Evaluations handed to one worker.
+#[derive(Debug)]
+pub(super) struct Lease {
+    pub worker_id: String,
+    pub tasks: Vec<(RunId, EvalKey)>,
+    pub expires: Instant,
+    /// Its tasks were re-queued; it is kept a while so that a late result is still recognised.
+    pub expired: bool,
+}
+
+/// A registered worker.
+#[derive(Debug)]
+pub(super) struct WorkerSeen {
+    pub threads: u32,
+    /// Last lease, heartbeat or submission; `None` until the first call after a coordinator start.
+    pub last_seen: Option<Instant>,
+}
+
+/// Everything behind the scheduler's lock.
+#[derive(Debug, Default)]
+pub(super) struct State {
+    pub runs: BTreeMap<RunId, RunState>,
+    pub leases: HashMap<String, Lease>,
+    /// Registered workers (versions were checked at registration).
+    pub workers: HashMap<String, WorkerSeen>,
+    pub next_lease: u64,
+    /// Round-robin position over runs, for fairness.
+    pub cursor: RunId,
+}
+
+impl State {
+    /// Checks the worker is registered and records that it is alive.
+    pub fn check_worker(&mut self, worker_id: &str) -> Result<()> {
+        match self.workers.get_mut(worker_id) {
+            Some(worker) => {
+                worker.last_seen = Some(Instant::now());
+                Ok(())
+            }
+            None => Err(CoordinatorError::NotFound(format!("unknown worker id {worker_id:?}; register first"))),
+        }
+    }
+
+    /// The lease `lease_id` if it exists and belongs to `worker_id`: the one ownership check.
+    pub fn owned_lease(&self, worker_id: &str, lease_id: &str) -> Result<&Lease> {
+        let lease = self
+            .leases
+            .get(lease_id)
+            .ok_or_else(|| CoordinatorError::NotFound(format!("unknown lease id {lease_id:?}")))?;
+        if lease.worker_id != worker_id {
+            return Err(CoordinatorError::PermissionDenied(format!("lease {lease_id} belongs to another worker")));
+        }
+        Ok(lease)
+    }
+}

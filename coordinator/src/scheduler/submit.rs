@@ -1,0 +1,179 @@
+//! Taking results: every result is checked against its lease and its scenario before anything is stored;
+//! a result for an evaluation that already has one is compared bit for bit, never stored twice.
+
+use std::collections::{HashMap, HashSet};
+
+use evoadapt_sim::{Metrics, StopReason};
+
+use crate::error::{CoordinatorError, Result};
+use crate::model::{EvalKey, RunId};
+use crate::scheduler::state::ScenarioSlot;
+use crate::scheduler::{Scheduler, SubmitOutcome, Submitted};
+use crate::store::{EvaluationRow, WriteOp, WriterHandle};
+
+impl Scheduler {
+    /// Validates and stores results; acknowledges after they are committed.
+    pub async fn submit(&self, worker_id: &str, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
+        let (mut outcome, commit, touched, stale) = {
+            let mut state = self.lock();
+            state.check_worker(worker_id)?;
+            let lease = state.owned_lease(worker_id, lease_id)?;
+            let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+            // Validate everything before changing anything: a bad result rejects the whole request.
+            let mut seen = HashSet::new();
+            for r in results {
+                let run_id = *leased.get(&r.key).ok_or_else(|| {
+                    CoordinatorError::InvalidArgument(format!(
+                        "genome {} scenario {} is not part of lease {lease_id}",
+                        r.key.genome, r.key.scenario
+                    ))
+                })?;
+                if !seen.insert(r.key) {
+                    return Err(CoordinatorError::InvalidArgument(format!(
+                        "genome {} scenario {} appears twice in one submission",
+                        r.key.genome, r.key.scenario
+                    )));
+                }
+                if let Some(run) = state.runs.get(&run_id)
+                    && run.generation == r.key.genome.generation()
+                {
+                    validate_metrics(&r.metrics, &run.scenarios[r.key.scenario as usize])?;
+                }
+            }
+            let mut outcome = SubmitOutcome::default();
+            let mut stale = Vec::new();
+            let mut rows = Vec::new();
+            let mut ops = Vec::new();
+            let mut touched = Vec::new();
+            for r in results {
+                let run_id = leased[&r.key];
+                // A run that has moved on (its generation completed) or ended keeps its results only in the
+                // database: those are compared after the lock is released.
+                let Some(run) = state.runs.get_mut(&run_id).filter(|run| run.generation == r.key.genome.generation())
+                else {
+                    stale.push(*r);
+                    continue;
+                };
+                match run.done.get(&r.key) {
+                    Some(stored) if stored.bit_eq(&r.metrics) => outcome.duplicates += 1,
+                    Some(stored) => {
+                        outcome.mismatches += 1;
+                        ops.push(mismatch(worker_id, r, stored));
+                    }
+                    None => {
+                        run.done.insert(r.key, r.metrics);
+                        rows.push(EvaluationRow {
+                            genome_id: r.key.genome,
+                            scenario_index: r.key.scenario,
+                            scenario_hash: run.scenarios[r.key.scenario as usize].hash.clone(),
+                            metrics: r.metrics,
+                            worker_id: worker_id.to_owned(),
+                            attempt: run.attempts.get(&r.key).copied().unwrap_or(1),
+                        });
+                        outcome.accepted += 1;
+                        touched.push(run_id);
+                    }
+                }
+            }
+            if !rows.is_empty() {
+                ops.insert(0, WriteOp::InsertEvaluations(rows));
+            }
+            let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };
+            touched.sort_unstable();
+            touched.dedup();
+            for run_id in &touched {
+                self.advance_if_complete(&mut state, *run_id)?;
+            }
+            (outcome, commit, touched, stale)
+        };
+        if let Some(commit) = commit {
+            WriterHandle::committed(commit).await?;
+        }
+        if !stale.is_empty() {
+            self.compare_with_stored(worker_id, &stale, &mut outcome).await?;
+        }
+        if !touched.is_empty() {
+            self.bump_progress();
+        }
+        Ok(outcome)
+    }
+
+    /// Compares late results of completed generations with what the database holds. Results of cancelled
+    /// runs, which were never stored, are ignored.
+    async fn compare_with_stored(
+        &self,
+        worker_id: &str,
+        late: &[Submitted],
+        outcome: &mut SubmitOutcome,
+    ) -> Result<()> {
+        // Everything queued so far (the generation's own results among it) must be readable first.
+        self.writer.flush().await?;
+        let mut mismatches = Vec::new();
+        for r in late {
+            match self.store.evaluation_metrics(r.key).await? {
+                Some(stored) if stored.bit_eq(&r.metrics) => outcome.duplicates += 1,
+                Some(stored) => {
+                    outcome.mismatches += 1;
+                    mismatches.push(mismatch(worker_id, r, &stored));
+                }
+                None => {}
+            }
+        }
+        if !mismatches.is_empty() {
+            WriterHandle::committed(self.writer.send(mismatches)).await?;
+        }
+        Ok(())
+    }
+}
+
+/// Logs a duplicate that differs from the stored result and returns the write that records it.
+fn mismatch(worker_id: &str, result: &Submitted, stored: &Metrics) -> WriteOp {
+    tracing::warn!(genome = %result.key.genome, k = result.key.scenario, worker = worker_id, "duplicate result differs");
+    WriteOp::RecordMismatch {
+        genome_id: result.key.genome,
+        scenario_index: result.key.scenario,
+        worker_id: worker_id.to_owned(),
+        message: format!("stored {stored:?}, received {:?}", result.metrics),
+    }
+}
+
+/// Checks a result is physically possible for its scenario before it is stored.
+pub fn validate_metrics(m: &Metrics, slot: &ScenarioSlot) -> Result<()> {
+    let bad = |reason: String| Err(CoordinatorError::InvalidArgument(format!("invalid metrics: {reason}")));
+    for (name, value) in evoadapt_sim::METRIC_NAMES.into_iter().zip(m.numbers()) {
+        if !value.is_finite() || value < 0.0 {
+            return bad(format!("{name} must be a finite number >= 0, got {value}"));
+        }
+    }
+    let scenario = &slot.scenario;
+    let length = slot.path_length;
+    if m.distance_m > length + 1e-9 {
+        return bad(format!("distance_m {} exceeds the path length {length}", m.distance_m));
+    }
+    if m.mean_cross_track_m > m.max_cross_track_m {
+        return bad(format!(
+            "mean_cross_track_m {} exceeds max_cross_track_m {}",
+            m.mean_cross_track_m, m.max_cross_track_m
+        ));
+    }
+    let step = 1.0 / f64::from(scenario.rates.physics_hz);
+    if m.sim_time_s <= 0.0 || m.sim_time_s > scenario.horizon_s + step {
+        return bad(format!("sim_time_s {} lies outside (0, {}]", m.sim_time_s, scenario.horizon_s));
+    }
+    let expected = evoadapt_sim::fitness(m.distance_m, m.mean_cross_track_m);
+    if expected.to_bits() != m.fitness.to_bits() {
+        return bad(format!(
+            "fitness {} is inconsistent with distance and mean error (Equation 5 gives {expected})",
+            m.fitness
+        ));
+    }
+    match m.stop {
+        StopReason::Aborted if m.max_cross_track_m <= scenario.abort_cross_track_m => {
+            bad(format!("stop is aborted but max_cross_track_m {} is within the threshold", m.max_cross_track_m))
+        }
+        StopReason::PathEnd if m.distance_m < length - scenario.end_tolerance_m - 1e-9 => {
+            bad(format!("stop is path_end but distance_m {} is short of the end", m.distance_m))
+        }
+        _ => Ok(()),
+    }
+}

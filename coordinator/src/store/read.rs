@@ -1,0 +1,298 @@
+//! Every query: runs, history, lineage, best genomes, evaluations, and the state a coordinator resumes
+//! from. All run on the store's read-only connections.
+
+use std::sync::LazyLock;
+
+use evoadapt_sim::{Genome, METRIC_NAMES, Metrics};
+
+use crate::campaign::RunConfig;
+use crate::error::{CoordinatorError, Result};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, REUSED, RunId, RunInfo, RunStatus};
+use crate::store::Store;
+use crate::store::rows::{self, GENE_COLUMNS, column};
+use crate::store::write::EvaluationRow;
+
+/// An unfinished run as loaded at start-up.
+#[derive(Debug, Clone)]
+pub struct LoadedRun {
+    /// Run id.
+    pub run_id: RunId,
+    /// Campaign id.
+    pub campaign_id: i64,
+    /// Configuration.
+    pub config: RunConfig,
+    /// Status (running or paused).
+    pub status: RunStatus,
+    /// The generation being evaluated.
+    pub generation: u32,
+    /// Its genomes in population order.
+    pub genomes: Vec<(GenomeId, Genome)>,
+    /// Evaluations already stored for them.
+    pub evaluations: Vec<EvaluationRow>,
+}
+
+/// A registered worker as stored.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct StoredWorker {
+    /// Worker id.
+    pub id: String,
+    /// Its evaluation threads.
+    pub threads: u32,
+    /// Its protocol version.
+    pub protocol_version: String,
+    /// Its simulator version.
+    pub sim_version: String,
+}
+
+impl Store {
+    /// `PRAGMA integrity_check`'s answer (`"ok"` when healthy).
+    pub async fn integrity_check(&self) -> Result<String> {
+        Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)
+    }
+
+    /// Every run that is running or paused, with the state needed to continue it.
+    pub async fn load_unfinished(&self) -> Result<Vec<LoadedRun>> {
+        let rows = sqlx::query(
+            "SELECT id, campaign_id, config_json, status, generations_done FROM runs
+             WHERE status IN ('running', 'paused') ORDER BY id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        let mut out = Vec::new();
+        for row in rows {
+            let run_id: RunId = column(&row, "runs", "id")?;
+            let generation: u32 = column(&row, "runs", "generations_done")?;
+            let genomes = sqlx::query(&format!(
+                "SELECT id, {} FROM genomes WHERE run_id = ? AND generation = ? ORDER BY idx",
+                *GENE_COLUMNS
+            ))
+            .bind(run_id)
+            .bind(generation)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(|r| Ok((column(r, "genomes", "id")?, rows::genes_of(r)?)))
+            .collect::<Result<_>>()?;
+            let evaluations = sqlx::query(
+                "SELECT e.* FROM evaluations e JOIN genomes g ON g.id = e.genome_id
+                 WHERE g.run_id = ? AND g.generation = ?",
+            )
+            .bind(run_id)
+            .bind(generation)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(rows::evaluation_of)
+            .collect::<Result<Vec<_>>>()?;
+            out.push(LoadedRun {
+                run_id,
+                campaign_id: column(&row, "runs", "campaign_id")?,
+                config: rows::config_of(&row, run_id)?,
+                status: rows::status_of(&row)?,
+                generation,
+                genomes,
+                evaluations,
+            });
+        }
+        Ok(out)
+    }
+
+    /// Every registered worker.
+    pub async fn workers(&self) -> Result<Vec<StoredWorker>> {
+        let rows = sqlx::query("SELECT id, threads, protocol_version, sim_version FROM workers ORDER BY id")
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(StoredWorker {
+                    id: column(r, "workers", "id")?,
+                    threads: column(r, "workers", "threads")?,
+                    protocol_version: column(r, "workers", "protocol_version")?,
+                    sim_version: column(r, "workers", "sim_version")?,
+                })
+            })
+            .collect()
+    }
+
+    /// Runs of one campaign, or of all when `campaign_id` is `None`, by id.
+    pub async fn list_runs(&self, campaign_id: Option<i64>) -> Result<Vec<RunInfo>> {
+        let rows = sqlx::query(&format!("{RUN_SELECT} WHERE (?1 IS NULL OR r.campaign_id = ?1) ORDER BY r.id"))
+            .bind(campaign_id)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(rows::run_of).collect()
+    }
+
+    /// One run.
+    pub async fn get_run(&self, run_id: RunId) -> Result<RunInfo> {
+        let row = sqlx::query(&format!("{RUN_SELECT} WHERE r.id = ?"))
+            .bind(run_id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| CoordinatorError::NotFound(format!("no run with id {run_id}")))?;
+        rows::run_of(&row)
+    }
+
+    /// Whether a campaign exists.
+    pub async fn campaign_exists(&self, campaign_id: i64) -> Result<bool> {
+        let found: Option<i64> = sqlx::query_scalar("SELECT id FROM campaigns WHERE id = ?")
+            .bind(campaign_id)
+            .fetch_optional(&self.pool)
+            .await?;
+        Ok(found.is_some())
+    }
+
+    /// A run's generation summaries in order.
+    pub async fn history(&self, run_id: RunId) -> Result<Vec<GenerationSummary>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query("SELECT * FROM generations WHERE run_id = ? ORDER BY generation")
+            .bind(run_id)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(rows::generation_of).collect()
+    }
+
+    /// A genome and all its ancestors (recursive over both parents), latest generation first.
+    pub async fn lineage(&self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
+        let rows = sqlx::query(&format!(
+            "WITH RECURSIVE ancestors(id) AS (
+                 SELECT id FROM genomes WHERE id = ?1
+                 UNION
+                 SELECT p.id FROM ancestors a JOIN genomes c ON c.id = a.id
+                 JOIN genomes p ON p.id = c.parent1 OR p.id = c.parent2
+             )
+             {} WHERE g.id IN (SELECT id FROM ancestors)
+             GROUP BY g.id ORDER BY g.generation DESC, g.idx",
+            *GENOME_SELECT
+        ))
+        .bind(genome_id)
+        .fetch_all(&self.pool)
+        .await?;
+        if rows.is_empty() {
+            return Err(CoordinatorError::NotFound(format!("no genome with id {genome_id}")));
+        }
+        rows.iter().map(rows::genome_of).collect()
+    }
+
+    /// The `limit` fittest evaluated genomes of a run (each genome once; elites are copies and count once
+    /// per generation they appear in).
+    pub async fn best_genomes(&self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(&format!(
+            "{} WHERE g.run_id = ? AND g.fitness IS NOT NULL
+             GROUP BY g.id ORDER BY g.fitness DESC, g.id LIMIT ?",
+            *GENOME_SELECT
+        ))
+        .bind(run_id)
+        .bind(limit.max(1))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(rows::genome_of).collect()
+    }
+
+    /// Every genome of a run with lineage links, by id (for exports and exact comparisons).
+    pub async fn genomes_of_run(&self, run_id: RunId) -> Result<Vec<GenomeRecord>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(&format!("{} WHERE g.run_id = ? GROUP BY g.id ORDER BY g.id", *GENOME_SELECT))
+            .bind(run_id)
+            .fetch_all(&self.pool)
+            .await?;
+        rows.iter().map(rows::genome_of).collect()
+    }
+
+    /// One genome.
+    pub async fn genome(&self, genome_id: GenomeId) -> Result<GenomeRecord> {
+        let row = sqlx::query(&format!("{} WHERE g.id = ? GROUP BY g.id", *GENOME_SELECT))
+            .bind(genome_id)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| CoordinatorError::NotFound(format!("no genome with id {genome_id}")))?;
+        rows::genome_of(&row)
+    }
+
+    /// The stored metrics of one evaluation, if any.
+    pub async fn evaluation_metrics(&self, key: EvalKey) -> Result<Option<Metrics>> {
+        let row = sqlx::query("SELECT * FROM evaluations WHERE genome_id = ? AND scenario_index = ?")
+            .bind(key.genome)
+            .bind(key.scenario)
+            .fetch_optional(&self.pool)
+            .await?;
+        row.as_ref().map(|r| rows::evaluation_of(r).map(|e| e.metrics)).transpose()
+    }
+
+    /// Every stored evaluation of a run's genomes, by genome and scenario index.
+    pub async fn evaluations_of_run(&self, run_id: RunId) -> Result<Vec<EvaluationRow>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(
+            "SELECT e.* FROM evaluations e JOIN genomes g ON g.id = e.genome_id WHERE g.run_id = ?
+             ORDER BY e.genome_id, e.scenario_index",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(rows::evaluation_of).collect()
+    }
+
+    /// A scenario's canonical JSON by content hash.
+    pub async fn scenario(&self, hash: &str) -> Result<String> {
+        sqlx::query_scalar("SELECT json FROM scenarios WHERE hash = ?")
+            .bind(hash)
+            .fetch_optional(&self.pool)
+            .await?
+            .ok_or_else(|| CoordinatorError::NotFound(format!("no scenario with hash {hash}")))
+    }
+
+    /// Number of evaluations stored for (genome, scenario) pairs, and the number of distinct pairs: equal
+    /// when nothing is stored twice (the primary key guarantees it; tests check it anyway).
+    pub async fn evaluation_counts(&self) -> Result<(i64, i64)> {
+        let row = sqlx::query(
+            "SELECT COUNT(*) AS n, (SELECT COUNT(*) FROM (SELECT DISTINCT genome_id, scenario_index FROM evaluations)) AS d FROM evaluations",
+        )
+        .fetch_one(&self.pool)
+        .await?;
+        Ok((column(&row, "evaluations", "n")?, column(&row, "evaluations", "d")?))
+    }
+
+    /// The largest attempt number of any stored evaluation (above 1 when some work was re-leased).
+    pub async fn max_attempt(&self) -> Result<i64> {
+        Ok(sqlx::query_scalar("SELECT COALESCE(MAX(attempt), 0) FROM evaluations").fetch_one(&self.pool).await?)
+    }
+
+    /// Evaluations stored for a campaign's runs, and how many of them were reused from an identical genome
+    /// of the previous generation rather than simulated.
+    pub async fn campaign_evaluation_counts(&self, campaign_id: i64) -> Result<(i64, i64)> {
+        let row = sqlx::query(
+            "SELECT COUNT(*) AS total, COALESCE(SUM(e.worker_id = ?), 0) AS reused
+             FROM evaluations e JOIN genomes g ON g.id = e.genome_id JOIN runs r ON r.id = g.run_id
+             WHERE r.campaign_id = ?",
+        )
+        .bind(REUSED)
+        .bind(campaign_id)
+        .fetch_one(&self.pool)
+        .await?;
+        Ok((column(&row, "evaluations", "total")?, column(&row, "evaluations", "reused")?))
+    }
+
+    /// Number of recorded mismatching duplicates.
+    pub async fn mismatch_count(&self) -> Result<i64> {
+        Ok(sqlx::query_scalar("SELECT COUNT(*) FROM evaluation_errors").fetch_one(&self.pool).await?)
+    }
+}
+
+const RUN_SELECT: &str = "SELECT r.*, (SELECT MAX(best_fitness) FROM generations WHERE run_id = r.id) AS best_fitness,
+       (SELECT best_genome_id FROM generations WHERE run_id = r.id ORDER BY best_fitness DESC, generation LIMIT 1) AS best_genome_id
+       FROM runs r";
+
+/// A genome with the mean of each metric over its evaluations (`fitness` renamed `eval_fitness`, since the
+/// genome has a `fitness` of its own) and one of their stop reasons.
+static GENOME_SELECT: LazyLock<String> = LazyLock::new(|| {
+    let means: Vec<String> = METRIC_NAMES
+        .iter()
+        .map(|m| format!("AVG(e.{m}) AS {}", if *m == "fitness" { "eval_fitness" } else { m }))
+        .collect();
+    format!(
+        "SELECT g.*, COUNT(e.genome_id) AS evaluations, {}, MIN(e.stop) AS stop
+         FROM genomes g LEFT JOIN evaluations e ON e.genome_id = g.id",
+        means.join(", ")
+    )
+});

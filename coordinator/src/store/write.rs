@@ -1,0 +1,327 @@
+//! Every write the database receives: [`WriteOp`]s applied in order inside one transaction, on the one
+//! read-write connection ([`WriteConnection`]) that the writer task owns.
+
+use std::path::Path;
+
+use evoadapt_sim::{Genome, Metrics};
+use sqlx::sqlite::SqliteConnection;
+use sqlx::{Connection, QueryBuilder, Sqlite};
+
+use crate::error::{CoordinatorError, Result};
+use crate::model::{GenerationSummary, GenomeId, RunId, RunStatus};
+use crate::store::rows::{GENE_COLUMNS, METRIC_COLUMNS};
+
+/// Rows per multi-row statement: well under SQLite's limit of 32766 bound parameters at 16 columns.
+const ROWS_PER_STATEMENT: usize = 1000;
+
+/// A genome to insert.
+#[derive(Debug, Clone, PartialEq)]
+pub struct NewGenome {
+    /// Its deterministic id, which also gives its generation and index.
+    pub id: GenomeId,
+    /// Its genes.
+    pub genome: Genome,
+    /// Operator name.
+    pub operator: &'static str,
+    /// Up to two parent ids.
+    pub parents: Vec<GenomeId>,
+}
+
+/// A generation's genomes and the scenarios they are evaluated on.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GenerationRows {
+    /// Run id.
+    pub run_id: RunId,
+    /// Generation.
+    pub generation: u32,
+    /// Genomes in population order.
+    pub genomes: Vec<NewGenome>,
+    /// (hash, canonical JSON) of each scenario.
+    pub scenarios: Vec<(String, String)>,
+}
+
+/// One stored evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationRow {
+    /// Genome id.
+    pub genome_id: GenomeId,
+    /// Scenario index k.
+    pub scenario_index: u32,
+    /// Scenario content hash.
+    pub scenario_hash: String,
+    /// The metrics.
+    pub metrics: Metrics,
+    /// Worker that produced it, or [`crate::model::REUSED`].
+    pub worker_id: String,
+    /// How many times the evaluation had been leased.
+    pub attempt: u32,
+}
+
+/// A run of a new campaign, with its generation 0.
+#[derive(Debug, Clone)]
+pub struct NewRun {
+    /// Run seed.
+    pub seed: u64,
+    /// Path index within the campaign.
+    pub path_index: u32,
+    /// Variant index within the campaign.
+    pub variant_index: u32,
+    /// The run's configuration as JSON.
+    pub config_json: String,
+    /// Simulator version.
+    pub sim_version: String,
+}
+
+/// One write, applied inside a transaction with the others of its batch.
+#[derive(Debug, Clone)]
+pub enum WriteOp {
+    /// A new generation's genomes and scenarios.
+    InsertGeneration(GenerationRows),
+    /// Evaluation results.
+    InsertEvaluations(Vec<EvaluationRow>),
+    /// A generation is fully evaluated: genome fitnesses, summary, and the run's progress.
+    CompleteGeneration {
+        /// Run id.
+        run_id: RunId,
+        /// Mean fitness of each genome.
+        fitness: Vec<(GenomeId, f64)>,
+        /// The summary row.
+        summary: GenerationSummary,
+        /// Evaluations the generation must have; the transaction fails if fewer are stored.
+        expected_evaluations: i64,
+        /// Whether this was the last generation.
+        finished: bool,
+    },
+    /// A status change by a user.
+    SetStatus {
+        /// Run id.
+        run_id: RunId,
+        /// New status.
+        status: RunStatus,
+    },
+    /// A worker registered.
+    RegisterWorker {
+        /// Worker id.
+        id: String,
+        /// Its name.
+        name: String,
+        /// Its evaluation threads.
+        threads: u32,
+        /// Its protocol version.
+        protocol_version: String,
+        /// Its simulator version.
+        sim_version: String,
+    },
+    /// A duplicate result differed from the stored one.
+    RecordMismatch {
+        /// Genome id.
+        genome_id: GenomeId,
+        /// Scenario index.
+        scenario_index: u32,
+        /// Worker that sent it.
+        worker_id: String,
+        /// What differed.
+        message: String,
+    },
+}
+
+/// The database's one read-write connection. Only [`crate::store::writer`] holds one, and
+/// [`crate::store::Store::open`] is the only way to get it, so a single writer is a fact of the types,
+/// not a convention.
+#[derive(Debug)]
+pub struct WriteConnection {
+    pub(crate) conn: SqliteConnection,
+    pub(crate) path: String,
+}
+
+impl WriteConnection {
+    /// Applies `ops` in one transaction, in order. Nothing is written unless all succeed.
+    pub async fn write(&mut self, ops: &[WriteOp]) -> Result<()> {
+        let mut tx = self.conn.begin().await?;
+        for op in ops {
+            apply(&mut tx, op).await?;
+        }
+        tx.commit().await?;
+        Ok(())
+    }
+
+    /// Stores a campaign, its runs, and each run's generation 0 (from `generation_zero`, given the run's
+    /// id and its position in `runs`), atomically. Returns the campaign id and each run's generation 0.
+    pub async fn create_campaign(
+        &mut self,
+        name: &str,
+        spec_json: &str,
+        runs: &[NewRun],
+        generation_zero: &(dyn Fn(RunId, usize) -> GenerationRows + Send + Sync),
+    ) -> Result<(i64, Vec<GenerationRows>)> {
+        let mut tx = self.conn.begin().await?;
+        let campaign_id: i64 = sqlx::query_scalar("INSERT INTO campaigns (name, spec_json) VALUES (?, ?) RETURNING id")
+            .bind(name)
+            .bind(spec_json)
+            .fetch_one(&mut *tx)
+            .await?;
+        let mut generations = Vec::with_capacity(runs.len());
+        for (i, run) in runs.iter().enumerate() {
+            let run_id: RunId = sqlx::query_scalar(
+                "INSERT INTO runs (campaign_id, seed, path_index, variant_index, config_json, sim_version, status)
+                 VALUES (?, ?, ?, ?, ?, ?, 'running') RETURNING id",
+            )
+            .bind(campaign_id)
+            .bind(run.seed as i64)
+            .bind(run.path_index)
+            .bind(run.variant_index)
+            .bind(&run.config_json)
+            .bind(&run.sim_version)
+            .fetch_one(&mut *tx)
+            .await?;
+            let rows = generation_zero(run_id, i);
+            insert_generation(&mut tx, &rows).await?;
+            generations.push(rows);
+        }
+        tx.commit().await?;
+        Ok((campaign_id, generations))
+    }
+
+    /// Checkpoints the WAL into the database file and truncates it.
+    pub async fn checkpoint(&mut self) -> Result<()> {
+        sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&mut self.conn).await?;
+        Ok(())
+    }
+
+    /// The file this connection writes.
+    pub fn path(&self) -> &Path {
+        Path::new(&self.path)
+    }
+}
+
+async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> Result<()> {
+    for (hash, json) in &rows.scenarios {
+        sqlx::query("INSERT OR IGNORE INTO scenarios (hash, json) VALUES (?, ?)")
+            .bind(hash)
+            .bind(json)
+            .execute(&mut *tx)
+            .await?;
+    }
+    // Multi-row statements: the sqlite driver runs each statement on its own thread, so one statement per
+    // row would cost two context switches per row.
+    for chunk in rows.genomes.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::<Sqlite>::new(format!(
+            "INSERT INTO genomes (id, run_id, generation, idx, {}, operator, parent1, parent2) ",
+            *GENE_COLUMNS
+        ));
+        q.push_values(chunk, |mut row, g| {
+            row.push_bind(g.id).push_bind(rows.run_id).push_bind(rows.generation).push_bind(g.id.index());
+            for gene in g.genome.to_array() {
+                row.push_bind(gene);
+            }
+            row.push_bind(g.operator).push_bind(g.parents.first().copied()).push_bind(g.parents.get(1).copied());
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    Ok(())
+}
+
+async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[EvaluationRow]) -> Result<()> {
+    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+        let mut q = QueryBuilder::<Sqlite>::new(format!(
+            "INSERT INTO evaluations (genome_id, scenario_index, scenario_hash, {}, worker_id, attempt) ",
+            *METRIC_COLUMNS
+        ));
+        q.push_values(chunk, |mut row, e| {
+            row.push_bind(e.genome_id).push_bind(e.scenario_index).push_bind(&e.scenario_hash);
+            for value in e.metrics.numbers() {
+                row.push_bind(value);
+            }
+            row.push_bind(e.metrics.stop.name()).push_bind(&e.worker_id).push_bind(e.attempt);
+        });
+        q.build().execute(&mut *tx).await?;
+    }
+    Ok(())
+}
+
+async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
+    match op {
+        WriteOp::InsertGeneration(rows) => insert_generation(tx, rows).await?,
+        WriteOp::InsertEvaluations(rows) => insert_evaluations(tx, rows).await?,
+        WriteOp::CompleteGeneration { run_id, fitness, summary, expected_evaluations, finished } => {
+            let stored: i64 = sqlx::query_scalar(
+                "SELECT COUNT(*) FROM evaluations e JOIN genomes g ON g.id = e.genome_id
+                 WHERE g.run_id = ? AND g.generation = ?",
+            )
+            .bind(run_id)
+            .bind(summary.generation)
+            .fetch_one(&mut *tx)
+            .await?;
+            if stored != *expected_evaluations {
+                return Err(CoordinatorError::Server(format!(
+                    "run {run_id} generation {}: {stored} evaluations stored, {expected_evaluations} expected",
+                    summary.generation
+                )));
+            }
+            for chunk in fitness.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new("WITH v(id, fitness) AS (");
+                q.push_values(chunk, |mut row, (id, f)| {
+                    row.push_bind(id).push_bind(f);
+                });
+                q.push(") UPDATE genomes SET fitness = v.fitness FROM v WHERE genomes.id = v.id");
+                q.build().execute(&mut *tx).await?;
+            }
+            sqlx::query(
+                "INSERT INTO generations (run_id, generation, best_fitness, mean_fitness, min_fitness, std_fitness, best_genome_id)
+                 VALUES (?, ?, ?, ?, ?, ?, ?)",
+            )
+            .bind(run_id)
+            .bind(summary.generation)
+            .bind(summary.best_fitness)
+            .bind(summary.mean_fitness)
+            .bind(summary.min_fitness)
+            .bind(summary.std_fitness)
+            .bind(summary.best_genome_id)
+            .execute(&mut *tx)
+            .await?;
+            sqlx::query(
+                "UPDATE runs SET generations_done = ?,
+                   status = CASE WHEN ? THEN 'finished' ELSE status END,
+                   finished_at = CASE WHEN ? THEN strftime('%Y-%m-%dT%H:%M:%fZ', 'now') ELSE finished_at END
+                 WHERE id = ?",
+            )
+            .bind(summary.generation + 1)
+            .bind(finished)
+            .bind(finished)
+            .bind(run_id)
+            .execute(&mut *tx)
+            .await?;
+        }
+        WriteOp::SetStatus { run_id, status } => {
+            sqlx::query("UPDATE runs SET status = ? WHERE id = ?")
+                .bind(status.name())
+                .bind(run_id)
+                .execute(&mut *tx)
+                .await?;
+        }
+        WriteOp::RegisterWorker { id, name, threads, protocol_version, sim_version } => {
+            sqlx::query(
+                "INSERT OR REPLACE INTO workers (id, name, threads, protocol_version, sim_version) VALUES (?, ?, ?, ?, ?)",
+            )
+            .bind(id)
+            .bind(name)
+            .bind(threads)
+            .bind(protocol_version)
+            .bind(sim_version)
+            .execute(&mut *tx)
+            .await?;
+        }
+        WriteOp::RecordMismatch { genome_id, scenario_index, worker_id, message } => {
+            sqlx::query(
+                "INSERT INTO evaluation_errors (genome_id, scenario_index, worker_id, message) VALUES (?, ?, ?, ?)",
+            )
+            .bind(genome_id)
+            .bind(scenario_index)
+            .bind(worker_id)
+            .bind(message)
+            .execute(&mut *tx)
+            .await?;
+        }
+    }
+    Ok(())
+}
