@@ -1,31 +1,35 @@
 //! `evoadapt-worker`: a stateless evaluation client.
 //!
 //! It registers with a coordinator (which refuses other protocol or simulator versions), then loops: lease
-//! a batch sized to keep its threads busy for about a second, evaluate it on all threads while a heartbeat
-//! keeps the lease alive, submit the metrics. It reconnects with exponential backoff when the coordinator
-//! is unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and exits.
+//! a batch sized to keep its threads busy for [`WorkerConfig::batch_seconds`] (half a second by default),
+//! evaluate it on all threads while a heartbeat keeps the lease alive, and submit the metrics in the
+//! background while the next batch is evaluated. It reconnects with exponential backoff when the
+//! coordinator is unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and
+//! exits.
+//!
+//! * [`client`] — the wire messages of the worker service (the only module that touches them);
+//! * [`evaluate`] — a lease's evaluation on all threads.
 //!
 //! # What this crate must never do
 //! It keeps no state between leases (every lease carries its scenarios), never writes a file, and never
 //! holds a result longer than its lease: a result that cannot be delivered before then is dropped, because
 //! the coordinator will have re-leased the work.
 
+mod client;
+mod evaluate;
+
 use std::future::Future;
 use std::sync::Arc;
-use std::sync::atomic::{AtomicUsize, Ordering};
+use std::sync::atomic::AtomicUsize;
 use std::time::{Duration, Instant};
 
-use evoadapt_proto::auth::ClientAuth;
-use evoadapt_proto::v1 as pb;
-use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
-use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 use tokio::sync::watch;
+use tokio::task::JoinHandle;
 use tonic::Code;
-use tonic::service::interceptor::InterceptedService;
-use tonic::transport::Channel;
+use tonic::transport::Endpoint;
 
-/// The worker's gRPC client, with the bearer token added to every call.
-type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
+use client::{Client, Lease, Session};
+pub use evaluate::EvaluationError;
 
 /// Worker errors that end the worker (everything else is retried).
 #[derive(Debug, thiserror::Error)]
@@ -130,120 +134,155 @@ pub async fn run(
         .map_err(|e| WorkerError::InvalidAddress { url: config.coordinator.clone(), reason: e.to_string() })?
         .connect_timeout(Duration::from_secs(3))
         .tcp_nodelay(true);
-    let mut stats = WorkerStats::default();
-    let mut backoff = Backoff::new(config.max_backoff);
-    // Seconds per evaluation, smoothed; sizes batches so a lease is about `batch_seconds` of work.
-    let mut seconds_per_task = 0.01;
-    let mut in_flight: Option<tokio::task::JoinHandle<Delivery>> = None;
-    'connect: loop {
-        if *stop.borrow() {
-            return Ok(finish(stats, in_flight.take()).await);
-        }
-        let channel = endpoint.connect_lazy();
-        let mut client = WorkerServiceClient::with_interceptor(channel, ClientAuth::new(config.token.as_ref()))
-            .max_decoding_message_size(64 * 1024 * 1024);
-        let registered = client
-            .register(pb::RegisterRequest {
-                protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
-                sim_version: evoadapt_sim::SIM_VERSION.into(),
-                name: config.name.clone(),
-                threads: config.threads as u32,
-            })
-            .await;
-        let (worker_id, lease_timeout) = match registered {
-            Ok(r) => {
-                let r = r.into_inner();
-                (r.worker_id, Duration::from_millis(u64::from(r.lease_timeout_ms.max(100))))
-            }
-            Err(status) if status.code() == Code::FailedPrecondition || status.code() == Code::InvalidArgument => {
-                return Err(WorkerError::Refused(status.message().to_owned()));
-            }
-            Err(status) if matches!(status.code(), Code::Unauthenticated | Code::PermissionDenied) => {
-                return Err(WorkerError::Refused(status.message().to_owned()));
-            }
-            Err(status) => {
-                tracing::warn!(code = ?status.code(), message = status.message(), "coordinator unreachable; retrying");
-                if wait_or_stop(&stop, backoff.next()).await {
-                    return Ok(finish(stats, in_flight.take()).await);
+    let mut worker = Worker {
+        backoff: Backoff::new(config.max_backoff),
+        config,
+        counters,
+        stop,
+        stats: WorkerStats::default(),
+        seconds_per_task: 0.01,
+        in_flight: None,
+    };
+    let served = worker.serve(&endpoint).await;
+    // Whatever ended the loop, the delivery in flight is waited for: its results are acknowledged or dropped.
+    if let Some(delivery) = worker.in_flight.take() {
+        absorb(&mut worker.stats, delivery.await);
+    }
+    served.map(|()| worker.stats)
+}
+
+/// What the worker does next after a step of its loop.
+enum Next {
+    /// Shutdown was requested.
+    Stop,
+    /// The coordinator is gone or forgot this worker: register again (after a backoff).
+    Reconnect,
+}
+
+/// The worker's loop state. Nothing here outlives a lease but the statistics and the batch-size estimate.
+struct Worker {
+    config: WorkerConfig,
+    counters: Arc<Counters>,
+    stop: watch::Receiver<bool>,
+    stats: WorkerStats,
+    backoff: Backoff,
+    /// Seconds per evaluation and thread, smoothed; sizes batches to about `batch_seconds` of work.
+    seconds_per_task: f64,
+    /// The previous lease's delivery (at most one is in flight).
+    in_flight: Option<JoinHandle<Delivery>>,
+}
+
+impl Worker {
+    /// Registers and works until stopped; returns an error only when the coordinator refuses the worker.
+    async fn serve(&mut self, endpoint: &Endpoint) -> Result<(), WorkerError> {
+        while !self.stopping() {
+            let mut session = match client::register(endpoint, &self.config).await {
+                Ok(session) => session,
+                Err(status) if refuses_worker(status.code()) => {
+                    return Err(WorkerError::Refused(status.message().to_owned()));
                 }
-                continue 'connect;
-            }
-        };
-        backoff.reset();
-        tracing::info!(%worker_id, threads = config.threads, "registered");
-        loop {
-            if *stop.borrow() {
-                return Ok(finish(stats, in_flight.take()).await);
-            }
-            let wanted = ((config.batch_seconds / seconds_per_task) as usize).clamp(1, 2048) * config.threads;
-            let request = pb::LeaseRequest { worker_id: worker_id.clone(), max_tasks: wanted as u32, wait_ms: 2000 };
-            let mut watcher = stop.clone();
-            let leased = tokio::select! {
-                leased = client.lease(request) => Some(leased),
-                // Nothing is leased yet, so stopping here loses nothing.
-                _ = watcher.wait_for(|s| *s) => None,
+                Err(status) => {
+                    tracing::warn!(code = ?status.code(), message = status.message(), "coordinator unreachable; retrying");
+                    self.pause().await;
+                    continue;
+                }
             };
-            let Some(leased) = leased else {
-                return Ok(finish(stats, in_flight.take()).await);
+            self.backoff.reset();
+            tracing::info!(worker_id = %session.worker_id, threads = self.config.threads, "registered");
+            match self.work(&mut session).await {
+                Next::Stop => return Ok(()),
+                Next::Reconnect => self.pause().await,
+            }
+        }
+        Ok(())
+    }
+
+    fn stopping(&self) -> bool {
+        *self.stop.borrow()
+    }
+
+    /// Waits for the backoff, or less if shutdown is requested meanwhile.
+    async fn pause(&mut self) {
+        let mut watcher = self.stop.clone();
+        tokio::select! {
+            _ = tokio::time::sleep(self.backoff.next()) => {}
+            _ = watcher.wait_for(|s| *s) => {}
+        }
+    }
+
+    /// Leases, evaluates and delivers until stopped or the session breaks.
+    async fn work(&mut self, session: &mut Session) -> Next {
+        loop {
+            if self.stopping() {
+                return Next::Stop;
+            }
+            let wanted =
+                ((self.config.batch_seconds / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads;
+            let mut watcher = self.stop.clone();
+            let leased = tokio::select! {
+                leased = session.lease(wanted as u32, LONG_POLL) => leased,
+                // Nothing is leased yet, so stopping here loses nothing.
+                _ = watcher.wait_for(|s| *s) => return Next::Stop,
             };
             let lease = match leased {
-                Ok(l) => l.into_inner(),
+                Ok(Some(lease)) => lease,
+                Ok(None) => continue,
                 Err(status) => {
                     tracing::warn!(code = ?status.code(), message = status.message(), "lease failed; reconnecting");
-                    if wait_or_stop(&stop, backoff.next()).await {
-                        return Ok(finish(stats, in_flight.take()).await);
-                    }
-                    continue 'connect;
+                    return Next::Reconnect;
                 }
             };
-            if lease.lease_id.is_empty() || lease.tasks.is_empty() {
-                continue;
-            }
-            let started = Instant::now();
-            let heartbeat = spawn_heartbeat(client.clone(), worker_id.clone(), lease.lease_id.clone(), lease_timeout);
-            let threads = config.threads;
-            let evaluate_counters = counters.clone();
-            let task_count = lease.tasks.len();
-            let evaluated =
-                tokio::task::spawn_blocking(move || evaluate_lease(&lease, threads, &evaluate_counters)).await;
-            let (lease_id, results) = match evaluated {
-                Ok(Ok(done)) => done,
-                Ok(Err(message)) => {
-                    heartbeat.abort();
-                    tracing::error!(%message, "lease could not be evaluated; leaving it to expire");
-                    continue;
-                }
-                Err(join) => {
-                    heartbeat.abort();
-                    tracing::error!(error = %join, "evaluation thread failed");
-                    continue;
-                }
-            };
-            stats.evaluated += results.len() as u64;
-            let per_task = started.elapsed().as_secs_f64() * threads as f64 / task_count as f64;
-            seconds_per_task = 0.7 * seconds_per_task + 0.3 * per_task.max(1e-6);
+            let Some(metrics) = self.evaluate(session, &lease).await else { continue };
             // Deliver in the background while the next lease is evaluated, so the cores do not wait for
-            // the coordinator's commit. At most one delivery is in flight.
-            let reconnect = match in_flight.take() {
-                Some(previous) => absorb(&mut stats, previous.await),
+            // the coordinator's commit.
+            let reconnect = match self.in_flight.take() {
+                Some(previous) => absorb(&mut self.stats, previous.await),
                 None => false,
             };
-            let request = pb::SubmitRequest { worker_id: worker_id.clone(), lease_id, results };
-            in_flight = Some(tokio::spawn(deliver(client.clone(), request, heartbeat, lease_timeout)));
+            let heartbeat = spawn_heartbeat(session.clone(), lease.id.clone());
+            let request = client::submission(session, &lease, &metrics);
+            self.in_flight =
+                Some(tokio::spawn(deliver(session.client.clone(), request, heartbeat, session.lease_timeout)));
             if reconnect {
-                continue 'connect;
+                return Next::Reconnect;
             }
-            backoff.reset();
+            self.backoff.reset();
         }
+    }
+
+    /// Evaluates a lease on all threads while a heartbeat keeps it alive; `None` if it cannot be (the
+    /// lease is left to expire, so another worker gets it).
+    async fn evaluate(&mut self, session: &Session, lease: &Lease) -> Option<Vec<evoadapt_sim::Metrics>> {
+        let started = Instant::now();
+        let heartbeat = spawn_heartbeat(session.clone(), lease.id.clone());
+        let (threads, counters, owned) = (self.config.threads, self.counters.clone(), lease.clone());
+        let evaluated = tokio::task::spawn_blocking(move || evaluate::evaluate_lease(&owned, threads, &counters)).await;
+        heartbeat.abort();
+        let metrics = match evaluated {
+            Ok(Ok(metrics)) => metrics,
+            Ok(Err(error)) => {
+                tracing::error!(%error, lease = %lease.id, "lease could not be evaluated; leaving it to expire");
+                return None;
+            }
+            Err(join) => {
+                tracing::error!(error = %join, "evaluation thread failed");
+                return None;
+            }
+        };
+        self.stats.evaluated += metrics.len() as u64;
+        let per_task = started.elapsed().as_secs_f64() * threads as f64 / lease.tasks.len() as f64;
+        self.seconds_per_task = 0.7 * self.seconds_per_task + 0.3 * per_task.max(1e-6);
+        Some(metrics)
     }
 }
 
-/// Waits for the last delivery before the worker exits.
-async fn finish(mut stats: WorkerStats, in_flight: Option<tokio::task::JoinHandle<Delivery>>) -> WorkerStats {
-    if let Some(delivery) = in_flight {
-        absorb(&mut stats, delivery.await);
-    }
-    stats
+/// How long a lease request waits for work before the coordinator answers with none.
+const LONG_POLL: Duration = Duration::from_secs(2);
+
+/// Whether a registration failure means the coordinator will never take this worker (versions differ,
+/// the token is wrong), as opposed to it being unreachable for now.
+fn refuses_worker(code: Code) -> bool {
+    matches!(code, Code::FailedPrecondition | Code::InvalidArgument | Code::Unauthenticated | Code::PermissionDenied)
 }
 
 /// How a delivery ended.
@@ -276,18 +315,16 @@ fn absorb(stats: &mut WorkerStats, delivery: Result<Delivery, tokio::task::JoinE
 /// will re-lease the work.
 async fn deliver(
     mut client: Client,
-    request: pb::SubmitRequest,
-    heartbeat: tokio::task::JoinHandle<()>,
+    request: evoadapt_proto::v1::SubmitRequest,
+    heartbeat: JoinHandle<()>,
     lease_timeout: Duration,
 ) -> Delivery {
     let deadline = Instant::now() + lease_timeout;
     let mut backoff = Backoff::new(lease_timeout / 4);
+    let results = request.results.len();
     let outcome = loop {
-        match client.submit(request.clone()).await {
-            Ok(r) => {
-                let r = r.into_inner();
-                break Delivery::Done { accepted: r.accepted, duplicates: r.duplicates + r.mismatches };
-            }
+        match client::submit(&mut client, request.clone()).await {
+            Ok((accepted, duplicates)) => break Delivery::Done { accepted, duplicates },
             Err(status)
                 if matches!(
                     status.code(),
@@ -300,7 +337,7 @@ async fn deliver(
                 // The lease or worker is unknown (the coordinator restarted), the results were refused, or
                 // the lease ran out: nothing to retry.
                 tracing::warn!(code = ?status.code(), message = status.message(), "results not delivered");
-                break Delivery::Dropped(request.results.len());
+                break Delivery::Dropped(results);
             }
         }
     };
@@ -308,90 +345,18 @@ async fn deliver(
     outcome
 }
 
-fn spawn_heartbeat(
-    mut client: Client,
-    worker_id: String,
-    lease_id: String,
-    lease_timeout: Duration,
-) -> tokio::task::JoinHandle<()> {
+/// Heartbeats a lease every third of the lease timeout until aborted.
+fn spawn_heartbeat(mut session: Session, lease_id: String) -> JoinHandle<()> {
     tokio::spawn(async move {
-        let mut tick = tokio::time::interval(lease_timeout / 3);
+        let mut tick = tokio::time::interval(session.lease_timeout / 3);
         tick.tick().await;
         loop {
             tick.tick().await;
-            let request = pb::HeartbeatRequest { worker_id: worker_id.clone(), lease_ids: vec![lease_id.clone()] };
-            if let Err(status) = client.heartbeat(request).await {
+            if let Err(status) = session.heartbeat(&lease_id).await {
                 tracing::debug!(code = ?status.code(), "heartbeat failed");
             }
         }
     })
-}
-
-/// Evaluates every task of a lease on `threads` threads; results keep the lease's order.
-fn evaluate_lease(
-    lease: &pb::LeaseResponse,
-    threads: usize,
-    counters: &Counters,
-) -> Result<(String, Vec<pb::EvaluationResult>), String> {
-    let mut prepared = std::collections::HashMap::new();
-    for (hash, json) in &lease.scenarios {
-        let scenario: Scenario = serde_json::from_str(json).map_err(|e| format!("scenario {hash}: {e}"))?;
-        if scenario.content_hash() != *hash {
-            return Err(format!("scenario {hash} does not match its content hash"));
-        }
-        prepared.insert(hash.clone(), PreparedScenario::new(&scenario).map_err(|e| format!("scenario {hash}: {e}"))?);
-    }
-    let next = AtomicUsize::new(0);
-    let slots: Vec<std::sync::Mutex<Option<Result<Metrics, String>>>> =
-        lease.tasks.iter().map(|_| std::sync::Mutex::new(None)).collect();
-    std::thread::scope(|scope| {
-        for _ in 0..threads.min(lease.tasks.len()) {
-            scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(task) = lease.tasks.get(i) else {
-                        break;
-                    };
-                    let outcome = evaluate_task(task, &prepared);
-                    counters.evaluated.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(mut slot) = slots[i].lock() {
-                        *slot = Some(outcome);
-                    }
-                }
-            });
-        }
-    });
-    let mut results = Vec::with_capacity(lease.tasks.len());
-    for (task, slot) in lease.tasks.iter().zip(slots) {
-        let outcome = slot.into_inner().map_err(|_| "evaluation thread panicked".to_owned())?;
-        let metrics = outcome.ok_or("task not evaluated")??;
-        results.push(pb::EvaluationResult {
-            genome_id: task.genome_id,
-            scenario_index: task.scenario_index,
-            metrics: Some(evoadapt_proto::convert::metrics_to(&metrics)),
-        });
-    }
-    Ok((lease.lease_id.clone(), results))
-}
-
-fn evaluate_task(
-    task: &pb::Task,
-    prepared: &std::collections::HashMap<String, PreparedScenario>,
-) -> Result<Metrics, String> {
-    let scenario =
-        prepared.get(&task.scenario_hash).ok_or_else(|| format!("lease lacks scenario {}", task.scenario_hash))?;
-    let genes = evoadapt_proto::convert::genes_from(task.genes.as_ref(), "task.genes").map_err(|e| e.0)?;
-    let genome = Genome::from_array(genes);
-    scenario.evaluate(&genome).map_err(|e| format!("genome {}: {e}", task.genome_id))
-}
-
-/// Sleeps `duration` unless asked to stop first; returns whether to stop.
-async fn wait_or_stop(stop: &watch::Receiver<bool>, duration: Duration) -> bool {
-    let mut watcher = stop.clone();
-    tokio::select! {
-        _ = tokio::time::sleep(duration) => *stop.borrow(),
-        _ = watcher.wait_for(|s| *s) => true,
-    }
 }
 
 /// Exponential backoff from 100 ms to a cap, with no randomness (workers are few; determinism helps tests).

@@ -1,0 +1,133 @@
+//! The worker's side of `evoadapt.v1.WorkerService`: the one place in this crate that builds and reads
+//! wire messages. Leases arrive as [`Lease`]s of domain values; results leave as metrics.
+
+use std::collections::HashMap;
+use std::time::Duration;
+
+use evoadapt_proto::auth::ClientAuth;
+use evoadapt_proto::convert::{genes_from, metrics_to};
+use evoadapt_proto::v1 as pb;
+use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
+use evoadapt_sim::{Genome, Metrics};
+use tonic::Status;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::{Channel, Endpoint};
+
+use crate::WorkerConfig;
+
+/// The worker's gRPC client, with the bearer token added to every call.
+pub(crate) type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
+
+/// Largest message the worker accepts (a lease of many tasks with their scenarios).
+const MAX_DECODING_BYTES: usize = 64 * 1024 * 1024;
+
+/// One evaluation to run.
+#[derive(Debug, Clone)]
+pub(crate) struct Task {
+    /// Genome id as the coordinator sent it.
+    pub genome_id: u64,
+    /// Scenario index.
+    pub scenario_index: u32,
+    /// Content hash of the scenario, a key of [`Lease::scenarios`].
+    pub scenario_hash: String,
+    /// The genes.
+    pub genome: Genome,
+}
+
+/// A lease: its id, its tasks, and the canonical JSON of each scenario they use, by hash.
+#[derive(Debug, Clone)]
+pub(crate) struct Lease {
+    pub id: String,
+    pub tasks: Vec<Task>,
+    pub scenarios: HashMap<String, String>,
+}
+
+/// A registration with a coordinator.
+#[derive(Debug, Clone)]
+pub(crate) struct Session {
+    pub client: Client,
+    pub worker_id: String,
+    /// How long a lease lives without a heartbeat.
+    pub lease_timeout: Duration,
+}
+
+/// Connects (lazily) and registers.
+pub(crate) async fn register(endpoint: &Endpoint, config: &WorkerConfig) -> Result<Session, Status> {
+    let mut client =
+        WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), ClientAuth::new(config.token.as_ref()))
+            .max_decoding_message_size(MAX_DECODING_BYTES);
+    let registered = client
+        .register(pb::RegisterRequest {
+            protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+            sim_version: evoadapt_sim::SIM_VERSION.into(),
+            name: config.name.clone(),
+            threads: config.threads as u32,
+        })
+        .await?
+        .into_inner();
+    Ok(Session {
+        client,
+        worker_id: registered.worker_id,
+        lease_timeout: Duration::from_millis(u64::from(registered.lease_timeout_ms.max(100))),
+    })
+}
+
+impl Session {
+    /// Asks for up to `max_tasks` evaluations, waiting up to `wait` for work; `None` when there is none.
+    /// A task whose genes are missing is a coordinator bug, refused as `INVALID_ARGUMENT`.
+    pub async fn lease(&mut self, max_tasks: u32, wait: Duration) -> Result<Option<Lease>, Status> {
+        let request = pb::LeaseRequest {
+            worker_id: self.worker_id.clone(),
+            max_tasks,
+            wait_ms: wait.as_millis().min(u128::from(u32::MAX)) as u32,
+        };
+        let lease = self.client.lease(request).await?.into_inner();
+        if lease.lease_id.is_empty() || lease.tasks.is_empty() {
+            return Ok(None);
+        }
+        let tasks = lease
+            .tasks
+            .into_iter()
+            .map(|t| {
+                let genes = genes_from(t.genes.as_ref(), "task.genes").map_err(|e| Status::invalid_argument(e.0))?;
+                Ok(Task {
+                    genome_id: t.genome_id,
+                    scenario_index: t.scenario_index,
+                    scenario_hash: t.scenario_hash,
+                    genome: Genome::from_array(genes),
+                })
+            })
+            .collect::<Result<_, Status>>()?;
+        Ok(Some(Lease { id: lease.lease_id, tasks, scenarios: lease.scenarios }))
+    }
+
+    /// Keeps a lease alive.
+    pub async fn heartbeat(&mut self, lease_id: &str) -> Result<(), Status> {
+        let request = pb::HeartbeatRequest { worker_id: self.worker_id.clone(), lease_ids: vec![lease_id.to_owned()] };
+        self.client.heartbeat(request).await.map(|_| ())
+    }
+}
+
+/// A lease's results, ready to submit (and to submit again if the first attempt fails).
+pub(crate) fn submission(session: &Session, lease: &Lease, metrics: &[Metrics]) -> pb::SubmitRequest {
+    pb::SubmitRequest {
+        worker_id: session.worker_id.clone(),
+        lease_id: lease.id.clone(),
+        results: lease
+            .tasks
+            .iter()
+            .zip(metrics)
+            .map(|(task, m)| pb::EvaluationResult {
+                genome_id: task.genome_id,
+                scenario_index: task.scenario_index,
+                metrics: Some(metrics_to(m)),
+            })
+            .collect(),
+    }
+}
+
+/// Submits results: (accepted, duplicates and mismatches).
+pub(crate) async fn submit(client: &mut Client, request: pb::SubmitRequest) -> Result<(u32, u32), Status> {
+    let r = client.submit(request).await?.into_inner();
+    Ok((r.accepted, r.duplicates + r.mismatches))
+}

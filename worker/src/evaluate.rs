@@ -1,0 +1,151 @@
+//! Evaluating a lease on all threads. Pure computation over the lease's values: no network, no clock.
+
+use std::collections::HashMap;
+use std::sync::Mutex;
+use std::sync::atomic::{AtomicUsize, Ordering};
+
+use evoadapt_sim::{Metrics, PreparedScenario, Scenario};
+
+use crate::Counters;
+use crate::client::{Lease, Task};
+
+/// Why a lease could not be evaluated. The worker leaves such a lease to expire, so the coordinator can
+/// hand it to another worker.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EvaluationError {
+    /// A scenario does not parse, does not match its hash, or cannot be built.
+    #[error("scenario {hash}: {reason}")]
+    Scenario {
+        /// The scenario's hash.
+        hash: String,
+        /// What is wrong with it.
+        reason: String,
+    },
+    /// A task names a scenario the lease does not carry.
+    #[error("the lease lacks scenario {0}")]
+    MissingScenario(String),
+    /// The simulator refused a genome.
+    #[error("genome {genome_id}: {reason}")]
+    Genome {
+        /// The genome.
+        genome_id: u64,
+        /// Why.
+        reason: String,
+    },
+    /// An evaluation thread panicked.
+    #[error("an evaluation thread panicked")]
+    Panicked,
+}
+
+/// Evaluates every task of a lease on `threads` threads; the metrics keep the lease's task order.
+pub(crate) fn evaluate_lease(
+    lease: &Lease,
+    threads: usize,
+    counters: &Counters,
+) -> Result<Vec<Metrics>, EvaluationError> {
+    let prepared = prepare_scenarios(&lease.scenarios)?;
+    let next = AtomicUsize::new(0);
+    let slots: Vec<Mutex<Option<Result<Metrics, EvaluationError>>>> =
+        lease.tasks.iter().map(|_| Mutex::new(None)).collect();
+    std::thread::scope(|scope| {
+        for _ in 0..threads.min(lease.tasks.len()) {
+            scope.spawn(|| {
+                loop {
+                    let i = next.fetch_add(1, Ordering::Relaxed);
+                    let Some(task) = lease.tasks.get(i) else {
+                        break;
+                    };
+                    let outcome = evaluate_task(task, &prepared);
+                    counters.evaluated.fetch_add(1, Ordering::Relaxed);
+                    if let Ok(mut slot) = slots[i].lock() {
+                        *slot = Some(outcome);
+                    }
+                }
+            });
+        }
+    });
+    slots.into_iter().map(|slot| slot.into_inner().ok().flatten().unwrap_or(Err(EvaluationError::Panicked))).collect()
+}
+
+fn prepare_scenarios(
+    scenarios: &HashMap<String, String>,
+) -> Result<HashMap<String, PreparedScenario>, EvaluationError> {
+    let invalid = |hash: &str, reason: String| EvaluationError::Scenario { hash: hash.to_owned(), reason };
+    scenarios
+        .iter()
+        .map(|(hash, json)| {
+            let scenario: Scenario = serde_json::from_str(json).map_err(|e| invalid(hash, e.to_string()))?;
+            if scenario.content_hash() != *hash {
+                return Err(invalid(hash, "does not match its content hash".into()));
+            }
+            let prepared = PreparedScenario::new(&scenario).map_err(|e| invalid(hash, e.to_string()))?;
+            Ok((hash.clone(), prepared))
+        })
+        .collect()
+}
+
+fn evaluate_task(task: &Task, prepared: &HashMap<String, PreparedScenario>) -> Result<Metrics, EvaluationError> {
+    let scenario = prepared
+        .get(&task.scenario_hash)
+        .ok_or_else(|| EvaluationError::MissingScenario(task.scenario_hash.clone()))?;
+    scenario
+        .evaluate(&task.genome)
+        .map_err(|e| EvaluationError::Genome { genome_id: task.genome_id, reason: e.to_string() })
+}
+
+#[cfg(test)]
+mod tests {
+    use evoadapt_sim::Genome;
+
+    use super::*;
+
+    fn lease(scenario: &Scenario, genomes: &[Genome]) -> Lease {
+        let hash = scenario.content_hash();
+        Lease {
+            id: "l".into(),
+            tasks: genomes
+                .iter()
+                .enumerate()
+                .map(|(i, g)| Task {
+                    genome_id: i as u64 + 1,
+                    scenario_index: 0,
+                    scenario_hash: hash.clone(),
+                    genome: *g,
+                })
+                .collect(),
+            scenarios: HashMap::from([(hash, scenario.canonical_json())]),
+        }
+    }
+
+    #[test]
+    fn results_keep_task_order_and_equal_a_direct_evaluation_on_any_thread_count() {
+        let scenario = Scenario::preset("tiny").expect("preset");
+        let genomes = [Genome::baseline(), evoadapt_sim::REFERENCE_ADAPTER, Genome::baseline()];
+        let direct: Vec<Metrics> =
+            genomes.iter().map(|g| evoadapt_sim::evaluate(g, &scenario).expect("valid")).collect();
+        for threads in [1, 2, 8] {
+            let got = evaluate_lease(&lease(&scenario, &genomes), threads, &Counters::default()).expect("evaluates");
+            assert!(got.iter().zip(&direct).all(|(a, b)| a.bit_eq(b)), "threads {threads}");
+        }
+    }
+
+    #[test]
+    fn a_scenario_that_does_not_match_its_hash_or_is_missing_is_refused() {
+        let scenario = Scenario::preset("tiny").expect("preset");
+        let good = lease(&scenario, &[Genome::baseline()]);
+        let hash = good.tasks[0].scenario_hash.clone();
+        let mut tampered = good.clone();
+        let json = tampered.scenarios[&hash].replace("\"noise_seed\":", "\"noise_seed\":1");
+        tampered.scenarios.insert(hash.clone(), json);
+        assert_eq!(
+            evaluate_lease(&tampered, 1, &Counters::default()).expect_err("tampered").to_string(),
+            format!("scenario {hash}: does not match its content hash")
+        );
+        let mut missing = good;
+        missing.tasks[0].scenario_hash = "elsewhere".into();
+        assert_eq!(
+            evaluate_lease(&missing, 1, &Counters::default()),
+            Err(EvaluationError::MissingScenario("elsewhere".into()))
+        );
+    }
+}
