@@ -1,1 +1,193 @@
+//! The scheduler on a temporary SQLite file, with no gRPC in between: leasing, fair share, expiry and
+//! re-lease, ownership, duplicate comparison, generation advance, and resuming a half-evaluated generation.
 
+use std::path::Path;
+use std::sync::Arc;
+use std::time::Duration;
+
+use evoadapt_sim::{Metrics, Scenario};
+use tokio::sync::Notify;
+
+use super::*;
+use crate::campaign::GaConfig;
+use crate::store::Store;
+
+/// One run of population 4, 3 generations, 2 scenarios per genome, on the 0.05-s `tiny` scenario.
+fn spec() -> CampaignSpec {
+    CampaignSpec {
+        name: "unit".into(),
+        seeds: vec![7],
+        presets: vec!["tiny".into()],
+        scenarios_per_genome: 2,
+        ga: GaConfig { population: 4, generations: 3, ..GaConfig::default() },
+        ..CampaignSpec::default()
+    }
+}
+
+async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
+    let (store, connection) = Store::open(db).await.expect("open");
+    let config = SchedulerConfig { lease_timeout, max_lease_tasks: 4096, max_wait: Duration::from_millis(50) };
+    Scheduler::resume(store, connection, config, Arc::new(Notify::new())).await.expect("resume")
+}
+
+async fn worker(s: &Scheduler, threads: u32) -> String {
+    s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION).await.expect("register")
+}
+
+/// The true result of a leased task, computed as a worker would.
+fn evaluate(grant: &Grant, task: &LeasedTask) -> Submitted {
+    let scenario: Scenario = serde_json::from_str(&grant.scenarios[&task.scenario_hash]).expect("scenario");
+    Submitted { key: task.key, metrics: evoadapt_sim::evaluate(&task.genome, &scenario).expect("valid") }
+}
+
+fn results(grant: &Grant) -> Vec<Submitted> {
+    grant.tasks.iter().map(|t| evaluate(grant, t)).collect()
+}
+
+async fn lease(s: &Scheduler, worker: &str, max: u32) -> Grant {
+    s.lease(worker, max, Duration::ZERO).await.expect("lease").expect("work available")
+}
+
+/// Leases and submits everything until no run is left; returns how many results were accepted.
+async fn drain(s: &Scheduler, worker: &str) -> u32 {
+    let mut accepted = 0;
+    while let Some(grant) = s.lease(worker, 1000, Duration::ZERO).await.expect("lease") {
+        accepted += s.submit(worker, &grant.lease_id, &results(&grant)).await.expect("submit").accepted;
+    }
+    s.flush().await.expect("flush");
+    accepted
+}
+
+#[tokio::test]
+async fn a_lease_hands_out_each_pending_evaluation_once() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&spec()).await.expect("create");
+    let w = worker(&s, 1).await;
+    let first = lease(&s, &w, 3).await;
+    let second = lease(&s, &w, 100).await;
+    assert_eq!((first.tasks.len(), second.tasks.len()), (3, 5), "8 evaluations in generation 0");
+    let mut keys: Vec<EvalKey> = first.tasks.iter().chain(&second.tasks).map(|t| t.key).collect();
+    keys.sort();
+    keys.dedup();
+    assert_eq!(keys.len(), 8, "no evaluation is handed out twice");
+    assert!(keys.iter().all(|k| k.genome.run() == runs[0] && k.genome.generation() == 0));
+    assert!(s.lease(&w, 100, Duration::ZERO).await.expect("lease").is_none(), "nothing left until results come");
+}
+
+#[tokio::test]
+async fn fair_share_leaves_work_for_other_active_workers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let big = worker(&s, 3).await;
+    let small = worker(&s, 1).await;
+    // Each lease takes at most the worker's share, by threads, of what is pending at that moment.
+    assert_eq!(lease(&s, &big, 100).await.tasks.len(), 6, "3 of 4 threads: 6 of 8 evaluations");
+    assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1, "1 of 4 threads: 1 of the 2 left");
+    assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1);
+}
+
+#[tokio::test]
+async fn expired_leases_are_re_leased_and_only_the_owner_may_act_on_a_lease() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_millis(100)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (a, b) = (worker(&s, 1).await, worker(&s, 1).await);
+    let grant = lease(&s, &a, 2).await;
+    let stolen = s.submit(&b, &grant.lease_id, &results(&grant)).await.expect_err("not b's lease");
+    assert!(matches!(stolen, CoordinatorError::PermissionDenied(_)), "{stolen}");
+    assert!(matches!(s.release(&b, &grant.lease_id), Err(CoordinatorError::PermissionDenied(_))));
+    assert_eq!(
+        s.heartbeat(&b, std::slice::from_ref(&grant.lease_id)).expect("heartbeat"),
+        vec![grant.lease_id.clone()]
+    );
+    assert_eq!(s.reap(), 0, "not expired yet");
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    assert_eq!(s.reap(), 1);
+    let again = lease(&s, &b, 2).await;
+    assert_eq!(
+        again.tasks.iter().map(|t| t.key).collect::<Vec<_>>(),
+        grant.tasks.iter().map(|t| t.key).collect::<Vec<_>>(),
+        "re-queued work goes out first"
+    );
+    // The late result of the expired lease is still accepted, and b's copy is then a duplicate.
+    assert_eq!(s.submit(&a, &grant.lease_id, &results(&grant)).await.expect("late").accepted, 2);
+    let outcome = s.submit(&b, &again.lease_id, &results(&again)).await.expect("duplicate");
+    assert_eq!(outcome, SubmitOutcome { accepted: 0, duplicates: 2, mismatches: 0 });
+    s.flush().await.expect("flush");
+    assert_eq!(s.store().max_attempt().await.expect("attempts"), 2, "stored with how often it had been leased");
+}
+
+#[tokio::test]
+async fn a_different_duplicate_is_recorded_as_a_mismatch_and_an_impossible_result_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_millis(100)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let w = worker(&s, 1).await;
+    let grant = lease(&s, &w, 1).await;
+    let honest = results(&grant);
+    let far = Metrics { distance_m: 1e6, ..honest[0].metrics };
+    let refused = s.submit(&w, &grant.lease_id, &[Submitted { metrics: far, ..honest[0] }]).await;
+    assert!(matches!(refused, Err(CoordinatorError::InvalidArgument(m)) if m.contains("exceeds the path length")));
+    assert_eq!(s.submit(&w, &grant.lease_id, &honest).await.expect("submit").accepted, 1);
+    let other = Metrics { sim_time_s: honest[0].metrics.sim_time_s / 2.0, ..honest[0].metrics };
+    let outcome = s.submit(&w, &grant.lease_id, &[Submitted { metrics: other, ..honest[0] }]).await.expect("submit");
+    assert_eq!(outcome.mismatches, 1);
+    s.flush().await.expect("flush");
+    assert_eq!(s.store().mismatch_count().await.expect("count"), 1);
+    assert_eq!(s.store().evaluation_metrics(honest[0].key).await.expect("read"), Some(honest[0].metrics));
+}
+
+#[tokio::test]
+async fn completed_generations_advance_to_the_end_with_reuse_of_identical_genomes() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let (campaign, runs) = s.create_campaign(&spec()).await.expect("create");
+    let w = worker(&s, 1).await;
+    let simulated = drain(&s, &w).await;
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!((run.status, run.generations_done), (RunStatus::Finished, 3));
+    let history = s.store().history(runs[0]).await.expect("history");
+    assert_eq!(history.iter().map(|g| g.generation).collect::<Vec<_>>(), vec![0, 1, 2]);
+    let (stored, reused) = s.store().campaign_evaluation_counts(campaign).await.expect("counts");
+    assert_eq!(stored, 3 * 4 * 2, "one evaluation per genome and scenario");
+    assert!(reused > 0, "the elite of each generation is reused");
+    assert_eq!(i64::from(simulated) + reused, stored);
+}
+
+#[tokio::test]
+async fn a_half_evaluated_generation_resumes_to_the_same_result() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let uninterrupted = dir.path().join("whole.db");
+    {
+        let s = scheduler(&uninterrupted, Duration::from_secs(30)).await;
+        s.create_campaign(&spec()).await.expect("create");
+        let w = worker(&s, 1).await;
+        drain(&s, &w).await;
+    }
+    let resumed = dir.path().join("resumed.db");
+    {
+        let s = scheduler(&resumed, Duration::from_secs(30)).await;
+        s.create_campaign(&spec()).await.expect("create");
+        let w = worker(&s, 1).await;
+        let grant = lease(&s, &w, 3).await;
+        s.submit(&w, &grant.lease_id, &results(&grant)).await.expect("submit");
+        lease(&s, &w, 100).await; // leased, never submitted: lost with the process
+    }
+    let s = scheduler(&resumed, Duration::from_secs(30)).await;
+    let w = worker(&s, 1).await;
+    let rest = lease(&s, &w, 100).await;
+    assert_eq!(rest.tasks.len(), 5, "only what was not stored is pending again");
+    s.submit(&w, &rest.lease_id, &results(&rest)).await.expect("submit");
+    drain(&s, &w).await;
+    let read = |db: &Path| {
+        let db = db.to_owned();
+        async move {
+            let store = Store::open_read_only(&db).await.expect("open");
+            let run = store.list_runs(None).await.expect("runs")[0].run_id;
+            (store.genomes_of_run(run).await.expect("genomes"), store.history(run).await.expect("history"))
+        }
+    };
+    assert_eq!(read(&resumed).await, read(&uninterrupted).await, "genomes, lineage, fitness and history identical");
+}

@@ -103,3 +103,72 @@ async fn check_foreign(conn: &mut SqliteConnection, path: &Path, allow_empty: bo
         Err(database_error(path, "not an evoadapt database (it holds no evoadapt schema)"))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use evoadapt_sim::{GENE_NAMES, METRIC_NAMES};
+
+    use super::*;
+
+    async fn columns(store: &Store, table: &str) -> Vec<String> {
+        sqlx::query_scalar(&format!("SELECT name FROM pragma_table_info('{table}') ORDER BY cid"))
+            .fetch_all(&store.pool)
+            .await
+            .expect("table info")
+    }
+
+    #[tokio::test]
+    async fn the_schema_has_the_genes_in_canonical_order_and_every_metric() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (store, _writer) = Store::open(&dir.path().join("a.db")).await.expect("open");
+        let genomes = columns(&store, "genomes").await;
+        let first = genomes.iter().position(|c| c == GENE_NAMES[0]).expect("gene columns");
+        assert_eq!(genomes[first..first + 9], GENE_NAMES.map(String::from), "migration and GENE_NAMES agree");
+        let evaluations = columns(&store, "evaluations").await;
+        for name in METRIC_NAMES.iter().chain(&["stop"]) {
+            assert!(evaluations.iter().any(|c| c == name), "evaluations.{name}");
+        }
+    }
+
+    #[tokio::test]
+    async fn the_store_cannot_write_and_a_second_open_for_reading_works_beside_the_writer() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        let (store, _writer) = Store::open(&db).await.expect("open");
+        let refused =
+            sqlx::query("INSERT INTO campaigns (name, spec_json) VALUES ('x', '{}')").execute(&store.pool).await;
+        assert!(refused.expect_err("read-only").to_string().contains("readonly"));
+        let reader = Store::open_read_only(&db).await.expect("a reader beside the writer");
+        assert!(reader.list_runs(None).await.expect("runs").is_empty());
+    }
+
+    #[tokio::test]
+    async fn a_value_that_does_not_decode_is_an_error_naming_its_column_not_a_panic() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        let (store, mut writer) = Store::open(&db).await.expect("open");
+        sqlx::query(
+            "INSERT INTO campaigns (id, name, spec_json) VALUES (1, 'c', '{}');
+             INSERT INTO runs (id, campaign_id, seed, path_index, variant_index, config_json, sim_version, status)
+             VALUES (1, 1, 1, 0, 0, '{}', 's', 'running');",
+        )
+        .execute(&mut writer.conn)
+        .await
+        .expect("insert");
+        let unreadable = store.list_runs(None).await.expect_err("config_json is not a RunConfig");
+        assert!(matches!(&unreadable, CoordinatorError::Corrupt(m) if m.contains("run 1")), "{unreadable}");
+        sqlx::query("UPDATE runs SET generations_done = 'x'").execute(&mut writer.conn).await.expect("update");
+        let error = store.load_unfinished().await.expect_err("generations_done is text");
+        assert!(matches!(&error, CoordinatorError::Corrupt(m) if m.starts_with("runs.generations_done")), "{error}");
+    }
+
+    #[tokio::test]
+    async fn foreign_and_missing_files_are_refused() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let missing = Store::open_read_only(&dir.path().join("none.db")).await.expect_err("missing");
+        assert!(missing.to_string().ends_with("no such file"), "{missing}");
+        let text = dir.path().join("notes.txt");
+        std::fs::write(&text, "not a database at all, but long enough to be read as one's header").expect("write");
+        assert!(Store::open(&text).await.expect_err("foreign").to_string().contains("not a SQLite database"));
+    }
+}
