@@ -102,6 +102,13 @@ impl Default for GaConfig {
     }
 }
 
+/// Largest population.
+pub const MAX_POPULATION: u32 = 100_000;
+/// Most generations.
+pub const MAX_GENERATIONS: u32 = 100_000;
+// Genome ids pack the generation and the index in 20 bits each.
+const _: () = assert!(MAX_POPULATION <= crate::model::MAX_INDEX && MAX_GENERATIONS <= crate::model::MAX_INDEX);
+
 impl GaConfig {
     /// Checks every parameter; the error names the field.
     pub fn validate(&self) -> Result<()> {
@@ -109,14 +116,14 @@ impl GaConfig {
         if self.population == 0 {
             return bad("ga.population", "must be at least 1".into());
         }
-        if self.population > 100_000 {
-            return bad("ga.population", format!("must be at most 100000, got {}", self.population));
+        if self.population > MAX_POPULATION {
+            return bad("ga.population", format!("must be at most {MAX_POPULATION}, got {}", self.population));
         }
         if self.generations == 0 {
             return bad("ga.generations", "must be at least 1".into());
         }
-        if self.generations > 100_000 {
-            return bad("ga.generations", format!("must be at most 100000, got {}", self.generations));
+        if self.generations > MAX_GENERATIONS {
+            return bad("ga.generations", format!("must be at most {MAX_GENERATIONS}, got {}", self.generations));
         }
         if self.tournament_size == 0 {
             return bad("ga.tournament_size", "must be at least 1".into());

@@ -204,3 +204,214 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::scenario_to(self.scheduler.store().scenario(hash).await?)))
     }
 }
+
+#[cfg(test)]
+mod tests {
+    //! Arbitrary requests sent straight to the handlers (no network): every one is answered, with a
+    //! response or a status, and none panics. Sizes that issue-level limits do not bound yet (population,
+    //! seeds, tournament size) are kept small here so that each case stays fast.
+
+    use std::sync::{Arc, LazyLock};
+
+    use evoadapt_proto::v1::campaign_service_server::CampaignService;
+    use evoadapt_proto::v1::worker_service_server::WorkerService;
+    use proptest::prelude::*;
+    use tokio::sync::Notify;
+
+    use super::*;
+    use crate::scheduler::SchedulerConfig;
+    use crate::store::Store;
+
+    struct Services {
+        workers: WorkerApi,
+        campaigns: CampaignApi,
+        worker_id: String,
+        lease_id: String,
+        _dir: tempfile::TempDir,
+    }
+
+    static RUNTIME: LazyLock<tokio::runtime::Runtime> = LazyLock::new(|| {
+        tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().expect("runtime")
+    });
+
+    /// A coordinator's services with one small campaign, one registered worker and one lease out.
+    static SERVICES: LazyLock<Services> = LazyLock::new(|| {
+        RUNTIME.block_on(async {
+            let dir = tempfile::tempdir().expect("tempdir");
+            let (store, connection) = Store::open(&dir.path().join("a.db")).await.expect("open");
+            let config = SchedulerConfig {
+                lease_timeout: Duration::from_secs(600),
+                max_lease_tasks: 64,
+                max_wait: Duration::from_millis(5),
+            };
+            let scheduler =
+                Scheduler::resume(store, connection, config, Arc::new(Notify::new())).await.expect("resume");
+            let spec = crate::CampaignSpec {
+                presets: vec!["tiny".into()],
+                seeds: vec![1],
+                ga: crate::GaConfig { population: 6, generations: 2, ..Default::default() },
+                ..Default::default()
+            };
+            scheduler.create_campaign(&spec).await.expect("campaign");
+            let worker_id = scheduler
+                .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
+                .await
+                .expect("register");
+            let grant = scheduler.lease(&worker_id, 2, Duration::ZERO).await.expect("lease").expect("work");
+            Services {
+                workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
+                campaigns: CampaignApi::new(scheduler),
+                worker_id,
+                lease_id: grant.lease_id,
+                _dir: dir,
+            }
+        })
+    });
+
+    fn id() -> impl Strategy<Value = u64> {
+        prop_oneof![Just(0u64), 1u64..4, Just(1 << 40), Just((1 << 40) + 1), any::<u64>()]
+    }
+
+    fn text(known: &'static str) -> impl Strategy<Value = String> {
+        prop_oneof![Just(String::new()), Just(known.to_owned()), "[a-z0-9-]{0,12}"]
+    }
+
+    fn metrics() -> impl Strategy<Value = Option<pb::Metrics>> {
+        let number = prop_oneof![any::<f64>(), 0.0f64..300.0, Just(f64::NAN), Just(-0.0)];
+        proptest::option::of(
+            (number.clone(), number.clone(), number.clone(), number.clone(), number, -1i32..5).prop_map(
+                |(fitness, distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s, stop)| pb::Metrics {
+                    fitness,
+                    distance_m,
+                    mean_cross_track_m,
+                    max_cross_track_m,
+                    sim_time_s,
+                    stop,
+                },
+            ),
+        )
+    }
+
+    fn genes() -> impl Strategy<Value = pb::Genes> {
+        proptest::array::uniform9(prop_oneof![any::<f64>(), -1.0f64..11.0]).prop_map(evoadapt_proto::convert::genes_to)
+    }
+
+    fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
+        let ga = (
+            0u32..12,
+            0u32..3,
+            -1i32..4,
+            0u32..6,
+            0u32..6,
+            any::<f64>(),
+            0.0f64..1.0,
+            -1i32..4,
+            -1i32..5,
+            any::<f64>(),
+        )
+            .prop_map(
+                |(population, generations, selection, tournament_size, elites, m, c, mutation, crossover, sigma)| {
+                    pb::GaConfig {
+                        population,
+                        generations,
+                        selection,
+                        tournament_size,
+                        elites,
+                        mutation_rate: m,
+                        crossover_rate: c,
+                        mutation,
+                        crossover,
+                        mutation_sigma_fraction: sigma,
+                    }
+                },
+            );
+        let presets = proptest::collection::vec(prop_oneof![Just("tiny".to_owned()), "[a-z]{0,6}"], 0..2);
+        let scenarios = proptest::collection::vec(
+            prop_oneof![Just(evoadapt_sim::Scenario::preset("tiny").expect("tiny").canonical_json()), ".{0,20}"],
+            0..2,
+        );
+        (
+            proptest::option::of(ga),
+            proptest::collection::vec(any::<u64>(), 0..3),
+            presets,
+            scenarios,
+            proptest::collection::vec(any::<u64>(), 0..2),
+            0u32..3,
+            -1i32..5,
+            proptest::collection::vec(genes(), 0..2),
+        )
+            .prop_map(|(ga, seeds, presets, scenarios_json, path_seeds, k, path_regime, initial_genomes)| {
+                pb::CampaignSpec {
+                    name: "p".into(),
+                    seeds,
+                    presets,
+                    scenarios_json,
+                    path_seeds,
+                    ga,
+                    scenarios_per_genome: k,
+                    path_regime,
+                    initial_genomes,
+                }
+            })
+    }
+
+    fn answered<T>(result: Result<Response<T>, Status>) {
+        // Either outcome is fine; reaching here without a panic is the property.
+        let _ = result.map(Response::into_inner);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 96, ..ProptestConfig::default() })]
+
+        #[test]
+        fn no_worker_request_panics_a_handler(
+            worker in text("known"),
+            lease in text("known"),
+            max_tasks in any::<u32>(),
+            results in proptest::collection::vec((id(), 0u32..3, metrics()), 0..4),
+        ) {
+            let s = &*SERVICES;
+            let worker = if worker == "known" { s.worker_id.clone() } else { worker };
+            let lease = if lease == "known" { s.lease_id.clone() } else { lease };
+            RUNTIME.block_on(async {
+                let results = results
+                    .into_iter()
+                    .map(|(genome_id, scenario_index, metrics)| pb::EvaluationResult { genome_id, scenario_index, metrics })
+                    .collect();
+                answered(s.workers.submit(Request::new(pb::SubmitRequest { worker_id: worker.clone(), lease_id: lease.clone(), results })).await);
+                answered(s.workers.heartbeat(Request::new(pb::HeartbeatRequest { worker_id: worker.clone(), lease_ids: vec![lease.clone()] })).await);
+                answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), max_tasks: max_tasks % 3, wait_ms: 0 })).await);
+                if lease != s.lease_id {
+                    answered(s.workers.release(Request::new(pb::ReleaseRequest { worker_id: worker, lease_id: lease })).await);
+                }
+            });
+        }
+
+        #[test]
+        fn no_campaign_request_panics_a_handler(run in id(), genome in id(), limit in any::<u32>(), hash in text("x")) {
+            let s = &*SERVICES;
+            RUNTIME.block_on(async {
+                let request = || Request::new(pb::RunRequest { run_id: run });
+                answered(s.campaigns.get_run(request()).await);
+                answered(s.campaigns.fitness_history(request()).await);
+                answered(s.campaigns.pause_run(request()).await);
+                answered(s.campaigns.resume_run(request()).await);
+                answered(s.campaigns.list_runs(Request::new(pb::ListRunsRequest { campaign_id: run })).await);
+                answered(s.campaigns.best_genomes(Request::new(pb::BestGenomesRequest { run_id: run, limit })).await);
+                answered(s.campaigns.lineage(Request::new(pb::LineageRequest { genome_id: genome })).await);
+                answered(s.campaigns.get_scenario(Request::new(pb::GetScenarioRequest { scenario_hash: hash })).await);
+                if let Ok(stream) = s.campaigns.watch_campaign(Request::new(pb::WatchCampaignRequest { campaign_id: genome })).await {
+                    drop(stream);
+                }
+            });
+        }
+
+        #[test]
+        fn no_campaign_spec_panics_create_campaign(spec in proptest::option::of(campaign())) {
+            let s = &*SERVICES;
+            RUNTIME.block_on(async {
+                answered(s.campaigns.create_campaign(Request::new(pb::CreateCampaignRequest { spec })).await);
+            });
+        }
+    }
+}

@@ -35,7 +35,7 @@ use tokio::sync::{Notify, watch};
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
 use crate::ga;
-use crate::model::{EvalKey, MAX_INDEX, RunId, RunStatus};
+use crate::model::{EvalKey, RunId, RunStatus};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
 pub use state::ScenarioSlot;
@@ -45,6 +45,41 @@ pub use submit::validate_metrics;
 /// A record as stored JSON.
 fn json<T: serde::Serialize>(value: &T) -> Result<String> {
     serde_json::to_string(value).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))
+}
+
+/// Everything a new campaign needs before it is written: computed first, so that a campaign whose runs
+/// or scenarios cannot be built is refused whole and nothing of it is stored.
+struct CampaignPlan {
+    configs: Vec<crate::campaign::RunConfig>,
+    runs: Vec<NewRun>,
+    /// Each run's generation-0 scenarios.
+    scenarios: Vec<Vec<ScenarioSlot>>,
+    /// Each run's generation 0.
+    offspring: Vec<Vec<ga::Offspring>>,
+}
+
+fn plan_campaign(spec: &CampaignSpec) -> Result<CampaignPlan> {
+    let configs = spec.expand()?;
+    let runs = configs
+        .iter()
+        .map(|c| {
+            Ok(NewRun {
+                seed: c.seed,
+                path_index: c.path_index,
+                variant_index: c.variant_index,
+                config_json: json(c)?,
+                sim_version: c.sim_version.clone(),
+            })
+        })
+        .collect::<Result<Vec<_>>>()?;
+    let scenarios = configs.iter().map(|c| generation_scenarios(c, 0)).collect::<Result<_>>()?;
+    let offspring = configs.iter().map(|c| ga::initial_population(&c.ga, c.seed, &c.initial_genomes)).collect();
+    Ok(CampaignPlan { configs, runs, scenarios, offspring })
+}
+
+/// Checks a campaign exactly as [`Scheduler::create_campaign`] does before it writes anything.
+pub fn validate_campaign(spec: &CampaignSpec) -> Result<()> {
+    plan_campaign(spec).map(drop)
 }
 
 /// A leased evaluation, as handed to a worker.
@@ -200,31 +235,8 @@ impl Scheduler {
 
     /// Creates a campaign: validates, stores it with every run's generation 0, and starts scheduling.
     pub async fn create_campaign(&self, spec: &CampaignSpec) -> Result<(i64, Vec<RunId>)> {
-        let configs = spec.expand()?;
-        for config in &configs {
-            if config.ga.population > MAX_INDEX {
-                return Err(CoordinatorError::InvalidConfig(format!("ga.population: at most {MAX_INDEX}")));
-            }
-        }
-        let runs = configs
-            .iter()
-            .map(|c| {
-                Ok(NewRun {
-                    seed: c.seed,
-                    path_index: c.path_index,
-                    variant_index: c.variant_index,
-                    config_json: json(c)?,
-                    sim_version: c.sim_version.clone(),
-                })
-            })
-            .collect::<Result<Vec<_>>>()?;
-        // Generation 0 of every run is computed before anything is written, so a campaign whose scenarios
-        // cannot be built is refused whole.
-        let scenarios: Vec<Vec<ScenarioSlot>> =
-            configs.iter().map(|c| generation_scenarios(c, 0)).collect::<Result<_>>()?;
+        let CampaignPlan { configs, runs, scenarios, offspring } = plan_campaign(spec)?;
         let scenario_json: Vec<Vec<(String, String)>> = scenarios.iter().map(|s| scenario_rows(s)).collect();
-        let offspring: Vec<Vec<ga::Offspring>> =
-            configs.iter().map(|c| ga::initial_population(&c.ga, c.seed, &c.initial_genomes)).collect();
         let (campaign_id, generations) = self
             .writer
             .create_campaign(NewCampaign {

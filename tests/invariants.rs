@@ -1,0 +1,137 @@
+//! ARCHITECTURE.md's invariants that a test can hold: each fails when someone breaks the rule it names.
+
+use std::collections::HashSet;
+use std::path::{Path, PathBuf};
+
+fn root() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+}
+
+/// Every Rust source file of the workspace's crates (not tests, benches or the fuzz workspace).
+fn sources() -> Vec<PathBuf> {
+    fn walk(dir: &Path, out: &mut Vec<PathBuf>) {
+        for entry in std::fs::read_dir(dir).expect("read dir").map(|e| e.expect("entry").path()) {
+            if entry.is_dir() {
+                walk(&entry, out);
+            } else if entry.extension().is_some_and(|e| e == "rs") {
+                out.push(entry);
+            }
+        }
+    }
+    let mut out = Vec::new();
+    for dir in ["src", "sim/src", "proto/src", "coordinator/src", "worker/src"] {
+        walk(&root().join(dir), &mut out);
+    }
+    out
+}
+
+/// A source file without its unit tests (everything from the first `#[cfg(test)]`), which may build
+/// whatever they test with.
+fn code_of(path: &Path) -> String {
+    let text = std::fs::read_to_string(path).expect("read");
+    match text.find("#[cfg(test)]") {
+        Some(i) => text[..i].to_owned(),
+        None => text,
+    }
+}
+
+fn relative(path: &Path) -> String {
+    path.strip_prefix(root()).expect("inside the repository").display().to_string()
+}
+
+/// The packages `package` depends on at run time (normal dependencies, transitively, for this host), from
+/// `cargo tree`, which reads the lockfile and needs no network.
+fn runtime_dependencies(package: &str) -> HashSet<String> {
+    let output = std::process::Command::new(env!("CARGO"))
+        .args(["tree", "-p", package, "--edges", "normal", "--prefix", "none", "--locked", "--offline"])
+        .current_dir(root())
+        .output()
+        .expect("cargo tree runs");
+    assert!(output.status.success(), "cargo tree: {}", String::from_utf8_lossy(&output.stderr));
+    String::from_utf8_lossy(&output.stdout)
+        .lines()
+        .skip(1)
+        .filter_map(|line| line.split_whitespace().next().map(str::to_owned))
+        .collect()
+}
+
+#[test]
+fn the_simulator_depends_on_no_async_runtime_rpc_or_database_crate() {
+    let deps = runtime_dependencies("evoadapt-sim");
+    assert!(deps.contains("libm"), "the dependency walk works: {deps:?}");
+    for forbidden in ["tokio", "tonic", "sqlx", "prost", "evoadapt-proto", "evoadapt-coordinator"] {
+        assert!(!deps.contains(forbidden), "evoadapt-sim must not depend on {forbidden}");
+    }
+}
+
+#[test]
+fn the_simulator_does_no_io_and_reads_no_clock_or_environment() {
+    for file in sources().iter().filter(|f| relative(f).starts_with("sim/")) {
+        let text = code_of(file);
+        for forbidden in ["std::fs", "std::net", "std::env", "Instant::now", "SystemTime", "thread::spawn", "f64::sin("]
+        {
+            assert!(!text.contains(forbidden), "{} uses {forbidden}", relative(file));
+        }
+    }
+}
+
+/// The files that may build wire messages: the two conversion modules and the worker's protocol client.
+const WIRE_MODULES: [&str; 3] = ["proto/src/lib.rs", "coordinator/src/convert.rs", "worker/src/client.rs"];
+
+#[test]
+fn wire_messages_are_built_only_in_the_conversion_modules() {
+    let literal = |line: &str| {
+        // `pb::Name {` or `v1::Name {`: a struct literal of a generated message.
+        ["pb::", "v1::"].iter().any(|prefix| {
+            line.match_indices(prefix).any(|(i, _)| {
+                let rest = &line[i + prefix.len()..];
+                let name: String = rest.chars().take_while(|c| c.is_alphanumeric() || *c == '_').collect();
+                name.starts_with(|c: char| c.is_ascii_uppercase()) && rest[name.len()..].trim_start().starts_with('{')
+            })
+        })
+    };
+    let mut offenders = Vec::new();
+    for file in sources() {
+        let name = relative(&file);
+        if WIRE_MODULES.contains(&name.as_str()) {
+            continue;
+        }
+        for (n, line) in code_of(&file).lines().enumerate().filter(|(_, l)| literal(l)) {
+            offenders.push(format!("{name}:{}: {}", n + 1, line.trim()));
+        }
+    }
+    assert!(offenders.is_empty(), "wire messages built outside {WIRE_MODULES:?}:\n{}", offenders.join("\n"));
+}
+
+#[test]
+fn the_command_line_opens_databases_only_read_only() {
+    // The coordinator's writable open is crate-private, so the command line cannot call it; what it can
+    // reach must be the read-only one, and it must not open SQLite files by itself.
+    for file in sources().iter().filter(|f| relative(f).starts_with("src/")) {
+        let text = std::fs::read_to_string(file).expect("read");
+        for (n, line) in text.lines().enumerate() {
+            assert!(!line.contains("sqlx"), "{}:{} uses sqlx directly", relative(file), n + 1);
+            if let Some(i) = line.find("Store::") {
+                assert!(line[i..].starts_with("Store::open_read_only("), "{}:{}: {line}", relative(file), n + 1);
+            }
+        }
+    }
+    let store = std::fs::read_to_string(root().join("coordinator/src/store/mod.rs")).expect("read");
+    assert!(store.contains("pub(crate) async fn open(path: &Path)"), "the writable open stays crate-private");
+}
+
+#[test]
+fn only_the_writer_task_writes() {
+    // Every write statement lives in the store's write module, which only the writer task can reach
+    // (the write connection is created by the crate-private open and moved into the task).
+    for file in sources() {
+        let name = relative(&file);
+        if name == "coordinator/src/store/write.rs" || name.starts_with("sim/") {
+            continue;
+        }
+        let code = code_of(&file).to_uppercase();
+        for statement in ["INSERT INTO", "UPDATE RUNS", "UPDATE GENOMES", "DELETE FROM"] {
+            assert!(!code.contains(statement), "{name} has a write statement ({statement})");
+        }
+    }
+}
