@@ -14,7 +14,7 @@ use evoadapt_proto::tls::{ClientTls, ServerTls};
 use evoadapt_worker::WorkerConfig;
 
 use crate::exit::CliError;
-use crate::{replay, reproduce};
+use crate::{export, replay, reproduce};
 
 #[derive(Debug, Parser)]
 #[command(name = "evoadapt", version, about = "Evolve localization-uncertainty adapters for path-following robots.")]
@@ -75,7 +75,7 @@ pub(crate) enum Command {
     ///
     /// Example: evoadapt export genomes 1 --db evoadapt.db --format csv --out genomes.csv
     #[command(subcommand)]
-    Export(replay::ExportCommand),
+    Export(export::ExportCommand),
     /// List runs.
     ///
     /// Example: evoadapt runs --db evoadapt.db

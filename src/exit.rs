@@ -114,7 +114,11 @@ fn kind_of_cause(cause: &(dyn std::error::Error + 'static)) -> Option<ExitKind> 
 pub fn one_line(error: &anyhow::Error) -> String {
     let mut parts: Vec<String> = Vec::new();
     for cause in error.chain() {
-        let text = cause.to_string();
+        // A status's message says what happened; its code is in the exit code.
+        let text = match cause.downcast_ref::<tonic::Status>() {
+            Some(status) if !status.message().is_empty() => status.message().to_owned(),
+            _ => cause.to_string(),
+        };
         if !parts.last().is_some_and(|last| last.contains(&text)) {
             parts.push(text);
         }

@@ -12,6 +12,7 @@ mod backend;
 mod cli;
 mod evolve;
 mod exit;
+mod export;
 mod output;
 mod plot;
 mod progress;
@@ -27,9 +28,12 @@ use output::{print_genomes, print_history, print_runs};
 
 fn main() -> ExitCode {
     let cli = Cli::parse();
-    // Services log their lifecycle by default; one-shot commands only warnings. EVOADAPT_LOG overrides.
+    // Services log their lifecycle by default; one-shot commands only warnings. `evolve` and `reproduce`
+    // run a coordinator in-process whose failed answers reach the user as this command's error, so its log
+    // of failed requests would say each one twice. EVOADAPT_LOG overrides.
     let default_filter = match cli.command {
         Command::Coordinator(_) | Command::Worker(_) => "warn,evoadapt=info",
+        Command::Evolve(_) | Command::Reproduce(_) => "warn,evoadapt_coordinator::error=off",
         _ => "warn",
     };
     tracing_subscriber::fmt()
@@ -74,7 +78,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Reproduce(args) => reproduce::reproduce(args).await,
         Command::Simulate(args) => replay::simulate(args).await,
         Command::Plot(command) => replay::plot(command).await,
-        Command::Export(command) => replay::export(command).await,
+        Command::Export(command) => export::export(command).await,
         Command::Runs(args) => {
             let runs = args.source.location.open().await?.list_runs().await?;
             print_runs(&runs, args.source.json)

@@ -2,6 +2,7 @@
 //! generation summaries and genomes (or their JSON).
 
 use std::io::Write;
+use std::path::Path;
 
 use anyhow::Result;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
@@ -101,4 +102,24 @@ pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
         outln!("  {}", genes.join(" "))?;
     }
     Ok(())
+}
+
+/// Writes a file the user asked for; a failure is a runtime failure (exit 1).
+pub fn write_file(path: &Path, contents: &str) -> Result<()> {
+    std::fs::write(path, contents)
+        .map_err(|e| CliError::failure(format!("cannot write {}: {e}", path.display())).into())
+}
+
+/// CSV text: a header and rows, fields quoted when they contain a comma or a quote.
+pub fn csv(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
+    let quote = |f: &str| {
+        if f.contains([',', '"', '\n']) { format!("\"{}\"", f.replace('"', "\"\"")) } else { f.to_owned() }
+    };
+    let mut out = header.join(",");
+    out.push('\n');
+    for row in rows {
+        out.push_str(&row.iter().map(|f| quote(f)).collect::<Vec<_>>().join(","));
+        out.push('\n');
+    }
+    out
 }

@@ -1,15 +1,16 @@
-//! Replaying one evaluation (`simulate`), drawing figures (`plot`) and exporting records (`export`).
+//! Replaying one evaluation (`simulate`) and drawing figures (`plot`), from a genome and a scenario named
+//! on the command line.
 
 use std::path::{Path, PathBuf};
 
 use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
+use evoadapt_coordinator::RunConfig;
 use evoadapt_coordinator::model::GenomeRecord;
-use evoadapt_coordinator::{RunConfig, Store};
-use evoadapt_sim::{GENE_NAMES, Genome, PreparedScenario, SIM_VERSION, Scenario, TraceRow};
+use evoadapt_sim::{Genome, PreparedScenario, SIM_VERSION, Scenario, TraceRow};
 
 use crate::exit::CliError;
-use crate::output::{outln, write_stdout};
+use crate::output::{csv, outln, write_file};
 use crate::plot;
 
 /// Which genome to replay.
@@ -60,12 +61,12 @@ impl Replay {
 }
 
 /// A genome ready to evaluate, with where it came from.
-struct Resolved {
-    label: String,
-    genome: Genome,
+pub(crate) struct Resolved {
+    pub(crate) label: String,
+    pub(crate) genome: Genome,
     /// The scenario of the genome's run, for stored genomes.
-    run_scenario: Option<Scenario>,
-    record: Option<GenomeRecord>,
+    pub(crate) run_scenario: Option<Scenario>,
+    pub(crate) record: Option<GenomeRecord>,
 }
 
 fn read_structured<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> Result<T> {
@@ -80,7 +81,8 @@ fn read_structured<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> R
 }
 
 impl GenomeSource {
-    async fn resolve(&self) -> Result<Resolved> {
+    /// The named genome: from a file, the store, or the baseline.
+    pub(crate) async fn resolve(&self) -> Result<Resolved> {
         if let Some(path) = &self.genome {
             let genome: Genome = read_structured(path, "genome")?;
             genome.validate().map_err(|e| CliError::bad_input(format!("{}: {e}", path.display())))?;
@@ -167,25 +169,6 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
         )?;
     }
     Ok(())
-}
-
-fn write_file(path: &Path, contents: &str) -> Result<()> {
-    std::fs::write(path, contents)
-        .map_err(|e| CliError::failure(format!("cannot write {}: {e}", path.display())).into())
-}
-
-/// CSV text: a header and rows, fields quoted when they contain a comma or a quote.
-fn csv(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
-    let quote = |f: &str| {
-        if f.contains([',', '"', '\n']) { format!("\"{}\"", f.replace('"', "\"\"")) } else { f.to_owned() }
-    };
-    let mut out = header.join(",");
-    out.push('\n');
-    for row in rows {
-        out.push_str(&row.iter().map(|f| quote(f)).collect::<Vec<_>>().join(","));
-        out.push('\n');
-    }
-    out
 }
 
 fn trace_csv(trace: &[TraceRow]) -> String {
@@ -328,246 +311,4 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
     write_file(&out, &svg)?;
     eprintln!("wrote {}", out.display());
     Ok(())
-}
-
-/// What `export` writes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum Format {
-    /// Comma-separated values with a header row.
-    Csv,
-    /// A JSON array.
-    Json,
-}
-
-/// `evoadapt export`.
-#[derive(Debug, Subcommand)]
-#[allow(clippy::large_enum_variant)] // Parsed once per process; boxing would not pay for itself.
-pub enum ExportCommand {
-    /// Every run.
-    ///
-    /// Example: evoadapt export runs --db evoadapt.db --format csv --out runs.csv
-    Runs(ExportArgs),
-    /// A run's generation summaries.
-    ///
-    /// Example: evoadapt export history 1 --db evoadapt.db --format csv
-    History(RunExport),
-    /// A run's genomes with their lineage links.
-    ///
-    /// Example: evoadapt export genomes 1 --db evoadapt.db --format json --out genomes.json
-    Genomes(RunExport),
-    /// A run's evaluations (one row per genome × scenario).
-    ///
-    /// Example: evoadapt export evaluations 1 --db evoadapt.db --format csv
-    Evaluations(RunExport),
-    /// A genome as a ROS 2 parameter file for an uncertainty-adapter node.
-    ///
-    /// Example: evoadapt export ros2 --genome-id 1099537842189 --db evoadapt.db --out adapter.yaml
-    Ros2 {
-        #[command(flatten)]
-        genome: GenomeSource,
-        /// The ROS 2 node name the parameters are for.
-        #[arg(long, default_value = "uncertainty_adapter")]
-        node: String,
-        /// Output file [default: standard output].
-        #[arg(long)]
-        out: Option<PathBuf>,
-    },
-}
-
-/// Options shared by the table exports.
-#[derive(Debug, Args)]
-pub struct ExportArgs {
-    /// The database.
-    #[arg(long, default_value = "evoadapt.db")]
-    db: PathBuf,
-    /// Output format.
-    #[arg(long, value_enum, default_value_t = Format::Csv)]
-    format: Format,
-    /// Output file [default: standard output].
-    #[arg(long)]
-    out: Option<PathBuf>,
-}
-
-/// A table export of one run.
-#[derive(Debug, Args)]
-pub struct RunExport {
-    /// Run id.
-    run: u64,
-    #[command(flatten)]
-    common: ExportArgs,
-}
-
-fn emit(out: Option<&Path>, text: &str) -> Result<()> {
-    match out {
-        Some(path) => write_file(path, text),
-        None => write_stdout(text),
-    }
-}
-
-fn table<T: serde::Serialize>(
-    format: Format,
-    header: &[&str],
-    rows: &[T],
-    csv_row: impl Fn(&T) -> Vec<String>,
-) -> Result<String> {
-    Ok(match format {
-        Format::Json => serde_json::to_string_pretty(rows)? + "\n",
-        Format::Csv => csv(header, rows.iter().map(csv_row)),
-    })
-}
-
-fn opt<T: ToString>(v: Option<T>) -> String {
-    v.map(|v| v.to_string()).unwrap_or_default()
-}
-
-/// Writes an export.
-pub async fn export(command: ExportCommand) -> Result<()> {
-    match command {
-        ExportCommand::Runs(a) => {
-            let runs = Store::open_read_only(&a.db).await?.list_runs(None).await?;
-            let header = [
-                "run_id",
-                "campaign_id",
-                "seed",
-                "path_index",
-                "variant_index",
-                "status",
-                "generations_done",
-                "generations",
-                "best_fitness",
-                "best_genome_id",
-                "sim_version",
-            ];
-            let text = table(a.format, &header, &runs, |r| {
-                vec![
-                    r.run_id.to_string(),
-                    r.campaign_id.to_string(),
-                    r.seed.to_string(),
-                    r.path_index.to_string(),
-                    r.variant_index.to_string(),
-                    r.status.name().to_owned(),
-                    r.generations_done.to_string(),
-                    r.generations.to_string(),
-                    opt(r.best_fitness),
-                    opt(r.best_genome_id),
-                    r.sim_version.clone(),
-                ]
-            })?;
-            emit(a.out.as_deref(), &text)
-        }
-        ExportCommand::History(r) => {
-            let history = Store::open_read_only(&r.common.db).await?.history(crate::backend::run_id(r.run)?).await?;
-            let header = ["generation", "best_fitness", "mean_fitness", "min_fitness", "std_fitness", "best_genome_id"];
-            let text = table(r.common.format, &header, &history, |g| {
-                vec![
-                    g.generation.to_string(),
-                    format!("{:?}", g.best_fitness),
-                    format!("{:?}", g.mean_fitness),
-                    format!("{:?}", g.min_fitness),
-                    format!("{:?}", g.std_fitness),
-                    g.best_genome_id.to_string(),
-                ]
-            })?;
-            emit(r.common.out.as_deref(), &text)
-        }
-        ExportCommand::Genomes(r) => {
-            let genomes =
-                Store::open_read_only(&r.common.db).await?.genomes_of_run(crate::backend::run_id(r.run)?).await?;
-            let mut header = vec!["genome_id", "run_id", "generation", "operator", "parent1", "parent2", "fitness"];
-            header.extend(GENE_NAMES);
-            let text = table(r.common.format, &header, &genomes, |g| {
-                let mut row = vec![
-                    g.genome_id.to_string(),
-                    g.run_id.to_string(),
-                    g.generation.to_string(),
-                    g.operator.clone(),
-                    opt(g.parent_ids.first()),
-                    opt(g.parent_ids.get(1)),
-                    opt(g.fitness.map(|f| format!("{f:?}"))),
-                ];
-                row.extend(g.genes.to_array().iter().map(|v| format!("{v:?}")));
-                row
-            })?;
-            emit(r.common.out.as_deref(), &text)
-        }
-        ExportCommand::Evaluations(r) => {
-            let rows =
-                Store::open_read_only(&r.common.db).await?.evaluations_of_run(crate::backend::run_id(r.run)?).await?;
-            let header = [
-                "genome_id",
-                "scenario_index",
-                "scenario_hash",
-                "fitness",
-                "distance_m",
-                "mean_cross_track_m",
-                "max_cross_track_m",
-                "sim_time_s",
-                "stop",
-                "worker_id",
-                "attempt",
-            ];
-            let text = match r.common.format {
-                Format::Json => {
-                    let json: Vec<_> = rows
-                        .iter()
-                        .map(|e| {
-                            serde_json::json!({
-                                "genome_id": e.genome_id, "scenario_index": e.scenario_index,
-                                "scenario_hash": e.scenario_hash, "metrics": e.metrics,
-                                "worker_id": e.worker_id, "attempt": e.attempt,
-                            })
-                        })
-                        .collect();
-                    serde_json::to_string_pretty(&json)? + "\n"
-                }
-                Format::Csv => csv(
-                    &header,
-                    rows.iter().map(|e| {
-                        vec![
-                            e.genome_id.to_string(),
-                            e.scenario_index.to_string(),
-                            e.scenario_hash.clone(),
-                            format!("{:?}", e.metrics.fitness),
-                            format!("{:?}", e.metrics.distance_m),
-                            format!("{:?}", e.metrics.mean_cross_track_m),
-                            format!("{:?}", e.metrics.max_cross_track_m),
-                            format!("{:?}", e.metrics.sim_time_s),
-                            e.metrics.stop.name().to_owned(),
-                            e.worker_id.clone(),
-                            e.attempt.to_string(),
-                        ]
-                    }),
-                ),
-            };
-            emit(r.common.out.as_deref(), &text)
-        }
-        ExportCommand::Ros2 { genome, node, out } => {
-            let resolved = genome.resolve().await?;
-            emit(out.as_deref(), &ros2_yaml(&node, &resolved))
-        }
-    }
-}
-
-/// A ROS 2 parameter file (`ros2 run ... --ros-args --params-file FILE`).
-fn ros2_yaml(node: &str, resolved: &Resolved) -> String {
-    let origin = match &resolved.record {
-        Some(r) => format!(
-            "genome {} of run {}, generation {}, fitness {}",
-            r.genome_id,
-            r.run_id,
-            r.generation,
-            opt(r.fitness.map(|f| format!("{f:.4}")))
-        ),
-        None => resolved.label.clone(),
-    };
-    let mut out = format!(
-        "# Uncertainty adapter evolved with evoadapt ({origin}; simulator {SIM_VERSION}).\n\
-         # Each command x becomes clamp(x * (1 - W * max(0, u - O))) with u the Frobenius norm of the pose\n\
-         # covariance; the look-ahead is clamped to [l_min, l_max], velocity to [0, v], |omega| to [0, |omega|].\n\
-         {node}:\n  ros__parameters:\n"
-    );
-    for (name, value) in GENE_NAMES.iter().zip(resolved.genome.to_array()) {
-        out.push_str(&format!("    {name}: {value:?}\n"));
-    }
-    out
 }

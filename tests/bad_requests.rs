@@ -1,4 +1,4 @@
-//! Bad requests (BRIEF §5) get the right status code and a precise message, write nothing, and leave the
+//! Bad requests — missing fields, unknown ids, invalid values, foreign leases — get the right status code and a precise message, write nothing, and leave the
 //! coordinator serving.
 
 mod common;

@@ -230,6 +230,34 @@ fn bad_input_gets_an_exit_code_and_one_line() {
     )
     .expect("write");
     fails(&run_cli(&["simulate", "--genome", s(&genome)]), 3, "gene w_v = 99 is outside its bounds [0, 10]");
+    // A file the user names but that is not there is bad input; a file that cannot be written is an I/O
+    // failure (exit 1), as the README's table says.
+    fails(
+        &run_cli(&["submit", "--config", s(&dir.path().join("none.toml")), "--coordinator", "http://127.0.0.1:9"]),
+        3,
+        "cannot read campaign file",
+    );
+    let unwritable = dir.path().join("no-such-dir").join("out.csv");
+    fails(&run_cli(&["export", "runs", "--db", s(db), "--out", s(&unwritable)]), 1, "cannot write");
+}
+
+#[test]
+fn a_value_that_cannot_be_read_from_a_database_is_named_not_a_panic() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("edited.db");
+    // The `.db` file alone, as people copy it for a backup: a clean exit leaves nothing in the WAL.
+    std::fs::copy(evolved(), &db).expect("copy");
+    block_on(async {
+        use sqlx::ConnectOptions;
+        let mut c = sqlx::sqlite::SqliteConnectOptions::new().filename(&db).connect().await.expect("open");
+        sqlx::query("UPDATE runs SET generations_done = 'x'").execute(&mut c).await.expect("edit");
+    });
+    for query in [&["runs"][..], &["history", "1"], &["export", "runs"]] {
+        let mut args = query.to_vec();
+        args.extend(["--db", s(&db)]);
+        fails(&run_cli(&args), 4, "runs.generations_done");
+    }
+    fails(&run_cli(&["evolve", "--db", s(&db), "--resume"]), 4, "runs.generations_done");
 }
 
 #[test]

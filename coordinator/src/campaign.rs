@@ -59,7 +59,9 @@ pub enum CrossoverKind {
     Blend,
 }
 
-/// GA parameters (BRIEF §2.6). Defaults are the paper's plus the authors' framework's selection.
+/// GA parameters. The paper gives population 50, 25 generations, mutation rate 0.075 and crossover rate
+/// 0.05; it does not name a selection scheme, so the default is a binary tournament (size 2, mild selection
+/// pressure for a population this small), with one elite so that the best adapter is never lost.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct GaConfig {

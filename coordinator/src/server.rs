@@ -86,7 +86,11 @@ impl RunningCoordinator {
     /// Waits until the server stops by itself (a fatal database error) or is shut down.
     pub async fn wait(self) -> Result<()> {
         let result = self.task.await.map_err(|e| CoordinatorError::Server(e.to_string()))?;
-        self.scheduler.flush().await.ok();
+        // Everything queued is committed and the WAL copied into the database file, so that the `.db`
+        // file alone holds the whole database once the coordinator has stopped.
+        if let Err(e) = self.scheduler.checkpoint().await {
+            tracing::warn!(error = %e, "final WAL checkpoint failed");
+        }
         result
     }
 

@@ -37,7 +37,7 @@ impl Default for Rates {
     }
 }
 
-/// The path of the paper-like default scenario: 16 generated segments of 10 m.
+/// The path of the paper-like default scenario: 20 generated segments of 10 m.
 pub const DEFAULT_PATH_SEED: u64 = 2;
 /// Noise seed of the default scenario. Chosen so the non-adapted baseline fails during an early outage (at
 /// about 80 s), as in the paper; over noise seeds 1–29 the baseline aborts in 21 cases and the
@@ -68,7 +68,7 @@ pub struct Scenario {
 }
 
 impl Default for Scenario {
-    /// The paper-like scenario: a fixed 160 m generated path, intermittent outages, 240 s.
+    /// The paper-like scenario: a fixed 200 m generated path, intermittent outages, 240 s.
     fn default() -> Self {
         Self {
             path: PathSpec::generated(DEFAULT_PATH_SEED, 20, 10.0),

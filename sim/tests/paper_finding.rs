@@ -1,5 +1,6 @@
-//! The default scenario reproduces the paper's qualitative finding (BRIEF §2.8), and evaluation is
-//! deterministic across threads.
+//! The default scenario reproduces the paper's qualitative finding — the non-adapted baseline drifts off
+//! the path during an outage and aborts, while an adapter that slows down as uncertainty rises finishes —
+//! and evaluation is deterministic across threads.
 
 use evoadapt_sim::rng::SimRng;
 use evoadapt_sim::{

@@ -326,4 +326,9 @@ impl Scheduler {
     pub async fn flush(&self) -> Result<()> {
         self.writer.flush().await
     }
+
+    /// Commits every queued write and checkpoints the WAL into the database file (at a clean stop).
+    pub async fn checkpoint(&self) -> Result<()> {
+        self.writer.checkpoint().await
+    }
 }

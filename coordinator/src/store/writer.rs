@@ -42,6 +42,7 @@ pub struct NewCampaign {
 
 enum Command {
     Write { ops: Vec<WriteOp>, ack: Option<oneshot::Sender<Result<()>>> },
+    Checkpoint { ack: oneshot::Sender<Result<()>> },
     CreateCampaign { campaign: NewCampaign, ack: oneshot::Sender<Result<(i64, Vec<GenerationRows>)>> },
 }
 
@@ -56,6 +57,7 @@ impl std::fmt::Debug for Command {
         f.write_str(match self {
             Command::Write { .. } => "Write",
             Command::CreateCampaign { .. } => "CreateCampaign",
+            Command::Checkpoint { .. } => "Checkpoint",
         })
     }
 }
@@ -88,6 +90,14 @@ impl WriterHandle {
         Self::committed(self.send(Vec::new())).await
     }
 
+    /// Commits everything queued so far, then copies the WAL into the database file and empties it, so
+    /// that the `.db` file alone holds everything (what people copy as a backup). Called at a clean stop.
+    pub async fn checkpoint(&self) -> Result<()> {
+        let (tx, rx) = oneshot::channel();
+        self.commands.send(Command::Checkpoint { ack: tx }).map_err(|_| writer_stopped())?;
+        rx.await.map_err(|_| writer_stopped())?
+    }
+
     /// Stores a new campaign (after everything queued before it); returns its id and each run's
     /// generation 0 as stored.
     pub async fn create_campaign(&self, campaign: NewCampaign) -> Result<(i64, Vec<GenerationRows>)> {
@@ -116,6 +126,11 @@ async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedRecei
             },
         };
         let failure = match first {
+            Command::Checkpoint { ack } => {
+                let _ = ack.send(connection.checkpoint().await);
+                last_checkpoint = Instant::now();
+                None
+            }
             Command::CreateCampaign { campaign, ack } => {
                 let result = connection
                     .create_campaign(&campaign.name, &campaign.spec_json, &campaign.runs, &*campaign.generation_zero)
