@@ -3,14 +3,17 @@
 //!
 //! * [`campaign`] — what users submit (seeds × paths × variants, GA settings) and how it expands into runs;
 //! * [`ga`] — the genetic algorithm as pure functions of (config, run seed, generation, population);
-//! * [`store`] — the SQLite schema's reads and writes (sqlx, migrations from `migrations/`);
-//! * [`scheduler`] — in-memory leases, fairness, validation, and the single batching writer;
+//! * [`model`] — typed ids ([`model::RunId`], [`model::GenomeId`], [`model::EvalKey`]) and records;
+//! * [`store`] — the SQLite schema's reads (read-only pool) and writes (one connection, owned by the
+//!   writer task), migrations from `migrations/`;
+//! * [`scheduler`] — in-memory runs, leases, fairness, result validation, generation advance;
 //! * [`service`] / [`convert`] — the gRPC services and the one wire↔domain conversion layer;
 //! * [`server`] — start-up (resume every unfinished run), health, reflection, shutdown.
 //!
 //! # What this crate must never do
-//! It never simulates (workers do), never lets anything but its writer task write the database, and never
-//! answers a submission before its results are committed.
+//! It never simulates (workers do, and tests and validation reuse the simulator's pure functions), never
+//! lets anything but its writer task write the database, never answers a submission before its results
+//! are committed, and never panics on a request or a stored value.
 
 pub mod campaign;
 pub mod convert;
