@@ -164,19 +164,8 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
 
 /// The non-adapted baseline averaged over a run's generation-0 scenarios.
 pub(crate) fn baseline_metrics(config: &RunConfig) -> Result<Metrics> {
-    let k = config.scenarios_per_genome.max(1);
-    let mut all = Vec::new();
-    for i in 0..k {
-        let prepared = PreparedScenario::new(&config.scenario(0, i))?;
-        all.push(prepared.evaluate(&Genome::baseline())?);
-    }
-    let mean = |f: fn(&Metrics) -> f64| all.iter().map(f).sum::<f64>() / f64::from(k);
-    Ok(Metrics {
-        fitness: mean(|m| m.fitness),
-        distance_m: mean(|m| m.distance_m),
-        mean_cross_track_m: mean(|m| m.mean_cross_track_m),
-        max_cross_track_m: mean(|m| m.max_cross_track_m),
-        sim_time_s: mean(|m| m.sim_time_s),
-        stop: all[0].stop,
-    })
+    let all = (0..config.scenarios_per_genome.max(1))
+        .map(|k| PreparedScenario::new(&config.scenario(0, k))?.evaluate(&Genome::baseline()))
+        .collect::<Result<Vec<_>, _>>()?;
+    Metrics::mean(&all).ok_or_else(|| anyhow!("a run has at least one scenario"))
 }

@@ -22,7 +22,7 @@ impl From<WireError> for CoordinatorError {
 
 /// Genes from the wire (not yet validated against bounds).
 pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<Genome> {
-    Ok(Genome::from_array(wire::genes_from(genes, field)?))
+    Ok(wire::genes_from(genes, field)?)
 }
 
 /// Metrics from the wire; an unset or unknown stop reason is invalid.
@@ -154,7 +154,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             PathRegime::PerRun => pb::PathRegime::PerRun,
             PathRegime::PerGeneration => pb::PathRegime::PerGeneration,
         } as i32,
-        initial_genomes: spec.initial_genomes.iter().map(|g| genes_to(g.to_array())).collect(),
+        initial_genomes: spec.initial_genomes.iter().map(genes_to).collect(),
     }
 }
 
@@ -242,7 +242,7 @@ pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
         genome_id: g.genome_id.0 as u64,
         run_id: g.run_id.0 as u64,
         generation: g.generation,
-        genes: Some(genes_to(g.genes.to_array())),
+        genes: Some(genes_to(&g.genes)),
         operator: g.operator.clone(),
         parent_ids: g.parent_ids.iter().map(|p| p.0 as u64).collect(),
         fitness: g.fitness,
@@ -297,7 +297,7 @@ pub fn lease_to(grant: Option<Grant>, lease_timeout_ms: u32) -> pb::LeaseRespons
                 genome_id: t.key.genome.0 as u64,
                 scenario_index: t.key.scenario,
                 scenario_hash: t.scenario_hash,
-                genes: Some(genes_to(t.genome.to_array())),
+                genes: Some(genes_to(&t.genome)),
             })
             .collect(),
         scenarios: grant.scenarios.into_iter().collect(),

@@ -293,7 +293,8 @@ mod tests {
     }
 
     fn genes() -> impl Strategy<Value = pb::Genes> {
-        proptest::array::uniform9(prop_oneof![any::<f64>(), -1.0f64..11.0]).prop_map(evoadapt_proto::convert::genes_to)
+        proptest::array::uniform9(prop_oneof![any::<f64>(), -1.0f64..11.0])
+            .prop_map(|g| evoadapt_proto::convert::genes_to(&evoadapt_sim::Genome::from_array(g)))
     }
 
     fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {

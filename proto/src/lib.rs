@@ -23,7 +23,7 @@ pub const PROTOCOL_VERSION: &str = "evoadapt.v1/1";
 /// Conversions of the value types both sides of the wire share (genes, metrics) to and from the simulator's
 /// domain types. Everything else converts in the coordinator's `convert` module.
 pub mod convert {
-    use evoadapt_sim::{Metrics, StopReason};
+    use evoadapt_sim::{Genome, Metrics, StopReason};
 
     use crate::v1 as pb;
 
@@ -32,25 +32,17 @@ pub mod convert {
     #[error("{0}")]
     pub struct WireError(pub String);
 
-    /// Genes from the wire, in canonical order (not validated against bounds).
-    pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<[f64; 9], WireError> {
+    /// Genes from the wire, field by name (not validated against bounds).
+    pub fn genes_from(genes: Option<&pb::Genes>, field: &str) -> Result<Genome, WireError> {
         let g = genes.ok_or_else(|| WireError(format!("{field} is missing")))?;
-        Ok([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l])
+        let pb::Genes { w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l } = *g;
+        Ok(Genome { w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l })
     }
 
-    /// Genes to the wire.
-    pub fn genes_to(g: [f64; 9]) -> pb::Genes {
-        pb::Genes {
-            w_v: g[0],
-            w_omega: g[1],
-            o_v: g[2],
-            o_omega: g[3],
-            l_b: g[4],
-            l_min: g[5],
-            l_max: g[6],
-            w_l: g[7],
-            o_l: g[8],
-        }
+    /// Genes to the wire, field by name.
+    pub fn genes_to(genome: &Genome) -> pb::Genes {
+        let Genome { w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l } = *genome;
+        pb::Genes { w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l }
     }
 
     /// Metrics from the wire; an unset or unknown stop reason is an error.
@@ -107,7 +99,8 @@ pub mod convert {
             assert_eq!(metrics_from(Some(&metrics_to(&m)), "m"), Ok(m));
             let bad = pb::Metrics { stop: 9, ..metrics_to(&m) };
             assert_eq!(metrics_from(Some(&bad), "m"), Err(WireError("m.stop has unknown value 9".into())));
-            assert_eq!(genes_from(Some(&genes_to([1.0; 9])), "g"), Ok([1.0; 9]));
+            let genome = Genome::from_array(std::array::from_fn(|i| i as f64));
+            assert_eq!(genes_from(Some(&genes_to(&genome)), "g"), Ok(genome));
         }
     }
 }

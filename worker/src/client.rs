@@ -89,12 +89,12 @@ impl Session {
             .tasks
             .into_iter()
             .map(|t| {
-                let genes = genes_from(t.genes.as_ref(), "task.genes").map_err(|e| Status::invalid_argument(e.0))?;
+                let genome = genes_from(t.genes.as_ref(), "task.genes").map_err(|e| Status::invalid_argument(e.0))?;
                 Ok(Task {
                     genome_id: t.genome_id,
                     scenario_index: t.scenario_index,
                     scenario_hash: t.scenario_hash,
-                    genome: Genome::from_array(genes),
+                    genome,
                 })
             })
             .collect::<Result<_, Status>>()?;
