@@ -83,12 +83,21 @@ pub(crate) async fn run_embedded(
         },
     ));
     let started = std::time::Instant::now();
+    let stopper = running.stopper();
     let watched = tokio::select! {
         w = watch(&mut client, campaign_id) => w,
         _ = shutdown_signal() => Err(anyhow!("interrupted; run the same command again to continue")),
+        () = stopper.stopped() => Err(anyhow!("the embedded coordinator stopped")),
     };
     let elapsed = started.elapsed();
     let _ = stop_workers.send(());
+    if stopper.cause().is_some() {
+        // The coordinator stopped by itself (a database write failed): its error is the one to report,
+        // and the worker's undeliverable results are not worth waiting for.
+        worker.abort();
+        running.wait().await?;
+        return Err(watched.err().unwrap_or_else(|| anyhow!("the embedded coordinator stopped")));
+    }
     let stats = worker.await.map_err(|e| anyhow!("worker task failed: {e}"))??;
     let store = running.scheduler.store().clone();
     let (total, reused) = store.campaign_evaluation_counts(campaign_id as i64).await?;

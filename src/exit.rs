@@ -7,6 +7,7 @@
 //! | 2 | — | usage error: unknown flag or subcommand (clap reports it and exits before anything runs) |
 //! | 3 | [`ExitKind::BadInput`] | invalid input: bad campaign, configuration or file, unknown id, request refused |
 //! | 4 | [`ExitKind::Unavailable`] | coordinator unreachable; database missing, not an evoadapt database, or holding a value that cannot be read |
+//! | 5 | [`ExitKind::StorageFailed`] | a database write failed (disk full, read-only file, lock held elsewhere) and the coordinator stopped |
 //!
 //! Library errors carry their own kind ([`CoordinatorError`], [`WorkerError`], [`SimError`], gRPC status
 //! codes); errors the command line raises itself are [`CliError`]s that name their kind.
@@ -26,6 +27,9 @@ pub enum ExitKind {
     BadInput,
     /// Something needed is unreachable or missing (exit 4).
     Unavailable,
+    /// A database write failed and the coordinator stopped (exit 5); a supervisor should restart it once
+    /// the cause is fixed.
+    StorageFailed,
 }
 
 impl ExitKind {
@@ -36,6 +40,7 @@ impl ExitKind {
             ExitKind::Failure => 1,
             ExitKind::BadInput => 3,
             ExitKind::Unavailable => 4,
+            ExitKind::StorageFailed => 5,
         }
     }
 }
@@ -83,6 +88,7 @@ fn kind_of_cause(cause: &(dyn std::error::Error + 'static)) -> Option<ExitKind> 
             | CoordinatorError::PermissionDenied(_)
             | CoordinatorError::FailedPrecondition(_) => ExitKind::BadInput,
             CoordinatorError::Database { .. } | CoordinatorError::Corrupt(_) => ExitKind::Unavailable,
+            CoordinatorError::WriteFailed(_) => ExitKind::StorageFailed,
             _ => ExitKind::Failure,
         });
     }
@@ -134,10 +140,16 @@ mod tests {
 
     #[test]
     fn every_kind_has_its_documented_code() {
-        let codes: Vec<u8> = [ExitKind::ReaderGone, ExitKind::Failure, ExitKind::BadInput, ExitKind::Unavailable]
-            .map(ExitKind::code)
-            .to_vec();
-        assert_eq!(codes, vec![0, 1, 3, 4], "2 is clap's usage error");
+        let codes: Vec<u8> = [
+            ExitKind::ReaderGone,
+            ExitKind::Failure,
+            ExitKind::BadInput,
+            ExitKind::Unavailable,
+            ExitKind::StorageFailed,
+        ]
+        .map(ExitKind::code)
+        .to_vec();
+        assert_eq!(codes, vec![0, 1, 3, 4, 5], "2 is clap's usage error");
     }
 
     #[test]

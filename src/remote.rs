@@ -34,11 +34,16 @@ pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
         let runs: Vec<RunInfo> = update.runs.iter().map(convert::run_from).collect::<Result<_, _>>()?;
         display.update(&runs, update.evaluations_done);
         if update.finished {
-            break;
+            display.finish();
+            return Ok(());
         }
     }
     display.finish();
-    Ok(())
+    // The coordinator ends open streams when it stops; the campaign goes on when it is restarted.
+    Err(tonic::Status::unavailable(format!(
+        "the coordinator closed the stream before campaign {campaign_id} finished (it is stopping); watch again once it is back"
+    ))
+    .into())
 }
 
 /// One of the run-control calls of the campaign service.

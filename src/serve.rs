@@ -14,7 +14,7 @@ pub(crate) async fn coordinator(args: CoordinatorArgs) -> Result<()> {
     let stopper = running.stopper();
     tokio::spawn(async move {
         shutdown_signal().await;
-        stopper.notify_one();
+        stopper.stop();
     });
     running.wait().await?;
     Ok(())

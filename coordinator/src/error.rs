@@ -36,6 +36,10 @@ pub enum CoordinatorError {
     /// Applying migrations failed.
     #[error("database migration failed: {0}")]
     Migrate(#[from] sqlx::migrate::MigrateError),
+    /// A database write failed and the coordinator stopped (crash-only): restart it once the cause is
+    /// fixed, and it continues from what was committed.
+    #[error("{0}; the coordinator stopped (restart it once the cause is fixed: it continues from what was committed)")]
+    WriteFailed(String),
     /// The server could not start or stopped with an error.
     #[error("server error: {0}")]
     Server(String),
@@ -57,7 +61,7 @@ impl From<CoordinatorError> for tonic::Status {
                 tracing::error!(%message, "unreadable database value");
                 tonic::Status::data_loss(message)
             }
-            E::Database { .. } | E::Sql(_) | E::Migrate(_) | E::Server(_) => {
+            E::Database { .. } | E::Sql(_) | E::Migrate(_) | E::Server(_) | E::WriteFailed(_) => {
                 tracing::error!(%message, "internal error");
                 tonic::Status::internal(message)
             }

@@ -23,6 +23,7 @@ pub mod model;
 pub mod scheduler;
 pub mod server;
 pub mod service;
+pub mod stop;
 pub mod store;
 
 pub use campaign::{CampaignSpec, GaConfig, PathRegime, RunConfig};

@@ -7,14 +7,17 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use evoadapt_proto::v1 as pb;
-use tokio::sync::Notify;
 use tokio::task::JoinHandle;
 use tonic::service::interceptor::InterceptedService;
 
 use crate::error::{CoordinatorError, Result};
 use crate::scheduler::{Scheduler, SchedulerConfig};
 use crate::service::{CampaignApi, WorkerApi};
+use crate::stop::{StopCause, Stopper};
 use crate::store::Store;
+
+/// How long a stopping coordinator waits for open requests before it closes their connections.
+pub const SHUTDOWN_GRACE: Duration = Duration::from_secs(5);
 
 /// Coordinator configuration; build it from the command line and [`CoordinatorConfig::validate`] it.
 #[derive(Debug, Clone)]
@@ -72,31 +75,35 @@ pub struct RunningCoordinator {
     pub addr: SocketAddr,
     /// The scheduler (for embedded use and tests).
     pub scheduler: Arc<Scheduler>,
-    stop: Arc<Notify>,
+    stopper: Stopper,
     task: JoinHandle<Result<()>>,
 }
 
 impl RunningCoordinator {
     /// Asks the server to stop and waits until it has, with every queued write committed.
     pub async fn shutdown(self) -> Result<()> {
-        self.stop.notify_one();
+        self.stopper.stop();
         self.wait().await
     }
 
-    /// Waits until the server stops by itself (a fatal database error) or is shut down.
+    /// Waits until the server stops: asked to (then `Ok`), or because a database write failed (then
+    /// [`CoordinatorError::WriteFailed`], so that the process exits non-zero and a supervisor restarts it).
     pub async fn wait(self) -> Result<()> {
-        let result = self.task.await.map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        let served = self.task.await.map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        if let Some(StopCause::WriteFailed(reason)) = self.stopper.cause() {
+            return Err(CoordinatorError::WriteFailed(reason));
+        }
         // Everything queued is committed and the WAL copied into the database file, so that the `.db`
         // file alone holds the whole database once the coordinator has stopped.
         if let Err(e) = self.scheduler.checkpoint().await {
             tracing::warn!(error = %e, "final WAL checkpoint failed");
         }
-        result
+        served
     }
 
-    /// A handle that stops the server when notified (e.g. from a signal handler).
-    pub fn stopper(&self) -> Arc<Notify> {
-        self.stop.clone()
+    /// A handle that stops the server (e.g. from a signal handler).
+    pub fn stopper(&self) -> Stopper {
+        self.stopper.clone()
     }
 }
 
@@ -104,7 +111,7 @@ impl RunningCoordinator {
 pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     config.validate()?;
     let (store, connection) = Store::open(&config.db).await?;
-    let stop = Arc::new(Notify::new());
+    let stopper = Stopper::default();
     let scheduler = Scheduler::resume(
         store,
         connection,
@@ -113,21 +120,29 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             max_lease_tasks: config.max_lease_tasks,
             max_wait: Duration::from_secs(10),
         },
-        stop.clone(),
+        stopper.clone(),
     )
     .await?;
     let listener = tokio::net::TcpListener::bind(config.listen)
         .await
         .map_err(|e| CoordinatorError::Server(format!("cannot listen on {}: {e}", config.listen)))?;
     let addr = listener.local_addr().map_err(|e| CoordinatorError::Server(e.to_string()))?;
+    crate::store::record_owner(&config.db, &format!("pid {}, a coordinator listening on {addr}", std::process::id()));
 
     let reaper = scheduler.clone();
     let reap_every = (config.lease_timeout / 4).clamp(Duration::from_millis(50), Duration::from_secs(1));
+    let reaper_stopped = stopper.stopped();
     tokio::spawn(async move {
-        let mut tick = tokio::time::interval(reap_every);
-        loop {
-            tick.tick().await;
-            reaper.reap();
+        let reap = async {
+            let mut tick = tokio::time::interval(reap_every);
+            loop {
+                tick.tick().await;
+                reaper.reap();
+            }
+        };
+        tokio::select! {
+            () = reap => {}
+            () = reaper_stopped => {}
         }
     });
 
@@ -152,24 +167,36 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     );
     let reflection = InterceptedService::new(reflection, auth);
 
-    let mut builder = tonic::transport::Server::builder();
+    // HTTP/2 pings find clients that went away without closing their connection.
+    let mut builder = tonic::transport::Server::builder()
+        .http2_keepalive_interval(Some(evoadapt_proto::tls::KEEP_ALIVE_INTERVAL))
+        .http2_keepalive_timeout(Some(evoadapt_proto::tls::KEEP_ALIVE_TIMEOUT));
     if let Some(tls) = &config.tls {
         builder = builder.tls_config(tls.config()).map_err(|e| CoordinatorError::Server(format!("TLS: {e}")))?;
     }
     // Without TCP_NODELAY, Nagle's algorithm and delayed ACKs hold small responses back ~40 ms.
     let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-    let signal = stop.clone();
+    let (graceful, grace_over) = (stopper.stopped(), stopper.stopped());
     let task = tokio::spawn(async move {
-        builder
+        let serve = builder
             .add_service(health_service)
             .add_service(reflection)
             .add_service(worker_api)
             .add_service(campaign_api)
-            .serve_with_incoming_shutdown(incoming, async move {
-                signal.notified().await;
-            })
-            .await
-            .map_err(|e| CoordinatorError::Server(e.to_string()))
+            .serve_with_incoming_shutdown(incoming, graceful);
+        // Streams end with the stop and long polls are short, so a graceful shutdown is quick; a client
+        // that keeps a request open past the grace period has its connection closed (the listener closes
+        // at the stop either way).
+        tokio::select! {
+            served = serve => served.map_err(|e| CoordinatorError::Server(e.to_string())),
+            () = async move {
+                grace_over.await;
+                tokio::time::sleep(SHUTDOWN_GRACE).await;
+            } => {
+                tracing::warn!(grace = ?SHUTDOWN_GRACE, "requests still open after the grace period; closing their connections");
+                Ok(())
+            }
+        }
     });
     tracing::info!(
         %addr,
@@ -179,5 +206,5 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
         mutual_tls = config.tls.as_ref().is_some_and(|t| t.mutual()),
         "coordinator listening"
     );
-    Ok(RunningCoordinator { addr, scheduler, stop, task })
+    Ok(RunningCoordinator { addr, scheduler, stopper, task })
 }

@@ -156,8 +156,9 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         }
         let api = self.clone();
         let mut changes = self.scheduler.subscribe();
+        let stopped = self.scheduler.stopper().stopped();
         let (tx, rx) = tokio::sync::mpsc::channel(16);
-        tokio::spawn(async move {
+        let updates = async move {
             loop {
                 changes.borrow_and_update();
                 let progress = api.progress(campaign_id).await.map_err(Status::from);
@@ -167,6 +168,14 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
                 }
                 // Wake on the next change, or every few seconds to refresh the evaluation count.
                 let _ = tokio::time::timeout(Duration::from_secs(2), changes.changed()).await;
+            }
+        };
+        // A stopping coordinator ends every stream at once (the client sees the stream end), so that
+        // shutdown never waits for campaigns to finish.
+        tokio::spawn(async move {
+            tokio::select! {
+                () = updates => {}
+                () = stopped => {}
             }
         });
         Ok(Response::new(Box::pin(tokio_stream::wrappers::ReceiverStream::new(rx))))
@@ -216,7 +225,6 @@ mod tests {
     use evoadapt_proto::v1::campaign_service_server::CampaignService;
     use evoadapt_proto::v1::worker_service_server::WorkerService;
     use proptest::prelude::*;
-    use tokio::sync::Notify;
 
     use super::*;
     use crate::scheduler::SchedulerConfig;
@@ -245,7 +253,7 @@ mod tests {
                 max_wait: Duration::from_millis(5),
             };
             let scheduler =
-                Scheduler::resume(store, connection, config, Arc::new(Notify::new())).await.expect("resume");
+                Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume");
             let spec = crate::CampaignSpec {
                 presets: vec!["tiny".into()],
                 seeds: vec![1],

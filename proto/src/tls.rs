@@ -102,11 +102,24 @@ impl ClientTls {
     }
 }
 
+/// Longest wait for the answer to one call (a watch stream's messages are covered by the keep-alive).
+pub const CALL_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+/// How often an idle connection is pinged.
+pub const KEEP_ALIVE_INTERVAL: std::time::Duration = std::time::Duration::from_secs(10);
+/// How long a ping may go unanswered before the connection is closed.
+pub const KEEP_ALIVE_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// An endpoint for `url`: plain for `http://`, TLS for `https://` (which needs a CA to trust, since this
 /// build carries no system root store).
 pub fn endpoint(url: &str, tls: &ClientTls) -> Result<Endpoint, TlsError> {
+    // Every call has a deadline, and HTTP/2 pings find a coordinator that stopped answering (frozen, or
+    // behind a partition) on an open stream too, so no client waits for ever.
     let endpoint = Endpoint::from_shared(url.to_owned())
-        .map_err(|e| TlsError::Invalid(format!("invalid coordinator address {url:?}: {e}")))?;
+        .map_err(|e| TlsError::Invalid(format!("invalid coordinator address {url:?}: {e}")))?
+        .timeout(CALL_TIMEOUT)
+        .http2_keep_alive_interval(KEEP_ALIVE_INTERVAL)
+        .keep_alive_timeout(KEEP_ALIVE_TIMEOUT)
+        .keep_alive_while_idle(true);
     if !url.starts_with("https://") {
         if tls.is_set() {
             return Err(TlsError::Invalid(format!("TLS options were given but {url} is not an https:// address")));

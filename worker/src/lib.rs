@@ -144,9 +144,18 @@ pub async fn run(
         in_flight: None,
     };
     let served = worker.serve(&endpoint).await;
-    // Whatever ended the loop, the delivery in flight is waited for: its results are acknowledged or dropped.
-    if let Some(delivery) = worker.in_flight.take() {
-        absorb(&mut worker.stats, delivery.await);
+    // Whatever ended the loop, the delivery in flight is waited for, but no longer than the grace period:
+    // a coordinator that stopped answering must not keep a stopping worker alive.
+    if let Some((delivery, results)) = worker.in_flight.take() {
+        match tokio::time::timeout(STOP_GRACE, delivery).await {
+            Ok(delivered) => {
+                absorb(&mut worker.stats, delivered);
+            }
+            Err(_) => {
+                tracing::warn!(results, grace = ?STOP_GRACE, "the coordinator did not take the last results in time; dropping them");
+                worker.stats.dropped += results as u64;
+            }
+        }
     }
     served.map(|()| worker.stats)
 }
@@ -168,8 +177,8 @@ struct Worker {
     backoff: Backoff,
     /// Seconds per evaluation and thread, smoothed; sizes batches to about `batch_seconds` of work.
     seconds_per_task: f64,
-    /// The previous lease's delivery (at most one is in flight).
-    in_flight: Option<JoinHandle<Delivery>>,
+    /// The previous lease's delivery and its number of results (at most one is in flight).
+    in_flight: Option<(JoinHandle<Delivery>, usize)>,
 }
 
 impl Worker {
@@ -236,13 +245,25 @@ impl Worker {
             // Deliver in the background while the next lease is evaluated, so the cores do not wait for
             // the coordinator's commit.
             let reconnect = match self.in_flight.take() {
-                Some(previous) => absorb(&mut self.stats, previous.await),
+                Some((mut previous, results)) => {
+                    let mut watcher = self.stop.clone();
+                    tokio::select! {
+                        delivered = &mut previous => absorb(&mut self.stats, delivered),
+                        // Stopping: the new results are dropped (never submitted, so the coordinator
+                        // re-leases them) and the previous delivery gets the grace period in `run`.
+                        _ = watcher.wait_for(|s| *s) => {
+                            self.stats.dropped += metrics.len() as u64;
+                            self.in_flight = Some((previous, results));
+                            return Next::Stop;
+                        }
+                    }
+                }
                 None => false,
             };
             let heartbeat = spawn_heartbeat(session.clone(), lease.id.clone());
             let request = client::submission(session, &lease, &metrics);
-            self.in_flight =
-                Some(tokio::spawn(deliver(session.client.clone(), request, heartbeat, session.lease_timeout)));
+            let delivery = tokio::spawn(deliver(session.client.clone(), request, heartbeat, session.lease_timeout));
+            self.in_flight = Some((delivery, metrics.len()));
             if reconnect {
                 return Next::Reconnect;
             }
@@ -275,6 +296,9 @@ impl Worker {
         Some(metrics)
     }
 }
+
+/// How long a stopping worker waits for its last delivery.
+pub const STOP_GRACE: Duration = Duration::from_secs(10);
 
 /// How long a lease request waits for work before the coordinator answers with none.
 const LONG_POLL: Duration = Duration::from_secs(2);

@@ -24,7 +24,11 @@ impl Scheduler {
             if now >= deadline {
                 return Ok(None);
             }
-            let _ = tokio::time::timeout(deadline - now, notified).await;
+            // A stopping coordinator answers long polls at once, so that its shutdown does not wait.
+            tokio::select! {
+                _ = tokio::time::timeout(deadline - now, notified) => {}
+                () = self.stopper.stopped() => return Ok(None),
+            }
         }
     }
 

@@ -32,6 +32,8 @@ use std::time::{Duration, Instant};
 use evoadapt_sim::{Genome, Metrics};
 use tokio::sync::{Notify, watch};
 
+use crate::stop::Stopper;
+
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
 use crate::ga;
@@ -146,18 +148,20 @@ pub struct Scheduler {
     progress: watch::Sender<u64>,
     /// Random per process start, so lease ids of a previous coordinator are never mistaken for current ones.
     epoch: u64,
+    /// The coordinator's stop signal.
+    stopper: Stopper,
 }
 
 impl Scheduler {
     /// Builds the scheduler from the database and starts the writer on `connection`, the database's one
-    /// write connection. `fatal` fires if a write fails.
+    /// write connection. A failed write stops the coordinator through `stopper`.
     pub async fn resume(
         store: Store,
         connection: WriteConnection,
         config: SchedulerConfig,
-        fatal: Arc<Notify>,
+        stopper: Stopper,
     ) -> Result<Arc<Scheduler>> {
-        let writer = writer::spawn(connection, fatal);
+        let writer = writer::spawn(connection, stopper.clone());
         let epoch = std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map(|d| d.as_nanos() as u64)
@@ -170,6 +174,7 @@ impl Scheduler {
             work_available: Notify::new(),
             progress: watch::channel(0).0,
             epoch: evoadapt_sim::rng::splitmix64(epoch),
+            stopper,
         });
         let loaded = store.load_unfinished().await?;
         let workers = store.workers().await?;
@@ -195,6 +200,11 @@ impl Scheduler {
     fn lock(&self) -> MutexGuard<'_, State> {
         // A panic while holding the lock would be a bug; the state is still the best we have.
         self.state.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+
+    /// The coordinator's stop signal (streams end when it fires).
+    pub fn stopper(&self) -> &Stopper {
+        &self.stopper
     }
 
     /// The store (for read queries).

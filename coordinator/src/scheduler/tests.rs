@@ -6,7 +6,6 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use evoadapt_sim::{Metrics, Scenario};
-use tokio::sync::Notify;
 
 use super::*;
 use crate::campaign::GaConfig;
@@ -25,9 +24,20 @@ fn spec() -> CampaignSpec {
 }
 
 async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
-    let (store, connection) = Store::open(db).await.expect("open");
+    // A scheduler dropped just before is released by its writer task as soon as that task runs again.
+    let mut attempts = 0;
+    let (store, connection) = loop {
+        match Store::open(db).await {
+            Ok(opened) => break opened,
+            Err(e) if e.to_string().contains("in use by") && attempts < 100 => {
+                attempts += 1;
+                tokio::time::sleep(Duration::from_millis(20)).await;
+            }
+            Err(e) => panic!("open: {e}"),
+        }
+    };
     let config = SchedulerConfig { lease_timeout, max_lease_tasks: 4096, max_wait: Duration::from_millis(50) };
-    Scheduler::resume(store, connection, config, Arc::new(Notify::new())).await.expect("resume")
+    Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume")
 }
 
 async fn worker(s: &Scheduler, threads: u32) -> String {

@@ -15,7 +15,7 @@ pub mod rows;
 pub mod write;
 pub mod writer;
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use sqlx::sqlite::{
@@ -54,7 +54,15 @@ impl Store {
             let checked = check_foreign(&mut conn, path, true).await;
             let _ = conn.close().await;
             checked?;
+            if std::fs::metadata(path).map_err(|e| database_error(path, e))?.permissions().readonly() {
+                return Err(database_error(
+                    path,
+                    "the file is read-only, and a coordinator must write it (queries such as `evoadapt runs --db` only read)",
+                ));
+            }
         }
+        // Taken before the schema is touched, so migrations too run under the one writer's lock.
+        let lock = WriterLock::acquire(path)?;
         let options = SqliteConnectOptions::new()
             .filename(path)
             .create_if_missing(true)
@@ -65,7 +73,7 @@ impl Store {
         let mut conn: SqliteConnection = options.connect().await.map_err(|e| database_error(path, e))?;
         MIGRATOR.run(&mut conn).await?;
         let store = Self::open_read_only(path).await?;
-        Ok((store, WriteConnection { conn, path: path.display().to_string() }))
+        Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }))
     }
 
     /// Opens an existing evoadapt database read-only: queries, from the command line or a coordinator.
@@ -86,6 +94,62 @@ impl Store {
 
     fn read_only_options(path: &Path) -> SqliteConnectOptions {
         SqliteConnectOptions::new().filename(path).read_only(true).busy_timeout(BUSY_TIMEOUT)
+    }
+}
+
+/// The lock file beside a database (`evoadapt.db-lock`, named like SQLite's own `-wal` and `-shm`).
+pub fn lock_path(db: &Path) -> PathBuf {
+    let mut name = db.as_os_str().to_owned();
+    name.push("-lock");
+    PathBuf::from(name)
+}
+
+/// The one-writer lock: an exclusive advisory lock (`flock`) on the database's lock file, held by the
+/// write connection for as long as it lives. The operating system releases it when the process ends, even
+/// by SIGKILL, so a crashed coordinator never leaves a stale lock. The file's text names the owner, for the
+/// error a second writer gets; readers (queries, `sqlite3`) never take it.
+#[derive(Debug)]
+pub(crate) struct WriterLock {
+    _file: std::fs::File,
+}
+
+impl WriterLock {
+    fn acquire(db: &Path) -> Result<WriterLock> {
+        let path = lock_path(db);
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create(true)
+            .truncate(false)
+            .open(&path)
+            .map_err(|e| database_error(db, format!("cannot create its lock file {}: {e}", path.display())))?;
+        match file.try_lock() {
+            Ok(()) => {}
+            Err(std::fs::TryLockError::WouldBlock) => {
+                let owner = std::fs::read_to_string(&path).unwrap_or_default();
+                let owner =
+                    if owner.trim().is_empty() { "another process".to_owned() } else { owner.trim().to_owned() };
+                return Err(database_error(
+                    db,
+                    format!(
+                        "in use by {owner}; only one coordinator or `evolve` may write a database (queries read it \
+                         at any time; to write, stop that process or use another file)"
+                    ),
+                ));
+            }
+            Err(std::fs::TryLockError::Error(e)) => {
+                return Err(database_error(db, format!("cannot lock {}: {e}", path.display())));
+            }
+        }
+        record_owner(db, &format!("pid {}", std::process::id()));
+        Ok(WriterLock { _file: file })
+    }
+}
+
+/// Describes the lock's owner in its file (best effort: the lock, not the text, is what excludes).
+pub(crate) fn record_owner(db: &Path, owner: &str) {
+    if let Err(e) = std::fs::write(lock_path(db), format!("{owner}\n")) {
+        tracing::warn!(error = %e, "cannot describe the database's owner in its lock file");
     }
 }
 
@@ -170,5 +234,30 @@ mod tests {
         let text = dir.path().join("notes.txt");
         std::fs::write(&text, "not a database at all, but long enough to be read as one's header").expect("write");
         assert!(Store::open(&text).await.expect_err("foreign").to_string().contains("not a SQLite database"));
+    }
+
+    #[tokio::test]
+    async fn a_second_writer_is_refused_naming_the_first_and_readers_still_read() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        let first = Store::open(&db).await.expect("the first writer");
+        let second = Store::open(&db).await.expect_err("a second writer");
+        let message = second.to_string();
+        assert!(message.contains(&format!("in use by pid {}", std::process::id())), "{message}");
+        Store::open_read_only(&db).await.expect("a reader").list_runs(None).await.expect("reads");
+        drop(first);
+        Store::open(&db).await.expect("free again once the first writer is gone");
+    }
+
+    #[tokio::test]
+    async fn a_file_without_write_permission_is_called_read_only() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        drop(Store::open(&db).await.expect("create"));
+        let mut permissions = std::fs::metadata(&db).expect("metadata").permissions();
+        permissions.set_readonly(true);
+        std::fs::set_permissions(&db, permissions).expect("chmod");
+        let error = Store::open(&db).await.expect_err("read-only").to_string();
+        assert!(error.contains("the file is read-only"), "{error}");
     }
 }

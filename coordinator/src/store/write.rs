@@ -132,6 +132,8 @@ pub enum WriteOp {
 pub struct WriteConnection {
     pub(crate) conn: SqliteConnection,
     pub(crate) path: String,
+    /// Held for as long as the connection lives: no other process may write the file meanwhile.
+    pub(crate) _lock: crate::store::WriterLock,
 }
 
 impl WriteConnection {

@@ -2,17 +2,18 @@
 //! whatever has been queued since its last commit in one transaction, so many small submissions cost one
 //! fsync. Senders queue through a [`WriterHandle`]; the order of the queue is the order of the writes.
 //!
-//! If a write fails the task stops, fails every waiting sender and fires `fatal`: the coordinator stops
+//! If a write fails the task stops, fails every waiting sender and stops the coordinator through its
+//! [`Stopper`]: the coordinator stops
 //! rather than go on with memory that the database does not back (crash-only; a restart rebuilds memory
 //! from what was committed).
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use tokio::sync::{Notify, mpsc, oneshot};
+use tokio::sync::{mpsc, oneshot};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::RunId;
+use crate::stop::Stopper;
 use crate::store::write::{GenerationRows, NewRun, WriteConnection, WriteOp};
 
 /// Most queued commands committed in one transaction.
@@ -107,14 +108,14 @@ impl WriterHandle {
     }
 }
 
-/// Starts the writer task on `connection`. `fatal` is notified if a write fails.
-pub fn spawn(connection: WriteConnection, fatal: Arc<Notify>) -> WriterHandle {
+/// Starts the writer task on `connection`; it stops the coordinator through `stopper` if a write fails.
+pub fn spawn(connection: WriteConnection, stopper: Stopper) -> WriterHandle {
     let (commands, receiver) = mpsc::unbounded_channel();
-    tokio::spawn(run(connection, receiver, fatal));
+    tokio::spawn(run(connection, receiver, stopper));
     WriterHandle { commands }
 }
 
-async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedReceiver<Command>, fatal: Arc<Notify>) {
+async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedReceiver<Command>, stopper: Stopper) {
     let mut last_checkpoint = Instant::now();
     let mut next: Option<Command> = None;
     loop {
@@ -177,7 +178,8 @@ async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedRecei
         };
         if let Some(reason) = failure {
             tracing::error!(error = %reason, db = %connection.path().display(), "database write failed; stopping the coordinator");
-            fatal.notify_one();
+            stopper.fail(format!("database {} write failed: {reason}", connection.path().display()));
+            // Later commands are answered with the failure too (their senders drop), never left waiting.
             return;
         }
         if last_checkpoint.elapsed() > CHECKPOINT_EVERY {
