@@ -220,7 +220,7 @@ mod tests {
     //! response or a status, and none panics. Sizes that issue-level limits do not bound yet (population,
     //! seeds, tournament size) are kept small here so that each case stays fast.
 
-    use std::sync::{Arc, LazyLock};
+    use std::sync::LazyLock;
 
     use evoadapt_proto::v1::campaign_service_server::CampaignService;
     use evoadapt_proto::v1::worker_service_server::WorkerService;
