@@ -31,7 +31,7 @@ pub enum CoordinatorError {
     #[error("the database holds an unreadable value: {0}")]
     Corrupt(String),
     /// A query failed.
-    #[error("database error: {0}")]
+    #[error("database error: {}", sql_cause(.0))]
     Sql(#[from] sqlx::Error),
     /// Applying migrations failed.
     #[error("database migration failed: {0}")]
@@ -43,6 +43,15 @@ pub enum CoordinatorError {
     /// The server could not start or stopped with an error.
     #[error("server error: {0}")]
     Server(String),
+}
+
+/// The cause of a sqlx error in a few words: SQLite's own message rather than sqlx's wrapping of it.
+pub(crate) fn sql_cause(error: &sqlx::Error) -> String {
+    match error {
+        sqlx::Error::Database(e) => e.message().to_owned(),
+        sqlx::Error::Io(e) => e.to_string(),
+        other => other.to_string(),
+    }
 }
 
 /// Shorthand for results of this crate.

@@ -167,7 +167,10 @@ async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedRecei
                         None
                     }
                     Err(e) => {
-                        let reason = e.to_string();
+                        let reason = match &e {
+                            CoordinatorError::Sql(sql) => crate::error::sql_cause(sql),
+                            other => other.to_string(),
+                        };
                         for ack in acks {
                             let _ = ack.send(Err(CoordinatorError::Server(format!("database write failed: {reason}"))));
                         }
