@@ -183,7 +183,7 @@ fn a_coordinator_with_watchers_exits_5_when_its_disk_fills() {
 #[test]
 fn a_worker_whose_coordinator_froze_mid_batch_stops_within_its_grace() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut coordinator = start_coordinator(&dir.path().join("frozen.db"), "127.0.0.1:0", &[]);
+    let coordinator = start_coordinator(&dir.path().join("frozen.db"), "127.0.0.1:0", &[]);
     submit(&coordinator.url, dir.path(), ENDLESS);
     let mut worker = start_worker(&coordinator.url, 2, &["--batch-seconds", "0.2"]);
     wait_for_workers(&coordinator.db, 1);
