@@ -240,6 +240,71 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
 }
 
 #[test]
+fn campaigns_that_would_exhaust_the_coordinator_are_refused_and_it_keeps_serving() {
+    let f = fixture();
+    let url = f.coordinator.url.clone();
+    block_on(async move {
+        let (mut worker, mut campaigns) = clients(&url).await;
+        let started = std::time::Instant::now();
+        let with = |edit: &dyn Fn(&mut pb::CampaignSpec)| {
+            let mut spec = small_campaign();
+            edit(&mut spec);
+            pb::CreateCampaignRequest { spec: Some(spec) }
+        };
+        let huge = with(&|s| {
+            s.seeds = (0..5000).collect();
+            s.ga = Some(pb::GaConfig { population: 100_000, generations: 1, ..Default::default() });
+        });
+        assert_status(campaigns.create_campaign(huge).await, Code::InvalidArgument, "5000 runs, at most 1000");
+        let many_paths = with(&|s| s.path_seeds = (0..5000).collect());
+        assert_status(campaigns.create_campaign(many_paths).await, Code::InvalidArgument, "at most 1000 per campaign");
+        let wedging = with(&|s| {
+            s.ga = Some(pb::GaConfig {
+                population: 2,
+                generations: 1,
+                tournament_size: 4_000_000_000,
+                ..Default::default()
+            })
+        });
+        assert_status(campaigns.create_campaign(wedging).await, Code::InvalidArgument, "ga.tournament_size");
+        let mut far = evoadapt_sim::Scenario::preset("tiny").expect("tiny");
+        far.path = evoadapt_sim::PathSpec {
+            shape: evoadapt_sim::PathShape::Waypoints(vec![[0.0, 0.0], [1e12, 0.0]]),
+            spacing_m: 0.25,
+        };
+        let far = with(&|s| {
+            s.presets.clear();
+            s.scenarios_json = vec![serde_json::to_string(&far).expect("json")];
+        });
+        assert_status(campaigns.create_campaign(far).await, Code::InvalidArgument, "samples");
+        let mut fine = evoadapt_sim::Scenario::preset("tiny").expect("tiny");
+        fine.path.spacing_m = 1e-7;
+        let fine = with(&|s| {
+            s.presets.clear();
+            s.scenarios_json = vec![serde_json::to_string(&fine).expect("json")];
+        });
+        assert_status(campaigns.create_campaign(fine).await, Code::InvalidArgument, "raise spacing_m");
+        let mut typo = serde_json::to_value(evoadapt_sim::Scenario::preset("tiny").expect("tiny")).expect("json");
+        typo["horizon"] = serde_json::json!(10.0);
+        let typo = with(&|s| {
+            s.presets.clear();
+            s.scenarios_json = vec![typo.to_string()];
+        });
+        assert_status(campaigns.create_campaign(typo).await, Code::InvalidArgument, "unknown field `horizon`");
+        let mut threads = register_request();
+        threads.threads = u32::MAX;
+        assert_status(worker.register(threads).await, Code::InvalidArgument, "threads must lie in 1..=1024");
+        eprintln!("six exhausting requests refused in {:?}", started.elapsed());
+        assert!(started.elapsed() < std::time::Duration::from_secs(10), "refused before any work");
+        assert!(runs(&f.coordinator.db).is_empty(), "nothing was written");
+        campaigns
+            .create_campaign(pb::CreateCampaignRequest { spec: Some(small_campaign()) })
+            .await
+            .expect("still serving");
+    });
+}
+
+#[test]
 fn health_checking_and_reflection_answer_any_grpc_client() {
     use tonic_health::pb::health_check_response::ServingStatus;
     use tonic_reflection::pb::v1::server_reflection_request::MessageRequest;

@@ -106,6 +106,11 @@ impl Default for GaConfig {
 
 /// Largest population.
 pub const MAX_POPULATION: u32 = 100_000;
+/// Most runs one campaign may expand into (seeds × paths × variants).
+pub const MAX_RUNS_PER_CAMPAIGN: usize = 1_000;
+/// Most evaluations one generation of a campaign may have (runs × population × scenarios per genome):
+/// what the coordinator holds in memory for the campaign at once, about 200 bytes each.
+pub const MAX_EVALUATIONS_PER_GENERATION: u64 = 2_000_000;
 /// Most generations.
 pub const MAX_GENERATIONS: u32 = 100_000;
 // Genome ids pack the generation and the index in 20 bits each.
@@ -127,8 +132,11 @@ impl GaConfig {
         if self.generations > MAX_GENERATIONS {
             return bad("ga.generations", format!("must be at most {MAX_GENERATIONS}, got {}", self.generations));
         }
-        if self.tournament_size == 0 {
-            return bad("ga.tournament_size", "must be at least 1".into());
+        if self.tournament_size == 0 || self.tournament_size > self.population {
+            return bad(
+                "ga.tournament_size",
+                format!("must lie in 1..=population ({}), got {}", self.population, self.tournament_size),
+            );
         }
         if self.elites >= self.population {
             return bad(
@@ -252,6 +260,21 @@ impl CampaignSpec {
                 self.ga.population
             )));
         }
+        // Sizes are checked before anything is built, so that no campaign makes the coordinator allocate
+        // or compute without bound.
+        let runs = (self.presets.len() + self.scenarios.len()) * self.path_seeds.len().max(1) * self.seeds.len();
+        if runs > MAX_RUNS_PER_CAMPAIGN {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "seeds × path_seeds × variants: {runs} runs, at most {MAX_RUNS_PER_CAMPAIGN} per campaign"
+            )));
+        }
+        let evaluations = runs as u64 * u64::from(self.ga.population) * u64::from(self.scenarios_per_genome);
+        if evaluations > MAX_EVALUATIONS_PER_GENERATION {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "runs × ga.population × scenarios_per_genome: {evaluations} evaluations per generation, at most \
+                 {MAX_EVALUATIONS_PER_GENERATION}"
+            )));
+        }
         let variants = self.variants()?;
         if variants.is_empty() {
             return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
@@ -349,6 +372,27 @@ impl RunConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn campaigns_that_would_make_the_coordinator_allocate_without_bound_are_refused_by_name() {
+        let refused = |spec: CampaignSpec| spec.expand().expect_err("refused").to_string();
+        let many_seeds = CampaignSpec { seeds: (0..5000).collect(), ..CampaignSpec::default() };
+        assert!(refused(many_seeds).contains("5000 runs, at most 1000"));
+        let many_paths = CampaignSpec { path_seeds: (0..100_000).collect(), ..CampaignSpec::default() };
+        assert!(refused(many_paths).contains("runs, at most 1000"));
+        let huge = CampaignSpec {
+            seeds: (0..100).collect(),
+            ga: GaConfig { population: 100_000, ..GaConfig::default() },
+            ..CampaignSpec::default()
+        };
+        assert!(refused(huge).contains("evaluations per generation, at most 2000000"));
+        let wedging = CampaignSpec {
+            ga: GaConfig { tournament_size: 4_000_000_000, ..GaConfig::default() },
+            ..Default::default()
+        };
+        assert!(refused(wedging).contains("ga.tournament_size: must lie in 1..=population (50)"));
+        CampaignSpec::default().expand().expect("the paper's campaign is far inside every bound");
+    }
 
     #[test]
     fn default_campaign_is_the_paper() {

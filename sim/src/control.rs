@@ -22,6 +22,7 @@ use crate::vehicle::{Actuation, VehicleParams};
 
 /// Parameters of both controller stages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ControllerParams {
     /// Speed pure pursuit commands, m/s (default 1.0).
     pub target_speed_m_s: f64,

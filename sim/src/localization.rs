@@ -68,6 +68,7 @@ impl Condition {
 
 /// Parameters of the paper-like outage schedule.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct OutageParams {
     /// σ outside outages, metres (RTK-level, default 0.02).
     pub nominal_sigma_m: f64,
@@ -98,6 +99,7 @@ impl Default for OutageParams {
 
 /// Parameters of the GNSS fix-state Markov chain. Index 0 = RTK fix, 1 = RTK float, 2 = single point.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GnssParams {
     /// σ of each state, metres (defaults 0.02, 0.4, 2.5: ROS drivers' typical 1-σ horizontal errors).
     pub sigma_m: [f64; 3],
@@ -138,6 +140,7 @@ pub enum Schedule {
 
 /// The localization error model.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct ErrorModel {
     /// Time constant τ of the Gauss–Markov drift, seconds (default 5).
     pub time_constant_s: f64,

@@ -75,6 +75,7 @@ impl Heading {
 
 /// Parameters of the paper's path generator.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct GeneratorParams {
     /// Seed of the path; the moves come from the stream `derive_seed(seed, "path")`.
     pub seed: u64,
@@ -96,6 +97,7 @@ pub enum PathShape {
 
 /// A path shape and the resolution at which it is sampled.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct PathSpec {
     /// The geometry.
     pub shape: PathShape,
@@ -117,6 +119,7 @@ impl PathSpec {
                 self.spacing_m
             )));
         }
+
         match &self.shape {
             PathShape::Generated(params) => {
                 if params.segments == 0 {
@@ -128,11 +131,29 @@ impl PathSpec {
                         params.segment_length_m
                     )));
                 }
+                let per_segment = (params.segment_length_m / self.spacing_m).ceil().max(1.0);
+                check_sample_count(f64::from(params.segments) * per_segment, self.spacing_m)?;
                 let moves = generate_moves(params.seed, params.segments);
                 Ok(Path::from_moves(&moves, params.segment_length_m, self.spacing_m))
             }
             PathShape::Waypoints(points) => Path::from_waypoints(points, self.spacing_m),
         }
+    }
+}
+
+/// Most samples a path's polyline may have: about 60 MB, a path of 250 km at the default 0.25 m.
+pub const MAX_PATH_SAMPLES: usize = 1_000_000;
+
+/// Refuses a polyline of more than [`MAX_PATH_SAMPLES`] samples; counted before anything is allocated, so
+/// that no path can ask for unbounded memory.
+fn check_sample_count(samples: f64, spacing: f64) -> Result<()> {
+    if samples <= MAX_PATH_SAMPLES as f64 {
+        Ok(())
+    } else {
+        Err(SimError::InvalidPath(format!(
+            "the path would have {samples:.3e} samples at spacing_m = {spacing} (at most {MAX_PATH_SAMPLES}): raise \
+             spacing_m or shorten the path"
+        )))
     }
 }
 
@@ -230,6 +251,8 @@ impl Path {
                 distinct.len()
             )));
         }
+        let samples = distinct.windows(2).map(|w| (distance(w[0], w[1]) / spacing).ceil().max(1.0)).sum::<f64>();
+        check_sample_count(samples + 1.0, spacing)?;
         let mut points = vec![distinct[0]];
         let mut corners = vec![0];
         for pair in distinct.windows(2) {
@@ -459,6 +482,16 @@ mod tests {
             Err(SimError::InvalidPath(m)) if m.contains("waypoint 1")
         ));
         assert!(Path::from_waypoints(&[[0.0, 0.0], [0.0, 0.0], [1.0, 0.0]], 0.25).is_ok());
+    }
+
+    #[test]
+    fn paths_that_would_take_unbounded_memory_are_refused_before_allocating() {
+        let too_many = |r: Result<Path>| matches!(r, Err(SimError::InvalidPath(m)) if m.contains("at most 1000000"));
+        assert!(too_many(Path::from_waypoints(&[[0.0, 0.0], [1e12, 0.0]], 0.25)), "1e12 m segments");
+        assert!(too_many(Path::from_waypoints(&[[0.0, 0.0], [f64::MAX, 0.0], [-f64::MAX, 0.0]], 0.25)));
+        assert!(too_many(PathSpec { spacing_m: 1e-7, ..PathSpec::generated(2, 20, 10.0) }.build()));
+        assert!(too_many(PathSpec::generated(2, u32::MAX, 10.0).build()), "segment count");
+        assert!(PathSpec::generated(2, 20, 10.0).build().is_ok(), "the paper's path is far inside the bound");
     }
 
     #[test]

@@ -22,6 +22,7 @@ use crate::vehicle::VehicleParams;
 
 /// Update rates of the simulation loop. Control and localization rates must divide the physics rate.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Rates {
     /// Physics integration rate, Hz (default 100).
     pub physics_hz: u32,
@@ -44,8 +45,12 @@ pub const DEFAULT_PATH_SEED: u64 = 2;
 /// [`crate::REFERENCE_ADAPTER`] finishes all of them with mean cross-track error below 0.08 m.
 pub const DEFAULT_NOISE_SEED: u64 = 4;
 
+/// Most pieces a σ(t) schedule may have over one horizon (the paper's schedule has about 20).
+pub const MAX_SCHEDULE_PIECES: usize = 100_000;
+
 /// A full description of one evaluation.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Scenario {
     /// The path to follow.
     pub path: PathSpec,
@@ -140,7 +145,34 @@ impl Scenario {
         }
         positive("abort_cross_track_m", self.abort_cross_track_m)?;
         crate::error::non_negative("end_tolerance_m", self.end_tolerance_m)?;
+        self.validate_schedule_size()?;
         self.path.build().map(|_| ())
+    }
+
+    /// Bounds the σ(t) schedule's pieces over the horizon, which an evaluation holds in memory: a gap or
+    /// dwell time of a nanosecond would otherwise ask for 10¹¹ of them.
+    fn validate_schedule_size(&self) -> Result<()> {
+        let pieces = |shortest: f64| self.horizon_s / shortest;
+        let (field, expected) = match &self.localization.schedule {
+            Schedule::Constant(_) => return Ok(()),
+            Schedule::Outages(p) => ("localization.schedule.outages.gap_s", pieces(p.gap_s[0].min(p.gap_s[1]))),
+            Schedule::GnssFixStates(p) => (
+                "localization.schedule.gnss.mean_dwell_s",
+                pieces(p.mean_dwell_s.iter().copied().fold(f64::INFINITY, f64::min)),
+            ),
+            Schedule::Series(points) => ("localization.schedule.series", points.len() as f64),
+        };
+        // NaN (a broken value) is refused too: only a count known to be small passes.
+        if expected <= MAX_SCHEDULE_PIECES as f64 {
+            Ok(())
+        } else {
+            Err(invalid(
+                field,
+                format!(
+                    "would make about {expected:.3e} schedule pieces over the horizon (at most {MAX_SCHEDULE_PIECES})"
+                ),
+            ))
+        }
     }
 
     /// The canonical JSON encoding that [`Scenario::content_hash`] hashes.
@@ -195,5 +227,16 @@ mod tests {
         );
         let s = Scenario { horizon_s: f64::NAN, ..Scenario::default() };
         assert!(s.validate().expect_err("NaN").to_string().contains("horizon_s"));
+    }
+
+    #[test]
+    fn schedules_that_would_take_unbounded_memory_are_refused() {
+        let mut scenario = Scenario::default();
+        if let Schedule::Outages(p) = &mut scenario.localization.schedule {
+            p.gap_s = [1e-9, 1e-9];
+        }
+        let error = scenario.validate().expect_err("a nanosecond gap").to_string();
+        assert!(error.contains("localization.schedule.outages.gap_s") && error.contains("at most 100000"), "{error}");
+        Scenario::default().validate().expect("the paper's schedule is far inside the bound");
     }
 }

@@ -20,6 +20,7 @@ use crate::error::{Result, non_negative, positive};
 
 /// Geometry and actuator limits of the vehicle. Defaults are AutoRally's (EvoRally's base platform).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct VehicleParams {
     /// Distance between axles, metres (AutoRally: 0.570).
     pub wheelbase_m: f64,

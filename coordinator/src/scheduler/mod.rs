@@ -44,6 +44,9 @@ pub use state::ScenarioSlot;
 use state::{RunState, State, WorkerSeen, generation_scenarios};
 pub use submit::validate_metrics;
 
+/// Most evaluation threads a worker may declare (it sizes the worker's share of the work).
+pub const MAX_WORKER_THREADS: u32 = 1024;
+
 /// A record as stored JSON.
 fn json<T: serde::Serialize>(value: &T) -> Result<String> {
     serde_json::to_string(value).map_err(|e| CoordinatorError::InvalidConfig(e.to_string()))
@@ -273,6 +276,11 @@ impl Scheduler {
 
     /// Registers a worker after checking its versions.
     pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<String> {
+        if threads == 0 || threads > MAX_WORKER_THREADS {
+            return Err(CoordinatorError::InvalidArgument(format!(
+                "threads must lie in 1..={MAX_WORKER_THREADS}, got {threads}"
+            )));
+        }
         if protocol != evoadapt_proto::PROTOCOL_VERSION || sim != evoadapt_sim::SIM_VERSION {
             return Err(CoordinatorError::FailedPrecondition(format!(
                 "version mismatch: this coordinator speaks protocol {} with simulator {}, the worker has protocol {protocol:?} with simulator {sim:?}; run the same evoadapt release on both",
