@@ -165,8 +165,12 @@ pub(crate) struct EvolveArgs {
     #[arg(long, default_value = "evoadapt.db")]
     pub(crate) db: PathBuf,
     /// Only continue an interrupted campaign; never start a new one.
-    #[arg(long)]
+    #[arg(long, conflicts_with = "new")]
     pub(crate) resume: bool,
+    /// Start a new campaign even when one with the same settings has finished in this database (without
+    /// it, the same command again prints that campaign's summary).
+    #[arg(long)]
+    pub(crate) new: bool,
     /// Evaluation threads [default: all cores].
     #[arg(long)]
     pub(crate) threads: Option<usize>,

@@ -19,17 +19,20 @@ use crate::serve::shutdown_signal;
 /// `evoadapt evolve`: runs (or continues) the campaign, then prints the summary.
 pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
     let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
-    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads).await?;
+    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads, args.new).await?;
     summary(&store, campaign_id, args.json).await
 }
 
 /// Runs a campaign to its end in this process: a coordinator on a loopback port and a worker with
 /// `threads` threads, talking gRPC as separate machines would. An unfinished campaign in `db` is continued;
-/// otherwise `spec` starts a new one. Returns the store (still readable) and the campaign id.
+/// otherwise a finished campaign with exactly `spec`'s settings is reported as it is (unless `new`), and
+/// else `spec` starts a new one. Re-running a command therefore never repeats an experiment by accident.
+/// Returns the store (still readable) and the campaign id.
 pub(crate) async fn run_embedded(
     db: &std::path::Path,
     spec: Option<&CampaignSpec>,
     threads: Option<usize>,
+    new: bool,
 ) -> Result<(Store, i64)> {
     // The embedded coordinator is the only writer of `db`; this function reads it only through it.
     let running = evoadapt_coordinator::start(CoordinatorConfig {
@@ -46,8 +49,12 @@ pub(crate) async fn run_embedded(
             .into_iter()
             .filter(|r| !r.status.is_final())
             .collect();
-    let campaign_id = match (unfinished.first(), spec) {
-        (Some(run), _) => {
+    let finished = match spec {
+        Some(spec) if unfinished.is_empty() && !new => finished_campaign(running.scheduler.store(), spec).await?,
+        _ => None,
+    };
+    let campaign_id = match (unfinished.first(), spec, finished) {
+        (Some(run), _, _) => {
             eprintln!(
                 "continuing campaign {} from {} ({} unfinished runs)",
                 run.campaign_id,
@@ -56,12 +63,22 @@ pub(crate) async fn run_embedded(
             );
             run.campaign_id as u64
         }
-        (None, None) => {
+        (None, None, _) => {
             return Err(
                 CliError::bad_input(format!("nothing to resume: {} has no unfinished campaign", db.display())).into()
             );
         }
-        (None, Some(spec)) => {
+        (None, Some(_), Some(done)) => {
+            eprintln!(
+                "campaign {done} in {} already ran with these settings and finished; its summary follows \
+                 (add --new to run it again as another campaign)",
+                db.display()
+            );
+            let store = running.scheduler.store().clone();
+            running.shutdown().await?;
+            return Ok((store, done));
+        }
+        (None, Some(spec), None) => {
             let response = client.create_campaign(convert::create_campaign_request(spec)).await?.into_inner();
             eprintln!(
                 "campaign {}: {} runs × population {} × {} generations, database {}",
@@ -111,6 +128,19 @@ pub(crate) async fn run_embedded(
     running.shutdown().await?;
     watched?;
     Ok((store, campaign_id as i64))
+}
+
+/// The finished campaign of `db` whose settings are exactly `spec`'s, as the coordinator stored them
+/// (after the same wire conversion `spec` goes through on its way there), if any; the latest if several.
+async fn finished_campaign(store: &Store, spec: &CampaignSpec) -> Result<Option<i64>> {
+    let sent = convert::campaign_from(Some(&convert::campaign_to(spec)))?;
+    let mut matching = None;
+    for (campaign_id, stored) in store.campaign_specs().await? {
+        if serde_json::from_str::<CampaignSpec>(&stored).is_ok_and(|stored| stored == sent) {
+            matching = Some(campaign_id);
+        }
+    }
+    Ok(matching)
 }
 
 /// The Table II analog: each run's best genome, then the baseline on the same scenarios.

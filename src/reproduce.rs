@@ -149,7 +149,8 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
 
     // 1. Table II analog.
     let paper = spec(args, "paper", PathRegime::Fixed);
-    let (store, campaign) = crate::evolve::run_embedded(&work.join("paper.db"), Some(&paper), args.threads).await?;
+    let (store, campaign) =
+        crate::evolve::run_embedded(&work.join("paper.db"), Some(&paper), args.threads, false).await?;
     let adapters = evolved(&store, campaign).await?;
     let provenance = format!(
         "*Produced by `{command}` (`{SIM_VERSION}`): {} seeds × population {} × {} generations.*\n",
@@ -326,7 +327,8 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let held_prepared: Vec<PreparedScenario> = held.iter().map(PreparedScenario::new).collect::<Result<_, _>>()?;
     let per_generation = spec(args, "per-generation paths", PathRegime::PerGeneration);
     let (pg_store, pg_campaign) =
-        crate::evolve::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads).await?;
+        crate::evolve::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads, false)
+            .await?;
     let pg_adapters = evolved(&pg_store, pg_campaign).await?;
     writeln!(doc, "## Past the paper\n\n{provenance}")?;
     writeln!(

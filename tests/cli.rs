@@ -242,6 +242,30 @@ fn bad_input_gets_an_exit_code_and_one_line() {
 }
 
 #[test]
+fn the_same_evolve_command_again_reports_the_finished_campaign_instead_of_repeating_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("again.db");
+    let args =
+        ["evolve", "--db", s(&db), "--preset", "tiny", "--population", "4", "--generations", "2", "--seeds", "3"];
+    let first = run_cli(&args);
+    assert!(first.status.success(), "{}", stderr(&first));
+    let again = run_cli(&args);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(stderr(&again).contains("already ran with these settings and finished"), "{}", stderr(&again));
+    assert_eq!(stdout(&again), stdout(&first), "the same summary");
+    let campaigns = |db: &Path| runs(db).iter().map(|r| r.campaign_id).max();
+    assert_eq!(campaigns(&db), Some(1), "no second campaign");
+    let mut other = args.to_vec();
+    other.push("--new");
+    assert!(run_cli(&other).status.success());
+    assert_eq!(campaigns(&db), Some(2), "--new starts another");
+    let mut changed = args.to_vec();
+    changed[6] = "5";
+    assert!(run_cli(&changed).status.success());
+    assert_eq!(campaigns(&db), Some(3), "other settings are another campaign");
+}
+
+#[test]
 fn a_value_that_cannot_be_read_from_a_database_is_named_not_a_panic() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("edited.db");

@@ -133,6 +133,12 @@ impl Store {
         rows::run_of(&row)
     }
 
+    /// Every campaign's id and stored specification (JSON), by id.
+    pub async fn campaign_specs(&self) -> Result<Vec<(i64, String)>> {
+        let rows = sqlx::query("SELECT id, spec_json FROM campaigns ORDER BY id").fetch_all(&self.pool).await?;
+        rows.iter().map(|r| Ok((column(r, "campaigns", "id")?, column(r, "campaigns", "spec_json")?))).collect()
+    }
+
     /// Whether a campaign exists.
     pub async fn campaign_exists(&self, campaign_id: i64) -> Result<bool> {
         let found: Option<i64> = sqlx::query_scalar("SELECT id FROM campaigns WHERE id = ?")
