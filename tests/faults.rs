@@ -167,3 +167,77 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     let (stored, distinct, _) = evaluation_stats(&db);
     assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
 }
+
+/// A client that registers as a big worker, leases all it can and heartbeats every lease, but never
+/// submits: the lease hog. Runs until the flag is set.
+fn lease_hog(url: String, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<usize> {
+    use evoadapt_proto::v1 as pb;
+    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
+    use std::sync::atomic::Ordering;
+    std::thread::spawn(move || {
+        block_on(async move {
+            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
+            let mut client = WorkerServiceClient::new(channel);
+            let registered = client
+                .register(pb::RegisterRequest {
+                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+                    sim_version: evoadapt_sim::SIM_VERSION.into(),
+                    name: "hog".into(),
+                    threads: 64,
+                })
+                .await
+                .expect("register")
+                .into_inner();
+            let mut held = Vec::new();
+            let mut tasks = 0;
+            while !stop.load(Ordering::Relaxed) {
+                let request =
+                    pb::LeaseRequest { worker_id: registered.worker_id.clone(), max_tasks: 4096, wait_ms: 200 };
+                if let Ok(lease) = client.lease(request).await {
+                    let lease = lease.into_inner();
+                    if !lease.lease_id.is_empty() {
+                        tasks += lease.tasks.len();
+                        held.push(lease.lease_id);
+                    }
+                }
+                let beat = pb::HeartbeatRequest { worker_id: registered.worker_id.clone(), lease_ids: held.clone() };
+                let _ = client.heartbeat(beat).await;
+            }
+            tasks
+        })
+    })
+}
+
+#[test]
+fn a_lease_hog_keeps_honest_throughput_within_a_factor_of_two() {
+    const CAMPAIGN: &str = r#"
+seeds = [1, 2]
+[ga]
+population = 24
+generations = 8
+"#;
+    let dir = tempfile::tempdir().expect("tempdir");
+    let timed = |name: &str, hog: bool| {
+        let coordinator = start_coordinator(&dir.path().join(format!("{name}.db")), "127.0.0.1:0", &[]);
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let hog = hog.then(|| lease_hog(coordinator.url.clone(), stop.clone()));
+        if hog.is_some() {
+            wait_for_workers(&coordinator.db, 1);
+        }
+        let _worker = start_worker(&coordinator.url, 2, &[]);
+        let started = Instant::now();
+        submit(&coordinator.url, dir.path(), CAMPAIGN);
+        wait_until(Duration::from_secs(120), "the campaign", || all_finished(&coordinator.db));
+        let elapsed = started.elapsed();
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let hogged = hog.map(|h| h.join().expect("hog"));
+        (elapsed, hogged, snapshot(&coordinator.db))
+    };
+    let (baseline, _, honest) = timed("baseline", false);
+    let (hogged, taken, with_hog) = timed("hogged", true);
+    eprintln!("honest campaign in {baseline:?} alone, {hogged:?} beside a lease hog that took {taken:?} tasks");
+    assert!(taken.unwrap_or(0) > 0, "the hog did take work");
+    assert_eq!(with_hog, honest, "the hog changes no result");
+    // The hog costs a fixed few straggler waits (its first leases, until it is benched) and nothing after.
+    assert!(hogged < baseline * 2 + Duration::from_secs(3), "within a factor of two plus the first straggler waits");
+}

@@ -119,6 +119,10 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             lease_timeout: config.lease_timeout,
             max_lease_tasks: config.max_lease_tasks,
             max_wait: Duration::from_secs(10),
+            // Leases are sized to about half a second of work; ten lease timeouts is far beyond any honest
+            // batch, and short enough that a worker which heartbeats without ever submitting cannot hold
+            // work for long (backup copies usually finish it much sooner, see `lease`).
+            max_lease_age: config.lease_timeout * 10,
         },
         stopper.clone(),
     )
@@ -130,7 +134,9 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     crate::store::record_owner(&config.db, &format!("pid {}, a coordinator listening on {addr}", std::process::id()));
 
     let reaper = scheduler.clone();
-    let reap_every = (config.lease_timeout / 4).clamp(Duration::from_millis(50), Duration::from_secs(1));
+    // Often enough that a lease whose work another worker finished (a straggler's, a hog's) ends, and its
+    // worker is struck, soon after.
+    let reap_every = (config.lease_timeout / 4).clamp(Duration::from_millis(50), Duration::from_millis(100));
     let reaper_stopped = stopper.stopped();
     tokio::spawn(async move {
         let reap = async {

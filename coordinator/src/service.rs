@@ -251,6 +251,7 @@ mod tests {
                 lease_timeout: Duration::from_secs(600),
                 max_lease_tasks: 64,
                 max_wait: Duration::from_millis(5),
+                max_lease_age: Duration::from_secs(6000),
             };
             let scheduler =
                 Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume");

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::Result;
 use crate::model::{EvalKey, RunId, RunStatus};
-use crate::scheduler::state::{Lease, State};
+use crate::scheduler::state::{Lease, MAX_STRIKES, State};
 use crate::scheduler::{Grant, LeasedTask, Scheduler};
 
 impl Scheduler {
@@ -24,9 +24,11 @@ impl Scheduler {
             if now >= deadline {
                 return Ok(None);
             }
+            // New work is announced; a lease turning into a straggler is not, so wake for that too.
+            let wake = self.next_straggler(worker_id).map_or(deadline, |at| at.clamp(now, deadline));
             // A stopping coordinator answers long polls at once, so that its shutdown does not wait.
             tokio::select! {
-                _ = tokio::time::timeout(deadline - now, notified) => {}
+                _ = tokio::time::timeout(wake - now, notified) => {}
                 () = self.stopper.stopped() => return Ok(None),
             }
         }
@@ -50,44 +52,40 @@ impl Scheduler {
     fn try_lease(&self, worker_id: &str, max_tasks: u32) -> Result<Option<Grant>> {
         let mut state = self.lock();
         state.check_worker(worker_id)?;
+        let now = Instant::now();
+        // A worker whose leases keep ending without its results gets smaller leases, then none for a while.
+        let strikes = match state.workers.get_mut(worker_id) {
+            Some(worker) if worker.benched_until.is_some_and(|until| now < until) => return Ok(None),
+            Some(worker) => {
+                worker.benched_until = None;
+                worker.strikes
+            }
+            None => 0,
+        };
         let runnable: Vec<RunId> = state
             .runs
             .iter()
             .filter(|(_, r)| r.status == RunStatus::Running && r.pending_len() > 0)
             .map(|(id, _)| *id)
             .collect();
-        if runnable.is_empty() {
+        let wanted = max_tasks.clamp(1, self.config.max_lease_tasks) as usize;
+        let picked = if runnable.is_empty() {
+            self.pick_backups(&mut state, worker_id, (wanted >> strikes.min(16)).max(1), now)
+        } else {
+            let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
+            let max = (wanted.min(self.fair_share(&state, worker_id, pending)) >> strikes.min(16)).max(1);
+            pick_pending(&mut state, &runnable, max)
+        };
+        if picked.is_empty() {
             return Ok(None);
         }
-        let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
-        let max =
-            (max_tasks.clamp(1, self.config.max_lease_tasks) as usize).min(self.fair_share(&state, worker_id, pending));
-        // Fair across runs over time: each lease starts with the run after the one the previous lease started
-        // with, and drains runs in turn from there. Taking a whole run's share together (rather than one task
-        // of every run) lets that run's generation complete, and its next one become leasable, while the
-        // other runs are still being evaluated, so workers do not all wait at one barrier.
-        let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
-        let mut picked: Vec<(RunId, EvalKey)> = Vec::new();
-        for offset in 0..runnable.len() {
-            let run_id = runnable[(start + offset) % runnable.len()];
-            let Some(run) = state.runs.get_mut(&run_id) else { continue };
-            while picked.len() < max {
-                let Some(key) = run.pop_pending() else { break };
-                *run.attempts.entry(key).or_insert(0) += 1;
-                picked.push((run_id, key));
-            }
-            if picked.len() >= max {
-                break;
-            }
-        }
-        state.cursor = runnable[start];
         state.next_lease += 1;
         let lease_id = format!("l{:016x}-{}", self.epoch, state.next_lease);
         let mut tasks = Vec::with_capacity(picked.len());
         let mut scenarios = HashMap::new();
         for (run_id, key) in &picked {
             let run = &state.runs[run_id];
-            // Pending keys always name a genome of the run's current generation.
+            // Picked keys always name a genome of the run's current generation.
             let Some(genome) = run.genome(key.genome) else { continue };
             let slot = &run.scenarios[key.scenario as usize];
             scenarios.entry(slot.hash.clone()).or_insert_with(|| slot.json.clone());
@@ -98,11 +96,39 @@ impl Scheduler {
             Lease {
                 worker_id: worker_id.to_owned(),
                 tasks: picked,
-                expires: Instant::now() + self.config.lease_timeout,
+                granted: now,
+                expires: now + self.config.lease_timeout,
                 expired: false,
+                delivered: false,
             },
         );
         Ok(Some(Grant { lease_id, tasks, scenarios }))
+    }
+
+    /// Backup copies, for an idle worker, of evaluations that other workers' leases have held for much
+    /// longer than leases take: a generation never waits on one slow or stalled worker while others idle.
+    /// Results are deterministic, so whichever copy arrives second is compared as a duplicate. Each
+    /// evaluation gets at most one backup.
+    fn pick_backups(&self, state: &mut State, worker_id: &str, max: usize, now: Instant) -> Vec<(RunId, EvalKey)> {
+        let after = straggling_after(state);
+        let mut candidates: Vec<(Instant, RunId, EvalKey)> =
+            backup_candidates(state, worker_id).filter(|(granted, ..)| now.duration_since(*granted) > after).collect();
+        // Oldest leases first, then in key order, so the choice depends on nothing but the state.
+        candidates.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
+        candidates.truncate(max);
+        let mut picked = Vec::with_capacity(candidates.len());
+        for (_, run_id, key) in candidates {
+            if let Some(run) = state.runs.get_mut(&run_id)
+                && run.backed_up.insert(key)
+            {
+                *run.attempts.entry(key).or_insert(0) += 1;
+                picked.push((run_id, key));
+            }
+        }
+        if !picked.is_empty() {
+            tracing::info!(worker = worker_id, tasks = picked.len(), "backup copies of straggling leases");
+        }
+        picked
     }
 
     /// Extends the worker's named leases; returns the ids that are unknown, expired or not its own.
@@ -135,39 +161,113 @@ impl Scheduler {
         Ok(())
     }
 
-    /// Re-queues the tasks of expired leases; forgets leases long expired. Returns how many expired.
+    /// Ends leases whose worker went silent (no heartbeat within the lease timeout), that outlived the
+    /// maximum lease age, or whose every evaluation another worker delivered first; re-queues what they
+    /// held, strikes their workers, and forgets leases long ended. Returns how many ended.
     pub fn reap(&self) -> usize {
         let mut state = self.lock();
         let now = Instant::now();
         let forget_after = self.config.lease_timeout * 20;
-        let mut expired = Vec::new();
-        state.leases.retain(|id, lease| {
-            if !lease.expired && lease.expires <= now {
-                expired.push(id.clone());
-            }
-            // Keep expired leases a while so a late result from their worker is still recognised.
-            !(lease.expired && lease.expires + forget_after <= now)
-        });
-        for id in &expired {
+        let max_age = self.config.max_lease_age;
+        let runs = &state.runs;
+        let superseded = |lease: &Lease| {
+            lease.tasks.iter().all(|(run, key)| {
+                runs.get(run).is_none_or(|r| r.generation != key.genome.generation() || r.done.contains_key(key))
+            })
+        };
+        let ended: Vec<(String, String)> = state
+            .leases
+            .iter()
+            .filter(|(_, l)| !l.expired && !l.delivered)
+            .filter(|(_, l)| l.expires <= now || now.duration_since(l.granted) >= max_age || superseded(l))
+            .map(|(id, l)| (id.clone(), l.worker_id.clone()))
+            .collect();
+        // Keep ended leases a while so a late result from their worker is still recognised as its own.
+        state.leases.retain(|_, lease| !((lease.expired || lease.delivered) && lease.expires + forget_after <= now));
+        for (id, worker_id) in &ended {
             let tasks = match state.leases.get_mut(id) {
                 Some(lease) => {
                     lease.expired = true;
-                    std::mem::take(&mut lease.tasks)
+                    lease.tasks.clone()
                 }
                 None => continue,
             };
             requeue(&mut state, &tasks);
-            // The tasks stay on the lease so that a late result is recognised as its own.
-            if let Some(lease) = state.leases.get_mut(id) {
-                lease.tasks = tasks;
+            let bench = self.config.lease_timeout * 2;
+            if let Some(worker) = state.workers.get_mut(worker_id) {
+                worker.strikes += 1;
+                if worker.strikes >= MAX_STRIKES {
+                    worker.benched_until = Some(now + bench);
+                    tracing::warn!(worker = %worker_id, strikes = worker.strikes, ?bench, "worker's leases keep ending without its results; no leases for a while");
+                }
             }
         }
-        if !expired.is_empty() {
-            tracing::info!(leases = expired.len(), "re-queued expired leases");
+        if !ended.is_empty() {
+            tracing::info!(leases = ended.len(), "leases ended without their results; work re-queued");
             self.work_available.notify_waiters();
         }
-        expired.len()
+        ended.len()
     }
+}
+
+/// A lease counts as straggling after this long at least…
+pub(super) const STRAGGLER_MIN: Duration = Duration::from_millis(500);
+/// …and after this many times the smoothed duration of recent leases.
+const STRAGGLER_FACTOR: f64 = 3.0;
+
+/// How old a lease must be to count as straggling.
+fn straggling_after(state: &State) -> Duration {
+    STRAGGLER_MIN.max(Duration::from_secs_f64(STRAGGLER_FACTOR * state.lease_seconds.unwrap_or(0.0)))
+}
+
+/// Evaluations another worker's live lease holds that could get a backup copy: (lease granted, run, key).
+fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<Item = (Instant, RunId, EvalKey)> + 'a {
+    state
+        .leases
+        .values()
+        .filter(move |l| !l.expired && !l.delivered && l.worker_id != worker_id)
+        .flat_map(|l| l.tasks.iter().map(move |(run, key)| (l.granted, *run, *key)))
+        .filter(|(_, run, key)| {
+            state.runs.get(run).is_some_and(|r| {
+                r.status == RunStatus::Running
+                    && r.contains(*key)
+                    && !r.done.contains_key(key)
+                    && !r.backed_up.contains(key)
+            })
+        })
+}
+
+impl Scheduler {
+    /// When the oldest lease of another worker that could be backed up turns into a straggler.
+    fn next_straggler(&self, worker_id: &str) -> Option<Instant> {
+        let state = self.lock();
+        let after = straggling_after(&state);
+        backup_candidates(&state, worker_id).map(|(granted, ..)| granted + after).min()
+    }
+}
+
+/// Up to `max` pending evaluations. Fair across runs over time: each lease starts with the run after the
+/// one the previous lease started with, and drains runs in turn from there. Taking a whole run's share
+/// together (rather than one task of every run) lets that run's generation complete, and its next one
+/// become leasable, while the other runs are still being evaluated, so workers do not all wait at one
+/// barrier.
+fn pick_pending(state: &mut State, runnable: &[RunId], max: usize) -> Vec<(RunId, EvalKey)> {
+    let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
+    let mut picked = Vec::new();
+    for offset in 0..runnable.len() {
+        let run_id = runnable[(start + offset) % runnable.len()];
+        let Some(run) = state.runs.get_mut(&run_id) else { continue };
+        while picked.len() < max {
+            let Some(key) = run.pop_pending() else { break };
+            *run.attempts.entry(key).or_insert(0) += 1;
+            picked.push((run_id, key));
+        }
+        if picked.len() >= max {
+            break;
+        }
+    }
+    state.cursor = runnable[start];
+    picked
 }
 
 /// Puts leased tasks back at the front of their runs' queues, in their original order, so re-leased work

@@ -138,6 +138,9 @@ pub struct SchedulerConfig {
     pub max_lease_tasks: u32,
     /// Longest long-poll wait.
     pub max_wait: Duration,
+    /// Longest a lease may live, heartbeats or not: a worker that heartbeats but never submits loses its
+    /// lease then.
+    pub max_lease_age: Duration,
 }
 
 /// The shared coordinator core used by both gRPC services.
@@ -187,7 +190,7 @@ impl Scheduler {
             for worker in workers.into_iter().filter(|w| {
                 w.protocol_version == evoadapt_proto::PROTOCOL_VERSION && w.sim_version == evoadapt_sim::SIM_VERSION
             }) {
-                state.workers.insert(worker.id, WorkerSeen { threads: worker.threads, last_seen: None });
+                state.workers.insert(worker.id, WorkerSeen::new(worker.threads, None));
             }
             for run in loaded {
                 let run_id = run.run_id;
@@ -294,7 +297,7 @@ impl Scheduler {
                 "w{:016x}",
                 evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
             );
-            state.workers.insert(id.clone(), WorkerSeen { threads, last_seen: Some(Instant::now()) });
+            state.workers.insert(id.clone(), WorkerSeen::new(threads, Some(Instant::now())));
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),
                 name: name.to_owned(),

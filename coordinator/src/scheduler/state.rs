@@ -58,6 +58,8 @@ pub(super) struct RunState {
     queued: HashSet<EvalKey>,
     /// How many times each evaluation has been leased.
     pub attempts: HashMap<EvalKey, u32>,
+    /// Evaluations of straggling leases that were also handed to another worker.
+    pub backed_up: HashSet<EvalKey>,
 }
 
 impl RunState {
@@ -82,6 +84,7 @@ impl RunState {
             pending: VecDeque::new(),
             queued: HashSet::new(),
             attempts: HashMap::new(),
+            backed_up: HashSet::new(),
             config,
         };
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
@@ -149,9 +152,13 @@ impl RunState {
 pub(super) struct Lease {
     pub worker_id: String,
     pub tasks: Vec<(RunId, EvalKey)>,
+    pub granted: Instant,
     pub expires: Instant,
-    /// Its tasks were re-queued; it is kept a while so that a late result is still recognised.
+    /// It ended without its results (its tasks were re-queued); it is kept a while so that a late result
+    /// is still recognised.
     pub expired: bool,
+    /// Its worker submitted results on it.
+    pub delivered: bool,
 }
 
 /// A registered worker.
@@ -160,6 +167,21 @@ pub(super) struct WorkerSeen {
     pub threads: u32,
     /// Last lease, heartbeat or submission; `None` until the first call after a coordinator start.
     pub last_seen: Option<Instant>,
+    /// Leases of this worker that ended without its results (expired, or finished by another worker)
+    /// since it last delivered something new: each halves its next leases.
+    pub strikes: u32,
+    /// After [`MAX_STRIKES`], no leases until then.
+    pub benched_until: Option<Instant>,
+}
+
+/// Strikes after which a worker gets no leases for a while.
+pub(super) const MAX_STRIKES: u32 = 3;
+
+impl WorkerSeen {
+    /// A worker as registered (or as loaded at start-up, `last_seen` unknown).
+    pub fn new(threads: u32, last_seen: Option<Instant>) -> WorkerSeen {
+        WorkerSeen { threads, last_seen, strikes: 0, benched_until: None }
+    }
 }
 
 /// Everything behind the scheduler's lock.
@@ -172,6 +194,9 @@ pub(super) struct State {
     pub next_lease: u64,
     /// Round-robin position over runs, for fairness.
     pub cursor: RunId,
+    /// Seconds from grant to submission of recent leases (exponentially smoothed): what a normal lease
+    /// takes, against which stragglers are judged.
+    pub lease_seconds: Option<f64>,
 }
 
 impl State {

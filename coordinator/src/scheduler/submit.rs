@@ -2,12 +2,13 @@
 //! a result for an evaluation that already has one is compared bit for bit, never stored twice.
 
 use std::collections::{HashMap, HashSet};
+use std::time::Instant;
 
 use evoadapt_sim::{Metrics, StopReason};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId};
-use crate::scheduler::state::ScenarioSlot;
+use crate::scheduler::state::{ScenarioSlot, State};
 use crate::scheduler::{Scheduler, SubmitOutcome, Submitted};
 use crate::store::{EvaluationRow, WriteOp, WriterHandle};
 
@@ -19,6 +20,7 @@ impl Scheduler {
             state.check_worker(worker_id)?;
             let lease = state.owned_lease(worker_id, lease_id)?;
             let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+            let granted = lease.granted;
             // Validate everything before changing anything: a bad result rejects the whole request.
             let mut seen = HashSet::new();
             for r in results {
@@ -78,6 +80,7 @@ impl Scheduler {
             if !rows.is_empty() {
                 ops.insert(0, WriteOp::InsertEvaluations(rows));
             }
+            record_delivery(&mut state, worker_id, lease_id, granted, outcome.accepted > 0);
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };
             touched.sort_unstable();
             touched.dedup();
@@ -123,6 +126,21 @@ impl Scheduler {
             WriterHandle::committed(self.writer.send(mismatches)).await?;
         }
         Ok(())
+    }
+}
+
+/// Marks the lease delivered, feeds how long it took into the straggler estimate, and clears the worker's
+/// strikes when it brought something new.
+fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: Instant, new_results: bool) {
+    if let Some(lease) = state.leases.get_mut(lease_id)
+        && !lease.delivered
+    {
+        lease.delivered = true;
+        let seconds = granted.elapsed().as_secs_f64();
+        state.lease_seconds = Some(state.lease_seconds.map_or(seconds, |s| 0.8 * s + 0.2 * seconds));
+    }
+    if new_results && let Some(worker) = state.workers.get_mut(worker_id) {
+        worker.strikes = 0;
     }
 }
 

@@ -7,6 +7,8 @@ use std::time::Duration;
 
 use evoadapt_sim::{Metrics, Scenario};
 
+use super::lease::STRAGGLER_MIN;
+use super::state::MAX_STRIKES;
 use super::*;
 use crate::campaign::GaConfig;
 use crate::store::Store;
@@ -36,7 +38,12 @@ async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
             Err(e) => panic!("open: {e}"),
         }
     };
-    let config = SchedulerConfig { lease_timeout, max_lease_tasks: 4096, max_wait: Duration::from_millis(50) };
+    let config = SchedulerConfig {
+        lease_timeout,
+        max_lease_tasks: 4096,
+        max_wait: Duration::from_millis(50),
+        max_lease_age: lease_timeout * 10,
+    };
     Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume")
 }
 
@@ -200,4 +207,48 @@ async fn a_half_evaluated_generation_resumes_to_the_same_result() {
         }
     };
     assert_eq!(read(&resumed).await, read(&uninterrupted).await, "genomes, lineage, fitness and history identical");
+}
+
+#[tokio::test]
+async fn a_straggling_lease_is_backed_up_once_for_an_idle_worker() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let slow = worker(&s, 1).await;
+    let held = lease(&s, &slow, 100).await;
+    assert_eq!(held.tasks.len(), 8, "alone, it takes the whole generation");
+    let idle = worker(&s, 1).await;
+    assert!(s.lease(&idle, 100, Duration::ZERO).await.expect("lease").is_none(), "not straggling yet");
+    tokio::time::sleep(STRAGGLER_MIN + Duration::from_millis(100)).await;
+    let backup = lease(&s, &idle, 100).await;
+    assert_eq!(
+        backup.tasks.iter().map(|t| t.key).collect::<Vec<_>>(),
+        held.tasks.iter().map(|t| t.key).collect::<Vec<_>>(),
+        "the straggler's evaluations, once each"
+    );
+    assert_eq!(s.submit(&idle, &backup.lease_id, &results(&backup)).await.expect("submit").accepted, 8);
+    let late = s.submit(&slow, &held.lease_id, &results(&held)).await.expect("late");
+    assert_eq!((late.accepted, late.duplicates), (0, 8), "the slower copy is a compared duplicate");
+    let next = lease(&s, &idle, 100).await;
+    let generations: Vec<u32> = next.tasks.iter().map(|t| t.key.genome.generation()).collect();
+    assert!(generations.iter().all(|g| *g > 0), "the generation moved on: {generations:?}");
+}
+
+#[tokio::test]
+async fn a_worker_whose_leases_keep_ending_without_results_gets_smaller_leases_then_none() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_millis(100)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let hog = worker(&s, 1).await;
+    let mut sizes = Vec::new();
+    for _ in 0..MAX_STRIKES {
+        sizes.push(lease(&s, &hog, 100).await.tasks.len());
+        tokio::time::sleep(Duration::from_millis(130)).await;
+        assert_eq!(s.reap(), 1, "silent past its lease timeout");
+    }
+    assert_eq!(sizes, vec![8, 4, 2], "each strike halves the next lease");
+    assert!(s.lease(&hog, 100, Duration::ZERO).await.expect("lease").is_none(), "benched");
+    let honest = worker(&s, 1).await;
+    assert!(drain(&s, &honest).await > 0, "everything the hog held is done by the honest worker");
+    assert_eq!(s.store().list_runs(None).await.expect("runs")[0].status, RunStatus::Finished);
 }
