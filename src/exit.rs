@@ -87,6 +87,7 @@ fn kind_of_cause(cause: &(dyn std::error::Error + 'static)) -> Option<ExitKind> 
             | CoordinatorError::NotFound(_)
             | CoordinatorError::PermissionDenied(_)
             | CoordinatorError::FailedPrecondition(_) => ExitKind::BadInput,
+            CoordinatorError::ResourceExhausted(_) => ExitKind::Unavailable,
             CoordinatorError::Database { .. } | CoordinatorError::Corrupt(_) => ExitKind::Unavailable,
             CoordinatorError::WriteFailed(_) => ExitKind::StorageFailed,
             _ => ExitKind::Failure,

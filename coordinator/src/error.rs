@@ -15,6 +15,9 @@ pub enum CoordinatorError {
     /// The caller is not allowed to act on this object (e.g. another worker's lease).
     #[error("{0}")]
     PermissionDenied(String),
+    /// A limit on what the coordinator holds was reached (registered workers, ...).
+    #[error("{0}")]
+    ResourceExhausted(String),
     /// The request cannot be served in the current state (versions differ, run finished, ...).
     #[error("{0}")]
     FailedPrecondition(String),
@@ -66,6 +69,7 @@ impl From<CoordinatorError> for tonic::Status {
             E::NotFound(_) => tonic::Status::not_found(message),
             E::PermissionDenied(_) => tonic::Status::permission_denied(message),
             E::FailedPrecondition(_) => tonic::Status::failed_precondition(message),
+            E::ResourceExhausted(_) => tonic::Status::resource_exhausted(message),
             E::Corrupt(_) => {
                 tracing::error!(%message, "unreadable database value");
                 tonic::Status::data_loss(message)

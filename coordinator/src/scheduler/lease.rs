@@ -8,6 +8,7 @@ use crate::error::Result;
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::scheduler::state::{Lease, MAX_STRIKES, State};
 use crate::scheduler::{Grant, LeasedTask, Scheduler};
+use crate::store::WriteOp;
 
 impl Scheduler {
     /// Leases up to `max_tasks` evaluations, waiting up to `wait` for work.
@@ -206,6 +207,7 @@ impl Scheduler {
             tracing::info!(leases = ended.len(), "leases ended without their results; work re-queued");
             self.work_available.notify_waiters();
         }
+        self.forget_idle_workers(&mut state, now);
         ended.len()
     }
 }
@@ -238,6 +240,29 @@ fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<
 }
 
 impl Scheduler {
+    /// Forgets workers silent for [`crate::scheduler::WORKER_IDLE_TIMEOUTS`] lease timeouts that hold no
+    /// lease, in memory and in the database, so that registrations cannot pile up for ever.
+    fn forget_idle_workers(&self, state: &mut State, now: Instant) {
+        let idle_after = self.config.lease_timeout * crate::scheduler::WORKER_IDLE_TIMEOUTS;
+        let holding: std::collections::HashSet<&str> =
+            state.leases.values().filter(|l| !l.expired && !l.delivered).map(|l| l.worker_id.as_str()).collect();
+        let mut idle: Vec<String> = state
+            .workers
+            .iter()
+            .filter(|(id, w)| now.duration_since(w.last_heard()) > idle_after && !holding.contains(id.as_str()))
+            .map(|(id, _)| id.clone())
+            .collect();
+        if idle.is_empty() {
+            return;
+        }
+        idle.sort();
+        for id in &idle {
+            state.workers.remove(id);
+        }
+        tracing::info!(workers = idle.len(), "forgot idle workers");
+        self.writer.queue(vec![WriteOp::ForgetWorkers(idle)]);
+    }
+
     /// When the oldest lease of another worker that could be backed up turns into a straggler.
     fn next_straggler(&self, worker_id: &str) -> Option<Instant> {
         let state = self.lock();

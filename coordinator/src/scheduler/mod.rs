@@ -44,6 +44,12 @@ pub use state::ScenarioSlot;
 use state::{RunState, State, WorkerSeen, generation_scenarios};
 pub use submit::validate_metrics;
 
+/// Most workers registered at once.
+pub const MAX_REGISTERED_WORKERS: usize = 10_000;
+/// A worker silent for this many lease timeouts (and holding no lease) is forgotten; it registers again
+/// if it comes back.
+pub const WORKER_IDLE_TIMEOUTS: u32 = 20;
+
 /// Most evaluation threads a worker may declare (it sizes the worker's share of the work).
 pub const MAX_WORKER_THREADS: u32 = 1024;
 
@@ -293,6 +299,12 @@ impl Scheduler {
         }
         let (commit, id) = {
             let mut state = self.lock();
+            if state.workers.len() >= MAX_REGISTERED_WORKERS {
+                return Err(CoordinatorError::ResourceExhausted(format!(
+                    "{MAX_REGISTERED_WORKERS} workers are registered; idle ones are forgotten after {:?} without a call",
+                    self.config.lease_timeout * WORKER_IDLE_TIMEOUTS
+                )));
+            }
             let id = format!(
                 "w{:016x}",
                 evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)

@@ -167,11 +167,20 @@ pub(super) struct WorkerSeen {
     pub threads: u32,
     /// Last lease, heartbeat or submission; `None` until the first call after a coordinator start.
     pub last_seen: Option<Instant>,
+    /// Registration, or the coordinator's start for workers loaded from the database.
+    pub since: Instant,
     /// Leases of this worker that ended without its results (expired, or finished by another worker)
     /// since it last delivered something new: each halves its next leases.
     pub strikes: u32,
     /// After [`MAX_STRIKES`], no leases until then.
     pub benched_until: Option<Instant>,
+}
+
+impl WorkerSeen {
+    /// When it was last heard from (its registration, or the coordinator's start, if never since).
+    pub fn last_heard(&self) -> Instant {
+        self.last_seen.unwrap_or(self.since)
+    }
 }
 
 /// Strikes after which a worker gets no leases for a while.
@@ -180,7 +189,7 @@ pub(super) const MAX_STRIKES: u32 = 3;
 impl WorkerSeen {
     /// A worker as registered (or as loaded at start-up, `last_seen` unknown).
     pub fn new(threads: u32, last_seen: Option<Instant>) -> WorkerSeen {
-        WorkerSeen { threads, last_seen, strikes: 0, benched_until: None }
+        WorkerSeen { threads, last_seen, since: Instant::now(), strikes: 0, benched_until: None }
     }
 }
 

@@ -252,3 +252,21 @@ async fn a_worker_whose_leases_keep_ending_without_results_gets_smaller_leases_t
     assert!(drain(&s, &honest).await > 0, "everything the hog held is done by the honest worker");
     assert_eq!(s.store().list_runs(None).await.expect("runs")[0].status, RunStatus::Finished);
 }
+
+#[tokio::test]
+async fn idle_workers_are_forgotten_in_memory_and_in_the_database() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let timeout = Duration::from_millis(10);
+    let s = scheduler(&dir.path().join("a.db"), timeout).await;
+    let gone = worker(&s, 1).await;
+    s.flush().await.expect("flush");
+    assert_eq!(s.store().workers().await.expect("workers").len(), 1);
+    tokio::time::sleep(timeout * WORKER_IDLE_TIMEOUTS + Duration::from_millis(50)).await;
+    let fresh = worker(&s, 1).await;
+    s.reap();
+    s.flush().await.expect("flush");
+    let stored: Vec<String> = s.store().workers().await.expect("workers").into_iter().map(|w| w.id).collect();
+    assert_eq!(stored, vec![fresh.clone()], "only the worker heard from recently remains");
+    let forgotten = s.lease(&gone, 1, Duration::ZERO).await.expect_err("forgotten");
+    assert!(matches!(forgotten, CoordinatorError::NotFound(m) if m.contains("register first")));
+}

@@ -112,6 +112,8 @@ pub enum WriteOp {
         /// Its simulator version.
         sim_version: String,
     },
+    /// Workers idle for long: their rows are removed (their evaluations keep their ids).
+    ForgetWorkers(Vec<String>),
     /// A duplicate result differed from the stored one.
     RecordMismatch {
         /// Genome id.
@@ -312,6 +314,15 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
             .bind(sim_version)
             .execute(&mut *tx)
             .await?;
+        }
+        WriteOp::ForgetWorkers(ids) => {
+            for chunk in ids.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new("DELETE FROM workers WHERE id IN ");
+                q.push_tuples(chunk, |mut row, id| {
+                    row.push_bind(id);
+                });
+                q.build().execute(&mut *tx).await?;
+            }
         }
         WriteOp::RecordMismatch { genome_id, scenario_index, worker_id, message } => {
             sqlx::query(
