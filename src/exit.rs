@@ -86,6 +86,7 @@ fn kind_of_cause(cause: &(dyn std::error::Error + 'static)) -> Option<ExitKind> 
             | CoordinatorError::InvalidConfig(_)
             | CoordinatorError::NotFound(_)
             | CoordinatorError::PermissionDenied(_)
+            | CoordinatorError::Unauthenticated(_)
             | CoordinatorError::FailedPrecondition(_) => ExitKind::BadInput,
             CoordinatorError::ResourceExhausted(_) => ExitKind::Unavailable,
             CoordinatorError::Database { .. } | CoordinatorError::Corrupt(_) => ExitKind::Unavailable,

@@ -53,9 +53,17 @@ fn assert_status<T: std::fmt::Debug>(result: Result<T, tonic::Status>, code: Cod
 }
 
 /// A real lease over one task and the metrics a correct worker would send for it.
-async fn lease_one(worker: &mut WorkerServiceClient<Channel>, worker_id: &str) -> (pb::LeaseResponse, pb::Metrics) {
+async fn lease_one(
+    worker: &mut WorkerServiceClient<Channel>,
+    me: &pb::RegisterResponse,
+) -> (pb::LeaseResponse, pb::Metrics) {
     let lease = worker
-        .lease(pb::LeaseRequest { worker_id: worker_id.into(), max_tasks: 1, wait_ms: 5000 })
+        .lease(pb::LeaseRequest {
+            worker_id: me.worker_id.clone(),
+            session_secret: me.session_secret.clone(),
+            max_tasks: 1,
+            wait_ms: 5000,
+        })
         .await
         .expect("lease")
         .into_inner();
@@ -81,9 +89,10 @@ async fn lease_one(worker: &mut WorkerServiceClient<Channel>, worker_id: &str) -
     (lease, metrics)
 }
 
-fn submit_one(worker_id: &str, lease: &pb::LeaseResponse, metrics: pb::Metrics) -> pb::SubmitRequest {
+fn submit_one(me: &pb::RegisterResponse, lease: &pb::LeaseResponse, metrics: pb::Metrics) -> pb::SubmitRequest {
     pb::SubmitRequest {
-        worker_id: worker_id.into(),
+        worker_id: me.worker_id.clone(),
+        session_secret: me.session_secret.clone(),
         lease_id: lease.lease_id.clone(),
         results: vec![pb::EvaluationResult {
             genome_id: lease.tasks[0].genome_id,
@@ -167,7 +176,14 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
             "scenario",
         );
         assert_status(
-            worker.lease(pb::LeaseRequest { worker_id: "nobody".into(), max_tasks: 1, wait_ms: 0 }).await,
+            worker
+                .lease(pb::LeaseRequest {
+                    worker_id: "nobody".into(),
+                    session_secret: "x".into(),
+                    max_tasks: 1,
+                    wait_ms: 0,
+                })
+                .await,
             Code::NotFound,
             "unknown worker",
         );
@@ -182,8 +198,8 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
             .expect("valid campaign")
             .into_inner();
         assert_eq!(created.run_ids.len(), 1);
-        let alice = worker.register(register_request()).await.expect("register").into_inner().worker_id;
-        let bob = worker.register(register_request()).await.expect("register").into_inner().worker_id;
+        let alice = worker.register(register_request()).await.expect("register").into_inner();
+        let bob = worker.register(register_request()).await.expect("register").into_inner();
         let (lease, metrics) = lease_one(&mut worker, &alice).await;
 
         let bad_metrics = |f: &dyn Fn(&mut pb::Metrics)| {
@@ -217,6 +233,13 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
             "unknown value 42",
         );
         assert_status(worker.submit(submit_one(&bob, &lease, metrics)).await, Code::PermissionDenied, "another worker");
+        // Knowing alice's worker id and lease id is not enough: without her secret, bob is refused.
+        let mut posing = submit_one(&alice, &lease, metrics);
+        posing.session_secret = bob.session_secret.clone();
+        assert_status(worker.submit(posing).await, Code::Unauthenticated, "session secret");
+        let mut missing = submit_one(&alice, &lease, metrics);
+        missing.session_secret.clear();
+        assert_status(worker.submit(missing).await, Code::InvalidArgument, "session_secret is missing");
         let mut unknown = submit_one(&alice, &lease, metrics);
         unknown.lease_id = "l-nope".into();
         assert_status(worker.submit(unknown).await, Code::NotFound, "unknown lease");

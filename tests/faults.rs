@@ -191,8 +191,12 @@ fn lease_hog(url: String, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -
             let mut held = Vec::new();
             let mut tasks = 0;
             while !stop.load(Ordering::Relaxed) {
-                let request =
-                    pb::LeaseRequest { worker_id: registered.worker_id.clone(), max_tasks: 4096, wait_ms: 200 };
+                let request = pb::LeaseRequest {
+                    worker_id: registered.worker_id.clone(),
+                    session_secret: registered.session_secret.clone(),
+                    max_tasks: 4096,
+                    wait_ms: 200,
+                };
                 if let Ok(lease) = client.lease(request).await {
                     let lease = lease.into_inner();
                     if !lease.lease_id.is_empty() {
@@ -200,7 +204,11 @@ fn lease_hog(url: String, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -
                         held.push(lease.lease_id);
                     }
                 }
-                let beat = pb::HeartbeatRequest { worker_id: registered.worker_id.clone(), lease_ids: held.clone() };
+                let beat = pb::HeartbeatRequest {
+                    worker_id: registered.worker_id.clone(),
+                    session_secret: registered.session_secret.clone(),
+                    lease_ids: held.clone(),
+                };
                 let _ = client.heartbeat(beat).await;
             }
             tasks

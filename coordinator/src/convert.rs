@@ -8,7 +8,8 @@ use evoadapt_sim::{Genome, Metrics, Scenario};
 use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
-use crate::scheduler::{Grant, SubmitOutcome, Submitted};
+use crate::scheduler::{Grant, SubmitOutcome, Submitted, WorkerSession};
+use evoadapt_proto::auth::SessionSecret;
 
 fn invalid(message: String) -> CoordinatorError {
     CoordinatorError::InvalidArgument(message)
@@ -337,9 +338,21 @@ pub fn released_to() -> pb::ReleaseResponse {
     pb::ReleaseResponse {}
 }
 
-/// A registration's answer to the wire.
-pub fn registered_to(worker_id: String, lease_timeout_ms: u32) -> pb::RegisterResponse {
-    pb::RegisterResponse { worker_id, lease_timeout_ms }
+/// A registration's answer to the wire: the only message that carries a session secret out.
+pub fn registered_to(session: WorkerSession, lease_timeout_ms: u32) -> pb::RegisterResponse {
+    pb::RegisterResponse {
+        session_secret: session.secret.expose().to_owned(),
+        worker_id: session.worker_id,
+        lease_timeout_ms,
+    }
+}
+
+/// The caller of a worker call: its worker id and session secret, both required.
+pub fn caller_from(worker_id: &str, session_secret: &str) -> Result<WorkerSession> {
+    Ok(WorkerSession {
+        worker_id: required(worker_id, "worker_id")?.to_owned(),
+        secret: SessionSecret::from_wire(required(session_secret, "session_secret")?),
+    })
 }
 
 /// A campaign's progress to the wire.

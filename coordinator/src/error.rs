@@ -12,6 +12,10 @@ pub enum CoordinatorError {
     /// An id names nothing.
     #[error("{0}")]
     NotFound(String),
+    /// The caller did not prove who it is (a worker's session secret is wrong or from an earlier
+    /// coordinator).
+    #[error("{0}")]
+    Unauthenticated(String),
     /// The caller is not allowed to act on this object (e.g. another worker's lease).
     #[error("{0}")]
     PermissionDenied(String),
@@ -68,6 +72,7 @@ impl From<CoordinatorError> for tonic::Status {
             E::InvalidArgument(_) | E::InvalidConfig(_) => tonic::Status::invalid_argument(message),
             E::NotFound(_) => tonic::Status::not_found(message),
             E::PermissionDenied(_) => tonic::Status::permission_denied(message),
+            E::Unauthenticated(_) => tonic::Status::unauthenticated(message),
             E::FailedPrecondition(_) => tonic::Status::failed_precondition(message),
             E::ResourceExhausted(_) => tonic::Status::resource_exhausted(message),
             E::Corrupt(_) => {

@@ -36,15 +36,15 @@ impl WorkerApi {
 impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn register(&self, request: Request<pb::RegisterRequest>) -> Result<Response<pb::RegisterResponse>, Status> {
         let r = request.into_inner();
-        let id = self.scheduler.register(&r.name, r.threads, &r.protocol_version, &r.sim_version).await?;
-        tracing::info!(worker = %id, name = %r.name, threads = r.threads, "worker registered");
-        Ok(Response::new(convert::registered_to(id, self.lease_timeout_ms)))
+        let session = self.scheduler.register(&r.name, r.threads, &r.protocol_version, &r.sim_version).await?;
+        tracing::info!(worker = %session.worker_id, name = %r.name, threads = r.threads, "worker registered");
+        Ok(Response::new(convert::registered_to(session, self.lease_timeout_ms)))
     }
 
     async fn lease(&self, request: Request<pb::LeaseRequest>) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
-        let worker = required(&r.worker_id, "worker_id")?;
-        let grant = self.scheduler.lease(worker, r.max_tasks, Duration::from_millis(u64::from(r.wait_ms))).await?;
+        let caller = convert::caller_from(&r.worker_id, &r.session_secret)?;
+        let grant = self.scheduler.lease(&caller, r.max_tasks, Duration::from_millis(u64::from(r.wait_ms))).await?;
         Ok(Response::new(convert::lease_to(grant, self.lease_timeout_ms)))
     }
 
@@ -53,22 +53,24 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
         request: Request<pb::HeartbeatRequest>,
     ) -> Result<Response<pb::HeartbeatResponse>, Status> {
         let r = request.into_inner();
-        let unknown = self.scheduler.heartbeat(required(&r.worker_id, "worker_id")?, &r.lease_ids)?;
+        let unknown =
+            self.scheduler.heartbeat(&convert::caller_from(&r.worker_id, &r.session_secret)?, &r.lease_ids)?;
         Ok(Response::new(convert::heartbeat_to(unknown)))
     }
 
     async fn submit(&self, request: Request<pb::SubmitRequest>) -> Result<Response<pb::SubmitResponse>, Status> {
         let r = request.into_inner();
-        let worker = required(&r.worker_id, "worker_id")?;
+        let caller = convert::caller_from(&r.worker_id, &r.session_secret)?;
         let lease = required(&r.lease_id, "lease_id")?;
         let results = convert::submitted_from(&r.results)?;
-        let outcome = self.scheduler.submit(worker, lease, &results).await?;
+        let outcome = self.scheduler.submit(&caller, lease, &results).await?;
         Ok(Response::new(convert::submit_outcome_to(outcome)))
     }
 
     async fn release(&self, request: Request<pb::ReleaseRequest>) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = request.into_inner();
-        self.scheduler.release(required(&r.worker_id, "worker_id")?, required(&r.lease_id, "lease_id")?)?;
+        let caller = convert::caller_from(&r.worker_id, &r.session_secret)?;
+        self.scheduler.release(&caller, required(&r.lease_id, "lease_id")?)?;
         Ok(Response::new(convert::released_to()))
     }
 }
@@ -234,6 +236,7 @@ mod tests {
         workers: WorkerApi,
         campaigns: CampaignApi,
         worker_id: String,
+        secret: String,
         lease_id: String,
         _dir: tempfile::TempDir,
     }
@@ -262,15 +265,16 @@ mod tests {
                 ..Default::default()
             };
             scheduler.create_campaign(&spec).await.expect("campaign");
-            let worker_id = scheduler
+            let session = scheduler
                 .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
                 .await
                 .expect("register");
-            let grant = scheduler.lease(&worker_id, 2, Duration::ZERO).await.expect("lease").expect("work");
+            let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");
             Services {
                 workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
                 campaigns: CampaignApi::new(scheduler),
-                worker_id,
+                worker_id: session.worker_id.clone(),
+                secret: session.secret.expose().to_owned(),
                 lease_id: grant.lease_id,
                 _dir: dir,
             }
@@ -376,6 +380,7 @@ mod tests {
         #[test]
         fn no_worker_request_panics_a_handler(
             worker in text("known"),
+            secret in text("known"),
             lease in text("known"),
             max_tasks in any::<u32>(),
             results in proptest::collection::vec((id(), 0u32..3, metrics()), 0..4),
@@ -383,16 +388,17 @@ mod tests {
             let s = &*SERVICES;
             let worker = if worker == "known" { s.worker_id.clone() } else { worker };
             let lease = if lease == "known" { s.lease_id.clone() } else { lease };
+            let session_secret = if secret == "known" { s.secret.clone() } else { secret };
             RUNTIME.block_on(async {
                 let results = results
                     .into_iter()
                     .map(|(genome_id, scenario_index, metrics)| pb::EvaluationResult { genome_id, scenario_index, metrics })
                     .collect();
-                answered(s.workers.submit(Request::new(pb::SubmitRequest { worker_id: worker.clone(), lease_id: lease.clone(), results })).await);
-                answered(s.workers.heartbeat(Request::new(pb::HeartbeatRequest { worker_id: worker.clone(), lease_ids: vec![lease.clone()] })).await);
-                answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), max_tasks: max_tasks % 3, wait_ms: 0 })).await);
+                answered(s.workers.submit(Request::new(pb::SubmitRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), lease_id: lease.clone(), results })).await);
+                answered(s.workers.heartbeat(Request::new(pb::HeartbeatRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), lease_ids: vec![lease.clone()] })).await);
+                answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), max_tasks: max_tasks % 3, wait_ms: 0 })).await);
                 if lease != s.lease_id {
-                    answered(s.workers.release(Request::new(pb::ReleaseRequest { worker_id: worker, lease_id: lease })).await);
+                    answered(s.workers.release(Request::new(pb::ReleaseRequest { worker_id: worker, session_secret, lease_id: lease })).await);
                 }
             });
         }

@@ -71,6 +71,48 @@ impl Token {
     }
 }
 
+/// A worker's session secret: 128 bits from the operating system's CSPRNG, hex-encoded, that `Register`
+/// hands out and every later worker call presents. `Debug` prints `SessionSecret(<redacted>)`.
+#[derive(Clone)]
+pub struct SessionSecret(Arc<str>);
+
+impl std::fmt::Debug for SessionSecret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SessionSecret(<redacted>)")
+    }
+}
+
+impl SessionSecret {
+    /// A fresh secret.
+    pub fn generate() -> Result<SessionSecret, getrandom::Error> {
+        random_hex(16).map(|hex| SessionSecret(hex.into()))
+    }
+
+    /// A secret as received on the wire.
+    pub fn from_wire(text: &str) -> SessionSecret {
+        SessionSecret(text.into())
+    }
+
+    /// The text to send.
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+
+    /// Whether `presented` is this secret, in time independent of both.
+    pub fn matches(&self, presented: &SessionSecret) -> bool {
+        let (a, b): ([u8; 32], [u8; 32]) =
+            (Sha256::digest(self.0.as_bytes()).into(), Sha256::digest(presented.0.as_bytes()).into());
+        bool::from(a.ct_eq(&b))
+    }
+}
+
+/// `bytes` random bytes from the operating system's CSPRNG, hex-encoded (for secrets and unguessable ids).
+pub fn random_hex(bytes: usize) -> Result<String, getrandom::Error> {
+    let mut buffer = vec![0u8; bytes];
+    getrandom::fill(&mut buffer)?;
+    Ok(buffer.iter().map(|b| format!("{b:02x}")).collect())
+}
+
 /// Adds the bearer token, if any, to every outgoing request.
 #[derive(Clone, Default)]
 pub struct ClientAuth(Option<MetadataValue<Ascii>>);
@@ -140,6 +182,15 @@ mod tests {
         assert_eq!(format!("{t:?}"), "Token(<redacted>)");
         assert!(!format!("{:?}", ClientAuth::new(Some(&t))).contains("s3cret"));
         assert!(!format!("{:?}", ServerAuth::new(Some(t))).contains("s3cret"));
+    }
+
+    #[test]
+    fn session_secrets_are_random_compared_and_redacted() {
+        let (a, b) = (SessionSecret::generate().expect("os rng"), SessionSecret::generate().expect("os rng"));
+        assert_eq!(a.expose().len(), 32, "128 bits, hex");
+        assert!(!a.matches(&b), "two secrets differ");
+        assert!(a.matches(&SessionSecret::from_wire(a.expose())));
+        assert_eq!(format!("{a:?}"), "SessionSecret(<redacted>)");
     }
 
     #[test]

@@ -18,7 +18,7 @@ pub mod v1 {
 pub const FILE_DESCRIPTOR_SET: &[u8] = include_bytes!(concat!(env!("OUT_DIR"), "/evoadapt_descriptor.bin"));
 
 /// Version of the wire protocol. Workers and coordinators of different protocol versions refuse each other.
-pub const PROTOCOL_VERSION: &str = "evoadapt.v1/1";
+pub const PROTOCOL_VERSION: &str = "evoadapt.v1/2";
 
 /// Conversions of the value types both sides of the wire share (genes, metrics) to and from the simulator's
 /// domain types. Everything else converts in the coordinator's `convert` module.

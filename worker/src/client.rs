@@ -4,7 +4,7 @@
 use std::collections::HashMap;
 use std::time::Duration;
 
-use evoadapt_proto::auth::ClientAuth;
+use evoadapt_proto::auth::{ClientAuth, SessionSecret};
 use evoadapt_proto::convert::{genes_from, metrics_to};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
@@ -47,6 +47,8 @@ pub(crate) struct Lease {
 pub(crate) struct Session {
     pub client: Client,
     pub worker_id: String,
+    /// Proves this worker's identity on every call (`Debug` redacts it).
+    pub secret: SessionSecret,
     /// How long a lease lives without a heartbeat.
     pub lease_timeout: Duration,
 }
@@ -67,6 +69,7 @@ pub(crate) async fn register(endpoint: &Endpoint, config: &WorkerConfig) -> Resu
         .into_inner();
     Ok(Session {
         client,
+        secret: SessionSecret::from_wire(&registered.session_secret),
         worker_id: registered.worker_id,
         lease_timeout: Duration::from_millis(u64::from(registered.lease_timeout_ms.max(100))),
     })
@@ -78,6 +81,7 @@ impl Session {
     pub async fn lease(&mut self, max_tasks: u32, wait: Duration) -> Result<Option<Lease>, Status> {
         let request = pb::LeaseRequest {
             worker_id: self.worker_id.clone(),
+            session_secret: self.secret.expose().to_owned(),
             max_tasks,
             wait_ms: wait.as_millis().min(u128::from(u32::MAX)) as u32,
         };
@@ -103,7 +107,11 @@ impl Session {
 
     /// Keeps a lease alive.
     pub async fn heartbeat(&mut self, lease_id: &str) -> Result<(), Status> {
-        let request = pb::HeartbeatRequest { worker_id: self.worker_id.clone(), lease_ids: vec![lease_id.to_owned()] };
+        let request = pb::HeartbeatRequest {
+            worker_id: self.worker_id.clone(),
+            session_secret: self.secret.expose().to_owned(),
+            lease_ids: vec![lease_id.to_owned()],
+        };
         self.client.heartbeat(request).await.map(|_| ())
     }
 }
@@ -112,6 +120,7 @@ impl Session {
 pub(crate) fn submission(session: &Session, lease: &Lease, metrics: &[Metrics]) -> pb::SubmitRequest {
     pb::SubmitRequest {
         worker_id: session.worker_id.clone(),
+        session_secret: session.secret.expose().to_owned(),
         lease_id: lease.id.clone(),
         results: lease
             .tasks

@@ -4,21 +4,23 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
-use crate::error::Result;
+use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::scheduler::state::{Lease, MAX_STRIKES, State};
-use crate::scheduler::{Grant, LeasedTask, Scheduler};
+use crate::scheduler::{Grant, LeasedTask, Scheduler, WorkerSession};
 use crate::store::WriteOp;
+use evoadapt_proto::auth::random_hex;
 
 impl Scheduler {
     /// Leases up to `max_tasks` evaluations, waiting up to `wait` for work.
-    pub async fn lease(&self, worker_id: &str, max_tasks: u32, wait: Duration) -> Result<Option<Grant>> {
+    pub async fn lease(&self, caller: &WorkerSession, max_tasks: u32, wait: Duration) -> Result<Option<Grant>> {
+        let worker_id = caller.worker_id.as_str();
         let deadline = Instant::now() + wait.min(self.config.max_wait);
         loop {
             let notified = self.work_available.notified();
             tokio::pin!(notified);
             notified.as_mut().enable();
-            if let Some(grant) = self.try_lease(worker_id, max_tasks)? {
+            if let Some(grant) = self.try_lease(caller, max_tasks)? {
                 return Ok(Some(grant));
             }
             let now = Instant::now();
@@ -50,9 +52,10 @@ impl Scheduler {
         ((pending as u64 * mine).div_ceil(active.max(mine)) as usize).max(1)
     }
 
-    fn try_lease(&self, worker_id: &str, max_tasks: u32) -> Result<Option<Grant>> {
+    fn try_lease(&self, caller: &WorkerSession, max_tasks: u32) -> Result<Option<Grant>> {
         let mut state = self.lock();
-        state.check_worker(worker_id)?;
+        state.check_worker(caller)?;
+        let worker_id = caller.worker_id.as_str();
         let now = Instant::now();
         // A worker whose leases keep ending without its results gets smaller leases, then none for a while.
         let strikes = match state.workers.get_mut(worker_id) {
@@ -80,8 +83,11 @@ impl Scheduler {
         if picked.is_empty() {
             return Ok(None);
         }
-        state.next_lease += 1;
-        let lease_id = format!("l{:016x}-{}", self.epoch, state.next_lease);
+        // Unguessable, so that knowing another worker's lease ids grants nothing either.
+        let lease_id = format!(
+            "l{}",
+            random_hex(16).map_err(|e| CoordinatorError::Server(format!("the OS random source failed: {e}")))?
+        );
         let mut tasks = Vec::with_capacity(picked.len());
         let mut scenarios = HashMap::new();
         for (run_id, key) in &picked {
@@ -133,9 +139,10 @@ impl Scheduler {
     }
 
     /// Extends the worker's named leases; returns the ids that are unknown, expired or not its own.
-    pub fn heartbeat(&self, worker_id: &str, lease_ids: &[String]) -> Result<Vec<String>> {
+    pub fn heartbeat(&self, caller: &WorkerSession, lease_ids: &[String]) -> Result<Vec<String>> {
         let mut state = self.lock();
-        state.check_worker(worker_id)?;
+        state.check_worker(caller)?;
+        let worker_id = caller.worker_id.as_str();
         let expires = Instant::now() + self.config.lease_timeout;
         let mut unknown = Vec::new();
         for id in lease_ids {
@@ -149,9 +156,10 @@ impl Scheduler {
     }
 
     /// Gives a lease back: its unfinished tasks are re-queued at once.
-    pub fn release(&self, worker_id: &str, lease_id: &str) -> Result<()> {
+    pub fn release(&self, caller: &WorkerSession, lease_id: &str) -> Result<()> {
         let mut state = self.lock();
-        state.check_worker(worker_id)?;
+        state.check_worker(caller)?;
+        let worker_id = caller.worker_id.as_str();
         state.owned_lease(worker_id, lease_id)?;
         if let Some(lease) = state.leases.remove(lease_id)
             && !lease.expired

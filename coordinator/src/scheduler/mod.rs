@@ -33,6 +33,7 @@ use evoadapt_sim::{Genome, Metrics};
 use tokio::sync::{Notify, watch};
 
 use crate::stop::Stopper;
+use evoadapt_proto::auth::SessionSecret;
 
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
@@ -91,6 +92,16 @@ fn plan_campaign(spec: &CampaignSpec) -> Result<CampaignPlan> {
 /// Checks a campaign exactly as [`Scheduler::create_campaign`] does before it writes anything.
 pub fn validate_campaign(spec: &CampaignSpec) -> Result<()> {
     plan_campaign(spec).map(drop)
+}
+
+/// Who makes a worker call: the readable id and the session secret that proves it (`Debug` redacts the
+/// secret).
+#[derive(Debug, Clone)]
+pub struct WorkerSession {
+    /// The worker's id, for people and logs.
+    pub worker_id: String,
+    /// The secret `register` handed out.
+    pub secret: SessionSecret,
 }
 
 /// A leased evaluation, as handed to a worker.
@@ -196,7 +207,7 @@ impl Scheduler {
             for worker in workers.into_iter().filter(|w| {
                 w.protocol_version == evoadapt_proto::PROTOCOL_VERSION && w.sim_version == evoadapt_sim::SIM_VERSION
             }) {
-                state.workers.insert(worker.id, WorkerSeen::new(worker.threads, None));
+                state.workers.insert(worker.id, WorkerSeen::new(worker.threads, None, None));
             }
             for run in loaded {
                 let run_id = run.run_id;
@@ -283,8 +294,8 @@ impl Scheduler {
         Ok((campaign_id, run_ids))
     }
 
-    /// Registers a worker after checking its versions.
-    pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<String> {
+    /// Registers a worker after checking its versions; returns its id and session secret.
+    pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<WorkerSession> {
         if threads == 0 || threads > MAX_WORKER_THREADS {
             return Err(CoordinatorError::InvalidArgument(format!(
                 "threads must lie in 1..={MAX_WORKER_THREADS}, got {threads}"
@@ -309,7 +320,9 @@ impl Scheduler {
                 "w{:016x}",
                 evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
             );
-            state.workers.insert(id.clone(), WorkerSeen::new(threads, Some(Instant::now())));
+            let secret = SessionSecret::generate()
+                .map_err(|e| CoordinatorError::Server(format!("the OS random source failed: {e}")))?;
+            state.workers.insert(id.clone(), WorkerSeen::new(threads, Some(Instant::now()), Some(secret.clone())));
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),
                 name: name.to_owned(),
@@ -317,7 +330,7 @@ impl Scheduler {
                 protocol_version: protocol.to_owned(),
                 sim_version: sim.to_owned(),
             };
-            (self.writer.send(vec![op]), id)
+            (self.writer.send(vec![op]), WorkerSession { worker_id: id, secret })
         };
         WriterHandle::committed(commit).await?;
         Ok(id)

@@ -9,6 +9,8 @@ use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenomeId, RunId, RunStatus};
+use crate::scheduler::WorkerSession;
+use evoadapt_proto::auth::SessionSecret;
 
 /// One of a generation's K scenarios, prepared for handing out and for checking results.
 #[derive(Debug)]
@@ -169,6 +171,9 @@ pub(super) struct WorkerSeen {
     pub last_seen: Option<Instant>,
     /// Registration, or the coordinator's start for workers loaded from the database.
     pub since: Instant,
+    /// What its calls must present; `None` for workers loaded from the database (registered with a
+    /// previous coordinator, whose secrets were never stored).
+    pub secret: Option<SessionSecret>,
     /// Leases of this worker that ended without its results (expired, or finished by another worker)
     /// since it last delivered something new: each halves its next leases.
     pub strikes: u32,
@@ -188,8 +193,8 @@ pub(super) const MAX_STRIKES: u32 = 3;
 
 impl WorkerSeen {
     /// A worker as registered (or as loaded at start-up, `last_seen` unknown).
-    pub fn new(threads: u32, last_seen: Option<Instant>) -> WorkerSeen {
-        WorkerSeen { threads, last_seen, since: Instant::now(), strikes: 0, benched_until: None }
+    pub fn new(threads: u32, last_seen: Option<Instant>, secret: Option<SessionSecret>) -> WorkerSeen {
+        WorkerSeen { threads, last_seen, since: Instant::now(), secret, strikes: 0, benched_until: None }
     }
 }
 
@@ -200,7 +205,6 @@ pub(super) struct State {
     pub leases: HashMap<String, Lease>,
     /// Registered workers (versions were checked at registration).
     pub workers: HashMap<String, WorkerSeen>,
-    pub next_lease: u64,
     /// Round-robin position over runs, for fairness.
     pub cursor: RunId,
     /// Seconds from grant to submission of recent leases (exponentially smoothed): what a normal lease
@@ -209,14 +213,26 @@ pub(super) struct State {
 }
 
 impl State {
-    /// Checks the worker is registered and records that it is alive.
-    pub fn check_worker(&mut self, worker_id: &str) -> Result<()> {
-        match self.workers.get_mut(worker_id) {
-            Some(worker) => {
+    /// Checks the caller is a registered worker proving its identity with its session secret, and
+    /// records that it is alive. Ownership is decided by the secret, never by an id the client names.
+    pub fn check_worker(&mut self, caller: &WorkerSession) -> Result<()> {
+        let id = &caller.worker_id;
+        let worker = self
+            .workers
+            .get_mut(id)
+            .ok_or_else(|| CoordinatorError::NotFound(format!("unknown worker id {id:?}; register first")))?;
+        match &worker.secret {
+            Some(secret) if secret.matches(&caller.secret) => {
                 worker.last_seen = Some(Instant::now());
                 Ok(())
             }
-            None => Err(CoordinatorError::NotFound(format!("unknown worker id {worker_id:?}; register first"))),
+            // Loaded from the database after a restart: its session ended with the previous coordinator.
+            None => Err(CoordinatorError::Unauthenticated(format!(
+                "worker {id:?} registered with a previous coordinator; register again"
+            ))),
+            Some(_) => Err(CoordinatorError::Unauthenticated(format!(
+                "the session secret is not worker {id:?}'s; register to get your own"
+            ))),
         }
     }
 

@@ -9,15 +9,16 @@ use evoadapt_sim::{Metrics, StopReason};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId};
 use crate::scheduler::state::{ScenarioSlot, State};
-use crate::scheduler::{Scheduler, SubmitOutcome, Submitted};
+use crate::scheduler::{Scheduler, SubmitOutcome, Submitted, WorkerSession};
 use crate::store::{EvaluationRow, WriteOp, WriterHandle};
 
 impl Scheduler {
     /// Validates and stores results; acknowledges after they are committed.
-    pub async fn submit(&self, worker_id: &str, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
+    pub async fn submit(&self, caller: &WorkerSession, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
+        let worker_id = caller.worker_id.as_str();
         let (mut outcome, commit, touched, stale) = {
             let mut state = self.lock();
-            state.check_worker(worker_id)?;
+            state.check_worker(caller)?;
             let lease = state.owned_lease(worker_id, lease_id)?;
             let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
             let granted = lease.granted;

@@ -47,7 +47,7 @@ async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
     Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume")
 }
 
-async fn worker(s: &Scheduler, threads: u32) -> String {
+async fn worker(s: &Scheduler, threads: u32) -> WorkerSession {
     s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION).await.expect("register")
 }
 
@@ -61,12 +61,12 @@ fn results(grant: &Grant) -> Vec<Submitted> {
     grant.tasks.iter().map(|t| evaluate(grant, t)).collect()
 }
 
-async fn lease(s: &Scheduler, worker: &str, max: u32) -> Grant {
+async fn lease(s: &Scheduler, worker: &WorkerSession, max: u32) -> Grant {
     s.lease(worker, max, Duration::ZERO).await.expect("lease").expect("work available")
 }
 
 /// Leases and submits everything until no run is left; returns how many results were accepted.
-async fn drain(s: &Scheduler, worker: &str) -> u32 {
+async fn drain(s: &Scheduler, worker: &WorkerSession) -> u32 {
     let mut accepted = 0;
     while let Some(grant) = s.lease(worker, 1000, Duration::ZERO).await.expect("lease") {
         accepted += s.submit(worker, &grant.lease_id, &results(&grant)).await.expect("submit").accepted;
@@ -266,7 +266,34 @@ async fn idle_workers_are_forgotten_in_memory_and_in_the_database() {
     s.reap();
     s.flush().await.expect("flush");
     let stored: Vec<String> = s.store().workers().await.expect("workers").into_iter().map(|w| w.id).collect();
-    assert_eq!(stored, vec![fresh.clone()], "only the worker heard from recently remains");
+    assert_eq!(stored, vec![fresh.worker_id.clone()], "only the worker heard from recently remains");
     let forgotten = s.lease(&gone, 1, Duration::ZERO).await.expect_err("forgotten");
     assert!(matches!(forgotten, CoordinatorError::NotFound(m) if m.contains("register first")));
+}
+
+#[tokio::test]
+async fn only_the_session_secret_proves_who_calls_and_it_never_shows() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (victim, attacker) = (worker(&s, 1).await, worker(&s, 1).await);
+    let grant = lease(&s, &victim, 2).await;
+    assert!(grant.lease_id.len() >= 33, "lease ids carry 128 random bits: {}", grant.lease_id);
+    // Naming the victim's id (and lease) with the attacker's own secret, or a guessed one, proves nothing.
+    for secret in [attacker.secret.clone(), evoadapt_proto::auth::SessionSecret::from_wire("0123456789abcdef")] {
+        let posing = WorkerSession { worker_id: victim.worker_id.clone(), secret };
+        let refused = s.submit(&posing, &grant.lease_id, &results(&grant)).await.expect_err("impersonation");
+        assert!(matches!(refused, CoordinatorError::Unauthenticated(_)), "{refused}");
+        assert!(matches!(s.release(&posing, &grant.lease_id), Err(CoordinatorError::Unauthenticated(_))));
+        assert!(matches!(s.heartbeat(&posing, &[]), Err(CoordinatorError::Unauthenticated(_))));
+        assert!(matches!(s.lease(&posing, 1, Duration::ZERO).await, Err(CoordinatorError::Unauthenticated(_))));
+    }
+    // As itself, the attacker may not touch the victim's lease.
+    let denied = s.submit(&attacker, &grant.lease_id, &results(&grant)).await.expect_err("another's lease");
+    assert!(matches!(denied, CoordinatorError::PermissionDenied(_)), "{denied}");
+    s.flush().await.expect("flush");
+    assert_eq!(s.store().evaluation_counts().await.expect("counts"), (0, 0), "nothing was stored");
+    assert_eq!(s.submit(&victim, &grant.lease_id, &results(&grant)).await.expect("owner").accepted, 2);
+    let shown = format!("{victim:?}");
+    assert!(!shown.contains(victim.secret.expose()) && shown.contains("<redacted>"), "{shown}");
 }
