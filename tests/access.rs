@@ -89,11 +89,41 @@ fn a_token_is_required_everywhere_but_health() {
         assert!(answer.is_ok(), "{answer:?}");
     });
 
+    // A worker session of our own: its secret must not show in the coordinator's debug log either.
+    let session_secret = block_on(async {
+        use evoadapt_proto::v1 as pb;
+        let channel =
+            tonic::transport::Endpoint::from_shared(url.clone()).expect("url").connect().await.expect("connect");
+        let token = evoadapt_proto::auth::Token::new(SECRET).expect("token");
+        let mut client = pb::worker_service_client::WorkerServiceClient::with_interceptor(
+            channel,
+            evoadapt_proto::auth::ClientAuth::new(Some(&token)),
+        );
+        let me = client
+            .register(pb::RegisterRequest {
+                protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+                sim_version: evoadapt_sim::SIM_VERSION.into(),
+                name: "probe".into(),
+                threads: 1,
+            })
+            .await
+            .expect("register")
+            .into_inner();
+        let beat = pb::HeartbeatRequest {
+            worker_id: me.worker_id.clone(),
+            session_secret: me.session_secret.clone(),
+            lease_ids: vec!["l-none".into()],
+        };
+        client.heartbeat(beat).await.expect("heartbeat");
+        me.session_secret
+    });
+
     let _ = coordinator.kill();
     let _ = coordinator.wait();
     let logs = std::fs::read_to_string(&log).expect("log");
     assert!(logs.contains("token=true"), "the log says a token is required");
     assert!(!logs.contains(SECRET), "the secret never appears in logs");
+    assert!(session_secret.len() == 32 && !logs.contains(&session_secret), "nor does a worker's session secret");
 }
 
 /// A CA, a server certificate for "localhost" and a client certificate, as PEM files in `dir`.
