@@ -106,6 +106,8 @@ impl Default for GaConfig {
 
 /// Largest population.
 pub const MAX_POPULATION: u32 = 100_000;
+/// Most scenarios (noise seeds) per genome.
+pub const MAX_SCENARIOS_PER_GENOME: u32 = 64;
 /// Most runs one campaign may expand into (seeds × paths × variants).
 pub const MAX_RUNS_PER_CAMPAIGN: usize = 1_000;
 /// Most evaluations one generation of a campaign may have (runs × population × scenarios per genome):
@@ -244,9 +246,9 @@ impl CampaignSpec {
         if self.seeds.is_empty() {
             return Err(CoordinatorError::InvalidConfig("seeds: at least one seed is needed".into()));
         }
-        if self.scenarios_per_genome == 0 || self.scenarios_per_genome > 64 {
+        if self.scenarios_per_genome == 0 || self.scenarios_per_genome > MAX_SCENARIOS_PER_GENOME {
             return Err(CoordinatorError::InvalidConfig(format!(
-                "scenarios_per_genome: must lie in 1..=64, got {}",
+                "scenarios_per_genome: must lie in 1..={MAX_SCENARIOS_PER_GENOME}, got {}",
                 self.scenarios_per_genome
             )));
         }

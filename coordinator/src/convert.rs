@@ -58,8 +58,8 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
         match &s.ga {
             None => ga_defaults,
             Some(g) => GaConfig {
-                population: g.population,
-                generations: g.generations,
+                population: g.population.unwrap_or(ga_defaults.population),
+                generations: g.generations.unwrap_or(ga_defaults.generations),
                 selection: enum_field(g.selection, "spec.ga.selection", Selection::Tournament, |v: pb::Selection| {
                     match v {
                         pb::Selection::Tournament => Some(Selection::Tournament),
@@ -67,10 +67,10 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                         pb::Selection::Unspecified => None,
                     }
                 })?,
-                tournament_size: if g.tournament_size == 0 { ga_defaults.tournament_size } else { g.tournament_size },
-                elites: g.elites,
-                mutation_rate: g.mutation_rate,
-                crossover_rate: g.crossover_rate,
+                tournament_size: g.tournament_size.unwrap_or(ga_defaults.tournament_size),
+                elites: g.elites.unwrap_or(ga_defaults.elites),
+                mutation_rate: g.mutation_rate.unwrap_or(ga_defaults.mutation_rate),
+                crossover_rate: g.crossover_rate.unwrap_or(ga_defaults.crossover_rate),
                 mutation: enum_field(g.mutation, "spec.ga.mutation", MutationKind::Gaussian, |v: pb::MutationKind| {
                     match v {
                         pb::MutationKind::Gaussian => Some(MutationKind::Gaussian),
@@ -89,11 +89,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                         pb::CrossoverKind::Unspecified => None,
                     },
                 )?,
-                mutation_sigma_fraction: if g.mutation_sigma_fraction == 0.0 {
-                    ga_defaults.mutation_sigma_fraction
-                } else {
-                    g.mutation_sigma_fraction
-                },
+                mutation_sigma_fraction: g.mutation_sigma_fraction.unwrap_or(ga_defaults.mutation_sigma_fraction),
             },
         };
     Ok(CampaignSpec {
@@ -103,7 +99,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
         scenarios,
         path_seeds: s.path_seeds.clone(),
         ga,
-        scenarios_per_genome: if s.scenarios_per_genome == 0 { 1 } else { s.scenarios_per_genome },
+        scenarios_per_genome: s.scenarios_per_genome.unwrap_or(defaults.scenarios_per_genome),
         initial_genomes: s
             .initial_genomes
             .iter()
@@ -128,16 +124,16 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
         scenarios_json: spec.scenarios.iter().map(Scenario::canonical_json).collect(),
         path_seeds: spec.path_seeds.clone(),
         ga: Some(pb::GaConfig {
-            population: g.population,
-            generations: g.generations,
+            population: Some(g.population),
+            generations: Some(g.generations),
             selection: match g.selection {
                 Selection::Tournament => pb::Selection::Tournament,
                 Selection::Roulette => pb::Selection::Roulette,
             } as i32,
-            tournament_size: g.tournament_size,
-            elites: g.elites,
-            mutation_rate: g.mutation_rate,
-            crossover_rate: g.crossover_rate,
+            tournament_size: Some(g.tournament_size),
+            elites: Some(g.elites),
+            mutation_rate: Some(g.mutation_rate),
+            crossover_rate: Some(g.crossover_rate),
             mutation: match g.mutation {
                 MutationKind::Gaussian => pb::MutationKind::Gaussian,
                 MutationKind::Uniform => pb::MutationKind::Uniform,
@@ -147,9 +143,9 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
                 CrossoverKind::OnePoint => pb::CrossoverKind::OnePoint,
                 CrossoverKind::Blend => pb::CrossoverKind::Blend,
             } as i32,
-            mutation_sigma_fraction: g.mutation_sigma_fraction,
+            mutation_sigma_fraction: Some(g.mutation_sigma_fraction),
         }),
-        scenarios_per_genome: spec.scenarios_per_genome,
+        scenarios_per_genome: Some(spec.scenarios_per_genome),
         path_regime: match spec.path_regime {
             PathRegime::Fixed => pb::PathRegime::Fixed,
             PathRegime::PerRun => pb::PathRegime::PerRun,
@@ -179,8 +175,8 @@ pub fn run_to(r: &RunInfo) -> pb::Run {
         status: status_to(r.status) as i32,
         generations_done: r.generations_done,
         generations: r.generations,
-        best_fitness: r.best_fitness.unwrap_or(0.0),
-        best_genome_id: r.best_genome_id.map_or(0, |g| g.0 as u64),
+        best_fitness: r.best_fitness,
+        best_genome_id: r.best_genome_id.map(|g| g.0 as u64),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
     }
@@ -206,8 +202,8 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         status,
         generations_done: r.generations_done,
         generations: r.generations,
-        best_fitness: (r.generations_done > 0).then_some(r.best_fitness),
-        best_genome_id: (r.best_genome_id != 0).then_some(GenomeId(r.best_genome_id as i64)),
+        best_fitness: r.best_fitness,
+        best_genome_id: r.best_genome_id.map(|g| GenomeId(g as i64)),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
     })
@@ -355,12 +351,16 @@ pub fn caller_from(worker_id: &str, session_secret: &str) -> Result<WorkerSessio
     })
 }
 
-/// A campaign's progress to the wire.
-pub fn progress_to(runs: &[RunInfo], evaluations_done: u64) -> pb::CampaignProgress {
+/// A campaign's progress to the wire: the runs, the evaluations stored for them so far and in all, and
+/// their generations done and in all.
+pub fn progress_to(runs: &[RunInfo], evaluations_done: u64, evaluations_total: u64) -> pb::CampaignProgress {
     pb::CampaignProgress {
         runs: runs.iter().map(run_to).collect(),
         evaluations_done,
         finished: runs.iter().all(|r| r.status.is_final()),
+        evaluations_total,
+        generations_done: runs.iter().map(|r| u64::from(r.generations_done)).sum(),
+        generations_total: runs.iter().map(|r| u64::from(r.generations)).sum(),
     }
 }
 
@@ -379,9 +379,9 @@ pub fn lineage_to(genomes: &[GenomeRecord]) -> pb::LineageResponse {
     pb::LineageResponse { genomes: genomes.iter().map(genome_to).collect() }
 }
 
-/// Best genomes to the wire.
-pub fn best_to(genomes: &[GenomeRecord]) -> pb::BestGenomesResponse {
-    pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect() }
+/// Best genomes to the wire, with the limit that was applied.
+pub fn best_to(genomes: &[GenomeRecord], limit: u32) -> pb::BestGenomesResponse {
+    pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect(), limit }
 }
 
 /// A new campaign's ids to the wire.
@@ -440,6 +440,44 @@ pub fn history_from(response: &pb::FitnessHistoryResponse) -> Vec<GenerationSumm
 /// Genomes from the wire.
 pub fn genomes_from(genomes: &[pb::Genome]) -> Result<Vec<GenomeRecord>> {
     genomes.iter().map(genome_from).collect()
+}
+
+/// What a coordinator tells clients about itself beyond the fixed limits.
+#[derive(Debug, Clone, Copy)]
+pub struct ServiceInfo {
+    /// Largest request accepted, bytes.
+    pub max_message_bytes: usize,
+    /// Lease lifetime without a heartbeat.
+    pub lease_timeout: std::time::Duration,
+    /// Longest a lease lives in all.
+    pub max_lease_age: std::time::Duration,
+    /// Most tasks per lease.
+    pub max_lease_tasks: u32,
+    /// Whether a bearer token is required.
+    pub token_required: bool,
+}
+
+/// The coordinator's versions and limits to the wire.
+pub fn info_to(info: &ServiceInfo) -> pb::Info {
+    use crate::campaign as c;
+    let millis = |d: std::time::Duration| d.as_millis().min(u128::from(u64::MAX)) as u64;
+    pb::Info {
+        protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+        sim_version: evoadapt_sim::SIM_VERSION.into(),
+        max_message_bytes: info.max_message_bytes as u64,
+        lease_timeout_ms: millis(info.lease_timeout).min(u64::from(u32::MAX)) as u32,
+        max_lease_age_ms: millis(info.max_lease_age),
+        max_lease_tasks: info.max_lease_tasks,
+        max_population: c::MAX_POPULATION,
+        max_generations: c::MAX_GENERATIONS,
+        max_scenarios_per_genome: c::MAX_SCENARIOS_PER_GENOME,
+        max_runs_per_campaign: c::MAX_RUNS_PER_CAMPAIGN as u64,
+        max_evaluations_per_generation: c::MAX_EVALUATIONS_PER_GENERATION,
+        max_path_samples: evoadapt_sim::path::MAX_PATH_SAMPLES as u64,
+        max_worker_threads: crate::scheduler::MAX_WORKER_THREADS,
+        max_registered_workers: crate::scheduler::MAX_REGISTERED_WORKERS as u64,
+        token_required: info.token_required,
+    }
 }
 
 /// A required string field: empty means missing.

@@ -112,6 +112,10 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     config.validate()?;
     let (store, connection) = Store::open(&config.db).await?;
     let stopper = Stopper::default();
+    // Leases are sized to about half a second of work; ten lease timeouts is far beyond any honest
+    // batch, and short enough that a worker which heartbeats without ever submitting cannot hold work for
+    // long (backup copies usually finish it much sooner, see `scheduler::lease`).
+    let max_lease_age = config.lease_timeout * 10;
     let scheduler = Scheduler::resume(
         store,
         connection,
@@ -119,10 +123,7 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             lease_timeout: config.lease_timeout,
             max_lease_tasks: config.max_lease_tasks,
             max_wait: Duration::from_secs(10),
-            // Leases are sized to about half a second of work; ten lease timeouts is far beyond any honest
-            // batch, and short enough that a worker which heartbeats without ever submitting cannot hold
-            // work for long (backup copies usually finish it much sooner, see `lease`).
-            max_lease_age: config.lease_timeout * 10,
+            max_lease_age,
         },
         stopper.clone(),
     )
@@ -155,11 +156,15 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     let (health_reporter, health_service) = tonic_health::server::health_reporter();
     health_reporter.set_serving::<pb::worker_service_server::WorkerServiceServer<WorkerApi>>().await;
     health_reporter.set_serving::<pb::campaign_service_server::CampaignServiceServer<CampaignApi>>().await;
-    let reflection = tonic_reflection::server::Builder::configure()
-        .register_encoded_file_descriptor_set(evoadapt_proto::FILE_DESCRIPTOR_SET)
-        .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
-        .build_v1()
-        .map_err(|e| CoordinatorError::Server(e.to_string()))?;
+    // Reflection, both versions (v1alpha for Python's grpcio-reflection and older grpcurl). Like health
+    // checking it needs no token: it describes only the public API of the .proto files.
+    let reflection = || {
+        tonic_reflection::server::Builder::configure()
+            .register_encoded_file_descriptor_set(evoadapt_proto::FILE_DESCRIPTOR_SET)
+            .register_encoded_file_descriptor_set(tonic_health::pb::FILE_DESCRIPTOR_SET)
+    };
+    let reflection_v1 = reflection().build_v1().map_err(|e| CoordinatorError::Server(e.to_string()))?;
+    let reflection_v1alpha = reflection().build_v1alpha().map_err(|e| CoordinatorError::Server(e.to_string()))?;
     let auth = evoadapt_proto::auth::ServerAuth::new(config.token.clone());
     let worker_api = InterceptedService::new(
         pb::worker_service_server::WorkerServiceServer::new(WorkerApi::new(scheduler.clone(), config.lease_timeout))
@@ -167,11 +172,19 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
         auth.clone(),
     );
     let campaign_api = InterceptedService::new(
-        pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(scheduler.clone()))
-            .max_decoding_message_size(config.max_message_bytes),
+        pb::campaign_service_server::CampaignServiceServer::new(CampaignApi::new(
+            scheduler.clone(),
+            crate::convert::ServiceInfo {
+                max_message_bytes: config.max_message_bytes,
+                lease_timeout: config.lease_timeout,
+                max_lease_age,
+                max_lease_tasks: config.max_lease_tasks,
+                token_required: config.token.is_some(),
+            },
+        ))
+        .max_decoding_message_size(config.max_message_bytes),
         auth.clone(),
     );
-    let reflection = InterceptedService::new(reflection, auth);
 
     // HTTP/2 pings find clients that went away without closing their connection.
     let mut builder = tonic::transport::Server::builder()
@@ -186,7 +199,8 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
     let task = tokio::spawn(async move {
         let serve = builder
             .add_service(health_service)
-            .add_service(reflection)
+            .add_service(reflection_v1)
+            .add_service(reflection_v1alpha)
             .add_service(worker_api)
             .add_service(campaign_api)
             .serve_with_incoming_shutdown(incoming, graceful);

@@ -10,6 +10,7 @@ use evoadapt_proto::v1 as pb;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
+use crate::campaign::RunConfig;
 use crate::convert::{self, required};
 use crate::error::CoordinatorError;
 use crate::model::{RunId, RunStatus};
@@ -79,17 +80,29 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
 #[derive(Debug, Clone)]
 pub struct CampaignApi {
     scheduler: Arc<Scheduler>,
+    info: convert::ServiceInfo,
 }
 
 impl CampaignApi {
-    /// A service over `scheduler`.
-    pub fn new(scheduler: Arc<Scheduler>) -> Self {
-        Self { scheduler }
+    /// A service over `scheduler`, describing itself with `info`.
+    pub fn new(scheduler: Arc<Scheduler>, info: convert::ServiceInfo) -> Self {
+        Self { scheduler, info }
     }
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
-        let runs = self.scheduler.store().list_runs(Some(campaign_id)).await?;
-        Ok(convert::progress_to(&runs, self.scheduler.evaluations_in_flight(campaign_id)))
+        let store = self.scheduler.store();
+        let runs = store.list_runs(Some(campaign_id)).await?;
+        let (stored, _) = store.campaign_evaluation_counts(campaign_id).await?;
+        let mut total = 0u64;
+        for run in &runs {
+            let config: RunConfig = serde_json::from_str(&run.config_json).map_err(|e| {
+                CoordinatorError::Corrupt(format!("run {} has an unreadable configuration: {e}", run.run_id))
+            })?;
+            total += u64::from(config.ga.population)
+                * u64::from(config.scenarios_per_genome)
+                * u64::from(config.ga.generations);
+        }
+        Ok(convert::progress_to(&runs, stored.max(0) as u64, total))
     }
 
     async fn change_status(
@@ -125,6 +138,11 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let campaign = request.into_inner().campaign_id;
         // 0 (unset) lists every campaign's runs.
         let campaign = (campaign != 0).then(|| convert::id_from(campaign, "campaign_id")).transpose()?;
+        if let Some(id) = campaign
+            && !self.scheduler.store().campaign_exists(id).await?
+        {
+            return Err(CoordinatorError::NotFound(format!("no campaign with id {id}")).into());
+        }
         let runs = self.scheduler.store().list_runs(campaign).await?;
         Ok(Response::new(convert::runs_to(&runs)))
     }
@@ -203,7 +221,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let r = request.into_inner();
         let run_id = convert::run_id_from(r.run_id, "run_id")?;
         let limit = if r.limit == 0 { 1 } else { r.limit.min(MAX_BEST) };
-        Ok(Response::new(convert::best_to(&self.scheduler.store().best_genomes(run_id, limit).await?)))
+        Ok(Response::new(convert::best_to(&self.scheduler.store().best_genomes(run_id, limit).await?, limit)))
     }
 
     async fn get_scenario(
@@ -213,6 +231,10 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let hash = request.into_inner().scenario_hash;
         let hash = required(&hash, "scenario_hash")?;
         Ok(Response::new(convert::scenario_to(self.scheduler.store().scenario(hash).await?)))
+    }
+
+    async fn get_info(&self, _request: Request<pb::GetInfoRequest>) -> Result<Response<pb::Info>, Status> {
+        Ok(Response::new(convert::info_to(&self.info)))
     }
 }
 
@@ -272,7 +294,16 @@ mod tests {
             let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");
             Services {
                 workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
-                campaigns: CampaignApi::new(scheduler),
+                campaigns: CampaignApi::new(
+                    scheduler,
+                    convert::ServiceInfo {
+                        max_message_bytes: 1 << 22,
+                        lease_timeout: Duration::from_secs(600),
+                        max_lease_age: Duration::from_secs(6000),
+                        max_lease_tasks: 64,
+                        token_required: false,
+                    },
+                ),
                 worker_id: session.worker_id.clone(),
                 secret: session.secret.expose().to_owned(),
                 lease_id: grant.lease_id,

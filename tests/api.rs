@@ -1,0 +1,140 @@
+//! The API as a client in another language meets it: optional fields mean the documented defaults,
+//! reflection in both versions without a token, `GetInfo`, `NOT_FOUND` for unknown campaigns, the limit
+//! `BestGenomes` applied, "no best yet" as an unset field, and campaign-wide progress that only grows.
+
+mod common;
+
+use common::*;
+use evoadapt_proto::auth::{ClientAuth, Token};
+use evoadapt_proto::v1 as pb;
+use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
+use tonic::Code;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+const TOKEN: &str = "api-test-token";
+
+type Client = CampaignServiceClient<InterceptedService<Channel, ClientAuth>>;
+
+async fn channel(url: &str) -> Channel {
+    tonic::transport::Endpoint::from_shared(url.to_owned()).expect("url").connect().await.expect("connect")
+}
+
+async fn client(url: &str) -> Client {
+    let token = Token::new(TOKEN).expect("token");
+    CampaignServiceClient::with_interceptor(channel(url).await, ClientAuth::new(Some(&token)))
+}
+
+fn tiny(ga: pb::GaConfig) -> pb::CreateCampaignRequest {
+    pb::CreateCampaignRequest {
+        spec: Some(pb::CampaignSpec {
+            name: "api".into(),
+            seeds: vec![1],
+            presets: vec!["tiny".into()],
+            ga: Some(ga),
+            ..Default::default()
+        }),
+    }
+}
+
+#[test]
+fn the_api_keeps_its_documented_promises() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, TOKEN).expect("write");
+    let coordinator = start_coordinator(
+        &dir.path().join("api.db"),
+        "127.0.0.1:0",
+        &["--token-file", token_file.to_str().expect("utf-8")],
+    );
+    let url = coordinator.url.clone();
+    block_on(async move {
+        // Reflection answers in both versions, without the token.
+        use tonic_reflection::pb::v1alpha::server_reflection_client::ServerReflectionClient;
+        use tonic_reflection::pb::v1alpha::server_reflection_request::MessageRequest;
+        use tonic_reflection::pb::v1alpha::server_reflection_response::MessageResponse;
+        let mut reflection = ServerReflectionClient::new(channel(&url).await);
+        let request = tonic_reflection::pb::v1alpha::ServerReflectionRequest {
+            host: String::new(),
+            message_request: Some(MessageRequest::ListServices(String::new())),
+        };
+        let mut answers =
+            reflection.server_reflection_info(tokio_stream::iter([request])).await.expect("v1alpha").into_inner();
+        let answer = answers.message().await.expect("answer").expect("one message");
+        let Some(MessageResponse::ListServicesResponse(list)) = answer.message_response else {
+            panic!("unexpected reflection answer {answer:?}")
+        };
+        assert!(list.service.iter().any(|s| s.name == "evoadapt.v1.CampaignService"), "{list:?}");
+
+        let mut campaigns = client(&url).await;
+        let info = campaigns.get_info(pb::GetInfoRequest {}).await.expect("info").into_inner();
+        assert_eq!(
+            (info.protocol_version.as_str(), info.sim_version.as_str()),
+            (evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
+        );
+        assert_eq!((info.max_population, info.max_runs_per_campaign, info.max_worker_threads), (100_000, 1_000, 1_024));
+        assert!(
+            info.token_required && info.lease_timeout_ms == 30_000 && info.max_message_bytes == 4 << 20,
+            "{info:?}"
+        );
+
+        // Unset fields take the defaults a campaign file gets; set ones, zero included, are literal.
+        let partial = tiny(pb::GaConfig { population: Some(4), generations: Some(2), ..Default::default() });
+        let created = campaigns.create_campaign(partial).await.expect("partial").into_inner();
+        let literal = tiny(pb::GaConfig {
+            population: Some(4),
+            generations: Some(2),
+            elites: Some(0),
+            mutation_rate: Some(0.0),
+            ..Default::default()
+        });
+        let literal = campaigns.create_campaign(literal).await.expect("literal").into_inner();
+        let ga_of = |run: &pb::Run| -> serde_json::Value {
+            serde_json::from_str::<serde_json::Value>(&run.config_json).expect("json")["ga"].clone()
+        };
+        let run = campaigns.get_run(pb::RunRequest { run_id: created.run_ids[0] }).await.expect("run").into_inner();
+        let ga = ga_of(&run);
+        assert_eq!(
+            (ga["elites"].as_u64(), ga["mutation_rate"].as_f64(), ga["crossover_rate"].as_f64()),
+            (Some(1), Some(0.075), Some(0.05))
+        );
+        let run = campaigns.get_run(pb::RunRequest { run_id: literal.run_ids[0] }).await.expect("run").into_inner();
+        assert_eq!((ga_of(&run)["elites"].as_u64(), ga_of(&run)["mutation_rate"].as_f64()), (Some(0), Some(0.0)));
+        assert_eq!((run.best_fitness, run.best_genome_id), (None, None), "no best before a generation completes");
+
+        let unknown = campaigns.list_runs(pb::ListRunsRequest { campaign_id: 99 }).await.expect_err("unknown");
+        assert_eq!(unknown.code(), Code::NotFound, "{unknown:?}");
+
+        // A worker finishes both; progress only grows and ends at the totals.
+        let _worker = start_worker(&url, 2, &["--token-file", token_file.to_str().expect("utf-8")]);
+        let mut stream = campaigns
+            .watch_campaign(pb::WatchCampaignRequest { campaign_id: created.campaign_id })
+            .await
+            .expect("watch")
+            .into_inner();
+        let mut seen = Vec::new();
+        while let Some(update) = stream.message().await.expect("progress") {
+            seen.push((update.evaluations_done, update.generations_done));
+            if update.finished {
+                assert_eq!(update.evaluations_done, update.evaluations_total, "every evaluation is in");
+                assert_eq!((update.generations_done, update.generations_total), (2, 2));
+                break;
+            }
+        }
+        assert!(seen.windows(2).all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1), "monotonic: {seen:?}");
+        let best = campaigns
+            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 0 })
+            .await
+            .expect("best")
+            .into_inner();
+        assert_eq!((best.limit, best.genomes.len()), (1, 1), "0 means the documented default");
+        let all = campaigns
+            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 5000 })
+            .await
+            .expect("best")
+            .into_inner();
+        assert_eq!(all.limit, 1000, "capped");
+        let run = campaigns.get_run(pb::RunRequest { run_id: created.run_ids[0] }).await.expect("run").into_inner();
+        assert!(run.best_fitness.is_some() && run.best_genome_id.is_some(), "a best once a generation is in");
+    });
+}
