@@ -41,7 +41,7 @@ fn small_campaign() -> pb::CampaignSpec {
         name: "bad-requests".into(),
         seeds: vec![1],
         presets: vec!["tiny".into()],
-        ga: Some(pb::GaConfig { population: 2, generations: 1, ..Default::default() }),
+        ga: Some(pb::GaConfig { population: Some(2), generations: Some(1), ..Default::default() }),
         ..Default::default()
     }
 }
@@ -119,18 +119,18 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
 
         // Malformed campaigns.
         let mut spec = small_campaign();
-        spec.ga.as_mut().expect("ga").population = 0;
+        spec.ga.as_mut().expect("ga").population = Some(0);
         let bad = |spec: pb::CampaignSpec| pb::CreateCampaignRequest { spec: Some(spec) };
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "ga.population");
         let mut spec = small_campaign();
-        spec.ga.as_mut().expect("ga").generations = 0;
-        spec.ga.as_mut().expect("ga").population = 2;
+        spec.ga.as_mut().expect("ga").generations = Some(0);
+        spec.ga.as_mut().expect("ga").population = Some(2);
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "ga.generations");
         let mut spec = small_campaign();
-        spec.ga.as_mut().expect("ga").mutation_rate = 1.5;
+        spec.ga.as_mut().expect("ga").mutation_rate = Some(1.5);
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "ga.mutation_rate");
         let mut spec = small_campaign();
-        spec.ga.as_mut().expect("ga").crossover_rate = -0.1;
+        spec.ga.as_mut().expect("ga").crossover_rate = Some(-0.1);
         assert_status(campaigns.create_campaign(bad(spec)).await, Code::InvalidArgument, "ga.crossover_rate");
         let mut spec = small_campaign();
         spec.presets = vec!["papr".into()];
@@ -276,16 +276,16 @@ fn campaigns_that_would_exhaust_the_coordinator_are_refused_and_it_keeps_serving
         };
         let huge = with(&|s| {
             s.seeds = (0..5000).collect();
-            s.ga = Some(pb::GaConfig { population: 100_000, generations: 1, ..Default::default() });
+            s.ga = Some(pb::GaConfig { population: Some(100_000), generations: Some(1), ..Default::default() });
         });
         assert_status(campaigns.create_campaign(huge).await, Code::InvalidArgument, "5000 runs, at most 1000");
         let many_paths = with(&|s| s.path_seeds = (0..5000).collect());
         assert_status(campaigns.create_campaign(many_paths).await, Code::InvalidArgument, "at most 1000 per campaign");
         let wedging = with(&|s| {
             s.ga = Some(pb::GaConfig {
-                population: 2,
-                generations: 1,
-                tournament_size: 4_000_000_000,
+                population: Some(2),
+                generations: Some(1),
+                tournament_size: Some(4_000_000_000),
                 ..Default::default()
             })
         });

@@ -342,17 +342,18 @@ mod tests {
     }
 
     fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
+        use proptest::option::of;
         let ga = (
-            0u32..12,
-            0u32..3,
+            of(0u32..12),
+            of(0u32..3),
             -1i32..4,
-            0u32..6,
-            0u32..6,
-            any::<f64>(),
-            0.0f64..1.0,
+            of(0u32..6),
+            of(0u32..6),
+            of(any::<f64>()),
+            of(0.0f64..1.0),
             -1i32..4,
             -1i32..5,
-            any::<f64>(),
+            of(any::<f64>()),
         )
             .prop_map(
                 |(population, generations, selection, tournament_size, elites, m, c, mutation, crossover, sigma)| {
@@ -393,7 +394,7 @@ mod tests {
                     scenarios_json,
                     path_seeds,
                     ga,
-                    scenarios_per_genome: k,
+                    scenarios_per_genome: Some(k),
                     path_regime,
                     initial_genomes,
                 }
