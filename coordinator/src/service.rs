@@ -81,12 +81,20 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
 pub struct CampaignApi {
     scheduler: Arc<Scheduler>,
     info: convert::ServiceInfo,
+    /// One permit per open watch stream.
+    watch_permits: Arc<tokio::sync::Semaphore>,
 }
+
+/// Most watch streams open at once: each costs a task and a database query per update.
+pub const MAX_WATCH_STREAMS: usize = 256;
+
+/// A watch stream sends at most one update per this interval, however often generations complete.
+const WATCH_MIN_INTERVAL: Duration = Duration::from_millis(250);
 
 impl CampaignApi {
     /// A service over `scheduler`, describing itself with `info`.
     pub fn new(scheduler: Arc<Scheduler>, info: convert::ServiceInfo) -> Self {
-        Self { scheduler, info }
+        Self { scheduler, info, watch_permits: Arc::new(tokio::sync::Semaphore::new(MAX_WATCH_STREAMS)) }
     }
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
@@ -174,11 +182,17 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         if !self.scheduler.store().campaign_exists(campaign_id).await? {
             return Err(CoordinatorError::NotFound(format!("no campaign with id {campaign_id}")).into());
         }
+        let permit = self.watch_permits.clone().try_acquire_owned().map_err(|_| {
+            CoordinatorError::ResourceExhausted(format!(
+                "{MAX_WATCH_STREAMS} watch streams are open; close one or poll ListRuns instead"
+            ))
+        })?;
         let api = self.clone();
         let mut changes = self.scheduler.subscribe();
         let stopped = self.scheduler.stopper().stopped();
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let updates = async move {
+            let _permit = permit;
             loop {
                 changes.borrow_and_update();
                 let progress = api.progress(campaign_id).await.map_err(Status::from);
@@ -186,6 +200,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
                 if tx.send(progress).await.is_err() || finished {
                     return;
                 }
+                tokio::time::sleep(WATCH_MIN_INTERVAL).await;
                 // Wake on the next change, or every few seconds to refresh the evaluation count.
                 let _ = tokio::time::timeout(Duration::from_secs(2), changes.changed()).await;
             }
@@ -267,50 +282,50 @@ mod tests {
         tokio::runtime::Builder::new_multi_thread().worker_threads(1).enable_all().build().expect("runtime")
     });
 
+    static SERVICES: LazyLock<Services> = LazyLock::new(|| RUNTIME.block_on(services()));
+
     /// A coordinator's services with one small campaign, one registered worker and one lease out.
-    static SERVICES: LazyLock<Services> = LazyLock::new(|| {
-        RUNTIME.block_on(async {
-            let dir = tempfile::tempdir().expect("tempdir");
-            let (store, connection) = Store::open(&dir.path().join("a.db")).await.expect("open");
-            let config = SchedulerConfig {
-                lease_timeout: Duration::from_secs(600),
-                max_lease_tasks: 64,
-                max_wait: Duration::from_millis(5),
-                max_lease_age: Duration::from_secs(6000),
-            };
-            let scheduler =
-                Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume");
-            let spec = crate::CampaignSpec {
-                presets: vec!["tiny".into()],
-                seeds: vec![1],
-                ga: crate::GaConfig { population: 6, generations: 2, ..Default::default() },
-                ..Default::default()
-            };
-            scheduler.create_campaign(&spec).await.expect("campaign");
-            let session = scheduler
-                .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
-                .await
-                .expect("register");
-            let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");
-            Services {
-                workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
-                campaigns: CampaignApi::new(
-                    scheduler,
-                    convert::ServiceInfo {
-                        max_message_bytes: 1 << 22,
-                        lease_timeout: Duration::from_secs(600),
-                        max_lease_age: Duration::from_secs(6000),
-                        max_lease_tasks: 64,
-                        token_required: false,
-                    },
-                ),
-                worker_id: session.worker_id.clone(),
-                secret: session.secret.expose().to_owned(),
-                lease_id: grant.lease_id,
-                _dir: dir,
-            }
-        })
-    });
+    async fn services() -> Services {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let (store, connection) = Store::open(&dir.path().join("a.db")).await.expect("open");
+        let config = SchedulerConfig {
+            lease_timeout: Duration::from_secs(600),
+            max_lease_tasks: 64,
+            max_wait: Duration::from_millis(5),
+            max_lease_age: Duration::from_secs(6000),
+        };
+        let scheduler =
+            Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume");
+        let spec = crate::CampaignSpec {
+            presets: vec!["tiny".into()],
+            seeds: vec![1],
+            ga: crate::GaConfig { population: 6, generations: 2, ..Default::default() },
+            ..Default::default()
+        };
+        scheduler.create_campaign(&spec).await.expect("campaign");
+        let session = scheduler
+            .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
+            .await
+            .expect("register");
+        let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");
+        Services {
+            workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
+            campaigns: CampaignApi::new(
+                scheduler,
+                convert::ServiceInfo {
+                    max_message_bytes: 1 << 22,
+                    lease_timeout: Duration::from_secs(600),
+                    max_lease_age: Duration::from_secs(6000),
+                    max_lease_tasks: 64,
+                    token_required: false,
+                },
+            ),
+            worker_id: session.worker_id.clone(),
+            secret: session.secret.expose().to_owned(),
+            lease_id: grant.lease_id,
+            _dir: dir,
+        }
+    }
 
     fn id() -> impl Strategy<Value = u64> {
         prop_oneof![Just(0u64), 1u64..4, Just(1 << 40), Just((1 << 40) + 1), any::<u64>()]
@@ -404,6 +419,28 @@ mod tests {
     fn answered<T>(result: Result<Response<T>, Status>) {
         // Either outcome is fine; reaching here without a panic is the property.
         let _ = result.map(Response::into_inner);
+    }
+
+    #[test]
+    fn watch_streams_are_bounded_and_a_closed_one_frees_its_place() {
+        RUNTIME.block_on(async {
+            let s = services().await;
+            let request = || Request::new(pb::WatchCampaignRequest { campaign_id: 1 });
+            let mut open = Vec::new();
+            for _ in 0..MAX_WATCH_STREAMS {
+                open.push(s.campaigns.watch_campaign(request()).await.expect("within the bound"));
+            }
+            let Err(refused) = s.campaigns.watch_campaign(request()).await else {
+                panic!("one stream too many was accepted")
+            };
+            assert_eq!(refused.code(), tonic::Code::ResourceExhausted, "{refused:?}");
+            drop(open.pop());
+            let deadline = std::time::Instant::now() + Duration::from_secs(5);
+            while s.campaigns.watch_campaign(request()).await.is_err() {
+                assert!(std::time::Instant::now() < deadline, "a closed stream frees its place within seconds");
+                tokio::time::sleep(Duration::from_millis(50)).await;
+            }
+        });
     }
 
     proptest! {
