@@ -181,6 +181,33 @@ pub struct CampaignSpec {
     /// Known adapters that take the first places of every run's generation 0 (the rest is random), e.g. the
     /// best of an earlier campaign.
     pub initial_genomes: Vec<Genome>,
+    /// How workers' results are confirmed before they can matter.
+    pub verification: VerificationPolicy,
+}
+
+/// How workers' results are confirmed before they can decide anything. Evaluation is deterministic, so a
+/// second evaluation is an exact check: before a generation's fitnesses are used (selection, elitism,
+/// reuse of metrics, the reported best), the coordinator evaluates again, itself, every result of the
+/// generation's best `elites + top_extra` genomes that is not confirmed yet, and a seeded random
+/// `spot_fraction` of the others (which catches workers that make good genomes look bad). A result that
+/// differs by one bit is replaced by the coordinator's own, its worker is quarantined (no more leases,
+/// evidence in the `quarantines` table), and that worker's unconfirmed results of unfinished generations
+/// are discarded and leased again.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VerificationPolicy {
+    /// Whether results are confirmed at all (default on).
+    pub enabled: bool,
+    /// Genomes beyond the elites whose results are confirmed (default 3).
+    pub top_extra: u32,
+    /// Fraction of the other results checked at random (default 0.02).
+    pub spot_fraction: f64,
+}
+
+impl Default for VerificationPolicy {
+    fn default() -> Self {
+        Self { enabled: true, top_extra: 3, spot_fraction: 0.02 }
+    }
 }
 
 impl Default for CampaignSpec {
@@ -196,6 +223,7 @@ impl Default for CampaignSpec {
             scenarios_per_genome: 1,
             path_regime: PathRegime::Fixed,
             initial_genomes: Vec::new(),
+            verification: VerificationPolicy::default(),
         }
     }
 }
@@ -222,6 +250,9 @@ pub struct RunConfig {
     pub initial_genomes: Vec<Genome>,
     /// Simulator version the run started with.
     pub sim_version: String,
+    /// How results are confirmed (runs stored before verification existed get the default).
+    #[serde(default)]
+    pub verification: VerificationPolicy,
 }
 
 impl CampaignSpec {
@@ -277,6 +308,12 @@ impl CampaignSpec {
                  {MAX_EVALUATIONS_PER_GENERATION}"
             )));
         }
+        if !(0.0..=1.0).contains(&self.verification.spot_fraction) {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "verification.spot_fraction: must lie in [0, 1], got {}",
+                self.verification.spot_fraction
+            )));
+        }
         let variants = self.variants()?;
         if variants.is_empty() {
             return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
@@ -316,6 +353,7 @@ impl CampaignSpec {
                         scenarios_per_genome: self.scenarios_per_genome,
                         path_regime: self.path_regime,
                         initial_genomes: self.initial_genomes.clone(),
+                        verification: self.verification,
                         sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
                     });
                 }

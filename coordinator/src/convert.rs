@@ -5,7 +5,7 @@ use evoadapt_proto::convert::{self as wire, WireError};
 use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
-use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection};
+use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection, VerificationPolicy};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
 use crate::scheduler::{Grant, SubmitOutcome, Submitted, WorkerSession};
@@ -105,6 +105,14 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
             .iter()
             .map(|g| genes_from(Some(g), "spec.initial_genomes"))
             .collect::<Result<_>>()?,
+        verification: match &s.verification {
+            None => defaults.verification,
+            Some(v) => VerificationPolicy {
+                enabled: v.enabled.unwrap_or(defaults.verification.enabled),
+                top_extra: v.top_extra.unwrap_or(defaults.verification.top_extra),
+                spot_fraction: v.spot_fraction.unwrap_or(defaults.verification.spot_fraction),
+            },
+        },
         path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
             pb::PathRegime::Fixed => Some(PathRegime::Fixed),
             pb::PathRegime::PerRun => Some(PathRegime::PerRun),
@@ -152,6 +160,11 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             PathRegime::PerGeneration => pb::PathRegime::PerGeneration,
         } as i32,
         initial_genomes: spec.initial_genomes.iter().map(genes_to).collect(),
+        verification: Some(pb::VerificationPolicy {
+            enabled: Some(spec.verification.enabled),
+            top_extra: Some(spec.verification.top_extra),
+            spot_fraction: Some(spec.verification.spot_fraction),
+        }),
     }
 }
 

@@ -9,6 +9,10 @@ pub const MAX_INDEX: u32 = (1 << 20) - 1;
 /// The `worker_id` of an evaluation copied from an identical genome of the previous generation.
 pub const REUSED: &str = "reused";
 
+/// The `worker_id` of an evaluation the coordinator computed itself, replacing a worker's result that
+/// its verification contradicted.
+pub const VERIFIER: &str = "coordinator";
+
 /// A run's id: the database's row id, positive (the default, 0, names no run).
 #[derive(Debug, Default, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize, sqlx::Type)]
 #[serde(transparent)]

@@ -412,6 +412,7 @@ mod tests {
                     scenarios_per_genome: Some(k),
                     path_regime,
                     initial_genomes,
+                    verification: None,
                 }
             })
     }

@@ -9,8 +9,8 @@ use evoadapt_sim::Metrics;
 use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId};
-use crate::scheduler::Scheduler;
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
+use crate::scheduler::{Scheduler, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
 
 /// A generation's rows, with each genome's id derived from (run, generation, index): the one place that
@@ -66,6 +66,14 @@ impl Scheduler {
         if !run.is_complete() || run.status.is_final() {
             return Ok(false);
         }
+        // Nothing of the generation decides anything before the results that matter are confirmed; a
+        // correction or a discard means looking at the generation again.
+        if let verify::Checked::Changed = self.check_generation(state, run_id)? {
+            return Ok(true);
+        }
+        let Some(run) = state.runs.get(&run_id) else {
+            return Ok(false);
+        };
         let k = run.config.scenarios_per_genome;
         let parents: Vec<Parent> = run
             .genomes
@@ -95,8 +103,15 @@ impl Scheduler {
             let scenarios = generation_scenarios(&run.config, next)?;
             let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
             let (done, reused) = reuse_known(run, &rows);
-            let next_run =
+            let mut next_run =
                 RunState::new(run.campaign_id, run.config.clone(), run.status, next, members(&rows), scenarios, done);
+            // A copy of a confirmed result is confirmed; the others are checked if they come to matter.
+            for row in &reused {
+                next_run
+                    .producers
+                    .insert(EvalKey { genome: row.genome_id, scenario: row.scenario_index }, REUSED.to_owned());
+            }
+            next_run.confirmed = confirmed_copies(run, &rows);
             ops.push(WriteOp::InsertGeneration(rows));
             if !reused.is_empty() {
                 ops.push(WriteOp::InsertEvaluations(reused));
@@ -107,6 +122,28 @@ impl Scheduler {
         self.writer.queue(ops);
         Ok(advanced)
     }
+}
+
+/// The next generation's reused results whose source result was confirmed.
+fn confirmed_copies(finished: &RunState, next: &GenerationRows) -> std::collections::HashSet<EvalKey> {
+    let confirmed: std::collections::HashSet<([u64; 9], &str)> = finished
+        .confirmed
+        .iter()
+        .filter_map(|key| {
+            let genome = finished.genome(key.genome)?;
+            Some((genome.to_array().map(f64::to_bits), finished.scenarios[key.scenario as usize].hash.as_str()))
+        })
+        .collect();
+    let mut out = std::collections::HashSet::new();
+    for g in &next.genomes {
+        let bits = g.genome.to_array().map(f64::to_bits);
+        for (k, (hash, _)) in next.scenarios.iter().enumerate() {
+            if confirmed.contains(&(bits, hash.as_str())) {
+                out.insert(EvalKey { genome: g.id, scenario: k as u32 });
+            }
+        }
+    }
+    out
 }
 
 /// Results of the next generation that are already known. Evaluation is a pure function of (genes,

@@ -24,6 +24,7 @@ mod state;
 mod submit;
 #[cfg(test)]
 mod tests;
+mod verify;
 
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex, MutexGuard};
@@ -173,6 +174,8 @@ pub struct Scheduler {
     epoch: u64,
     /// The coordinator's stop signal.
     stopper: Stopper,
+    /// Results the coordinator evaluated itself to confirm them.
+    verified: std::sync::atomic::AtomicU64,
 }
 
 impl Scheduler {
@@ -198,6 +201,7 @@ impl Scheduler {
             progress: watch::channel(0).0,
             epoch: evoadapt_sim::rng::splitmix64(epoch),
             stopper,
+            verified: std::sync::atomic::AtomicU64::new(0),
         });
         let loaded = store.load_unfinished().await?;
         let workers = store.workers().await?;
@@ -246,18 +250,15 @@ impl Scheduler {
 
     fn loaded_state(run: LoadedRun) -> Result<RunState> {
         let scenarios = generation_scenarios(&run.config, run.generation)?;
-        let done = run
-            .evaluations
-            .iter()
-            .map(|e| (EvalKey { genome: e.genome_id, scenario: e.scenario_index }, e.metrics))
-            .collect();
+        let key = |e: &crate::store::EvaluationRow| EvalKey { genome: e.genome_id, scenario: e.scenario_index };
+        let done = run.evaluations.iter().map(|e| (key(e), e.metrics)).collect();
         let mut state =
             RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
-        state.attempts = run
-            .evaluations
-            .iter()
-            .map(|e| (EvalKey { genome: e.genome_id, scenario: e.scenario_index }, e.attempt))
-            .collect();
+        state.attempts = run.evaluations.iter().map(|e| (key(e), e.attempt)).collect();
+        // Confirmations live in memory only: after a restart the generation's best are checked again (the
+        // coordinator's own results excepted).
+        state.producers = run.evaluations.iter().map(|e| (key(e), e.worker_id.clone())).collect();
+        state.confirmed = run.evaluations.iter().filter(|e| e.worker_id == crate::model::VERIFIER).map(key).collect();
         Ok(state)
     }
 
@@ -360,6 +361,11 @@ impl Scheduler {
         WriterHandle::committed(commit).await?;
         self.bump_progress();
         Ok(())
+    }
+
+    /// How many results this coordinator has evaluated itself to confirm them since it started.
+    pub fn verified_count(&self) -> u64 {
+        self.verified.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// Evaluations stored so far in the current generations of a campaign's live runs.

@@ -62,6 +62,11 @@ pub(super) struct RunState {
     pub attempts: HashMap<EvalKey, u32>,
     /// Evaluations of straggling leases that were also handed to another worker.
     pub backed_up: HashSet<EvalKey>,
+    /// Who produced each known result (a worker id, [`crate::model::REUSED`] or
+    /// [`crate::model::VERIFIER`]).
+    pub producers: HashMap<EvalKey, String>,
+    /// Results the coordinator's own evaluation confirmed (or computed).
+    pub confirmed: HashSet<EvalKey>,
 }
 
 impl RunState {
@@ -87,6 +92,8 @@ impl RunState {
             queued: HashSet::new(),
             attempts: HashMap::new(),
             backed_up: HashSet::new(),
+            producers: HashMap::new(),
+            confirmed: HashSet::new(),
             config,
         };
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
@@ -179,6 +186,8 @@ pub(super) struct WorkerSeen {
     pub strikes: u32,
     /// After [`MAX_STRIKES`], no leases until then.
     pub benched_until: Option<Instant>,
+    /// Why it may not work for this coordinator any more (a result its verification contradicted).
+    pub quarantined: Option<String>,
 }
 
 impl WorkerSeen {
@@ -194,7 +203,15 @@ pub(super) const MAX_STRIKES: u32 = 3;
 impl WorkerSeen {
     /// A worker as registered (or as loaded at start-up, `last_seen` unknown).
     pub fn new(threads: u32, last_seen: Option<Instant>, secret: Option<SessionSecret>) -> WorkerSeen {
-        WorkerSeen { threads, last_seen, since: Instant::now(), secret, strikes: 0, benched_until: None }
+        WorkerSeen {
+            threads,
+            last_seen,
+            since: Instant::now(),
+            secret,
+            strikes: 0,
+            benched_until: None,
+            quarantined: None,
+        }
     }
 }
 
@@ -224,7 +241,12 @@ impl State {
         match &worker.secret {
             Some(secret) if secret.matches(&caller.secret) => {
                 worker.last_seen = Some(Instant::now());
-                Ok(())
+                match &worker.quarantined {
+                    Some(reason) => {
+                        Err(CoordinatorError::PermissionDenied(format!("worker {id:?} is quarantined: {reason}")))
+                    }
+                    None => Ok(()),
+                }
             }
             // Loaded from the database after a restart: its session ended with the previous coordinator.
             None => Err(CoordinatorError::Unauthenticated(format!(

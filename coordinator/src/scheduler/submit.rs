@@ -65,6 +65,7 @@ impl Scheduler {
                     }
                     None => {
                         run.done.insert(r.key, r.metrics);
+                        run.producers.insert(r.key, worker_id.to_owned());
                         rows.push(EvaluationRow {
                             genome_id: r.key.genome,
                             scenario_index: r.key.scenario,

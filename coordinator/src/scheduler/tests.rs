@@ -297,3 +297,65 @@ async fn only_the_session_secret_proves_who_calls_and_it_never_shows() {
     let shown = format!("{victim:?}");
     assert!(!shown.contains(victim.secret.expose()) && shown.contains("<redacted>"), "{shown}");
 }
+
+/// Fabricated but consistent metrics that make a genome look better than it is: a little further along
+/// the path with no cross-track error, fitness by Equation 5, so that every plausibility check passes.
+fn inflated(truth: Metrics) -> Metrics {
+    let distance_m = truth.distance_m + 0.25;
+    Metrics {
+        distance_m,
+        mean_cross_track_m: 0.0,
+        fitness: evoadapt_sim::fitness(distance_m, 0.0),
+        stop: evoadapt_sim::StopReason::Horizon,
+        ..truth
+    }
+}
+
+async fn snapshot_of(s: &Scheduler) -> Vec<(Vec<crate::model::GenomeRecord>, Vec<crate::model::GenerationSummary>)> {
+    let mut out = Vec::new();
+    for run in s.store().list_runs(None).await.expect("runs") {
+        out.push((
+            s.store().genomes_of_run(run.run_id).await.expect("genomes"),
+            s.store().history(run.run_id).await.expect("history"),
+        ));
+    }
+    out
+}
+
+#[tokio::test]
+async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let honest = scheduler(&dir.path().join("honest.db"), Duration::from_secs(30)).await;
+    honest.create_campaign(&spec()).await.expect("create");
+    let w = worker(&honest, 1).await;
+    drain(&honest, &w).await;
+    let expected = snapshot_of(&honest).await;
+
+    let s = scheduler(&dir.path().join("hostile.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let liar = worker(&s, 1).await;
+    let grant = lease(&s, &liar, 3).await;
+    let lies: Vec<Submitted> =
+        results(&grant).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect();
+    assert_eq!(s.submit(&liar, &grant.lease_id, &lies).await.expect("plausible lies pass validation").accepted, 3);
+    let h = worker(&s, 1).await;
+    drain(&s, &h).await;
+    assert_eq!(snapshot_of(&s).await, expected, "genomes, lineage, fitness and history as if nobody lied");
+    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    assert!(matches!(&refused, CoordinatorError::PermissionDenied(m) if m.contains("quarantined")), "{refused}");
+    assert!(s.verified_count() > 0);
+
+    // The control: with verification off, the same lies do change the results.
+    let trusting = scheduler(&dir.path().join("trusting.db"), Duration::from_secs(30)).await;
+    let mut off = spec();
+    off.verification.enabled = false;
+    trusting.create_campaign(&off).await.expect("create");
+    let liar = worker(&trusting, 1).await;
+    let grant = lease(&trusting, &liar, 3).await;
+    let lies: Vec<Submitted> =
+        results(&grant).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect();
+    trusting.submit(&liar, &grant.lease_id, &lies).await.expect("accepted");
+    let h = worker(&trusting, 1).await;
+    drain(&trusting, &h).await;
+    assert_ne!(snapshot_of(&trusting).await, expected, "unverified lies reach the results");
+}

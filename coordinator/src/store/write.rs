@@ -114,6 +114,32 @@ pub enum WriteOp {
     },
     /// Workers idle for long: their rows are removed (their evaluations keep their ids).
     ForgetWorkers(Vec<String>),
+    /// A stored result the coordinator's own evaluation contradicted, replaced by that evaluation.
+    CorrectEvaluation {
+        /// Genome id.
+        genome_id: GenomeId,
+        /// Scenario index.
+        scenario_index: u32,
+        /// The coordinator's metrics.
+        metrics: Metrics,
+        /// Who the row is now attributed to ([`crate::model::VERIFIER`]).
+        worker_id: String,
+    },
+    /// Results of a quarantined worker that nobody confirmed, removed so that they are evaluated again.
+    DiscardEvaluations(Vec<(GenomeId, u32)>),
+    /// A worker caught returning a result that the coordinator's own evaluation contradicts.
+    Quarantine {
+        /// The worker.
+        worker_id: String,
+        /// The evaluation.
+        genome_id: GenomeId,
+        /// Its scenario index.
+        scenario_index: u32,
+        /// What the worker claimed (JSON).
+        claimed_json: String,
+        /// What the coordinator computed (JSON).
+        actual_json: String,
+    },
     /// A duplicate result differed from the stored one.
     RecordMismatch {
         /// Genome id.
@@ -312,6 +338,42 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
             .bind(threads)
             .bind(protocol_version)
             .bind(sim_version)
+            .execute(&mut *tx)
+            .await?;
+        }
+        WriteOp::CorrectEvaluation { genome_id, scenario_index, metrics, worker_id } => {
+            let sets: Vec<String> = evoadapt_sim::METRIC_NAMES.iter().map(|m| format!("{m} = ?")).collect();
+            let statement = format!(
+                "UPDATE evaluations SET {}, stop = ?, worker_id = ? WHERE genome_id = ? AND scenario_index = ?",
+                sets.join(", ")
+            );
+            let mut q = sqlx::query(&statement);
+            for value in metrics.numbers() {
+                q = q.bind(value);
+            }
+            q.bind(metrics.stop.name()).bind(worker_id).bind(genome_id).bind(scenario_index).execute(&mut *tx).await?;
+        }
+        WriteOp::DiscardEvaluations(keys) => {
+            for chunk in keys.chunks(ROWS_PER_STATEMENT) {
+                let mut q =
+                    QueryBuilder::<Sqlite>::new("DELETE FROM evaluations WHERE (genome_id, scenario_index) IN (");
+                q.push_values(chunk, |mut row, (genome, k)| {
+                    row.push_bind(genome).push_bind(k);
+                });
+                q.push(")");
+                q.build().execute(&mut *tx).await?;
+            }
+        }
+        WriteOp::Quarantine { worker_id, genome_id, scenario_index, claimed_json, actual_json } => {
+            sqlx::query(
+                "INSERT INTO quarantines (worker_id, genome_id, scenario_index, claimed_json, actual_json)
+                 VALUES (?, ?, ?, ?, ?)",
+            )
+            .bind(worker_id)
+            .bind(genome_id)
+            .bind(scenario_index)
+            .bind(claimed_json)
+            .bind(actual_json)
             .execute(&mut *tx)
             .await?;
         }
