@@ -120,10 +120,11 @@ pub(crate) async fn run_embedded(
     let (total, reused) = store.campaign_evaluation_counts(campaign_id as i64).await?;
     eprintln!(
         "{total} evaluations stored ({reused} reused from identical parents); this session simulated {} in {:.2} s \
-         ({:.0} per second)",
+         ({:.0} per second) and confirmed {} by evaluating them again",
         stats.accepted,
         elapsed.as_secs_f64(),
-        stats.accepted as f64 / elapsed.as_secs_f64()
+        stats.accepted as f64 / elapsed.as_secs_f64(),
+        running.scheduler.verified_count()
     );
     running.shutdown().await?;
     watched?;
