@@ -6,14 +6,16 @@
 //! * [`model`] — typed ids ([`model::RunId`], [`model::GenomeId`], [`model::EvalKey`]) and records;
 //! * [`store`] — the SQLite schema's reads (read-only pool) and writes (one connection, owned by the
 //!   writer task), migrations from `migrations/`;
-//! * [`scheduler`] — in-memory runs, leases, fairness, result validation, generation advance;
+//! * [`scheduler`] — in-memory runs, leases, fairness, result validation and verification, generation
+//!   advance;
 //! * [`service`] / [`convert`] — the gRPC services and the one wire↔domain conversion layer;
 //! * [`server`] — start-up (resume every unfinished run), health, reflection, shutdown.
 //!
 //! # What this crate must never do
-//! It never simulates (workers do, and tests and validation reuse the simulator's pure functions), never
-//! lets anything but its writer task write the database, never answers a submission before its results
-//! are committed, and never panics on a request or a stored value.
+//! It simulates only to confirm the few results that decide selection (workers do the rest), never lets
+//! anything but its writer task write the database, never answers a submission before its results are
+//! committed, never lets an unconfirmed result decide anything, and never panics on a request or a stored
+//! value.
 
 pub mod campaign;
 pub mod convert;

@@ -1,9 +1,10 @@
 //! The coordinator's in-memory state: runs' current generations, pending evaluations, leases.
 //!
-//! * [`state`] — what is kept behind the one lock;
-//! * [`lease`] — leases, fair share, heartbeats, releases, the reaper;
-//! * [`submit`] — checking and storing results, comparing duplicates;
-//! * [`advance`] — completing a generation and starting the next, with reuse of known results.
+//! * `state` — what is kept behind the one lock;
+//! * `lease` — leases, fair share, backup copies for stragglers, heartbeats, releases, the reaper;
+//! * `submit` — checking and storing results, comparing duplicates;
+//! * `verify` — the coordinator's own re-evaluation of the results that matter, quarantine;
+//! * `advance` — completing a generation and starting the next, with reuse of known results.
 //!
 //! # Consistency
 //! The database is the truth; memory is rebuilt from it at start-up ([`Scheduler::resume`]). Every state

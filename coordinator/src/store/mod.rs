@@ -6,8 +6,8 @@
 //!
 //! * [`Store`] — a pool of **read-only** connections: every query, from the coordinator and the command
 //!   line alike ([`read`]);
-//! * [`WriteConnection`] — the one read-write connection, which [`Store::open`] hands to the coordinator's
-//!   writer task ([`writer`]); every write, campaign creation included, goes through it ([`write`]);
+//! * [`WriteConnection`] — the one read-write connection, which `Store::open` (crate-private) hands to the coordinator's
+//!   writer task ([`writer`]); every write, campaign creation included, goes through it ([`mod@write`]);
 //! * [`rows`] — the one mapping between columns and domain records.
 
 pub mod read;

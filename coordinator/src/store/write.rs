@@ -154,7 +154,7 @@ pub enum WriteOp {
 }
 
 /// The database's one read-write connection. Only [`crate::store::writer`] holds one, and
-/// [`crate::store::Store::open`] is the only way to get it, so a single writer is a fact of the types,
+/// `Store::open` (crate-private) is the only way to get it, so a single writer is a fact of the types,
 /// not a convention.
 #[derive(Debug)]
 pub struct WriteConnection {
