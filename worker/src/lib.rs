@@ -7,8 +7,8 @@
 //! coordinator is unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and
 //! exits.
 //!
-//! * [`client`] — the wire messages of the worker service (the only module that touches them);
-//! * [`evaluate`] — a lease's evaluation on all threads.
+//! * `client` — the wire messages of the worker service (the only module that touches them);
+//! * `evaluate` — a lease's evaluation on all threads.
 //!
 //! # What this crate must never do
 //! It keeps no state between leases (every lease carries its scenarios), never writes a file, and never
