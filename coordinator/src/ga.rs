@@ -111,7 +111,12 @@ pub fn next_generation(config: &GaConfig, run_seed: u64, generation: u32, previo
             children.push((genes(b), vec![previous[b].id], false));
             if rng.chance(config.crossover_rate) {
                 let (x, y) = crossover(config.crossover, &genes(a), &genes(b), &mut rng);
-                let parents = vec![previous[a].id, previous[b].id];
+                // A genome crossed with itself (selected twice) has one parent, not the same one twice.
+                let parents = if previous[a].id == previous[b].id {
+                    vec![previous[a].id]
+                } else {
+                    vec![previous[a].id, previous[b].id]
+                };
                 children = vec![(x, parents.clone(), true), (y, parents, true)];
             }
         }
@@ -249,6 +254,7 @@ mod tests {
             prop_assert_eq!(g1.len(), population as usize);
             for o in g0.iter().chain(&g1) {
                 prop_assert!(o.genome.validate().is_ok());
+                prop_assert!(o.parents.len() < 2 || o.parents[0] != o.parents[1], "a parent is listed once");
             }
         }
     }
