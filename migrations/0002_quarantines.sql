@@ -8,3 +8,6 @@ CREATE TABLE quarantines (
     actual_json     TEXT NOT NULL,      -- the metrics of the coordinator's own evaluation
     at              TEXT NOT NULL DEFAULT (strftime('%Y-%m-%dT%H:%M:%fZ', 'now'))
 );
+
+-- Whether the coordinator's own evaluation confirmed the result (or computed it): what `audit` looks at.
+ALTER TABLE evaluations ADD COLUMN confirmed INTEGER NOT NULL DEFAULT 0;

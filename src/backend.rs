@@ -8,6 +8,7 @@ use anyhow::{Context, Result};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo};
+use evoadapt_coordinator::store::Tainted;
 use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::tls::ClientTls;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
@@ -90,6 +91,14 @@ impl Backend {
                 &c.best_genomes(convert::best_request(run_id, limit)).await?.get_ref().genomes,
             )?),
             Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
+        }
+    }
+
+    /// The run's unconfirmed results of quarantined workers in completed generations.
+    pub(crate) async fn audit(&mut self, run_id: RunId) -> Result<Vec<Tainted>> {
+        match self {
+            Backend::Live(c) => Ok(convert::audit_from(c.audit(convert::run_request(run_id)).await?.get_ref())),
+            Backend::File(store) => Ok(store.audit(run_id).await?),
         }
     }
 

@@ -92,6 +92,11 @@ pub(crate) enum Command {
     ///
     /// Example: evoadapt best 1 --db evoadapt.db --limit 5
     Best(BestQuery),
+    /// Results of quarantined workers that nobody confirmed in a run's completed generations (exit 0 with
+    /// "nothing tainted" when there are none).
+    ///
+    /// Example: evoadapt audit 1 --db evoadapt.db
+    Audit(RunQuery),
 }
 
 /// Campaign settings shared by `evolve` and `submit`; flags override the TOML file.

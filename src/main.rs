@@ -91,6 +91,10 @@ async fn dispatch(command: Command) -> Result<()> {
             let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?).await?;
             print_genomes(&genomes, args.source.json)
         }
+        Command::Audit(args) => {
+            let tainted = args.source.location.open().await?.audit(run_id(args.run)?).await?;
+            output::print_audit(args.run, &tainted, args.source.json)
+        }
         Command::Best(args) => {
             let genomes = args.source.location.open().await?.best(run_id(args.run)?, args.limit).await?;
             print_genomes(&genomes, args.source.json)

@@ -6,6 +6,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_coordinator::store::Tainted;
 use evoadapt_sim::GENE_NAMES;
 
 use crate::exit::CliError;
@@ -78,6 +79,23 @@ pub fn print_history(history: &[GenerationSummary], json: bool) -> Result<()> {
             g.std_fitness,
             g.best_genome_id
         )?;
+    }
+    Ok(())
+}
+
+/// Prints an audit: each tainted result, or that there is none.
+pub fn print_audit(run: u64, tainted: &[Tainted], json: bool) -> Result<()> {
+    if json {
+        return outln!("{}", serde_json::to_string_pretty(tainted)?);
+    }
+    if tainted.is_empty() {
+        return outln!(
+            "run {run}: nothing tainted (no unconfirmed result of a quarantined worker in a completed generation)"
+        );
+    }
+    outln!("{:>10} {:>16} {:>9}  worker", "generation", "genome", "scenario")?;
+    for t in tainted {
+        outln!("{:>10} {:>16} {:>9}  {}", t.generation, t.genome_id, t.scenario_index, t.worker_id)?;
     }
     Ok(())
 }

@@ -493,6 +493,35 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
     }
 }
 
+/// An audit to the wire.
+pub fn audit_to(tainted: &[crate::store::Tainted]) -> pb::AuditResponse {
+    pb::AuditResponse {
+        entries: tainted
+            .iter()
+            .map(|t| pb::AuditEntry {
+                generation: t.generation,
+                genome_id: t.genome_id.0 as u64,
+                scenario_index: t.scenario_index,
+                worker_id: t.worker_id.clone(),
+            })
+            .collect(),
+    }
+}
+
+/// An audit from the wire.
+pub fn audit_from(response: &pb::AuditResponse) -> Vec<crate::store::Tainted> {
+    response
+        .entries
+        .iter()
+        .map(|e| crate::store::Tainted {
+            generation: e.generation,
+            genome_id: GenomeId(e.genome_id as i64),
+            scenario_index: e.scenario_index,
+            worker_id: e.worker_id.clone(),
+        })
+        .collect()
+}
+
 /// A required string field: empty means missing.
 pub fn required<'a>(value: &'a str, field: &str) -> Result<&'a str> {
     if value.is_empty() { Err(invalid(format!("{field} is missing"))) } else { Ok(value) }

@@ -248,6 +248,11 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::scenario_to(self.scheduler.store().scenario(hash).await?)))
     }
 
+    async fn audit(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::AuditResponse>, Status> {
+        let run_id = run_of(&request.into_inner())?;
+        Ok(Response::new(convert::audit_to(&self.scheduler.store().audit(run_id).await?)))
+    }
+
     async fn get_info(&self, _request: Request<pb::GetInfoRequest>) -> Result<Response<pb::Info>, Status> {
         Ok(Response::new(convert::info_to(&self.info)))
     }

@@ -112,9 +112,13 @@ impl Scheduler {
                     .insert(EvalKey { genome: row.genome_id, scenario: row.scenario_index }, REUSED.to_owned());
             }
             next_run.confirmed = confirmed_copies(run, &rows);
+            let confirmed: Vec<_> = next_run.confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
             ops.push(WriteOp::InsertGeneration(rows));
             if !reused.is_empty() {
                 ops.push(WriteOp::InsertEvaluations(reused));
+            }
+            if !confirmed.is_empty() {
+                ops.push(WriteOp::ConfirmEvaluations(confirmed));
             }
             advanced = next_run.is_complete();
             self.install(state, run_id, next_run);

@@ -256,10 +256,9 @@ impl Scheduler {
         let mut state =
             RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
         state.attempts = run.evaluations.iter().map(|e| (key(e), e.attempt)).collect();
-        // Confirmations live in memory only: after a restart the generation's best are checked again (the
-        // coordinator's own results excepted).
         state.producers = run.evaluations.iter().map(|e| (key(e), e.worker_id.clone())).collect();
-        state.confirmed = run.evaluations.iter().filter(|e| e.worker_id == crate::model::VERIFIER).map(key).collect();
+        state.confirmed =
+            run.confirmed.iter().map(|(genome, scenario)| EvalKey { genome: *genome, scenario: *scenario }).collect();
         Ok(state)
     }
 

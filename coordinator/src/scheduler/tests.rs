@@ -359,3 +359,32 @@ async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
     drain(&trusting, &h).await;
     assert_ne!(snapshot_of(&trusting).await, expected, "unverified lies reach the results");
 }
+
+#[tokio::test]
+async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("audit.db"), Duration::from_secs(30)).await;
+    let wide = CampaignSpec { ga: GaConfig { population: 12, generations: 3, ..GaConfig::default() }, ..spec() };
+    let (_, runs) = s.create_campaign(&wide).await.expect("create");
+    let liar = worker(&s, 1).await;
+    // Honest in generation 0, where most of its results are neither among the best nor spot-checked…
+    let first = lease(&s, &liar, 20).await;
+    s.submit(&liar, &first.lease_id, &results(&first)).await.expect("honest");
+    let h = worker(&s, 1).await;
+    while s.store().get_run(runs[0]).await.expect("run").generations_done == 0 {
+        let grant = lease(&s, &h, 100).await;
+        s.submit(&h, &grant.lease_id, &results(&grant)).await.expect("submit");
+        s.flush().await.expect("flush");
+    }
+    assert!(s.store().audit(runs[0]).await.expect("audit").is_empty(), "nobody is quarantined yet");
+    // …then it lies, is caught, and its unconfirmed part in the committed generation 0 is listed.
+    let second = lease(&s, &liar, 100).await;
+    let lies: Vec<Submitted> =
+        results(&second).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect();
+    s.submit(&liar, &second.lease_id, &lies).await.expect("plausible");
+    drain(&s, &h).await;
+    let tainted = s.store().audit(runs[0]).await.expect("audit");
+    assert!(!tainted.is_empty(), "generation 0 used results nobody checked");
+    assert!(tainted.iter().all(|t| t.generation == 0 && t.worker_id == liar.worker_id), "{tainted:?}");
+    assert!(tainted.len() < first.tasks.len(), "its confirmed results are not listed");
+}

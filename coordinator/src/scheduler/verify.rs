@@ -94,6 +94,10 @@ impl Scheduler {
         }
         let checked = keys.len();
         let run = state.runs.get_mut(&run_id).ok_or_else(|| CoordinatorError::Server("run vanished".into()))?;
+        if !confirmed.is_empty() {
+            self.writer
+                .queue(vec![WriteOp::ConfirmEvaluations(confirmed.iter().map(|k| (k.genome, k.scenario)).collect())]);
+        }
         run.confirmed.extend(confirmed);
         self.verified.fetch_add(checked as u64, std::sync::atomic::Ordering::Relaxed);
         if liars.is_empty() {

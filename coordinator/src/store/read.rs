@@ -29,6 +29,22 @@ pub struct LoadedRun {
     pub genomes: Vec<(GenomeId, Genome)>,
     /// Evaluations already stored for them.
     pub evaluations: Vec<EvaluationRow>,
+    /// Those of them the coordinator confirmed: (genome, scenario index).
+    pub confirmed: Vec<(GenomeId, u32)>,
+}
+
+/// A stored result of a quarantined worker that nobody confirmed, in a generation already completed (so
+/// it may have taken part in selection).
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
+pub struct Tainted {
+    /// The generation it belongs to.
+    pub generation: u32,
+    /// The genome.
+    pub genome_id: GenomeId,
+    /// Its scenario index.
+    pub scenario_index: u32,
+    /// The quarantined worker.
+    pub worker_id: String,
 }
 
 /// A registered worker as stored.
@@ -84,6 +100,17 @@ impl Store {
             .iter()
             .map(rows::evaluation_of)
             .collect::<Result<Vec<_>>>()?;
+            let confirmed = sqlx::query(
+                "SELECT e.genome_id, e.scenario_index FROM evaluations e JOIN genomes g ON g.id = e.genome_id
+                 WHERE g.run_id = ? AND g.generation = ? AND e.confirmed = 1",
+            )
+            .bind(run_id)
+            .bind(generation)
+            .fetch_all(&self.pool)
+            .await?
+            .iter()
+            .map(|r| Ok((column(r, "evaluations", "genome_id")?, column(r, "evaluations", "scenario_index")?)))
+            .collect::<Result<Vec<_>>>()?;
             out.push(LoadedRun {
                 run_id,
                 campaign_id: column(&row, "runs", "campaign_id")?,
@@ -92,6 +119,7 @@ impl Store {
                 generation,
                 genomes,
                 evaluations,
+                confirmed,
             });
         }
         Ok(out)
@@ -137,6 +165,32 @@ impl Store {
     pub async fn campaign_specs(&self) -> Result<Vec<(i64, String)>> {
         let rows = sqlx::query("SELECT id, spec_json FROM campaigns ORDER BY id").fetch_all(&self.pool).await?;
         rows.iter().map(|r| Ok((column(r, "campaigns", "id")?, column(r, "campaigns", "spec_json")?))).collect()
+    }
+
+    /// Results of quarantined workers that nobody confirmed in the run's completed generations: what may
+    /// have steered its selection without being checked (empty when nothing is tainted).
+    pub async fn audit(&self, run_id: RunId) -> Result<Vec<Tainted>> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(
+            "SELECT g.generation, e.genome_id, e.scenario_index, e.worker_id
+             FROM evaluations e JOIN genomes g ON g.id = e.genome_id JOIN runs r ON r.id = g.run_id
+             WHERE g.run_id = ? AND g.generation < r.generations_done AND e.confirmed = 0
+               AND e.worker_id IN (SELECT worker_id FROM quarantines)
+             ORDER BY g.generation, e.genome_id, e.scenario_index",
+        )
+        .bind(run_id)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(Tainted {
+                    generation: column(r, "genomes", "generation")?,
+                    genome_id: column(r, "evaluations", "genome_id")?,
+                    scenario_index: column(r, "evaluations", "scenario_index")?,
+                    worker_id: column(r, "evaluations", "worker_id")?,
+                })
+            })
+            .collect()
     }
 
     /// Whether a campaign exists.

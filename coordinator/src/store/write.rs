@@ -125,6 +125,8 @@ pub enum WriteOp {
         /// Who the row is now attributed to ([`crate::model::VERIFIER`]).
         worker_id: String,
     },
+    /// Results the coordinator's own evaluation confirmed.
+    ConfirmEvaluations(Vec<(GenomeId, u32)>),
     /// Results of a quarantined worker that nobody confirmed, removed so that they are evaluated again.
     DiscardEvaluations(Vec<(GenomeId, u32)>),
     /// A worker caught returning a result that the coordinator's own evaluation contradicts.
@@ -344,7 +346,7 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
         WriteOp::CorrectEvaluation { genome_id, scenario_index, metrics, worker_id } => {
             let sets: Vec<String> = evoadapt_sim::METRIC_NAMES.iter().map(|m| format!("{m} = ?")).collect();
             let statement = format!(
-                "UPDATE evaluations SET {}, stop = ?, worker_id = ? WHERE genome_id = ? AND scenario_index = ?",
+                "UPDATE evaluations SET {}, stop = ?, worker_id = ?, confirmed = 1 WHERE genome_id = ? AND scenario_index = ?",
                 sets.join(", ")
             );
             let mut q = sqlx::query(&statement);
@@ -352,6 +354,18 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                 q = q.bind(value);
             }
             q.bind(metrics.stop.name()).bind(worker_id).bind(genome_id).bind(scenario_index).execute(&mut *tx).await?;
+        }
+        WriteOp::ConfirmEvaluations(keys) => {
+            for chunk in keys.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new(
+                    "UPDATE evaluations SET confirmed = 1 WHERE (genome_id, scenario_index) IN (",
+                );
+                q.push_values(chunk, |mut row, (genome, k)| {
+                    row.push_bind(genome).push_bind(k);
+                });
+                q.push(")");
+                q.build().execute(&mut *tx).await?;
+            }
         }
         WriteOp::DiscardEvaluations(keys) => {
             for chunk in keys.chunks(ROWS_PER_STATEMENT) {
