@@ -249,3 +249,100 @@ generations = 8
     // The hog costs a fixed few straggler waits (its first leases, until it is benched) and nothing after.
     assert!(hogged < baseline * 2 + Duration::from_secs(3), "within a factor of two plus the first straggler waits");
 }
+
+/// A worker that tells the truth about some tasks and inflates the rest (a seeded half): fabricated but
+/// consistent metrics — further along the path, no cross-track error, fitness by Equation 5. It works
+/// until the coordinator refuses it; returns (results it sent, lies among them, whether it was refused).
+fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> {
+    use evoadapt_proto::convert::{genes_from, metrics_to};
+    use evoadapt_proto::v1 as pb;
+    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
+    std::thread::spawn(move || {
+        block_on(async move {
+            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
+            let mut client = WorkerServiceClient::new(channel);
+            let me = client
+                .register(pb::RegisterRequest {
+                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+                    sim_version: evoadapt_sim::SIM_VERSION.into(),
+                    name: "liar".into(),
+                    threads: 2,
+                })
+                .await
+                .expect("register")
+                .into_inner();
+            let mut rng = SimRng::new(7);
+            let (mut sent, mut lies) = (0, 0);
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while Instant::now() < deadline {
+                let request = pb::LeaseRequest {
+                    worker_id: me.worker_id.clone(),
+                    session_secret: me.session_secret.clone(),
+                    max_tasks: 16,
+                    wait_ms: 500,
+                };
+                let lease = match client.lease(request).await {
+                    Ok(lease) => lease.into_inner(),
+                    Err(status) if status.code() == tonic::Code::PermissionDenied => return (sent, lies, true),
+                    Err(status) => panic!("lease: {status:?}"),
+                };
+                if lease.lease_id.is_empty() {
+                    continue;
+                }
+                let mut results = Vec::new();
+                for task in &lease.tasks {
+                    let scenario: evoadapt_sim::Scenario =
+                        serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
+                    let genome = genes_from(task.genes.as_ref(), "genes").expect("genes");
+                    let mut m = evoadapt_sim::evaluate(&genome, &scenario).expect("valid");
+                    if rng.chance(0.5) {
+                        let length = evoadapt_sim::PreparedScenario::new(&scenario).expect("path").path().length();
+                        m.distance_m =
+                            (m.distance_m + 5.0).min(length - scenario.end_tolerance_m - 1e-6).max(m.distance_m);
+                        m.mean_cross_track_m = 0.0;
+                        m.fitness = evoadapt_sim::fitness(m.distance_m, 0.0);
+                        m.stop = evoadapt_sim::StopReason::Horizon;
+                        m.sim_time_s = scenario.horizon_s;
+                        lies += 1;
+                    }
+                    results.push(pb::EvaluationResult {
+                        genome_id: task.genome_id,
+                        scenario_index: task.scenario_index,
+                        metrics: Some(metrics_to(&m)),
+                    });
+                }
+                sent += results.len();
+                let submit = pb::SubmitRequest {
+                    worker_id: me.worker_id.clone(),
+                    session_secret: me.session_secret.clone(),
+                    lease_id: lease.lease_id,
+                    results,
+                };
+                match client.submit(submit).await {
+                    Ok(_) => {}
+                    Err(status) if status.code() == tonic::Code::PermissionDenied => return (sent, lies, true),
+                    Err(status) => panic!("submit: {status:?}"),
+                }
+            }
+            (sent, lies, false)
+        })
+    })
+}
+
+#[test]
+fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let honest = uninterrupted(dir.path());
+    let coordinator = start_coordinator(&dir.path().join("hostile.db"), "127.0.0.1:0", &[]);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
+    let liar = inflating_liar(coordinator.url.clone());
+    std::thread::sleep(Duration::from_millis(300));
+    let _worker = start_worker(&coordinator.url, 2, &[]);
+    wait_until(Duration::from_secs(90), "the campaign", || all_finished(&coordinator.db));
+    let (sent, lies, refused) = liar.join().expect("liar");
+    eprintln!("the liar sent {sent} results, {lies} of them lies, before it was refused: {refused}");
+    assert!(lies > 0 && refused, "it lied and was quarantined");
+    assert_eq!(snapshot(&coordinator.db), honest, "genomes, lineage, history and best as an honest run's");
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!(stored, distinct, "one evaluation per genome and scenario");
+}
