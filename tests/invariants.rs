@@ -25,9 +25,12 @@ fn sources() -> Vec<PathBuf> {
     out
 }
 
-/// A source file without its unit tests (everything from the first `#[cfg(test)]`), which may build
-/// whatever they test with.
+/// A source file without its unit tests (everything from the first `#[cfg(test)]`, or all of a `tests.rs`
+/// module file), which may build whatever they test with.
 fn code_of(path: &Path) -> String {
+    if path.file_name().is_some_and(|name| name == "tests.rs") {
+        return String::new();
+    }
     let text = std::fs::read_to_string(path).expect("read");
     match text.find("#[cfg(test)]") {
         Some(i) => text[..i].to_owned(),

@@ -1,5 +1,8 @@
 //! The one place where wire types (`evoadapt_proto::v1`) and domain types meet. Missing or invalid fields
 //! become [`CoordinatorError::InvalidArgument`] (gRPC `INVALID_ARGUMENT`); nothing here unwraps.
+//!
+//! Longer than the other modules on purpose: the architecture wants one such place, and a split would
+//! make two.
 
 use evoadapt_proto::convert::{self as wire, WireError};
 use evoadapt_proto::v1 as pb;

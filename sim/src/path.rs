@@ -1,5 +1,5 @@
 //! Paths: the paper's seeded generator, explicit waypoints, and an arc-length polyline with an incremental
-//! projection query.
+//! projection query. (Over 500 lines because the projection's property tests live beside it.)
 //!
 //! # Generated paths (paper §III-C)
 //! A path is `segments` pieces of equal length `segment_length_m`, each a straight or a 90° arc of radius
