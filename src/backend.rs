@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo};
-use evoadapt_coordinator::store::Tainted;
+use evoadapt_coordinator::store::{CampaignInfo, Tainted};
 use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::tls::ClientTls;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
@@ -48,6 +48,16 @@ impl Location {
 }
 
 impl Backend {
+    /// Every campaign.
+    pub(crate) async fn list_campaigns(&mut self) -> Result<Vec<CampaignInfo>> {
+        match self {
+            Backend::Live(c) => {
+                Ok(convert::campaigns_from(c.list_campaigns(convert::list_campaigns_request()).await?.get_ref()))
+            }
+            Backend::File(store) => Ok(store.list_campaigns().await?),
+        }
+    }
+
     /// Every run.
     pub(crate) async fn list_runs(&mut self) -> Result<Vec<RunInfo>> {
         match self {

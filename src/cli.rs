@@ -76,6 +76,10 @@ pub(crate) enum Command {
     /// Example: evoadapt export genomes 1 --db evoadapt.db --format csv --out genomes.csv
     #[command(subcommand)]
     Export(export::ExportCommand),
+    /// List campaigns, with how many of their runs have ended.
+    ///
+    /// Example: evoadapt campaigns --db evoadapt.db
+    Campaigns(QueryArgs),
     /// List runs.
     ///
     /// Example: evoadapt runs --db evoadapt.db

@@ -79,6 +79,10 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Simulate(args) => replay::simulate(args).await,
         Command::Plot(command) => replay::plot(command).await,
         Command::Export(command) => export::export(command).await,
+        Command::Campaigns(args) => {
+            let campaigns = args.source.location.open().await?.list_campaigns().await?;
+            output::print_campaigns(&campaigns, args.source.json)
+        }
         Command::Runs(args) => {
             let runs = args.source.location.open().await?.list_runs().await?;
             print_runs(&runs, args.source.json)

@@ -6,7 +6,7 @@ use std::path::Path;
 
 use anyhow::Result;
 use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
-use evoadapt_coordinator::store::Tainted;
+use evoadapt_coordinator::store::{CampaignInfo, Tainted};
 use evoadapt_sim::GENE_NAMES;
 
 use crate::exit::CliError;
@@ -28,6 +28,18 @@ pub fn write_stdout(text: &str) -> Result<()> {
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Err(CliError::reader_gone().into()),
         Err(e) => Err(CliError::failure(format!("cannot write to standard output: {e}")).into()),
     }
+}
+
+/// Prints campaigns as a table or JSON.
+pub fn print_campaigns(campaigns: &[CampaignInfo], json: bool) -> Result<()> {
+    if json {
+        return outln!("{}", serde_json::to_string_pretty(campaigns)?);
+    }
+    outln!("{:<9} {:<24} {:>6} {:>6}  created", "campaign", "name", "runs", "ended")?;
+    for c in campaigns {
+        outln!("{:<9} {:<24} {:>6} {:>6}  {}", c.campaign_id, c.name, c.runs, c.ended_runs, c.created_at)?;
+    }
+    Ok(())
 }
 
 /// Prints runs as a table or JSON.

@@ -102,6 +102,10 @@ fn the_api_keeps_its_documented_promises() {
         assert_eq!((ga_of(&run)["elites"].as_u64(), ga_of(&run)["mutation_rate"].as_f64()), (Some(0), Some(0.0)));
         assert_eq!((run.best_fitness, run.best_genome_id), (None, None), "no best before a generation completes");
 
+        let listed = campaigns.list_campaigns(pb::ListCampaignsRequest {}).await.expect("campaigns").into_inner();
+        let listed: Vec<(u64, u32, u32)> =
+            listed.campaigns.iter().map(|c| (c.campaign_id, c.runs, c.ended_runs)).collect();
+        assert_eq!(listed, vec![(created.campaign_id, 1, 0), (literal.campaign_id, 1, 0)]);
         let unknown = campaigns.list_runs(pb::ListRunsRequest { campaign_id: 99 }).await.expect_err("unknown");
         assert_eq!(unknown.code(), Code::NotFound, "{unknown:?}");
 

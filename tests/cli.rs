@@ -97,6 +97,11 @@ fn queries_answer_from_a_database_file() {
     let json: serde_json::Value =
         serde_json::from_slice(&run_cli(&["runs", "--db", s(db), "--json"]).stdout).expect("json");
     assert_eq!(json.as_array().map(Vec::len), Some(2));
+    let campaigns: serde_json::Value =
+        serde_json::from_slice(&run_cli(&["campaigns", "--db", s(db), "--json"]).stdout).expect("json");
+    assert_eq!(campaigns[0]["runs"].as_u64(), Some(2));
+    assert_eq!(campaigns[0]["ended_runs"].as_u64(), Some(2));
+    assert!(run_cli(&["audit", "1", "--db", s(db)]).status.success(), "nothing tainted is a success");
     let history: serde_json::Value =
         serde_json::from_slice(&run_cli(&["history", "1", "--db", s(db), "--json"]).stdout).expect("json");
     assert_eq!(history.as_array().map(Vec::len), Some(3));

@@ -496,6 +496,42 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
     }
 }
 
+/// Campaigns to the wire.
+pub fn campaigns_to(campaigns: &[crate::store::CampaignInfo]) -> pb::ListCampaignsResponse {
+    pb::ListCampaignsResponse {
+        campaigns: campaigns
+            .iter()
+            .map(|c| pb::Campaign {
+                campaign_id: c.campaign_id as u64,
+                name: c.name.clone(),
+                created_at: c.created_at.clone(),
+                runs: c.runs,
+                ended_runs: c.ended_runs,
+            })
+            .collect(),
+    }
+}
+
+/// Campaigns from the wire.
+pub fn campaigns_from(response: &pb::ListCampaignsResponse) -> Vec<crate::store::CampaignInfo> {
+    response
+        .campaigns
+        .iter()
+        .map(|c| crate::store::CampaignInfo {
+            campaign_id: c.campaign_id as i64,
+            name: c.name.clone(),
+            created_at: c.created_at.clone(),
+            runs: c.runs,
+            ended_runs: c.ended_runs,
+        })
+        .collect()
+}
+
+/// The request listing campaigns.
+pub fn list_campaigns_request() -> pb::ListCampaignsRequest {
+    pb::ListCampaignsRequest {}
+}
+
 /// An audit to the wire.
 pub fn audit_to(tainted: &[crate::store::Tainted]) -> pb::AuditResponse {
     pb::AuditResponse {

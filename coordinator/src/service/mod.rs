@@ -142,6 +142,13 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::created_to(campaign_id, &run_ids)))
     }
 
+    async fn list_campaigns(
+        &self,
+        _request: Request<pb::ListCampaignsRequest>,
+    ) -> Result<Response<pb::ListCampaignsResponse>, Status> {
+        Ok(Response::new(convert::campaigns_to(&self.scheduler.store().list_campaigns().await?)))
+    }
+
     async fn list_runs(&self, request: Request<pb::ListRunsRequest>) -> Result<Response<pb::ListRunsResponse>, Status> {
         let campaign = request.into_inner().campaign_id;
         // 0 (unset) lists every campaign's runs.

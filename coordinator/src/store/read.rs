@@ -33,6 +33,21 @@ pub struct LoadedRun {
     pub confirmed: Vec<(GenomeId, u32)>,
 }
 
+/// A campaign as listed.
+#[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct CampaignInfo {
+    /// Campaign id.
+    pub campaign_id: i64,
+    /// Its name.
+    pub name: String,
+    /// When it was created (RFC 3339, UTC).
+    pub created_at: String,
+    /// Its runs.
+    pub runs: u32,
+    /// Those that are finished or cancelled.
+    pub ended_runs: u32,
+}
+
 /// A stored result of a quarantined worker that nobody confirmed, in a generation already completed (so
 /// it may have taken part in selection).
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize)]
@@ -159,6 +174,28 @@ impl Store {
             .await?
             .ok_or_else(|| CoordinatorError::NotFound(format!("no run with id {run_id}")))?;
         rows::run_of(&row)
+    }
+
+    /// Every campaign, by id.
+    pub async fn list_campaigns(&self) -> Result<Vec<CampaignInfo>> {
+        let rows = sqlx::query(
+            "SELECT c.id, c.name, c.created_at, COUNT(r.id) AS runs,
+                    COALESCE(SUM(r.status IN ('finished', 'cancelled')), 0) AS ended_runs
+             FROM campaigns c LEFT JOIN runs r ON r.campaign_id = c.id GROUP BY c.id ORDER BY c.id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                Ok(CampaignInfo {
+                    campaign_id: column(r, "campaigns", "id")?,
+                    name: column(r, "campaigns", "name")?,
+                    created_at: column(r, "campaigns", "created_at")?,
+                    runs: column(r, "runs", "runs")?,
+                    ended_runs: column(r, "runs", "ended_runs")?,
+                })
+            })
+            .collect()
     }
 
     /// Every campaign's id and stored specification (JSON), by id.
