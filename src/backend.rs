@@ -78,7 +78,16 @@ impl Backend {
     pub(crate) async fn history(&mut self, run_id: RunId) -> Result<Vec<GenerationSummary>> {
         match self {
             Backend::Live(c) => {
-                Ok(convert::history_from(c.fitness_history(convert::run_request(run_id)).await?.get_ref()))
+                let mut all = Vec::new();
+                let mut token = String::new();
+                loop {
+                    let page = c.fitness_history(convert::history_request(run_id, token)).await?.into_inner();
+                    all.extend(convert::history_from(&page));
+                    if page.next_page_token.is_empty() {
+                        return Ok(all);
+                    }
+                    token = page.next_page_token;
+                }
             }
             Backend::File(store) => Ok(store.history(run_id).await?),
         }
@@ -88,7 +97,16 @@ impl Backend {
     pub(crate) async fn lineage(&mut self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
         match self {
             Backend::Live(c) => {
-                Ok(convert::genomes_from(&c.lineage(convert::lineage_request(genome_id)).await?.get_ref().genomes)?)
+                let mut all = Vec::new();
+                let mut token = String::new();
+                loop {
+                    let page = c.lineage(convert::lineage_request(genome_id, token)).await?.into_inner();
+                    all.extend(convert::genomes_from(&page.genomes)?);
+                    if page.next_page_token.is_empty() {
+                        return Ok(all);
+                    }
+                    token = page.next_page_token;
+                }
             }
             Backend::File(store) => Ok(store.lineage(genome_id).await?),
         }

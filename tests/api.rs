@@ -140,5 +140,37 @@ fn the_api_keeps_its_documented_promises() {
         assert_eq!(all.limit, 1000, "capped");
         let run = campaigns.get_run(pb::RunRequest { run_id: created.run_ids[0] }).await.expect("run").into_inner();
         assert!(run.best_fitness.is_some() && run.best_genome_id.is_some(), "a best once a generation is in");
+
+        // Listings that grow with a campaign come in pages whose concatenation is the whole.
+        let genome_id = all.genomes.iter().find(|g| g.generation == 1).expect("a genome of generation 1").genome_id;
+        let whole = campaigns
+            .lineage(pb::LineageRequest { genome_id, ..Default::default() })
+            .await
+            .expect("lineage")
+            .into_inner();
+        assert!(whole.next_page_token.is_empty() && whole.genomes.len() >= 2, "{}", whole.genomes.len());
+        let (mut paged, mut token) = (Vec::new(), String::new());
+        loop {
+            let page = campaigns
+                .lineage(pb::LineageRequest { genome_id, page_size: 1, page_token: token })
+                .await
+                .expect("page")
+                .into_inner();
+            assert_eq!(page.genomes.len(), 1);
+            paged.extend(page.genomes);
+            if page.next_page_token.is_empty() {
+                break;
+            }
+            token = page.next_page_token;
+        }
+        assert_eq!(paged, whole.genomes);
+        let history =
+            |page_token: &str| pb::HistoryRequest { run_id: run.run_id, page_size: 1, page_token: page_token.into() };
+        let first = campaigns.fitness_history(history("")).await.expect("history").into_inner();
+        assert_eq!((first.generations.len(), first.next_page_token.is_empty()), (1, false));
+        let second = campaigns.fitness_history(history(&first.next_page_token)).await.expect("history").into_inner();
+        assert_eq!((second.generations[0].generation, second.next_page_token.as_str()), (1, ""));
+        let forged = campaigns.fitness_history(history("not-a-token")).await.expect_err("forged token");
+        assert_eq!(forged.code(), Code::InvalidArgument, "{forged:?}");
     });
 }

@@ -169,7 +169,11 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
         // Unknown ids.
         assert_status(campaigns.get_run(pb::RunRequest { run_id: 999 }).await, Code::NotFound, "no run with id 999");
         assert_status(campaigns.get_run(pb::RunRequest { run_id: 0 }).await, Code::InvalidArgument, "run_id");
-        assert_status(campaigns.lineage(pb::LineageRequest { genome_id: 12345 }).await, Code::NotFound, "genome");
+        assert_status(
+            campaigns.lineage(pb::LineageRequest { genome_id: 12345, ..Default::default() }).await,
+            Code::NotFound,
+            "genome",
+        );
         assert_status(
             campaigns.get_scenario(pb::GetScenarioRequest { scenario_hash: "abc".into() }).await,
             Code::NotFound,

@@ -12,6 +12,7 @@ use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathR
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
 use crate::scheduler::{Grant, SubmitOutcome, Submitted, WorkerSession};
+use crate::store::Page;
 use evoadapt_proto::auth::SessionSecret;
 
 fn invalid(message: String) -> CoordinatorError {
@@ -386,13 +387,39 @@ pub fn runs_to(runs: &[RunInfo]) -> pb::ListRunsResponse {
 }
 
 /// A fitness history to the wire.
-pub fn history_to(history: &[GenerationSummary]) -> pb::FitnessHistoryResponse {
-    pb::FitnessHistoryResponse { generations: history.iter().map(generation_to).collect() }
+pub fn history_to(history: &[GenerationSummary], next: Option<u64>) -> pb::FitnessHistoryResponse {
+    pb::FitnessHistoryResponse {
+        generations: history.iter().map(generation_to).collect(),
+        next_page_token: token_to(next),
+    }
 }
 
-/// A lineage to the wire.
-pub fn lineage_to(genomes: &[GenomeRecord]) -> pb::LineageResponse {
-    pb::LineageResponse { genomes: genomes.iter().map(genome_to).collect() }
+/// A page of a lineage to the wire.
+pub fn lineage_to(genomes: &[GenomeRecord], next: Option<u64>) -> pb::LineageResponse {
+    pb::LineageResponse { genomes: genomes.iter().map(genome_to).collect(), next_page_token: token_to(next) }
+}
+
+/// Default and largest page sizes of paginated listings.
+pub const DEFAULT_PAGE_SIZE: u32 = 1000;
+/// See [`DEFAULT_PAGE_SIZE`].
+pub const MAX_PAGE_SIZE: u32 = 10_000;
+
+/// A page from a request's size and token (an offset, opaque to clients).
+pub fn page_from(page_size: u32, page_token: &str) -> Result<Page> {
+    let size = if page_size == 0 { DEFAULT_PAGE_SIZE } else { page_size.min(MAX_PAGE_SIZE) };
+    let offset = if page_token.is_empty() {
+        0
+    } else {
+        page_token
+            .parse()
+            .map_err(|_| invalid(format!("page_token {page_token:?} is not one this coordinator gave")))?
+    };
+    Ok(Page { offset, size })
+}
+
+/// The next page's token (empty after the last page).
+fn token_to(next: Option<u64>) -> String {
+    next.map(|offset| offset.to_string()).unwrap_or_default()
 }
 
 /// Best genomes to the wire, with the limit that was applied.
@@ -424,8 +451,13 @@ pub fn list_runs_request(campaign_id: Option<i64>) -> pb::ListRunsRequest {
 }
 
 /// The request for a genome's lineage.
-pub fn lineage_request(genome_id: GenomeId) -> pb::LineageRequest {
-    pb::LineageRequest { genome_id: genome_id.0 as u64 }
+pub fn lineage_request(genome_id: GenomeId, page_token: String) -> pb::LineageRequest {
+    pb::LineageRequest { genome_id: genome_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
+}
+
+/// The request for a page of a run's fitness history.
+pub fn history_request(run_id: RunId, page_token: String) -> pb::HistoryRequest {
+    pb::HistoryRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
 }
 
 /// The request for a run's best genomes.

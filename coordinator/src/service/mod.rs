@@ -225,15 +225,21 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
 
     async fn fitness_history(
         &self,
-        request: Request<pb::RunRequest>,
+        request: Request<pb::HistoryRequest>,
     ) -> Result<Response<pb::FitnessHistoryResponse>, Status> {
-        let run_id = run_of(&request.into_inner())?;
-        Ok(Response::new(convert::history_to(&self.scheduler.store().history(run_id).await?)))
+        let r = request.into_inner();
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        let (history, next) = self.scheduler.store().history_page(run_id, page).await?;
+        Ok(Response::new(convert::history_to(&history, next)))
     }
 
     async fn lineage(&self, request: Request<pb::LineageRequest>) -> Result<Response<pb::LineageResponse>, Status> {
-        let genome_id = convert::genome_id_from(request.into_inner().genome_id, "genome_id")?;
-        Ok(Response::new(convert::lineage_to(&self.scheduler.store().lineage(genome_id).await?)))
+        let r = request.into_inner();
+        let genome_id = convert::genome_id_from(r.genome_id, "genome_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        let (genomes, next) = self.scheduler.store().lineage_page(genome_id, page).await?;
+        Ok(Response::new(convert::lineage_to(&genomes, next)))
     }
 
     async fn best_genomes(

@@ -33,6 +33,33 @@ pub struct LoadedRun {
     pub confirmed: Vec<(GenomeId, u32)>,
 }
 
+/// A page of a listing: `size` items from `offset`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Page {
+    /// Items skipped.
+    pub offset: u64,
+    /// Items wanted.
+    pub size: u32,
+}
+
+impl Page {
+    /// Everything at once (for the command line reading a file).
+    pub const ALL: Page = Page { offset: 0, size: u32::MAX };
+
+    /// Rows to fetch: one more than wanted, to learn whether another page follows.
+    fn fetch(self) -> i64 {
+        i64::from(self.size) + 1
+    }
+
+    /// The page's items and the offset of the next page, if any.
+    fn split<T>(self, mut items: Vec<T>) -> (Vec<T>, Option<u64>) {
+        let more = items.len() > self.size as usize;
+        items.truncate(self.size as usize);
+        let next = more.then(|| self.offset + u64::from(self.size));
+        (items, next)
+    }
+}
+
 /// A campaign as listed.
 #[derive(Debug, Clone, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub struct CampaignInfo {
@@ -241,16 +268,29 @@ impl Store {
 
     /// A run's generation summaries in order.
     pub async fn history(&self, run_id: RunId) -> Result<Vec<GenerationSummary>> {
+        Ok(self.history_page(run_id, Page::ALL).await?.0)
+    }
+
+    /// One page of a run's generation summaries, and the offset of the next page if there is one.
+    pub async fn history_page(&self, run_id: RunId, page: Page) -> Result<(Vec<GenerationSummary>, Option<u64>)> {
         self.get_run(run_id).await?;
-        let rows = sqlx::query("SELECT * FROM generations WHERE run_id = ? ORDER BY generation")
+        let rows = sqlx::query("SELECT * FROM generations WHERE run_id = ? ORDER BY generation LIMIT ? OFFSET ?")
             .bind(run_id)
+            .bind(page.fetch())
+            .bind(page.offset as i64)
             .fetch_all(&self.pool)
             .await?;
-        rows.iter().map(rows::generation_of).collect()
+        let items = rows.iter().map(rows::generation_of).collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
     }
 
     /// A genome and all its ancestors (recursive over both parents), latest generation first.
     pub async fn lineage(&self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
+        Ok(self.lineage_page(genome_id, Page::ALL).await?.0)
+    }
+
+    /// One page of a genome's lineage, and the offset of the next page if there is one.
+    pub async fn lineage_page(&self, genome_id: GenomeId, page: Page) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
         let rows = sqlx::query(&format!(
             "WITH RECURSIVE ancestors(id) AS (
                  SELECT id FROM genomes WHERE id = ?1
@@ -259,16 +299,19 @@ impl Store {
                  JOIN genomes p ON p.id = c.parent1 OR p.id = c.parent2
              )
              {} WHERE g.id IN (SELECT id FROM ancestors)
-             GROUP BY g.id ORDER BY g.generation DESC, g.idx",
+             GROUP BY g.id ORDER BY g.generation DESC, g.idx LIMIT ?2 OFFSET ?3",
             *GENOME_SELECT
         ))
         .bind(genome_id)
+        .bind(page.fetch())
+        .bind(page.offset as i64)
         .fetch_all(&self.pool)
         .await?;
-        if rows.is_empty() {
+        if rows.is_empty() && page.offset == 0 {
             return Err(CoordinatorError::NotFound(format!("no genome with id {genome_id}")));
         }
-        rows.iter().map(rows::genome_of).collect()
+        let items = rows.iter().map(rows::genome_of).collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
     }
 
     /// The `limit` fittest evaluated genomes of a run (each genome once; elites are copies and count once
