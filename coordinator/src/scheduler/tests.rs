@@ -388,3 +388,39 @@ async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
     assert!(tainted.iter().all(|t| t.generation == 0 && t.worker_id == liar.worker_id), "{tainted:?}");
     assert!(tainted.len() < first.tasks.len(), "its confirmed results are not listed");
 }
+
+#[tokio::test]
+async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    // Deflated results sink out of the top, so only spot checks can catch them; check every result here
+    // so that the test does not depend on which ones the seeded draw picks.
+    let mut all_checked =
+        CampaignSpec { ga: GaConfig { population: 12, generations: 2, ..GaConfig::default() }, ..spec() };
+    all_checked.verification.spot_fraction = 1.0;
+    let s = scheduler(&dir.path().join("deflating.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&all_checked).await.expect("create");
+    let liar = worker(&s, 1).await;
+    let grant = lease(&s, &liar, 4).await;
+    let deflated: Vec<Submitted> = results(&grant)
+        .into_iter()
+        .map(|r| {
+            let distance_m = r.metrics.distance_m / 2.0;
+            let fitness = evoadapt_sim::fitness(distance_m, r.metrics.mean_cross_track_m);
+            Submitted {
+                metrics: Metrics { distance_m, fitness, stop: evoadapt_sim::StopReason::Horizon, ..r.metrics },
+                ..r
+            }
+        })
+        .collect();
+    s.submit(&liar, &grant.lease_id, &deflated).await.expect("plausible");
+    let h = worker(&s, 1).await;
+    drain(&s, &h).await;
+    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    assert!(matches!(refused, CoordinatorError::PermissionDenied(_)), "{refused}");
+
+    let honest = scheduler(&dir.path().join("honest.db"), Duration::from_secs(30)).await;
+    honest.create_campaign(&all_checked).await.expect("create");
+    let w = worker(&honest, 1).await;
+    drain(&honest, &w).await;
+    assert_eq!(snapshot_of(&s).await, snapshot_of(&honest).await, "as if nobody had lied");
+}
