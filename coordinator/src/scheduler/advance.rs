@@ -74,14 +74,10 @@ impl Scheduler {
         let Some(run) = state.runs.get(&run_id) else {
             return Ok(false);
         };
-        let k = run.config.scenarios_per_genome;
         let parents: Vec<Parent> = run
             .genomes
             .iter()
-            .map(|(id, genome)| {
-                let total: f64 = (0..k).map(|scenario| run.done[&EvalKey { genome: *id, scenario }].fitness).sum();
-                Parent { id: *id, genome: *genome, fitness: total / f64::from(k) }
-            })
+            .map(|(id, genome)| Parent { id: *id, genome: *genome, fitness: run.fitness(*id) })
             .collect();
         let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
         let summary = GenerationSummary::of(run.generation, &fitness);
@@ -102,17 +98,12 @@ impl Scheduler {
             let offspring = ga::next_generation(&run.config.ga, run.config.seed, next, &parents);
             let scenarios = generation_scenarios(&run.config, next)?;
             let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
-            let (done, reused) = reuse_known(run, &rows);
+            let Reused { done, rows: reused, confirmed } = reuse_known(run, &rows);
             let mut next_run =
                 RunState::new(run.campaign_id, run.config.clone(), run.status, next, members(&rows), scenarios, done);
-            // A copy of a confirmed result is confirmed; the others are checked if they come to matter.
-            for row in &reused {
-                next_run
-                    .producers
-                    .insert(EvalKey { genome: row.genome_id, scenario: row.scenario_index }, REUSED.to_owned());
-            }
-            next_run.confirmed = confirmed_copies(run, &rows);
-            let confirmed: Vec<_> = next_run.confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
+            next_run.producers = reused.iter().map(|row| (row.key(), REUSED.to_owned())).collect();
+            next_run.confirmed = confirmed.iter().copied().collect();
+            let confirmed: Vec<_> = confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
             ops.push(WriteOp::InsertGeneration(rows));
             if !reused.is_empty() {
                 ops.push(WriteOp::InsertEvaluations(reused));
@@ -128,50 +119,40 @@ impl Scheduler {
     }
 }
 
-/// The next generation's reused results whose source result was confirmed.
-fn confirmed_copies(finished: &RunState, next: &GenerationRows) -> std::collections::HashSet<EvalKey> {
-    let confirmed: std::collections::HashSet<([u64; 9], &str)> = finished
-        .confirmed
-        .iter()
-        .filter_map(|key| {
-            let genome = finished.genome(key.genome)?;
-            Some((genome.to_array().map(f64::to_bits), finished.scenarios[key.scenario as usize].hash.as_str()))
-        })
-        .collect();
-    let mut out = std::collections::HashSet::new();
-    for g in &next.genomes {
-        let bits = g.genome.to_array().map(f64::to_bits);
-        for (k, (hash, _)) in next.scenarios.iter().enumerate() {
-            if confirmed.contains(&(bits, hash.as_str())) {
-                out.insert(EvalKey { genome: g.id, scenario: k as u32 });
-            }
-        }
-    }
-    out
+/// What the next generation takes over from the finished one: the known results, their rows, and those of
+/// them whose source result was confirmed (a copy of a confirmed result is confirmed; the others are checked
+/// if they come to matter).
+struct Reused {
+    done: HashMap<EvalKey, Metrics>,
+    rows: Vec<EvaluationRow>,
+    confirmed: Vec<EvalKey>,
 }
 
 /// Results of the next generation that are already known. Evaluation is a pure function of (genes,
 /// scenario): a genome of the next generation identical to one of the finished generation (elites,
 /// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
 /// gets the stored metrics instead of a second simulation.
-fn reuse_known(finished: &RunState, next: &GenerationRows) -> (HashMap<EvalKey, Metrics>, Vec<EvaluationRow>) {
-    let known: HashMap<([u64; 9], &str), Metrics> = finished
-        .keys()
-        .filter_map(|key| {
-            let genome = finished.genome(key.genome)?;
-            let hash = finished.scenarios[key.scenario as usize].hash.as_str();
-            Some(((genome.to_array().map(f64::to_bits), hash), *finished.done.get(&key)?))
-        })
-        .collect();
-    let mut done = HashMap::new();
-    let mut rows = Vec::new();
+fn reuse_known(finished: &RunState, next: &GenerationRows) -> Reused {
+    // Identical genomes of the finished generation have identical results; the copy is confirmed if any
+    // of them was.
+    let mut known: HashMap<([u64; 9], &str), (Metrics, bool)> = HashMap::new();
+    for key in finished.keys() {
+        let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
+        let hash = finished.scenarios[key.scenario as usize].hash.as_str();
+        let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert((*metrics, false));
+        entry.1 |= finished.confirmed.contains(&key);
+    }
+    let mut reused = Reused { done: HashMap::new(), rows: Vec::new(), confirmed: Vec::new() };
     for genome in &next.genomes {
         let bits = genome.genome.to_array().map(f64::to_bits);
         for (scenario, (hash, _)) in next.scenarios.iter().enumerate() {
-            if let Some(metrics) = known.get(&(bits, hash.as_str())) {
+            if let Some((metrics, confirmed)) = known.get(&(bits, hash.as_str())) {
                 let key = EvalKey { genome: genome.id, scenario: scenario as u32 };
-                done.insert(key, *metrics);
-                rows.push(EvaluationRow {
+                reused.done.insert(key, *metrics);
+                if *confirmed {
+                    reused.confirmed.push(key);
+                }
+                reused.rows.push(EvaluationRow {
                     genome_id: genome.id,
                     scenario_index: key.scenario,
                     scenario_hash: hash.clone(),
@@ -182,5 +163,5 @@ fn reuse_known(finished: &RunState, next: &GenerationRows) -> (HashMap<EvalKey, 
             }
         }
     }
-    (done, rows)
+    reused
 }

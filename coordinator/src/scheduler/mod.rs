@@ -251,12 +251,11 @@ impl Scheduler {
 
     fn loaded_state(run: LoadedRun) -> Result<RunState> {
         let scenarios = generation_scenarios(&run.config, run.generation)?;
-        let key = |e: &crate::store::EvaluationRow| EvalKey { genome: e.genome_id, scenario: e.scenario_index };
-        let done = run.evaluations.iter().map(|e| (key(e), e.metrics)).collect();
+        let done = run.evaluations.iter().map(|e| (e.key(), e.metrics)).collect();
         let mut state =
             RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
-        state.attempts = run.evaluations.iter().map(|e| (key(e), e.attempt)).collect();
-        state.producers = run.evaluations.iter().map(|e| (key(e), e.worker_id.clone())).collect();
+        state.attempts = run.evaluations.iter().map(|e| (e.key(), e.attempt)).collect();
+        state.producers = run.evaluations.iter().map(|e| (e.key(), e.worker_id.clone())).collect();
         state.confirmed =
             run.confirmed.iter().map(|(genome, scenario)| EvalKey { genome: *genome, scenario: *scenario }).collect();
         Ok(state)
@@ -366,12 +365,6 @@ impl Scheduler {
     /// How many results this coordinator has evaluated itself to confirm them since it started.
     pub fn verified_count(&self) -> u64 {
         self.verified.load(std::sync::atomic::Ordering::Relaxed)
-    }
-
-    /// Evaluations stored so far in the current generations of a campaign's live runs.
-    pub fn evaluations_in_flight(&self, campaign_id: i64) -> u64 {
-        let state = self.lock();
-        state.runs.values().filter(|r| r.campaign_id == campaign_id).map(|r| r.done.len() as u64).sum()
     }
 
     /// Waits until every queued write is committed (used at shutdown and by tests).

@@ -40,9 +40,8 @@ fn spot_checked(run_seed: u64, key: EvalKey, fraction: f64) -> bool {
 fn to_check(run: &RunState) -> Vec<EvalKey> {
     let policy = run.config.verification;
     let k = run.config.scenarios_per_genome;
-    let mean =
-        |id| (0..k).map(|scenario| run.done[&EvalKey { genome: id, scenario }].fitness).sum::<f64>() / f64::from(k);
-    let mut ranked: Vec<(usize, f64)> = run.genomes.iter().enumerate().map(|(i, (id, _))| (i, mean(*id))).collect();
+    let mut ranked: Vec<(usize, f64)> =
+        run.genomes.iter().enumerate().map(|(i, (id, _))| (i, run.fitness(*id))).collect();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let top = (run.config.ga.elites + policy.top_extra) as usize;
     let mut keys: Vec<EvalKey> = ranked

@@ -8,7 +8,7 @@ use sqlx::sqlite::SqliteConnection;
 use sqlx::{Connection, QueryBuilder, Sqlite};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{GenerationSummary, GenomeId, RunId, RunStatus};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, RunId, RunStatus};
 use crate::store::rows::{GENE_COLUMNS, METRIC_COLUMNS};
 
 /// Rows per multi-row statement: well under SQLite's limit of 32766 bound parameters at 16 columns.
@@ -55,6 +55,13 @@ pub struct EvaluationRow {
     pub worker_id: String,
     /// How many times the evaluation had been leased.
     pub attempt: u32,
+}
+
+impl EvaluationRow {
+    /// The evaluation it stores.
+    pub fn key(&self) -> EvalKey {
+        EvalKey { genome: self.genome_id, scenario: self.scenario_index }
+    }
 }
 
 /// A run of a new campaign, with its generation 0.
