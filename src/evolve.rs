@@ -20,7 +20,8 @@ use crate::serve::shutdown_signal;
 pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
     let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
     let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads, args.new).await?;
-    summary(&store, campaign_id, args.json).await
+    summary(&store, campaign_id, args.json).await?;
+    crate::remote::no_failed_runs(&store.list_runs(Some(campaign_id)).await?)
 }
 
 /// Runs a campaign to its end in this process: a coordinator on a loopback port and a worker with

@@ -70,7 +70,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Submit(args) => remote::submit(args).await,
         Command::Watch(args) => {
             let mut client = backend::connect(&args.coordinator, Some(&args.auth)).await?;
-            remote::watch(&mut client, args.campaign).await
+            remote::no_failed_runs(&remote::watch(&mut client, args.campaign).await?)
         }
         Command::Pause(args) => remote::control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
         Command::Resume(args) => remote::control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
@@ -88,8 +88,13 @@ async fn dispatch(command: Command) -> Result<()> {
             print_runs(&runs, args.source.json)
         }
         Command::History(args) => {
-            let history = args.source.location.open().await?.history(run_id(args.run)?).await?;
-            print_history(&history, args.source.json)
+            let mut source = args.source.location.open().await?;
+            let run = source.run(run_id(args.run)?).await?;
+            print_history(&source.history(run.run_id).await?, args.source.json)?;
+            if let Some(failure) = &run.failure {
+                eprintln!("run {} failed after {} generations: {failure}", run.run_id, run.generations_done);
+            }
+            Ok(())
         }
         Command::Lineage(args) => {
             let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?).await?;

@@ -72,6 +72,11 @@ pub fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
             r.best_fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
         )?;
     }
+    for r in runs {
+        if let Some(failure) = &r.failure {
+            outln!("run {} failed: {failure}", r.run_id)?;
+        }
+    }
     Ok(())
 }
 

@@ -5,11 +5,12 @@ use std::pin::Pin;
 
 use anyhow::Result;
 use evoadapt_coordinator::convert;
-use evoadapt_coordinator::model::RunInfo;
+use evoadapt_coordinator::model::{RunInfo, RunStatus};
 use evoadapt_proto::v1 as pb;
 
 use crate::backend::{Client, connect, run_id};
 use crate::cli::{RunControl, SubmitArgs};
+use crate::exit::CliError;
 use crate::output::{outln, print_runs};
 use crate::progress;
 
@@ -26,8 +27,8 @@ pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
     }
 }
 
-/// Follows a campaign's progress until every run has ended.
-pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
+/// Follows a campaign's progress until every run has ended; returns the runs as they ended.
+pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<Vec<RunInfo>> {
     let mut stream = client.watch_campaign(convert::watch_request(campaign_id)).await?.into_inner();
     let mut display = progress::CampaignProgress::new(campaign_id);
     while let Some(update) = stream.message().await? {
@@ -35,7 +36,7 @@ pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
         display.update(&runs, update.evaluations_done);
         if update.finished {
             display.finish();
-            return Ok(());
+            return Ok(runs);
         }
     }
     display.finish();
@@ -44,6 +45,17 @@ pub(crate) async fn watch(client: &mut Client, campaign_id: u64) -> Result<()> {
         "the coordinator closed the stream before campaign {campaign_id} finished (it is stopping); watch again once it is back"
     ))
     .into())
+}
+
+/// An error naming every failed run and why it failed, if any did: a campaign with a failed run did not
+/// do what was asked, so the command must not exit 0.
+pub(crate) fn no_failed_runs(runs: &[RunInfo]) -> Result<()> {
+    let failed: Vec<String> = runs
+        .iter()
+        .filter(|r| r.status == RunStatus::Failed)
+        .map(|r| format!("run {} failed: {}", r.run_id, r.failure.as_deref().unwrap_or("no reason stored")))
+        .collect();
+    if failed.is_empty() { Ok(()) } else { Err(CliError::failure(failed.join("; ")).into()) }
 }
 
 /// One of the run-control calls of the campaign service.

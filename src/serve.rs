@@ -32,8 +32,8 @@ pub(crate) async fn worker(args: WorkerArgs) -> Result<()> {
     }
     let stats = stats?;
     eprintln!(
-        "worker stopped: {} evaluated, {} accepted, {} duplicates, {} dropped",
-        stats.evaluated, stats.accepted, stats.duplicates, stats.dropped
+        "worker stopped: {} evaluated, {} accepted, {} duplicates, {} dropped, {} failed",
+        stats.evaluated, stats.accepted, stats.duplicates, stats.dropped, stats.failed
     );
     Ok(())
 }

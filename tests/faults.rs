@@ -346,3 +346,136 @@ fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() 
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
     assert_eq!(stored, distinct, "one evaluation per genome and scenario");
 }
+
+/// A worker that cannot evaluate some tasks: it reports the first task of each lease as failed (every
+/// task when `fail_all`) and submits the true results of the others, until the flag is set (or a minute
+/// has passed). Returns how many failures it reported.
+fn failing_worker(
+    url: String,
+    fail_all: bool,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+) -> std::thread::JoinHandle<usize> {
+    use evoadapt_proto::convert::{genes_from, metrics_to};
+    use evoadapt_proto::v1 as pb;
+    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
+    std::thread::spawn(move || {
+        block_on(async move {
+            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
+            let mut client = WorkerServiceClient::new(channel);
+            let me = client
+                .register(pb::RegisterRequest {
+                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+                    sim_version: evoadapt_sim::SIM_VERSION.into(),
+                    name: "broken".into(),
+                    threads: 1,
+                })
+                .await
+                .expect("register")
+                .into_inner();
+            let mut reported = 0;
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while Instant::now() < deadline && !stop.load(std::sync::atomic::Ordering::Relaxed) {
+                let request = pb::LeaseRequest {
+                    worker_id: me.worker_id.clone(),
+                    session_secret: me.session_secret.clone(),
+                    max_tasks: 4,
+                    wait_ms: 200,
+                };
+                let Ok(lease) = client.lease(request).await else { break };
+                let lease = lease.into_inner();
+                if lease.lease_id.is_empty() {
+                    continue;
+                }
+                let (mut results, mut failures) = (Vec::new(), Vec::new());
+                for (i, task) in lease.tasks.iter().enumerate() {
+                    if fail_all || i == 0 {
+                        failures.push(pb::TaskFailure {
+                            genome_id: task.genome_id,
+                            scenario_index: task.scenario_index,
+                            reason: "the test's broken worker cannot evaluate this".into(),
+                        });
+                        continue;
+                    }
+                    let scenario: evoadapt_sim::Scenario =
+                        serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
+                    let genome = genes_from(task.genes.as_ref(), "genes").expect("genes");
+                    let metrics = evoadapt_sim::evaluate(&genome, &scenario).expect("valid");
+                    results.push(pb::EvaluationResult {
+                        genome_id: task.genome_id,
+                        scenario_index: task.scenario_index,
+                        metrics: Some(metrics_to(&metrics)),
+                    });
+                }
+                if !results.is_empty() {
+                    let submit = pb::SubmitRequest {
+                        worker_id: me.worker_id.clone(),
+                        session_secret: me.session_secret.clone(),
+                        lease_id: lease.lease_id.clone(),
+                        results,
+                    };
+                    client.submit(submit).await.expect("submit");
+                }
+                reported += failures.len();
+                let release = pb::ReleaseRequest {
+                    worker_id: me.worker_id.clone(),
+                    session_secret: me.session_secret.clone(),
+                    lease_id: lease.lease_id,
+                    failures,
+                };
+                client.release(release).await.expect("release");
+            }
+            reported
+        })
+    })
+}
+
+#[test]
+fn tasks_that_fail_on_one_worker_are_done_by_another_and_change_nothing() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let honest = uninterrupted(dir.path());
+    let coordinator = start_coordinator(&dir.path().join("failing.db"), "127.0.0.1:0", &[]);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let broken = failing_worker(coordinator.url.clone(), false, stop.clone());
+    wait_for_workers(&coordinator.db, 1);
+    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
+    std::thread::sleep(Duration::from_millis(300));
+    let _worker = start_worker(&coordinator.url, 2, &[]);
+    wait_until(Duration::from_secs(90), "the campaign", || all_finished(&coordinator.db));
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    let reported = broken.join().expect("broken worker");
+    eprintln!("the broken worker reported {reported} failed tasks");
+    assert!(reported > 0, "it did fail tasks");
+    assert_eq!(snapshot(&coordinator.db), honest, "every failed task was evaluated by the honest worker");
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!(stored, distinct, "one evaluation per genome and scenario");
+}
+
+#[test]
+fn a_task_that_fails_on_max_task_failures_workers_fails_its_run_and_says_why() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("failed.db"), "127.0.0.1:0", &[]);
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let brokens: Vec<_> = (0..2).map(|_| failing_worker(coordinator.url.clone(), true, stop.clone())).collect();
+    wait_for_workers(&coordinator.db, 2);
+    let campaign = submit(
+        &coordinator.url,
+        dir.path(),
+        "seeds = [1]\nmax_task_failures = 2\n[ga]\npopulation = 4\ngenerations = 2\n",
+    );
+    let watched = run_cli(&["watch", &campaign.to_string(), "--coordinator", &coordinator.url]);
+    let stderr = String::from_utf8_lossy(&watched.stderr);
+    assert_eq!(watched.status.code(), Some(1), "a campaign with a failed run is not a success: {stderr}");
+    assert!(stderr.contains("run 1 failed: genome"), "{stderr}");
+    assert!(stderr.contains("failed on 2 different workers (max_task_failures = 2)"), "{stderr}");
+    assert!(stderr.contains("the test's broken worker cannot evaluate this"), "{stderr}");
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    for broken in brokens {
+        broken.join().expect("broken worker");
+    }
+    let listed = run_cli(&["runs", "--db", coordinator.db.to_str().expect("utf-8")]);
+    let stdout = String::from_utf8_lossy(&listed.stdout);
+    assert!(listed.status.success());
+    assert!(stdout.contains(" failed ") && stdout.contains("run 1 failed: genome"), "{stdout}");
+    let history = run_cli(&["history", "1", "--db", coordinator.db.to_str().expect("utf-8")]);
+    assert!(String::from_utf8_lossy(&history.stderr).contains("run 1 failed after 0 generations"));
+}

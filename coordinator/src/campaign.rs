@@ -183,6 +183,10 @@ pub struct CampaignSpec {
     pub initial_genomes: Vec<Genome>,
     /// How workers' results are confirmed before they can matter.
     pub verification: VerificationPolicy,
+    /// Different workers an evaluation may fail on before its run is marked failed (default 3). An
+    /// evaluation that failed on a worker is never leased to that worker again, so a run whose every
+    /// worker has failed one of its evaluations fails sooner.
+    pub max_task_failures: u32,
 }
 
 /// How workers' results are confirmed before they can decide anything. Evaluation is deterministic, so a
@@ -224,8 +228,19 @@ impl Default for CampaignSpec {
             path_regime: PathRegime::Fixed,
             initial_genomes: Vec::new(),
             verification: VerificationPolicy::default(),
+            max_task_failures: DEFAULT_MAX_TASK_FAILURES,
         }
     }
+}
+
+/// Default of [`CampaignSpec::max_task_failures`].
+pub const DEFAULT_MAX_TASK_FAILURES: u32 = 3;
+
+/// Largest [`CampaignSpec::max_task_failures`]: the failures of one evaluation are kept in memory.
+pub const MAX_TASK_FAILURES: u32 = 100;
+
+fn default_max_task_failures() -> u32 {
+    DEFAULT_MAX_TASK_FAILURES
 }
 
 /// Everything one run needs, stored with the run.
@@ -253,6 +268,9 @@ pub struct RunConfig {
     /// How results are confirmed (runs stored before verification existed get the default).
     #[serde(default)]
     pub verification: VerificationPolicy,
+    /// Different workers an evaluation may fail on before the run fails.
+    #[serde(default = "default_max_task_failures")]
+    pub max_task_failures: u32,
 }
 
 impl CampaignSpec {
@@ -314,6 +332,12 @@ impl CampaignSpec {
                 self.verification.spot_fraction
             )));
         }
+        if !(1..=MAX_TASK_FAILURES).contains(&self.max_task_failures) {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "max_task_failures: must lie in 1..={MAX_TASK_FAILURES}, got {}",
+                self.max_task_failures
+            )));
+        }
         let variants = self.variants()?;
         if variants.is_empty() {
             return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
@@ -354,6 +378,7 @@ impl CampaignSpec {
                         path_regime: self.path_regime,
                         initial_genomes: self.initial_genomes.clone(),
                         verification: self.verification,
+                        max_task_failures: self.max_task_failures,
                         sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
                     });
                 }

@@ -11,7 +11,7 @@ use evoadapt_sim::{Genome, Metrics, Scenario};
 use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection, VerificationPolicy};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
-use crate::scheduler::{Grant, SubmitOutcome, Submitted, WorkerSession};
+use crate::scheduler::{Grant, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
 use crate::store::Page;
 use evoadapt_proto::auth::SessionSecret;
 
@@ -117,6 +117,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 spot_fraction: v.spot_fraction.unwrap_or(defaults.verification.spot_fraction),
             },
         },
+        max_task_failures: s.max_task_failures.unwrap_or(defaults.max_task_failures),
         path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
             pb::PathRegime::Fixed => Some(PathRegime::Fixed),
             pb::PathRegime::PerRun => Some(PathRegime::PerRun),
@@ -169,6 +170,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             top_extra: Some(spec.verification.top_extra),
             spot_fraction: Some(spec.verification.spot_fraction),
         }),
+        max_task_failures: Some(spec.max_task_failures),
     }
 }
 
@@ -178,6 +180,7 @@ fn status_to(s: RunStatus) -> pb::RunStatus {
         RunStatus::Paused => pb::RunStatus::Paused,
         RunStatus::Cancelled => pb::RunStatus::Cancelled,
         RunStatus::Finished => pb::RunStatus::Finished,
+        RunStatus::Failed => pb::RunStatus::Failed,
     }
 }
 
@@ -196,6 +199,7 @@ pub fn run_to(r: &RunInfo) -> pb::Run {
         best_genome_id: r.best_genome_id.map(|g| g.0 as u64),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
+        failure: r.failure.clone().unwrap_or_default(),
     }
 }
 
@@ -206,6 +210,7 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         Ok(pb::RunStatus::Paused) => RunStatus::Paused,
         Ok(pb::RunStatus::Cancelled) => RunStatus::Cancelled,
         Ok(pb::RunStatus::Finished) => RunStatus::Finished,
+        Ok(pb::RunStatus::Failed) => RunStatus::Failed,
         _ => {
             return Err(invalid(format!("run.status has unknown value {}", r.status)));
         }
@@ -223,6 +228,7 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         best_genome_id: r.best_genome_id.map(|g| GenomeId(g as i64)),
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
+        failure: (!r.failure.is_empty()).then(|| r.failure.clone()),
     })
 }
 
@@ -331,6 +337,23 @@ pub fn submitted_from(results: &[pb::EvaluationResult]) -> Result<Vec<Submitted>
                     scenario: res.scenario_index,
                 },
                 metrics: metrics_from(res.metrics.as_ref(), &format!("results[{i}].metrics"))?,
+            })
+        })
+        .collect()
+}
+
+/// A release's task failures from the wire, each field checked.
+pub fn failures_from(failures: &[pb::TaskFailure]) -> Result<Vec<TaskFailure>> {
+    failures
+        .iter()
+        .enumerate()
+        .map(|(i, f)| {
+            Ok(TaskFailure {
+                key: EvalKey {
+                    genome: genome_id_from(f.genome_id, &format!("failures[{i}].genome_id"))?,
+                    scenario: f.scenario_index,
+                },
+                reason: f.reason.clone(),
             })
         })
         .collect()
@@ -525,6 +548,9 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
         max_worker_threads: crate::scheduler::MAX_WORKER_THREADS,
         max_registered_workers: crate::scheduler::MAX_REGISTERED_WORKERS as u64,
         token_required: info.token_required,
+        max_watch_streams: crate::service::MAX_WATCH_STREAMS as u32,
+        max_watch_streams_per_client: crate::service::MAX_WATCH_STREAMS_PER_CLIENT as u32,
+        max_task_failures: c::MAX_TASK_FAILURES,
     }
 }
 

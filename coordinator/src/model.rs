@@ -82,6 +82,8 @@ pub enum RunStatus {
     Cancelled,
     /// Every generation is done; final.
     Finished,
+    /// An evaluation failed on as many workers as its campaign allows; final (the reason is stored).
+    Failed,
 }
 
 impl RunStatus {
@@ -92,19 +94,20 @@ impl RunStatus {
             RunStatus::Paused => "paused",
             RunStatus::Cancelled => "cancelled",
             RunStatus::Finished => "finished",
+            RunStatus::Failed => "failed",
         }
     }
 
     /// Parses a stored name.
     pub fn parse(name: &str) -> Option<RunStatus> {
-        [RunStatus::Running, RunStatus::Paused, RunStatus::Cancelled, RunStatus::Finished]
+        [RunStatus::Running, RunStatus::Paused, RunStatus::Cancelled, RunStatus::Finished, RunStatus::Failed]
             .into_iter()
             .find(|s| s.name() == name)
     }
 
     /// Whether the run can make no more progress.
     pub fn is_final(self) -> bool {
-        matches!(self, RunStatus::Cancelled | RunStatus::Finished)
+        matches!(self, RunStatus::Cancelled | RunStatus::Finished | RunStatus::Failed)
     }
 }
 
@@ -135,6 +138,8 @@ pub struct RunInfo {
     pub sim_version: String,
     /// Full configuration as JSON.
     pub config_json: String,
+    /// Why a failed run failed.
+    pub failure: Option<String>,
 }
 
 /// Summary of one completed generation.

@@ -8,12 +8,13 @@ use evoadapt_proto::auth::{ClientAuth, SessionSecret};
 use evoadapt_proto::convert::{genes_from, metrics_to};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
-use evoadapt_sim::{Genome, Metrics};
+use evoadapt_sim::Genome;
 use tonic::Status;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
 use crate::WorkerConfig;
+use crate::evaluate::Outcome;
 
 /// The worker's gRPC client, with the bearer token added to every call.
 pub(crate) type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
@@ -116,27 +117,63 @@ impl Session {
     }
 }
 
-/// A lease's results, ready to submit (and to submit again if the first attempt fails).
-pub(crate) fn submission(session: &Session, lease: &Lease, metrics: &[Metrics]) -> pb::SubmitRequest {
-    pb::SubmitRequest {
-        worker_id: session.worker_id.clone(),
-        session_secret: session.secret.expose().to_owned(),
-        lease_id: lease.id.clone(),
-        results: lease
-            .tasks
-            .iter()
-            .zip(metrics)
-            .map(|(task, m)| pb::EvaluationResult {
-                genome_id: task.genome_id,
-                scenario_index: task.scenario_index,
-                metrics: Some(metrics_to(m)),
-            })
-            .collect(),
+/// What goes back for a lease, ready to send (and to send again if an attempt fails): its results, and
+/// the lease given back with the tasks that failed and why.
+#[derive(Debug, Clone)]
+pub(crate) struct Report {
+    pub submit: Option<pb::SubmitRequest>,
+    pub release: Option<pb::ReleaseRequest>,
+}
+
+impl Report {
+    /// A lease's report from its tasks' outcomes (in task order).
+    pub fn new(session: &Session, lease: &Lease, outcomes: &[Outcome]) -> Report {
+        let (mut results, mut failures) = (Vec::new(), Vec::new());
+        for (task, outcome) in lease.tasks.iter().zip(outcomes) {
+            match outcome {
+                Ok(m) => results.push(pb::EvaluationResult {
+                    genome_id: task.genome_id,
+                    scenario_index: task.scenario_index,
+                    metrics: Some(metrics_to(m)),
+                }),
+                Err(error) => failures.push(pb::TaskFailure {
+                    genome_id: task.genome_id,
+                    scenario_index: task.scenario_index,
+                    reason: error.to_string(),
+                }),
+            }
+        }
+        let worker_id = session.worker_id.clone();
+        let session_secret = session.secret.expose().to_owned();
+        Report {
+            release: (!failures.is_empty()).then(|| pb::ReleaseRequest {
+                worker_id: worker_id.clone(),
+                session_secret: session_secret.clone(),
+                lease_id: lease.id.clone(),
+                failures,
+            }),
+            submit: (!results.is_empty()).then(|| pb::SubmitRequest {
+                worker_id,
+                session_secret,
+                lease_id: lease.id.clone(),
+                results,
+            }),
+        }
+    }
+
+    /// Results it carries.
+    pub fn results(&self) -> usize {
+        self.submit.as_ref().map_or(0, |s| s.results.len())
     }
 }
 
+/// Gives a lease back with the tasks that failed.
+pub(crate) async fn release(mut client: Client, request: pb::ReleaseRequest) -> Result<(), Status> {
+    client.release(request).await.map(|_| ())
+}
+
 /// Submits results: (accepted, duplicates and mismatches).
-pub(crate) async fn submit(client: &mut Client, request: pb::SubmitRequest) -> Result<(u32, u32), Status> {
+pub(crate) async fn submit(mut client: Client, request: pb::SubmitRequest) -> Result<(u32, u32), Status> {
     let r = client.submit(request).await?.into_inner();
     Ok((r.accepted, r.duplicates + r.mismatches))
 }

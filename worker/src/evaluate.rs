@@ -9,8 +9,8 @@ use evoadapt_sim::{Metrics, PreparedScenario, Scenario};
 use crate::Counters;
 use crate::client::{Lease, Task};
 
-/// Why a lease could not be evaluated. The worker leaves such a lease to expire, so the coordinator can
-/// hand it to another worker.
+/// Why a task could not be evaluated. The worker reports it when it gives the lease back, so that the
+/// coordinator hands the task to another worker (and fails its run if no worker can evaluate it).
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum EvaluationError {
     /// A scenario does not parse, does not match its hash, or cannot be built.
@@ -37,16 +37,15 @@ pub enum EvaluationError {
     Panicked,
 }
 
-/// Evaluates every task of a lease on `threads` threads; the metrics keep the lease's task order.
-pub(crate) fn evaluate_lease(
-    lease: &Lease,
-    threads: usize,
-    counters: &Counters,
-) -> Result<Vec<Metrics>, EvaluationError> {
-    let prepared = prepare_scenarios(&lease.scenarios)?;
+/// One task's outcome.
+pub(crate) type Outcome = Result<Metrics, EvaluationError>;
+
+/// Evaluates every task of a lease on `threads` threads; the outcomes keep the lease's task order. A task
+/// fails alone: a scenario that cannot be built fails the tasks that use it, not the others.
+pub(crate) fn evaluate_lease(lease: &Lease, threads: usize, counters: &Counters) -> Vec<Outcome> {
+    let prepared = prepare_scenarios(&lease.scenarios);
     let next = AtomicUsize::new(0);
-    let slots: Vec<Mutex<Option<Result<Metrics, EvaluationError>>>> =
-        lease.tasks.iter().map(|_| Mutex::new(None)).collect();
+    let slots: Vec<Mutex<Option<Outcome>>> = lease.tasks.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
         for _ in 0..threads.min(lease.tasks.len()) {
             scope.spawn(|| {
@@ -67,27 +66,33 @@ pub(crate) fn evaluate_lease(
     slots.into_iter().map(|slot| slot.into_inner().ok().flatten().unwrap_or(Err(EvaluationError::Panicked))).collect()
 }
 
+/// Each scenario of a lease, built, or why it cannot be.
 fn prepare_scenarios(
     scenarios: &HashMap<String, String>,
-) -> Result<HashMap<String, PreparedScenario>, EvaluationError> {
+) -> HashMap<String, Result<PreparedScenario, EvaluationError>> {
     let invalid = |hash: &str, reason: String| EvaluationError::Scenario { hash: hash.to_owned(), reason };
     scenarios
         .iter()
         .map(|(hash, json)| {
-            let scenario: Scenario = serde_json::from_str(json).map_err(|e| invalid(hash, e.to_string()))?;
-            if scenario.content_hash() != *hash {
-                return Err(invalid(hash, "does not match its content hash".into()));
-            }
-            let prepared = PreparedScenario::new(&scenario).map_err(|e| invalid(hash, e.to_string()))?;
-            Ok((hash.clone(), prepared))
+            let prepared =
+                serde_json::from_str::<Scenario>(json).map_err(|e| invalid(hash, e.to_string())).and_then(|scenario| {
+                    if scenario.content_hash() == *hash {
+                        PreparedScenario::new(&scenario).map_err(|e| invalid(hash, e.to_string()))
+                    } else {
+                        Err(invalid(hash, "does not match its content hash".into()))
+                    }
+                });
+            (hash.clone(), prepared)
         })
         .collect()
 }
 
-fn evaluate_task(task: &Task, prepared: &HashMap<String, PreparedScenario>) -> Result<Metrics, EvaluationError> {
+fn evaluate_task(task: &Task, prepared: &HashMap<String, Result<PreparedScenario, EvaluationError>>) -> Outcome {
     let scenario = prepared
         .get(&task.scenario_hash)
-        .ok_or_else(|| EvaluationError::MissingScenario(task.scenario_hash.clone()))?;
+        .ok_or_else(|| EvaluationError::MissingScenario(task.scenario_hash.clone()))?
+        .as_ref()
+        .map_err(Clone::clone)?;
     scenario
         .evaluate(&task.genome)
         .map_err(|e| EvaluationError::Genome { genome_id: task.genome_id, reason: e.to_string() })
@@ -124,28 +129,31 @@ mod tests {
         let direct: Vec<Metrics> =
             genomes.iter().map(|g| evoadapt_sim::evaluate(g, &scenario).expect("valid")).collect();
         for threads in [1, 2, 8] {
-            let got = evaluate_lease(&lease(&scenario, &genomes), threads, &Counters::default()).expect("evaluates");
-            assert!(got.iter().zip(&direct).all(|(a, b)| a.bit_eq(b)), "threads {threads}");
+            let got = evaluate_lease(&lease(&scenario, &genomes), threads, &Counters::default());
+            assert_eq!(got.len(), direct.len());
+            assert!(got.iter().zip(&direct).all(|(a, b)| a.as_ref().is_ok_and(|a| a.bit_eq(b))), "threads {threads}");
         }
     }
 
     #[test]
-    fn a_scenario_that_does_not_match_its_hash_or_is_missing_is_refused() {
+    fn a_task_whose_scenario_does_not_match_its_hash_or_is_missing_fails_alone() {
         let scenario = Scenario::preset("tiny").expect("preset");
-        let good = lease(&scenario, &[Genome::baseline()]);
+        let good = lease(&scenario, &[Genome::baseline(), Genome::baseline()]);
         let hash = good.tasks[0].scenario_hash.clone();
         let mut tampered = good.clone();
         let json = tampered.scenarios[&hash].replace("\"noise_seed\":", "\"noise_seed\":1");
         tampered.scenarios.insert(hash.clone(), json);
-        assert_eq!(
-            evaluate_lease(&tampered, 1, &Counters::default()).expect_err("tampered").to_string(),
-            format!("scenario {hash}: does not match its content hash")
-        );
+        let outcomes = evaluate_lease(&tampered, 1, &Counters::default());
+        for outcome in &outcomes {
+            assert_eq!(
+                outcome.as_ref().expect_err("tampered").to_string(),
+                format!("scenario {hash}: does not match its content hash")
+            );
+        }
         let mut missing = good;
-        missing.tasks[0].scenario_hash = "elsewhere".into();
-        assert_eq!(
-            evaluate_lease(&missing, 1, &Counters::default()),
-            Err(EvaluationError::MissingScenario("elsewhere".into()))
-        );
+        missing.tasks[1].scenario_hash = "elsewhere".into();
+        let outcomes = evaluate_lease(&missing, 2, &Counters::default());
+        assert!(outcomes[0].is_ok(), "the other task is evaluated");
+        assert_eq!(outcomes[1], Err(EvaluationError::MissingScenario("elsewhere".into())));
     }
 }

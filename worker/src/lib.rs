@@ -109,6 +109,8 @@ pub struct WorkerStats {
     pub duplicates: u64,
     /// Results dropped because they could not be delivered in time.
     pub dropped: u64,
+    /// Tasks that could not be evaluated here (reported to the coordinator with their reasons).
+    pub failed: u64,
 }
 
 /// Live counters a caller can watch (for progress display).
@@ -241,7 +243,8 @@ impl Worker {
                     return Next::Reconnect;
                 }
             };
-            let Some(metrics) = self.evaluate(session, &lease).await else { continue };
+            let Some(outcomes) = self.evaluate(session, &lease).await else { continue };
+            let report = client::Report::new(session, &lease, &outcomes);
             // Deliver in the background while the next lease is evaluated, so the cores do not wait for
             // the coordinator's commit.
             let reconnect = match self.in_flight.take() {
@@ -252,7 +255,7 @@ impl Worker {
                         // Stopping: the new results are dropped (never submitted, so the coordinator
                         // re-leases them) and the previous delivery gets the grace period in `run`.
                         _ = watcher.wait_for(|s| *s) => {
-                            self.stats.dropped += metrics.len() as u64;
+                            self.stats.dropped += report.results() as u64;
                             self.in_flight = Some((previous, results));
                             return Next::Stop;
                         }
@@ -261,9 +264,9 @@ impl Worker {
                 None => false,
             };
             let heartbeat = spawn_heartbeat(session.clone(), lease.id.clone());
-            let request = client::submission(session, &lease, &metrics);
-            let delivery = tokio::spawn(deliver(session.client.clone(), request, heartbeat, session.lease_timeout));
-            self.in_flight = Some((delivery, metrics.len()));
+            let results = report.results();
+            let delivery = tokio::spawn(deliver(session.client.clone(), report, heartbeat, session.lease_timeout));
+            self.in_flight = Some((delivery, results));
             if reconnect {
                 return Next::Reconnect;
             }
@@ -271,29 +274,33 @@ impl Worker {
         }
     }
 
-    /// Evaluates a lease on all threads while a heartbeat keeps it alive; `None` if it cannot be (the
-    /// lease is left to expire, so another worker gets it).
-    async fn evaluate(&mut self, session: &Session, lease: &Lease) -> Option<Vec<evoadapt_sim::Metrics>> {
+    /// Evaluates a lease on all threads while a heartbeat keeps it alive; `None` if the evaluation itself
+    /// broke (the lease is left to expire, so another worker gets it).
+    async fn evaluate(&mut self, session: &Session, lease: &Lease) -> Option<Vec<evaluate::Outcome>> {
         let started = Instant::now();
         let heartbeat = spawn_heartbeat(session.clone(), lease.id.clone());
         let (threads, counters, owned) = (self.config.threads, self.counters.clone(), lease.clone());
         let evaluated = tokio::task::spawn_blocking(move || evaluate::evaluate_lease(&owned, threads, &counters)).await;
         heartbeat.abort();
-        let metrics = match evaluated {
-            Ok(Ok(metrics)) => metrics,
-            Ok(Err(error)) => {
-                tracing::error!(%error, lease = %lease.id, "lease could not be evaluated; leaving it to expire");
-                return None;
-            }
+        let outcomes = match evaluated {
+            Ok(outcomes) => outcomes,
             Err(join) => {
                 tracing::error!(error = %join, "evaluation thread failed");
                 return None;
             }
         };
-        self.stats.evaluated += metrics.len() as u64;
+        for (task, outcome) in lease.tasks.iter().zip(&outcomes) {
+            match outcome {
+                Ok(_) => self.stats.evaluated += 1,
+                Err(error) => {
+                    tracing::error!(%error, genome = task.genome_id, scenario = task.scenario_index, "task could not be evaluated; reporting it");
+                    self.stats.failed += 1;
+                }
+            }
+        }
         let per_task = started.elapsed().as_secs_f64() * threads as f64 / lease.tasks.len() as f64;
         self.seconds_per_task = 0.7 * self.seconds_per_task + 0.3 * per_task.max(1e-6);
-        Some(metrics)
+        Some(outcomes)
     }
 }
 
@@ -334,21 +341,48 @@ fn absorb(stats: &mut WorkerStats, delivery: Result<Delivery, tokio::task::JoinE
     }
 }
 
-/// Submits results, retrying transient failures while the lease still stands (the heartbeat keeps it alive
-/// until the delivery ends); a result that cannot be delivered by then is dropped, because the coordinator
-/// will re-lease the work.
+/// Submits a lease's results, then gives the lease back with its failed tasks, if any; each call is
+/// retried on transient failures while the lease still stands (the heartbeat keeps it alive until the
+/// delivery ends). Results that cannot be delivered by then are dropped, because the coordinator will
+/// re-lease the work; so are unreported failures (the tasks come back when the lease expires).
 async fn deliver(
-    mut client: Client,
-    request: evoadapt_proto::v1::SubmitRequest,
+    client: Client,
+    report: client::Report,
     heartbeat: JoinHandle<()>,
     lease_timeout: Duration,
 ) -> Delivery {
     let deadline = Instant::now() + lease_timeout;
     let mut backoff = Backoff::new(lease_timeout / 4);
-    let results = request.results.len();
-    let outcome = loop {
-        match client::submit(&mut client, request.clone()).await {
-            Ok((accepted, duplicates)) => break Delivery::Done { accepted, duplicates },
+    let results = report.results();
+    let mut delivered = Delivery::Done { accepted: 0, duplicates: 0 };
+    if let Some(request) = report.submit {
+        match retried(deadline, &mut backoff, || client::submit(client.clone(), request.clone())).await {
+            Ok((accepted, duplicates)) => delivered = Delivery::Done { accepted, duplicates },
+            Err(status) => {
+                // The lease or worker is unknown (the coordinator restarted), the results were refused, or
+                // the lease ran out: nothing to retry.
+                tracing::warn!(code = ?status.code(), message = status.message(), "results not delivered");
+                delivered = Delivery::Dropped(results);
+            }
+        }
+    }
+    if let (Some(request), Delivery::Done { .. }) = (report.release, &delivered)
+        && let Err(status) = retried(deadline, &mut backoff, || client::release(client.clone(), request.clone())).await
+    {
+        tracing::warn!(code = ?status.code(), message = status.message(), "failed tasks not reported");
+    }
+    heartbeat.abort();
+    delivered
+}
+
+/// `call`, again after a backoff while it fails transiently and `deadline` has not passed.
+async fn retried<T, F, Fut>(deadline: Instant, backoff: &mut Backoff, mut call: F) -> Result<T, tonic::Status>
+where
+    F: FnMut() -> Fut,
+    Fut: Future<Output = Result<T, tonic::Status>>,
+{
+    loop {
+        match call().await {
             Err(status)
                 if matches!(
                     status.code(),
@@ -357,16 +391,9 @@ async fn deliver(
             {
                 tokio::time::sleep(backoff.next().min(deadline.saturating_duration_since(Instant::now()))).await;
             }
-            Err(status) => {
-                // The lease or worker is unknown (the coordinator restarted), the results were refused, or
-                // the lease ran out: nothing to retry.
-                tracing::warn!(code = ?status.code(), message = status.message(), "results not delivered");
-                break Delivery::Dropped(results);
-            }
+            outcome => return outcome,
         }
-    };
-    heartbeat.abort();
-    outcome
+    }
 }
 
 /// Heartbeats a lease every third of the lease timeout until aborted.

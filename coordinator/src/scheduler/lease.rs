@@ -6,9 +6,9 @@ use std::time::{Duration, Instant};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId, RunStatus};
-use crate::scheduler::state::{Lease, MAX_STRIKES, State};
+use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures};
 use crate::scheduler::{Grant, LeasedTask, Scheduler, WorkerSession};
-use crate::store::WriteOp;
+use crate::store::{WriteOp, WriterHandle};
 use evoadapt_proto::auth::random_hex;
 
 impl Scheduler {
@@ -78,7 +78,7 @@ impl Scheduler {
         } else {
             let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
             let max = (wanted.min(self.fair_share(&state, worker_id, pending)) >> strikes.min(16)).max(1);
-            pick_pending(&mut state, &runnable, max)
+            pick_pending(&mut state, &runnable, worker_id, max)
         };
         if picked.is_empty() {
             return Ok(None);
@@ -155,19 +155,107 @@ impl Scheduler {
         Ok(unknown)
     }
 
-    /// Gives a lease back: its unfinished tasks are re-queued at once.
-    pub fn release(&self, caller: &WorkerSession, lease_id: &str) -> Result<()> {
-        let mut state = self.lock();
-        state.check_worker(caller)?;
+    /// Gives a lease back: its tasks without a result are re-queued at once. `failures` names tasks the
+    /// worker could not evaluate: each is recorded, never leased to that worker again, and fails its run
+    /// once it has failed on the campaign's `max_task_failures` different workers (or, see
+    /// [`Scheduler::reap`], when no live worker has been left to try it for a lease timeout). Returns
+    /// after the failures are committed.
+    pub async fn release(&self, caller: &WorkerSession, lease_id: &str, failures: &[TaskFailure]) -> Result<()> {
         let worker_id = caller.worker_id.as_str();
-        state.owned_lease(worker_id, lease_id)?;
-        if let Some(lease) = state.leases.remove(lease_id)
-            && !lease.expired
-        {
-            requeue(&mut state, &lease.tasks);
-            self.work_available.notify_waiters();
+        let (commit, failed_runs) = {
+            let mut state = self.lock();
+            state.check_worker(caller)?;
+            let lease = state.owned_lease(worker_id, lease_id)?;
+            let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+            // Validate everything before changing anything.
+            let mut seen = std::collections::HashSet::new();
+            for failure in failures {
+                if !leased.contains_key(&failure.key) {
+                    return Err(CoordinatorError::InvalidArgument(format!(
+                        "failures: genome {} scenario {} is not part of lease {lease_id}",
+                        failure.key.genome, failure.key.scenario
+                    )));
+                }
+                if !seen.insert(failure.key) {
+                    return Err(CoordinatorError::InvalidArgument(format!(
+                        "failures: genome {} scenario {} appears twice",
+                        failure.key.genome, failure.key.scenario
+                    )));
+                }
+            }
+            let mut ops = Vec::new();
+            let mut failed_runs = Vec::new();
+            for failure in failures {
+                let run_id = leased[&failure.key];
+                let reason = bounded_reason(&failure.reason);
+                tracing::warn!(worker = worker_id, genome = %failure.key.genome, scenario = failure.key.scenario, %reason, "a worker could not evaluate a task");
+                ops.push(WriteOp::RecordTaskFailure {
+                    key: failure.key,
+                    worker_id: worker_id.to_owned(),
+                    reason: reason.clone(),
+                });
+                if let Some(run_failure) = count_failure(&mut state, run_id, failure.key, worker_id, reason) {
+                    ops.push(fail_run(&mut state, run_id, run_failure));
+                    failed_runs.push(run_id);
+                }
+            }
+            if let Some(lease) = state.leases.remove(lease_id)
+                && !lease.expired
+            {
+                requeue(&mut state, &lease.tasks);
+                self.work_available.notify_waiters();
+            }
+            ((!ops.is_empty()).then(|| self.writer.send(ops)), failed_runs)
+        };
+        if let Some(commit) = commit {
+            WriterHandle::committed(commit).await?;
+        }
+        if !failed_runs.is_empty() {
+            self.bump_progress();
         }
         Ok(())
+    }
+
+    /// Fails runs with an evaluation that every live worker has failed, when none has come that could try
+    /// it for a lease timeout since: with one worker (`evolve`) a run fails soon, not never; with many,
+    /// a worker that joins in time still gets its chance.
+    fn fail_stranded_runs(&self, state: &mut State, now: Instant) {
+        let timeout = self.config.lease_timeout;
+        let live: Vec<&str> = state
+            .workers
+            .iter()
+            .filter(|(_, w)| w.quarantined.is_none() && now.duration_since(w.last_heard()) <= timeout)
+            .map(|(id, _)| id.as_str())
+            .collect();
+        let stranded: Vec<(RunId, String)> = state
+            .runs
+            .iter()
+            .filter(|(_, run)| run.status == RunStatus::Running)
+            .filter_map(|(run_id, run)| {
+                let (key, failures) =
+                    run.failed.iter().filter(|(key, _)| !run.done.contains_key(key)).find(|(_, f)| {
+                        now.duration_since(f.last) >= timeout && live.iter().all(|w| f.workers.iter().any(|f| f == w))
+                    })?;
+                Some((
+                    *run_id,
+                    format!(
+                        "genome {} scenario {} failed on every worker there is ({} of them; no other came within the \
+                         lease timeout, max_task_failures = {}); the last said: {}",
+                        key.genome,
+                        key.scenario,
+                        failures.workers.len(),
+                        run.config.max_task_failures,
+                        failures.reason
+                    ),
+                ))
+            })
+            .collect();
+        if stranded.is_empty() {
+            return;
+        }
+        let ops = stranded.into_iter().map(|(run_id, reason)| fail_run(state, run_id, reason)).collect();
+        self.writer.queue(ops);
+        self.bump_progress();
     }
 
     /// Ends leases whose worker went silent (no heartbeat within the lease timeout), that outlived the
@@ -215,9 +303,67 @@ impl Scheduler {
             tracing::info!(leases = ended.len(), "leases ended without their results; work re-queued");
             self.work_available.notify_waiters();
         }
+        self.fail_stranded_runs(&mut state, now);
         self.forget_idle_workers(&mut state, now);
         ended.len()
     }
+}
+
+/// A task a worker could not evaluate.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TaskFailure {
+    /// The evaluation.
+    pub key: EvalKey,
+    /// Why, as the worker says.
+    pub reason: String,
+}
+
+/// Records that `key` failed on `worker_id`; returns why its run fails, if it now does.
+fn count_failure(state: &mut State, run_id: RunId, key: EvalKey, worker_id: &str, reason: String) -> Option<String> {
+    let run = state.runs.get_mut(&run_id).filter(|run| run.contains(key) && !run.done.contains_key(&key))?;
+    let failures = run.failed.entry(key).or_insert_with(|| TaskFailures {
+        workers: Vec::new(),
+        last: Instant::now(),
+        reason: String::new(),
+    });
+    if !failures.workers.iter().any(|w| w == worker_id) {
+        failures.workers.push(worker_id.to_owned());
+    }
+    failures.last = Instant::now();
+    failures.reason = reason;
+    let limit = run.config.max_task_failures as usize;
+    (failures.workers.len() >= limit).then(|| {
+        format!(
+            "genome {} scenario {} failed on {} different workers (max_task_failures = {limit}); the last said: {}",
+            key.genome,
+            key.scenario,
+            failures.workers.len(),
+            failures.reason
+        )
+    })
+}
+
+/// Ends a run as failed: it leaves the scheduler (its leases' late results are ignored) and the returned
+/// write stores the status with the reason.
+fn fail_run(state: &mut State, run_id: RunId, reason: String) -> WriteOp {
+    tracing::error!(run = %run_id, %reason, "run failed");
+    state.runs.remove(&run_id);
+    WriteOp::FailRun { run_id, reason }
+}
+
+/// Longest failure reason kept, in bytes: reasons come from workers and are stored.
+pub const MAX_FAILURE_REASON: usize = 1000;
+
+/// A worker's reason, cut to [`MAX_FAILURE_REASON`] bytes at a character boundary.
+fn bounded_reason(reason: &str) -> String {
+    if reason.trim().is_empty() {
+        return "no reason given".into();
+    }
+    let mut end = reason.len().min(MAX_FAILURE_REASON);
+    while !reason.is_char_boundary(end) {
+        end -= 1;
+    }
+    reason[..end].to_owned()
 }
 
 /// A lease counts as straggling after this long at least…
@@ -243,6 +389,7 @@ fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<
                     && r.contains(*key)
                     && !r.done.contains_key(key)
                     && !r.backed_up.contains(key)
+                    && !r.failed_on_worker(*key, worker_id)
             })
         })
 }
@@ -284,16 +431,25 @@ impl Scheduler {
 /// together (rather than one task of every run) lets that run's generation complete, and its next one
 /// become leasable, while the other runs are still being evaluated, so workers do not all wait at one
 /// barrier.
-fn pick_pending(state: &mut State, runnable: &[RunId], max: usize) -> Vec<(RunId, EvalKey)> {
+fn pick_pending(state: &mut State, runnable: &[RunId], worker_id: &str, max: usize) -> Vec<(RunId, EvalKey)> {
     let start = runnable.iter().position(|id| *id > state.cursor).unwrap_or(0);
     let mut picked = Vec::new();
     for offset in 0..runnable.len() {
         let run_id = runnable[(start + offset) % runnable.len()];
         let Some(run) = state.runs.get_mut(&run_id) else { continue };
+        // Evaluations that failed on this worker wait for another one, at the front of the queue.
+        let mut passed_over = Vec::new();
         while picked.len() < max {
             let Some(key) = run.pop_pending() else { break };
+            if run.failed_on_worker(key, worker_id) {
+                passed_over.push(key);
+                continue;
+            }
             *run.attempts.entry(key).or_insert(0) += 1;
             picked.push((run_id, key));
+        }
+        for key in passed_over.into_iter().rev() {
+            run.requeue_front(key);
         }
         if picked.len() >= max {
             break;

@@ -43,6 +43,7 @@ use crate::ga;
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
+pub use lease::{MAX_FAILURE_REASON, TaskFailure};
 pub use state::ScenarioSlot;
 use state::{RunState, State, WorkerSeen, generation_scenarios};
 pub use submit::validate_metrics;

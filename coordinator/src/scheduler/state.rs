@@ -67,6 +67,18 @@ pub(super) struct RunState {
     pub producers: HashMap<EvalKey, String>,
     /// Results the coordinator's own evaluation confirmed (or computed).
     pub confirmed: HashSet<EvalKey>,
+    /// Evaluations that failed on workers; they are not leased to those workers again.
+    pub failed: HashMap<EvalKey, TaskFailures>,
+}
+
+/// The failures of one evaluation.
+#[derive(Debug)]
+pub(super) struct TaskFailures {
+    /// The workers it failed on, each once.
+    pub workers: Vec<String>,
+    /// When it last failed, and why.
+    pub last: Instant,
+    pub reason: String,
 }
 
 impl RunState {
@@ -94,6 +106,7 @@ impl RunState {
             backed_up: HashSet::new(),
             producers: HashMap::new(),
             confirmed: HashSet::new(),
+            failed: HashMap::new(),
             config,
         };
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
@@ -135,6 +148,11 @@ impl RunState {
     /// The genes of one of the generation's genomes.
     pub fn genome(&self, id: GenomeId) -> Option<&Genome> {
         self.genomes.get(id.index() as usize).filter(|(g, _)| *g == id).map(|(_, genome)| genome)
+    }
+
+    /// Whether `worker_id` reported that it cannot evaluate `key`.
+    pub fn failed_on_worker(&self, key: EvalKey, worker_id: &str) -> bool {
+        self.failed.get(&key).is_some_and(|f| f.workers.iter().any(|w| w == worker_id))
     }
 
     /// Evaluations waiting to be leased.

@@ -114,7 +114,7 @@ async fn expired_leases_are_re_leased_and_only_the_owner_may_act_on_a_lease() {
     let grant = lease(&s, &a, 2).await;
     let stolen = s.submit(&b, &grant.lease_id, &results(&grant)).await.expect_err("not b's lease");
     assert!(matches!(stolen, CoordinatorError::PermissionDenied(_)), "{stolen}");
-    assert!(matches!(s.release(&b, &grant.lease_id), Err(CoordinatorError::PermissionDenied(_))));
+    assert!(matches!(s.release(&b, &grant.lease_id, &[]).await, Err(CoordinatorError::PermissionDenied(_))));
     assert_eq!(
         s.heartbeat(&b, std::slice::from_ref(&grant.lease_id)).expect("heartbeat"),
         vec![grant.lease_id.clone()]
@@ -284,7 +284,7 @@ async fn only_the_session_secret_proves_who_calls_and_it_never_shows() {
         let posing = WorkerSession { worker_id: victim.worker_id.clone(), secret };
         let refused = s.submit(&posing, &grant.lease_id, &results(&grant)).await.expect_err("impersonation");
         assert!(matches!(refused, CoordinatorError::Unauthenticated(_)), "{refused}");
-        assert!(matches!(s.release(&posing, &grant.lease_id), Err(CoordinatorError::Unauthenticated(_))));
+        assert!(matches!(s.release(&posing, &grant.lease_id, &[]).await, Err(CoordinatorError::Unauthenticated(_))));
         assert!(matches!(s.heartbeat(&posing, &[]), Err(CoordinatorError::Unauthenticated(_))));
         assert!(matches!(s.lease(&posing, 1, Duration::ZERO).await, Err(CoordinatorError::Unauthenticated(_))));
     }
@@ -423,4 +423,78 @@ async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
     let w = worker(&honest, 1).await;
     drain(&honest, &w).await;
     assert_eq!(snapshot_of(&s).await, snapshot_of(&honest).await, "as if nobody had lied");
+}
+
+#[tokio::test]
+async fn a_failed_task_goes_to_another_worker_and_fails_its_run_after_max_task_failures_workers() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&CampaignSpec { max_task_failures: 2, ..spec() }).await.expect("create");
+    let (a, b, c) = (worker(&s, 1).await, worker(&s, 1).await, worker(&s, 1).await);
+    let fail = |grant: &Grant, reason: &str| vec![TaskFailure { key: grant.tasks[0].key, reason: reason.to_owned() }];
+    // A failure names a task of the lease, once.
+    let grant = lease(&s, &a, 1).await;
+    let foreign = TaskFailure { key: EvalKey { genome: crate::model::GenomeId(1), scenario: 0 }, reason: "x".into() };
+    let refused = s.release(&a, &grant.lease_id, &[foreign]).await.expect_err("not in the lease");
+    assert!(matches!(refused, CoordinatorError::InvalidArgument(_)), "{refused}");
+    let twice = [fail(&grant, "x"), fail(&grant, "y")].concat();
+    assert!(matches!(s.release(&a, &grant.lease_id, &twice).await, Err(CoordinatorError::InvalidArgument(_))));
+    let failed_key = grant.tasks[0].key;
+    s.release(&a, &grant.lease_id, &fail(&grant, "out of memory")).await.expect("release");
+    // Worker a never gets that task again; the next worker does, first.
+    let mut everything_else = Vec::new();
+    while let Some(grant) = s.lease(&a, 100, Duration::ZERO).await.expect("lease") {
+        everything_else.push(grant);
+    }
+    let keys: Vec<EvalKey> = everything_else.iter().flat_map(|g| g.tasks.iter().map(|t| t.key)).collect();
+    assert!(!keys.contains(&failed_key), "not leased again to the worker it failed on");
+    assert_eq!(keys.len(), 7, "a gets every other task");
+    let retry = lease(&s, &b, 100).await;
+    assert_eq!(retry.tasks.iter().map(|t| t.key).collect::<Vec<_>>(), vec![failed_key]);
+    // Its second different worker reaches max_task_failures = 2: the run fails, with the reason.
+    s.release(&b, &retry.lease_id, &fail(&retry, "a".repeat(5000).as_str())).await.expect("release");
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!(run.status, RunStatus::Failed);
+    let failure = run.failure.expect("a reason");
+    assert!(
+        failure.starts_with(&format!(
+            "genome {} scenario {} failed on 2 different workers (max_task_failures = 2)",
+            failed_key.genome, failed_key.scenario
+        )),
+        "{failure}"
+    );
+    assert!(failure.len() < 1200, "a worker's reason is bounded: {} bytes", failure.len());
+    assert!(s.lease(&c, 100, Duration::ZERO).await.expect("lease").is_none(), "a failed run leases nothing");
+    // The other results of the failed run are ignored, not errors.
+    for grant in &everything_else {
+        s.submit(&a, &grant.lease_id, &results(grant)).await.expect("late results of a failed run");
+    }
+    let stored: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM task_failures").fetch_one(&s.store().pool).await.expect("count");
+    assert_eq!(stored, 2, "each failure is stored with its worker and reason");
+}
+
+#[tokio::test]
+async fn a_task_that_every_live_worker_failed_fails_its_run_when_no_other_comes_within_a_lease_timeout() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let timeout = Duration::from_millis(200);
+    let s = scheduler(&dir.path().join("a.db"), timeout).await;
+    let (_, runs) = s.create_campaign(&spec()).await.expect("create");
+    let only = worker(&s, 1).await;
+    let grant = lease(&s, &only, 8).await;
+    let failure = [TaskFailure { key: grant.tasks[0].key, reason: "cannot build the path".into() }];
+    s.release(&only, &grant.lease_id, &failure).await.expect("release");
+    s.reap();
+    assert_eq!(s.store().get_run(runs[0]).await.expect("run").status, RunStatus::Running, "another worker may come");
+    tokio::time::sleep(timeout + Duration::from_millis(50)).await;
+    s.heartbeat(&only, &[]).expect("still alive");
+    s.reap();
+    s.flush().await.expect("flush");
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!(run.status, RunStatus::Failed, "one worker, and it cannot: nothing would ever evaluate the task");
+    assert!(
+        run.failure.as_deref().is_some_and(|f| f.contains("failed on every worker there is (1 of them;")),
+        "{:?}",
+        run.failure
+    );
 }

@@ -2,6 +2,8 @@
 //! checks every wire message) to the [`Scheduler`] and the store's queries, and from [`CoordinatorError`]
 //! to `tonic::Status`. Nothing here reads or builds a wire message's fields itself.
 
+use std::collections::HashMap;
+use std::net::IpAddr;
 use std::pin::Pin;
 use std::sync::Arc;
 use std::time::Duration;
@@ -71,7 +73,8 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn release(&self, request: Request<pb::ReleaseRequest>) -> Result<Response<pb::ReleaseResponse>, Status> {
         let r = request.into_inner();
         let caller = convert::caller_from(&r.worker_id, &r.session_secret)?;
-        self.scheduler.release(&caller, required(&r.lease_id, "lease_id")?)?;
+        let failures = convert::failures_from(&r.failures)?;
+        self.scheduler.release(&caller, required(&r.lease_id, "lease_id")?, &failures).await?;
         Ok(Response::new(convert::released_to()))
     }
 }
@@ -81,12 +84,64 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
 pub struct CampaignApi {
     scheduler: Arc<Scheduler>,
     info: convert::ServiceInfo,
-    /// One permit per open watch stream.
-    watch_permits: Arc<tokio::sync::Semaphore>,
+    /// The open watch streams, by client.
+    watch_slots: Arc<WatchSlots>,
 }
 
 /// Most watch streams open at once: each costs a task and a database query per update.
 pub const MAX_WATCH_STREAMS: usize = 256;
+
+/// Most watch streams one client address may hold, so that one client cannot take every place.
+pub const MAX_WATCH_STREAMS_PER_CLIENT: usize = 16;
+
+/// Places for watch streams, counted in all and per client address (`None`: a transport without one).
+#[derive(Debug, Default)]
+struct WatchSlots {
+    open: std::sync::Mutex<(usize, HashMap<Option<IpAddr>, usize>)>,
+}
+
+/// One open watch stream's place, given back when the stream ends.
+#[derive(Debug)]
+struct WatchSlot {
+    slots: Arc<WatchSlots>,
+    client: Option<IpAddr>,
+}
+
+impl WatchSlots {
+    fn take(self: &Arc<Self>, client: Option<IpAddr>) -> Result<WatchSlot, CoordinatorError> {
+        let mut open = self.open.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (total, by_client) = &mut *open;
+        if *total >= MAX_WATCH_STREAMS {
+            return Err(CoordinatorError::ResourceExhausted(format!(
+                "{MAX_WATCH_STREAMS} watch streams are open; close one or poll ListRuns instead"
+            )));
+        }
+        let mine = by_client.entry(client).or_insert(0);
+        if *mine >= MAX_WATCH_STREAMS_PER_CLIENT {
+            return Err(CoordinatorError::ResourceExhausted(format!(
+                "this client holds {MAX_WATCH_STREAMS_PER_CLIENT} watch streams, the most one client may; close \
+                 one or poll ListRuns instead"
+            )));
+        }
+        *mine += 1;
+        *total += 1;
+        Ok(WatchSlot { slots: self.clone(), client })
+    }
+}
+
+impl Drop for WatchSlot {
+    fn drop(&mut self) {
+        let mut open = self.slots.open.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        let (total, by_client) = &mut *open;
+        *total -= 1;
+        if let Some(mine) = by_client.get_mut(&self.client) {
+            *mine -= 1;
+            if *mine == 0 {
+                by_client.remove(&self.client);
+            }
+        }
+    }
+}
 
 /// A watch stream sends at most one update per this interval, however often generations complete.
 const WATCH_MIN_INTERVAL: Duration = Duration::from_millis(250);
@@ -94,7 +149,7 @@ const WATCH_MIN_INTERVAL: Duration = Duration::from_millis(250);
 impl CampaignApi {
     /// A service over `scheduler`, describing itself with `info`.
     pub fn new(scheduler: Arc<Scheduler>, info: convert::ServiceInfo) -> Self {
-        Self { scheduler, info, watch_permits: Arc::new(tokio::sync::Semaphore::new(MAX_WATCH_STREAMS)) }
+        Self { scheduler, info, watch_slots: Arc::default() }
     }
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
@@ -185,15 +240,12 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         &self,
         request: Request<pb::WatchCampaignRequest>,
     ) -> Result<Response<Self::WatchCampaignStream>, Status> {
+        let client = request.remote_addr().map(|addr| addr.ip());
         let campaign_id = convert::id_from(request.into_inner().campaign_id, "campaign_id")?;
         if !self.scheduler.store().campaign_exists(campaign_id).await? {
             return Err(CoordinatorError::NotFound(format!("no campaign with id {campaign_id}")).into());
         }
-        let permit = self.watch_permits.clone().try_acquire_owned().map_err(|_| {
-            CoordinatorError::ResourceExhausted(format!(
-                "{MAX_WATCH_STREAMS} watch streams are open; close one or poll ListRuns instead"
-            ))
-        })?;
+        let permit = self.watch_slots.take(client)?;
         let api = self.clone();
         let mut changes = self.scheduler.subscribe();
         let stopped = self.scheduler.stopper().stopped();

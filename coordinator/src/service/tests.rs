@@ -154,6 +154,7 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 path_regime,
                 initial_genomes,
                 verification: None,
+                max_task_failures: None,
             }
         })
 }
@@ -167,18 +168,39 @@ fn answered<T>(result: Result<Response<T>, Status>) {
 fn watch_streams_are_bounded_and_a_closed_one_frees_its_place() {
     RUNTIME.block_on(async {
         let s = services().await;
-        let request = || Request::new(pb::WatchCampaignRequest { campaign_id: 1 });
+        // Requests as if from client address 10.0.0.`client`.
+        let request = |client: u8| {
+            let mut request = Request::new(pb::WatchCampaignRequest { campaign_id: 1 });
+            request.extensions_mut().insert(tonic::transport::server::TcpConnectInfo {
+                local_addr: None,
+                remote_addr: Some(std::net::SocketAddr::from(([10, 0, 0, client], 40000))),
+            });
+            request
+        };
         let mut open = Vec::new();
-        for _ in 0..MAX_WATCH_STREAMS {
-            open.push(s.campaigns.watch_campaign(request()).await.expect("within the bound"));
+        for _ in 0..MAX_WATCH_STREAMS_PER_CLIENT {
+            open.push(s.campaigns.watch_campaign(request(0)).await.expect("within the client's bound"));
         }
-        let Err(refused) = s.campaigns.watch_campaign(request()).await else {
+        let Err(greedy) = s.campaigns.watch_campaign(request(0)).await else {
+            panic!("one client got more than its share of streams")
+        };
+        assert_eq!(greedy.code(), tonic::Code::ResourceExhausted, "{greedy:?}");
+        assert!(greedy.message().contains("the most one client may"), "{greedy:?}");
+        let mut client = 1;
+        while open.len() < MAX_WATCH_STREAMS {
+            match s.campaigns.watch_campaign(request(client)).await {
+                Ok(stream) => open.push(stream),
+                Err(_) => client += 1,
+            }
+        }
+        let Err(refused) = s.campaigns.watch_campaign(request(client + 1)).await else {
             panic!("one stream too many was accepted")
         };
         assert_eq!(refused.code(), tonic::Code::ResourceExhausted, "{refused:?}");
-        drop(open.pop());
+        assert!(refused.message().starts_with(&format!("{MAX_WATCH_STREAMS} watch streams are open")), "{refused:?}");
+        drop(open.remove(0));
         let deadline = std::time::Instant::now() + Duration::from_secs(5);
-        while s.campaigns.watch_campaign(request()).await.is_err() {
+        while s.campaigns.watch_campaign(request(0)).await.is_err() {
             assert!(std::time::Instant::now() < deadline, "a closed stream frees its place within seconds");
             tokio::time::sleep(Duration::from_millis(50)).await;
         }
@@ -195,6 +217,7 @@ proptest! {
         lease in text("known"),
         max_tasks in any::<u32>(),
         results in proptest::collection::vec((id(), 0u32..3, metrics()), 0..4),
+        failures in proptest::collection::vec((id(), 0u32..3, text("reason")), 0..3),
     ) {
         let s = &*SERVICES;
         let worker = if worker == "known" { s.worker_id.clone() } else { worker };
@@ -209,7 +232,11 @@ proptest! {
             answered(s.workers.heartbeat(Request::new(pb::HeartbeatRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), lease_ids: vec![lease.clone()] })).await);
             answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), max_tasks: max_tasks % 3, wait_ms: 0 })).await);
             if lease != s.lease_id {
-                answered(s.workers.release(Request::new(pb::ReleaseRequest { worker_id: worker, session_secret, lease_id: lease })).await);
+                let failures = failures
+                    .into_iter()
+                    .map(|(genome_id, scenario_index, reason)| pb::TaskFailure { genome_id, scenario_index, reason })
+                    .collect();
+                answered(s.workers.release(Request::new(pb::ReleaseRequest { worker_id: worker, session_secret, lease_id: lease, failures })).await);
             }
         });
     }

@@ -37,7 +37,7 @@ const BUSY_TIMEOUT: Duration = Duration::from_secs(10);
 /// Read-only access to an evoadapt database.
 #[derive(Debug, Clone)]
 pub struct Store {
-    pool: SqlitePool,
+    pub(crate) pool: SqlitePool,
 }
 
 fn database_error(path: &Path, reason: impl std::fmt::Display) -> CoordinatorError {
@@ -69,9 +69,9 @@ impl Store {
             .journal_mode(SqliteJournalMode::Wal)
             .synchronous(SqliteSynchronous::Full)
             .busy_timeout(BUSY_TIMEOUT)
-            .foreign_keys(true);
+            .foreign_keys(false);
         let mut conn: SqliteConnection = options.connect().await.map_err(|e| database_error(path, e))?;
-        MIGRATOR.run(&mut conn).await?;
+        migrate(&mut conn).await?;
         let store = Self::open_read_only(path).await?;
         Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }))
     }
@@ -95,6 +95,23 @@ impl Store {
     fn read_only_options(path: &Path) -> SqliteConnectOptions {
         SqliteConnectOptions::new().filename(path).read_only(true).busy_timeout(BUSY_TIMEOUT)
     }
+}
+
+/// Applies the migrations with foreign-key enforcement off, as SQLite's procedure for rebuilding a table
+/// that others reference requires (a transaction cannot switch it), then checks every reference and turns
+/// enforcement on for the writer's whole life.
+async fn migrate(conn: &mut SqliteConnection) -> Result<()> {
+    MIGRATOR.run(&mut *conn).await?;
+    let dangling: Vec<(String,)> =
+        sqlx::query_as("SELECT \"table\" FROM pragma_foreign_key_check").fetch_all(&mut *conn).await?;
+    if let Some((table,)) = dangling.first() {
+        return Err(CoordinatorError::Corrupt(format!(
+            "{} rows refer to rows that do not exist (first in table {table}); `PRAGMA foreign_key_check` lists them",
+            dangling.len()
+        )));
+    }
+    sqlx::query("PRAGMA foreign_keys = ON").execute(&mut *conn).await?;
+    Ok(())
 }
 
 /// The lock file beside a database (`evoadapt.db-lock`, named like SQLite's own `-wal` and `-shm`).
@@ -192,6 +209,56 @@ mod tests {
         for name in METRIC_NAMES.iter().chain(&["stop"]) {
             assert!(evaluations.iter().any(|c| c == name), "evaluations.{name}");
         }
+    }
+
+    #[tokio::test]
+    async fn a_database_of_the_schema_before_failed_runs_is_upgraded_with_its_rows_and_references() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        // The schema as the two earlier migrations left it, with a campaign, a run and a genome in it.
+        let earlier = dir.path().join("earlier");
+        std::fs::create_dir(&earlier).expect("dir");
+        for name in ["0001_lineage.sql", "0002_quarantines.sql"] {
+            std::fs::copy(Path::new(env!("CARGO_MANIFEST_DIR")).join("../migrations").join(name), earlier.join(name))
+                .expect("copy");
+        }
+        {
+            let options = SqliteConnectOptions::new().filename(&db).create_if_missing(true).foreign_keys(true);
+            let mut conn = options.connect().await.expect("connect");
+            sqlx::migrate::Migrator::new(earlier.as_path())
+                .await
+                .expect("migrator")
+                .run(&mut conn)
+                .await
+                .expect("migrate");
+            sqlx::query(
+                "INSERT INTO campaigns (id, name, spec_json) VALUES (1, 'c', '{}');
+                 INSERT INTO runs (id, campaign_id, seed, path_index, variant_index, config_json, sim_version, status)
+                 VALUES (1, 1, 9, 0, 0, '{}', 's', 'finished');
+                 INSERT INTO genomes (id, run_id, generation, idx, w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l, operator)
+                 VALUES (5, 1, 0, 0, 0, 0, 0, 0, 1, 1, 1, 0, 0, 'init');",
+            )
+            .execute(&mut conn)
+            .await
+            .expect("rows");
+            conn.close().await.expect("close");
+        }
+        let (store, mut writer) = Store::open(&db).await.expect("upgraded");
+        let (seed, status, failure): (i64, String, Option<String>) =
+            sqlx::query_as("SELECT seed, status, failure FROM runs WHERE id = 1")
+                .fetch_one(&store.pool)
+                .await
+                .expect("run");
+        assert_eq!((seed, status.as_str(), failure), (9, "finished", None), "the run's row survives the rebuild");
+        sqlx::query("UPDATE runs SET status = 'failed', failure = 'why' WHERE id = 1")
+            .execute(&mut writer.conn)
+            .await
+            .expect("the new status is allowed");
+        let dangling = sqlx::query("INSERT INTO genomes (id, run_id, generation, idx, w_v, w_omega, o_v, o_omega, l_b, l_min, l_max, w_l, o_l, operator)
+                 VALUES (6, 99, 0, 1, 0, 0, 0, 0, 1, 1, 1, 0, 0, 'init')")
+            .execute(&mut writer.conn)
+            .await;
+        assert!(dangling.expect_err("references are enforced again").to_string().contains("FOREIGN KEY"));
     }
 
     #[tokio::test]

@@ -207,7 +207,7 @@ impl Store {
     pub async fn list_campaigns(&self) -> Result<Vec<CampaignInfo>> {
         let rows = sqlx::query(
             "SELECT c.id, c.name, c.created_at, COUNT(r.id) AS runs,
-                    COALESCE(SUM(r.status IN ('finished', 'cancelled')), 0) AS ended_runs
+                    COALESCE(SUM(r.status IN ('finished', 'cancelled', 'failed')), 0) AS ended_runs
              FROM campaigns c LEFT JOIN runs r ON r.campaign_id = c.id GROUP BY c.id ORDER BY c.id",
         )
         .fetch_all(&self.pool)

@@ -100,6 +100,7 @@ pub fn run_of(row: &SqliteRow) -> Result<RunInfo> {
         best_genome_id: column(row, "generations", "best_genome_id")?,
         sim_version: column(row, "runs", "sim_version")?,
         config_json: column(row, "runs", "config_json")?,
+        failure: column(row, "runs", "failure")?,
     })
 }
 

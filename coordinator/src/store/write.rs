@@ -149,6 +149,22 @@ pub enum WriteOp {
         /// What the coordinator computed (JSON).
         actual_json: String,
     },
+    /// An evaluation failed on a worker.
+    RecordTaskFailure {
+        /// The evaluation.
+        key: EvalKey,
+        /// The worker that reported it.
+        worker_id: String,
+        /// Why, as the worker said.
+        reason: String,
+    },
+    /// A run failed: final, with the reason.
+    FailRun {
+        /// Run id.
+        run_id: RunId,
+        /// Why.
+        reason: String,
+    },
     /// A duplicate result differed from the stored one.
     RecordMismatch {
         /// Genome id.
@@ -406,6 +422,25 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                 });
                 q.build().execute(&mut *tx).await?;
             }
+        }
+        WriteOp::RecordTaskFailure { key, worker_id, reason } => {
+            sqlx::query("INSERT INTO task_failures (genome_id, scenario_index, worker_id, reason) VALUES (?, ?, ?, ?)")
+                .bind(key.genome)
+                .bind(key.scenario)
+                .bind(worker_id)
+                .bind(reason)
+                .execute(&mut *tx)
+                .await?;
+        }
+        WriteOp::FailRun { run_id, reason } => {
+            sqlx::query(
+                "UPDATE runs SET status = 'failed', failure = ?, finished_at = strftime('%Y-%m-%dT%H:%M:%fZ', 'now')
+                 WHERE id = ?",
+            )
+            .bind(reason)
+            .bind(run_id)
+            .execute(&mut *tx)
+            .await?;
         }
         WriteOp::RecordMismatch { genome_id, scenario_index, worker_id, message } => {
             sqlx::query(
