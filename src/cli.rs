@@ -273,6 +273,10 @@ pub(crate) struct CoordinatorArgs {
     /// Require client certificates signed by this CA (mutual TLS).
     #[arg(long, requires = "tls_cert")]
     pub(crate) tls_client_ca: Option<PathBuf>,
+    /// Bind each worker name to the client certificate it first registered with: the name may then
+    /// register again only with a certificate of the same subject (needs --tls-client-ca).
+    #[arg(long, requires = "tls_client_ca")]
+    pub(crate) bind_worker_names: bool,
 }
 
 #[derive(Debug, Args)]
@@ -311,6 +315,7 @@ impl CoordinatorArgs {
             max_message_bytes: self.max_message_bytes,
             token: self.auth.resolve()?,
             tls,
+            bind_worker_names: self.bind_worker_names,
             ..CoordinatorConfig::default()
         })
     }

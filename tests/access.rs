@@ -126,7 +126,8 @@ fn a_token_is_required_everywhere_but_health() {
     assert!(session_secret.len() == 32 && !logs.contains(&session_secret), "nor does a worker's session secret");
 }
 
-/// A CA, a server certificate for "localhost" and a client certificate, as PEM files in `dir`.
+/// A CA, a server certificate for "localhost" and two client certificates (common names `worker-1` and
+/// `worker-2`), as PEM files in `dir`.
 fn certificates(dir: &std::path::Path) {
     use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
     let ca_key = KeyPair::generate().expect("key");
@@ -135,9 +136,11 @@ fn certificates(dir: &std::path::Path) {
     ca_params.distinguished_name.push(DnType::CommonName, "evoadapt test CA");
     let ca_cert = ca_params.self_signed(&ca_key).expect("CA");
     let issuer = Issuer::new(ca_params, ca_key);
-    for (name, sans) in [("server", vec!["localhost".to_owned()]), ("client", vec!["worker-1".to_owned()])] {
+    for (name, common) in [("server", "localhost"), ("client", "worker-1"), ("client2", "worker-2")] {
         let key = KeyPair::generate().expect("key");
-        let cert = CertificateParams::new(sans).expect("params").signed_by(&key, &issuer).expect("signed");
+        let mut params = CertificateParams::new(vec![common.to_owned()]).expect("params");
+        params.distinguished_name.push(DnType::CommonName, common);
+        let cert = params.signed_by(&key, &issuer).expect("signed");
         std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).expect("write");
         std::fs::write(dir.join(format!("{name}.key")), key.serialize_pem()).expect("write");
     }
@@ -174,7 +177,7 @@ fn tls_and_mutual_tls_with_generated_certificates() {
     let mtls = start_coordinator(
         &dir2.join("mtls.db"),
         "127.0.0.1:0",
-        &["--tls-cert", &server_cert, "--tls-key", &server_key, "--tls-client-ca", &ca],
+        &["--tls-cert", &server_cert, "--tls-key", &server_key, "--tls-client-ca", &ca, "--bind-worker-names"],
     );
     let https = mtls.url.replace("http://", "https://");
     let anonymous = run_cli(&[&["runs", "--coordinator", &https][..], &trusted[..]].concat());
@@ -188,6 +191,19 @@ fn tls_and_mutual_tls_with_generated_certificates() {
             .concat(),
     );
     assert!(submitted.status.success(), "{}", String::from_utf8_lossy(&submitted.stderr));
-    let _worker = start_worker(&https, 1, &identified);
+    let _worker = start_worker(&https, 1, &[&identified[..], &["--name", "rack"][..]].concat());
     wait_until(std::time::Duration::from_secs(60), "the campaign over mutual TLS", || all_finished(&mtls.db));
+    // The worker's certificate subject is recorded, and its name is bound to it.
+    let workers = block_on(async {
+        evoadapt_coordinator::Store::open_read_only(&mtls.db).await.expect("open").workers().await.expect("workers")
+    });
+    let recorded: Vec<(&str, Option<&str>)> =
+        workers.iter().map(|w| (w.name.as_str(), w.certificate_subject.as_deref())).collect();
+    assert_eq!(recorded, vec![("rack", Some("CN=worker-1"))]);
+    let (other_cert, other_key) = (p("client2.pem"), p("client2.key"));
+    let posing = [&trusted[..], &["--tls-cert", other_cert.as_str(), "--tls-key", other_key.as_str()][..]].concat();
+    let refused = run_cli(&[&["worker", "--coordinator", &https, "--name", "rack"][..], &posing[..]].concat());
+    let stderr = String::from_utf8_lossy(&refused.stderr);
+    assert_ne!(refused.status.code(), Some(0), "{stderr}");
+    assert!(stderr.contains("worker name \"rack\" is bound to another client certificate"), "{stderr}");
 }

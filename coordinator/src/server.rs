@@ -36,6 +36,8 @@ pub struct CoordinatorConfig {
     pub token: Option<evoadapt_proto::auth::Token>,
     /// When set, the server speaks TLS (and, with a client CA, requires client certificates).
     pub tls: Option<evoadapt_proto::tls::ServerTls>,
+    /// Under mutual TLS, bind each worker name to the client certificate it first registered with.
+    pub bind_worker_names: bool,
 }
 
 impl Default for CoordinatorConfig {
@@ -48,6 +50,7 @@ impl Default for CoordinatorConfig {
             max_lease_tasks: 4096,
             token: None,
             tls: None,
+            bind_worker_names: false,
         }
     }
 }
@@ -63,6 +66,11 @@ impl CoordinatorConfig {
         }
         if self.max_lease_tasks == 0 {
             return Err(CoordinatorError::InvalidArgument("max lease tasks must be at least 1".into()));
+        }
+        if self.bind_worker_names && !self.tls.as_ref().is_some_and(|t| t.mutual()) {
+            return Err(CoordinatorError::InvalidArgument(
+                "binding worker names to certificates needs mutual TLS (--tls-client-ca)".into(),
+            ));
         }
         Ok(())
     }
@@ -124,6 +132,7 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             max_lease_tasks: config.max_lease_tasks,
             max_wait: Duration::from_secs(10),
             max_lease_age,
+            bind_worker_names: config.bind_worker_names,
         },
         stopper.clone(),
     )

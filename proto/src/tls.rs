@@ -6,6 +6,15 @@ use std::path::Path;
 
 use tonic::transport::{Certificate, ClientTlsConfig, Endpoint, Identity, ServerTlsConfig};
 
+/// The subject (`CN=…, O=…`) of the certificate the client of `request` presented under mutual TLS;
+/// `None` without TLS, without a client certificate, or if it does not parse (rustls has verified it
+/// against the client CA before any request arrives).
+pub fn client_subject<T>(request: &tonic::Request<T>) -> Option<String> {
+    let certificates = request.peer_certs()?;
+    let (_, certificate) = x509_parser::parse_x509_certificate(certificates.first()?.as_ref()).ok()?;
+    Some(certificate.subject().to_string())
+}
+
 /// Why TLS settings or an endpoint could not be built.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum TlsError {

@@ -2,14 +2,14 @@
 //! and the finished generation, [`crate::ga`]), and the reuse of known results for genomes identical to
 //! one of their parents.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 
 use evoadapt_sim::Metrics;
 
 use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId};
-use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
+use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
 use crate::scheduler::{Scheduler, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
 
@@ -49,74 +49,167 @@ pub(super) fn members(rows: &GenerationRows) -> Vec<(GenomeId, evoadapt_sim::Gen
 }
 
 impl Scheduler {
-    /// If the run's current generation is fully evaluated, completes it and starts the next, queuing the
-    /// writes (after the evaluations already queued).
-    pub(super) fn advance_if_complete(&self, state: &mut State, run_id: RunId) -> Result<()> {
-        // A generation made only of copies of the previous one is complete as soon as it exists.
-        while self.advance_once(state, run_id)? {}
-        Ok(())
+    /// Completes the run's generation if it is fully evaluated, then the next ones while they are complete
+    /// already (a generation made only of copies of the previous one is complete as soon as it exists).
+    /// The CPU work — confirming results, breeding, building the next generation's scenarios — runs on a
+    /// copy of the generation with the scheduler's lock released, so leases, heartbeats and submissions
+    /// of other runs never wait for it; the outcome is applied only if the generation has not changed
+    /// meanwhile. A run whose next generation cannot be built fails with the reason. Blocking: call it
+    /// from a blocking thread.
+    pub(super) fn complete_generations(&self, run_id: RunId) {
+        loop {
+            let Some(finished) = self.begin_completion(run_id) else { return };
+            let outcome = compute(run_id, &finished);
+            match self.finish_completion(run_id, &finished, outcome) {
+                Ok(true) => continue,
+                Ok(false) => return,
+                Err(error) => {
+                    let mut state = self.lock();
+                    let op = super::lease::fail_run(
+                        &mut state,
+                        run_id,
+                        format!("generation {} could not be completed: {error}", finished.generation),
+                    );
+                    self.writer.queue(vec![op]);
+                    self.bump_progress();
+                    return;
+                }
+            }
+        }
     }
 
-    /// Completes the run's generation if it is fully evaluated; returns whether it did and the next
-    /// generation is complete already.
-    fn advance_once(&self, state: &mut State, run_id: RunId) -> Result<bool> {
-        let Some(run) = state.runs.get(&run_id) else {
-            return Ok(false);
-        };
-        if !run.is_complete() || run.status.is_final() {
-            return Ok(false);
+    /// A copy of the run's generation to complete, if it is complete and nobody is completing it already;
+    /// marks it as being completed.
+    fn begin_completion(&self, run_id: RunId) -> Option<RunState> {
+        let mut state = self.lock();
+        let run = state.runs.get_mut(&run_id)?;
+        if !run.is_complete() || run.status.is_final() || run.completing {
+            return None;
         }
-        // Nothing of the generation decides anything before the results that matter are confirmed; a
-        // correction or a discard means looking at the generation again.
-        if let verify::Checked::Changed = self.check_generation(state, run_id)? {
+        run.completing = true;
+        Some(run.clone())
+    }
+
+    /// Applies a completion computed on `finished` if the run's generation is still exactly that one;
+    /// returns whether to look at the run again.
+    fn finish_completion(&self, run_id: RunId, finished: &RunState, outcome: Result<Outcome>) -> Result<bool> {
+        let mut state = self.lock();
+        let Some(run) = state.runs.get_mut(&run_id) else { return Ok(false) };
+        run.completing = false;
+        let unchanged = run.generation == finished.generation
+            && run.done.len() == finished.done.len()
+            && run.done.iter().all(|(key, m)| finished.done.get(key).is_some_and(|f| f.bit_eq(m)));
+        if !unchanged {
+            // Results were discarded or corrected meanwhile (a worker of this run was caught elsewhere):
+            // the generation is completed again once it is complete again.
             return Ok(true);
         }
-        let Some(run) = state.runs.get(&run_id) else {
-            return Ok(false);
+        let outcome = outcome?;
+        self.verified.fetch_add(outcome.checked as u64, std::sync::atomic::Ordering::Relaxed);
+        if !outcome.confirmed.is_empty() {
+            self.writer.queue(vec![WriteOp::ConfirmEvaluations(
+                outcome.confirmed.iter().map(|k| (k.genome, k.scenario)).collect(),
+            )]);
+            run.confirmed.extend(outcome.confirmed.iter().copied());
+        }
+        let Some(advance) = outcome.advance else {
+            // A result was contradicted: correct it, quarantine its worker, look at the generation again.
+            self.correct(&mut state, run_id, &outcome.contradicted);
+            return Ok(true);
         };
-        let parents: Vec<Parent> = run
-            .genomes
-            .iter()
-            .map(|(id, genome)| Parent { id: *id, genome: *genome, fitness: run.fitness(*id) })
-            .collect();
-        let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
-        let summary = GenerationSummary::of(run.generation, &fitness);
-        let next = run.generation + 1;
-        let finished = next >= run.config.ga.generations;
         let mut ops = vec![WriteOp::CompleteGeneration {
             run_id,
-            fitness,
-            summary,
+            fitness: advance.fitness,
+            summary: advance.summary,
             expected_evaluations: run.task_count() as i64,
-            finished,
+            finished: advance.next.is_none(),
         }];
-        let mut advanced = false;
-        if finished {
+        let Some(next) = advance.next else {
             state.runs.remove(&run_id);
-            tracing::info!(run = %run_id, best = summary.best_fitness, "run finished");
-        } else {
-            let offspring = ga::next_generation(&run.config.ga, run.config.seed, next, &parents);
-            let scenarios = generation_scenarios(&run.config, next)?;
-            let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
-            let Reused { done, rows: reused, confirmed } = reuse_known(run, &rows);
-            let mut next_run =
-                RunState::new(run.campaign_id, run.config.clone(), run.status, next, members(&rows), scenarios, done);
-            next_run.producers = reused.iter().map(|row| (row.key(), REUSED.to_owned())).collect();
-            next_run.confirmed = confirmed.iter().copied().collect();
-            let confirmed: Vec<_> = confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
-            ops.push(WriteOp::InsertGeneration(rows));
-            if !reused.is_empty() {
-                ops.push(WriteOp::InsertEvaluations(reused));
-            }
-            if !confirmed.is_empty() {
-                ops.push(WriteOp::ConfirmEvaluations(confirmed));
-            }
-            advanced = next_run.is_complete();
-            self.install(state, run_id, next_run);
+            tracing::info!(run = %run_id, best = advance.summary.best_fitness, "run finished");
+            self.writer.queue(ops);
+            return Ok(false);
+        };
+        let Reused { done, rows: reused, confirmed } = next.reused;
+        let mut next_run = RunState::new(
+            run.campaign_id,
+            run.config.clone(),
+            run.status,
+            finished.generation + 1,
+            members(&next.rows),
+            next.scenarios,
+            done,
+        );
+        next_run.producers = reused.iter().map(|row| (row.key(), REUSED.to_owned())).collect();
+        next_run.confirmed = confirmed.iter().copied().collect();
+        let confirmed: Vec<_> = confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
+        ops.push(WriteOp::InsertGeneration(next.rows));
+        if !reused.is_empty() {
+            ops.push(WriteOp::InsertEvaluations(reused));
         }
+        if !confirmed.is_empty() {
+            ops.push(WriteOp::ConfirmEvaluations(confirmed));
+        }
+        let complete = next_run.is_complete();
+        self.install(&mut state, run_id, next_run);
         self.writer.queue(ops);
-        Ok(advanced)
+        Ok(complete)
     }
+}
+
+/// What completing a generation found, computed off the lock.
+struct Outcome {
+    /// Results the coordinator evaluated again.
+    checked: usize,
+    /// Of them, those it found equal.
+    confirmed: Vec<EvalKey>,
+    /// Of them, those it found different: (key, the coordinator's metrics).
+    contradicted: Vec<(EvalKey, Metrics)>,
+    /// When nothing was contradicted: the summary and the next generation.
+    advance: Option<Advance>,
+}
+
+/// A confirmed generation's summary and what follows it.
+struct Advance {
+    fitness: Vec<(GenomeId, f64)>,
+    summary: GenerationSummary,
+    /// `None` after the last generation.
+    next: Option<NextGeneration>,
+}
+
+struct NextGeneration {
+    rows: GenerationRows,
+    scenarios: Vec<ScenarioSlot>,
+    reused: Reused,
+}
+
+/// Confirms what matters of a complete generation and, if everything holds, breeds the next one: a pure
+/// function of the generation (and the run's configuration), so where and when it runs changes nothing.
+fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
+    let verify::Checked { confirmed, contradicted } = verify::check(finished)?;
+    let checked = confirmed.len() + contradicted.len();
+    if !contradicted.is_empty() {
+        return Ok(Outcome { checked, confirmed, contradicted, advance: None });
+    }
+    let parents: Vec<Parent> = finished
+        .genomes
+        .iter()
+        .map(|(id, genome)| Parent { id: *id, genome: *genome, fitness: finished.fitness(*id) })
+        .collect();
+    let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
+    let summary = GenerationSummary::of(finished.generation, &fitness);
+    let next = finished.generation + 1;
+    let next = if next >= finished.config.ga.generations {
+        None
+    } else {
+        let offspring = ga::next_generation(&finished.config.ga, finished.config.seed, next, &parents);
+        let scenarios = generation_scenarios(&finished.config, next)?;
+        let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
+        // What was just confirmed counts as confirmed for the copies the next generation takes over.
+        let reused = reuse_known(finished, &confirmed.iter().copied().collect(), &rows);
+        Some(NextGeneration { rows, scenarios, reused })
+    };
+    Ok(Outcome { checked, confirmed, contradicted, advance: Some(Advance { fitness, summary, next }) })
 }
 
 /// What the next generation takes over from the finished one: the known results, their rows, and those of
@@ -132,7 +225,7 @@ struct Reused {
 /// scenario): a genome of the next generation identical to one of the finished generation (elites,
 /// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
 /// gets the stored metrics instead of a second simulation.
-fn reuse_known(finished: &RunState, next: &GenerationRows) -> Reused {
+fn reuse_known(finished: &RunState, just_confirmed: &HashSet<EvalKey>, next: &GenerationRows) -> Reused {
     // Identical genomes of the finished generation have identical results; the copy is confirmed if any
     // of them was.
     let mut known: HashMap<([u64; 9], &str), (Metrics, bool)> = HashMap::new();
@@ -140,7 +233,7 @@ fn reuse_known(finished: &RunState, next: &GenerationRows) -> Reused {
         let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
         let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert((*metrics, false));
-        entry.1 |= finished.confirmed.contains(&key);
+        entry.1 |= finished.confirmed.contains(&key) || just_confirmed.contains(&key);
     }
     let mut reused = Reused { done: HashMap::new(), rows: Vec::new(), confirmed: Vec::new() };
     for genome in &next.genomes {

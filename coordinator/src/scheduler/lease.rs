@@ -345,7 +345,7 @@ fn count_failure(state: &mut State, run_id: RunId, key: EvalKey, worker_id: &str
 
 /// Ends a run as failed: it leaves the scheduler (its leases' late results are ignored) and the returned
 /// write stores the status with the reason.
-fn fail_run(state: &mut State, run_id: RunId, reason: String) -> WriteOp {
+pub(super) fn fail_run(state: &mut State, run_id: RunId, reason: String) -> WriteOp {
     tracing::error!(run = %run_id, %reason, "run failed");
     state.runs.remove(&run_id);
     WriteOp::FailRun { run_id, reason }

@@ -161,6 +161,9 @@ pub struct SchedulerConfig {
     /// Longest a lease may live, heartbeats or not: a worker that heartbeats but never submits loses its
     /// lease then.
     pub max_lease_age: Duration,
+    /// Under mutual TLS: a worker name, once registered with a client certificate, may register again
+    /// only with a certificate of the same subject (and registering needs a certificate at all).
+    pub bind_worker_names: bool,
 }
 
 /// The shared coordinator core used by both gRPC services.
@@ -206,23 +209,34 @@ impl Scheduler {
             verified: std::sync::atomic::AtomicU64::new(0),
         });
         let loaded = store.load_unfinished().await?;
+        let run_ids: Vec<RunId> = loaded.iter().map(|run| run.run_id).collect();
         let workers = store.workers().await?;
+        let quarantined_certificates = store.quarantined_certificates().await?;
         {
             let mut state = scheduler.lock();
             // Workers registered with another protocol or simulator version must register again.
             for worker in workers.into_iter().filter(|w| {
                 w.protocol_version == evoadapt_proto::PROTOCOL_VERSION && w.sim_version == evoadapt_sim::SIM_VERSION
             }) {
-                state.workers.insert(worker.id, WorkerSeen::new(worker.threads, None, None));
+                if let Some(subject) = &worker.certificate_subject {
+                    state.name_certificates.entry(worker.name.clone()).or_insert_with(|| subject.clone());
+                }
+                let mut seen = WorkerSeen::new(worker.threads, None, None);
+                seen.certificate = worker.certificate_subject;
+                state.workers.insert(worker.id, seen);
             }
+            state.quarantined_certificates.extend(quarantined_certificates);
             for run in loaded {
-                let run_id = run.run_id;
-                let loaded = Self::loaded_state(run)?;
-                scheduler.install(&mut state, run_id, loaded);
-                // A crash between a generation's last result and its completion leaves it complete here.
-                scheduler.advance_if_complete(&mut state, run_id)?;
+                scheduler.install(&mut state, run.run_id, Self::loaded_state(run)?);
             }
         }
+        // A crash between a generation's last result and its completion leaves it complete here.
+        let resumed = scheduler.clone();
+        tokio::task::spawn_blocking(move || {
+            run_ids.into_iter().for_each(|run_id| resumed.complete_generations(run_id))
+        })
+        .await
+        .map_err(|e| CoordinatorError::Server(format!("completing a generation failed: {e}")))?;
         Ok(scheduler)
     }
 
@@ -296,7 +310,17 @@ impl Scheduler {
     }
 
     /// Registers a worker after checking its versions; returns its id and session secret.
-    pub async fn register(&self, name: &str, threads: u32, protocol: &str, sim: &str) -> Result<WorkerSession> {
+    /// Registers a worker; `certificate` is the subject of the client certificate it connected with, under
+    /// mutual TLS. A certificate of a quarantined worker is refused, and so, with
+    /// [`SchedulerConfig::bind_worker_names`], is a name first registered with another certificate.
+    pub async fn register(
+        &self,
+        name: &str,
+        threads: u32,
+        protocol: &str,
+        sim: &str,
+        certificate: Option<&str>,
+    ) -> Result<WorkerSession> {
         if threads == 0 || threads > MAX_WORKER_THREADS {
             return Err(CoordinatorError::InvalidArgument(format!(
                 "threads must lie in 1..={MAX_WORKER_THREADS}, got {threads}"
@@ -317,19 +341,47 @@ impl Scheduler {
                     self.config.lease_timeout * WORKER_IDLE_TIMEOUTS
                 )));
             }
+            if let Some(subject) = certificate
+                && state.quarantined_certificates.contains(subject)
+            {
+                return Err(CoordinatorError::PermissionDenied(format!(
+                    "the client certificate {subject:?} belongs to a quarantined worker"
+                )));
+            }
+            if self.config.bind_worker_names {
+                let subject = certificate.ok_or_else(|| {
+                    CoordinatorError::Unauthenticated(
+                        "this coordinator binds worker names to client certificates; connect with mutual TLS".into(),
+                    )
+                })?;
+                match state.name_certificates.get(name) {
+                    Some(bound) if bound != subject => {
+                        return Err(CoordinatorError::PermissionDenied(format!(
+                            "worker name {name:?} is bound to another client certificate ({bound:?}, not {subject:?})"
+                        )));
+                    }
+                    Some(_) => {}
+                    None => {
+                        state.name_certificates.insert(name.to_owned(), subject.to_owned());
+                    }
+                }
+            }
             let id = format!(
                 "w{:016x}",
                 evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
             );
             let secret = SessionSecret::generate()
                 .map_err(|e| CoordinatorError::Server(format!("the OS random source failed: {e}")))?;
-            state.workers.insert(id.clone(), WorkerSeen::new(threads, Some(Instant::now()), Some(secret.clone())));
+            let mut seen = WorkerSeen::new(threads, Some(Instant::now()), Some(secret.clone()));
+            seen.certificate = certificate.map(str::to_owned);
+            state.workers.insert(id.clone(), seen);
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),
                 name: name.to_owned(),
                 threads,
                 protocol_version: protocol.to_owned(),
                 sim_version: sim.to_owned(),
+                certificate_subject: certificate.map(str::to_owned),
             };
             (self.writer.send(vec![op]), WorkerSession { worker_id: id, secret })
         };

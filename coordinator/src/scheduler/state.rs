@@ -13,7 +13,7 @@ use crate::scheduler::WorkerSession;
 use evoadapt_proto::auth::SessionSecret;
 
 /// One of a generation's K scenarios, prepared for handing out and for checking results.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub struct ScenarioSlot {
     /// Content hash.
     pub(crate) hash: String,
@@ -44,7 +44,7 @@ pub(super) fn generation_scenarios(config: &RunConfig, generation: u32) -> Resul
 }
 
 /// A live run: its current generation and how far its evaluation has come.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(super) struct RunState {
     pub campaign_id: i64,
     pub config: RunConfig,
@@ -69,10 +69,12 @@ pub(super) struct RunState {
     pub confirmed: HashSet<EvalKey>,
     /// Evaluations that failed on workers; they are not leased to those workers again.
     pub failed: HashMap<EvalKey, TaskFailures>,
+    /// The complete generation is being completed off the lock (see `advance`).
+    pub completing: bool,
 }
 
 /// The failures of one evaluation.
-#[derive(Debug)]
+#[derive(Debug, Clone)]
 pub(super) struct TaskFailures {
     /// The workers it failed on, each once.
     pub workers: Vec<String>,
@@ -107,6 +109,7 @@ impl RunState {
             producers: HashMap::new(),
             confirmed: HashSet::new(),
             failed: HashMap::new(),
+            completing: false,
             config,
         };
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
@@ -212,6 +215,8 @@ pub(super) struct WorkerSeen {
     pub benched_until: Option<Instant>,
     /// Why it may not work for this coordinator any more (a result its verification contradicted).
     pub quarantined: Option<String>,
+    /// Its client certificate's subject, under mutual TLS.
+    pub certificate: Option<String>,
 }
 
 impl WorkerSeen {
@@ -235,6 +240,7 @@ impl WorkerSeen {
             strikes: 0,
             benched_until: None,
             quarantined: None,
+            certificate: None,
         }
     }
 }
@@ -251,6 +257,11 @@ pub(super) struct State {
     /// Seconds from grant to submission of recent leases (exponentially smoothed): what a normal lease
     /// takes, against which stragglers are judged.
     pub lease_seconds: Option<f64>,
+    /// Client certificate subjects of quarantined workers: they may not register again.
+    pub quarantined_certificates: HashSet<String>,
+    /// The certificate subject each worker name registered with first, when names are bound to
+    /// certificates ([`crate::scheduler::SchedulerConfig::bind_worker_names`]).
+    pub name_certificates: HashMap<String, String>,
 }
 
 impl State {

@@ -2,6 +2,7 @@
 //! a result for an evaluation that already has one is compared bit for bit, never stored twice.
 
 use std::collections::{HashMap, HashSet};
+use std::sync::Arc;
 use std::time::Instant;
 
 use evoadapt_sim::{Metrics, StopReason};
@@ -14,9 +15,14 @@ use crate::store::{EvaluationRow, WriteOp, WriterHandle};
 
 impl Scheduler {
     /// Validates and stores results; acknowledges after they are committed.
-    pub async fn submit(&self, caller: &WorkerSession, lease_id: &str, results: &[Submitted]) -> Result<SubmitOutcome> {
+    pub async fn submit(
+        self: &Arc<Self>,
+        caller: &WorkerSession,
+        lease_id: &str,
+        results: &[Submitted],
+    ) -> Result<SubmitOutcome> {
         let worker_id = caller.worker_id.as_str();
-        let (mut outcome, commit, touched, stale) = {
+        let (mut outcome, commit, touched, stale, completion) = {
             let mut state = self.lock();
             state.check_worker(caller)?;
             let lease = state.owned_lease(worker_id, lease_id)?;
@@ -86,13 +92,24 @@ impl Scheduler {
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };
             touched.sort_unstable();
             touched.dedup();
-            for run_id in &touched {
-                self.advance_if_complete(&mut state, *run_id)?;
-            }
-            (outcome, commit, touched, stale)
+            // Started here, under the lock, on a blocking thread: it runs to its end even if this request
+            // is dropped (its worker gone) before it is acknowledged, and its writes queue after these
+            // results.
+            let complete: Vec<RunId> =
+                touched.iter().copied().filter(|id| state.runs.get(id).is_some_and(|r| r.is_complete())).collect();
+            let completion = (!complete.is_empty()).then(|| {
+                let scheduler = self.clone();
+                tokio::task::spawn_blocking(move || {
+                    complete.into_iter().for_each(|run_id| scheduler.complete_generations(run_id))
+                })
+            });
+            (outcome, commit, touched, stale, completion)
         };
         if let Some(commit) = commit {
             WriterHandle::committed(commit).await?;
+        }
+        if let Some(completion) = completion {
+            completion.await.map_err(|e| CoordinatorError::Server(format!("completing a generation failed: {e}")))?;
         }
         if !stale.is_empty() {
             self.compare_with_stored(worker_id, &stale, &mut outcome).await?;

@@ -26,6 +26,10 @@ fn spec() -> CampaignSpec {
 }
 
 async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
+    scheduler_binding_names(db, lease_timeout, false).await
+}
+
+async fn scheduler_binding_names(db: &Path, lease_timeout: Duration, bind_worker_names: bool) -> Arc<Scheduler> {
     // A scheduler dropped just before is released by its writer task as soon as that task runs again.
     let mut attempts = 0;
     let (store, connection) = loop {
@@ -43,12 +47,15 @@ async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
         max_lease_tasks: 4096,
         max_wait: Duration::from_millis(50),
         max_lease_age: lease_timeout * 10,
+        bind_worker_names,
     };
     Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume")
 }
 
 async fn worker(s: &Scheduler, threads: u32) -> WorkerSession {
-    s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION).await.expect("register")
+    s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None)
+        .await
+        .expect("register")
 }
 
 /// The true result of a leased task, computed as a worker would.
@@ -66,7 +73,7 @@ async fn lease(s: &Scheduler, worker: &WorkerSession, max: u32) -> Grant {
 }
 
 /// Leases and submits everything until no run is left; returns how many results were accepted.
-async fn drain(s: &Scheduler, worker: &WorkerSession) -> u32 {
+async fn drain(s: &Arc<Scheduler>, worker: &WorkerSession) -> u32 {
     let mut accepted = 0;
     while let Some(grant) = s.lease(worker, 1000, Duration::ZERO).await.expect("lease") {
         accepted += s.submit(worker, &grant.lease_id, &results(&grant)).await.expect("submit").accepted;
@@ -497,4 +504,74 @@ async fn a_task_that_every_live_worker_failed_fails_its_run_when_no_other_comes_
         "{:?}",
         run.failure
     );
+}
+
+async fn worker_with_certificate(s: &Scheduler, name: &str, subject: &str) -> Result<WorkerSession> {
+    s.register(name, 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, Some(subject)).await
+}
+
+#[tokio::test]
+async fn a_quarantined_workers_certificate_cannot_register_again_even_after_a_restart() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("a.db");
+    let s = scheduler(&db, Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let liar = worker_with_certificate(&s, "liar", "CN=liar").await.expect("register");
+    let grant = lease(&s, &liar, 3).await;
+    let lies: Vec<Submitted> =
+        results(&grant).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect();
+    s.submit(&liar, &grant.lease_id, &lies).await.expect("plausible lies pass validation");
+    let honest = worker_with_certificate(&s, "honest", "CN=honest").await.expect("register");
+    drain(&s, &honest).await;
+    let again = worker_with_certificate(&s, "a new name", "CN=liar").await.expect_err("its certificate is known");
+    assert!(matches!(&again, CoordinatorError::PermissionDenied(m) if m.contains("CN=liar")), "{again}");
+    worker_with_certificate(&s, "other", "CN=other").await.expect("other certificates still register");
+    let stored: Option<String> = sqlx::query_scalar("SELECT certificate_subject FROM workers WHERE name = 'honest'")
+        .fetch_one(&s.store().pool)
+        .await
+        .expect("row");
+    assert_eq!(stored.as_deref(), Some("CN=honest"), "the subject is recorded with the worker");
+    drop(s);
+    let restarted = scheduler(&db, Duration::from_secs(30)).await;
+    let after = worker_with_certificate(&restarted, "liar", "CN=liar").await.expect_err("remembered");
+    assert!(matches!(after, CoordinatorError::PermissionDenied(_)), "{after}");
+}
+
+#[tokio::test]
+async fn bound_worker_names_register_again_only_with_their_certificate() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("a.db");
+    let s = scheduler_binding_names(&db, Duration::from_secs(30), true).await;
+    worker_with_certificate(&s, "rack-1", "CN=rack-1").await.expect("first registration binds the name");
+    worker_with_certificate(&s, "rack-1", "CN=rack-1").await.expect("the same certificate registers again");
+    let posing = worker_with_certificate(&s, "rack-1", "CN=rack-2").await.expect_err("another certificate");
+    assert!(matches!(&posing, CoordinatorError::PermissionDenied(m) if m.contains("bound to another")), "{posing}");
+    let bare = s.register("rack-3", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None).await;
+    assert!(matches!(bare, Err(CoordinatorError::Unauthenticated(_))), "a certificate is needed at all");
+    drop(s);
+    let restarted = scheduler_binding_names(&db, Duration::from_secs(30), true).await;
+    let posing = worker_with_certificate(&restarted, "rack-1", "CN=rack-2").await;
+    assert!(matches!(posing, Err(CoordinatorError::PermissionDenied(_))), "the binding outlives a restart");
+}
+
+#[tokio::test]
+async fn a_generation_completes_even_if_the_submission_completing_it_is_dropped_unanswered() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let w = worker(&s, 1).await;
+    let grant = lease(&s, &w, 100).await;
+    assert_eq!(grant.tasks.len(), 8, "all of generation 0");
+    // Polled once, then dropped while it waits for its commit: as when the worker dies mid-call.
+    let dropped = tokio::time::timeout(Duration::ZERO, s.submit(&w, &grant.lease_id, &results(&grant))).await;
+    assert!(dropped.is_err(), "the submission was cut short");
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let next = loop {
+        if let Some(next) = s.lease(&w, 100, Duration::from_millis(50)).await.expect("lease") {
+            break next;
+        }
+        assert!(std::time::Instant::now() < deadline, "no later generation became leasable");
+    };
+    // Generation 1 may be complete at once (copies of generation 0 reuse its results).
+    assert!(next.tasks.iter().all(|t| t.key.genome.generation() >= 1), "the generation completed regardless");
 }

@@ -12,14 +12,6 @@ use crate::scheduler::Scheduler;
 use crate::scheduler::state::{RunState, State};
 use crate::store::WriteOp;
 
-/// What checking a complete generation found.
-pub(super) enum Checked {
-    /// Every result that matters is confirmed: the generation may advance.
-    Confirmed,
-    /// Results were corrected or discarded: look at the generation again.
-    Changed,
-}
-
 /// Whether the seeded draw picks this result for a spot check: a function of the run seed and the key
 /// only, so which results are checked does not depend on timing or workers.
 fn spot_checked(run_seed: u64, key: EvalKey, fraction: f64) -> bool {
@@ -57,58 +49,55 @@ fn to_check(run: &RunState) -> Vec<EvalKey> {
     keys
 }
 
+/// What evaluating a generation's results again found.
+#[derive(Debug, Default)]
+pub(super) struct Checked {
+    /// Results found equal.
+    pub confirmed: Vec<EvalKey>,
+    /// Results found different, with the coordinator's metrics.
+    pub contradicted: Vec<(EvalKey, Metrics)>,
+}
+
+/// Evaluates again the results of a complete generation that must be confirmed before they can matter
+/// (see the module doc). Pure, so it runs without the scheduler's lock.
+pub(super) fn check(run: &RunState) -> Result<Checked> {
+    let mut checked = Checked::default();
+    if !run.config.verification.enabled {
+        return Ok(checked);
+    }
+    let mut prepared: HashMap<u32, PreparedScenario> = HashMap::new();
+    for key in to_check(run) {
+        let genome = run
+            .genome(key.genome)
+            .ok_or_else(|| CoordinatorError::Server(format!("genome {} is not in its generation", key.genome)))?;
+        let scenario = match prepared.entry(key.scenario) {
+            std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
+            std::collections::hash_map::Entry::Vacant(e) => e.insert(
+                PreparedScenario::new(&run.scenarios[key.scenario as usize].scenario)
+                    .map_err(|e| CoordinatorError::Server(e.to_string()))?,
+            ),
+        };
+        let truth = scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        if truth.bit_eq(&run.done[&key]) {
+            checked.confirmed.push(key);
+        } else {
+            checked.contradicted.push((key, truth));
+        }
+    }
+    Ok(checked)
+}
+
 impl Scheduler {
-    /// Checks the complete generation of `run_id` before it advances (see the module doc).
-    pub(super) fn check_generation(&self, state: &mut State, run_id: RunId) -> Result<Checked> {
-        let Some(run) = state.runs.get(&run_id) else { return Ok(Checked::Confirmed) };
-        if !run.config.verification.enabled {
-            return Ok(Checked::Confirmed);
-        }
-        let keys = to_check(run);
-        if keys.is_empty() {
-            return Ok(Checked::Confirmed);
-        }
-        let mut prepared: HashMap<u32, PreparedScenario> = HashMap::new();
-        let mut liars: Vec<(EvalKey, String, Metrics, Metrics)> = Vec::new();
-        let mut confirmed = Vec::new();
-        for key in &keys {
-            let genome = run
-                .genome(key.genome)
-                .ok_or_else(|| CoordinatorError::Server(format!("genome {} is not in its generation", key.genome)))?;
-            let scenario = match prepared.entry(key.scenario) {
-                std::collections::hash_map::Entry::Occupied(e) => e.into_mut(),
-                std::collections::hash_map::Entry::Vacant(e) => e.insert(
-                    PreparedScenario::new(&run.scenarios[key.scenario as usize].scenario)
-                        .map_err(|e| CoordinatorError::Server(e.to_string()))?,
-                ),
-            };
-            let truth = scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))?;
-            let claimed = run.done[key];
-            if truth.bit_eq(&claimed) {
-                confirmed.push(*key);
-            } else {
-                let producer = run.producers.get(key).cloned().unwrap_or_else(|| REUSED.to_owned());
-                liars.push((*key, producer, claimed, truth));
-            }
-        }
-        let checked = keys.len();
-        let run = state.runs.get_mut(&run_id).ok_or_else(|| CoordinatorError::Server("run vanished".into()))?;
-        if !confirmed.is_empty() {
-            self.writer
-                .queue(vec![WriteOp::ConfirmEvaluations(confirmed.iter().map(|k| (k.genome, k.scenario)).collect())]);
-        }
-        run.confirmed.extend(confirmed);
-        self.verified.fetch_add(checked as u64, std::sync::atomic::Ordering::Relaxed);
-        if liars.is_empty() {
-            return Ok(Checked::Confirmed);
-        }
+    /// Replaces contradicted results of `run_id`'s generation by the coordinator's own, quarantines the
+    /// workers that sent them, and discards everything else they sent that nobody confirmed.
+    pub(super) fn correct(&self, state: &mut State, run_id: RunId, contradicted: &[(EvalKey, Metrics)]) {
         let mut ops = Vec::new();
         let mut quarantined = HashSet::new();
-        for (key, producer, claimed, truth) in &liars {
+        for (key, truth) in contradicted {
+            let Some(run) = state.runs.get_mut(&run_id) else { return };
+            let Some(claimed) = run.done.insert(*key, *truth) else { continue };
+            let producer = run.producers.insert(*key, VERIFIER.to_owned()).unwrap_or_else(|| REUSED.to_owned());
             tracing::warn!(worker = %producer, genome = %key.genome, k = key.scenario, "a result contradicted by the coordinator's own evaluation");
-            let run = state.runs.get_mut(&run_id).ok_or_else(|| CoordinatorError::Server("run vanished".into()))?;
-            run.done.insert(*key, *truth);
-            run.producers.insert(*key, VERIFIER.to_owned());
             run.confirmed.insert(*key);
             ops.push(WriteOp::CorrectEvaluation {
                 genome_id: key.genome,
@@ -116,19 +105,24 @@ impl Scheduler {
                 metrics: *truth,
                 worker_id: VERIFIER.to_owned(),
             });
-            if let Some(worker) = state.workers.get_mut(producer) {
+            if let Some(worker) = state.workers.get_mut(&producer) {
                 let reason = format!(
                     "its result for genome {} scenario {} differed from the coordinator's evaluation",
                     key.genome, key.scenario
                 );
                 worker.quarantined.get_or_insert(reason);
+                let certificate = worker.certificate.clone();
+                if let Some(subject) = &certificate {
+                    state.quarantined_certificates.insert(subject.clone());
+                }
                 quarantined.insert(producer.clone());
                 ops.push(WriteOp::Quarantine {
                     worker_id: producer.clone(),
                     genome_id: key.genome,
                     scenario_index: key.scenario,
-                    claimed_json: serde_json::to_string(claimed).unwrap_or_default(),
+                    claimed_json: serde_json::to_string(&claimed).unwrap_or_default(),
                     actual_json: serde_json::to_string(truth).unwrap_or_default(),
+                    certificate_subject: certificate,
                 });
             }
         }
@@ -154,6 +148,5 @@ impl Scheduler {
         }
         self.writer.queue(ops);
         self.work_available.notify_waiters();
-        Ok(Checked::Changed)
     }
 }

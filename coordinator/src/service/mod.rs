@@ -38,9 +38,13 @@ impl WorkerApi {
 #[tonic::async_trait]
 impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn register(&self, request: Request<pb::RegisterRequest>) -> Result<Response<pb::RegisterResponse>, Status> {
+        let certificate = evoadapt_proto::tls::client_subject(&request);
         let r = request.into_inner();
-        let session = self.scheduler.register(&r.name, r.threads, &r.protocol_version, &r.sim_version).await?;
-        tracing::info!(worker = %session.worker_id, name = %r.name, threads = r.threads, "worker registered");
+        let session = self
+            .scheduler
+            .register(&r.name, r.threads, &r.protocol_version, &r.sim_version, certificate.as_deref())
+            .await?;
+        tracing::info!(worker = %session.worker_id, name = %r.name, threads = r.threads, certificate = ?certificate, "worker registered");
         Ok(Response::new(convert::registered_to(session, self.lease_timeout_ms)))
     }
 

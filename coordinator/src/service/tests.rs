@@ -36,6 +36,7 @@ async fn services() -> Services {
         max_lease_tasks: 64,
         max_wait: Duration::from_millis(5),
         max_lease_age: Duration::from_secs(6000),
+        bind_worker_names: false,
     };
     let scheduler =
         Scheduler::resume(store, connection, config, crate::stop::Stopper::default()).await.expect("resume");
@@ -47,7 +48,7 @@ async fn services() -> Services {
     };
     scheduler.create_campaign(&spec).await.expect("campaign");
     let session = scheduler
-        .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION)
+        .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None)
         .await
         .expect("register");
     let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");

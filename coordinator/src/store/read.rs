@@ -100,6 +100,10 @@ pub struct StoredWorker {
     pub protocol_version: String,
     /// Its simulator version.
     pub sim_version: String,
+    /// The name it registered with.
+    pub name: String,
+    /// Its client certificate's subject, under mutual TLS.
+    pub certificate_subject: Option<String>,
 }
 
 impl Store {
@@ -167,11 +171,23 @@ impl Store {
         Ok(out)
     }
 
+    /// The client certificate subjects of quarantined workers.
+    pub async fn quarantined_certificates(&self) -> Result<Vec<String>> {
+        let rows = sqlx::query(
+            "SELECT DISTINCT certificate_subject FROM quarantines WHERE certificate_subject IS NOT NULL ORDER BY 1",
+        )
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter().map(|r| column(r, "quarantines", "certificate_subject")).collect()
+    }
+
     /// Every registered worker.
     pub async fn workers(&self) -> Result<Vec<StoredWorker>> {
-        let rows = sqlx::query("SELECT id, threads, protocol_version, sim_version FROM workers ORDER BY id")
-            .fetch_all(&self.pool)
-            .await?;
+        let rows = sqlx::query(
+            "SELECT id, name, threads, protocol_version, sim_version, certificate_subject FROM workers ORDER BY id",
+        )
+        .fetch_all(&self.pool)
+        .await?;
         rows.iter()
             .map(|r| {
                 Ok(StoredWorker {
@@ -179,6 +195,8 @@ impl Store {
                     threads: column(r, "workers", "threads")?,
                     protocol_version: column(r, "workers", "protocol_version")?,
                     sim_version: column(r, "workers", "sim_version")?,
+                    name: column(r, "workers", "name")?,
+                    certificate_subject: column(r, "workers", "certificate_subject")?,
                 })
             })
             .collect()

@@ -118,6 +118,8 @@ pub enum WriteOp {
         protocol_version: String,
         /// Its simulator version.
         sim_version: String,
+        /// Its client certificate's subject, under mutual TLS.
+        certificate_subject: Option<String>,
     },
     /// Workers idle for long: their rows are removed (their evaluations keep their ids).
     ForgetWorkers(Vec<String>),
@@ -148,6 +150,8 @@ pub enum WriteOp {
         claimed_json: String,
         /// What the coordinator computed (JSON).
         actual_json: String,
+        /// The worker's client certificate subject, under mutual TLS: it may not register again.
+        certificate_subject: Option<String>,
     },
     /// An evaluation failed on a worker.
     RecordTaskFailure {
@@ -354,15 +358,17 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                 .execute(&mut *tx)
                 .await?;
         }
-        WriteOp::RegisterWorker { id, name, threads, protocol_version, sim_version } => {
+        WriteOp::RegisterWorker { id, name, threads, protocol_version, sim_version, certificate_subject } => {
             sqlx::query(
-                "INSERT OR REPLACE INTO workers (id, name, threads, protocol_version, sim_version) VALUES (?, ?, ?, ?, ?)",
+                "INSERT OR REPLACE INTO workers (id, name, threads, protocol_version, sim_version, certificate_subject)
+                 VALUES (?, ?, ?, ?, ?, ?)",
             )
             .bind(id)
             .bind(name)
             .bind(threads)
             .bind(protocol_version)
             .bind(sim_version)
+            .bind(certificate_subject)
             .execute(&mut *tx)
             .await?;
         }
@@ -401,16 +407,24 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                 q.build().execute(&mut *tx).await?;
             }
         }
-        WriteOp::Quarantine { worker_id, genome_id, scenario_index, claimed_json, actual_json } => {
+        WriteOp::Quarantine {
+            worker_id,
+            genome_id,
+            scenario_index,
+            claimed_json,
+            actual_json,
+            certificate_subject,
+        } => {
             sqlx::query(
-                "INSERT INTO quarantines (worker_id, genome_id, scenario_index, claimed_json, actual_json)
-                 VALUES (?, ?, ?, ?, ?)",
+                "INSERT INTO quarantines (worker_id, genome_id, scenario_index, claimed_json, actual_json, certificate_subject)
+                 VALUES (?, ?, ?, ?, ?, ?)",
             )
             .bind(worker_id)
             .bind(genome_id)
             .bind(scenario_index)
             .bind(claimed_json)
             .bind(actual_json)
+            .bind(certificate_subject)
             .execute(&mut *tx)
             .await?;
         }
