@@ -246,8 +246,10 @@ generations = 8
     eprintln!("honest campaign in {baseline:?} alone, {hogged:?} beside a lease hog that took {taken:?} tasks");
     assert!(taken.unwrap_or(0) > 0, "the hog did take work");
     assert_eq!(with_hog, honest, "the hog changes no result");
-    // The hog costs a fixed few straggler waits (its first leases, until it is benched) and nothing after.
-    assert!(hogged < baseline * 2 + Duration::from_secs(3), "within a factor of two plus the first straggler waits");
+    // The hog's declared threads are not believed before it delivers, so its first leases are small; it
+    // costs a few straggler waits (until it is benched) and nothing after. Observed 1.3–1.6 × here; the
+    // second of slack is for a loaded machine, not for the hog.
+    assert!(hogged < baseline * 2 + Duration::from_secs(1), "within a factor of two");
 }
 
 /// A worker that tells the truth about some tasks and inflates the rest (a seeded half): fabricated but

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId, RunStatus};
-use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures};
+use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures, WorkerSeen};
 use crate::scheduler::{Grant, LeasedTask, Scheduler, WorkerSession};
 use crate::store::{WriteOp, WriterHandle};
 use evoadapt_proto::auth::random_hex;
@@ -39,16 +39,17 @@ impl Scheduler {
 
     /// The most tasks this worker should take now: its share, by threads, of the pending work among the
     /// workers seen within a lease timeout. Without the cap the first worker to ask would take a whole
-    /// generation and leave the others idle until the next one.
+    /// generation and leave the others idle until the next one. Declared threads count once a worker
+    /// has delivered (see [`WorkerSeen::share_weight`]).
     fn fair_share(&self, state: &State, worker_id: &str, pending: usize) -> usize {
         let now = Instant::now();
         let active: u64 = state
             .workers
             .values()
             .filter(|w| w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
-            .map(|w| u64::from(w.threads.max(1)))
+            .map(WorkerSeen::share_weight)
             .sum();
-        let mine = state.workers.get(worker_id).map_or(1, |w| u64::from(w.threads.max(1)));
+        let mine = state.workers.get(worker_id).map_or(1, WorkerSeen::share_weight);
         ((pending as u64 * mine).div_ceil(active.max(mine)) as usize).max(1)
     }
 

@@ -217,9 +217,17 @@ pub(super) struct WorkerSeen {
     pub quarantined: Option<String>,
     /// Its client certificate's subject, under mutual TLS.
     pub certificate: Option<String>,
+    /// It has delivered new results in this session: until then its declared threads are not believed.
+    pub proven: bool,
 }
 
 impl WorkerSeen {
+    /// Its weight in fair shares: the threads it declares once it has delivered, one until then, so that
+    /// a worker declaring many threads cannot take most of a generation before it has shown any work.
+    pub fn share_weight(&self) -> u64 {
+        if self.proven { u64::from(self.threads.max(1)) } else { 1 }
+    }
+
     /// When it was last heard from (its registration, or the coordinator's start, if never since).
     pub fn last_heard(&self) -> Instant {
         self.last_seen.unwrap_or(self.since)
@@ -241,6 +249,7 @@ impl WorkerSeen {
             benched_until: None,
             quarantined: None,
             certificate: None,
+            proven: false,
         }
     }
 }

@@ -160,6 +160,7 @@ fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: 
     }
     if new_results && let Some(worker) = state.workers.get_mut(worker_id) {
         worker.strikes = 0;
+        worker.proven = true;
     }
 }
 

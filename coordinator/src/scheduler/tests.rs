@@ -106,10 +106,13 @@ async fn fair_share_leaves_work_for_other_active_workers() {
     s.create_campaign(&spec()).await.expect("create");
     let big = worker(&s, 3).await;
     let small = worker(&s, 1).await;
-    // Each lease takes at most the worker's share, by threads, of what is pending at that moment.
-    assert_eq!(lease(&s, &big, 100).await.tasks.len(), 6, "3 of 4 threads: 6 of 8 evaluations");
-    assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1, "1 of 4 threads: 1 of the 2 left");
-    assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1);
+    // Each lease takes at most the worker's share of what is pending at that moment: by declared threads
+    // once a worker has delivered, one thread's worth until then.
+    let first = lease(&s, &big, 100).await;
+    assert_eq!(first.tasks.len(), 4, "nothing delivered yet, so 1 : 1: 4 of 8 evaluations");
+    s.submit(&big, &first.lease_id, &results(&first)).await.expect("submit");
+    assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1, "3 : 1 now: 1 of the 4 left");
+    assert_eq!(lease(&s, &big, 100).await.tasks.len(), 3, "3 of 4 threads: the 3 left");
 }
 
 #[tokio::test]
