@@ -62,7 +62,13 @@ impl Backend {
     pub(crate) async fn list_runs(&mut self) -> Result<Vec<RunInfo>> {
         match self {
             Backend::Live(c) => Ok(convert::runs_from(c.list_runs(convert::list_runs_request(None)).await?.get_ref())?),
-            Backend::File(store) => Ok(store.list_runs(None).await?),
+            // As the coordinator lists them: without their configurations (`run` has them).
+            Backend::File(store) => Ok(store
+                .list_runs(None)
+                .await?
+                .into_iter()
+                .map(|r| RunInfo { config_json: String::new(), ..r })
+                .collect()),
         }
     }
 
@@ -78,16 +84,11 @@ impl Backend {
     pub(crate) async fn history(&mut self, run_id: RunId) -> Result<Vec<GenerationSummary>> {
         match self {
             Backend::Live(c) => {
-                let mut all = Vec::new();
-                let mut token = String::new();
-                loop {
+                all_pages(c, |mut c, token| async move {
                     let page = c.fitness_history(convert::history_request(run_id, token)).await?.into_inner();
-                    all.extend(convert::history_from(&page));
-                    if page.next_page_token.is_empty() {
-                        return Ok(all);
-                    }
-                    token = page.next_page_token;
-                }
+                    Ok((convert::history_from(&page), page.next_page_token))
+                })
+                .await
             }
             Backend::File(store) => Ok(store.history(run_id).await?),
         }
@@ -97,26 +98,21 @@ impl Backend {
     pub(crate) async fn lineage(&mut self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
         match self {
             Backend::Live(c) => {
-                let mut all = Vec::new();
-                let mut token = String::new();
-                loop {
+                all_pages(c, |mut c, token| async move {
                     let page = c.lineage(convert::lineage_request(genome_id, token)).await?.into_inner();
-                    all.extend(convert::genomes_from(&page.genomes)?);
-                    if page.next_page_token.is_empty() {
-                        return Ok(all);
-                    }
-                    token = page.next_page_token;
-                }
+                    Ok((convert::genomes_from(&page.genomes)?, page.next_page_token))
+                })
+                .await
             }
             Backend::File(store) => Ok(store.lineage(genome_id).await?),
         }
     }
 
-    /// A run's best genomes.
+    /// A run's best `limit` genomes.
     pub(crate) async fn best(&mut self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
         match self {
             Backend::Live(c) => Ok(convert::genomes_from(
-                &c.best_genomes(convert::best_request(run_id, limit)).await?.get_ref().genomes,
+                &c.best_genomes(convert::best_request(run_id, limit, String::new())).await?.get_ref().genomes,
             )?),
             Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
         }
@@ -125,7 +121,13 @@ impl Backend {
     /// The run's unconfirmed results of quarantined workers in completed generations.
     pub(crate) async fn audit(&mut self, run_id: RunId) -> Result<Vec<Tainted>> {
         match self {
-            Backend::Live(c) => Ok(convert::audit_from(c.audit(convert::run_request(run_id)).await?.get_ref())),
+            Backend::Live(c) => {
+                all_pages(c, |mut c, token| async move {
+                    let page = c.audit(convert::audit_request(run_id, token)).await?.into_inner();
+                    Ok((convert::audit_from(&page), page.next_page_token))
+                })
+                .await
+            }
             Backend::File(store) => Ok(store.audit(run_id).await?),
         }
     }
@@ -138,6 +140,25 @@ impl Backend {
             }
             Backend::File(store) => Ok(store.genome(genome_id).await?),
         }
+    }
+}
+
+/// Every item of a paginated listing: `fetch` answers one page (its items and the next page's token,
+/// empty after the last) for a token, starting with the empty one.
+async fn all_pages<T, F, Fut>(client: &Client, mut fetch: F) -> Result<Vec<T>>
+where
+    F: FnMut(Client, String) -> Fut,
+    Fut: std::future::Future<Output = Result<(Vec<T>, String)>>,
+{
+    let mut all = Vec::new();
+    let mut token = String::new();
+    loop {
+        let (items, next) = fetch(client.clone(), token).await?;
+        all.extend(items);
+        if next.is_empty() {
+            return Ok(all);
+        }
+        token = next;
     }
 }
 

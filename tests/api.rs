@@ -127,13 +127,13 @@ fn the_api_keeps_its_documented_promises() {
         }
         assert!(seen.windows(2).all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1), "monotonic: {seen:?}");
         let best = campaigns
-            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 0 })
+            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 0, ..Default::default() })
             .await
             .expect("best")
             .into_inner();
         assert_eq!((best.limit, best.genomes.len()), (1, 1), "0 means the documented default");
         let all = campaigns
-            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 5000 })
+            .best_genomes(pb::BestGenomesRequest { run_id: created.run_ids[0], limit: 5000, ..Default::default() })
             .await
             .expect("best")
             .into_inner();
@@ -172,5 +172,41 @@ fn the_api_keeps_its_documented_promises() {
         assert_eq!((second.generations[0].generation, second.next_page_token.as_str()), (1, ""));
         let forged = campaigns.fitness_history(history("not-a-token")).await.expect_err("forged token");
         assert_eq!(forged.code(), Code::InvalidArgument, "{forged:?}");
+
+        // Best genomes page by `limit`; evaluations page too, and each carries its provenance.
+        let (mut best_paged, mut token) = (Vec::new(), String::new());
+        loop {
+            let page = campaigns
+                .best_genomes(pb::BestGenomesRequest { run_id: run.run_id, limit: 3, page_token: token })
+                .await
+                .expect("best page")
+                .into_inner();
+            assert!(page.genomes.len() <= 3);
+            best_paged.extend(page.genomes);
+            if page.next_page_token.is_empty() {
+                break;
+            }
+            token = page.next_page_token;
+        }
+        assert_eq!(best_paged, all.genomes, "the pages of 3 make up the whole ranking");
+        let evaluations =
+            |page_token: String| pb::ListEvaluationsRequest { run_id: run.run_id, page_size: 5, page_token };
+        let (mut listed, mut token) = (Vec::new(), String::new());
+        loop {
+            let page = campaigns.list_evaluations(evaluations(token)).await.expect("evaluations").into_inner();
+            listed.extend(page.evaluations);
+            if page.next_page_token.is_empty() {
+                break;
+            }
+            token = page.next_page_token;
+        }
+        // Population 4 with K = 1 over 2 generations: 8 evaluations, each once, in key order.
+        let keys: Vec<(u64, u32)> = listed.iter().map(|e| (e.genome_id, e.scenario_index)).collect();
+        assert_eq!(keys.len(), 8, "{keys:?}");
+        assert!(keys.windows(2).all(|w| w[0] < w[1]), "ordered, no repeats: {keys:?}");
+        assert!(listed.iter().all(|e| e.metrics.is_some() && !e.worker_id.is_empty() && !e.scenario_hash.is_empty()));
+        assert!(listed.iter().any(|e| e.confirmed), "the coordinator confirmed the best ones");
+        let runs = campaigns.list_runs(pb::ListRunsRequest { campaign_id: 0 }).await.expect("runs").into_inner();
+        assert!(runs.runs.iter().all(|r| r.config_json.is_empty()), "listings leave configurations to GetRun");
     });
 }

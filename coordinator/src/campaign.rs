@@ -233,6 +233,9 @@ impl Default for CampaignSpec {
     }
 }
 
+/// Largest scenario (canonical JSON, bytes): runs store it, leases and `GetRun` carry it.
+pub const MAX_SCENARIO_BYTES: usize = 512 * 1024;
+
 /// Default of [`CampaignSpec::max_task_failures`].
 pub const DEFAULT_MAX_TASK_FAILURES: u32 = 3;
 
@@ -347,6 +350,14 @@ impl CampaignSpec {
             variant
                 .validate()
                 .map_err(|e| CoordinatorError::InvalidConfig(format!("scenario variant {variant_index}: {e}")))?;
+            // Every run stores its scenario and every lease carries it: bounded, so that no answer about
+            // a run can outgrow a message limit.
+            let bytes = variant.canonical_json().len();
+            if bytes > MAX_SCENARIO_BYTES {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "scenario variant {variant_index}: {bytes} bytes as JSON, at most {MAX_SCENARIO_BYTES}"
+                )));
+            }
             if self.path_regime != PathRegime::Fixed && !matches!(variant.path.shape, PathShape::Generated(_)) {
                 return Err(CoordinatorError::InvalidConfig(format!(
                     "path_regime: {:?} needs generated paths, but variant {variant_index} has waypoints",
@@ -456,6 +467,18 @@ mod tests {
             ..Default::default()
         };
         assert!(refused(wedging).contains("ga.tournament_size: must lie in 1..=population (50)"));
+        let mut winding = Scenario::preset("tiny").expect("tiny");
+        winding.path = PathSpec {
+            shape: PathShape::Waypoints((0..40_000).map(|i| [f64::from(i) * 0.5, f64::from(i % 2)]).collect()),
+            spacing_m: 0.25,
+        };
+        let big = CampaignSpec { presets: Vec::new(), scenarios: vec![winding], ..CampaignSpec::default() };
+        let message = refused(big);
+        assert!(
+            message.starts_with("invalid campaign: scenario variant 0: ")
+                && message.ends_with("bytes as JSON, at most 524288"),
+            "{message}"
+        );
         CampaignSpec::default().expand().expect("the paper's campaign is far inside every bound");
     }
 

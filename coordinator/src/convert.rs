@@ -186,6 +186,12 @@ fn status_to(s: RunStatus) -> pb::RunStatus {
 
 /// A run to the wire.
 pub fn run_to(r: &RunInfo) -> pb::Run {
+    pb::Run { config_json: r.config_json.clone(), ..listed_run_to(r) }
+}
+
+/// A run to the wire as listings carry it: without its configuration, which can be large (inline
+/// scenarios) and would make a listing of many runs outgrow any message limit; `GetRun` has it.
+pub fn listed_run_to(r: &RunInfo) -> pb::Run {
     pb::Run {
         run_id: r.run_id.0 as u64,
         campaign_id: r.campaign_id as u64,
@@ -198,7 +204,7 @@ pub fn run_to(r: &RunInfo) -> pb::Run {
         best_fitness: r.best_fitness,
         best_genome_id: r.best_genome_id.map(|g| g.0 as u64),
         sim_version: r.sim_version.clone(),
-        config_json: r.config_json.clone(),
+        config_json: String::new(),
         failure: r.failure.clone().unwrap_or_default(),
     }
 }
@@ -395,7 +401,7 @@ pub fn caller_from(worker_id: &str, session_secret: &str) -> Result<WorkerSessio
 /// their generations done and in all.
 pub fn progress_to(runs: &[RunInfo], evaluations_done: u64, evaluations_total: u64) -> pb::CampaignProgress {
     pb::CampaignProgress {
-        runs: runs.iter().map(run_to).collect(),
+        runs: runs.iter().map(listed_run_to).collect(),
         evaluations_done,
         finished: runs.iter().all(|r| r.status.is_final()),
         evaluations_total,
@@ -406,7 +412,7 @@ pub fn progress_to(runs: &[RunInfo], evaluations_done: u64, evaluations_total: u
 
 /// A list of runs to the wire.
 pub fn runs_to(runs: &[RunInfo]) -> pb::ListRunsResponse {
-    pb::ListRunsResponse { runs: runs.iter().map(run_to).collect() }
+    pb::ListRunsResponse { runs: runs.iter().map(listed_run_to).collect() }
 }
 
 /// A fitness history to the wire.
@@ -445,9 +451,31 @@ fn token_to(next: Option<u64>) -> String {
     next.map(|offset| offset.to_string()).unwrap_or_default()
 }
 
-/// Best genomes to the wire, with the limit that was applied.
-pub fn best_to(genomes: &[GenomeRecord], limit: u32) -> pb::BestGenomesResponse {
-    pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect(), limit }
+/// A page of best genomes to the wire, with the limit that was applied.
+pub fn best_to(genomes: &[GenomeRecord], limit: u32, next: Option<u64>) -> pb::BestGenomesResponse {
+    pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect(), limit, next_page_token: token_to(next) }
+}
+
+/// A page of stored evaluations to the wire.
+pub fn evaluations_to(
+    evaluations: &[crate::store::StoredEvaluation],
+    next: Option<u64>,
+) -> pb::ListEvaluationsResponse {
+    pb::ListEvaluationsResponse {
+        evaluations: evaluations
+            .iter()
+            .map(|e| pb::Evaluation {
+                genome_id: e.row.genome_id.0 as u64,
+                scenario_index: e.row.scenario_index,
+                scenario_hash: e.row.scenario_hash.clone(),
+                metrics: Some(metrics_to(&e.row.metrics)),
+                worker_id: e.row.worker_id.clone(),
+                attempt: e.row.attempt,
+                confirmed: e.confirmed,
+            })
+            .collect(),
+        next_page_token: token_to(next),
+    }
 }
 
 /// A new campaign's ids to the wire.
@@ -483,9 +511,14 @@ pub fn history_request(run_id: RunId, page_token: String) -> pb::HistoryRequest 
     pb::HistoryRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
 }
 
-/// The request for a run's best genomes.
-pub fn best_request(run_id: RunId, limit: u32) -> pb::BestGenomesRequest {
-    pb::BestGenomesRequest { run_id: run_id.0 as u64, limit }
+/// The request for a page of a run's best genomes.
+pub fn best_request(run_id: RunId, limit: u32, page_token: String) -> pb::BestGenomesRequest {
+    pb::BestGenomesRequest { run_id: run_id.0 as u64, limit, page_token }
+}
+
+/// The request for a page of a run's audit.
+pub fn audit_request(run_id: RunId, page_token: String) -> pb::AuditRequest {
+    pb::AuditRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
 }
 
 /// The request creating a campaign.
@@ -551,6 +584,7 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
         max_watch_streams: crate::service::MAX_WATCH_STREAMS as u32,
         max_watch_streams_per_client: crate::service::MAX_WATCH_STREAMS_PER_CLIENT as u32,
         max_task_failures: c::MAX_TASK_FAILURES,
+        max_scenario_bytes: c::MAX_SCENARIO_BYTES as u64,
     }
 }
 
@@ -591,8 +625,9 @@ pub fn list_campaigns_request() -> pb::ListCampaignsRequest {
 }
 
 /// An audit to the wire.
-pub fn audit_to(tainted: &[crate::store::Tainted]) -> pb::AuditResponse {
+pub fn audit_to(tainted: &[crate::store::Tainted], next: Option<u64>) -> pb::AuditResponse {
     pb::AuditResponse {
+        next_page_token: token_to(next),
         entries: tainted
             .iter()
             .map(|t| pb::AuditEntry {

@@ -17,6 +17,7 @@ use crate::convert::{self, required};
 use crate::error::CoordinatorError;
 use crate::model::{RunId, RunStatus};
 use crate::scheduler::Scheduler;
+use crate::store::Page;
 
 /// Largest `BestGenomes` answer.
 const MAX_BEST: u32 = 1000;
@@ -305,7 +306,20 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let r = request.into_inner();
         let run_id = convert::run_id_from(r.run_id, "run_id")?;
         let limit = if r.limit == 0 { 1 } else { r.limit.min(MAX_BEST) };
-        Ok(Response::new(convert::best_to(&self.scheduler.store().best_genomes(run_id, limit).await?, limit)))
+        let Page { offset, .. } = convert::page_from(limit, &r.page_token)?;
+        let (genomes, next) = self.scheduler.store().best_genomes_page(run_id, Page { offset, size: limit }).await?;
+        Ok(Response::new(convert::best_to(&genomes, limit, next)))
+    }
+
+    async fn list_evaluations(
+        &self,
+        request: Request<pb::ListEvaluationsRequest>,
+    ) -> Result<Response<pb::ListEvaluationsResponse>, Status> {
+        let r = request.into_inner();
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        let (evaluations, next) = self.scheduler.store().evaluations_page(run_id, page).await?;
+        Ok(Response::new(convert::evaluations_to(&evaluations, next)))
     }
 
     async fn get_scenario(
@@ -317,9 +331,12 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::scenario_to(self.scheduler.store().scenario(hash).await?)))
     }
 
-    async fn audit(&self, request: Request<pb::RunRequest>) -> Result<Response<pb::AuditResponse>, Status> {
-        let run_id = run_of(&request.into_inner())?;
-        Ok(Response::new(convert::audit_to(&self.scheduler.store().audit(run_id).await?)))
+    async fn audit(&self, request: Request<pb::AuditRequest>) -> Result<Response<pb::AuditResponse>, Status> {
+        let r = request.into_inner();
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        let (tainted, next) = self.scheduler.store().audit_page(run_id, page).await?;
+        Ok(Response::new(convert::audit_to(&tainted, next)))
     }
 
     async fn get_info(&self, _request: Request<pb::GetInfoRequest>) -> Result<Response<pb::Info>, Status> {

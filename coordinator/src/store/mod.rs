@@ -23,7 +23,7 @@ use sqlx::sqlite::{
 };
 use sqlx::{ConnectOptions, Connection};
 
-pub use read::{CampaignInfo, LoadedRun, Page, Tainted};
+pub use read::{CampaignInfo, LoadedRun, Page, StoredEvaluation, Tainted};
 pub use write::{EvaluationRow, GenerationRows, NewGenome, NewRun, WriteConnection, WriteOp};
 pub use writer::{NewCampaign, WriterHandle};
 

@@ -89,6 +89,15 @@ pub struct Tainted {
     pub worker_id: String,
 }
 
+/// A stored evaluation, with whether the coordinator confirmed it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StoredEvaluation {
+    /// The row.
+    pub row: EvaluationRow,
+    /// The coordinator evaluated it again and found it equal (or computed it).
+    pub confirmed: bool,
+}
+
 /// A registered worker as stored.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct StoredWorker {
@@ -252,18 +261,26 @@ impl Store {
     /// Results of quarantined workers that nobody confirmed in the run's completed generations: what may
     /// have steered its selection without being checked (empty when nothing is tainted).
     pub async fn audit(&self, run_id: RunId) -> Result<Vec<Tainted>> {
+        Ok(self.audit_page(run_id, Page::ALL).await?.0)
+    }
+
+    /// One page of [`Store::audit`], and the offset of the next page if there is one.
+    pub async fn audit_page(&self, run_id: RunId, page: Page) -> Result<(Vec<Tainted>, Option<u64>)> {
         self.get_run(run_id).await?;
         let rows = sqlx::query(
             "SELECT g.generation, e.genome_id, e.scenario_index, e.worker_id
              FROM evaluations e JOIN genomes g ON g.id = e.genome_id JOIN runs r ON r.id = g.run_id
              WHERE g.run_id = ? AND g.generation < r.generations_done AND e.confirmed = 0
                AND e.worker_id IN (SELECT worker_id FROM quarantines)
-             ORDER BY g.generation, e.genome_id, e.scenario_index",
+             ORDER BY g.generation, e.genome_id, e.scenario_index LIMIT ? OFFSET ?",
         )
         .bind(run_id)
+        .bind(page.fetch())
+        .bind(page.offset as i64)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter()
+        let items = rows
+            .iter()
             .map(|r| {
                 Ok(Tainted {
                     generation: column(r, "genomes", "generation")?,
@@ -272,7 +289,8 @@ impl Store {
                     worker_id: column(r, "evaluations", "worker_id")?,
                 })
             })
-            .collect()
+            .collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
     }
 
     /// Whether a campaign exists.
@@ -335,17 +353,25 @@ impl Store {
     /// The `limit` fittest evaluated genomes of a run (each genome once; elites are copies and count once
     /// per generation they appear in).
     pub async fn best_genomes(&self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
+        Ok(self.best_genomes_page(run_id, Page { offset: 0, size: limit.max(1) }).await?.0)
+    }
+
+    /// One page of a run's evaluated genomes by fitness descending (ties by id), and the offset of the
+    /// next page if there is one.
+    pub async fn best_genomes_page(&self, run_id: RunId, page: Page) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
         self.get_run(run_id).await?;
         let rows = sqlx::query(&format!(
             "{} WHERE g.run_id = ? AND g.fitness IS NOT NULL
-             GROUP BY g.id ORDER BY g.fitness DESC, g.id LIMIT ?",
+             GROUP BY g.id ORDER BY g.fitness DESC, g.id LIMIT ? OFFSET ?",
             *GENOME_SELECT
         ))
         .bind(run_id)
-        .bind(limit.max(1))
+        .bind(page.fetch())
+        .bind(page.offset as i64)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(rows::genome_of).collect()
+        let items = rows.iter().map(rows::genome_of).collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
     }
 
     /// Every genome of a run with lineage links, by id (for exports and exact comparisons).
@@ -380,15 +406,36 @@ impl Store {
 
     /// Every stored evaluation of a run's genomes, by genome and scenario index.
     pub async fn evaluations_of_run(&self, run_id: RunId) -> Result<Vec<EvaluationRow>> {
+        Ok(self.evaluations_page(run_id, Page::ALL).await?.0.into_iter().map(|e| e.row).collect())
+    }
+
+    /// One page of a run's stored evaluations, by genome and scenario index, and the offset of the next
+    /// page if there is one.
+    pub async fn evaluations_page(&self, run_id: RunId, page: Page) -> Result<(Vec<StoredEvaluation>, Option<u64>)> {
         self.get_run(run_id).await?;
+        // Genome ids start with their run's id (`GenomeId::new`), so the run's evaluations are one range of
+        // the primary key.
+        let (first, last) = (GenomeId::new(run_id, 0, 0), GenomeId::new(RunId(run_id.0 + 1), 0, 0));
         let rows = sqlx::query(
-            "SELECT e.* FROM evaluations e JOIN genomes g ON g.id = e.genome_id WHERE g.run_id = ?
-             ORDER BY e.genome_id, e.scenario_index",
+            "SELECT * FROM evaluations WHERE genome_id >= ? AND genome_id < ?
+             ORDER BY genome_id, scenario_index LIMIT ? OFFSET ?",
         )
-        .bind(run_id)
+        .bind(first)
+        .bind(last)
+        .bind(page.fetch())
+        .bind(page.offset as i64)
         .fetch_all(&self.pool)
         .await?;
-        rows.iter().map(rows::evaluation_of).collect()
+        let items = rows
+            .iter()
+            .map(|r| {
+                Ok(StoredEvaluation {
+                    row: rows::evaluation_of(r)?,
+                    confirmed: column::<bool>(r, "evaluations", "confirmed")?,
+                })
+            })
+            .collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
     }
 
     /// A scenario's canonical JSON by content hash.
