@@ -191,12 +191,14 @@ pub struct CampaignSpec {
 
 /// How workers' results are confirmed before they can decide anything. Evaluation is deterministic, so a
 /// second evaluation is an exact check: before a generation's fitnesses are used (selection, elitism,
-/// reuse of metrics, the reported best), the coordinator evaluates again, itself, every result of the
-/// generation's best `elites + top_extra` genomes that is not confirmed yet, and a seeded random
-/// `spot_fraction` of the others (which catches workers that make good genomes look bad). A result that
-/// differs by one bit is replaced by the coordinator's own, its worker is quarantined (no more leases,
-/// evidence in the `quarantines` table), and that worker's unconfirmed results of unfinished generations
-/// are discarded and leased again.
+/// reuse of metrics, the reported best), every result of the generation's best `elites + top_extra`
+/// genomes that is not confirmed yet, and a seeded random `spot_fraction` of the others (which catches
+/// workers that make good genomes look bad), is evaluated again — by another worker (another session,
+/// on another host when there is one) when `by_workers` and one is there, otherwise, or when it does not
+/// answer within a lease timeout, by the coordinator itself. When two evaluations differ by one bit, the
+/// coordinator's own decides: a result it contradicts is replaced, its worker is quarantined (no more
+/// leases, evidence in the `quarantines` table), and that worker's unconfirmed results of unfinished
+/// generations are discarded and leased again; a confirmer it contradicts is quarantined the same way.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VerificationPolicy {
@@ -206,11 +208,14 @@ pub struct VerificationPolicy {
     pub top_extra: u32,
     /// Fraction of the other results checked at random (default 0.02).
     pub spot_fraction: f64,
+    /// Whether other workers confirm results when there are any (default on); off, the coordinator
+    /// evaluates every check itself.
+    pub by_workers: bool,
 }
 
 impl Default for VerificationPolicy {
     fn default() -> Self {
-        Self { enabled: true, top_extra: 3, spot_fraction: 0.02 }
+        Self { enabled: true, top_extra: 3, spot_fraction: 0.02, by_workers: true }
     }
 }
 

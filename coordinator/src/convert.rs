@@ -115,6 +115,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 enabled: v.enabled.unwrap_or(defaults.verification.enabled),
                 top_extra: v.top_extra.unwrap_or(defaults.verification.top_extra),
                 spot_fraction: v.spot_fraction.unwrap_or(defaults.verification.spot_fraction),
+                by_workers: v.by_workers.unwrap_or(defaults.verification.by_workers),
             },
         },
         max_task_failures: s.max_task_failures.unwrap_or(defaults.max_task_failures),
@@ -169,6 +170,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             enabled: Some(spec.verification.enabled),
             top_extra: Some(spec.verification.top_extra),
             spot_fraction: Some(spec.verification.spot_fraction),
+            by_workers: Some(spec.verification.by_workers),
         }),
         max_task_failures: Some(spec.max_task_failures),
     }

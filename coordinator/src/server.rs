@@ -153,7 +153,7 @@ pub async fn start(config: CoordinatorConfig) -> Result<RunningCoordinator> {
             let mut tick = tokio::time::interval(reap_every);
             loop {
                 tick.tick().await;
-                reaper.reap();
+                reaper.tick();
             }
         };
         tokio::select! {

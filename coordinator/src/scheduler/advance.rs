@@ -82,10 +82,15 @@ impl Scheduler {
     /// marks it as being completed.
     fn begin_completion(&self, run_id: RunId) -> Option<RunState> {
         let mut state = self.lock();
-        let run = state.runs.get_mut(&run_id)?;
+        let run = state.runs.get(&run_id)?;
         if !run.is_complete() || run.status.is_final() || run.completing {
             return None;
         }
+        // Other workers confirm first, when there are any; their answers start the completion again.
+        if self.ask_workers_to_confirm(&mut state, run_id, std::time::Instant::now()) {
+            return None;
+        }
+        let run = state.runs.get_mut(&run_id)?;
         run.completing = true;
         Some(run.clone())
     }
@@ -106,12 +111,23 @@ impl Scheduler {
         }
         let outcome = outcome?;
         self.verified.fetch_add(outcome.checked as u64, std::sync::atomic::Ordering::Relaxed);
+        // Unanswered requests for confirmation are settled by the coordinator's own evaluation now.
+        run.confirming.clear();
+        run.to_confirm.clear();
         if !outcome.confirmed.is_empty() {
             self.writer.queue(vec![WriteOp::ConfirmEvaluations(
                 outcome.confirmed.iter().map(|k| (k.genome, k.scenario)).collect(),
             )]);
             run.confirmed.extend(outcome.confirmed.iter().copied());
         }
+        if !outcome.disputes.is_empty() {
+            // A confirmer that lied is quarantined, and its unconfirmed results (here too) discarded.
+            self.settle_disputes(&mut state, run_id, &outcome.disputes);
+            if !state.runs.get(&run_id).is_some_and(RunState::is_complete) {
+                return Ok(true);
+            }
+        }
+        let Some(run) = state.runs.get_mut(&run_id) else { return Ok(false) };
         let Some(advance) = outcome.advance else {
             // A result was contradicted: correct it, quarantine its worker, look at the generation again.
             self.correct(&mut state, run_id, &outcome.contradicted);
@@ -165,6 +181,8 @@ struct Outcome {
     confirmed: Vec<EvalKey>,
     /// Of them, those it found different: (key, the coordinator's metrics).
     contradicted: Vec<(EvalKey, Metrics)>,
+    /// The coordinator's metrics for each disputed result.
+    disputes: Vec<(EvalKey, Metrics)>,
     /// When nothing was contradicted: the summary and the next generation.
     advance: Option<Advance>,
 }
@@ -186,10 +204,10 @@ struct NextGeneration {
 /// Confirms what matters of a complete generation and, if everything holds, breeds the next one: a pure
 /// function of the generation (and the run's configuration), so where and when it runs changes nothing.
 fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
-    let verify::Checked { confirmed, contradicted } = verify::check(finished)?;
+    let verify::Checked { confirmed, contradicted, disputes } = verify::check(finished)?;
     let checked = confirmed.len() + contradicted.len();
     if !contradicted.is_empty() {
-        return Ok(Outcome { checked, confirmed, contradicted, advance: None });
+        return Ok(Outcome { checked, confirmed, contradicted, disputes, advance: None });
     }
     let parents: Vec<Parent> = finished
         .genomes
@@ -209,7 +227,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         let reused = reuse_known(finished, &confirmed.iter().copied().collect(), &rows);
         Some(NextGeneration { rows, scenarios, reused })
     };
-    Ok(Outcome { checked, confirmed, contradicted, advance: Some(Advance { fitness, summary, next }) })
+    Ok(Outcome { checked, confirmed, contradicted, disputes, advance: Some(Advance { fitness, summary, next }) })
 }
 
 /// What the next generation takes over from the finished one: the known results, their rows, and those of

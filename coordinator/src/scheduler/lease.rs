@@ -74,7 +74,11 @@ impl Scheduler {
             .map(|(id, _)| *id)
             .collect();
         let wanted = max_tasks.clamp(1, self.config.max_lease_tasks) as usize;
-        let picked = if runnable.is_empty() {
+        // Confirmations first: a complete generation waits for them.
+        let confirmations = pick_confirmations(&mut state, worker_id, wanted);
+        let picked = if !confirmations.is_empty() {
+            confirmations
+        } else if runnable.is_empty() {
             self.pick_backups(&mut state, worker_id, (wanted >> strikes.min(16)).max(1), now)
         } else {
             let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
@@ -188,6 +192,13 @@ impl Scheduler {
             let mut failed_runs = Vec::new();
             for failure in failures {
                 let run_id = leased[&failure.key];
+                // A confirmation this worker cannot give goes to another worker, or to the coordinator.
+                if let Some(confirmation) =
+                    state.runs.get_mut(&run_id).and_then(|run| run.confirming.get_mut(&failure.key))
+                {
+                    confirmation.refused_by.push(worker_id.to_owned());
+                    continue;
+                }
                 let reason = bounded_reason(&failure.reason);
                 tracing::warn!(worker = worker_id, genome = %failure.key.genome, scenario = failure.key.scenario, %reason, "a worker could not evaluate a task");
                 ops.push(WriteOp::RecordTaskFailure {
@@ -270,7 +281,10 @@ impl Scheduler {
         let runs = &state.runs;
         let superseded = |lease: &Lease| {
             lease.tasks.iter().all(|(run, key)| {
-                runs.get(run).is_none_or(|r| r.generation != key.genome.generation() || r.done.contains_key(key))
+                runs.get(run).is_none_or(|r| {
+                    r.generation != key.genome.generation()
+                        || (r.done.contains_key(key) && !r.confirming.contains_key(key))
+                })
             })
         };
         let ended: Vec<(String, String)> = state
@@ -372,8 +386,8 @@ pub(super) const STRAGGLER_MIN: Duration = Duration::from_millis(500);
 /// …and after this many times the smoothed duration of recent leases.
 const STRAGGLER_FACTOR: f64 = 3.0;
 
-/// How old a lease must be to count as straggling.
-fn straggling_after(state: &State) -> Duration {
+/// How old a lease must be to count as straggling (also how long a generation waits for confirmations).
+pub(super) fn straggling_after(state: &State) -> Duration {
     STRAGGLER_MIN.max(Duration::from_secs_f64(STRAGGLER_FACTOR * state.lease_seconds.unwrap_or(0.0)))
 }
 
@@ -461,11 +475,71 @@ fn pick_pending(state: &mut State, runnable: &[RunId], worker_id: &str, max: usi
 }
 
 /// Puts leased tasks back at the front of their runs' queues, in their original order, so re-leased work
-/// goes out first.
+/// goes out first; unanswered confirmations go back to theirs.
 fn requeue(state: &mut State, tasks: &[(RunId, EvalKey)]) {
     for (run_id, key) in tasks.iter().rev() {
         if let Some(run) = state.runs.get_mut(run_id) {
+            if run.confirming.contains_key(key) && !run.to_confirm.contains(key) {
+                run.to_confirm.push_front(*key);
+            }
             run.requeue_front(*key);
+        }
+    }
+}
+
+/// Up to `max` results other workers asked to confirm that this worker may confirm: not its own, and
+/// from another host when one was there to ask.
+fn pick_confirmations(state: &mut State, worker_id: &str, max: usize) -> Vec<(RunId, EvalKey)> {
+    let name = state.workers.get(worker_id).map(|w| w.name.clone());
+    let mut picked = Vec::new();
+    for (run_id, run) in state.runs.iter_mut() {
+        if run.to_confirm.is_empty() || run.status != RunStatus::Running {
+            continue;
+        }
+        let mut kept = std::collections::VecDeque::new();
+        while let Some(key) = run.to_confirm.pop_front() {
+            let eligible = run.confirming.get(&key).is_some_and(|c| {
+                c.producer != worker_id
+                    && !c.refused_by.iter().any(|w| w == worker_id)
+                    && !(c.other_host_only && c.producer_name.is_some() && c.producer_name == name)
+            });
+            if eligible && picked.len() < max {
+                picked.push((*run_id, key));
+            } else if run.confirming.contains_key(&key) {
+                kept.push_back(key);
+            }
+        }
+        run.to_confirm = kept;
+        if picked.len() >= max {
+            break;
+        }
+    }
+    picked
+}
+
+impl Scheduler {
+    /// The reaper's round ([`Scheduler::reap`]), and completing the generations whose confirmations by
+    /// other workers have gone unanswered for a lease timeout: the coordinator then checks them itself.
+    pub fn tick(self: &std::sync::Arc<Self>) {
+        self.reap();
+        let now = Instant::now();
+        let overdue: Vec<RunId> = {
+            let state = self.lock();
+            let patience = straggling_after(&state);
+            state
+                .runs
+                .iter()
+                .filter(|(_, r)| {
+                    !r.completing
+                        && !r.confirming.is_empty()
+                        && r.confirming.values().all(|c| now.duration_since(c.asked) >= patience)
+                })
+                .map(|(id, _)| *id)
+                .collect()
+        };
+        if !overdue.is_empty() {
+            let scheduler = self.clone();
+            tokio::task::spawn_blocking(move || overdue.into_iter().for_each(|id| scheduler.complete_generations(id)));
         }
     }
 }

@@ -181,6 +181,8 @@ pub struct Scheduler {
     stopper: Stopper,
     /// Results the coordinator evaluated itself to confirm them.
     verified: std::sync::atomic::AtomicU64,
+    /// Results other workers confirmed.
+    cross_checked: std::sync::atomic::AtomicU64,
 }
 
 impl Scheduler {
@@ -207,6 +209,7 @@ impl Scheduler {
             epoch: evoadapt_sim::rng::splitmix64(epoch),
             stopper,
             verified: std::sync::atomic::AtomicU64::new(0),
+            cross_checked: std::sync::atomic::AtomicU64::new(0),
         });
         let loaded = store.load_unfinished().await?;
         let run_ids: Vec<RunId> = loaded.iter().map(|run| run.run_id).collect();
@@ -221,7 +224,7 @@ impl Scheduler {
                 if let Some(subject) = &worker.certificate_subject {
                     state.name_certificates.entry(worker.name.clone()).or_insert_with(|| subject.clone());
                 }
-                let mut seen = WorkerSeen::new(worker.threads, None, None);
+                let mut seen = WorkerSeen::new(&worker.name, worker.threads, None, None);
                 seen.certificate = worker.certificate_subject;
                 state.workers.insert(worker.id, seen);
             }
@@ -372,7 +375,7 @@ impl Scheduler {
             );
             let secret = SessionSecret::generate()
                 .map_err(|e| CoordinatorError::Server(format!("the OS random source failed: {e}")))?;
-            let mut seen = WorkerSeen::new(threads, Some(Instant::now()), Some(secret.clone()));
+            let mut seen = WorkerSeen::new(name, threads, Some(Instant::now()), Some(secret.clone()));
             seen.certificate = certificate.map(str::to_owned);
             state.workers.insert(id.clone(), seen);
             let op = WriteOp::RegisterWorker {
@@ -418,6 +421,11 @@ impl Scheduler {
     /// How many results this coordinator has evaluated itself to confirm them since it started.
     pub fn verified_count(&self) -> u64 {
         self.verified.load(std::sync::atomic::Ordering::Relaxed)
+    }
+
+    /// How many results other workers have confirmed since it started.
+    pub fn cross_checked_count(&self) -> u64 {
+        self.cross_checked.load(std::sync::atomic::Ordering::Relaxed)
     }
 
     /// Waits until every queued write is committed (used at shutdown and by tests).

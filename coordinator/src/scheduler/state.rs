@@ -71,6 +71,28 @@ pub(super) struct RunState {
     pub failed: HashMap<EvalKey, TaskFailures>,
     /// The complete generation is being completed off the lock (see `advance`).
     pub completing: bool,
+    /// Results that other workers were asked to confirm (see `verify`), not confirmed yet.
+    pub confirming: HashMap<EvalKey, Confirmation>,
+    /// Of those, the ones waiting for a lease, in the order they were asked for.
+    pub to_confirm: VecDeque<EvalKey>,
+    /// Confirmations that disagreed with the stored result: who sent them, and what. The coordinator's
+    /// own evaluation decides which side is wrong.
+    pub disputed: HashMap<EvalKey, (String, Metrics)>,
+}
+
+/// A result another worker is asked to evaluate again.
+#[derive(Debug, Clone)]
+pub(super) struct Confirmation {
+    /// Who produced the stored result (it may not confirm it itself).
+    pub producer: String,
+    /// The producer's name, usually its host; `None` if not known.
+    pub producer_name: Option<String>,
+    /// A live worker of another name was there when it was asked for, so only such a worker may confirm.
+    pub other_host_only: bool,
+    /// When it was asked for.
+    pub asked: Instant,
+    /// Workers that reported they cannot evaluate it: it is not leased to them again.
+    pub refused_by: Vec<String>,
 }
 
 /// The failures of one evaluation.
@@ -110,6 +132,9 @@ impl RunState {
             confirmed: HashSet::new(),
             failed: HashMap::new(),
             completing: false,
+            confirming: HashMap::new(),
+            to_confirm: VecDeque::new(),
+            disputed: HashMap::new(),
             config,
         };
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
@@ -217,6 +242,8 @@ pub(super) struct WorkerSeen {
     pub quarantined: Option<String>,
     /// Its client certificate's subject, under mutual TLS.
     pub certificate: Option<String>,
+    /// The name it registered with (by default its host name).
+    pub name: String,
     /// It has delivered new results in this session: until then its declared threads are not believed.
     pub proven: bool,
 }
@@ -239,8 +266,9 @@ pub(super) const MAX_STRIKES: u32 = 3;
 
 impl WorkerSeen {
     /// A worker as registered (or as loaded at start-up, `last_seen` unknown).
-    pub fn new(threads: u32, last_seen: Option<Instant>, secret: Option<SessionSecret>) -> WorkerSeen {
+    pub fn new(name: &str, threads: u32, last_seen: Option<Instant>, secret: Option<SessionSecret>) -> WorkerSeen {
         WorkerSeen {
+            name: name.to_owned(),
             threads,
             last_seen,
             since: Instant::now(),

@@ -54,6 +54,7 @@ impl Scheduler {
             let mut rows = Vec::new();
             let mut ops = Vec::new();
             let mut touched = Vec::new();
+            let mut confirmed = Vec::new();
             for r in results {
                 let run_id = leased[&r.key];
                 // A run that has moved on (its generation completed) or ended keeps its results only in the
@@ -63,11 +64,26 @@ impl Scheduler {
                     stale.push(*r);
                     continue;
                 };
+                // An answer to a request for confirmation, from a worker other than the producer.
+                let confirming = run.confirming.get(&r.key).is_some_and(|c| c.producer != worker_id);
                 match run.done.get(&r.key) {
-                    Some(stored) if stored.bit_eq(&r.metrics) => outcome.duplicates += 1,
+                    Some(stored) if stored.bit_eq(&r.metrics) => {
+                        outcome.duplicates += 1;
+                        if confirming {
+                            run.confirming.remove(&r.key);
+                            run.confirmed.insert(r.key);
+                            confirmed.push((r.key.genome, r.key.scenario));
+                            touched.push(run_id);
+                        }
+                    }
                     Some(stored) => {
                         outcome.mismatches += 1;
                         ops.push(mismatch(worker_id, r, stored));
+                        if confirming {
+                            run.confirming.remove(&r.key);
+                            run.disputed.insert(r.key, (worker_id.to_owned(), r.metrics));
+                            touched.push(run_id);
+                        }
                     }
                     None => {
                         run.done.insert(r.key, r.metrics);
@@ -87,6 +103,10 @@ impl Scheduler {
             }
             if !rows.is_empty() {
                 ops.insert(0, WriteOp::InsertEvaluations(rows));
+            }
+            if !confirmed.is_empty() {
+                self.cross_checked.fetch_add(confirmed.len() as u64, std::sync::atomic::Ordering::Relaxed);
+                ops.push(WriteOp::ConfirmEvaluations(confirmed));
             }
             record_delivery(&mut state, worker_id, lease_id, granted, outcome.accepted > 0);
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };

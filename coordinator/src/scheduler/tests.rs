@@ -25,6 +25,14 @@ fn spec() -> CampaignSpec {
     }
 }
 
+/// `spec` with every check made by the coordinator itself. For tests that drive one worker at a time: a
+/// second registered worker that never leases would leave requests for confirmation unanswered for a
+/// lease timeout.
+fn by_the_coordinator(mut spec: CampaignSpec) -> CampaignSpec {
+    spec.verification.by_workers = false;
+    spec
+}
+
 async fn scheduler(db: &Path, lease_timeout: Duration) -> Arc<Scheduler> {
     scheduler_binding_names(db, lease_timeout, false).await
 }
@@ -336,13 +344,13 @@ async fn snapshot_of(s: &Scheduler) -> Vec<(Vec<crate::model::GenomeRecord>, Vec
 async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
     let honest = scheduler(&dir.path().join("honest.db"), Duration::from_secs(30)).await;
-    honest.create_campaign(&spec()).await.expect("create");
+    honest.create_campaign(&by_the_coordinator(spec())).await.expect("create");
     let w = worker(&honest, 1).await;
     drain(&honest, &w).await;
     let expected = snapshot_of(&honest).await;
 
     let s = scheduler(&dir.path().join("hostile.db"), Duration::from_secs(30)).await;
-    s.create_campaign(&spec()).await.expect("create");
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
     let liar = worker(&s, 1).await;
     let grant = lease(&s, &liar, 3).await;
     let lies: Vec<Submitted> =
@@ -374,7 +382,10 @@ async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
 async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
     let dir = tempfile::tempdir().expect("tempdir");
     let s = scheduler(&dir.path().join("audit.db"), Duration::from_secs(30)).await;
-    let wide = CampaignSpec { ga: GaConfig { population: 12, generations: 3, ..GaConfig::default() }, ..spec() };
+    let wide = by_the_coordinator(CampaignSpec {
+        ga: GaConfig { population: 12, generations: 3, ..GaConfig::default() },
+        ..spec()
+    });
     let (_, runs) = s.create_campaign(&wide).await.expect("create");
     let liar = worker(&s, 1).await;
     // Honest in generation 0, where most of its results are neither among the best nor spot-checked…
@@ -404,8 +415,10 @@ async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
     let dir = tempfile::tempdir().expect("tempdir");
     // Deflated results sink out of the top, so only spot checks can catch them; check every result here
     // so that the test does not depend on which ones the seeded draw picks.
-    let mut all_checked =
-        CampaignSpec { ga: GaConfig { population: 12, generations: 2, ..GaConfig::default() }, ..spec() };
+    let mut all_checked = by_the_coordinator(CampaignSpec {
+        ga: GaConfig { population: 12, generations: 2, ..GaConfig::default() },
+        ..spec()
+    });
     all_checked.verification.spot_fraction = 1.0;
     let s = scheduler(&dir.path().join("deflating.db"), Duration::from_secs(30)).await;
     s.create_campaign(&all_checked).await.expect("create");
@@ -518,7 +531,7 @@ async fn a_quarantined_workers_certificate_cannot_register_again_even_after_a_re
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("a.db");
     let s = scheduler(&db, Duration::from_secs(30)).await;
-    s.create_campaign(&spec()).await.expect("create");
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
     let liar = worker_with_certificate(&s, "liar", "CN=liar").await.expect("register");
     let grant = lease(&s, &liar, 3).await;
     let lies: Vec<Submitted> =
@@ -577,4 +590,104 @@ async fn a_generation_completes_even_if_the_submission_completing_it_is_dropped_
     };
     // Generation 1 may be complete at once (copies of generation 0 reuse its results).
     assert!(next.tasks.iter().all(|t| t.key.genome.generation() >= 1), "the generation completed regardless");
+}
+
+/// How a test worker answers a lease.
+type Answer<'a> = &'a dyn Fn(&Grant) -> Vec<Submitted>;
+
+/// Leases and submits with each worker in turn, each answering with its `Answer`, until a round in which
+/// no worker got work (a quarantined worker gets none).
+async fn drain_together(s: &Arc<Scheduler>, workers: &[(&WorkerSession, Answer<'_>)]) {
+    loop {
+        let mut progressed = false;
+        for (worker, answer) in workers {
+            if let Ok(Some(grant)) = s.lease(worker, 1000, Duration::ZERO).await {
+                s.submit(worker, &grant.lease_id, &answer(&grant)).await.expect("submit");
+                progressed = true;
+            }
+        }
+        if !progressed {
+            break;
+        }
+    }
+    s.flush().await.expect("flush");
+}
+
+/// What one honest worker alone gets for `campaign` (the coordinator confirms everything then).
+async fn honest_alone(
+    dir: &Path,
+    campaign: &CampaignSpec,
+) -> Vec<(Vec<crate::model::GenomeRecord>, Vec<crate::model::GenerationSummary>)> {
+    let s = scheduler(&dir.join("alone.db"), Duration::from_secs(30)).await;
+    s.create_campaign(campaign).await.expect("create");
+    let w = worker(&s, 1).await;
+    drain(&s, &w).await;
+    assert!(s.verified_count() > 0 && s.cross_checked_count() == 0, "alone, the coordinator confirms");
+    snapshot_of(&s).await
+}
+
+#[tokio::test]
+async fn results_are_confirmed_by_another_worker_when_there_is_one() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let expected = honest_alone(dir.path(), &spec()).await;
+    let s = scheduler(&dir.path().join("two.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (a, b) = (worker(&s, 1).await, worker(&s, 1).await);
+    drain_together(&s, &[(&a, &results), (&b, &results)]).await;
+    assert_eq!(snapshot_of(&s).await, expected, "who confirms changes nothing");
+    assert!(s.cross_checked_count() > 0, "the other worker confirmed");
+    assert_eq!(s.verified_count(), 0, "the coordinator evaluated nothing itself");
+}
+
+#[tokio::test]
+async fn a_liar_is_caught_through_the_confirmations_it_is_asked_for_and_those_it_gives() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let expected = honest_alone(dir.path(), &spec()).await;
+    let s = scheduler(&dir.path().join("liar.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (liar, h) = (worker(&s, 1).await, worker(&s, 1).await);
+    let lies = |grant: &Grant| -> Vec<Submitted> {
+        results(grant).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect()
+    };
+    drain_together(&s, &[(&liar, &lies), (&h, &results)]).await;
+    assert_eq!(snapshot_of(&s).await, expected, "genomes, lineage and history as if nobody lied");
+    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    assert!(matches!(&refused, CoordinatorError::PermissionDenied(m) if m.contains("quarantined")), "{refused}");
+    assert!(s.lease(&h, 1, Duration::ZERO).await.is_ok(), "the honest worker is not");
+    let evidence: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM quarantines WHERE worker_id = ?")
+        .bind(&liar.worker_id)
+        .fetch_one(&s.store().pool)
+        .await
+        .expect("count");
+    assert!(evidence > 0, "the evidence is stored");
+}
+
+#[tokio::test]
+async fn confirmations_left_unanswered_fall_back_to_the_coordinator_soon() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("silent.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (busy, silent) = (worker(&s, 1).await, worker(&s, 1).await);
+    // The silent worker delivers once (so it counts as a worker that can be asked), then goes silent.
+    let once = lease(&s, &silent, 1).await;
+    s.submit(&silent, &once.lease_id, &results(&once)).await.expect("submit");
+    while let Some(grant) = s.lease(&busy, 100, Duration::ZERO).await.expect("lease") {
+        assert!(grant.tasks.iter().all(|t| t.key.genome.generation() == 0), "generation 0 waits");
+        s.submit(&busy, &grant.lease_id, &results(&grant)).await.expect("submit");
+    }
+    // Generation 0 is complete; the busy worker confirmed the silent one's result, and may not confirm
+    // its own, which wait for the silent worker. Half a second later the coordinator takes over.
+    assert!(s.cross_checked_count() >= 1);
+    assert_eq!(s.verified_count(), 0);
+    tokio::time::sleep(super::lease::STRAGGLER_MIN + Duration::from_millis(50)).await;
+    s.tick();
+    let deadline = std::time::Instant::now() + Duration::from_secs(10);
+    let next = loop {
+        if let Some(next) = s.lease(&busy, 100, Duration::from_millis(50)).await.expect("lease") {
+            break next;
+        }
+        assert!(std::time::Instant::now() < deadline, "the coordinator never took over");
+    };
+    assert!(next.tasks.iter().all(|t| t.key.genome.generation() >= 1), "generation 0 completed");
+    assert!(s.verified_count() > 0, "the coordinator confirmed what was left unanswered");
 }

@@ -1,15 +1,26 @@
 //! Confirming results before they can matter (the policy is [`crate::campaign::VerificationPolicy`]).
-//! Evaluation is bit-for-bit deterministic, so the coordinator's own evaluation of a result is an exact
-//! check: equal bits confirm it, anything else is a lie (or a broken worker) and is treated the same way.
+//! Evaluation is bit-for-bit deterministic, so a second evaluation of a result is an exact check: equal
+//! bits confirm it, anything else is a lie (or a broken worker) and is treated the same way.
+//!
+//! When a generation is complete, the results that must be confirmed are handed to other live workers
+//! first — a different session than the one that produced each, and a different host (worker name) when
+//! there is one — through ordinary leases ([`Scheduler::ask_workers_to_confirm`]). A confirmation that
+//! matches confirms; one that differs is a dispute, which the coordinator's own evaluation decides. Only
+//! workers that have delivered results in this session are asked. What no other worker is there to
+//! confirm, or what is still unanswered when a lease would count as straggling (max(0.5 s, 3 × the usual
+//! lease time)), the coordinator evaluates itself ([`check`]), so that a slow or silent confirmer costs a
+//! generation half a second, not a lease timeout. Whoever sent a result its evaluation contradicts is
+//! quarantined.
 
 use std::collections::{HashMap, HashSet};
+use std::time::Instant;
 
 use evoadapt_sim::{Metrics, PreparedScenario};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, REUSED, RunId, VERIFIER};
+use crate::model::{EvalKey, REUSED, RunId, RunStatus, VERIFIER};
 use crate::scheduler::Scheduler;
-use crate::scheduler::state::{RunState, State};
+use crate::scheduler::state::{Confirmation, RunState, State};
 use crate::store::WriteOp;
 
 /// Whether the seeded draw picks this result for a spot check: a function of the run seed and the key
@@ -56,17 +67,20 @@ pub(super) struct Checked {
     pub confirmed: Vec<EvalKey>,
     /// Results found different, with the coordinator's metrics.
     pub contradicted: Vec<(EvalKey, Metrics)>,
+    /// The coordinator's metrics for each disputed result (see [`RunState::disputed`]).
+    pub disputes: Vec<(EvalKey, Metrics)>,
 }
 
-/// Evaluates again the results of a complete generation that must be confirmed before they can matter
-/// (see the module doc). Pure, so it runs without the scheduler's lock.
+/// Evaluates again, itself, the results of a complete generation that must be confirmed before they can
+/// matter and are not confirmed yet, and every disputed one (see the module doc). Pure, so it runs
+/// without the scheduler's lock.
 pub(super) fn check(run: &RunState) -> Result<Checked> {
     let mut checked = Checked::default();
     if !run.config.verification.enabled {
         return Ok(checked);
     }
     let mut prepared: HashMap<u32, PreparedScenario> = HashMap::new();
-    for key in to_check(run) {
+    let mut truth_of = |key: EvalKey| -> Result<Metrics> {
         let genome = run
             .genome(key.genome)
             .ok_or_else(|| CoordinatorError::Server(format!("genome {} is not in its generation", key.genome)))?;
@@ -77,7 +91,22 @@ pub(super) fn check(run: &RunState) -> Result<Checked> {
                     .map_err(|e| CoordinatorError::Server(e.to_string()))?,
             ),
         };
-        let truth = scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))?;
+        scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))
+    };
+    let mut disputed: Vec<EvalKey> = run.disputed.keys().copied().collect();
+    disputed.sort_unstable();
+    let mut keys = to_check(run);
+    keys.extend(disputed.iter().filter(|key| !run.confirmed.contains(key)));
+    keys.sort_unstable();
+    keys.dedup();
+    for key in keys {
+        let truth = truth_of(key)?;
+        if run.disputed.contains_key(&key) {
+            checked.disputes.push((key, truth));
+        }
+        if run.confirmed.contains(&key) {
+            continue;
+        }
         if truth.bit_eq(&run.done[&key]) {
             checked.confirmed.push(key);
         } else {
@@ -88,6 +117,80 @@ pub(super) fn check(run: &RunState) -> Result<Checked> {
 }
 
 impl Scheduler {
+    /// Hands the results of `run_id`'s complete generation that must be confirmed to other live workers
+    /// (see the module doc); returns whether the generation must wait for their answers.
+    pub(super) fn ask_workers_to_confirm(&self, state: &mut State, run_id: RunId, now: Instant) -> bool {
+        let timeout = self.config.lease_timeout;
+        let patience = super::lease::straggling_after(state);
+        let live: Vec<(&str, &str)> = state
+            .workers
+            .iter()
+            .filter(|(_, w)| {
+                w.quarantined.is_none()
+                    && w.proven
+                    && w.secret.is_some()
+                    && now.duration_since(w.last_heard()) <= timeout
+                    && w.benched_until.is_none_or(|until| now >= until)
+            })
+            .map(|(id, w)| (id.as_str(), w.name.as_str()))
+            .collect();
+        let name_of = |worker: &str| state.workers.get(worker).map(|w| w.name.clone());
+        let Some(run) = state.runs.get(&run_id) else { return false };
+        let policy = run.config.verification;
+        if !policy.enabled || !policy.by_workers || run.status != RunStatus::Running {
+            return false;
+        }
+        if !run.confirming.is_empty() {
+            // Asked already: wait while an answer may still come; then the coordinator checks what is left.
+            return run.confirming.values().any(|c| now.duration_since(c.asked) < patience);
+        }
+        let mut asked = Vec::new();
+        for key in to_check(run) {
+            if run.disputed.contains_key(&key) {
+                continue;
+            }
+            let producer = run.producers.get(&key).cloned().unwrap_or_else(|| REUSED.to_owned());
+            let producer_name = name_of(&producer);
+            let others: Vec<&(&str, &str)> = live.iter().filter(|(id, _)| *id != producer).collect();
+            if others.is_empty() {
+                continue;
+            }
+            let other_host_only = others.iter().any(|(_, name)| Some(*name) != producer_name.as_deref());
+            asked.push((
+                key,
+                Confirmation { producer, producer_name, other_host_only, asked: now, refused_by: Vec::new() },
+            ));
+        }
+        if asked.is_empty() {
+            return false;
+        }
+        let Some(run) = state.runs.get_mut(&run_id) else { return false };
+        for (key, confirmation) in asked {
+            run.to_confirm.push_back(key);
+            run.confirming.insert(key, confirmation);
+        }
+        self.work_available.notify_waiters();
+        true
+    }
+
+    /// Settles the disputes of `run_id`'s generation with the coordinator's own metrics: a confirmer whose
+    /// claim differs from them is quarantined (the producer's side is what [`Scheduler::correct`] handles).
+    pub(super) fn settle_disputes(&self, state: &mut State, run_id: RunId, truths: &[(EvalKey, Metrics)]) {
+        let mut ops = Vec::new();
+        let mut quarantined = HashSet::new();
+        for (key, truth) in truths {
+            let Some((confirmer, claimed)) = state.runs.get_mut(&run_id).and_then(|run| run.disputed.remove(key))
+            else {
+                continue;
+            };
+            if !claimed.bit_eq(truth) {
+                quarantine(state, &confirmer, *key, &claimed, truth, &mut ops, &mut quarantined);
+            }
+        }
+        self.discard_unconfirmed_of(state, &quarantined, &mut ops);
+        self.writer.queue(ops);
+    }
+
     /// Replaces contradicted results of `run_id`'s generation by the coordinator's own, quarantines the
     /// workers that sent them, and discards everything else they sent that nobody confirmed.
     pub(super) fn correct(&self, state: &mut State, run_id: RunId, contradicted: &[(EvalKey, Metrics)]) {
@@ -97,7 +200,6 @@ impl Scheduler {
             let Some(run) = state.runs.get_mut(&run_id) else { return };
             let Some(claimed) = run.done.insert(*key, *truth) else { continue };
             let producer = run.producers.insert(*key, VERIFIER.to_owned()).unwrap_or_else(|| REUSED.to_owned());
-            tracing::warn!(worker = %producer, genome = %key.genome, k = key.scenario, "a result contradicted by the coordinator's own evaluation");
             run.confirmed.insert(*key);
             ops.push(WriteOp::CorrectEvaluation {
                 genome_id: key.genome,
@@ -105,30 +207,20 @@ impl Scheduler {
                 metrics: *truth,
                 worker_id: VERIFIER.to_owned(),
             });
-            if let Some(worker) = state.workers.get_mut(&producer) {
-                let reason = format!(
-                    "its result for genome {} scenario {} differed from the coordinator's evaluation",
-                    key.genome, key.scenario
-                );
-                worker.quarantined.get_or_insert(reason);
-                let certificate = worker.certificate.clone();
-                if let Some(subject) = &certificate {
-                    state.quarantined_certificates.insert(subject.clone());
-                }
-                quarantined.insert(producer.clone());
-                ops.push(WriteOp::Quarantine {
-                    worker_id: producer.clone(),
-                    genome_id: key.genome,
-                    scenario_index: key.scenario,
-                    claimed_json: serde_json::to_string(&claimed).unwrap_or_default(),
-                    actual_json: serde_json::to_string(truth).unwrap_or_default(),
-                    certificate_subject: certificate,
-                });
-            }
+            quarantine(state, &producer, *key, &claimed, truth, &mut ops, &mut quarantined);
         }
-        // Everything else a quarantined worker sent and nobody confirmed is evaluated again, in every run's
-        // current generation (completed generations are in the database; their use of such results is
-        // what an audit lists).
+        self.discard_unconfirmed_of(state, &quarantined, &mut ops);
+        self.writer.queue(ops);
+        self.work_available.notify_waiters();
+    }
+
+    /// Everything else the `quarantined` workers sent and nobody confirmed is evaluated again, in every
+    /// run's current generation (completed generations are in the database; their use of such results is
+    /// what an audit lists).
+    fn discard_unconfirmed_of(&self, state: &mut State, quarantined: &HashSet<String>, ops: &mut Vec<WriteOp>) {
+        if quarantined.is_empty() {
+            return;
+        }
         for run in state.runs.values_mut() {
             let discarded: Vec<EvalKey> = run
                 .producers
@@ -142,11 +234,44 @@ impl Scheduler {
             for key in &discarded {
                 run.done.remove(key);
                 run.producers.remove(key);
+                run.confirming.remove(key);
                 run.requeue_front(*key);
             }
             ops.push(WriteOp::DiscardEvaluations(discarded.iter().map(|k| (k.genome, k.scenario)).collect()));
         }
-        self.writer.queue(ops);
         self.work_available.notify_waiters();
     }
+}
+
+/// Quarantines `worker` (if it is a registered worker) for `claimed`, which the coordinator's `truth`
+/// contradicts, with the evidence.
+fn quarantine(
+    state: &mut State,
+    worker: &str,
+    key: EvalKey,
+    claimed: &Metrics,
+    truth: &Metrics,
+    ops: &mut Vec<WriteOp>,
+    quarantined: &mut HashSet<String>,
+) {
+    tracing::warn!(%worker, genome = %key.genome, k = key.scenario, "a result contradicted by the coordinator's own evaluation");
+    let Some(seen) = state.workers.get_mut(worker) else { return };
+    let reason = format!(
+        "its result for genome {} scenario {} differed from the coordinator's evaluation",
+        key.genome, key.scenario
+    );
+    seen.quarantined.get_or_insert(reason);
+    let certificate = seen.certificate.clone();
+    if let Some(subject) = &certificate {
+        state.quarantined_certificates.insert(subject.clone());
+    }
+    quarantined.insert(worker.to_owned());
+    ops.push(WriteOp::Quarantine {
+        worker_id: worker.to_owned(),
+        genome_id: key.genome,
+        scenario_index: key.scenario,
+        claimed_json: serde_json::to_string(claimed).unwrap_or_default(),
+        actual_json: serde_json::to_string(truth).unwrap_or_default(),
+        certificate_subject: certificate,
+    });
 }
