@@ -16,7 +16,13 @@ pub(crate) async fn coordinator(args: CoordinatorArgs) -> Result<()> {
         shutdown_signal().await;
         stopper.stop();
     });
+    let scheduler = running.scheduler.clone();
     running.wait().await?;
+    eprintln!(
+        "coordinator stopped: {} results confirmed by other workers, {} by its own evaluation",
+        scheduler.cross_checked_count(),
+        scheduler.verified_count()
+    );
     Ok(())
 }
 
