@@ -115,10 +115,12 @@ impl Scheduler {
         run.confirming.clear();
         run.to_confirm.clear();
         if !outcome.confirmed.is_empty() {
-            self.writer.queue(vec![WriteOp::ConfirmEvaluations(
-                outcome.confirmed.iter().map(|k| (k.genome, k.scenario)).collect(),
-            )]);
+            self.writer.queue(vec![WriteOp::ConfirmEvaluations {
+                keys: outcome.confirmed.iter().map(|k| (k.genome, k.scenario)).collect(),
+                by_coordinator: true,
+            }]);
             run.confirmed.extend(outcome.confirmed.iter().copied());
+            run.verified.extend(outcome.confirmed.iter().copied());
         }
         if !outcome.disputes.is_empty() {
             // A confirmer that lied is quarantined, and its unconfirmed results (here too) discarded.
@@ -146,7 +148,7 @@ impl Scheduler {
             self.writer.queue(ops);
             return Ok(false);
         };
-        let Reused { done, rows: reused, confirmed } = next.reused;
+        let Reused { done, rows: reused, confirmed, verified, confirmers } = next.reused;
         let mut next_run = RunState::new(
             run.campaign_id,
             run.config.clone(),
@@ -158,13 +160,19 @@ impl Scheduler {
         );
         next_run.producers = reused.iter().map(|row| (row.key(), REUSED.to_owned())).collect();
         next_run.confirmed = confirmed.iter().copied().collect();
-        let confirmed: Vec<_> = confirmed.iter().map(|k| (k.genome, k.scenario)).collect();
+        next_run.verified = verified.iter().copied().collect();
+        next_run.confirmers = confirmers.into_iter().collect();
+        let by_workers: Vec<_> =
+            confirmed.iter().filter(|k| !next_run.verified.contains(k)).map(|k| (k.genome, k.scenario)).collect();
+        let by_coordinator: Vec<_> = verified.iter().map(|k| (k.genome, k.scenario)).collect();
         ops.push(WriteOp::InsertGeneration(next.rows));
         if !reused.is_empty() {
             ops.push(WriteOp::InsertEvaluations(reused));
         }
-        if !confirmed.is_empty() {
-            ops.push(WriteOp::ConfirmEvaluations(confirmed));
+        for (keys, by_coordinator) in [(by_workers, false), (by_coordinator, true)] {
+            if !keys.is_empty() {
+                ops.push(WriteOp::ConfirmEvaluations { keys, by_coordinator });
+            }
         }
         let complete = next_run.is_complete();
         self.install(&mut state, run_id, next_run);
@@ -223,7 +231,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         let offspring = ga::next_generation(&finished.config.ga, finished.config.seed, next, &parents);
         let scenarios = generation_scenarios(&finished.config, next)?;
         let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
-        // What was just confirmed counts as confirmed for the copies the next generation takes over.
+        // What the coordinator just confirmed counts as such for the copies the next generation takes over.
         let reused = reuse_known(finished, &confirmed.iter().copied().collect(), &rows);
         Some(NextGeneration { rows, scenarios, reused })
     };
@@ -237,31 +245,51 @@ struct Reused {
     done: HashMap<EvalKey, Metrics>,
     rows: Vec<EvaluationRow>,
     confirmed: Vec<EvalKey>,
+    /// Those of `confirmed` whose source the coordinator itself confirmed.
+    verified: Vec<EvalKey>,
+    /// Who confirmed the source of the others.
+    confirmers: Vec<(EvalKey, String)>,
 }
+
+/// A known result: its metrics, whether the coordinator confirmed it, and else which worker did.
+type Known<'a> = (Metrics, bool, Option<&'a str>);
 
 /// Results of the next generation that are already known. Evaluation is a pure function of (genes,
 /// scenario): a genome of the next generation identical to one of the finished generation (elites,
 /// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
 /// gets the stored metrics instead of a second simulation.
-fn reuse_known(finished: &RunState, just_confirmed: &HashSet<EvalKey>, next: &GenerationRows) -> Reused {
-    // Identical genomes of the finished generation have identical results; the copy is confirmed if any
-    // of them was.
-    let mut known: HashMap<([u64; 9], &str), (Metrics, bool)> = HashMap::new();
+fn reuse_known(finished: &RunState, just_verified: &HashSet<EvalKey>, next: &GenerationRows) -> Reused {
+    // Identical genomes of the finished generation have identical results; the copy is confirmed (by the
+    // coordinator) if any of them was.
+    let mut known: HashMap<([u64; 9], &str), Known<'_>> = HashMap::new();
     for key in finished.keys() {
         let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
-        let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert((*metrics, false));
-        entry.1 |= finished.confirmed.contains(&key) || just_confirmed.contains(&key);
+        let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert((*metrics, false, None));
+        entry.1 |= finished.verified.contains(&key) || just_verified.contains(&key);
+        if finished.confirmed.contains(&key) {
+            entry.2 = entry.2.or(finished.confirmers.get(&key).map(String::as_str));
+        }
     }
-    let mut reused = Reused { done: HashMap::new(), rows: Vec::new(), confirmed: Vec::new() };
+    let mut reused = Reused {
+        done: HashMap::new(),
+        rows: Vec::new(),
+        confirmed: Vec::new(),
+        verified: Vec::new(),
+        confirmers: Vec::new(),
+    };
     for genome in &next.genomes {
         let bits = genome.genome.to_array().map(f64::to_bits);
         for (scenario, (hash, _)) in next.scenarios.iter().enumerate() {
-            if let Some((metrics, confirmed)) = known.get(&(bits, hash.as_str())) {
+            if let Some((metrics, verified, confirmer)) = known.get(&(bits, hash.as_str())) {
                 let key = EvalKey { genome: genome.id, scenario: scenario as u32 };
                 reused.done.insert(key, *metrics);
-                if *confirmed {
+                if *verified {
                     reused.confirmed.push(key);
+                    reused.verified.push(key);
+                } else if let Some(confirmer) = confirmer {
+                    reused.confirmed.push(key);
+                    reused.confirmers.push((key, (*confirmer).to_owned()));
                 }
                 reused.rows.push(EvaluationRow {
                     genome_id: genome.id,

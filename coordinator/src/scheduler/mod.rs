@@ -274,8 +274,10 @@ impl Scheduler {
             RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
         state.attempts = run.evaluations.iter().map(|e| (e.key(), e.attempt)).collect();
         state.producers = run.evaluations.iter().map(|e| (e.key(), e.worker_id.clone())).collect();
-        state.confirmed =
-            run.confirmed.iter().map(|(genome, scenario)| EvalKey { genome: *genome, scenario: *scenario }).collect();
+        let key = |genome: crate::model::GenomeId, scenario: u32| EvalKey { genome, scenario };
+        state.confirmed = run.confirmed.iter().map(|(genome, scenario, _)| key(*genome, *scenario)).collect();
+        state.verified =
+            run.confirmed.iter().filter(|c| c.2).map(|(genome, scenario, _)| key(*genome, *scenario)).collect();
         Ok(state)
     }
 

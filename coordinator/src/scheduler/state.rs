@@ -65,8 +65,13 @@ pub(super) struct RunState {
     /// Who produced each known result (a worker id, [`crate::model::REUSED`] or
     /// [`crate::model::VERIFIER`]).
     pub producers: HashMap<EvalKey, String>,
-    /// Results the coordinator's own evaluation confirmed (or computed).
+    /// Results a second evaluation confirmed: another worker's or the coordinator's.
     pub confirmed: HashSet<EvalKey>,
+    /// Those of them the coordinator's own evaluation confirmed (or computed).
+    pub verified: HashSet<EvalKey>,
+    /// The worker that confirmed each result another worker confirmed: if it is ever caught lying, its
+    /// confirmations count for nothing.
+    pub confirmers: HashMap<EvalKey, String>,
     /// Evaluations that failed on workers; they are not leased to those workers again.
     pub failed: HashMap<EvalKey, TaskFailures>,
     /// The complete generation is being completed off the lock (see `advance`).
@@ -130,6 +135,8 @@ impl RunState {
             backed_up: HashSet::new(),
             producers: HashMap::new(),
             confirmed: HashSet::new(),
+            verified: HashSet::new(),
+            confirmers: HashMap::new(),
             failed: HashMap::new(),
             completing: false,
             confirming: HashMap::new(),

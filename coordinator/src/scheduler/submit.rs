@@ -72,6 +72,7 @@ impl Scheduler {
                         if confirming {
                             run.confirming.remove(&r.key);
                             run.confirmed.insert(r.key);
+                            run.confirmers.insert(r.key, worker_id.to_owned());
                             confirmed.push((r.key.genome, r.key.scenario));
                             touched.push(run_id);
                         }
@@ -106,7 +107,7 @@ impl Scheduler {
             }
             if !confirmed.is_empty() {
                 self.cross_checked.fetch_add(confirmed.len() as u64, std::sync::atomic::Ordering::Relaxed);
-                ops.push(WriteOp::ConfirmEvaluations(confirmed));
+                ops.push(WriteOp::ConfirmEvaluations { keys: confirmed, by_coordinator: false });
             }
             record_delivery(&mut state, worker_id, lease_id, granted, outcome.accepted > 0);
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };

@@ -636,7 +636,8 @@ async fn results_are_confirmed_by_another_worker_when_there_is_one() {
     drain_together(&s, &[(&a, &results), (&b, &results)]).await;
     assert_eq!(snapshot_of(&s).await, expected, "who confirms changes nothing");
     assert!(s.cross_checked_count() > 0, "the other worker confirmed");
-    assert_eq!(s.verified_count(), 0, "the coordinator evaluated nothing itself");
+    let elites_only = u64::from(spec().ga.elites * spec().scenarios_per_genome * spec().ga.generations);
+    assert!(s.verified_count() <= elites_only, "the coordinator checked the elites, at most: {}", s.verified_count());
 }
 
 #[tokio::test]
@@ -675,10 +676,9 @@ async fn confirmations_left_unanswered_fall_back_to_the_coordinator_soon() {
         assert!(grant.tasks.iter().all(|t| t.key.genome.generation() == 0), "generation 0 waits");
         s.submit(&busy, &grant.lease_id, &results(&grant)).await.expect("submit");
     }
-    // Generation 0 is complete; the busy worker confirmed the silent one's result, and may not confirm
-    // its own, which wait for the silent worker. Half a second later the coordinator takes over.
-    assert!(s.cross_checked_count() >= 1);
-    assert_eq!(s.verified_count(), 0);
+    // Generation 0 is complete; the busy worker may not confirm its own results, which wait for the
+    // silent worker. Half a second later the coordinator takes over.
+    let verified_before = s.verified_count();
     tokio::time::sleep(super::lease::STRAGGLER_MIN + Duration::from_millis(50)).await;
     s.tick();
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
@@ -689,5 +689,35 @@ async fn confirmations_left_unanswered_fall_back_to_the_coordinator_soon() {
         assert!(std::time::Instant::now() < deadline, "the coordinator never took over");
     };
     assert!(next.tasks.iter().all(|t| t.key.genome.generation() >= 1), "generation 0 completed");
-    assert!(s.verified_count() > 0, "the coordinator confirmed what was left unanswered");
+    assert!(s.verified_count() > verified_before, "the coordinator confirmed what was left unanswered");
+}
+
+#[tokio::test]
+async fn colluding_liars_that_confirm_each_other_never_reach_an_elite_or_the_best_and_are_both_caught() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("collusion.db"), Duration::from_secs(30)).await;
+    let wide = CampaignSpec { ga: GaConfig { population: 8, generations: 3, ..GaConfig::default() }, ..spec() };
+    let (_, runs) = s.create_campaign(&wide).await.expect("create");
+    let (a, b, h) = (worker(&s, 1).await, worker(&s, 1).await, worker(&s, 1).await);
+    // Both fabricate the same way, so each confirms the other's lies.
+    let lies = |grant: &Grant| -> Vec<Submitted> {
+        results(grant).into_iter().map(|r| Submitted { metrics: inflated(r.metrics), ..r }).collect()
+    };
+    drain_together(&s, &[(&a, &lies), (&b, &lies), (&h, &results)]).await;
+    for liar in [&a, &b] {
+        let refused = s.lease(liar, 1, Duration::ZERO).await.expect_err("quarantined");
+        assert!(matches!(refused, CoordinatorError::PermissionDenied(_)), "{refused}");
+    }
+    let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
+    let evaluations = s.store().evaluations_of_run(runs[0]).await.expect("evaluations");
+    let config: crate::RunConfig =
+        serde_json::from_str(&s.store().get_run(runs[0]).await.expect("run").config_json).expect("config");
+    let best = s.store().best_genomes(runs[0], 1).await.expect("best").remove(0);
+    for genome in genomes.iter().filter(|g| g.operator == "elite" || g.genome_id == best.genome_id) {
+        for row in evaluations.iter().filter(|e| e.genome_id == genome.genome_id) {
+            let scenario = config.scenario(genome.generation, row.scenario_index);
+            let real = evoadapt_sim::evaluate(&genome.genes, &scenario).expect("valid");
+            assert!(row.metrics.bit_eq(&real), "genome {} (an elite or the best) holds a lie", genome.genome_id);
+        }
+    }
 }

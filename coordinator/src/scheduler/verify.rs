@@ -2,8 +2,8 @@
 //! Evaluation is bit-for-bit deterministic, so a second evaluation of a result is an exact check: equal
 //! bits confirm it, anything else is a lie (or a broken worker) and is treated the same way.
 //!
-//! When a generation is complete, the results that must be confirmed are handed to other live workers
-//! first — a different session than the one that produced each, and a different host (worker name) when
+//! When a generation is complete, the results that must be confirmed — but the elites', which the
+//! coordinator always confirms itself — are handed to other live workers first — a different session than the one that produced each, and a different host (worker name) when
 //! there is one — through ordinary leases ([`Scheduler::ask_workers_to_confirm`]). A confirmation that
 //! matches confirms; one that differs is a dispute, which the coordinator's own evaluation decides. Only
 //! workers that have delivered results in this session are asked. What no other worker is there to
@@ -42,22 +42,41 @@ fn spot_checked(run_seed: u64, key: EvalKey, fraction: f64) -> bool {
 /// then the spot checks.
 fn to_check(run: &RunState) -> Vec<EvalKey> {
     let policy = run.config.verification;
-    let k = run.config.scenarios_per_genome;
-    let mut ranked: Vec<(usize, f64)> =
-        run.genomes.iter().enumerate().map(|(i, (id, _))| (i, run.fitness(*id))).collect();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     let top = (run.config.ga.elites + policy.top_extra) as usize;
-    let mut keys: Vec<EvalKey> = ranked
-        .iter()
-        .take(top)
-        .flat_map(|(i, _)| (0..k).map(move |scenario| EvalKey { genome: run.genomes[*i].0, scenario }))
-        .collect();
+    let elites = elite_keys(run);
+    let mut keys = best_keys(run, top);
     let chosen: HashSet<EvalKey> = keys.iter().copied().collect();
     keys.extend(
         run.keys().filter(|key| !chosen.contains(key) && spot_checked(run.config.seed, *key, policy.spot_fraction)),
     );
-    keys.retain(|key| !run.confirmed.contains(key));
+    keys.retain(|key| needs_check(run, &elites, *key));
     keys
+}
+
+/// The elites' results: the coordinator's to confirm, whoever else has.
+fn elite_keys(run: &RunState) -> HashSet<EvalKey> {
+    best_keys(run, run.config.ga.elites as usize).into_iter().collect()
+}
+
+/// Whether a result still needs a check: an elite's until the coordinator confirmed it (elites carry
+/// over into every later generation and become the reported best, so they never rest on workers alone:
+/// two colluding workers could confirm each other's lies), any other until anyone did.
+fn needs_check(run: &RunState, elites: &HashSet<EvalKey>, key: EvalKey) -> bool {
+    if elites.contains(&key) { !run.verified.contains(&key) } else { !run.confirmed.contains(&key) }
+}
+
+/// Every result of the generation's best `count` genomes (by mean fitness, ties by population order, as
+/// selection ranks them).
+fn best_keys(run: &RunState, count: usize) -> Vec<EvalKey> {
+    let k = run.config.scenarios_per_genome;
+    let mut ranked: Vec<(usize, f64)> =
+        run.genomes.iter().enumerate().map(|(i, (id, _))| (i, run.fitness(*id))).collect();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    ranked
+        .iter()
+        .take(count)
+        .flat_map(|(i, _)| (0..k).map(move |scenario| EvalKey { genome: run.genomes[*i].0, scenario }))
+        .collect()
 }
 
 /// What evaluating a generation's results again found.
@@ -93,10 +112,9 @@ pub(super) fn check(run: &RunState) -> Result<Checked> {
         };
         scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))
     };
-    let mut disputed: Vec<EvalKey> = run.disputed.keys().copied().collect();
-    disputed.sort_unstable();
+    let elites = elite_keys(run);
     let mut keys = to_check(run);
-    keys.extend(disputed.iter().filter(|key| !run.confirmed.contains(key)));
+    keys.extend(run.disputed.keys().copied());
     keys.sort_unstable();
     keys.dedup();
     for key in keys {
@@ -104,7 +122,7 @@ pub(super) fn check(run: &RunState) -> Result<Checked> {
         if run.disputed.contains_key(&key) {
             checked.disputes.push((key, truth));
         }
-        if run.confirmed.contains(&key) {
+        if !needs_check(run, &elites, key) {
             continue;
         }
         if truth.bit_eq(&run.done[&key]) {
@@ -144,9 +162,11 @@ impl Scheduler {
             // Asked already: wait while an answer may still come; then the coordinator checks what is left.
             return run.confirming.values().any(|c| now.duration_since(c.asked) < patience);
         }
+        // The elites' results are the coordinator's to confirm (see `needs_check`).
+        let elites = elite_keys(run);
         let mut asked = Vec::new();
         for key in to_check(run) {
-            if run.disputed.contains_key(&key) {
+            if run.disputed.contains_key(&key) || elites.contains(&key) {
                 continue;
             }
             let producer = run.producers.get(&key).cloned().unwrap_or_else(|| REUSED.to_owned());
@@ -200,7 +220,13 @@ impl Scheduler {
             let Some(run) = state.runs.get_mut(&run_id) else { return };
             let Some(claimed) = run.done.insert(*key, *truth) else { continue };
             let producer = run.producers.insert(*key, VERIFIER.to_owned()).unwrap_or_else(|| REUSED.to_owned());
+            let confirmer = run.confirmers.remove(key);
             run.confirmed.insert(*key);
+            run.verified.insert(*key);
+            // Whoever confirmed the contradicted result lied as well.
+            if let Some(confirmer) = confirmer {
+                quarantine(state, &confirmer, *key, &claimed, truth, &mut ops, &mut quarantined);
+            }
             ops.push(WriteOp::CorrectEvaluation {
                 genome_id: key.genome,
                 scenario_index: key.scenario,
@@ -214,14 +240,27 @@ impl Scheduler {
         self.work_available.notify_waiters();
     }
 
-    /// Everything else the `quarantined` workers sent and nobody confirmed is evaluated again, in every
-    /// run's current generation (completed generations are in the database; their use of such results is
-    /// what an audit lists).
+    /// The confirmations the `quarantined` workers gave count for nothing any more, and everything else
+    /// they sent that nobody confirmed is evaluated again, in every run's current generation (completed
+    /// generations are in the database; their use of such results is what an audit lists).
     fn discard_unconfirmed_of(&self, state: &mut State, quarantined: &HashSet<String>, ops: &mut Vec<WriteOp>) {
         if quarantined.is_empty() {
             return;
         }
         for run in state.runs.values_mut() {
+            let revoked: Vec<EvalKey> = run
+                .confirmers
+                .iter()
+                .filter(|(key, confirmer)| quarantined.contains(*confirmer) && !run.verified.contains(key))
+                .map(|(key, _)| *key)
+                .collect();
+            for key in &revoked {
+                run.confirmers.remove(key);
+                run.confirmed.remove(key);
+            }
+            if !revoked.is_empty() {
+                ops.push(WriteOp::RevokeConfirmations(revoked.iter().map(|k| (k.genome, k.scenario)).collect()));
+            }
             let discarded: Vec<EvalKey> = run
                 .producers
                 .iter()
@@ -234,6 +273,7 @@ impl Scheduler {
             for key in &discarded {
                 run.done.remove(key);
                 run.producers.remove(key);
+                run.confirmers.remove(key);
                 run.confirming.remove(key);
                 run.requeue_front(*key);
             }

@@ -29,8 +29,8 @@ pub struct LoadedRun {
     pub genomes: Vec<(GenomeId, Genome)>,
     /// Evaluations already stored for them.
     pub evaluations: Vec<EvaluationRow>,
-    /// Those of them the coordinator confirmed: (genome, scenario index).
-    pub confirmed: Vec<(GenomeId, u32)>,
+    /// Those of them a second evaluation confirmed: (genome, scenario index, whether the coordinator's).
+    pub confirmed: Vec<(GenomeId, u32, bool)>,
 }
 
 /// A page of a listing: `size` items from `offset`.
@@ -89,12 +89,13 @@ pub struct Tainted {
     pub worker_id: String,
 }
 
-/// A stored evaluation, with whether the coordinator confirmed it.
+/// A stored evaluation, with whether a second evaluation confirmed it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StoredEvaluation {
     /// The row.
     pub row: EvaluationRow,
-    /// The coordinator evaluated it again and found it equal (or computed it).
+    /// Another worker or the coordinator evaluated it again and found it equal (or the coordinator
+    /// computed it).
     pub confirmed: bool,
 }
 
@@ -156,15 +157,21 @@ impl Store {
             .map(rows::evaluation_of)
             .collect::<Result<Vec<_>>>()?;
             let confirmed = sqlx::query(
-                "SELECT e.genome_id, e.scenario_index FROM evaluations e JOIN genomes g ON g.id = e.genome_id
-                 WHERE g.run_id = ? AND g.generation = ? AND e.confirmed = 1",
+                "SELECT e.genome_id, e.scenario_index, e.confirmed FROM evaluations e JOIN genomes g ON g.id = e.genome_id
+                 WHERE g.run_id = ? AND g.generation = ? AND e.confirmed > 0",
             )
             .bind(run_id)
             .bind(generation)
             .fetch_all(&self.pool)
             .await?
             .iter()
-            .map(|r| Ok((column(r, "evaluations", "genome_id")?, column(r, "evaluations", "scenario_index")?)))
+            .map(|r| {
+                Ok((
+                    column(r, "evaluations", "genome_id")?,
+                    column(r, "evaluations", "scenario_index")?,
+                    column::<i64>(r, "evaluations", "confirmed")? >= 2,
+                ))
+            })
             .collect::<Result<Vec<_>>>()?;
             out.push(LoadedRun {
                 run_id,
@@ -431,7 +438,7 @@ impl Store {
             .map(|r| {
                 Ok(StoredEvaluation {
                     row: rows::evaluation_of(r)?,
-                    confirmed: column::<bool>(r, "evaluations", "confirmed")?,
+                    confirmed: column::<i64>(r, "evaluations", "confirmed")? > 0,
                 })
             })
             .collect::<Result<Vec<_>>>()?;

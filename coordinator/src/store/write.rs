@@ -134,8 +134,16 @@ pub enum WriteOp {
         /// Who the row is now attributed to ([`crate::model::VERIFIER`]).
         worker_id: String,
     },
-    /// Results the coordinator's own evaluation confirmed.
-    ConfirmEvaluations(Vec<(GenomeId, u32)>),
+    /// Results confirmed by a second evaluation: another worker's, or (`by_coordinator`) the
+    /// coordinator's own, which counts for more (`evaluations.confirmed` 1 or 2).
+    ConfirmEvaluations {
+        /// The results.
+        keys: Vec<(GenomeId, u32)>,
+        /// Whether the coordinator's own evaluation confirmed them.
+        by_coordinator: bool,
+    },
+    /// Confirmations by a worker since quarantined, which count for nothing (`confirmed` 1 back to 0).
+    RevokeConfirmations(Vec<(GenomeId, u32)>),
     /// Results of a quarantined worker that nobody confirmed, removed so that they are evaluated again.
     DiscardEvaluations(Vec<(GenomeId, u32)>),
     /// A worker caught returning a result that the coordinator's own evaluation contradicts.
@@ -375,7 +383,7 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
         WriteOp::CorrectEvaluation { genome_id, scenario_index, metrics, worker_id } => {
             let sets: Vec<String> = evoadapt_sim::METRIC_NAMES.iter().map(|m| format!("{m} = ?")).collect();
             let statement = format!(
-                "UPDATE evaluations SET {}, stop = ?, worker_id = ?, confirmed = 1 WHERE genome_id = ? AND scenario_index = ?",
+                "UPDATE evaluations SET {}, stop = ?, worker_id = ?, confirmed = 2 WHERE genome_id = ? AND scenario_index = ?",
                 sets.join(", ")
             );
             let mut q = sqlx::query(&statement);
@@ -384,10 +392,23 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
             }
             q.bind(metrics.stop.name()).bind(worker_id).bind(genome_id).bind(scenario_index).execute(&mut *tx).await?;
         }
-        WriteOp::ConfirmEvaluations(keys) => {
+        WriteOp::ConfirmEvaluations { keys, by_coordinator } => {
+            let level = if *by_coordinator { 2 } else { 1 };
+            for chunk in keys.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new("UPDATE evaluations SET confirmed = MAX(confirmed, ");
+                q.push_bind(level);
+                q.push(") WHERE (genome_id, scenario_index) IN (");
+                q.push_values(chunk, |mut row, (genome, k)| {
+                    row.push_bind(genome).push_bind(k);
+                });
+                q.push(")");
+                q.build().execute(&mut *tx).await?;
+            }
+        }
+        WriteOp::RevokeConfirmations(keys) => {
             for chunk in keys.chunks(ROWS_PER_STATEMENT) {
                 let mut q = QueryBuilder::<Sqlite>::new(
-                    "UPDATE evaluations SET confirmed = 1 WHERE (genome_id, scenario_index) IN (",
+                    "UPDATE evaluations SET confirmed = 0 WHERE confirmed = 1 AND (genome_id, scenario_index) IN (",
                 );
                 q.push_values(chunk, |mut row, (genome, k)| {
                     row.push_bind(genome).push_bind(k);
