@@ -169,7 +169,9 @@ impl Scheduler {
             if run.disputed.contains_key(&key) || elites.contains(&key) {
                 continue;
             }
-            let producer = run.producers.get(&key).cloned().unwrap_or_else(|| REUSED.to_owned());
+            // A copy's producer is whoever produced its source, which may be any worker: the
+            // coordinator confirms copies itself.
+            let Some(producer) = run.producers.get(&key).filter(|p| *p != REUSED).cloned() else { continue };
             let producer_name = name_of(&producer);
             let others: Vec<&(&str, &str)> = live.iter().filter(|(id, _)| *id != producer).collect();
             if others.is_empty() {
