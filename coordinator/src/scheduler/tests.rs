@@ -725,7 +725,8 @@ async fn colluding_liars_that_confirm_each_other_never_reach_an_elite_or_the_bes
 #[tokio::test]
 async fn a_worker_never_confirms_a_copy_of_a_result_because_its_source_may_be_its_own() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let mut campaign = CampaignSpec { ga: GaConfig { population: 20, generations: 5, ..GaConfig::default() }, ..spec() };
+    let mut campaign =
+        CampaignSpec { ga: GaConfig { population: 20, generations: 5, ..GaConfig::default() }, ..spec() };
     campaign.verification.spot_fraction = 0.5;
     // `honest_alone` asserts that one worker confirms nothing: copies (`reused`) are the coordinator's.
     honest_alone(dir.path(), &campaign).await;
