@@ -42,4 +42,8 @@ pub use vehicle::VehicleParams;
 
 /// Version of the simulator's numerical behaviour. Workers and coordinators of different versions refuse
 /// each other, because the same genome would score differently. Bump it whenever results change.
-pub const SIM_VERSION: &str = "evoadapt-sim/1";
+///
+/// Version 2: projection onto waypoint paths finds the nearest point across sharp corners (version 1
+/// could stop on the leg being left, over-stating cross-track error and aborting falsely); results on
+/// generated paths, and so the golden values and the paper's experiment, are unchanged.
+pub const SIM_VERSION: &str = "evoadapt-sim/2";

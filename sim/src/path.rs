@@ -186,6 +186,40 @@ pub struct Path {
     /// `|dirs[i] − dirs[i − 1]|²` at each interior sample `i` (0 at the ends): how sharply the polyline
     /// bends there, which bounds how close a neighbouring segment can be (see [`Tracker::project`]).
     kinks: Vec<f64>,
+    /// For waypoint paths, the straight legs between consecutive waypoints (empty for generated paths,
+    /// which bend smoothly), and the leg of each polyline segment.
+    legs: Vec<Leg>,
+    leg_of: Vec<u32>,
+}
+
+/// A straight leg of a waypoint path: polyline segments `first .. first + count`, all of length `piece`,
+/// from `start` along the unit direction `dir` for `length` metres.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Leg {
+    first: usize,
+    count: usize,
+    piece: f64,
+    start: [f64; 2],
+    dir: [f64; 2],
+    length: f64,
+}
+
+impl Leg {
+    /// The distance along the leg of the point closest to `p`, and the squared distance to it.
+    #[inline(always)]
+    fn closest(&self, p: [f64; 2]) -> (f64, f64) {
+        let rx = p[0] - self.start[0];
+        let ry = p[1] - self.start[1];
+        let along = (rx * self.dir[0] + ry * self.dir[1]).max(0.0).min(self.length);
+        let ex = rx - along * self.dir[0];
+        let ey = ry - along * self.dir[1];
+        (along, ex * ex + ey * ey)
+    }
+
+    /// The polyline segment of the leg that holds the point `along` metres from its start.
+    fn segment_at(&self, along: f64) -> usize {
+        self.first + ((along / self.piece) as usize).min(self.count - 1)
+    }
 }
 
 impl Path {
@@ -255,9 +289,19 @@ impl Path {
         check_sample_count(samples + 1.0, spacing)?;
         let mut points = vec![distinct[0]];
         let mut corners = vec![0];
+        let mut legs = Vec::with_capacity(distinct.len() - 1);
         for pair in distinct.windows(2) {
             let (a, b) = (pair[0], pair[1]);
-            let pieces = (distance(a, b) / spacing).ceil().max(1.0) as usize;
+            let length = distance(a, b);
+            let pieces = (length / spacing).ceil().max(1.0) as usize;
+            legs.push(Leg {
+                first: points.len() - 1,
+                count: pieces,
+                piece: length / pieces as f64,
+                start: a,
+                dir: [(b[0] - a[0]) / length, (b[1] - a[1]) / length],
+                length,
+            });
             for k in 1..pieces {
                 let f = k as f64 / pieces as f64;
                 points.push([a[0] + f * (b[0] - a[0]), a[1] + f * (b[1] - a[1])]);
@@ -265,7 +309,10 @@ impl Path {
             points.push(b);
             corners.push(points.len() - 1);
         }
-        Ok(Path::from_points(points, corners))
+        let mut path = Path::from_points(points, corners);
+        path.leg_of = legs.iter().enumerate().flat_map(|(k, leg)| std::iter::repeat_n(k as u32, leg.count)).collect();
+        path.legs = legs;
+        Ok(path)
     }
 
     fn from_points(points: Vec<[f64; 2]>, corners: Vec<usize>) -> Path {
@@ -285,7 +332,7 @@ impl Path {
             let dy = dirs[i][1] - dirs[i - 1][1];
             kinks[i] = dx * dx + dy * dy;
         }
-        Path { points, arc, dirs, lens, corners, kinks }
+        Path { points, arc, dirs, lens, corners, kinks, legs: Vec::new(), leg_of: Vec::new() }
     }
 
     /// The polyline's samples.
@@ -362,6 +409,15 @@ impl Tracker {
     /// previous segment can only be strictly closer if `2a ≤ |r|·|dᵢ − dᵢ₋₁|` (the two segments lie on
     /// rays from their shared vertex, and the nearer ray is the one at the smaller angle to `r`); the same
     /// bound at the far vertex decides whether the next segment needs a look.
+    ///
+    /// On a waypoint path that descent alone can stop at a corner: inside a sharp corner the leg being
+    /// left can be nearer than the next leg's first sample segment while a point further along the next
+    /// leg is nearer still. So where the walk ends, the two neighbouring legs are also measured whole (one
+    /// point-to-segment distance each, since a leg is straight); the walk moves to one that is strictly
+    /// closer and goes on from there. Distance to a straight leg is convex, so every local minimum of the
+    /// walk lies at a corner, and this descent over legs finds the nearest point across any corner
+    /// angle up to 180° — still never leaving the current leg but for a neighbouring one, so it does not
+    /// jump to a later part of the path that merely passes close.
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
         let last = path.dirs.len() - 1;
         let mut i = self.segment.min(last);
@@ -392,6 +448,10 @@ impl Tracker {
                     continue;
                 }
             }
+            if let Some(closer) = closer_leg(path, i, p) {
+                i = closer;
+                continue;
+            }
             break (along, inside, d[0] * ry - d[1] * rx);
         };
         self.segment = i;
@@ -408,6 +468,33 @@ impl Tracker {
         let point = [a[0] + along * d[0], a[1] + along * d[1]];
         Projection { segment: i, point, s: path.arc[i] + along, cross_track: magnitude.copysign(side) }
     }
+}
+
+/// On a waypoint path, the segment holding the nearest point of a leg next to segment `i`'s, if that
+/// point is strictly closer to `p` than segment `i` is. When the nearest point of segment `i` is the
+/// vertex it shares with the next leg and that leg's nearest point is the same vertex (the legs meet at
+/// an angle of at most 90° as seen from `p`, e.g. straight on), the leg after it is measured too.
+/// "Strictly" has a relative margin far above rounding, so the walk only ever moves to a nearer point and
+/// cannot go round in circles between a corner's two sides.
+fn closer_leg(path: &Path, i: usize, p: [f64; 2]) -> Option<usize> {
+    let leg = *path.leg_of.get(i)? as usize;
+    let (along, here) = closest_on_segment(path, i, p);
+    let measured = |k: usize| {
+        path.legs.get(k).map(|l| {
+            let (along, distance_sq) = l.closest(p);
+            (along, l.segment_at(along), distance_sq)
+        })
+    };
+    let next = measured(leg + 1);
+    let at_end_vertex = i + 1 == path.legs[leg].first + path.legs[leg].count && along >= path.lens[i];
+    let beyond = match next {
+        Some((0.0, ..)) if at_end_vertex => measured(leg + 2),
+        _ => None,
+    };
+    let previous = leg.checked_sub(1).and_then(measured);
+    let candidates = [previous, next, beyond];
+    let (_, segment, distance_sq) = candidates.into_iter().flatten().min_by(|a, b| a.2.total_cmp(&b.2))?;
+    (distance_sq < here * (1.0 - 1e-9)).then_some(segment)
 }
 
 /// The distance along polyline segment `i` of the point closest to `p`, and the squared distance to it.
@@ -463,6 +550,26 @@ mod tests {
         assert_eq!(pr.point, [5.0, 0.0]);
         assert!((pr.cross_track.abs() - 2f64.sqrt()).abs() < 1e-12);
         assert!(pr.cross_track < 0.0, "right of the path");
+    }
+
+    #[test]
+    fn inside_a_sharp_corner_the_next_leg_is_found() {
+        // An L corner at (10, 0): a vehicle cutting it at (9.5, 0.7) is 0.5 m from the next leg, although
+        // the last samples of the leg it is leaving are nearer than the next leg's first sample.
+        let path = Path::from_waypoints(&[[0.0, 0.0], [10.0, 0.0], [10.0, 10.0]], 0.25).expect("valid");
+        let mut tracker = Tracker::new();
+        tracker.project(&path, [9.0, 0.1]);
+        let pr = tracker.project(&path, [9.5, 0.7]);
+        assert!((pr.cross_track.abs() - 0.5).abs() < 1e-12, "{}", pr.cross_track);
+        assert_eq!(pr.point, [10.0, 0.7]);
+        // A hairpin (180°): the return leg, 0.6 m away, is the nearer one once the vehicle is past it.
+        let hairpin = Path::from_waypoints(&[[0.0, 0.0], [10.0, 0.0], [10.0, 1.0], [0.0, 1.0]], 0.25).expect("valid");
+        let mut tracker = Tracker::new();
+        for x in [8.0, 9.0, 9.9] {
+            tracker.project(&hairpin, [x, 0.1]);
+        }
+        let pr = tracker.project(&hairpin, [10.2, 0.5]);
+        assert!((pr.cross_track.abs() - 0.2).abs() < 1e-12, "{}", pr.cross_track);
     }
 
     #[test]
@@ -548,6 +655,54 @@ mod tests {
                 let pr = tracker.project(&path, p);
                 let best = (0..path.segment_count()).map(|k| closest_on_segment(&path, k, p).1).fold(f64::INFINITY, f64::min);
                 prop_assert!((pr.cross_track * pr.cross_track - best).abs() < 1e-9, "{} vs {}", pr.cross_track.abs(), best.sqrt());
+            }
+        }
+
+        #[test]
+        fn projection_finds_the_nearest_point_across_waypoint_corners_of_any_angle(
+            legs in proptest::collection::vec((0.5f64..6.0, -std::f64::consts::PI..std::f64::consts::PI), 2..9),
+            offsets in proptest::collection::vec(-1.0f64..1.0, 1..6),
+            spacing in prop_oneof![Just(0.25), 0.05f64..1.0],
+        ) {
+            // Random legs with turns of up to 180° either way: sharp corners, zig-zags, hairpins and
+            // paths that come back close to themselves.
+            let mut heading = 0.0f64;
+            let mut waypoints = vec![[0.0, 0.0]];
+            for (length, turn) in &legs {
+                heading += turn;
+                let [x, y] = *waypoints.last().expect("non-empty");
+                waypoints.push([x + length * heading.cos(), y + length * heading.sin()]);
+            }
+            let path = Path::from_waypoints(&waypoints, spacing).expect("valid");
+            let mut tracker = Tracker::new();
+            // A vehicle driving along the path at 5 cm steps, its offset drifting smoothly through
+            // `offsets` (as fractions of 0.4 × the shortest leg: a vehicle stays nearer its own leg than
+            // half a leg away).
+            let reach = 0.4 * legs.iter().map(|l| l.0).fold(f64::INFINITY, f64::min);
+            let steps = (path.length() / 0.05) as usize;
+            for k in 0..=steps {
+                let s = k as f64 * 0.05;
+                let x = k as f64 / (steps + 1) as f64 * (offsets.len() - 1) as f64;
+                let (j, f) = (x.floor() as usize, x.fract());
+                let offset = reach * (offsets[j] + f * (offsets[(j + 1).min(offsets.len() - 1)] - offsets[j]));
+                let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
+                let (a, d) = (path.points()[i], path.dirs[i]);
+                let t = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let p = [a[0] + t * d[0] - offset * d[1], a[1] + t * d[1] + offset * d[0]];
+                let pr = tracker.project(&path, p);
+                // The answer is the nearest point of its own leg and of both legs next to it (what the old
+                // walk missed inside sharp corners), checked by brute force over those legs' segments.
+                // Legs further away are not looked at: a path may pass close to itself (a hairpin's
+                // return leg), and the tracker must not jump there.
+                let leg = path.leg_of[pr.segment] as i64;
+                let best = (0..path.segment_count())
+                    .filter(|&j| (path.leg_of[j] as i64 - leg).abs() <= 1)
+                    .map(|j| closest_on_segment(&path, j, p).1)
+                    .fold(f64::INFINITY, f64::min);
+                prop_assert!(
+                    (pr.cross_track * pr.cross_track - best).abs() <= 1e-9 * (1.0 + best),
+                    "at s = {}: tracker {} on leg {} vs brute force {}", s, pr.cross_track.abs(), leg, best.sqrt()
+                );
             }
         }
 
