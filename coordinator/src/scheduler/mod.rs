@@ -229,8 +229,25 @@ impl Scheduler {
                 state.workers.insert(worker.id, seen);
             }
             state.quarantined_certificates.extend(quarantined_certificates);
+            let mut outdated = Vec::new();
             for run in loaded {
+                // A run is evaluated by one simulator from start to end, or its results would mix two
+                // scorings of the same genome; one begun by another version cannot be continued here.
+                if run.config.sim_version != evoadapt_sim::SIM_VERSION {
+                    let reason = format!(
+                        "it was started with simulator {} and this coordinator has {}: a run cannot be continued \
+                         by another simulator version (run the release that started it, or submit the campaign again)",
+                        run.config.sim_version,
+                        evoadapt_sim::SIM_VERSION
+                    );
+                    tracing::error!(run = %run.run_id, %reason, "run failed");
+                    outdated.push(WriteOp::FailRun { run_id: run.run_id, reason });
+                    continue;
+                }
                 scheduler.install(&mut state, run.run_id, Self::loaded_state(run)?);
+            }
+            if !outdated.is_empty() {
+                scheduler.writer.queue(outdated);
             }
         }
         // A crash between a generation's last result and its completion leaves it complete here.

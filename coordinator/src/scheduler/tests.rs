@@ -731,3 +731,35 @@ async fn a_worker_never_confirms_a_copy_of_a_result_because_its_source_may_be_it
     // `honest_alone` asserts that one worker confirms nothing: copies (`reused`) are the coordinator's.
     honest_alone(dir.path(), &campaign).await;
 }
+
+#[tokio::test]
+async fn a_run_begun_by_another_simulator_version_fails_at_start_instead_of_mixing_two_scorings() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("a.db");
+    let s = scheduler(&db, Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&spec()).await.expect("create");
+    s.flush().await.expect("flush");
+    drop(s);
+    {
+        // As a database left by an older release would be.
+        let (store, mut writer) = loop {
+            match Store::open(&db).await {
+                Ok(opened) => break opened,
+                Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
+            }
+        };
+        sqlx::query("UPDATE runs SET config_json = json_set(config_json, '$.sim_version', 'evoadapt-sim/0')")
+            .execute(&mut writer.conn)
+            .await
+            .expect("edit");
+        drop((store, writer));
+    }
+    let s = scheduler(&db, Duration::from_secs(30)).await;
+    s.flush().await.expect("flush");
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!(run.status, RunStatus::Failed);
+    let failure = run.failure.expect("a reason");
+    assert!(failure.contains("started with simulator evoadapt-sim/0"), "{failure}");
+    let w = worker(&s, 1).await;
+    assert!(s.lease(&w, 10, Duration::ZERO).await.expect("lease").is_none(), "nothing of it is leased");
+}
