@@ -168,26 +168,47 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS));
 }
 
+/// A test's own worker client, registered under `name` with `threads`: for workers that misbehave in
+/// ways a real worker never does.
+async fn registered_client(
+    url: String,
+    name: &str,
+    threads: u32,
+) -> (
+    evoadapt_proto::v1::worker_service_client::WorkerServiceClient<tonic::transport::Channel>,
+    evoadapt_proto::v1::RegisterResponse,
+) {
+    let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
+    let mut client = evoadapt_proto::v1::worker_service_client::WorkerServiceClient::new(channel);
+    let registered = client
+        .register(evoadapt_proto::v1::RegisterRequest {
+            protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+            sim_version: evoadapt_sim::SIM_VERSION.into(),
+            name: name.into(),
+            threads,
+        })
+        .await
+        .expect("register")
+        .into_inner();
+    (client, registered)
+}
+
+/// The true metrics of a leased task, as an honest worker computes them.
+fn true_metrics(lease: &evoadapt_proto::v1::LeaseResponse, task: &evoadapt_proto::v1::Task) -> evoadapt_sim::Metrics {
+    let scenario: evoadapt_sim::Scenario =
+        serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
+    let genome = evoadapt_proto::convert::genes_from(task.genes.as_ref(), "genes").expect("genes");
+    evoadapt_sim::evaluate(&genome, &scenario).expect("valid")
+}
+
 /// A client that registers as a big worker, leases all it can and heartbeats every lease, but never
 /// submits: the lease hog. Runs until the flag is set.
 fn lease_hog(url: String, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -> std::thread::JoinHandle<usize> {
     use evoadapt_proto::v1 as pb;
-    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
     use std::sync::atomic::Ordering;
     std::thread::spawn(move || {
         block_on(async move {
-            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
-            let mut client = WorkerServiceClient::new(channel);
-            let registered = client
-                .register(pb::RegisterRequest {
-                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
-                    sim_version: evoadapt_sim::SIM_VERSION.into(),
-                    name: "hog".into(),
-                    threads: 64,
-                })
-                .await
-                .expect("register")
-                .into_inner();
+            let (mut client, registered) = registered_client(url, "hog", 64).await;
             let mut held = Vec::new();
             let mut tasks = 0;
             while !stop.load(Ordering::Relaxed) {
@@ -256,23 +277,11 @@ generations = 8
 /// consistent metrics — further along the path, no cross-track error, fitness by Equation 5. It works
 /// until the coordinator refuses it; returns (results it sent, lies among them, whether it was refused).
 fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> {
-    use evoadapt_proto::convert::{genes_from, metrics_to};
+    use evoadapt_proto::convert::metrics_to;
     use evoadapt_proto::v1 as pb;
-    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
     std::thread::spawn(move || {
         block_on(async move {
-            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
-            let mut client = WorkerServiceClient::new(channel);
-            let me = client
-                .register(pb::RegisterRequest {
-                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
-                    sim_version: evoadapt_sim::SIM_VERSION.into(),
-                    name: "liar".into(),
-                    threads: 2,
-                })
-                .await
-                .expect("register")
-                .into_inner();
+            let (mut client, me) = registered_client(url, "liar", 2).await;
             let mut rng = SimRng::new(7);
             let (mut sent, mut lies) = (0, 0);
             let deadline = Instant::now() + Duration::from_secs(60);
@@ -293,11 +302,10 @@ fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> 
                 }
                 let mut results = Vec::new();
                 for task in &lease.tasks {
-                    let scenario: evoadapt_sim::Scenario =
-                        serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
-                    let genome = genes_from(task.genes.as_ref(), "genes").expect("genes");
-                    let mut m = evoadapt_sim::evaluate(&genome, &scenario).expect("valid");
+                    let mut m = true_metrics(&lease, task);
                     if rng.chance(0.5) {
+                        let scenario: evoadapt_sim::Scenario =
+                            serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
                         let length = evoadapt_sim::PreparedScenario::new(&scenario).expect("path").path().length();
                         m.distance_m =
                             (m.distance_m + 5.0).min(length - scenario.end_tolerance_m - 1e-6).max(m.distance_m);
@@ -357,23 +365,11 @@ fn failing_worker(
     fail_all: bool,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
 ) -> std::thread::JoinHandle<usize> {
-    use evoadapt_proto::convert::{genes_from, metrics_to};
+    use evoadapt_proto::convert::metrics_to;
     use evoadapt_proto::v1 as pb;
-    use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
     std::thread::spawn(move || {
         block_on(async move {
-            let channel = tonic::transport::Endpoint::from_shared(url).expect("url").connect().await.expect("connect");
-            let mut client = WorkerServiceClient::new(channel);
-            let me = client
-                .register(pb::RegisterRequest {
-                    protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
-                    sim_version: evoadapt_sim::SIM_VERSION.into(),
-                    name: "broken".into(),
-                    threads: 1,
-                })
-                .await
-                .expect("register")
-                .into_inner();
+            let (mut client, me) = registered_client(url, "broken", 1).await;
             let mut reported = 0;
             let deadline = Instant::now() + Duration::from_secs(60);
             while Instant::now() < deadline && !stop.load(std::sync::atomic::Ordering::Relaxed) {
@@ -398,10 +394,7 @@ fn failing_worker(
                         });
                         continue;
                     }
-                    let scenario: evoadapt_sim::Scenario =
-                        serde_json::from_str(&lease.scenarios[&task.scenario_hash]).expect("scenario");
-                    let genome = genes_from(task.genes.as_ref(), "genes").expect("genes");
-                    let metrics = evoadapt_sim::evaluate(&genome, &scenario).expect("valid");
+                    let metrics = true_metrics(&lease, task);
                     results.push(pb::EvaluationResult {
                         genome_id: task.genome_id,
                         scenario_index: task.scenario_index,
