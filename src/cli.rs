@@ -8,6 +8,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
+use evoadapt_coordinator::campaign::FitnessAggregate;
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError};
 use evoadapt_proto::auth::Token;
 use evoadapt_proto::tls::{ClientTls, ServerTls};
@@ -124,9 +125,30 @@ pub(crate) struct CampaignArgs {
     /// Scenarios (noise seeds) per genome [default: 1].
     #[arg(long)]
     pub(crate) scenarios_per_genome: Option<u32>,
+    /// How a genome's fitnesses on its scenarios become its fitness [default: mean].
+    #[arg(long, value_enum)]
+    pub(crate) fitness_aggregate: Option<AggregateArg>,
     /// A campaign name.
     #[arg(long)]
     pub(crate) name: Option<String>,
+}
+
+/// `--fitness-aggregate` values.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub(crate) enum AggregateArg {
+    /// The mean over the scenarios.
+    Mean,
+    /// The mean of the worst quarter of them (risk-averse).
+    WorstQuarter,
+}
+
+impl From<AggregateArg> for FitnessAggregate {
+    fn from(arg: AggregateArg) -> Self {
+        match arg {
+            AggregateArg::Mean => FitnessAggregate::Mean,
+            AggregateArg::WorstQuarter => FitnessAggregate::WorstQuarter,
+        }
+    }
 }
 
 impl CampaignArgs {
@@ -159,6 +181,9 @@ impl CampaignArgs {
         }
         if let Some(k) = self.scenarios_per_genome {
             spec.scenarios_per_genome = k;
+        }
+        if let Some(aggregate) = self.fitness_aggregate {
+            spec.fitness_aggregate = aggregate.into();
         }
         if let Some(name) = &self.name {
             spec.name = name.clone();

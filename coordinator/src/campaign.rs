@@ -158,6 +158,33 @@ impl GaConfig {
     }
 }
 
+/// How a genome's K scenario fitnesses become its fitness.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FitnessAggregate {
+    /// The mean over the K scenarios.
+    #[default]
+    Mean,
+    /// The mean of the worst quarter (the ⌈K/4⌉ lowest): risk-averse, so that an adapter that fails on
+    /// a few noise seeds does not win on its average.
+    WorstQuarter,
+}
+
+impl FitnessAggregate {
+    /// The aggregate of `fitnesses` (not empty), in a fixed order of operations so that every machine
+    /// gets the same bits.
+    pub fn of(self, fitnesses: &mut [f64]) -> f64 {
+        let count = match self {
+            FitnessAggregate::Mean => fitnesses.len(),
+            FitnessAggregate::WorstQuarter => {
+                fitnesses.sort_by(f64::total_cmp);
+                fitnesses.len().div_ceil(4)
+            }
+        };
+        fitnesses[..count].iter().sum::<f64>() / count as f64
+    }
+}
+
 /// What a user submits: seeds × paths × variants, with GA settings. Serde form is the TOML campaign file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -174,8 +201,10 @@ pub struct CampaignSpec {
     pub path_seeds: Vec<u64>,
     /// GA settings.
     pub ga: GaConfig,
-    /// K: scenarios (noise seeds) per genome; fitness is their mean.
+    /// K: scenarios (noise seeds) per genome; fitness is their `fitness_aggregate`.
     pub scenarios_per_genome: u32,
+    /// How the K fitnesses of a genome become its fitness (default the mean).
+    pub fitness_aggregate: FitnessAggregate,
     /// Path regime.
     pub path_regime: PathRegime,
     /// Known adapters that take the first places of every run's generation 0 (the rest is random), e.g. the
@@ -230,6 +259,7 @@ impl Default for CampaignSpec {
             path_seeds: Vec::new(),
             ga: GaConfig::default(),
             scenarios_per_genome: 1,
+            fitness_aggregate: FitnessAggregate::Mean,
             path_regime: PathRegime::Fixed,
             initial_genomes: Vec::new(),
             verification: VerificationPolicy::default(),
@@ -266,6 +296,9 @@ pub struct RunConfig {
     pub ga: GaConfig,
     /// K.
     pub scenarios_per_genome: u32,
+    /// How the K fitnesses become the genome's.
+    #[serde(default)]
+    pub fitness_aggregate: FitnessAggregate,
     /// Path regime.
     pub path_regime: PathRegime,
     /// Adapters placed first in generation 0.
@@ -391,6 +424,7 @@ impl CampaignSpec {
                         base_scenario: base.clone(),
                         ga: self.ga.clone(),
                         scenarios_per_genome: self.scenarios_per_genome,
+                        fitness_aggregate: self.fitness_aggregate,
                         path_regime: self.path_regime,
                         initial_genomes: self.initial_genomes.clone(),
                         verification: self.verification,
@@ -485,6 +519,18 @@ mod tests {
             "{message}"
         );
         CampaignSpec::default().expand().expect("the paper's campaign is far inside every bound");
+    }
+
+    #[test]
+    fn fitness_aggregates_are_the_mean_or_the_mean_of_the_worst_quarter() {
+        assert_eq!(FitnessAggregate::Mean.of(&mut [3.0, 1.0, 2.0, 4.0]), 2.5);
+        assert_eq!(FitnessAggregate::WorstQuarter.of(&mut [3.0, 1.0, 2.0, 4.0]), 1.0, "⌈4/4⌉ = 1 worst");
+        assert_eq!(FitnessAggregate::WorstQuarter.of(&mut [3.0, 1.0, 2.0, 4.0, 5.0]), 1.5, "⌈5/4⌉ = 2 worst");
+        assert_eq!(FitnessAggregate::WorstQuarter.of(&mut [7.0]), 7.0);
+        let spec =
+            CampaignSpec::from_toml("fitness_aggregate = \"worst_quarter\"\nscenarios_per_genome = 8\n").expect("toml");
+        assert_eq!(spec.fitness_aggregate, FitnessAggregate::WorstQuarter);
+        assert!(CampaignSpec::from_toml("fitness_aggregate = \"median\"\n").is_err(), "unknown aggregates are refused");
     }
 
     #[test]

@@ -8,7 +8,9 @@ use evoadapt_proto::convert::{self as wire, WireError};
 use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
-use crate::campaign::{CampaignSpec, CrossoverKind, GaConfig, MutationKind, PathRegime, Selection, VerificationPolicy};
+use crate::campaign::{
+    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, VerificationPolicy,
+};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
 use crate::scheduler::{Grant, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
@@ -119,6 +121,16 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
             },
         },
         max_task_failures: s.max_task_failures.unwrap_or(defaults.max_task_failures),
+        fitness_aggregate: enum_field(
+            s.fitness_aggregate,
+            "spec.fitness_aggregate",
+            FitnessAggregate::Mean,
+            |v: pb::FitnessAggregate| match v {
+                pb::FitnessAggregate::Mean => Some(FitnessAggregate::Mean),
+                pb::FitnessAggregate::WorstQuarter => Some(FitnessAggregate::WorstQuarter),
+                pb::FitnessAggregate::Unspecified => None,
+            },
+        )?,
         path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
             pb::PathRegime::Fixed => Some(PathRegime::Fixed),
             pb::PathRegime::PerRun => Some(PathRegime::PerRun),
@@ -173,6 +185,10 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             by_workers: Some(spec.verification.by_workers),
         }),
         max_task_failures: Some(spec.max_task_failures),
+        fitness_aggregate: match spec.fitness_aggregate {
+            FitnessAggregate::Mean => pb::FitnessAggregate::Mean,
+            FitnessAggregate::WorstQuarter => pb::FitnessAggregate::WorstQuarter,
+        } as i32,
     }
 }
 

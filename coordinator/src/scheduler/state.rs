@@ -164,10 +164,12 @@ impl RunState {
         self.genomes.len() * self.config.scenarios_per_genome as usize
     }
 
-    /// A genome's fitness: the mean over its K results (all of which must be known).
+    /// A genome's fitness: the run's aggregate (by default the mean) of its K results, all of which
+    /// must be known.
     pub fn fitness(&self, genome: GenomeId) -> f64 {
         let k = self.config.scenarios_per_genome;
-        (0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness).sum::<f64>() / f64::from(k)
+        let mut fitnesses: Vec<f64> = (0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness).collect();
+        self.config.fitness_aggregate.of(&mut fitnesses)
     }
 
     /// Whether every evaluation of the generation has a result.

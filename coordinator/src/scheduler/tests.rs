@@ -763,3 +763,27 @@ async fn a_run_begun_by_another_simulator_version_fails_at_start_instead_of_mixi
     let w = worker(&s, 1).await;
     assert!(s.lease(&w, 10, Duration::ZERO).await.expect("lease").is_none(), "nothing of it is leased");
 }
+
+#[tokio::test]
+async fn a_risk_averse_run_scores_each_genome_by_its_worst_quarter_of_scenarios() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let campaign = CampaignSpec {
+        scenarios_per_genome: 4,
+        fitness_aggregate: crate::campaign::FitnessAggregate::WorstQuarter,
+        ga: GaConfig { population: 4, generations: 1, ..GaConfig::default() },
+        ..spec()
+    };
+    let (_, runs) = s.create_campaign(&campaign).await.expect("create");
+    let w = worker(&s, 1).await;
+    drain(&s, &w).await;
+    let evaluations = s.store().evaluations_of_run(runs[0]).await.expect("evaluations");
+    for genome in s.store().genomes_of_run(runs[0]).await.expect("genomes") {
+        let worst = evaluations
+            .iter()
+            .filter(|e| e.genome_id == genome.genome_id)
+            .map(|e| e.metrics.fitness)
+            .fold(f64::INFINITY, f64::min);
+        assert_eq!(genome.fitness, Some(worst), "⌈4/4⌉ = 1: the worst of its 4 scenarios");
+    }
+}

@@ -156,6 +156,7 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 initial_genomes,
                 verification: None,
                 max_task_failures: None,
+                fitness_aggregate: path_regime,
             }
         })
 }
