@@ -8,7 +8,7 @@ use evoadapt_sim::Metrics;
 
 use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId, VERIFIER};
 use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
 use crate::scheduler::{Scheduler, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
@@ -148,7 +148,7 @@ impl Scheduler {
             self.writer.queue(ops);
             return Ok(false);
         };
-        let Reused { done, rows: reused, confirmed, verified, confirmers } = next.reused;
+        let Reused { done, rows: reused, confirmed, verified, confirmers, origins } = next.reused;
         let mut next_run = RunState::new(
             run.campaign_id,
             run.config.clone(),
@@ -162,6 +162,7 @@ impl Scheduler {
         next_run.confirmed = confirmed.iter().copied().collect();
         next_run.verified = verified.iter().copied().collect();
         next_run.confirmers = confirmers.into_iter().collect();
+        next_run.origins = origins.into_iter().collect();
         let by_workers: Vec<_> =
             confirmed.iter().filter(|k| !next_run.verified.contains(k)).map(|k| (k.genome, k.scenario)).collect();
         let by_coordinator: Vec<_> = verified.iter().map(|k| (k.genome, k.scenario)).collect();
@@ -249,10 +250,19 @@ struct Reused {
     verified: Vec<EvalKey>,
     /// Who confirmed the source of the others.
     confirmers: Vec<(EvalKey, String)>,
+    /// Who produced each copy's source.
+    origins: Vec<(EvalKey, String)>,
 }
 
-/// A known result: its metrics, whether the coordinator confirmed it, and else which worker did.
-type Known<'a> = (Metrics, bool, Option<&'a str>);
+/// A known result: its metrics, whether the coordinator confirmed it, else which worker did, and who
+/// produced it.
+struct Known<'a> {
+    metrics: Metrics,
+    verified: bool,
+    confirmer: Option<&'a str>,
+    /// The worker that produced it (following copies back to the original).
+    origin: Option<&'a str>,
+}
 
 /// Results of the next generation that are already known. Evaluation is a pure function of (genes,
 /// scenario): a genome of the next generation identical to one of the finished generation (elites,
@@ -265,10 +275,20 @@ fn reuse_known(finished: &RunState, just_verified: &HashSet<EvalKey>, next: &Gen
     for key in finished.keys() {
         let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
-        let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert((*metrics, false, None));
-        entry.1 |= finished.verified.contains(&key) || just_verified.contains(&key);
+        let origin = match finished.producers.get(&key).map(String::as_str) {
+            Some(REUSED) => finished.origins.get(&key).map(String::as_str),
+            Some(VERIFIER) | None => None,
+            Some(worker) => Some(worker),
+        };
+        let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert(Known {
+            metrics: *metrics,
+            verified: false,
+            confirmer: None,
+            origin,
+        });
+        entry.verified |= finished.verified.contains(&key) || just_verified.contains(&key);
         if finished.confirmed.contains(&key) {
-            entry.2 = entry.2.or(finished.confirmers.get(&key).map(String::as_str));
+            entry.confirmer = entry.confirmer.or(finished.confirmers.get(&key).map(String::as_str));
         }
     }
     let mut reused = Reused {
@@ -277,19 +297,24 @@ fn reuse_known(finished: &RunState, just_verified: &HashSet<EvalKey>, next: &Gen
         confirmed: Vec::new(),
         verified: Vec::new(),
         confirmers: Vec::new(),
+        origins: Vec::new(),
     };
     for genome in &next.genomes {
         let bits = genome.genome.to_array().map(f64::to_bits);
         for (scenario, (hash, _)) in next.scenarios.iter().enumerate() {
-            if let Some((metrics, verified, confirmer)) = known.get(&(bits, hash.as_str())) {
+            if let Some(source) = known.get(&(bits, hash.as_str())) {
                 let key = EvalKey { genome: genome.id, scenario: scenario as u32 };
+                let metrics = &source.metrics;
                 reused.done.insert(key, *metrics);
-                if *verified {
+                if source.verified {
                     reused.confirmed.push(key);
                     reused.verified.push(key);
-                } else if let Some(confirmer) = confirmer {
+                } else if let Some(confirmer) = source.confirmer {
                     reused.confirmed.push(key);
-                    reused.confirmers.push((key, (*confirmer).to_owned()));
+                    reused.confirmers.push((key, confirmer.to_owned()));
+                }
+                if let Some(origin) = source.origin {
+                    reused.origins.push((key, origin.to_owned()));
                 }
                 reused.rows.push(EvaluationRow {
                     genome_id: genome.id,

@@ -72,6 +72,9 @@ pub(super) struct RunState {
     /// The worker that confirmed each result another worker confirmed: if it is ever caught lying, its
     /// confirmations count for nothing.
     pub confirmers: HashMap<EvalKey, String>,
+    /// For copies ([`crate::model::REUSED`]), the worker that produced the result they copy (in this
+    /// coordinator's memory only): a copy of a liar's result goes with the liar's results.
+    pub origins: HashMap<EvalKey, String>,
     /// Evaluations that failed on workers; they are not leased to those workers again.
     pub failed: HashMap<EvalKey, TaskFailures>,
     /// The complete generation is being completed off the lock (see `advance`).
@@ -137,6 +140,7 @@ impl RunState {
             confirmed: HashSet::new(),
             verified: HashSet::new(),
             confirmers: HashMap::new(),
+            origins: HashMap::new(),
             failed: HashMap::new(),
             completing: false,
             confirming: HashMap::new(),

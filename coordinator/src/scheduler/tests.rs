@@ -408,6 +408,22 @@ async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
     assert!(!tainted.is_empty(), "generation 0 used results nobody checked");
     assert!(tainted.iter().all(|t| t.generation == 0 && t.worker_id == liar.worker_id), "{tainted:?}");
     assert!(tainted.len() < first.tasks.len(), "its confirmed results are not listed");
+    // Its unchecked results were not carried forward either: no copy in a later generation stands on one.
+    let tainted: std::collections::HashSet<(crate::model::GenomeId, u32)> =
+        tainted.iter().map(|t| (t.genome_id, t.scenario_index)).collect();
+    let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
+    let evaluations = s.store().evaluations_of_run(runs[0]).await.expect("evaluations");
+    for copy in evaluations.iter().filter(|e| e.worker_id == crate::model::REUSED) {
+        let genome = genomes.iter().find(|g| g.genome_id == copy.genome_id).expect("its genome");
+        let source = genomes.iter().find(|g| g.generation + 1 == genome.generation && g.genes == genome.genes);
+        if let Some(source) = source {
+            assert!(
+                !tainted.contains(&(source.genome_id, copy.scenario_index)),
+                "genome {} copies an unchecked result of the quarantined worker",
+                copy.genome_id
+            );
+        }
+    }
 }
 
 #[tokio::test]

@@ -169,9 +169,13 @@ impl Scheduler {
             if run.disputed.contains_key(&key) || elites.contains(&key) {
                 continue;
             }
-            // A copy's producer is whoever produced its source, which may be any worker: the
-            // coordinator confirms copies itself.
-            let Some(producer) = run.producers.get(&key).filter(|p| *p != REUSED).cloned() else { continue };
+            // A copy's producer is whoever produced its source; where that is not known, the
+            // coordinator confirms the copy itself.
+            let producer = match run.producers.get(&key) {
+                Some(p) if p == REUSED => run.origins.get(&key).cloned(),
+                other => other.cloned(),
+            };
+            let Some(producer) = producer else { continue };
             let producer_name = name_of(&producer);
             let others: Vec<&(&str, &str)> = live.iter().filter(|(id, _)| *id != producer).collect();
             if others.is_empty() {
@@ -266,7 +270,11 @@ impl Scheduler {
             let discarded: Vec<EvalKey> = run
                 .producers
                 .iter()
-                .filter(|(key, producer)| quarantined.contains(*producer) && !run.confirmed.contains(key))
+                .filter(|(key, producer)| {
+                    let made_by_a_liar = quarantined.contains(*producer)
+                        || run.origins.get(key).is_some_and(|origin| quarantined.contains(origin));
+                    made_by_a_liar && !run.confirmed.contains(key)
+                })
                 .map(|(key, _)| *key)
                 .collect();
             if discarded.is_empty() {
@@ -276,6 +284,7 @@ impl Scheduler {
                 run.done.remove(key);
                 run.producers.remove(key);
                 run.confirmers.remove(key);
+                run.origins.remove(key);
                 run.confirming.remove(key);
                 run.requeue_front(*key);
             }
