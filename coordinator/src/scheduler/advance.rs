@@ -49,6 +49,13 @@ pub(super) fn members(rows: &GenerationRows) -> Vec<(GenomeId, evoadapt_sim::Gen
 }
 
 impl Scheduler {
+    /// Starts [`Scheduler::complete_generations`] for `runs` on a blocking thread, which runs to its end
+    /// even if whoever started it (a request) is dropped.
+    pub(super) fn spawn_completions(self: &std::sync::Arc<Self>, runs: Vec<RunId>) -> tokio::task::JoinHandle<()> {
+        let scheduler = self.clone();
+        tokio::task::spawn_blocking(move || runs.into_iter().for_each(|run_id| scheduler.complete_generations(run_id)))
+    }
+
     /// Completes the run's generation if it is fully evaluated, then the next ones while they are complete
     /// already (a generation made only of copies of the previous one is complete as soon as it exists).
     /// The CPU work — confirming results, breeding, building the next generation's scenarios — runs on a

@@ -170,24 +170,13 @@ impl Scheduler {
         let (commit, failed_runs) = {
             let mut state = self.lock();
             state.check_worker(caller)?;
-            let lease = state.owned_lease(worker_id, lease_id)?;
-            let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
             // Validate everything before changing anything.
-            let mut seen = std::collections::HashSet::new();
-            for failure in failures {
-                if !leased.contains_key(&failure.key) {
-                    return Err(CoordinatorError::InvalidArgument(format!(
-                        "failures: genome {} scenario {} is not part of lease {lease_id}",
-                        failure.key.genome, failure.key.scenario
-                    )));
-                }
-                if !seen.insert(failure.key) {
-                    return Err(CoordinatorError::InvalidArgument(format!(
-                        "failures: genome {} scenario {} appears twice",
-                        failure.key.genome, failure.key.scenario
-                    )));
-                }
-            }
+            let leased = state.owned_lease(worker_id, lease_id)?.checked_tasks(
+                lease_id,
+                failures.iter().map(|f| f.key),
+                "failures: ",
+                "",
+            )?;
             let mut ops = Vec::new();
             let mut failed_runs = Vec::new();
             for failure in failures {
@@ -233,12 +222,8 @@ impl Scheduler {
     /// a worker that joins in time still gets its chance.
     fn fail_stranded_runs(&self, state: &mut State, now: Instant) {
         let timeout = self.config.lease_timeout;
-        let live: Vec<&str> = state
-            .workers
-            .iter()
-            .filter(|(_, w)| w.quarantined.is_none() && now.duration_since(w.last_heard()) <= timeout)
-            .map(|(id, _)| id.as_str())
-            .collect();
+        let live: Vec<&str> =
+            state.workers.iter().filter(|(_, w)| w.is_live(now, timeout)).map(|(id, _)| id.as_str()).collect();
         let stranded: Vec<(RunId, String)> = state
             .runs
             .iter()
@@ -529,17 +514,12 @@ impl Scheduler {
             state
                 .runs
                 .iter()
-                .filter(|(_, r)| {
-                    !r.completing
-                        && !r.confirming.is_empty()
-                        && r.confirming.values().all(|c| now.duration_since(c.asked) >= patience)
-                })
+                .filter(|(_, r)| !r.completing && !r.confirming.is_empty() && !r.awaiting_confirmations(now, patience))
                 .map(|(id, _)| *id)
                 .collect()
         };
         if !overdue.is_empty() {
-            let scheduler = self.clone();
-            tokio::task::spawn_blocking(move || overdue.into_iter().for_each(|id| scheduler.complete_generations(id)));
+            self.spawn_completions(overdue);
         }
     }
 }

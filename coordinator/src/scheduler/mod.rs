@@ -251,12 +251,10 @@ impl Scheduler {
             }
         }
         // A crash between a generation's last result and its completion leaves it complete here.
-        let resumed = scheduler.clone();
-        tokio::task::spawn_blocking(move || {
-            run_ids.into_iter().for_each(|run_id| resumed.complete_generations(run_id))
-        })
-        .await
-        .map_err(|e| CoordinatorError::Server(format!("completing a generation failed: {e}")))?;
+        scheduler
+            .spawn_completions(run_ids)
+            .await
+            .map_err(|e| CoordinatorError::Server(format!("completing a generation failed: {e}")))?;
         Ok(scheduler)
     }
 

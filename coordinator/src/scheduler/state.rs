@@ -191,6 +191,12 @@ impl RunState {
         self.genomes.get(id.index() as usize).filter(|(g, _)| *g == id).map(|(_, genome)| genome)
     }
 
+    /// Whether an answer to a request for confirmation may still come: one was asked for less than
+    /// `patience` ago.
+    pub fn awaiting_confirmations(&self, now: Instant, patience: std::time::Duration) -> bool {
+        self.confirming.values().any(|c| now.duration_since(c.asked) < patience)
+    }
+
     /// Whether `worker_id` reported that it cannot evaluate `key`.
     pub fn failed_on_worker(&self, key: EvalKey, worker_id: &str) -> bool {
         self.failed.get(&key).is_some_and(|f| f.workers.iter().any(|w| w == worker_id))
@@ -235,6 +241,37 @@ pub(super) struct Lease {
     pub delivered: bool,
 }
 
+impl Lease {
+    /// The run of each of the lease's tasks, after checking that `keys` are tasks of the lease named once
+    /// each: the one check of what a worker sends back on a lease. `field` prefixes the error and `within`
+    /// says where a key may not appear twice.
+    pub fn checked_tasks(
+        &self,
+        lease_id: &str,
+        keys: impl IntoIterator<Item = EvalKey>,
+        field: &str,
+        within: &str,
+    ) -> Result<HashMap<EvalKey, RunId>> {
+        let leased: HashMap<EvalKey, RunId> = self.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+        let mut seen = HashSet::new();
+        for key in keys {
+            if !leased.contains_key(&key) {
+                return Err(CoordinatorError::InvalidArgument(format!(
+                    "{field}genome {} scenario {} is not part of lease {lease_id}",
+                    key.genome, key.scenario
+                )));
+            }
+            if !seen.insert(key) {
+                return Err(CoordinatorError::InvalidArgument(format!(
+                    "{field}genome {} scenario {} appears twice{within}",
+                    key.genome, key.scenario
+                )));
+            }
+        }
+        Ok(leased)
+    }
+}
+
 /// A registered worker.
 #[derive(Debug)]
 pub(super) struct WorkerSeen {
@@ -266,6 +303,11 @@ impl WorkerSeen {
     /// a worker declaring many threads cannot take most of a generation before it has shown any work.
     pub fn share_weight(&self) -> u64 {
         if self.proven { u64::from(self.threads.max(1)) } else { 1 }
+    }
+
+    /// Whether it may still work for this coordinator: not quarantined, and heard from within `timeout`.
+    pub fn is_live(&self, now: Instant, timeout: std::time::Duration) -> bool {
+        self.quarantined.is_none() && now.duration_since(self.last_heard()) <= timeout
     }
 
     /// When it was last heard from (its registration, or the coordinator's start, if never since).

@@ -1,14 +1,13 @@
 //! Taking results: every result is checked against its lease and its scenario before anything is stored;
 //! a result for an evaluation that already has one is compared bit for bit, never stored twice.
 
-use std::collections::{HashMap, HashSet};
 use std::sync::Arc;
 use std::time::Instant;
 
 use evoadapt_sim::{Metrics, StopReason};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, RunId};
+use crate::model::RunId;
 use crate::scheduler::state::{ScenarioSlot, State};
 use crate::scheduler::{Scheduler, SubmitOutcome, Submitted, WorkerSession};
 use crate::store::{EvaluationRow, WriteOp, WriterHandle};
@@ -26,23 +25,11 @@ impl Scheduler {
             let mut state = self.lock();
             state.check_worker(caller)?;
             let lease = state.owned_lease(worker_id, lease_id)?;
-            let leased: HashMap<EvalKey, RunId> = lease.tasks.iter().map(|(run, key)| (*key, *run)).collect();
-            let granted = lease.granted;
             // Validate everything before changing anything: a bad result rejects the whole request.
-            let mut seen = HashSet::new();
+            let leased = lease.checked_tasks(lease_id, results.iter().map(|r| r.key), "", " in one submission")?;
+            let granted = lease.granted;
             for r in results {
-                let run_id = *leased.get(&r.key).ok_or_else(|| {
-                    CoordinatorError::InvalidArgument(format!(
-                        "genome {} scenario {} is not part of lease {lease_id}",
-                        r.key.genome, r.key.scenario
-                    ))
-                })?;
-                if !seen.insert(r.key) {
-                    return Err(CoordinatorError::InvalidArgument(format!(
-                        "genome {} scenario {} appears twice in one submission",
-                        r.key.genome, r.key.scenario
-                    )));
-                }
+                let run_id = leased[&r.key];
                 if let Some(run) = state.runs.get(&run_id)
                     && run.generation == r.key.genome.generation()
                 {
@@ -118,12 +105,7 @@ impl Scheduler {
             // results.
             let complete: Vec<RunId> =
                 touched.iter().copied().filter(|id| state.runs.get(id).is_some_and(|r| r.is_complete())).collect();
-            let completion = (!complete.is_empty()).then(|| {
-                let scheduler = self.clone();
-                tokio::task::spawn_blocking(move || {
-                    complete.into_iter().for_each(|run_id| scheduler.complete_generations(run_id))
-                })
-            });
+            let completion = (!complete.is_empty()).then(|| self.spawn_completions(complete));
             (outcome, commit, touched, stale, completion)
         };
         if let Some(commit) = commit {

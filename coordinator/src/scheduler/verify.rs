@@ -144,10 +144,9 @@ impl Scheduler {
             .workers
             .iter()
             .filter(|(_, w)| {
-                w.quarantined.is_none()
+                w.is_live(now, timeout)
                     && w.proven
                     && w.secret.is_some()
-                    && now.duration_since(w.last_heard()) <= timeout
                     && w.benched_until.is_none_or(|until| now >= until)
             })
             .map(|(id, w)| (id.as_str(), w.name.as_str()))
@@ -160,7 +159,7 @@ impl Scheduler {
         }
         if !run.confirming.is_empty() {
             // Asked already: wait while an answer may still come; then the coordinator checks what is left.
-            return run.confirming.values().any(|c| now.duration_since(c.asked) < patience);
+            return run.awaiting_confirmations(now, patience);
         }
         // The elites' results are the coordinator's to confirm (see `needs_check`).
         let elites = elite_keys(run);
