@@ -1,9 +1,10 @@
-//! One default-scenario evaluation of a completing genome: the cost of one fitness evaluation.
+//! One default-scenario evaluation of a completing genome: the cost of one fitness evaluation; and one
+//! genome on K noise seeds, evaluated one after the other and in lockstep.
 //!
 //! Run with `cargo bench -p evoadapt-sim`. Figures are recorded in `docs/PERFORMANCE.md`.
 
-use criterion::{Criterion, criterion_group, criterion_main};
-use evoadapt_sim::{Genome, PreparedScenario, Scenario};
+use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
+use evoadapt_sim::{Genome, PreparedScenario, Scenario, evaluate_lockstep};
 use std::hint::black_box;
 
 fn evaluate_default(c: &mut Criterion) {
@@ -24,5 +25,26 @@ fn evaluate_default(c: &mut Criterion) {
     });
 }
 
-criterion_group!(benches, evaluate_default);
+/// The reference adapter on the default scenario with noise seeds `1..=K`; throughput is per
+/// scenario-evaluation, so the figures of different K compare directly.
+fn evaluate_k_scenarios(c: &mut Criterion) {
+    let genome = evoadapt_sim::REFERENCE_ADAPTER;
+    let mut group = c.benchmark_group("scenarios_per_genome");
+    for k in [1u64, 4, 8, 16] {
+        let prepared: Vec<PreparedScenario> = (1..=k)
+            .map(|noise_seed| PreparedScenario::new(&Scenario { noise_seed, ..Scenario::default() }).expect("valid"))
+            .collect();
+        let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
+        group.throughput(Throughput::Elements(k));
+        group.bench_with_input(BenchmarkId::new("one_after_another", k), &lanes, |b, lanes| {
+            b.iter(|| lanes.iter().map(|p| p.evaluate(black_box(&genome)).expect("valid")).collect::<Vec<_>>())
+        });
+        group.bench_with_input(BenchmarkId::new("lockstep", k), &lanes, |b, lanes| {
+            b.iter(|| evaluate_lockstep(black_box(&genome), lanes).expect("valid"))
+        });
+    }
+    group.finish();
+}
+
+criterion_group!(benches, evaluate_default, evaluate_k_scenarios);
 criterion_main!(benches);

@@ -34,7 +34,7 @@ pub mod vehicle;
 pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE_ADAPTER};
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
-pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, StopReason, TraceRow, evaluate, fitness};
+pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, StopReason, TraceRow, evaluate, evaluate_lockstep, fitness};
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};

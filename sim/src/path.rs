@@ -177,19 +177,33 @@ pub struct Path {
     points: Vec<[f64; 2]>,
     /// Arc length at each point.
     arc: Vec<f64>,
-    /// Unit direction of the polyline segment from `points[i]` to `points[i + 1]`.
-    dirs: Vec<[f64; 2]>,
-    /// Length of that polyline segment.
-    lens: Vec<f64>,
+    /// The polyline segment from `points[i]` to `points[i + 1]`, with what a projection reads of it in one
+    /// place (one cache line, one bounds check).
+    segments: Vec<Segment>,
     /// Indices of the points where each generated segment (or each given waypoint) lies.
     corners: Vec<usize>,
-    /// `|dirs[i] − dirs[i − 1]|²` at each interior sample `i` (0 at the ends): how sharply the polyline
-    /// bends there, which bounds how close a neighbouring segment can be (see [`Tracker::project`]).
-    kinks: Vec<f64>,
     /// For waypoint paths, the straight legs between consecutive waypoints (empty for generated paths,
     /// which bend smoothly), and the leg of each polyline segment.
     legs: Vec<Leg>,
     leg_of: Vec<u32>,
+}
+
+/// One polyline segment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Segment {
+    /// The sample it starts at.
+    start: [f64; 2],
+    /// Its unit direction.
+    dir: [f64; 2],
+    /// Its length.
+    len: f64,
+    /// The path's arc length at `start`.
+    arc: f64,
+    /// `|dir − previous dir|²` at `start` and `|next dir − dir|²` at its end (0 at the path's ends): how
+    /// sharply the polyline bends there, which bounds how close a neighbouring segment can be (see
+    /// [`Tracker::project`]).
+    kink_start: f64,
+    kink_end: f64,
 }
 
 /// A straight leg of a waypoint path: polyline segments `first .. first + count`, all of length `piece`,
@@ -317,22 +331,20 @@ impl Path {
 
     fn from_points(points: Vec<[f64; 2]>, corners: Vec<usize>) -> Path {
         let mut arc = Vec::with_capacity(points.len());
-        let mut dirs = Vec::with_capacity(points.len() - 1);
-        let mut lens = Vec::with_capacity(points.len() - 1);
+        let mut segments: Vec<Segment> = Vec::with_capacity(points.len() - 1);
         arc.push(0.0);
         for pair in points.windows(2) {
             let len = distance(pair[0], pair[1]);
-            dirs.push([(pair[1][0] - pair[0][0]) / len, (pair[1][1] - pair[0][1]) / len]);
-            lens.push(len);
-            arc.push(arc.last().copied().unwrap_or(0.0) + len);
+            let dir = [(pair[1][0] - pair[0][0]) / len, (pair[1][1] - pair[0][1]) / len];
+            let start_arc = arc.last().copied().unwrap_or(0.0);
+            let kink_start = segments.last().map_or(0.0, |previous| distance_sq(previous.dir, dir));
+            if let Some(previous) = segments.last_mut() {
+                previous.kink_end = kink_start;
+            }
+            segments.push(Segment { start: pair[0], dir, len, arc: start_arc, kink_start, kink_end: 0.0 });
+            arc.push(start_arc + len);
         }
-        let mut kinks = vec![0.0; points.len()];
-        for i in 1..dirs.len() {
-            let dx = dirs[i][0] - dirs[i - 1][0];
-            let dy = dirs[i][1] - dirs[i - 1][1];
-            kinks[i] = dx * dx + dy * dy;
-        }
-        Path { points, arc, dirs, lens, corners, kinks, legs: Vec::new(), leg_of: Vec::new() }
+        Path { points, arc, segments, corners, legs: Vec::new(), leg_of: Vec::new() }
     }
 
     /// The polyline's samples.
@@ -357,7 +369,7 @@ impl Path {
 
     /// The first sample and the unit direction of the path there: where a vehicle starts.
     pub fn start(&self) -> ([f64; 2], [f64; 2]) {
-        (self.points[0], self.dirs[0])
+        (self.points[0], self.segments[0].dir)
     }
 
     /// The last sample.
@@ -367,7 +379,7 @@ impl Path {
 
     /// Number of polyline segments (samples minus one).
     pub fn segment_count(&self) -> usize {
-        self.dirs.len()
+        self.segments.len()
     }
 }
 
@@ -418,13 +430,41 @@ impl Tracker {
     /// walk lies at a corner, and this descent over legs finds the nearest point across any corner
     /// angle up to 180° — still never leaving the current leg but for a neighbouring one, so it does not
     /// jump to a later part of the path that merely passes close.
+    #[inline]
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
-        let last = path.dirs.len() - 1;
+        // The usual case, kept small enough to inline into the simulation loop: `p` projects inside the
+        // previous answer's segment, the bounds rule out both neighbours, and the path has no legs to
+        // measure. The general walk below computes exactly the same numbers in this case.
+        let last = path.segments.len() - 1;
+        let i = self.segment.min(last);
+        let seg = &path.segments[i];
+        let rx = p[0] - seg.start[0];
+        let ry = p[1] - seg.start[1];
+        let along = rx * seg.dir[0] + ry * seg.dir[1];
+        if along >= 0.0 && along <= seg.len && path.legs.is_empty() {
+            let ahead = seg.len - along;
+            let wx = rx - seg.len * seg.dir[0];
+            let wy = ry - seg.len * seg.dir[1];
+            let next_ruled_out = i == last || 4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end;
+            let previous_ruled_out = i == 0 || 4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start;
+            if next_ruled_out && previous_ruled_out {
+                self.segment = i;
+                let side = seg.dir[0] * ry - seg.dir[1] * rx;
+                let point = [seg.start[0] + along * seg.dir[0], seg.start[1] + along * seg.dir[1]];
+                return Projection { segment: i, point, s: seg.arc + along, cross_track: side.abs().copysign(side) };
+            }
+        }
+        self.walk(path, p)
+    }
+
+    /// The general case of [`Tracker::project`]: the descent over segments and legs.
+    #[inline(never)]
+    fn walk(&mut self, path: &Path, p: [f64; 2]) -> Projection {
+        let last = path.segments.len() - 1;
         let mut i = self.segment.min(last);
         let (along, inside, side) = loop {
-            let a = path.points[i];
-            let d = path.dirs[i];
-            let len = path.lens[i];
+            let seg = &path.segments[i];
+            let (a, d, len) = (seg.start, seg.dir, seg.len);
             let rx = p[0] - a[0];
             let ry = p[1] - a[1];
             let along = rx * d[0] + ry * d[1];
@@ -433,7 +473,7 @@ impl Tracker {
                 let wx = rx - len * d[0];
                 let wy = ry - len * d[1];
                 let ahead = len - along;
-                if !inside || 4.0 * ahead * ahead <= (wx * wx + wy * wy) * path.kinks[i + 1] {
+                if !inside || 4.0 * ahead * ahead <= (wx * wx + wy * wy) * seg.kink_end {
                     let here = closest_on_segment(path, i, p).1;
                     if closest_on_segment(path, i + 1, p).1 < here {
                         i += 1;
@@ -441,7 +481,7 @@ impl Tracker {
                     }
                 }
             }
-            if i > 0 && (!inside || 4.0 * along * along <= (rx * rx + ry * ry) * path.kinks[i]) {
+            if i > 0 && (!inside || 4.0 * along * along <= (rx * rx + ry * ry) * seg.kink_start) {
                 let here = closest_on_segment(path, i, p).1;
                 if closest_on_segment(path, i - 1, p).1 < here {
                     i -= 1;
@@ -455,8 +495,8 @@ impl Tracker {
             break (along, inside, d[0] * ry - d[1] * rx);
         };
         self.segment = i;
-        let a = path.points[i];
-        let d = path.dirs[i];
+        let seg = &path.segments[i];
+        let (a, d) = (seg.start, seg.dir);
         // Inside the segment the perpendicular (cross-product) distance is exact and needs no square root;
         // only beyond an end is the distance to the end point computed.
         let (along, magnitude) = if inside {
@@ -466,7 +506,7 @@ impl Tracker {
             (clamped, distance_sq.sqrt())
         };
         let point = [a[0] + along * d[0], a[1] + along * d[1]];
-        Projection { segment: i, point, s: path.arc[i] + along, cross_track: magnitude.copysign(side) }
+        Projection { segment: i, point, s: seg.arc + along, cross_track: magnitude.copysign(side) }
     }
 }
 
@@ -486,7 +526,7 @@ fn closer_leg(path: &Path, i: usize, p: [f64; 2]) -> Option<usize> {
         })
     };
     let next = measured(leg + 1);
-    let at_end_vertex = i + 1 == path.legs[leg].first + path.legs[leg].count && along >= path.lens[i];
+    let at_end_vertex = i + 1 == path.legs[leg].first + path.legs[leg].count && along >= path.segments[i].len;
     let beyond = match next {
         Some((0.0, ..)) if at_end_vertex => measured(leg + 2),
         _ => None,
@@ -500,11 +540,11 @@ fn closer_leg(path: &Path, i: usize, p: [f64; 2]) -> Option<usize> {
 /// The distance along polyline segment `i` of the point closest to `p`, and the squared distance to it.
 #[inline(always)]
 fn closest_on_segment(path: &Path, i: usize, p: [f64; 2]) -> (f64, f64) {
-    let a = path.points[i];
-    let d = path.dirs[i];
+    let seg = &path.segments[i];
+    let (a, d) = (seg.start, seg.dir);
     let rx = p[0] - a[0];
     let ry = p[1] - a[1];
-    let along = (rx * d[0] + ry * d[1]).max(0.0).min(path.lens[i]);
+    let along = (rx * d[0] + ry * d[1]).max(0.0).min(seg.len);
     let ex = rx - along * d[0];
     let ey = ry - along * d[1];
     (along, ex * ex + ey * ey)
@@ -648,8 +688,8 @@ mod tests {
                 let s = f * path.length();
                 let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
                 let a = path.points()[i];
-                let d = path.dirs[i];
-                let t = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let d = path.segments[i].dir;
+                let t = (s - path.arc_lengths()[i]).min(path.segments[i].len);
                 let p = [a[0] + t * d[0] - offset * d[1], a[1] + t * d[1] + offset * d[0]];
                 tracker.segment = i;
                 let pr = tracker.project(&path, p);
@@ -686,8 +726,8 @@ mod tests {
                 let (j, f) = (x.floor() as usize, x.fract());
                 let offset = reach * (offsets[j] + f * (offsets[(j + 1).min(offsets.len() - 1)] - offsets[j]));
                 let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
-                let (a, d) = (path.points()[i], path.dirs[i]);
-                let t = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let (a, d) = (path.points()[i], path.segments[i].dir);
+                let t = (s - path.arc_lengths()[i]).min(path.segments[i].len);
                 let p = [a[0] + t * d[0] - offset * d[1], a[1] + t * d[1] + offset * d[0]];
                 let pr = tracker.project(&path, p);
                 // The answer is the nearest point of its own leg and of both legs next to it (what the old
@@ -718,8 +758,8 @@ mod tests {
                 let offset = offsets[k % offsets.len()] * 0.5;
                 let i = path.arc_lengths().partition_point(|&a| a <= s).clamp(1, path.points().len() - 1) - 1;
                 let a = path.points()[i];
-                let d = path.dirs[i];
-                let f = (s - path.arc_lengths()[i]).min(path.lens[i]);
+                let d = path.segments[i].dir;
+                let f = (s - path.arc_lengths()[i]).min(path.segments[i].len);
                 let p = [a[0] + f * d[0] - offset * d[1], a[1] + f * d[1] + offset * d[0]];
                 let pr = tracker.project(&path, p);
                 prop_assert!(pr.s >= last_s - 1e-9, "s went back from {} to {}", last_s, pr.s);

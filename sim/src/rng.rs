@@ -78,12 +78,14 @@ fn ziggurat_tables() -> &'static ([f64; 257], [f64; 257]) {
 #[derive(Debug, Clone)]
 pub struct SimRng {
     inner: ChaCha8Rng,
+    /// The ziggurat's tables, looked up once per stream rather than once per normal deviate.
+    ziggurat: &'static ([f64; 257], [f64; 257]),
 }
 
 impl SimRng {
     /// A stream seeded with `seed` (use [`derive_seed`] to make independent ones).
     pub fn new(seed: u64) -> Self {
-        Self { inner: ChaCha8Rng::seed_from_u64(seed) }
+        Self { inner: ChaCha8Rng::seed_from_u64(seed), ziggurat: ziggurat_tables() }
     }
 
     /// The next raw 64-bit value.
@@ -117,7 +119,7 @@ impl SimRng {
 
     /// A standard normal deviate (256-layer ziggurat; tables and tail use `libm`).
     pub fn normal(&mut self) -> f64 {
-        let (x, f) = ziggurat_tables();
+        let (x, f) = self.ziggurat;
         loop {
             let bits = self.next_u64();
             let layer = (bits & 0xff) as usize;

@@ -120,7 +120,7 @@ impl VehicleState {
     }
 
     /// Advances the state by one fixed step.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, k: &StepConstants, command: Actuation) {
         let wanted = command.steering_rad.max(-k.max_steering).min(k.max_steering);
         if wanted != self.steering {

@@ -42,28 +42,78 @@ pub(crate) type Outcome = Result<Metrics, EvaluationError>;
 
 /// Evaluates every task of a lease on `threads` threads; the outcomes keep the lease's task order. A task
 /// fails alone: a scenario that cannot be built fails the tasks that use it, not the others.
+///
+/// The tasks of one genome that follow each other in the lease (the coordinator lists a genome's
+/// scenarios together) are one unit of work, evaluated in lockstep by [`evoadapt_sim::evaluate_lockstep`];
+/// its results are bit-identical to evaluating each task alone.
 pub(crate) fn evaluate_lease(lease: &Lease, threads: usize, counters: &Counters) -> Vec<Outcome> {
     let prepared = prepare_scenarios(&lease.scenarios);
+    let units = units_of(&lease.tasks);
     let next = AtomicUsize::new(0);
     let slots: Vec<Mutex<Option<Outcome>>> = lease.tasks.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
-        for _ in 0..threads.min(lease.tasks.len()) {
+        for _ in 0..threads.min(units.len()) {
             scope.spawn(|| {
-                loop {
-                    let i = next.fetch_add(1, Ordering::Relaxed);
-                    let Some(task) = lease.tasks.get(i) else {
-                        break;
-                    };
-                    let outcome = evaluate_task(task, &prepared);
-                    counters.evaluated.fetch_add(1, Ordering::Relaxed);
-                    if let Ok(mut slot) = slots[i].lock() {
-                        *slot = Some(outcome);
+                while let Some(unit) = units.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let tasks = &lease.tasks[unit.clone()];
+                    for (i, outcome) in unit.clone().zip(evaluate_unit(tasks, &prepared)) {
+                        if let Ok(mut slot) = slots[i].lock() {
+                            *slot = Some(outcome);
+                        }
                     }
+                    counters.evaluated.fetch_add(tasks.len(), Ordering::Relaxed);
                 }
             });
         }
     });
     slots.into_iter().map(|slot| slot.into_inner().ok().flatten().unwrap_or(Err(EvaluationError::Panicked))).collect()
+}
+
+/// The lease's tasks cut into runs of consecutive tasks with the same genome.
+fn units_of(tasks: &[Task]) -> Vec<std::ops::Range<usize>> {
+    let mut units: Vec<std::ops::Range<usize>> = Vec::new();
+    for (i, task) in tasks.iter().enumerate() {
+        match units.last_mut() {
+            Some(unit) if same_genome(&tasks[unit.start], task) => unit.end = i + 1,
+            _ => units.push(i..i + 1),
+        }
+    }
+    units
+}
+
+fn same_genome(a: &Task, b: &Task) -> bool {
+    a.genome_id == b.genome_id && a.genome.to_array().map(f64::to_bits) == b.genome.to_array().map(f64::to_bits)
+}
+
+/// The outcomes of tasks that share one genome, in their order: the tasks whose scenario is usable are
+/// evaluated together, the others fail with their scenario's error.
+fn evaluate_unit(
+    tasks: &[Task],
+    prepared: &HashMap<String, Result<PreparedScenario, EvaluationError>>,
+) -> Vec<Outcome> {
+    let scenarios: Vec<Result<&PreparedScenario, EvaluationError>> = tasks
+        .iter()
+        .map(|task| {
+            prepared
+                .get(&task.scenario_hash)
+                .ok_or_else(|| EvaluationError::MissingScenario(task.scenario_hash.clone()))?
+                .as_ref()
+                .map_err(Clone::clone)
+        })
+        .collect();
+    let usable: Vec<&PreparedScenario> = scenarios.iter().filter_map(|s| s.as_ref().ok().copied()).collect();
+    let genome_id = tasks[0].genome_id;
+    let mut metrics = match evoadapt_sim::evaluate_lockstep(&tasks[0].genome, &usable) {
+        Ok(metrics) => metrics.into_iter().map(Ok).collect::<Vec<_>>().into_iter(),
+        Err(e) => vec![Err(EvaluationError::Genome { genome_id, reason: e.to_string() }); usable.len()].into_iter(),
+    };
+    scenarios
+        .into_iter()
+        .map(|scenario| match scenario {
+            Ok(_) => metrics.next().unwrap_or(Err(EvaluationError::Panicked)),
+            Err(e) => Err(e),
+        })
+        .collect()
 }
 
 /// Each scenario of a lease, built, or why it cannot be.
@@ -85,17 +135,6 @@ fn prepare_scenarios(
             (hash.clone(), prepared)
         })
         .collect()
-}
-
-fn evaluate_task(task: &Task, prepared: &HashMap<String, Result<PreparedScenario, EvaluationError>>) -> Outcome {
-    let scenario = prepared
-        .get(&task.scenario_hash)
-        .ok_or_else(|| EvaluationError::MissingScenario(task.scenario_hash.clone()))?
-        .as_ref()
-        .map_err(Clone::clone)?;
-    scenario
-        .evaluate(&task.genome)
-        .map_err(|e| EvaluationError::Genome { genome_id: task.genome_id, reason: e.to_string() })
 }
 
 #[cfg(test)]
@@ -132,6 +171,42 @@ mod tests {
             let got = evaluate_lease(&lease(&scenario, &genomes), threads, &Counters::default());
             assert_eq!(got.len(), direct.len());
             assert!(got.iter().zip(&direct).all(|(a, b)| a.as_ref().is_ok_and(|a| a.bit_eq(b))), "threads {threads}");
+        }
+    }
+
+    #[test]
+    fn a_genomes_scenarios_are_evaluated_together_and_each_equals_a_direct_evaluation() {
+        // Two genomes on three noise seeds each, listed genome by genome as the coordinator leases them,
+        // and a task of the first genome whose scenario the lease lacks: it fails alone, the others are
+        // the bits of evaluating each task by itself.
+        let scenarios: Vec<Scenario> = (0..3)
+            .map(|seed| Scenario { noise_seed: seed, horizon_s: 20.0, ..Scenario::preset("nominal").expect("preset") })
+            .collect();
+        let genomes = [evoadapt_sim::REFERENCE_ADAPTER, Genome::baseline()];
+        let mut tasks = Vec::new();
+        for (g, genome) in genomes.iter().enumerate() {
+            for (k, scenario) in scenarios.iter().enumerate() {
+                tasks.push(Task {
+                    genome_id: g as u64 + 1,
+                    scenario_index: k as u32,
+                    scenario_hash: scenario.content_hash(),
+                    genome: *genome,
+                });
+            }
+        }
+        tasks.insert(1, Task { scenario_hash: "elsewhere".into(), ..tasks[0].clone() });
+        assert_eq!(units_of(&tasks), vec![0..4, 4..7]);
+        let lease = Lease {
+            id: "l".into(),
+            scenarios: scenarios.iter().map(|s| (s.content_hash(), s.canonical_json())).collect(),
+            tasks,
+        };
+        let outcomes = evaluate_lease(&lease, 2, &Counters::default());
+        assert_eq!(outcomes[1], Err(EvaluationError::MissingScenario("elsewhere".into())));
+        for (task, outcome) in lease.tasks.iter().zip(&outcomes).filter(|(t, _)| t.scenario_hash != "elsewhere") {
+            let scenario = &scenarios[task.scenario_index as usize];
+            let direct = evoadapt_sim::evaluate(&task.genome, scenario).expect("valid");
+            assert!(outcome.as_ref().is_ok_and(|m| m.bit_eq(&direct)), "{task:?}");
         }
     }
 

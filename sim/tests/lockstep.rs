@@ -1,0 +1,74 @@
+//! The lockstep evaluator against the scalar one: for random genomes and random sets of scenarios (noise,
+//! generated and waypoint paths, speeds, rates, horizons, schedules), every metric of every lane has the
+//! bits of evaluating that scenario alone.
+
+use evoadapt_sim::{
+    ErrorModel, GENE_BOUNDS, Genome, GnssParams, PathShape, PathSpec, PreparedScenario, Rates, Scenario, Schedule,
+    evaluate_lockstep,
+};
+use proptest::prelude::*;
+
+fn genome() -> impl Strategy<Value = Genome> {
+    proptest::array::uniform9(0.0f64..1.0).prop_map(|unit| {
+        let genes: Vec<f64> = unit.iter().zip(GENE_BOUNDS).map(|(u, (low, high))| low + u * (high - low)).collect();
+        Genome::from_array(genes.try_into().expect("nine genes")).repaired()
+    })
+}
+
+fn scenario() -> impl Strategy<Value = Scenario> {
+    let path = prop_oneof![
+        (0u64..50, 2u32..8).prop_map(|(seed, segments)| PathSpec::generated(seed, segments, 10.0)),
+        proptest::collection::vec((-15.0f64..15.0, -15.0f64..15.0), 3..7).prop_map(|points| PathSpec {
+            shape: PathShape::Waypoints(points.into_iter().map(|(x, y)| [x, y]).collect()),
+            spacing_m: 0.25,
+        }),
+    ];
+    let schedule = prop_oneof![
+        (0.0f64..1.5).prop_map(Schedule::Constant),
+        Just(Schedule::Outages(Default::default())),
+        Just(Schedule::GnssFixStates(GnssParams::default())),
+    ];
+    let rates =
+        prop_oneof![Just(Rates::default()), Just(Rates { physics_hz: 100, control_hz: 25, localization_hz: 10 }),];
+    (path, schedule, rates, any::<u64>(), 0.5f64..2.0, 1.0f64..45.0).prop_map(
+        |(path, schedule, rates, noise_seed, speed, horizon_s)| {
+            let mut s = Scenario {
+                path,
+                rates,
+                noise_seed,
+                horizon_s,
+                localization: ErrorModel { schedule, ..ErrorModel::default() },
+                ..Scenario::default()
+            };
+            s.controller.target_speed_m_s = speed;
+            s
+        },
+    )
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn every_lane_has_the_bits_of_a_scalar_evaluation(
+        genome in genome(),
+        scenarios in proptest::collection::vec(scenario(), 1..10),
+    ) {
+        let prepared: Vec<PreparedScenario> = scenarios.iter().filter_map(|s| PreparedScenario::new(s).ok()).collect();
+        let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
+        let together = evaluate_lockstep(&genome, &lanes).expect("valid genome");
+        prop_assert_eq!(together.len(), prepared.len());
+        for (lane, scenario) in together.iter().zip(&prepared) {
+            let alone = scenario.evaluate(&genome).expect("valid genome");
+            prop_assert!(lane.bit_eq(&alone), "{:?} != {:?}", lane, alone);
+        }
+    }
+}
+
+#[test]
+fn no_lanes_give_no_results_and_an_invalid_genome_is_refused() {
+    assert_eq!(evaluate_lockstep(&Genome::baseline(), &[]).expect("valid"), vec![]);
+    let prepared = PreparedScenario::new(&Scenario::default()).expect("valid");
+    let invalid = Genome { w_v: -1.0, ..Genome::baseline() };
+    assert!(evaluate_lockstep(&invalid, &[&prepared]).is_err());
+}
