@@ -495,17 +495,17 @@ impl Store {
     }
 }
 
+/// The ids of one page of a run's evaluated genomes by fitness descending (ties by id); binds run id,
+/// limit, offset.
+const BEST_IDS: &str =
+    "SELECT id FROM genomes WHERE run_id = ? AND fitness IS NOT NULL ORDER BY fitness DESC, id LIMIT ? OFFSET ?";
+
 const RUN_SELECT: &str = "SELECT r.*, (SELECT MAX(best_fitness) FROM generations WHERE run_id = r.id) AS best_fitness,
        (SELECT best_genome_id FROM generations WHERE run_id = r.id ORDER BY best_fitness DESC, generation LIMIT 1) AS best_genome_id
        FROM runs r";
 
 /// A genome with the mean of each metric over its evaluations (`fitness` renamed `eval_fitness`, since the
 /// genome has a `fitness` of its own) and one of their stop reasons.
-/// The ids of one page of a run's evaluated genomes by fitness descending (ties by id); binds run id,
-/// limit, offset.
-const BEST_IDS: &str =
-    "SELECT id FROM genomes WHERE run_id = ? AND fitness IS NOT NULL ORDER BY fitness DESC, id LIMIT ? OFFSET ?";
-
 static GENOME_SELECT: LazyLock<String> = LazyLock::new(|| {
     let means: Vec<String> = METRIC_NAMES
         .iter()
