@@ -145,12 +145,16 @@ async fn finished_campaign(store: &Store, spec: &CampaignSpec) -> Result<Option<
     Ok(matching)
 }
 
-/// The Table II analog: each run's best genome, then the baseline on the same scenarios.
+/// The Table II analog: each run's reported genome (chosen on validation scenarios, or its training best
+/// when it was not validated) with its metrics on the training scenarios, then the baseline on them.
 async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
     let runs = store.list_runs(Some(campaign_id)).await?;
     let mut rows = Vec::new();
     for run in &runs {
-        let best = store.best_genomes(run.run_id, 1).await?.into_iter().next();
+        let best = match run.validated_genome_id {
+            Some(genome_id) => Some(store.genome(genome_id).await?),
+            None => store.best_genomes(run.run_id, 1).await?.into_iter().next(),
+        };
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         let baseline = baseline_metrics(&config)?;
         rows.push((run, best, baseline));
@@ -159,30 +163,40 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
         let out: Vec<_> = rows
             .iter()
             .map(|(run, best, baseline)| {
-                serde_json::json!({ "run": run.run_id, "seed": run.seed, "status": run.status, "best": best, "baseline": baseline })
+                serde_json::json!({
+                    "run": run.run_id,
+                    "seed": run.seed,
+                    "status": run.status,
+                    "best": best,
+                    "validation_fitness": run.validation_fitness,
+                    "baseline": baseline
+                })
             })
             .collect();
         return outln!("{}", serde_json::to_string_pretty(&out)?);
     }
     outln!(
-        "{:<6} {:>6} {:>10} {:>11} {:>14} {:>11}  best genome",
+        "{:<6} {:>6} {:>10} {:>11} {:>14} {:>11} {:>10}  reported genome (on the training scenarios; validation \
+         fitness on unseen ones)",
         "run",
         "seed",
         "fitness",
         "distance",
         "avg xte",
-        "max xte"
+        "max xte",
+        "validation"
     )?;
     for (run, best, _) in &rows {
         match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
             Some((b, m)) => outln!(
-                "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  {}",
+                "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m {:>10}  {}",
                 run.run_id,
                 run.seed,
                 m.fitness,
                 m.distance_m,
                 m.mean_cross_track_m,
                 m.max_cross_track_m,
+                run.validation_fitness.map_or_else(|| "-".to_owned(), |f| format!("{f:.3}")),
                 b.genome_id
             )?,
             None => outln!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-")?,

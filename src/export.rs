@@ -118,6 +118,8 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                 "generations",
                 "best_fitness",
                 "best_genome_id",
+                "validated_genome_id",
+                "validation_fitness",
                 "sim_version",
             ];
             let text = table(a.format, &header, &runs, |r| {
@@ -132,6 +134,8 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                     r.generations.to_string(),
                     opt(r.best_fitness),
                     opt(r.best_genome_id),
+                    opt(r.validated_genome_id),
+                    opt(r.validation_fitness),
                     r.sim_version.clone(),
                 ]
             })?;

@@ -105,7 +105,12 @@ async fn dispatch(command: Command) -> Result<()> {
             output::print_audit(args.run, &tainted, args.source.json)
         }
         Command::Best(args) => {
-            let genomes = args.source.location.open().await?.best(run_id(args.run)?, args.limit).await?;
+            let mut backend = args.source.location.open().await?;
+            let run = backend.run(run_id(args.run)?).await?;
+            let genomes = backend.best(run.run_id, args.limit).await?;
+            if !args.source.json {
+                output::print_reported(&run)?;
+            }
             print_genomes(&genomes, args.source.json)
         }
     }

@@ -5,7 +5,7 @@ use std::io::Write;
 use std::path::Path;
 
 use anyhow::Result;
-use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo};
+use evoadapt_coordinator::model::{GenerationSummary, GenomeRecord, RunInfo, RunStatus};
 use evoadapt_coordinator::store::{CampaignInfo, Tainted};
 use evoadapt_sim::GENE_NAMES;
 
@@ -118,6 +118,24 @@ pub fn print_audit(run: u64, tainted: &[Tainted], json: bool) -> Result<()> {
 }
 
 /// Prints genomes with their lineage links and genes, or JSON.
+/// Which adapter a run reports and on what it was chosen, before its genomes ranked by training fitness.
+pub fn print_reported(run: &RunInfo) -> Result<()> {
+    match (run.validated_genome_id, run.validation_fitness) {
+        (Some(genome), Some(fitness)) => outln!(
+            "run {} reports genome {genome}: validation fitness {fitness:.3} on scenarios the GA never saw; by \
+             training fitness:",
+            run.run_id
+        ),
+        _ if run.status == RunStatus::Finished => {
+            outln!(
+                "run {} was not validated (validation off, or finished before it existed); by training fitness:",
+                run.run_id
+            )
+        }
+        _ => outln!("run {} is not finished: it is validated when it is; by training fitness so far:", run.run_id),
+    }
+}
+
 pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
     if json {
         return outln!("{}", serde_json::to_string_pretty(genomes)?);

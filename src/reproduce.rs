@@ -38,7 +38,8 @@ pub struct ReproduceArgs {
     threads: Option<usize>,
 }
 
-/// A run's chosen adapter: the best genome of its last generation (an elite under the default settings).
+/// A run's chosen adapter: the genome it reports, chosen among the fittest of its last generation on
+/// validation scenarios the GA never saw (the best of its last generation if it was not validated).
 struct Evolved {
     seed: u64,
     record: GenomeRecord,
@@ -49,9 +50,11 @@ struct Evolved {
 async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
     let mut out = Vec::new();
     for run in store.list_runs(Some(campaign_id)).await? {
-        let history = store.history(run.run_id).await?;
-        let last = history.last().context("a finished run has generations")?;
-        let record = store.genome(last.best_genome_id).await?;
+        let chosen = match run.validated_genome_id {
+            Some(genome_id) => genome_id,
+            None => store.history(run.run_id).await?.last().context("a finished run has generations")?.best_genome_id,
+        };
+        let record = store.genome(chosen).await?;
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         out.push(Evolved {
             seed: run.seed,
@@ -135,6 +138,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         args.generations,
         args.held_out
     );
+    let validation = evoadapt_coordinator::campaign::ValidationPolicy::default();
     let mut doc = String::new();
     writeln!(doc, "# Reproducing the paper\n")?;
     writeln!(
@@ -143,8 +147,13 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
          one command; nothing is edited by hand. GA: population {}, {} generations, tournament of 2, 1 elite, \
          mutation 7.5 % per gene (Gaussian, σ = 10 % of the range), crossover 5 % (uniform). Each run's \
          scenario is the default (paper-like) scenario with the noise seed derived from the run seed; the \
-         baseline is the non-adapted controller (fixed look-ahead 2.65 m) on the same scenario.\n",
-        args.population, args.generations
+         baseline is the non-adapted controller (fixed look-ahead 2.65 m) on the same scenario. Each run's \
+         adapter is the one it reports: of the {} fittest distinct genomes of its last generation, the best on \
+         {} validation scenarios the GA never saw (the default path with noise seeds from the run's \
+         `validation-noise` stream; per-generation-path runs also on paths from its `validation-path` \
+         stream). Numbers in the tables are on the run's training scenario unless a table says otherwise; \
+         the held-out scenarios below are separate from both sets.\n",
+        args.population, args.generations, validation.candidates, validation.scenarios
     )?;
 
     // 1. Table II analog.

@@ -97,6 +97,9 @@ fn queries_answer_from_a_database_file() {
     let json: serde_json::Value =
         serde_json::from_slice(&run_cli(&["runs", "--db", s(db), "--json"]).stdout).expect("json");
     assert_eq!(json.as_array().map(Vec::len), Some(2));
+    let reported = json[0]["validated_genome_id"].as_u64().expect("a finished run reports a validated genome");
+    let best = stdout(&run_cli(&["best", "1", "--db", s(db)]));
+    assert!(best.starts_with(&format!("run 1 reports genome {reported}: validation fitness ")), "{best}");
     let campaigns: serde_json::Value =
         serde_json::from_slice(&run_cli(&["campaigns", "--db", s(db), "--json"]).stdout).expect("json");
     assert_eq!(campaigns[0]["runs"].as_u64(), Some(2));

@@ -216,7 +216,40 @@ pub struct CampaignSpec {
     /// evaluation that failed on a worker is never leased to that worker again, so a run whose every
     /// worker has failed one of its evaluations fails sooner.
     pub max_task_failures: u32,
+    /// How each run's reported adapter is chosen on scenarios the GA never saw.
+    pub validation: ValidationPolicy,
 }
+
+/// How a run's reported adapter is chosen. The GA ranks genomes on the scenarios it trains on, so its best
+/// is partly the genome that got lucky with those noise seeds; the adapter a run reports is instead
+/// chosen on validation scenarios the GA never saw. When the last generation completes, the coordinator
+/// evaluates the `candidates` fittest distinct genomes of that generation (it holds the elites, so the
+/// best genome of the whole run is among them) on `scenarios` validation scenarios and picks the one with
+/// the best validation fitness (the campaign's `fitness_aggregate` over them; ties go to the better
+/// training fitness, then the lower id). Validation scenarios are the run's base scenario with noise
+/// seeds `derive_indexed_seed(run seed, "validation-noise", j)`, and, when the path regime is not fixed,
+/// generated paths of seeds `derive_indexed_seed(run seed, "validation-path", j)`: streams the training
+/// scenarios (`"noise"`, `"run-path"`, `"generation-path"`) never draw from. `scenarios = 0` turns it off:
+/// the run then reports its training best.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ValidationPolicy {
+    /// Validation scenarios per candidate (default 8, at most 64; 0 turns validation off).
+    pub scenarios: u32,
+    /// Distinct genomes of the last generation that are validated, fittest first (default 5, 1..=100).
+    pub candidates: u32,
+}
+
+impl Default for ValidationPolicy {
+    fn default() -> Self {
+        Self { scenarios: 8, candidates: 5 }
+    }
+}
+
+/// Largest [`ValidationPolicy::scenarios`].
+pub const MAX_VALIDATION_SCENARIOS: u32 = 64;
+/// Largest [`ValidationPolicy::candidates`]: the coordinator evaluates them itself.
+pub const MAX_VALIDATION_CANDIDATES: u32 = 100;
 
 /// How workers' results are confirmed before they can decide anything. Evaluation is deterministic, so a
 /// second evaluation is an exact check: before a generation's fitnesses are used (selection, elitism,
@@ -264,6 +297,7 @@ impl Default for CampaignSpec {
             initial_genomes: Vec::new(),
             verification: VerificationPolicy::default(),
             max_task_failures: DEFAULT_MAX_TASK_FAILURES,
+            validation: ValidationPolicy::default(),
         }
     }
 }
@@ -312,6 +346,10 @@ pub struct RunConfig {
     /// Different workers an evaluation may fail on before the run fails.
     #[serde(default = "default_max_task_failures")]
     pub max_task_failures: u32,
+    /// How the reported adapter is chosen (runs stored before validation existed get the default, so a
+    /// resumed one is validated when it finishes).
+    #[serde(default)]
+    pub validation: ValidationPolicy,
 }
 
 impl CampaignSpec {
@@ -379,6 +417,18 @@ impl CampaignSpec {
                 self.max_task_failures
             )));
         }
+        if self.validation.scenarios > MAX_VALIDATION_SCENARIOS {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "validation.scenarios: must lie in 0..={MAX_VALIDATION_SCENARIOS}, got {}",
+                self.validation.scenarios
+            )));
+        }
+        if !(1..=MAX_VALIDATION_CANDIDATES).contains(&self.validation.candidates) {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "validation.candidates: must lie in 1..={MAX_VALIDATION_CANDIDATES}, got {}",
+                self.validation.candidates
+            )));
+        }
         let variants = self.variants()?;
         if variants.is_empty() {
             return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
@@ -429,6 +479,7 @@ impl CampaignSpec {
                         initial_genomes: self.initial_genomes.clone(),
                         verification: self.verification,
                         max_task_failures: self.max_task_failures,
+                        validation: self.validation,
                         sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
                     });
                 }
@@ -467,13 +518,29 @@ pub fn toml_error_line(text: &str, error: &toml::de::Error) -> String {
 impl RunConfig {
     /// The scenario of evaluation index `k` in generation `generation`.
     pub fn scenario(&self, generation: u32, k: u32) -> Scenario {
-        let mut scenario = self.base_scenario.clone();
-        scenario.noise_seed = derive_indexed_seed(self.seed, "noise", u64::from(k));
         let path_seed = match self.path_regime {
             PathRegime::Fixed => None,
             PathRegime::PerRun => Some(derive_seed(self.seed, "run-path")),
             PathRegime::PerGeneration => Some(derive_indexed_seed(self.seed, "generation-path", u64::from(generation))),
         };
+        self.scenario_with(derive_indexed_seed(self.seed, "noise", u64::from(k)), path_seed)
+    }
+
+    /// Validation scenario `j` (see [`ValidationPolicy`]): never one the GA trains on.
+    pub fn validation_scenario(&self, j: u32) -> Scenario {
+        let path_seed = match self.path_regime {
+            PathRegime::Fixed => None,
+            PathRegime::PerRun | PathRegime::PerGeneration => {
+                Some(derive_indexed_seed(self.seed, "validation-path", u64::from(j)))
+            }
+        };
+        self.scenario_with(derive_indexed_seed(self.seed, "validation-noise", u64::from(j)), path_seed)
+    }
+
+    /// The base scenario with this noise seed and, if given, this generated path's seed.
+    fn scenario_with(&self, noise_seed: u64, path_seed: Option<u64>) -> Scenario {
+        let mut scenario = self.base_scenario.clone();
+        scenario.noise_seed = noise_seed;
         if let Some(seed) = path_seed {
             // Validated at expansion: a non-fixed regime only runs on generated paths.
             if let Some(path) = with_path_seed(&scenario.path, seed) {
@@ -491,6 +558,12 @@ mod tests {
     #[test]
     fn campaigns_that_would_make_the_coordinator_allocate_without_bound_are_refused_by_name() {
         let refused = |spec: CampaignSpec| spec.expand().expect_err("refused").to_string();
+        let many_validations =
+            CampaignSpec { validation: ValidationPolicy { scenarios: 65, candidates: 5 }, ..CampaignSpec::default() };
+        assert!(refused(many_validations).contains("validation.scenarios: must lie in 0..=64, got 65"));
+        let no_candidates =
+            CampaignSpec { validation: ValidationPolicy { scenarios: 8, candidates: 0 }, ..CampaignSpec::default() };
+        assert!(refused(no_candidates).contains("validation.candidates: must lie in 1..=100, got 0"));
         let many_seeds = CampaignSpec { seeds: (0..5000).collect(), ..CampaignSpec::default() };
         assert!(refused(many_seeds).contains("5000 runs, at most 1000"));
         let many_paths = CampaignSpec { path_seeds: (0..100_000).collect(), ..CampaignSpec::default() };

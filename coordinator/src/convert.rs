@@ -9,7 +9,8 @@ use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{
-    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, VerificationPolicy,
+    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, ValidationPolicy,
+    VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
@@ -121,6 +122,13 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
             },
         },
         max_task_failures: s.max_task_failures.unwrap_or(defaults.max_task_failures),
+        validation: match &s.validation {
+            None => defaults.validation,
+            Some(v) => ValidationPolicy {
+                scenarios: v.scenarios.unwrap_or(defaults.validation.scenarios),
+                candidates: v.candidates.unwrap_or(defaults.validation.candidates),
+            },
+        },
         fitness_aggregate: enum_field(
             s.fitness_aggregate,
             "spec.fitness_aggregate",
@@ -185,6 +193,10 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             by_workers: Some(spec.verification.by_workers),
         }),
         max_task_failures: Some(spec.max_task_failures),
+        validation: Some(pb::ValidationPolicy {
+            scenarios: Some(spec.validation.scenarios),
+            candidates: Some(spec.validation.candidates),
+        }),
         fitness_aggregate: match spec.fitness_aggregate {
             FitnessAggregate::Mean => pb::FitnessAggregate::Mean,
             FitnessAggregate::WorstQuarter => pb::FitnessAggregate::WorstQuarter,
@@ -221,6 +233,8 @@ pub fn listed_run_to(r: &RunInfo) -> pb::Run {
         generations: r.generations,
         best_fitness: r.best_fitness,
         best_genome_id: r.best_genome_id.map(|g| g.0 as u64),
+        validated_genome_id: r.validated_genome_id.map(|g| g.0 as u64),
+        validation_fitness: r.validation_fitness,
         sim_version: r.sim_version.clone(),
         config_json: String::new(),
         failure: r.failure.clone().unwrap_or_default(),
@@ -250,6 +264,8 @@ pub fn run_from(r: &pb::Run) -> Result<RunInfo> {
         generations: r.generations,
         best_fitness: r.best_fitness,
         best_genome_id: r.best_genome_id.map(|g| GenomeId(g as i64)),
+        validated_genome_id: r.validated_genome_id.map(|g| GenomeId(g as i64)),
+        validation_fitness: r.validation_fitness,
         sim_version: r.sim_version.clone(),
         config_json: r.config_json.clone(),
         failure: (!r.failure.is_empty()).then(|| r.failure.clone()),
@@ -603,6 +619,8 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
         max_watch_streams_per_client: crate::service::MAX_WATCH_STREAMS_PER_CLIENT as u32,
         max_task_failures: c::MAX_TASK_FAILURES,
         max_scenario_bytes: c::MAX_SCENARIO_BYTES as u64,
+        max_validation_scenarios: c::MAX_VALIDATION_SCENARIOS,
+        max_validation_candidates: c::MAX_VALIDATION_CANDIDATES,
     }
 }
 

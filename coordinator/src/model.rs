@@ -134,6 +134,11 @@ pub struct RunInfo {
     pub best_fitness: Option<f64>,
     /// The genome that had it.
     pub best_genome_id: Option<GenomeId>,
+    /// The adapter the run reports, chosen on validation scenarios when its last generation completed
+    /// (see [`crate::campaign::ValidationPolicy`]); `None` before, or without validation.
+    pub validated_genome_id: Option<GenomeId>,
+    /// Its validation fitness.
+    pub validation_fitness: Option<f64>,
     /// Simulator version the run started with.
     pub sim_version: String,
     /// Full configuration as JSON.

@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId, VERIFIER};
 use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
-use crate::scheduler::{Scheduler, verify};
+use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
 
 /// A generation's rows, with each genome's id derived from (run, generation, index): the one place that
@@ -142,13 +142,15 @@ impl Scheduler {
             self.correct(&mut state, run_id, &outcome.contradicted);
             return Ok(true);
         };
-        let mut ops = vec![WriteOp::CompleteGeneration {
+        // A finished run's validation is written in the transaction that finishes it.
+        let mut ops: Vec<WriteOp> = advance.validated.map(|v| v.into_op(run_id)).into_iter().collect();
+        ops.push(WriteOp::CompleteGeneration {
             run_id,
             fitness: advance.fitness,
             summary: advance.summary,
             expected_evaluations: run.task_count() as i64,
             finished: advance.next.is_none(),
-        }];
+        });
         let Some(next) = advance.next else {
             state.runs.remove(&run_id);
             tracing::info!(run = %run_id, best = advance.summary.best_fitness, "run finished");
@@ -209,6 +211,8 @@ struct Advance {
     summary: GenerationSummary,
     /// `None` after the last generation.
     next: Option<NextGeneration>,
+    /// After the last generation: the adapter the run reports, unless validation is off.
+    validated: Option<validate::Validated>,
 }
 
 struct NextGeneration {
@@ -233,7 +237,9 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
     let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
     let summary = GenerationSummary::of(finished.generation, &fitness);
     let next = finished.generation + 1;
-    let next = if next >= finished.config.ga.generations {
+    let last = next >= finished.config.ga.generations;
+    let validated = if last { validate::validate(finished, &fitness)? } else { None };
+    let next = if last {
         None
     } else {
         let offspring = ga::next_generation(&finished.config.ga, finished.config.seed, next, &parents);
@@ -243,7 +249,13 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         let reused = reuse_known(finished, &confirmed.iter().copied().collect(), &rows);
         Some(NextGeneration { rows, scenarios, reused })
     };
-    Ok(Outcome { checked, confirmed, contradicted, disputes, advance: Some(Advance { fitness, summary, next }) })
+    Ok(Outcome {
+        checked,
+        confirmed,
+        contradicted,
+        disputes,
+        advance: Some(Advance { fitness, summary, next, validated }),
+    })
 }
 
 /// What the next generation takes over from the finished one: the known results, their rows, and those of

@@ -4,7 +4,8 @@
 //! * `lease` — leases, fair share, backup copies for stragglers, heartbeats, releases, the reaper;
 //! * `submit` — checking and storing results, comparing duplicates;
 //! * `verify` — the coordinator's own re-evaluation of the results that matter, quarantine;
-//! * `advance` — completing a generation and starting the next, with reuse of known results.
+//! * `advance` — completing a generation and starting the next, with reuse of known results;
+//! * `validate` — choosing a finished run's reported adapter on scenarios the GA never saw.
 //!
 //! # Consistency
 //! The database is the truth; memory is rebuilt from it at start-up ([`Scheduler::resume`]). Every state
@@ -25,6 +26,7 @@ mod state;
 mod submit;
 #[cfg(test)]
 mod tests;
+mod validate;
 mod verify;
 
 use std::collections::HashMap;

@@ -803,3 +803,83 @@ async fn a_risk_averse_run_scores_each_genome_by_its_worst_quarter_of_scenarios(
         assert_eq!(genome.fitness, Some(worst), "⌈4/4⌉ = 1: the worst of its 4 scenarios");
     }
 }
+
+#[tokio::test]
+async fn a_finished_run_reports_the_candidate_best_on_validation_scenarios_and_stores_its_evidence() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("a.db");
+    let mut campaign = CampaignSpec { ga: GaConfig { population: 8, generations: 3, ..GaConfig::default() }, ..spec() };
+    // On the nominal scenario (a whole path, no outage) candidates drive different distances on validation,
+    // so the choice means something.
+    campaign.presets = vec!["nominal".into()];
+    campaign.validation = crate::campaign::ValidationPolicy { scenarios: 3, candidates: 4 };
+    let s = scheduler(&db, Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&campaign).await.expect("create");
+    let w = worker(&s, 2).await;
+    drain(&s, &w).await;
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!(run.status, crate::model::RunStatus::Finished);
+    let config: crate::RunConfig = serde_json::from_str(&run.config_json).expect("config");
+
+    // The choice, recomputed from the stored last generation with the simulator alone.
+    let last: Vec<_> =
+        s.store().genomes_of_run(runs[0]).await.expect("genomes").into_iter().filter(|g| g.generation == 2).collect();
+    let mut ranked: Vec<_> = last.iter().map(|g| (g.fitness.expect("fitness"), g.genome_id, g.genes)).collect();
+    ranked.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    let mut candidates: Vec<(f64, crate::model::GenomeId, evoadapt_sim::Genome)> = Vec::new();
+    for entry in ranked {
+        if candidates.iter().all(|c| c.2.to_array().map(f64::to_bits) != entry.2.to_array().map(f64::to_bits)) {
+            candidates.push(entry);
+        }
+    }
+    candidates.truncate(4);
+    let scored: Vec<(f64, f64, crate::model::GenomeId)> = candidates
+        .iter()
+        .map(|(training, id, genes)| {
+            let mut fitnesses: Vec<f64> = (0..3)
+                .map(|j| evoadapt_sim::evaluate(genes, &config.validation_scenario(j)).expect("valid").fitness)
+                .collect();
+            (config.fitness_aggregate.of(&mut fitnesses), *training, *id)
+        })
+        .collect();
+    let chosen = scored
+        .iter()
+        .copied()
+        .reduce(|best, c| if c.0.total_cmp(&best.0).then(c.1.total_cmp(&best.1)).is_gt() { c } else { best })
+        .expect("candidates");
+    assert_eq!(run.validated_genome_id, Some(chosen.2));
+    assert_eq!(run.validation_fitness.map(f64::to_bits), Some(chosen.0.to_bits()));
+    assert!(scored.iter().any(|c| c.0 != chosen.0), "the candidates differ on validation: {scored:?}");
+
+    // Validation scenarios are none the GA trained on.
+    let training: Vec<u64> = (0..config.scenarios_per_genome).map(|k| config.scenario(0, k).noise_seed).collect();
+    assert!((0..3).all(|j| !training.contains(&config.validation_scenario(j).noise_seed)));
+
+    // Every candidate's evaluation on every validation scenario is stored, with its scenario.
+    drop(s);
+    let pool = sqlx::SqlitePool::connect(&format!("sqlite://{}?mode=ro", db.display())).await.expect("read");
+    let (rows, scenarios): (i64, i64) = sqlx::query_as(
+        "SELECT COUNT(*), COUNT(DISTINCT v.scenario_hash) FROM validations v JOIN scenarios s ON s.hash = v.scenario_hash
+         WHERE v.run_id = ?",
+    )
+    .bind(runs[0])
+    .fetch_one(&pool)
+    .await
+    .expect("count");
+    assert_eq!((rows, scenarios), (candidates.len() as i64 * 3, 3));
+}
+
+#[tokio::test]
+async fn with_validation_off_a_run_reports_nothing_validated_and_evolves_the_same() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let with = honest_alone(dir.path(), &spec()).await;
+    let mut off = spec();
+    off.validation.scenarios = 0;
+    let s = scheduler(&dir.path().join("off.db"), Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&off).await.expect("create");
+    let w = worker(&s, 1).await;
+    drain(&s, &w).await;
+    let run = s.store().get_run(runs[0]).await.expect("run");
+    assert_eq!((run.validated_genome_id, run.validation_fitness), (None, None));
+    assert_eq!(snapshot_of(&s).await, with, "validation chooses what is reported, never what evolves");
+}

@@ -157,6 +157,8 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 verification: None,
                 max_task_failures: None,
                 fitness_aggregate: path_regime,
+                // Arbitrary, out-of-range values included: the handler refuses them, it never panics.
+                validation: Some(pb::ValidationPolicy { scenarios: Some(k * 40), candidates: Some(k) }),
             }
         })
 }

@@ -24,7 +24,7 @@ use sqlx::sqlite::{
 use sqlx::{ConnectOptions, Connection};
 
 pub use read::{CampaignInfo, LoadedRun, Page, StoredEvaluation, Tainted};
-pub use write::{EvaluationRow, GenerationRows, NewGenome, NewRun, WriteConnection, WriteOp};
+pub use write::{EvaluationRow, GenerationRows, NewGenome, NewRun, ValidationRow, WriteConnection, WriteOp};
 pub use writer::{NewCampaign, WriterHandle};
 
 use crate::error::{CoordinatorError, Result};

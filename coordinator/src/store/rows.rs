@@ -98,6 +98,8 @@ pub fn run_of(row: &SqliteRow) -> Result<RunInfo> {
         generations: config.ga.generations,
         best_fitness: column(row, "generations", "best_fitness")?,
         best_genome_id: column(row, "generations", "best_genome_id")?,
+        validated_genome_id: column(row, "runs", "validated_genome_id")?,
+        validation_fitness: column(row, "runs", "validation_fitness")?,
         sim_version: column(row, "runs", "sim_version")?,
         config_json: column(row, "runs", "config_json")?,
         failure: column(row, "runs", "failure")?,

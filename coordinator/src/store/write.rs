@@ -64,6 +64,19 @@ impl EvaluationRow {
     }
 }
 
+/// One evaluation of a validation candidate on one of its run's validation scenarios.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidationRow {
+    /// The candidate.
+    pub genome_id: GenomeId,
+    /// j of validation scenario j.
+    pub scenario_index: u32,
+    /// Scenario content hash.
+    pub scenario_hash: String,
+    /// The metrics.
+    pub metrics: Metrics,
+}
+
 /// A run of a new campaign, with its generation 0.
 #[derive(Debug, Clone)]
 pub struct NewRun {
@@ -98,6 +111,20 @@ pub enum WriteOp {
         expected_evaluations: i64,
         /// Whether this was the last generation.
         finished: bool,
+    },
+    /// A finished run's validation: its scenarios, every candidate's evaluations on them, and the genome
+    /// the run reports. Queued with the run's last [`WriteOp::CompleteGeneration`], in one transaction.
+    RecordValidation {
+        /// Run id.
+        run_id: RunId,
+        /// (hash, canonical JSON) of each validation scenario.
+        scenarios: Vec<(String, String)>,
+        /// The evaluations.
+        rows: Vec<ValidationRow>,
+        /// The chosen genome.
+        chosen: GenomeId,
+        /// Its validation fitness.
+        fitness: f64,
     },
     /// A status change by a user.
     SetStatus {
@@ -262,13 +289,7 @@ impl WriteConnection {
 }
 
 async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> Result<()> {
-    for (hash, json) in &rows.scenarios {
-        sqlx::query("INSERT OR IGNORE INTO scenarios (hash, json) VALUES (?, ?)")
-            .bind(hash)
-            .bind(json)
-            .execute(&mut *tx)
-            .await?;
-    }
+    insert_scenarios(&mut *tx, &rows.scenarios).await?;
     // Multi-row statements: the sqlite driver runs each statement on its own thread, so one statement per
     // row would cost two context switches per row.
     for chunk in rows.genomes.chunks(ROWS_PER_STATEMENT) {
@@ -284,6 +305,18 @@ async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> 
             row.push_bind(g.operator).push_bind(g.parents.first().copied()).push_bind(g.parents.get(1).copied());
         });
         q.build().execute(&mut *tx).await?;
+    }
+    Ok(())
+}
+
+/// Stores (hash, canonical JSON) scenario rows that are not stored yet.
+async fn insert_scenarios(tx: &mut SqliteConnection, scenarios: &[(String, String)]) -> Result<()> {
+    for (hash, json) in scenarios {
+        sqlx::query("INSERT OR IGNORE INTO scenarios (hash, json) VALUES (?, ?)")
+            .bind(hash)
+            .bind(json)
+            .execute(&mut *tx)
+            .await?;
     }
     Ok(())
 }
@@ -358,6 +391,32 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
             .bind(run_id)
             .execute(&mut *tx)
             .await?;
+        }
+        WriteOp::RecordValidation { run_id, scenarios, rows, chosen, fitness } => {
+            insert_scenarios(&mut *tx, scenarios).await?;
+            for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new(format!(
+                    "INSERT INTO validations (run_id, genome_id, scenario_index, scenario_hash, {}) ",
+                    *METRIC_COLUMNS
+                ));
+                q.push_values(chunk, |mut row, v| {
+                    row.push_bind(run_id)
+                        .push_bind(v.genome_id)
+                        .push_bind(v.scenario_index)
+                        .push_bind(&v.scenario_hash);
+                    for value in v.metrics.numbers() {
+                        row.push_bind(value);
+                    }
+                    row.push_bind(v.metrics.stop.name());
+                });
+                q.build().execute(&mut *tx).await?;
+            }
+            sqlx::query("UPDATE runs SET validated_genome_id = ?, validation_fitness = ? WHERE id = ?")
+                .bind(chosen)
+                .bind(fitness)
+                .bind(run_id)
+                .execute(&mut *tx)
+                .await?;
         }
         WriteOp::SetStatus { run_id, status } => {
             sqlx::query("UPDATE runs SET status = ? WHERE id = ?")

@@ -1,0 +1,85 @@
+//! Choosing the adapter a finished run reports, on validation scenarios the GA never saw
+//! ([`crate::campaign::ValidationPolicy`]). A pure function of the last generation and the run's
+//! configuration, computed off the lock with the rest of the last generation's completion.
+
+use evoadapt_sim::{Genome, PreparedScenario};
+
+use crate::error::{CoordinatorError, Result};
+use crate::model::GenomeId;
+use crate::scheduler::state::{RunState, ScenarioSlot};
+use crate::store::{ValidationRow, WriteOp};
+
+/// The chosen genome, with what chose it.
+pub(super) struct Validated {
+    pub(super) scenarios: Vec<(String, String)>,
+    pub(super) rows: Vec<ValidationRow>,
+    pub(super) chosen: GenomeId,
+    pub(super) fitness: f64,
+}
+
+impl Validated {
+    /// The write that records it.
+    pub(super) fn into_op(self, run_id: crate::model::RunId) -> WriteOp {
+        WriteOp::RecordValidation {
+            run_id,
+            scenarios: self.scenarios,
+            rows: self.rows,
+            chosen: self.chosen,
+            fitness: self.fitness,
+        }
+    }
+}
+
+/// Validates the fittest distinct genomes of the run's last generation (`fitness` is each genome's
+/// training fitness) and picks the best on validation; `None` when the run's policy turns validation off.
+pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<Option<Validated>> {
+    let policy = last.config.validation;
+    if policy.scenarios == 0 {
+        return Ok(None);
+    }
+    let mut ranked = fitness.to_vec();
+    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    // Identical genes score identically, so each is validated once (elites and unchanged copies repeat).
+    let mut candidates: Vec<(GenomeId, Genome, f64)> = Vec::new();
+    for (id, training) in ranked {
+        let genome =
+            *last.genome(id).ok_or_else(|| CoordinatorError::Server(format!("genome {id} is not in its run")))?;
+        let bits = genome.to_array().map(f64::to_bits);
+        if candidates.iter().all(|(_, other, _)| other.to_array().map(f64::to_bits) != bits) {
+            candidates.push((id, genome, training));
+        }
+        if candidates.len() == policy.candidates as usize {
+            break;
+        }
+    }
+    let slots: Vec<ScenarioSlot> = (0..policy.scenarios)
+        .map(|j| ScenarioSlot::prepare(last.config.validation_scenario(j)))
+        .collect::<Result<_>>()?;
+    let prepared: Vec<PreparedScenario> = slots
+        .iter()
+        .map(|slot| PreparedScenario::new(&slot.scenario).map_err(|e| CoordinatorError::InvalidConfig(e.to_string())))
+        .collect::<Result<_>>()?;
+    let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
+    let mut rows = Vec::with_capacity(candidates.len() * lanes.len());
+    // (validation fitness, training fitness, id) of the best so far: higher fitnesses, then the lower id.
+    let mut best: Option<(f64, f64, GenomeId)> = None;
+    for (id, genome, training) in candidates {
+        let metrics = evoadapt_sim::evaluate_lockstep(&genome, &lanes)
+            .map_err(|e| CoordinatorError::Server(format!("genome {id} cannot be validated: {e}")))?;
+        let mut fitnesses: Vec<f64> = metrics.iter().map(|m| m.fitness).collect();
+        let score = last.config.fitness_aggregate.of(&mut fitnesses);
+        let better = best.is_none_or(|(s, t, _)| score.total_cmp(&s).then(training.total_cmp(&t)).is_gt());
+        if better {
+            best = Some((score, training, id));
+        }
+        rows.extend(metrics.into_iter().zip(&slots).enumerate().map(|(j, (metrics, slot))| ValidationRow {
+            genome_id: id,
+            scenario_index: j as u32,
+            scenario_hash: slot.hash.clone(),
+            metrics,
+        }));
+    }
+    let Some((fitness, _, chosen)) = best else { return Ok(None) };
+    let scenarios = slots.into_iter().map(|slot| (slot.hash, slot.json)).collect();
+    Ok(Some(Validated { scenarios, rows, chosen, fitness }))
+}
