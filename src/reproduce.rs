@@ -43,6 +43,8 @@ pub struct ReproduceArgs {
 struct Evolved {
     seed: u64,
     record: GenomeRecord,
+    /// The fitness that chose it on the validation scenarios (`None` when the run was not validated).
+    validation_fitness: Option<f64>,
     run_scenario: Scenario,
     baseline: Metrics,
 }
@@ -58,6 +60,7 @@ async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         out.push(Evolved {
             seed: run.seed,
+            validation_fitness: run.validation_fitness,
             baseline: crate::evolve::baseline_metrics(&config)?,
             run_scenario: config.scenario(record.generation, 0),
             record,
@@ -292,11 +295,13 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         series.push((format!("seed {}", run.seed), store.history(run.run_id).await?));
     }
     std::fs::write(figures.join("fitness_history.svg"), plot::fitness_history(&series)?)?;
-    let best = adapters
-        .iter()
-        .max_by(|a, b| a.record.fitness.unwrap_or(0.0).total_cmp(&b.record.fitness.unwrap_or(0.0)))
-        .context("at least one run")?;
-    let prepared = PreparedScenario::new(&best.run_scenario)?;
+    // The figure's adapter is the one that did best on scenarios it was not chosen on — validation — not
+    // the one with the luckiest training scenario.
+    let merit = |e: &Evolved| e.validation_fitness.or(e.record.fitness).unwrap_or(0.0);
+    let best = adapters.iter().max_by(|a, b| merit(a).total_cmp(&merit(b))).context("at least one run")?;
+    // Shown on the default scenario, which no run trains on (each run's noise seed derives from its run
+    // seed), so the figure is a scenario the adapter has never seen — where the baseline fails.
+    let prepared = PreparedScenario::new(&Scenario::default())?;
     let genome = best.record.genes;
     let (adapted, adapted_trace) = prepared.evaluate_traced(&genome)?;
     let (baseline, baseline_trace) = prepared.evaluate_traced(&Genome::baseline())?;
@@ -325,9 +330,11 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     writeln!(doc, "Fitness history of every run (paper Fig. 6):\n\n![fitness history](figures/fitness_history.svg)\n")?;
     writeln!(
         doc,
-        "The best run's adapter (seed {}, genome {}) and the baseline on that run's scenario (paper Fig. 4):\n\n\
-         ![trajectory](figures/trajectory.svg)\n",
-        best.seed, best.record.genome_id
+        "The adapter with the best validation fitness ({}; seed {}, genome {}) and the baseline on the default \
+         scenario, which no run trained on (paper Fig. 4):\n\n![trajectory](figures/trajectory.svg)\n",
+        best.validation_fitness.map_or_else(|| "not validated".to_owned(), |f| format!("{f:.1}")),
+        best.seed,
+        best.record.genome_id
     )?;
     writeln!(doc, "Its commands, look-ahead and u over time (paper Fig. 5):\n\n![commands](figures/commands.svg)\n")?;
 
