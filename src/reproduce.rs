@@ -9,8 +9,10 @@ use anyhow::{Context, Result};
 use clap::Args;
 use evoadapt_coordinator::model::GenomeRecord;
 use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
+use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
-    Condition, GENE_NAMES, Genome, Metrics, PathSpec, PreparedScenario, SIM_VERSION, Scenario, StopReason,
+    Condition, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION, Scenario, Schedule,
+    StopReason,
 };
 
 use crate::plot;
@@ -31,7 +33,7 @@ pub struct ReproduceArgs {
     #[arg(long, default_value_t = 25)]
     generations: u32,
     /// Held-out scenarios for the generalization test.
-    #[arg(long, default_value_t = 20)]
+    #[arg(long, default_value_t = 100)]
     held_out: u64,
     /// Evaluation threads [default: all cores].
     #[arg(long)]
@@ -69,6 +71,19 @@ async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
     Ok(out)
 }
 
+/// For each run whose best genome on its training scenario is not the adapter it reports: its seed and
+/// that genome.
+async fn training_best(store: &Store, campaign_id: i64, reported: &[Evolved]) -> Result<Vec<(u64, Genome)>> {
+    let mut out = Vec::new();
+    for (run, e) in store.list_runs(Some(campaign_id)).await?.into_iter().zip(reported) {
+        let best = store.best_genomes(run.run_id, 1).await?.into_iter().next().context("a finished run has genomes")?;
+        if best.genes != e.record.genes {
+            out.push((run.seed, best.genes));
+        }
+    }
+    Ok(out)
+}
+
 fn spec(args: &ReproduceArgs, name: &str, regime: PathRegime) -> CampaignSpec {
     CampaignSpec {
         name: name.into(),
@@ -79,17 +94,34 @@ fn spec(args: &ReproduceArgs, name: &str, regime: PathRegime) -> CampaignSpec {
     }
 }
 
-/// The held-out set: the default scenario on path seeds 1000.. and noise seeds 2000.., never used in
-/// evolution.
+/// The held-out suite, none of it seen in evolution or validation: scenario i is the default scenario on
+/// generated path seed 1000 + i and noise seed 2000 + i, with, drawn from the stream
+/// `derive_seed(3000 + i, "held-out")`, a target speed in [1, 2] m/s, outages of 6–18 s plus up to 12 s
+/// more, gaps of 8–25 s plus up to 15 s more, a drift time constant in [2, 10] s and a white-noise share
+/// in [0, 0.3].
 fn held_out(n: u64) -> Vec<Scenario> {
     (0..n)
-        .map(|i| Scenario {
-            path: PathSpec::generated(1000 + i, 20, 10.0),
-            noise_seed: 2000 + i,
-            ..Scenario::default()
+        .map(|i| {
+            let mut draw = SimRng::new(derive_seed(3000 + i, "held-out"));
+            let mut s =
+                Scenario { path: PathSpec::generated(1000 + i, 20, 10.0), noise_seed: 2000 + i, ..Scenario::default() };
+            s.controller.target_speed_m_s = draw.uniform_in(1.0, 2.0);
+            let duration = draw.uniform_in(6.0, 18.0);
+            let gap = draw.uniform_in(8.0, 25.0);
+            s.localization.schedule = Schedule::Outages(OutageParams {
+                duration_s: [duration, duration + draw.uniform_in(0.0, 12.0)],
+                gap_s: [gap, gap + draw.uniform_in(0.0, 15.0)],
+                ..OutageParams::default()
+            });
+            s.localization.time_constant_s = draw.uniform_in(2.0, 10.0);
+            s.localization.white_fraction = draw.uniform_in(0.0, 0.3);
+            s
         })
         .collect()
 }
+
+/// Below this speed the vehicle counts as stopped, m/s.
+const STOPPED_BELOW_M_S: f64 = 0.05;
 
 struct Generalization {
     completed: usize,
@@ -97,10 +129,19 @@ struct Generalization {
     mean_xte: f64,
     max_xte: f64,
     distance: f64,
+    /// Share of control ticks spent stopped.
+    stopped: f64,
 }
 
 fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<Generalization> {
-    let metrics: Vec<Metrics> = scenarios.iter().map(|s| s.evaluate(genome)).collect::<Result<_, _>>()?;
+    let mut metrics = Vec::with_capacity(scenarios.len());
+    let (mut stopped, mut ticks) = (0usize, 0usize);
+    for scenario in scenarios {
+        let (m, trace) = scenario.evaluate_traced(genome)?;
+        stopped += trace.iter().filter(|row| row.speed < STOPPED_BELOW_M_S).count();
+        ticks += trace.len();
+        metrics.push(m);
+    }
     let n = metrics.len() as f64;
     Ok(Generalization {
         completed: metrics.iter().filter(|m| m.stop != StopReason::Aborted).count(),
@@ -108,7 +149,21 @@ fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<General
         mean_xte: metrics.iter().map(|m| m.mean_cross_track_m).sum::<f64>() / n,
         max_xte: metrics.iter().map(|m| m.max_cross_track_m).fold(0.0, f64::max),
         distance: metrics.iter().map(|m| m.distance_m).sum::<f64>() / n,
+        stopped: stopped as f64 / ticks.max(1) as f64,
     })
+}
+
+/// The Wilson score interval of a proportion at 95 % (z = 1.96), as percentages.
+fn wilson_95(successes: usize, trials: usize) -> (f64, f64) {
+    if trials == 0 {
+        return (0.0, 100.0);
+    }
+    let (z, n) = (1.96_f64, trials as f64);
+    let p = successes as f64 / n;
+    let centre = p + z * z / (2.0 * n);
+    let spread = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    let denominator = 1.0 + z * z / n;
+    (100.0 * (centre - spread) / denominator, 100.0 * (centre + spread) / denominator)
 }
 
 /// σ (m) at which u = ‖Σ‖_F reaches `u` when x and y carry σ² each (heading's share is negligible).
@@ -349,27 +404,45 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     writeln!(doc, "## Past the paper\n\n{provenance}")?;
     writeln!(
         doc,
-        "### Generalization to unseen paths and noise\n\n{} held-out scenarios: the default scenario on \
-         generated path seeds 1000–{} and noise seeds 2000–{}, none seen during evolution. \"Fixed path\" \
-         adapters evolved on the default path (the paper's setup); \"new path per generation\" adapters \
-         evolved with a new generated path every generation (same seeds, population and generations). \
-         Completed = not aborted.\n",
+        "### Generalization to unseen paths and noise\n\n{} held-out scenarios, none seen in evolution or \
+         validation: the default scenario on generated path seeds 1000–{} and noise seeds 2000–{}, each with \
+         its own target speed (1–2 m/s), outage length and gap, drift time constant (2–10 s) and white-noise \
+         share (0–0.3), drawn from the stream `derive_seed(3000 + i, \"held-out\")` (see `held_out` in \
+         `src/reproduce.rs`). \"Fixed path\" adapters evolved on the default path (the paper's setup), and \
+         each is the one its run reports (chosen on validation scenarios); \"training best\" rows are a \
+         run's best genome on its one training scenario where that is another genome — the adapter reported \
+         before validation existed. \"New path per generation\" adapters evolved with a new generated path \
+         every generation. Completed = not aborted, with its 95 % Wilson interval; stopped = share of \
+         control ticks below {STOPPED_BELOW_M_S} m/s. Not varied yet: a mis-calibrated reported covariance.\n",
         held.len(),
         999 + held.len(),
         1999 + held.len()
     )?;
-    writeln!(doc, "| controller | completed | mean distance | mean avg. cross-track | worst max cross-track |")?;
-    writeln!(doc, "|---|---|---|---|---|")?;
+    writeln!(
+        doc,
+        "| controller | completed | 95 % interval | mean distance | mean avg. cross-track | worst max cross-track | \
+         stopped |"
+    )?;
+    writeln!(doc, "|---|---|---|---|---|---|---|")?;
     let mut line = |label: String, g: &Generalization| {
+        let (low, high) = wilson_95(g.completed, g.total);
         writeln!(
             doc,
-            "| {label} | {}/{} | {:.1} m | {:.3} m | {:.3} m |",
-            g.completed, g.total, g.distance, g.mean_xte, g.max_xte
+            "| {label} | {}/{} | {low:.0}–{high:.0} % | {:.1} m | {:.3} m | {:.3} m | {:.0} % |",
+            g.completed,
+            g.total,
+            g.distance,
+            g.mean_xte,
+            g.max_xte,
+            100.0 * g.stopped
         )
     };
     line("baseline".into(), &generalize(&Genome::baseline(), &held_prepared)?)?;
     for e in &adapters {
         line(format!("fixed path, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
+    }
+    for (seed, genome) in training_best(&store, campaign, &adapters).await? {
+        line(format!("fixed path, seed {seed}, training best"), &generalize(&genome, &held_prepared)?)?;
     }
     for e in &pg_adapters {
         line(format!("new path per generation, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
