@@ -163,7 +163,9 @@ fn wilson_95(successes: usize, trials: usize) -> (f64, f64) {
     let centre = p + z * z / (2.0 * n);
     let spread = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
     let denominator = 1.0 + z * z / n;
-    (100.0 * (centre - spread) / denominator, 100.0 * (centre + spread) / denominator)
+    // Rounding can put a bound a hair outside [0, 1] when every or no trial succeeded.
+    let bound = |x: f64| (100.0 * x / denominator).clamp(0.0, 100.0);
+    (bound(centre - spread), bound(centre + spread))
 }
 
 /// σ (m) at which u = ‖Σ‖_F reaches `u` when x and y carry σ² each (heading's share is negligible).
@@ -518,4 +520,34 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
          the same command on any machine gives the same tables and figures (`{SIM_VERSION}`)."
     )?;
     Ok(doc)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_wilson_interval_matches_its_formula_and_stays_inside_0_to_100() {
+        // 35 of 100: p = 0.35, z = 1.96 gives 26.36 % to 44.75 % (worked by hand from the formula).
+        let (low, high) = wilson_95(35, 100);
+        assert!((low - 26.36).abs() < 0.01 && (high - 44.75).abs() < 0.01, "{low} {high}");
+        let (low, high) = wilson_95(100, 100);
+        assert!((low - 96.30).abs() < 0.01 && (high - 100.0).abs() < 1e-9, "{low} {high}");
+        assert_eq!(wilson_95(0, 10).0, 0.0);
+        assert_eq!(wilson_95(0, 0), (0.0, 100.0));
+    }
+
+    #[test]
+    fn held_out_scenarios_are_valid_distinct_and_vary_what_the_document_says() {
+        let suite = held_out(100);
+        for s in &suite {
+            s.validate().expect("valid");
+            assert!((1.0..=2.0).contains(&s.controller.target_speed_m_s));
+            assert!((2.0..=10.0).contains(&s.localization.time_constant_s));
+            assert!((0.0..=0.3).contains(&s.localization.white_fraction));
+        }
+        let hashes: std::collections::HashSet<String> = suite.iter().map(Scenario::content_hash).collect();
+        assert_eq!(hashes.len(), 100);
+        assert_eq!(held_out(3), suite[..3].to_vec(), "deterministic");
+    }
 }
