@@ -450,6 +450,49 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         line(format!("new path per generation, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
     }
 
+    // 4b. Which genes carry weight: the reported adapters with one gene changed, on the same suite.
+    writeln!(
+        doc,
+        "\n### Which genes matter (ablation)\n\nEach fixed-path run's reported adapter as evolved, with W_L \
+         set to 0, with W_L's sign flipped, and with W_ω set to 0, on the same {} held-out scenarios: \
+         completed, and mean fitness (Equation 5). A finding about a gene carries weight only if changing \
+         the gene changes these.\n",
+        held.len()
+    )?;
+    writeln!(doc, "| seed | as evolved | W_L = 0 | −W_L | W_ω = 0 |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let (mut negligible_w_l, mut harmful_w_omega) = (0, 0);
+    for e in &adapters {
+        let g = e.record.genes;
+        let variants = [g, Genome { w_l: 0.0, ..g }, Genome { w_l: -g.w_l, ..g }, Genome { w_omega: 0.0, ..g }];
+        let mut cells = Vec::new();
+        let mut means = Vec::new();
+        for variant in &variants {
+            let metrics: Vec<Metrics> = held_prepared.iter().map(|s| s.evaluate(variant)).collect::<Result<_, _>>()?;
+            let completed = metrics.iter().filter(|m| m.stop != StopReason::Aborted).count();
+            let mean = metrics.iter().map(|m| m.fitness).sum::<f64>() / metrics.len().max(1) as f64;
+            cells.push(format!("{completed}/{}, {mean:.1}", metrics.len()));
+            means.push(mean);
+        }
+        // Within 1 % of the evolved adapter's mean fitness both ways: W_L does not matter for this adapter.
+        if [means[1], means[2]].iter().all(|m| (m - means[0]).abs() <= 0.01 * means[0].abs()) {
+            negligible_w_l += 1;
+        }
+        // More than 1 % better without the angular-velocity reduction: it hurts this adapter.
+        if means[3] > means[0] + 0.01 * means[0].abs() {
+            harmful_w_omega += 1;
+        }
+        writeln!(doc, "| {} | {} |", e.seed, cells.join(" | "))?;
+    }
+    writeln!(
+        doc,
+        "\nZeroing or flipping W_L moves the mean fitness by at most 1 % for {negligible_w_l} of {} adapters: \
+         for those, finding 4 (the sign of W_L) says nothing about the adapter. Zeroing W_ω raises it by more \
+         than 1 % for {harmful_w_omega} of them: there the evolved angular-velocity reduction hurts on unseen \
+         scenarios.",
+        adapters.len()
+    )?;
+
     // 5. GNSS fix states (the paper's physical test, Fig. 8), as a transfer test.
     writeln!(
         doc,

@@ -314,6 +314,7 @@ fn reproduce_writes_the_document_and_its_figures() {
         "## Table II analog",
         "## The paper's findings, checked",
         "### Generalization",
+        "### Which genes matter (ablation)",
         "### GNSS fix states",
         "--seeds 2 --population 6",
     ] {
