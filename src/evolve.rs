@@ -5,7 +5,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Result, anyhow};
-use evoadapt_coordinator::model::RunInfo;
+use evoadapt_coordinator::model::{GenomeRecord, RunInfo};
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, convert};
 use evoadapt_sim::{Genome, Metrics, PreparedScenario};
 
@@ -151,10 +151,7 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
     let runs = store.list_runs(Some(campaign_id)).await?;
     let mut rows = Vec::new();
     for run in &runs {
-        let best = match run.validated_genome_id {
-            Some(genome_id) => Some(store.genome(genome_id).await?),
-            None => store.best_genomes(run.run_id, 1).await?.into_iter().next(),
-        };
+        let best = reported_genome(store, run).await?;
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         let baseline = baseline_metrics(&config)?;
         rows.push((run, best, baseline));
@@ -215,6 +212,15 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
         )?;
     }
     Ok(())
+}
+
+/// The genome a run reports: the one chosen on validation scenarios, or its best by training fitness when
+/// it was not validated; `None` before any generation has completed.
+pub(crate) async fn reported_genome(store: &Store, run: &RunInfo) -> Result<Option<GenomeRecord>> {
+    Ok(match run.validated_genome_id {
+        Some(genome_id) => Some(store.genome(genome_id).await?),
+        None => store.best_genomes(run.run_id, 1).await?.into_iter().next(),
+    })
 }
 
 /// The non-adapted baseline averaged over a run's generation-0 scenarios.

@@ -40,8 +40,7 @@ pub struct ReproduceArgs {
     threads: Option<usize>,
 }
 
-/// A run's chosen adapter: the genome it reports, chosen among the fittest of its last generation on
-/// validation scenarios the GA never saw (the best of its last generation if it was not validated).
+/// A run's chosen adapter: the genome it reports ([`crate::evolve::reported_genome`]).
 struct Evolved {
     seed: u64,
     record: GenomeRecord,
@@ -54,11 +53,7 @@ struct Evolved {
 async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
     let mut out = Vec::new();
     for run in store.list_runs(Some(campaign_id)).await? {
-        let chosen = match run.validated_genome_id {
-            Some(genome_id) => genome_id,
-            None => store.history(run.run_id).await?.last().context("a finished run has generations")?.best_genome_id,
-        };
-        let record = store.genome(chosen).await?;
+        let record = crate::evolve::reported_genome(store, &run).await?.context("a finished run has genomes")?;
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         out.push(Evolved {
             seed: run.seed,

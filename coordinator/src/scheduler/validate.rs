@@ -2,11 +2,11 @@
 //! ([`crate::campaign::ValidationPolicy`]). A pure function of the last generation and the run's
 //! configuration, computed off the lock with the rest of the last generation's completion.
 
-use evoadapt_sim::{Genome, PreparedScenario};
+use evoadapt_sim::{Genome, PreparedScenario, Scenario};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::GenomeId;
-use crate::scheduler::state::{RunState, ScenarioSlot};
+use crate::scheduler::state::RunState;
 use crate::store::{ValidationRow, WriteOp};
 
 /// The chosen genome, with what chose it.
@@ -52,13 +52,12 @@ pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<O
             break;
         }
     }
-    let slots: Vec<ScenarioSlot> = (0..policy.scenarios)
-        .map(|j| ScenarioSlot::prepare(last.config.validation_scenario(j)))
-        .collect::<Result<_>>()?;
-    let prepared: Vec<PreparedScenario> = slots
+    let scenarios: Vec<Scenario> = (0..policy.scenarios).map(|j| last.config.validation_scenario(j)).collect();
+    let prepared: Vec<PreparedScenario> = scenarios
         .iter()
-        .map(|slot| PreparedScenario::new(&slot.scenario).map_err(|e| CoordinatorError::InvalidConfig(e.to_string())))
+        .map(|scenario| PreparedScenario::new(scenario).map_err(|e| CoordinatorError::InvalidConfig(e.to_string())))
         .collect::<Result<_>>()?;
+    let hashes: Vec<String> = scenarios.iter().map(Scenario::content_hash).collect();
     let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
     let mut rows = Vec::with_capacity(candidates.len() * lanes.len());
     // (validation fitness, training fitness, id) of the best so far: higher fitnesses, then the lower id.
@@ -72,14 +71,15 @@ pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<O
         if better {
             best = Some((score, training, id));
         }
-        rows.extend(metrics.into_iter().zip(&slots).enumerate().map(|(j, (metrics, slot))| ValidationRow {
+        rows.extend(metrics.into_iter().zip(&hashes).enumerate().map(|(j, (metrics, hash))| ValidationRow {
             genome_id: id,
             scenario_index: j as u32,
-            scenario_hash: slot.hash.clone(),
+            scenario_hash: hash.clone(),
             metrics,
         }));
     }
     let Some((fitness, _, chosen)) = best else { return Ok(None) };
-    let scenarios = slots.into_iter().map(|slot| (slot.hash, slot.json)).collect();
+    let scenarios =
+        hashes.into_iter().zip(&scenarios).map(|(hash, scenario)| (hash, scenario.canonical_json())).collect();
     Ok(Some(Validated { scenarios, rows, chosen, fitness }))
 }

@@ -321,6 +321,14 @@ async fn insert_scenarios(tx: &mut SqliteConnection, scenarios: &[(String, Strin
     Ok(())
 }
 
+/// Binds the values of [`METRIC_COLUMNS`] (every numeric metric, then the stop reason) to a row.
+fn push_metrics<'q>(row: &mut sqlx::query_builder::Separated<'_, 'q, Sqlite, &'static str>, metrics: &Metrics) {
+    for value in metrics.numbers() {
+        row.push_bind(value);
+    }
+    row.push_bind(metrics.stop.name());
+}
+
 async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[EvaluationRow]) -> Result<()> {
     for chunk in rows.chunks(ROWS_PER_STATEMENT) {
         let mut q = QueryBuilder::<Sqlite>::new(format!(
@@ -329,10 +337,8 @@ async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[EvaluationRow]) -
         ));
         q.push_values(chunk, |mut row, e| {
             row.push_bind(e.genome_id).push_bind(e.scenario_index).push_bind(&e.scenario_hash);
-            for value in e.metrics.numbers() {
-                row.push_bind(value);
-            }
-            row.push_bind(e.metrics.stop.name()).push_bind(&e.worker_id).push_bind(e.attempt);
+            push_metrics(&mut row, &e.metrics);
+            row.push_bind(&e.worker_id).push_bind(e.attempt);
         });
         q.build().execute(&mut *tx).await?;
     }
@@ -404,10 +410,7 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                         .push_bind(v.genome_id)
                         .push_bind(v.scenario_index)
                         .push_bind(&v.scenario_hash);
-                    for value in v.metrics.numbers() {
-                        row.push_bind(value);
-                    }
-                    row.push_bind(v.metrics.stop.name());
+                    push_metrics(&mut row, &v.metrics);
                 });
                 q.build().execute(&mut *tx).await?;
             }
