@@ -7,8 +7,10 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::convert;
-use evoadapt_coordinator::model::{GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo};
-use evoadapt_coordinator::store::{CampaignInfo, Tainted};
+use evoadapt_coordinator::model::{
+    CampaignProgress, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, WorkerStatus,
+};
+use evoadapt_coordinator::store::{CampaignInfo, Page, Tainted};
 use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::tls::ClientTls;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
@@ -28,7 +30,9 @@ pub(crate) fn genome_id(id: u64) -> Result<GenomeId> {
     Ok(convert::genome_id_from(id, "genome id")?)
 }
 
-/// An open [`Location`]: every query answers the same from either.
+/// An open [`Location`]: every query answers the same from either. Cloning shares the connection or
+/// the pool.
+#[derive(Clone)]
 pub(crate) enum Backend {
     Live(Box<Client>),
     File(Store),
@@ -94,27 +98,40 @@ impl Backend {
         }
     }
 
-    /// A genome and its ancestors.
-    pub(crate) async fn lineage(&mut self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
+    /// A genome and its ancestors: all of them, or those at most `max_depth` generations of parents back.
+    pub(crate) async fn lineage(&mut self, genome_id: GenomeId, max_depth: Option<u32>) -> Result<Vec<GenomeRecord>> {
         match self {
             Backend::Live(c) => {
                 all_pages(c, |mut c, token| async move {
-                    let page = c.lineage(convert::lineage_request(genome_id, token)).await?.into_inner();
+                    let page = c.lineage(convert::lineage_request(genome_id, max_depth, token)).await?.into_inner();
                     Ok((convert::genomes_from(&page.genomes)?, page.next_page_token))
                 })
                 .await
             }
-            Backend::File(store) => Ok(store.lineage(genome_id).await?),
+            Backend::File(store) => Ok(store.lineage_page(genome_id, max_depth, Page::ALL).await?.0),
         }
     }
 
-    /// A run's best `limit` genomes.
-    pub(crate) async fn best(&mut self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
+    /// A run's genomes by fitness (of every generation or of one), `limit` (at most 1000) of them from
+    /// `offset` on, and whether more follow.
+    pub(crate) async fn best(
+        &mut self,
+        run_id: RunId,
+        generation: Option<u32>,
+        offset: u64,
+        limit: u32,
+    ) -> Result<(Vec<GenomeRecord>, bool)> {
         match self {
-            Backend::Live(c) => Ok(convert::genomes_from(
-                &c.best_genomes(convert::best_request(run_id, limit, String::new())).await?.get_ref().genomes,
-            )?),
-            Backend::File(store) => Ok(store.best_genomes(run_id, limit).await?),
+            Backend::Live(c) => {
+                let request = convert::best_request(run_id, limit, generation, convert::page_token(offset));
+                let page = c.best_genomes(request).await?.into_inner();
+                Ok((convert::genomes_from(&page.genomes)?, !page.next_page_token.is_empty()))
+            }
+            Backend::File(store) => {
+                let page = Page { offset, size: limit.clamp(1, convert::MAX_BEST) };
+                let (genomes, next) = store.best_genomes_page(run_id, generation, page).await?;
+                Ok((genomes, next.is_some()))
+            }
         }
     }
 
@@ -135,10 +152,40 @@ impl Backend {
     /// One genome (the first record of its lineage).
     pub(crate) async fn genome(&mut self, genome_id: GenomeId) -> Result<GenomeRecord> {
         match self {
-            Backend::Live(_) => {
-                self.lineage(genome_id).await?.into_iter().next().context("the coordinator answered an empty lineage")
-            }
+            // The genome comes first in its lineage; one generation of parents is the least asked for.
+            Backend::Live(_) => self
+                .lineage(genome_id, Some(1))
+                .await?
+                .into_iter()
+                .next()
+                .context("the coordinator answered an empty lineage"),
             Backend::File(store) => Ok(store.genome(genome_id).await?),
+        }
+    }
+}
+
+impl Backend {
+    /// A campaign's runs and evaluation counts.
+    pub(crate) async fn progress(&mut self, campaign_id: i64) -> Result<CampaignProgress> {
+        match self {
+            // The stream's first message is the progress now.
+            Backend::Live(c) => {
+                let mut stream = c.watch_campaign(convert::watch_request(campaign_id as u64)).await?.into_inner();
+                let first = stream.message().await?.context("the coordinator ended the progress stream at once")?;
+                Ok(convert::progress_from(&first)?)
+            }
+            Backend::File(store) => Ok(store.campaign_progress(campaign_id).await?),
+        }
+    }
+
+    /// Every worker: a live coordinator's view of them, or what the database file holds (with each
+    /// worker's stored results counted only when `count_stored`: that reads every evaluation).
+    pub(crate) async fn workers(&mut self, count_stored: bool) -> Result<Vec<WorkerStatus>> {
+        match self {
+            Backend::Live(c) => {
+                Ok(convert::workers_from(c.list_workers(convert::list_workers_request()).await?.get_ref()))
+            }
+            Backend::File(store) => Ok(store.worker_statuses(count_stored).await?),
         }
     }
 }

@@ -58,6 +58,11 @@ pub(crate) enum Command {
     ///
     /// Example: evoadapt cancel 3 --coordinator http://127.0.0.1:50051
     Cancel(RunControl),
+    /// Serve the browser dashboard of a database file (read-only, also while another process writes it)
+    /// or of a live coordinator.
+    ///
+    /// Example: evoadapt dashboard --db evoadapt.db --listen 127.0.0.1:8080
+    Dashboard(crate::dashboard::DashboardArgs),
     /// Regenerate docs/REPRODUCTION.md and its figures: the paper's experiment and findings, then
     /// generalization, per-generation paths and GNSS fix states.
     ///
@@ -211,6 +216,9 @@ pub(crate) struct EvolveArgs {
     /// Print the summary as JSON.
     #[arg(long)]
     pub(crate) json: bool,
+    /// Serve the browser dashboard on this address while the campaign runs (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    pub(crate) http: Option<SocketAddr>,
     #[command(flatten)]
     pub(crate) campaign: CampaignArgs,
 }
@@ -302,6 +310,10 @@ pub(crate) struct CoordinatorArgs {
     /// register again only with a certificate of the same subject (needs --tls-client-ca).
     #[arg(long, requires = "tls_client_ca")]
     pub(crate) bind_worker_names: bool,
+    /// Also serve the browser dashboard on this address (e.g. 127.0.0.1:8080); with a token, its pages
+    /// ask for it.
+    #[arg(long)]
+    pub(crate) http: Option<SocketAddr>,
 }
 
 #[derive(Debug, Args)]
@@ -452,6 +464,9 @@ pub(crate) struct RunQuery {
 pub(crate) struct GenomeQuery {
     /// Genome id.
     pub(crate) genome: u64,
+    /// Only ancestors up to this many generations of parents back (1: the parents) [default: all].
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..))]
+    pub(crate) depth: Option<u32>,
     #[command(flatten)]
     pub(crate) source: Source,
 }

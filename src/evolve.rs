@@ -19,7 +19,7 @@ use crate::serve::shutdown_signal;
 /// `evoadapt evolve`: runs (or continues) the campaign, then prints the summary.
 pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
     let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
-    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads, args.new).await?;
+    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads, args.new, args.http).await?;
     summary(&store, campaign_id, args.json).await?;
     crate::remote::no_failed_runs(&store.list_runs(Some(campaign_id)).await?)
 }
@@ -28,12 +28,14 @@ pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
 /// `threads` threads, talking gRPC as separate machines would. An unfinished campaign in `db` is continued;
 /// otherwise a finished campaign with exactly `spec`'s settings is reported as it is (unless `new`), and
 /// else `spec` starts a new one. Re-running a command therefore never repeats an experiment by accident.
-/// Returns the store (still readable) and the campaign id.
+/// With `http`, the dashboard is served there while the campaign runs. Returns the store (still readable)
+/// and the campaign id.
 pub(crate) async fn run_embedded(
     db: &std::path::Path,
     spec: Option<&CampaignSpec>,
     threads: Option<usize>,
     new: bool,
+    http: Option<SocketAddr>,
 ) -> Result<(Store, i64)> {
     // The embedded coordinator is the only writer of `db`; this function reads it only through it.
     let running = evoadapt_coordinator::start(CoordinatorConfig {
@@ -92,6 +94,18 @@ pub(crate) async fn run_embedded(
             response.campaign_id
         }
     };
+    let dashboard = match http {
+        Some(listen) => {
+            let dashboard = crate::dashboard::start_local(listen, running.scheduler.clone(), None).await?;
+            eprintln!(
+                "dashboard on http://{}/ while the campaign runs (afterwards: evoadapt dashboard --db {})",
+                dashboard.addr,
+                db.display()
+            );
+            Some(dashboard)
+        }
+        None => None,
+    };
     let (stop_workers, stopped) = tokio::sync::oneshot::channel::<()>();
     let worker = tokio::spawn(evoadapt_worker::run(
         worker_config(url.clone(), threads, Some("embedded".into())),
@@ -109,6 +123,9 @@ pub(crate) async fn run_embedded(
     };
     let elapsed = started.elapsed();
     let _ = stop_workers.send(());
+    if let Some(dashboard) = dashboard {
+        dashboard.stop().await?;
+    }
     if stopper.cause().is_some() {
         // The coordinator stopped by itself (a database write failed): its error is the one to report,
         // and the worker's undeliverable results are not worth waiting for.

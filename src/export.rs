@@ -217,7 +217,7 @@ pub async fn export(command: ExportCommand) -> Result<()> {
 }
 
 /// A ROS 2 parameter file (`ros2 run ... --ros-args --params-file FILE`).
-fn ros2_yaml(node: &str, resolved: &Resolved) -> String {
+pub(crate) fn ros2_yaml(node: &str, resolved: &Resolved) -> String {
     let origin = match &resolved.record {
         Some(r) => format!(
             "genome {} of run {}, generation {}, fitness {}",

@@ -10,6 +10,7 @@ use clap::Parser;
 
 mod backend;
 mod cli;
+mod dashboard;
 mod evolve;
 mod exit;
 mod export;
@@ -50,7 +51,11 @@ fn main() -> ExitCode {
             return ExitCode::from(ExitKind::Failure.code());
         }
     };
-    match runtime.block_on(dispatch(cli.command)) {
+    let result = runtime.block_on(dispatch(cli.command));
+    // Tasks still running in the background (an embedded worker delivering results to a coordinator that
+    // stopped) end with the runtime before the error is printed, so that the error is the last line.
+    runtime.shutdown_timeout(std::time::Duration::from_secs(1));
+    match result {
         Ok(()) => ExitCode::SUCCESS,
         Err(error) => {
             let kind = exit::kind_of(&error);
@@ -76,6 +81,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Resume(args) => remote::control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
         Command::Cancel(args) => remote::control(args, |mut c, r| Box::pin(async move { c.cancel_run(r).await })).await,
         Command::Reproduce(args) => reproduce::reproduce(args).await,
+        Command::Dashboard(args) => dashboard::dashboard(args).await,
         Command::Simulate(args) => replay::simulate(args).await,
         Command::Plot(command) => replay::plot(command).await,
         Command::Export(command) => export::export(command).await,
@@ -97,7 +103,7 @@ async fn dispatch(command: Command) -> Result<()> {
             Ok(())
         }
         Command::Lineage(args) => {
-            let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?).await?;
+            let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?, args.depth).await?;
             print_genomes(&genomes, args.source.json)
         }
         Command::Audit(args) => {
@@ -107,7 +113,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Best(args) => {
             let mut backend = args.source.location.open().await?;
             let run = backend.run(run_id(args.run)?).await?;
-            let genomes = backend.best(run.run_id, args.limit).await?;
+            let genomes = backend.best(run.run_id, None, 0, args.limit).await?.0;
             if !args.source.json {
                 output::print_reported(&run)?;
             }

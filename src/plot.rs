@@ -1,11 +1,14 @@
 //! Figures as SVG (plotters): fitness history (paper Fig. 6), trajectories against the path (Fig. 4),
-//! commands and uncertainty over time (Figs. 5 and 8), and a path with its start and end (Fig. 3).
+//! commands and uncertainty over time (Figs. 5 and 8), and a path with its start and end (Fig. 3); for
+//! the dashboard also one run's history with its spread, cross-track error over time with the degraded
+//! localization shaded, adaptation curves drawn from the genes, and a population's genes in parallel
+//! coordinates.
 //!
 //! Every function returns the SVG document as a string; the command line writes it to a file.
 
 use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::GenerationSummary;
-use evoadapt_sim::TraceRow;
+use evoadapt_sim::{Condition, GENE_BOUNDS, GENE_NAMES, Genome, TraceRow};
 use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
@@ -58,6 +61,24 @@ fn range(values: impl Iterator<Item = f64>) -> std::ops::Range<f64> {
     (lo - pad)..(hi + pad)
 }
 
+/// Fitness against generation 0..=`generations`, with its mesh drawn: the axes of every history chart.
+fn fitness_axes<'a, 'b>(
+    root: &'a DrawingArea<SVGBackend<'b>, plotters::coord::Shift>,
+    title: &str,
+    generations: u32,
+    y: std::ops::Range<f64>,
+) -> Result<Chart<'a, 'b>> {
+    let mut chart = ChartBuilder::on(root)
+        .caption(title, ("sans-serif", 22))
+        .margin(16)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..f64::from(generations), y)
+        .map_err(plot_error)?;
+    chart.configure_mesh().x_desc("generation").y_desc("fitness").draw().map_err(plot_error)?;
+    Ok(chart)
+}
+
 /// Max and mean fitness per generation, one pair of series per run.
 pub fn fitness_history(runs: &[(String, Vec<GenerationSummary>)]) -> Result<String> {
     let mut svg = String::new();
@@ -66,14 +87,8 @@ pub fn fitness_history(runs: &[(String, Vec<GenerationSummary>)]) -> Result<Stri
         root.fill(&WHITE).map_err(plot_error)?;
         let generations = runs.iter().flat_map(|r| r.1.iter().map(|g| g.generation)).max().unwrap_or(1).max(1);
         let y = range(runs.iter().flat_map(|r| r.1.iter().flat_map(|g| [g.best_fitness, g.mean_fitness])));
-        let mut chart = ChartBuilder::on(&root)
-            .caption("Fitness history: max (solid) and mean (dashed) per generation", ("sans-serif", 22))
-            .margin(16)
-            .x_label_area_size(40)
-            .y_label_area_size(60)
-            .build_cartesian_2d(0f64..f64::from(generations), y)
-            .map_err(plot_error)?;
-        chart.configure_mesh().x_desc("generation").y_desc("fitness").draw().map_err(plot_error)?;
+        let title = "Fitness history: max (solid) and mean (dashed) per generation";
+        let mut chart = fitness_axes(&root, title, generations, y)?;
         for (i, (label, history)) in runs.iter().enumerate() {
             let color = COLORS[i % COLORS.len()];
             let max: Vec<(f64, f64)> = history.iter().map(|g| (f64::from(g.generation), g.best_fitness)).collect();
@@ -198,6 +213,183 @@ pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
                 line(&mut chart, thinned(rows).map(|r| (r.t, f(r))).collect(), *color, 1, name)?;
             }
             legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// One run's history: best, mean and worst fitness per generation, and mean ± one standard deviation
+/// shaded.
+pub fn run_history(history: &[GenerationSummary], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let generations = history.iter().map(|g| g.generation).max().unwrap_or(1).max(1);
+        let y = range(history.iter().flat_map(|g| {
+            [g.best_fitness, g.min_fitness, g.mean_fitness - g.std_fitness, g.mean_fitness + g.std_fitness]
+        }));
+        let mut chart = fitness_axes(&root, title, generations, y)?;
+        let x = |g: &GenerationSummary| f64::from(g.generation);
+        let band: Vec<(f64, f64)> = history
+            .iter()
+            .map(|g| (x(g), g.mean_fitness + g.std_fitness))
+            .chain(history.iter().rev().map(|g| (x(g), g.mean_fitness - g.std_fitness)))
+            .collect();
+        chart
+            .draw_series(std::iter::once(Polygon::new(band, COLORS[0].mix(0.15).filled())))
+            .map_err(plot_error)?
+            .label("mean ± std")
+            .legend(|(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], COLORS[0].mix(0.15).filled()));
+        line(&mut chart, history.iter().map(|g| (x(g), g.best_fitness)).collect(), COLORS[1], 2, "best")?;
+        line(&mut chart, history.iter().map(|g| (x(g), g.mean_fitness)).collect(), COLORS[0], 2, "mean")?;
+        line(&mut chart, history.iter().map(|g| (x(g), g.min_fitness)).collect(), COLORS[5], 1, "worst")?;
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Whether localization is degraded at a tick: an outage, an RTK float or a single-point solution.
+fn degraded(condition: Condition) -> bool {
+    matches!(condition, Condition::Outage | Condition::RtkFloat | Condition::SinglePoint)
+}
+
+/// Cross-track error over time of each trace, with the intervals in which the first trace's localization
+/// was degraded shaded.
+pub fn cross_track(traces: &[(String, &[TraceRow])], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 / 2 + 80)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let t_end = traces.iter().filter_map(|t| t.1.last()).map(|r| r.t).fold(1e-3, f64::max);
+        let y = range(traces.iter().flat_map(|t| t.1.iter().map(|r| r.cross_track_m)).chain([0.0]));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(12)
+            .x_label_area_size(36)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..t_end, y.clone())
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("time (s)").y_desc("cross-track error (m)").draw().map_err(plot_error)?;
+        if let Some((_, rows)) = traces.first() {
+            let mut intervals = Vec::new();
+            let mut start = None;
+            for r in *rows {
+                match (degraded(r.condition), start) {
+                    (true, None) => start = Some(r.t),
+                    (false, Some(s)) => {
+                        intervals.push((s, r.t));
+                        start = None;
+                    }
+                    _ => {}
+                }
+            }
+            if let (Some(s), Some(last)) = (start, rows.last()) {
+                intervals.push((s, last.t));
+            }
+            let shade = RGBColor(120, 120, 120).mix(0.18).filled();
+            chart
+                .draw_series(intervals.iter().map(|&(a, b)| Rectangle::new([(a, y.start), (b, y.end)], shade)))
+                .map_err(plot_error)?
+                .label("localization degraded")
+                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade));
+        }
+        for (i, (label, rows)) in traces.iter().enumerate() {
+            let points = thinned(rows).map(|r| (r.t, r.cross_track_m)).collect();
+            line(&mut chart, points, COLORS[i % COLORS.len()], 1, label)?;
+        }
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// What each genome makes of uncertainty u in 0..=`u_max`: v̂/v, ω̂/ω and the look-ahead, from its genes.
+pub fn adaptation_curves(genomes: &[(String, Genome)], u_max: f64) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 / 2 + 60)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let panels = root.split_evenly((1, 3));
+        let us: Vec<f64> = (0..=200).map(|i| u_max * f64::from(i) / 200.0).collect();
+        type Curve = fn(&Genome, f64) -> f64;
+        let specs: [(&str, Curve); 3] = [
+            ("v̂ / v", |g, u| g.twist(1.0, 1.0, u).0),
+            ("ω̂ / ω", |g, u| g.twist(1.0, 1.0, u).1),
+            ("look-ahead L (m)", |g, u| g.lookahead(u)),
+        ];
+        for (panel, (label, curve)) in panels.iter().zip(specs) {
+            let y = range(genomes.iter().flat_map(|(_, g)| us.iter().map(move |&u| curve(g, u))).chain([0.0]));
+            let mut chart = ChartBuilder::on(panel)
+                .caption(label, ("sans-serif", 18))
+                .margin(10)
+                .x_label_area_size(36)
+                .y_label_area_size(50)
+                .build_cartesian_2d(0f64..u_max, y)
+                .map_err(plot_error)?;
+            chart.configure_mesh().x_desc("u = ‖Σ‖_F").draw().map_err(plot_error)?;
+            for (i, (name, genome)) in genomes.iter().enumerate() {
+                line(
+                    &mut chart,
+                    us.iter().map(|&u| (u, curve(genome, u))).collect(),
+                    COLORS[i % COLORS.len()],
+                    2,
+                    name,
+                )?;
+            }
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// A population's nine genes in parallel coordinates, each axis spanning its gene's bounds, each genome a
+/// line coloured from blue (lowest fitness) to red (highest).
+pub fn parallel_genes(genomes: &[(Genome, f64)], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 * 3 / 4)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(16)
+            .x_label_area_size(36)
+            .y_label_area_size(40)
+            .build_cartesian_2d(-0.3f64..(GENE_NAMES.len() as f64 - 0.7), 0f64..1f64)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .disable_x_mesh()
+            .x_labels(GENE_NAMES.len())
+            .x_label_formatter(&|x| GENE_NAMES.get(x.round() as usize).copied().unwrap_or("").to_owned())
+            .y_desc("position within the gene's bounds")
+            .draw()
+            .map_err(plot_error)?;
+        let (lo, hi) =
+            genomes.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), g| (lo.min(g.1), hi.max(g.1)));
+        let span = if hi > lo { hi - lo } else { 1.0 };
+        // Fittest last, so that they are drawn on top.
+        let mut ordered: Vec<&(Genome, f64)> = genomes.iter().collect();
+        ordered.sort_by(|a, b| a.1.total_cmp(&b.1));
+        for (genome, fitness) in ordered {
+            let t = (fitness - lo) / span;
+            let color = RGBColor((40.0 + 200.0 * t) as u8, 70, (230.0 - 200.0 * t) as u8);
+            let points: Vec<(f64, f64)> = genome
+                .to_array()
+                .iter()
+                .zip(GENE_BOUNDS)
+                .enumerate()
+                .map(|(i, (v, (min, max)))| (i as f64, ((v - min) / (max - min)).clamp(0.0, 1.0)))
+                .collect();
+            chart.draw_series(LineSeries::new(points, color.mix(0.6).stroke_width(1))).map_err(plot_error)?;
+        }
+        for i in 0..GENE_NAMES.len() {
+            chart
+                .draw_series(LineSeries::new([(i as f64, 0.0), (i as f64, 1.0)], BLACK.stroke_width(1)))
+                .map_err(plot_error)?;
         }
         root.present().map_err(plot_error)?;
     }

@@ -80,6 +80,18 @@ fn read_structured<T: serde::de::DeserializeOwned>(path: &Path, what: &str) -> R
     parsed.map_err(|e| CliError::bad_input(format!("{what} file {}: {e}", path.display())).into())
 }
 
+impl Resolved {
+    /// A stored genome, without its run's scenario.
+    pub(crate) fn stored(record: GenomeRecord) -> Resolved {
+        Resolved {
+            label: format!("genome {}", record.genome_id),
+            genome: record.genes,
+            run_scenario: None,
+            record: Some(record),
+        }
+    }
+}
+
 impl GenomeSource {
     /// The named genome: from a file, the store, or the baseline.
     pub(crate) async fn resolve(&self) -> Result<Resolved> {
@@ -171,7 +183,7 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
-fn trace_csv(trace: &[TraceRow]) -> String {
+pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
     let header = [
         "t",
         "true_x",

@@ -12,7 +12,7 @@ use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store}
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
     Condition, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION, Scenario, Schedule,
-    StopReason,
+    StopReason, VehicleParams,
 };
 
 use crate::plot;
@@ -79,12 +79,15 @@ async fn training_best(store: &Store, campaign_id: i64, reported: &[Evolved]) ->
     Ok(out)
 }
 
+/// A campaign of the paper's setup: one scenario per genome, as the paper scored its genomes (the
+/// product's default K is larger; the K study below is why).
 fn spec(args: &ReproduceArgs, name: &str, regime: PathRegime) -> CampaignSpec {
     CampaignSpec {
         name: name.into(),
         seeds: (1..=args.seeds).collect(),
         ga: GaConfig { population: args.population, generations: args.generations, ..GaConfig::default() },
         path_regime: regime,
+        scenarios_per_genome: 1,
         ..CampaignSpec::default()
     }
 }
@@ -114,6 +117,9 @@ fn held_out(n: u64) -> Vec<Scenario> {
         })
         .collect()
 }
+
+/// The numbers of scenarios per genome compared in the K study (1 is the paper's setup).
+const SCENARIOS_PER_GENOME_STUDIED: [u32; 4] = [1, 2, 4, 8];
 
 /// Below this speed the vehicle counts as stopped, m/s.
 const STOPPED_BELOW_M_S: f64 = 0.05;
@@ -214,7 +220,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     // 1. Table II analog.
     let paper = spec(args, "paper", PathRegime::Fixed);
     let (store, campaign) =
-        crate::evolve::run_embedded(&work.join("paper.db"), Some(&paper), args.threads, false).await?;
+        crate::evolve::run_embedded(&work.join("paper.db"), Some(&paper), args.threads, false, None).await?;
     let adapters = evolved(&store, campaign).await?;
     let provenance = format!(
         "*Produced by `{command}` (`{SIM_VERSION}`): {} seeds × population {} × {} generations.*\n",
@@ -341,6 +347,63 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         )?;
     }
 
+    writeln!(
+        doc,
+        "\n6. **How they do it: stopping, and the curvature of the adapted twist.** The controller turns the adapted twist \
+         (v̂, ω̂) into a steering angle δ = atan(wheelbase·ω̂/|v̂|) (the paper's two-stage design), so an \
+         adapter that cuts v more than ω raises the commanded curvature ω̂/v̂ above pure pursuit's ω/v: it \
+         steers harder, up to the vehicle's limit of {:.0}°. And an adapter that cuts v to zero while u is \
+         high simply waits for the localization to recover: standing still, it neither drifts off the path \
+         nor loses distance it would have to cover blind. Each run's adapter on its own scenario: share of \
+         control ticks stopped (speed < {STOPPED_BELOW_M_S} m/s); over the ticks where it cut v (v̂ < v) \
+         while turning, the median curvature gain (ω̂/v̂)/(ω/v) and the share with the steering command at \
+         the limit:\n",
+        VehicleParams::default().max_steering_rad.to_degrees()
+    )?;
+    writeln!(doc, "| seed | stopped | v cut while turning | median curvature gain | steering at the limit |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let (mut mostly_stopped, mut harder, mut at_limit) = (0, 0, 0);
+    for e in &adapters {
+        let vehicle = &e.run_scenario.vehicle;
+        let (_, trace) = PreparedScenario::new(&e.run_scenario)?.evaluate_traced(&e.record.genes)?;
+        let stopped = trace.iter().filter(|r| r.speed < STOPPED_BELOW_M_S).count();
+        let cut: Vec<_> = trace
+            .iter()
+            .filter(|r| r.v_adapted < r.v_command && r.v_adapted > 1e-6 && r.omega_command.abs() > 1e-6)
+            .collect();
+        let mut gains: Vec<f64> =
+            cut.iter().map(|r| (r.omega_adapted.abs() / r.v_adapted) / (r.omega_command.abs() / r.v_command)).collect();
+        gains.sort_by(f64::total_cmp);
+        let median = gains.get(gains.len() / 2).copied();
+        let saturated = cut
+            .iter()
+            .filter(|r| vehicle.wheelbase_m * r.omega_adapted.abs() / r.v_adapted >= vehicle.max_steering_rad.tan())
+            .count();
+        let share = |n: usize, of: usize| 100.0 * n as f64 / of.max(1) as f64;
+        mostly_stopped += usize::from(share(stopped, trace.len()) >= 15.0);
+        harder += usize::from(median.is_some_and(|g| g > 1.0));
+        at_limit += usize::from(saturated > 0);
+        writeln!(
+            doc,
+            "| {} | {:.0} % | {:.0} % of ticks | {} | {:.0} % |",
+            e.seed,
+            share(stopped, trace.len()),
+            share(cut.len(), trace.len()),
+            median.map_or_else(|| "—".to_owned(), |g| format!("{g:.1}×")),
+            share(saturated, cut.len())
+        )?;
+    }
+    writeln!(
+        doc,
+        "\n{mostly_stopped} of {n} adapters stand still at least 15 % of the time: their main tool is to stop \
+         and wait for the localization to recover, not to drive carefully through the outage. {harder} of {n} \
+         steer harder than pure pursuit while they slow down (median gain above 1), {at_limit} of them at times \
+         up to the steering limit; the others cut ω at least as much as v. Both follow from the paper's \
+         two-stage design and are worth knowing before deploying an adapter on a vehicle whose stopping or \
+         steering behaves otherwise.",
+        n = adapters.len()
+    )?;
+
     // 3. Figures.
     let mut series = Vec::new();
     for run in store.list_runs(Some(campaign)).await? {
@@ -395,7 +458,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let held_prepared: Vec<PreparedScenario> = held.iter().map(PreparedScenario::new).collect::<Result<_, _>>()?;
     let per_generation = spec(args, "per-generation paths", PathRegime::PerGeneration);
     let (pg_store, pg_campaign) =
-        crate::evolve::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads, false)
+        crate::evolve::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads, false, None)
             .await?;
     let pg_adapters = evolved(&pg_store, pg_campaign).await?;
     writeln!(doc, "## Past the paper\n\n{provenance}")?;
@@ -487,6 +550,77 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
          scenarios.",
         adapters.len()
     )?;
+
+    // 4c. How many scenarios per genome: the same campaign scored on K noise seeds per genome.
+    writeln!(
+        doc,
+        "\n### How many scenarios per genome (K)\n\nThe fixed-path campaign again with each genome scored on K \
+         scenarios (the default path with K noise seeds; fitness the mean over them), K = {}. Each run \
+         reports its adapter as above (validation on unseen scenarios); all {} runs' adapters are pooled on \
+         the {} held-out scenarios ({} trials per K). Evaluations stored measures the cost: simulation time \
+         grows with it.\n",
+        SCENARIOS_PER_GENOME_STUDIED.map(|k| k.to_string()).join(", "),
+        args.seeds,
+        held.len(),
+        args.seeds as usize * held.len()
+    )?;
+    writeln!(
+        doc,
+        "| K | evaluations stored | completed | 95 % interval | mean distance | mean avg. cross-track | mean fitness |"
+    )?;
+    writeln!(doc, "|---|---|---|---|---|---|---|")?;
+    let mut pooled_by_k = Vec::new();
+    for k in SCENARIOS_PER_GENOME_STUDIED {
+        let (k_store, k_campaign) = if k == 1 {
+            (store.clone(), campaign)
+        } else {
+            let k_spec = CampaignSpec { scenarios_per_genome: k, ..spec(args, &format!("K = {k}"), PathRegime::Fixed) };
+            crate::evolve::run_embedded(&work.join(format!("k{k}.db")), Some(&k_spec), args.threads, false, None)
+                .await?
+        };
+        let (stored, _) = k_store.campaign_evaluation_counts(k_campaign).await?;
+        let (mut completed, mut trials, mut distance, mut xte, mut fitness) = (0, 0, 0.0, 0.0, 0.0);
+        for e in evolved(&k_store, k_campaign).await? {
+            for scenario in &held_prepared {
+                let m = scenario.evaluate(&e.record.genes)?;
+                completed += usize::from(m.stop != StopReason::Aborted);
+                trials += 1;
+                distance += m.distance_m;
+                xte += m.mean_cross_track_m;
+                fitness += m.fitness;
+            }
+        }
+        let n = trials.max(1) as f64;
+        let (low, high) = wilson_95(completed, trials);
+        writeln!(
+            doc,
+            "| {k} | {stored} | {completed}/{trials} | {low:.0}–{high:.0} % | {:.1} m | {:.3} m | {:.1} |",
+            distance / n,
+            xte / n,
+            fitness / n
+        )?;
+        pooled_by_k.push((k, completed, trials, low, high));
+    }
+    let default_k = evoadapt_coordinator::CampaignSpec::default().scenarios_per_genome;
+    // The smallest K among those that completed the most, against the default.
+    let best = pooled_by_k.iter().max_by_key(|p| (p.1, std::cmp::Reverse(p.0)));
+    if let (Some(best), Some(chosen)) = (best, pooled_by_k.iter().find(|p| p.0 == default_k)) {
+        let verdict = if chosen.0 == best.0 {
+            String::new()
+        } else if chosen.4 >= best.3 {
+            " — within the 95 % interval of the best: more simulation would buy no completion this test can tell \
+             apart"
+                .to_owned()
+        } else {
+            format!(" — outside the best's 95 % interval: K = {} generalizes measurably better here", best.0)
+        };
+        writeln!(
+            doc,
+            "\nThe most held-out scenarios were completed with K = {} ({}/{}; the smallest K that did); \
+             evoadapt's default, K = {default_k} (the paper's experiment above is K = 1), completed {}/{}{verdict}.",
+            best.0, best.1, best.2, chosen.1, chosen.2,
+        )?;
+    }
 
     // 5. GNSS fix states (the paper's physical test, Fig. 8), as a transfer test.
     writeln!(

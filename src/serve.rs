@@ -9,15 +9,29 @@ use crate::progress;
 
 /// `evoadapt coordinator`: serves until SIGINT/SIGTERM or a fatal database error.
 pub(crate) async fn coordinator(args: CoordinatorArgs) -> Result<()> {
-    let running = evoadapt_coordinator::start(args.config()?).await?;
+    let config = args.config()?;
+    let token = config.token.clone();
+    let running = evoadapt_coordinator::start(config).await?;
     eprintln!("coordinator listening on {}", running.addr);
+    let dashboard = match args.http {
+        Some(listen) => {
+            let dashboard = crate::dashboard::start_local(listen, running.scheduler.clone(), token).await?;
+            eprintln!("dashboard on http://{}/", dashboard.addr);
+            Some(dashboard)
+        }
+        None => None,
+    };
     let stopper = running.stopper();
     tokio::spawn(async move {
         shutdown_signal().await;
         stopper.stop();
     });
     let scheduler = running.scheduler.clone();
-    running.wait().await?;
+    let stopped = running.wait().await;
+    if let Some(dashboard) = dashboard {
+        dashboard.stop().await?;
+    }
+    stopped?;
     eprintln!(
         "coordinator stopped: {} results confirmed by other workers, {} by its own evaluation",
         scheduler.cross_checked_count(),

@@ -5,6 +5,7 @@
 mod common;
 
 use common::*;
+use evoadapt_coordinator::campaign::DEFAULT_SCENARIOS_PER_GENOME;
 use evoadapt_proto::auth::{ClientAuth, Token};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
@@ -152,7 +153,7 @@ fn the_api_keeps_its_documented_promises() {
         let (mut paged, mut token) = (Vec::new(), String::new());
         loop {
             let page = campaigns
-                .lineage(pb::LineageRequest { genome_id, page_size: 1, page_token: token })
+                .lineage(pb::LineageRequest { genome_id, page_size: 1, page_token: token, ..Default::default() })
                 .await
                 .expect("page")
                 .into_inner();
@@ -164,6 +165,41 @@ fn the_api_keeps_its_documented_promises() {
             token = page.next_page_token;
         }
         assert_eq!(paged, whole.genomes);
+        // max_depth keeps the genomes reachable within that many parent steps, computed here from the
+        // whole lineage, in the same order.
+        for depth in 1..=2u32 {
+            let mut within = std::collections::BTreeSet::from([genome_id]);
+            for _ in 0..depth {
+                let next: Vec<u64> = whole
+                    .genomes
+                    .iter()
+                    .filter(|g| within.contains(&g.genome_id))
+                    .flat_map(|g| g.parent_ids.clone())
+                    .collect();
+                within.extend(next);
+            }
+            let bounded = campaigns
+                .lineage(pb::LineageRequest { genome_id, max_depth: depth, ..Default::default() })
+                .await
+                .expect("bounded lineage")
+                .into_inner();
+            let expected: Vec<_> = whole.genomes.iter().filter(|g| within.contains(&g.genome_id)).cloned().collect();
+            assert_eq!(bounded.genomes, expected, "depth {depth}");
+        }
+        // One generation's population, by fitness, is the whole run's listing restricted to it.
+        let of_generation = campaigns
+            .best_genomes(pb::BestGenomesRequest {
+                run_id: created.run_ids[0],
+                limit: 1000,
+                generation: Some(1),
+                ..Default::default()
+            })
+            .await
+            .expect("one generation")
+            .into_inner();
+        let expected: Vec<_> = all.genomes.iter().filter(|g| g.generation == 1).cloned().collect();
+        assert!(!expected.is_empty());
+        assert_eq!(of_generation.genomes, expected);
         let history =
             |page_token: &str| pb::HistoryRequest { run_id: run.run_id, page_size: 1, page_token: page_token.into() };
         let first = campaigns.fitness_history(history("")).await.expect("history").into_inner();
@@ -177,7 +213,12 @@ fn the_api_keeps_its_documented_promises() {
         let (mut best_paged, mut token) = (Vec::new(), String::new());
         loop {
             let page = campaigns
-                .best_genomes(pb::BestGenomesRequest { run_id: run.run_id, limit: 3, page_token: token })
+                .best_genomes(pb::BestGenomesRequest {
+                    run_id: run.run_id,
+                    limit: 3,
+                    page_token: token,
+                    ..Default::default()
+                })
                 .await
                 .expect("best page")
                 .into_inner();
@@ -200,9 +241,9 @@ fn the_api_keeps_its_documented_promises() {
             }
             token = page.next_page_token;
         }
-        // Population 4 with K = 1 over 2 generations: 8 evaluations, each once, in key order.
+        // Population 4 with the default K over 2 generations: 8 K evaluations, each once, in key order.
         let keys: Vec<(u64, u32)> = listed.iter().map(|e| (e.genome_id, e.scenario_index)).collect();
-        assert_eq!(keys.len(), 8, "{keys:?}");
+        assert_eq!(keys.len(), 8 * DEFAULT_SCENARIOS_PER_GENOME as usize, "{keys:?}");
         assert!(keys.windows(2).all(|w| w[0] < w[1]), "ordered, no repeats: {keys:?}");
         assert!(listed.iter().all(|e| e.metrics.is_some() && !e.worker_id.is_empty() && !e.scenario_hash.is_empty()));
         assert!(listed.iter().any(|e| e.confirmed), "the coordinator confirmed the best ones");

@@ -182,7 +182,8 @@ fn exports_in_every_format() {
     let v: serde_json::Value = serde_json::from_slice(&genomes.stdout).expect("json");
     assert_eq!(v.as_array().map(Vec::len), Some(18), "6 genomes × 3 generations");
     let evaluations = run_cli(&["export", "evaluations", "1", "--db", s(db)]);
-    assert_eq!(stdout(&evaluations).lines().count(), 1 + 18);
+    let k = evoadapt_coordinator::campaign::DEFAULT_SCENARIOS_PER_GENOME as usize;
+    assert_eq!(stdout(&evaluations).lines().count(), 1 + 18 * k, "6 genomes × 3 generations × K scenarios");
     let history = run_cli(&["export", "history", "2", "--db", s(db), "--format", "csv"]);
     assert_eq!(stdout(&history).lines().count(), 1 + 3);
     let ros = run_cli(&["export", "ros2", "--genome-id", &best_genome(db), "--db", s(db), "--node", "adapter"]);

@@ -185,6 +185,13 @@ impl FitnessAggregate {
     }
 }
 
+/// K by default. Measured by `evoadapt reproduce` (docs/REPRODUCTION.md, "How many scenarios per
+/// genome"): the paper's setup, K = 1, lets a genome win on one lucky noise seed — its five seeds'
+/// validation-chosen adapters completed 437 of 500 held-out scenarios (84–90 %) — while K = 2 completed
+/// all 500 (99–100 %), as did K = 4 and 8 at two and four times the simulation. Two is the smallest K that
+/// buys the robustness; the paper's experiment itself is `--scenarios-per-genome 1`.
+pub const DEFAULT_SCENARIOS_PER_GENOME: u32 = 2;
+
 /// What a user submits: seeds × paths × variants, with GA settings. Serde form is the TOML campaign file.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -282,7 +289,8 @@ impl Default for VerificationPolicy {
 }
 
 impl Default for CampaignSpec {
-    /// The paper's experiment: 5 seeds, population 50, 25 generations, the default scenario.
+    /// The paper's experiment (5 seeds, population 50, 25 generations, the default scenario) with each
+    /// genome scored on [`DEFAULT_SCENARIOS_PER_GENOME`] noise seeds.
     fn default() -> Self {
         Self {
             name: "paper".into(),
@@ -291,7 +299,7 @@ impl Default for CampaignSpec {
             scenarios: Vec::new(),
             path_seeds: Vec::new(),
             ga: GaConfig::default(),
-            scenarios_per_genome: 1,
+            scenarios_per_genome: DEFAULT_SCENARIOS_PER_GENOME,
             fitness_aggregate: FitnessAggregate::Mean,
             path_regime: PathRegime::Fixed,
             initial_genomes: Vec::new(),

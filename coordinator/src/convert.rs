@@ -13,7 +13,9 @@ use crate::campaign::{
     VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
+use crate::model::{
+    CampaignProgress, EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus, WorkerStatus,
+};
 use crate::scheduler::{Grant, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
 use crate::store::Page;
 use evoadapt_proto::auth::SessionSecret;
@@ -433,15 +435,24 @@ pub fn caller_from(worker_id: &str, session_secret: &str) -> Result<WorkerSessio
 
 /// A campaign's progress to the wire: the runs, the evaluations stored for them so far and in all, and
 /// their generations done and in all.
-pub fn progress_to(runs: &[RunInfo], evaluations_done: u64, evaluations_total: u64) -> pb::CampaignProgress {
+pub fn progress_to(progress: &CampaignProgress) -> pb::CampaignProgress {
     pb::CampaignProgress {
-        runs: runs.iter().map(listed_run_to).collect(),
-        evaluations_done,
-        finished: runs.iter().all(|r| r.status.is_final()),
-        evaluations_total,
-        generations_done: runs.iter().map(|r| u64::from(r.generations_done)).sum(),
-        generations_total: runs.iter().map(|r| u64::from(r.generations)).sum(),
+        runs: progress.runs.iter().map(listed_run_to).collect(),
+        evaluations_done: progress.evaluations_done,
+        finished: progress.finished(),
+        evaluations_total: progress.evaluations_total,
+        generations_done: progress.generations_done(),
+        generations_total: progress.generations_total(),
     }
+}
+
+/// A campaign's progress from the wire.
+pub fn progress_from(progress: &pb::CampaignProgress) -> Result<CampaignProgress> {
+    Ok(CampaignProgress {
+        runs: progress.runs.iter().map(run_from).collect::<Result<_>>()?,
+        evaluations_done: progress.evaluations_done,
+        evaluations_total: progress.evaluations_total,
+    })
 }
 
 /// A list of runs to the wire.
@@ -466,6 +477,8 @@ pub fn lineage_to(genomes: &[GenomeRecord], next: Option<u64>) -> pb::LineageRes
 pub const DEFAULT_PAGE_SIZE: u32 = 1000;
 /// See [`DEFAULT_PAGE_SIZE`].
 pub const MAX_PAGE_SIZE: u32 = 10_000;
+/// Largest `BestGenomes` answer.
+pub const MAX_BEST: u32 = 1000;
 
 /// A page from a request's size and token (an offset, opaque to clients).
 pub fn page_from(page_size: u32, page_token: &str) -> Result<Page> {
@@ -483,6 +496,12 @@ pub fn page_from(page_size: u32, page_token: &str) -> Result<Page> {
 /// The next page's token (empty after the last page).
 fn token_to(next: Option<u64>) -> String {
     next.map(|offset| offset.to_string()).unwrap_or_default()
+}
+
+/// The token of the page that starts `offset` items in (empty for the first), for clients that jump to
+/// a page rather than follow `next_page_token`.
+pub fn page_token(offset: u64) -> String {
+    if offset == 0 { String::new() } else { token_to(Some(offset)) }
 }
 
 /// A page of best genomes to the wire, with the limit that was applied.
@@ -535,9 +554,15 @@ pub fn list_runs_request(campaign_id: Option<i64>) -> pb::ListRunsRequest {
     pb::ListRunsRequest { campaign_id: campaign_id.map_or(0, |id| id as u64) }
 }
 
-/// The request for a genome's lineage.
-pub fn lineage_request(genome_id: GenomeId, page_token: String) -> pb::LineageRequest {
-    pb::LineageRequest { genome_id: genome_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
+/// The request for a genome's lineage: every ancestor, or those at most `max_depth` generations of
+/// parents back.
+pub fn lineage_request(genome_id: GenomeId, max_depth: Option<u32>, page_token: String) -> pb::LineageRequest {
+    pb::LineageRequest {
+        genome_id: genome_id.0 as u64,
+        page_size: MAX_PAGE_SIZE,
+        page_token,
+        max_depth: max_depth.unwrap_or(0),
+    }
 }
 
 /// The request for a page of a run's fitness history.
@@ -545,9 +570,9 @@ pub fn history_request(run_id: RunId, page_token: String) -> pb::HistoryRequest 
     pb::HistoryRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
 }
 
-/// The request for a page of a run's best genomes.
-pub fn best_request(run_id: RunId, limit: u32, page_token: String) -> pb::BestGenomesRequest {
-    pb::BestGenomesRequest { run_id: run_id.0 as u64, limit, page_token }
+/// The request for a page of a run's best genomes, of every generation or of one.
+pub fn best_request(run_id: RunId, limit: u32, generation: Option<u32>, page_token: String) -> pb::BestGenomesRequest {
+    pb::BestGenomesRequest { run_id: run_id.0 as u64, limit, page_token, generation }
 }
 
 /// The request for a page of a run's audit.
@@ -658,6 +683,51 @@ pub fn campaigns_from(response: &pb::ListCampaignsResponse) -> Vec<crate::store:
 /// The request listing campaigns.
 pub fn list_campaigns_request() -> pb::ListCampaignsRequest {
     pb::ListCampaignsRequest {}
+}
+
+/// The workers to the wire.
+pub fn workers_to(workers: &[WorkerStatus]) -> pb::ListWorkersResponse {
+    pb::ListWorkersResponse {
+        workers: workers
+            .iter()
+            .map(|w| pb::Worker {
+                worker_id: w.id.clone(),
+                name: w.name.clone(),
+                threads: w.threads,
+                certificate_subject: w.certificate_subject.clone().unwrap_or_default(),
+                last_seen_seconds: w.last_seen_s,
+                registered_seconds: w.registered_s.unwrap_or(0.0),
+                leases: w.leases,
+                accepted: w.accepted.unwrap_or(0),
+                quarantined: w.quarantined.clone().unwrap_or_default(),
+            })
+            .collect(),
+    }
+}
+
+/// The workers from the wire.
+pub fn workers_from(response: &pb::ListWorkersResponse) -> Vec<WorkerStatus> {
+    let nonempty = |s: &String| (!s.is_empty()).then(|| s.clone());
+    response
+        .workers
+        .iter()
+        .map(|w| WorkerStatus {
+            id: w.worker_id.clone(),
+            name: w.name.clone(),
+            threads: w.threads,
+            certificate_subject: nonempty(&w.certificate_subject),
+            last_seen_s: w.last_seen_seconds,
+            registered_s: Some(w.registered_seconds),
+            leases: w.leases,
+            accepted: Some(w.accepted),
+            quarantined: nonempty(&w.quarantined),
+        })
+        .collect()
+}
+
+/// The request listing workers.
+pub fn list_workers_request() -> pb::ListWorkersRequest {
+    pb::ListWorkersRequest {}
 }
 
 /// An audit to the wire.

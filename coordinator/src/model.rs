@@ -147,6 +147,65 @@ pub struct RunInfo {
     pub failure: Option<String>,
 }
 
+/// Why a worker was quarantined: its result for `key` differed from the coordinator's own evaluation.
+pub fn quarantine_reason(key: EvalKey) -> String {
+    format!("its result for genome {} scenario {} differed from the coordinator's evaluation", key.genome, key.scenario)
+}
+
+/// A worker as the coordinator knows it: from its memory (live figures) or from the database alone.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct WorkerStatus {
+    /// Its id (assigned at registration).
+    pub id: String,
+    /// The name it registered with (by default its host name).
+    pub name: String,
+    /// Evaluation threads it declared.
+    pub threads: u32,
+    /// Its client certificate's subject, under mutual TLS.
+    pub certificate_subject: Option<String>,
+    /// Seconds since its last call; `None` if it has not called this coordinator process (or the answer
+    /// comes from a database file, which keeps no such times).
+    pub last_seen_s: Option<f64>,
+    /// Seconds since it registered with this coordinator process (or since the process started, for
+    /// workers registered before); `None` from a database file.
+    pub registered_s: Option<f64>,
+    /// Its open leases.
+    pub leases: u32,
+    /// Results of it accepted: in this coordinator process, or (from a database file, when counted)
+    /// stored in all.
+    pub accepted: Option<u64>,
+    /// Why it may not work any more, if quarantined.
+    pub quarantined: Option<String>,
+}
+
+/// A campaign's runs and how far it has come.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CampaignProgress {
+    /// Its runs, without their configurations.
+    pub runs: Vec<RunInfo>,
+    /// Evaluations stored so far (simulated or reused), over all generations.
+    pub evaluations_done: u64,
+    /// Evaluations it has when every run finishes (population × scenarios per genome × generations).
+    pub evaluations_total: u64,
+}
+
+impl CampaignProgress {
+    /// Every run has ended (finished, cancelled or failed).
+    pub fn finished(&self) -> bool {
+        self.runs.iter().all(|r| r.status.is_final())
+    }
+
+    /// Generations completed, summed over the runs.
+    pub fn generations_done(&self) -> u64 {
+        self.runs.iter().map(|r| u64::from(r.generations_done)).sum()
+    }
+
+    /// Generations the runs are heading for, summed.
+    pub fn generations_total(&self) -> u64 {
+        self.runs.iter().map(|r| u64::from(r.generations)).sum()
+    }
+}
+
 /// Summary of one completed generation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct GenerationSummary {

@@ -2,6 +2,8 @@
 
 #![allow(dead_code)] // Each test file uses a different subset.
 
+pub mod browser;
+
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Output, Stdio};
@@ -120,9 +122,12 @@ pub struct Coordinator {
     pub proc: Proc,
     pub url: String,
     pub db: PathBuf,
+    /// The dashboard's URL (`http://ADDR`), when started with `--http`.
+    pub dashboard: Option<String>,
 }
 
-/// Starts `evoadapt coordinator --db DB --listen LISTEN extra...` and waits until it listens.
+/// Starts `evoadapt coordinator --db DB --listen LISTEN extra...` and waits until it listens (and, with
+/// `--http` among `extra`, until its dashboard does).
 pub fn start_coordinator(db: &Path, listen: &str, extra: &[&str]) -> Coordinator {
     let mut child = Command::new(binary())
         .args(["coordinator", "--db", db.to_str().expect("utf-8 path"), "--listen", listen])
@@ -132,17 +137,28 @@ pub fn start_coordinator(db: &Path, listen: &str, extra: &[&str]) -> Coordinator
         .stderr(Stdio::piped())
         .spawn()
         .expect("spawn coordinator");
-    let stderr = child.stderr.take().expect("stderr");
+    let announced = announcements(&mut child, &["coordinator listening on ", "dashboard on "]);
+    let url = announced.recv_timeout(Duration::from_secs(30)).expect("coordinator started listening");
+    let dashboard = extra.contains(&"--http").then(|| {
+        let url = announced.recv_timeout(Duration::from_secs(30)).expect("dashboard started listening");
+        url.trim_end_matches('/').to_owned()
+    });
+    Coordinator { proc: Proc { child }, url: format!("http://{url}"), db: db.to_owned(), dashboard }
+}
+
+/// The rest of each line of `child`'s standard error (which must be piped) that starts with one of
+/// `prefixes`, in order: how a process announces where it listens.
+pub fn announcements(child: &mut Child, prefixes: &'static [&'static str]) -> mpsc::Receiver<String> {
+    let stderr = child.stderr.take().expect("piped stderr");
     let (tx, rx) = mpsc::channel();
     std::thread::spawn(move || {
         for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if let Some(addr) = line.strip_prefix("coordinator listening on ") {
-                let _ = tx.send(addr.to_owned());
+            if let Some(rest) = prefixes.iter().find_map(|p| line.strip_prefix(p)) {
+                let _ = tx.send(rest.to_owned());
             }
         }
     });
-    let addr = rx.recv_timeout(Duration::from_secs(30)).expect("coordinator started listening");
-    Coordinator { proc: Proc { child }, url: format!("http://{addr}"), db: db.to_owned() }
+    rx
 }
 
 /// Starts a worker process.

@@ -42,7 +42,7 @@ use evoadapt_proto::auth::SessionSecret;
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
 use crate::ga;
-use crate::model::{EvalKey, RunId, RunStatus};
+use crate::model::{EvalKey, RunId, RunStatus, WorkerStatus};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
 pub use lease::{MAX_FAILURE_REASON, TaskFailure};
@@ -332,6 +332,33 @@ impl Scheduler {
     }
 
     /// Registers a worker after checking its versions; returns its id and session secret.
+    /// Every worker this coordinator knows, by id, with what its memory holds of them.
+    pub fn workers(&self) -> Vec<WorkerStatus> {
+        let state = self.lock();
+        let now = Instant::now();
+        let mut leases: HashMap<&str, u32> = HashMap::new();
+        for lease in state.leases.values().filter(|l| !l.expired && !l.delivered) {
+            *leases.entry(lease.worker_id.as_str()).or_default() += 1;
+        }
+        let mut workers: Vec<WorkerStatus> = state
+            .workers
+            .iter()
+            .map(|(id, w)| WorkerStatus {
+                id: id.clone(),
+                name: w.name.clone(),
+                threads: w.threads,
+                certificate_subject: w.certificate.clone(),
+                last_seen_s: w.last_seen.map(|t| now.duration_since(t).as_secs_f64()),
+                registered_s: Some(now.duration_since(w.since).as_secs_f64()),
+                leases: leases.get(id.as_str()).copied().unwrap_or(0),
+                accepted: Some(w.accepted),
+                quarantined: w.quarantined.clone(),
+            })
+            .collect();
+        workers.sort_by(|a, b| a.id.cmp(&b.id));
+        workers
+    }
+
     /// Registers a worker; `certificate` is the subject of the client certificate it connected with, under
     /// mutual TLS. A certificate of a quarantined worker is refused, and so, with
     /// [`SchedulerConfig::bind_worker_names`], is a name first registered with another certificate.

@@ -296,6 +296,8 @@ pub(super) struct WorkerSeen {
     pub name: String,
     /// It has delivered new results in this session: until then its declared threads are not believed.
     pub proven: bool,
+    /// Results of it accepted in this coordinator session (new ones, not duplicates).
+    pub accepted: u64,
 }
 
 impl WorkerSeen {
@@ -333,6 +335,7 @@ impl WorkerSeen {
             quarantined: None,
             certificate: None,
             proven: false,
+            accepted: 0,
         }
     }
 }

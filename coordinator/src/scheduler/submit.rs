@@ -96,7 +96,7 @@ impl Scheduler {
                 self.cross_checked.fetch_add(confirmed.len() as u64, std::sync::atomic::Ordering::Relaxed);
                 ops.push(WriteOp::ConfirmEvaluations { keys: confirmed, by_coordinator: false });
             }
-            record_delivery(&mut state, worker_id, lease_id, granted, outcome.accepted > 0);
+            record_delivery(&mut state, worker_id, lease_id, granted, u64::from(outcome.accepted));
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };
             touched.sort_unstable();
             touched.dedup();
@@ -151,9 +151,9 @@ impl Scheduler {
     }
 }
 
-/// Marks the lease delivered, feeds how long it took into the straggler estimate, and clears the worker's
-/// strikes when it brought something new.
-fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: Instant, new_results: bool) {
+/// Marks the lease delivered, feeds how long it took into the straggler estimate, counts the worker's
+/// `accepted` new results and clears its strikes when it brought any.
+fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: Instant, accepted: u64) {
     if let Some(lease) = state.leases.get_mut(lease_id)
         && !lease.delivered
     {
@@ -161,9 +161,12 @@ fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: 
         let seconds = granted.elapsed().as_secs_f64();
         state.lease_seconds = Some(state.lease_seconds.map_or(seconds, |s| 0.8 * s + 0.2 * seconds));
     }
-    if new_results && let Some(worker) = state.workers.get_mut(worker_id) {
+    if accepted > 0
+        && let Some(worker) = state.workers.get_mut(worker_id)
+    {
         worker.strikes = 0;
         worker.proven = true;
+        worker.accepted += accepted;
     }
 }
 

@@ -306,11 +306,7 @@ fn quarantine(
 ) {
     tracing::warn!(%worker, genome = %key.genome, k = key.scenario, "a result contradicted by the coordinator's own evaluation");
     let Some(seen) = state.workers.get_mut(worker) else { return };
-    let reason = format!(
-        "its result for genome {} scenario {} differed from the coordinator's evaluation",
-        key.genome, key.scenario
-    );
-    seen.quarantined.get_or_insert(reason);
+    seen.quarantined.get_or_insert(crate::model::quarantine_reason(key));
     let certificate = seen.certificate.clone();
     if let Some(subject) = &certificate {
         state.quarantined_certificates.insert(subject.clone());

@@ -12,15 +12,11 @@ use evoadapt_proto::v1 as pb;
 use tokio_stream::Stream;
 use tonic::{Request, Response, Status};
 
-use crate::campaign::RunConfig;
 use crate::convert::{self, required};
 use crate::error::CoordinatorError;
 use crate::model::{RunId, RunStatus};
 use crate::scheduler::Scheduler;
 use crate::store::Page;
-
-/// Largest `BestGenomes` answer.
-const MAX_BEST: u32 = 1000;
 
 /// Implements `evoadapt.v1.WorkerService`.
 #[derive(Debug, Clone)]
@@ -158,19 +154,7 @@ impl CampaignApi {
     }
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
-        let store = self.scheduler.store();
-        let runs = store.list_runs(Some(campaign_id)).await?;
-        let (stored, _) = store.campaign_evaluation_counts(campaign_id).await?;
-        let mut total = 0u64;
-        for run in &runs {
-            let config: RunConfig = serde_json::from_str(&run.config_json).map_err(|e| {
-                CoordinatorError::Corrupt(format!("run {} has an unreadable configuration: {e}", run.run_id))
-            })?;
-            total += u64::from(config.ga.population)
-                * u64::from(config.scenarios_per_genome)
-                * u64::from(config.ga.generations);
-        }
-        Ok(convert::progress_to(&runs, stored.max(0) as u64, total))
+        Ok(convert::progress_to(&self.scheduler.store().campaign_progress(campaign_id).await?))
     }
 
     async fn change_status(
@@ -295,7 +279,8 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let r = request.into_inner();
         let genome_id = convert::genome_id_from(r.genome_id, "genome_id")?;
         let page = convert::page_from(r.page_size, &r.page_token)?;
-        let (genomes, next) = self.scheduler.store().lineage_page(genome_id, page).await?;
+        let max_depth = (r.max_depth > 0).then_some(r.max_depth);
+        let (genomes, next) = self.scheduler.store().lineage_page(genome_id, max_depth, page).await?;
         Ok(Response::new(convert::lineage_to(&genomes, next)))
     }
 
@@ -305,9 +290,10 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<pb::BestGenomesResponse>, Status> {
         let r = request.into_inner();
         let run_id = convert::run_id_from(r.run_id, "run_id")?;
-        let limit = if r.limit == 0 { 1 } else { r.limit.min(MAX_BEST) };
+        let limit = if r.limit == 0 { 1 } else { r.limit.min(convert::MAX_BEST) };
         let Page { offset, .. } = convert::page_from(limit, &r.page_token)?;
-        let (genomes, next) = self.scheduler.store().best_genomes_page(run_id, Page { offset, size: limit }).await?;
+        let (genomes, next) =
+            self.scheduler.store().best_genomes_page(run_id, r.generation, Page { offset, size: limit }).await?;
         Ok(Response::new(convert::best_to(&genomes, limit, next)))
     }
 
@@ -341,6 +327,13 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
 
     async fn get_info(&self, _request: Request<pb::GetInfoRequest>) -> Result<Response<pb::Info>, Status> {
         Ok(Response::new(convert::info_to(&self.info)))
+    }
+
+    async fn list_workers(
+        &self,
+        _request: Request<pb::ListWorkersRequest>,
+    ) -> Result<Response<pb::ListWorkersResponse>, Status> {
+        Ok(Response::new(convert::workers_to(&self.scheduler.workers())))
     }
 }
 

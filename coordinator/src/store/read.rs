@@ -7,7 +7,10 @@ use evoadapt_sim::{Genome, METRIC_NAMES, Metrics};
 
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, GenomeRecord, REUSED, RunId, RunInfo, RunStatus};
+use crate::model::{
+    CampaignProgress, EvalKey, GenerationSummary, GenomeId, GenomeRecord, REUSED, RunId, RunInfo, RunStatus,
+    WorkerStatus, quarantine_reason,
+};
 use crate::store::Store;
 use crate::store::rows::{self, GENE_COLUMNS, column};
 use crate::store::write::EvaluationRow;
@@ -218,6 +221,43 @@ impl Store {
             .collect()
     }
 
+    /// Every registered worker as the database knows it: no times or open leases, its first quarantine
+    /// if any, and (with `count_results`) its stored results in all. Counting reads every evaluation:
+    /// half a second on a run of a million.
+    pub async fn worker_statuses(&self, count_results: bool) -> Result<Vec<WorkerStatus>> {
+        let accepted =
+            if count_results { "(SELECT COUNT(*) FROM evaluations e WHERE e.worker_id = w.id)" } else { "NULL" };
+        let rows = sqlx::query(&format!(
+            "SELECT w.id, w.name, w.threads, w.certificate_subject, {accepted} AS accepted,
+                    q.genome_id AS quarantined_genome, q.scenario_index AS quarantined_scenario
+             FROM workers w
+             LEFT JOIN quarantines q ON q.id = (SELECT MIN(id) FROM quarantines WHERE worker_id = w.id)
+             ORDER BY w.id"
+        ))
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| {
+                let genome: Option<GenomeId> = column(r, "quarantines", "quarantined_genome")?;
+                let scenario: Option<u32> = column(r, "quarantines", "quarantined_scenario")?;
+                let accepted: Option<i64> = column(r, "evaluations", "accepted")?;
+                Ok(WorkerStatus {
+                    id: column(r, "workers", "id")?,
+                    name: column(r, "workers", "name")?,
+                    threads: column(r, "workers", "threads")?,
+                    certificate_subject: column(r, "workers", "certificate_subject")?,
+                    last_seen_s: None,
+                    registered_s: None,
+                    leases: 0,
+                    accepted: accepted.map(|n| n.max(0) as u64),
+                    quarantined: genome
+                        .zip(scenario)
+                        .map(|(genome, scenario)| quarantine_reason(EvalKey { genome, scenario })),
+                })
+            })
+            .collect()
+    }
+
     /// Runs of one campaign, or of all when `campaign_id` is `None`, by id.
     pub async fn list_runs(&self, campaign_id: Option<i64>) -> Result<Vec<RunInfo>> {
         let rows = sqlx::query(&format!("{RUN_SELECT} WHERE (?1 IS NULL OR r.campaign_id = ?1) ORDER BY r.id"))
@@ -329,27 +369,50 @@ impl Store {
 
     /// A genome and all its ancestors (recursive over both parents), latest generation first.
     pub async fn lineage(&self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
-        Ok(self.lineage_page(genome_id, Page::ALL).await?.0)
+        Ok(self.lineage_page(genome_id, None, Page::ALL).await?.0)
     }
 
-    /// One page of a genome's lineage, and the offset of the next page if there is one.
-    pub async fn lineage_page(&self, genome_id: GenomeId, page: Page) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
-        let rows = sqlx::query(&format!(
-            "WITH RECURSIVE ancestors(id) AS (
-                 SELECT id FROM genomes WHERE id = ?1
-                 UNION
-                 SELECT p.id FROM ancestors a JOIN genomes c ON c.id = a.id
-                 JOIN genomes p ON p.id = c.parent1 OR p.id = c.parent2
-             )
+    /// One page of a genome's lineage — every ancestor, or (with `max_depth`) those at most that many
+    /// generations of parents back — and the offset of the next page if there is one.
+    pub async fn lineage_page(
+        &self,
+        genome_id: GenomeId,
+        max_depth: Option<u32>,
+        page: Page,
+    ) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
+        // Without a bound, UNION over ids alone visits each ancestor once. With one, the depth is part of
+        // the row, so an ancestor reachable along several paths is visited once per depth: at most
+        // 2^(depth+1) rows, which the bound keeps small; `IN` below counts each genome once.
+        let ancestors = match max_depth {
+            None => {
+                "ancestors(id) AS (
+                     SELECT id FROM genomes WHERE id = ?1
+                     UNION
+                     SELECT p.id FROM ancestors a JOIN genomes c ON c.id = a.id
+                     JOIN genomes p ON p.id = c.parent1 OR p.id = c.parent2
+                 )"
+            }
+            Some(_) => {
+                "ancestors(id, depth) AS (
+                     SELECT id, 0 FROM genomes WHERE id = ?1
+                     UNION
+                     SELECT p.id, a.depth + 1 FROM ancestors a JOIN genomes c ON c.id = a.id
+                     JOIN genomes p ON p.id = c.parent1 OR p.id = c.parent2
+                     WHERE a.depth < ?4
+                 )"
+            }
+        };
+        let sql = format!(
+            "WITH RECURSIVE {ancestors}
              {} WHERE g.id IN (SELECT id FROM ancestors)
              GROUP BY g.id ORDER BY g.generation DESC, g.idx LIMIT ?2 OFFSET ?3",
             *GENOME_SELECT
-        ))
-        .bind(genome_id)
-        .bind(page.fetch())
-        .bind(page.offset as i64)
-        .fetch_all(&self.pool)
-        .await?;
+        );
+        let mut query = sqlx::query(&sql).bind(genome_id).bind(page.fetch()).bind(page.offset as i64);
+        if let Some(depth) = max_depth {
+            query = query.bind(i64::from(depth));
+        }
+        let rows = query.fetch_all(&self.pool).await?;
         if rows.is_empty() && page.offset == 0 {
             return Err(CoordinatorError::NotFound(format!("no genome with id {genome_id}")));
         }
@@ -360,27 +423,36 @@ impl Store {
     /// The `limit` fittest evaluated genomes of a run (each genome once; elites are copies and count once
     /// per generation they appear in).
     pub async fn best_genomes(&self, run_id: RunId, limit: u32) -> Result<Vec<GenomeRecord>> {
-        Ok(self.best_genomes_page(run_id, Page { offset: 0, size: limit.max(1) }).await?.0)
+        Ok(self.best_genomes_page(run_id, None, Page { offset: 0, size: limit.max(1) }).await?.0)
     }
 
-    /// One page of a run's evaluated genomes by fitness descending (ties by id), and the offset of the
-    /// next page if there is one.
-    pub async fn best_genomes_page(&self, run_id: RunId, page: Page) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
+    /// One page of a run's evaluated genomes — of every generation, or of one — by fitness descending
+    /// (ties by id), and the offset of the next page if there is one.
+    pub async fn best_genomes_page(
+        &self,
+        run_id: RunId,
+        generation: Option<u32>,
+        page: Page,
+    ) -> Result<(Vec<GenomeRecord>, Option<u64>)> {
         self.get_run(run_id).await?;
         // The page's ids come first, sorted from the genomes alone; only they are joined with their
         // evaluations. (Grouping every genome of the run with its evaluations before sorting took 6.9 s on a
         // run of a million genomes, this 0.5 s. An index on (run_id, fitness DESC, id) would answer in
         // milliseconds but cost a quarter of the write throughput, since every genome's fitness is
         // written once into it: not taken.)
-        let rows = sqlx::query(&format!(
-            "{} WHERE g.id IN ({BEST_IDS}) GROUP BY g.id ORDER BY g.fitness DESC, g.id",
+        // One generation's ids come from the (run_id, generation) index.
+        let generation_filter = if generation.is_some() { "AND generation = ?4" } else { "" };
+        let sql = format!(
+            "{} WHERE g.id IN (SELECT id FROM genomes WHERE run_id = ?1 {generation_filter} AND fitness IS NOT NULL
+                               ORDER BY fitness DESC, id LIMIT ?2 OFFSET ?3)
+             GROUP BY g.id ORDER BY g.fitness DESC, g.id",
             *GENOME_SELECT
-        ))
-        .bind(run_id)
-        .bind(page.fetch())
-        .bind(page.offset as i64)
-        .fetch_all(&self.pool)
-        .await?;
+        );
+        let mut query = sqlx::query(&sql).bind(run_id).bind(page.fetch()).bind(page.offset as i64);
+        if let Some(generation) = generation {
+            query = query.bind(i64::from(generation));
+        }
+        let rows = query.fetch_all(&self.pool).await?;
         let items = rows.iter().map(rows::genome_of).collect::<Result<Vec<_>>>()?;
         Ok(page.split(items))
     }
@@ -489,16 +561,41 @@ impl Store {
         Ok((column(&row, "evaluations", "total")?, column(&row, "evaluations", "reused")?))
     }
 
+    /// A campaign's runs (without configurations) and its evaluation counts. Every completed generation
+    /// holds exactly population × K evaluations (one per genome and scenario, simulated or reused), so
+    /// only the generation in progress is counted, over its range of genome ids: milliseconds on a
+    /// campaign of millions of evaluations, where counting them all takes a large part of a second.
+    pub async fn campaign_progress(&self, campaign_id: i64) -> Result<CampaignProgress> {
+        let mut runs = self.list_runs(Some(campaign_id)).await?;
+        let (mut done, mut total) = (0u64, 0u64);
+        for run in &mut runs {
+            let config: RunConfig = serde_json::from_str(&run.config_json).map_err(|e| {
+                CoordinatorError::Corrupt(format!("run {} has an unreadable configuration: {e}", run.run_id))
+            })?;
+            let per_generation = u64::from(config.ga.population) * u64::from(config.scenarios_per_genome);
+            total += per_generation * u64::from(config.ga.generations);
+            done += per_generation * u64::from(run.generations_done);
+            if run.generations_done < config.ga.generations {
+                let first = GenomeId::new(run.run_id, run.generations_done, 0);
+                let next = GenomeId::new(run.run_id, run.generations_done + 1, 0);
+                let in_progress: i64 =
+                    sqlx::query_scalar("SELECT COUNT(*) FROM evaluations WHERE genome_id >= ? AND genome_id < ?")
+                        .bind(first)
+                        .bind(next)
+                        .fetch_one(&self.pool)
+                        .await?;
+                done += in_progress.max(0) as u64;
+            }
+            run.config_json = String::new();
+        }
+        Ok(CampaignProgress { runs, evaluations_done: done, evaluations_total: total })
+    }
+
     /// Number of recorded mismatching duplicates.
     pub async fn mismatch_count(&self) -> Result<i64> {
         Ok(sqlx::query_scalar("SELECT COUNT(*) FROM evaluation_errors").fetch_one(&self.pool).await?)
     }
 }
-
-/// The ids of one page of a run's evaluated genomes by fitness descending (ties by id); binds run id,
-/// limit, offset.
-const BEST_IDS: &str =
-    "SELECT id FROM genomes WHERE run_id = ? AND fitness IS NOT NULL ORDER BY fitness DESC, id LIMIT ? OFFSET ?";
 
 const RUN_SELECT: &str = "SELECT r.*, (SELECT MAX(best_fitness) FROM generations WHERE run_id = r.id) AS best_fitness,
        (SELECT best_genome_id FROM generations WHERE run_id = r.id ORDER BY best_fitness DESC, generation LIMIT 1) AS best_genome_id

@@ -1,0 +1,211 @@
+//! The dashboard's token gate and its protection against cross-site requests.
+//!
+//! With a token configured, nothing but the login form and the compiled-in assets are served until the browser
+//! proves it knows the token: in an `Authorization: Bearer` header (scripts, curl) or through the login
+//! form, which sets a random session id in an HttpOnly, SameSite=Strict cookie. The token itself never
+//! goes into a cookie or a page. Independently of the token, every request that changes something (POST)
+//! must come from the dashboard's own pages: its `Origin` (or, failing that, `Sec-Fetch-Site`) must say
+//! so, so that another site cannot make a logged-in browser pause or cancel runs.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::{Duration, Instant};
+
+use axum::extract::{Request, State};
+use axum::http::{HeaderMap, Method, StatusCode, header};
+use axum::middleware::Next;
+use axum::response::{IntoResponse, Redirect, Response};
+use evoadapt_proto::auth::{Token, random_hex};
+
+/// The session cookie's name.
+pub(crate) const COOKIE: &str = "evoadapt_session";
+/// How long a login lasts.
+const SESSION_LIFETIME: Duration = Duration::from_secs(12 * 3600);
+/// Sessions kept at most: the oldest is forgotten first (its browser logs in again).
+const MAX_SESSIONS: usize = 1024;
+
+/// The gate: the token (if any) and the sessions that presented it.
+pub(crate) struct Gate {
+    token: Option<Token>,
+    sessions: Mutex<HashMap<String, Instant>>,
+}
+
+impl std::fmt::Debug for Gate {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Gate").field("token", &self.token).field("sessions", &"[redacted]").finish()
+    }
+}
+
+impl Gate {
+    /// A gate for `token`; without one, every page is open (the dashboard then listens on loopback
+    /// unless told otherwise).
+    pub(crate) fn new(token: Option<Token>) -> Arc<Gate> {
+        Arc::new(Gate { token, sessions: Mutex::default() })
+    }
+
+    /// Whether a token is required.
+    pub(crate) fn is_closed(&self) -> bool {
+        self.token.is_some()
+    }
+
+    /// Whether `presented` is the token.
+    pub(crate) fn accepts(&self, presented: &str) -> bool {
+        self.token.as_ref().is_none_or(|t| t.matches(presented.as_bytes()))
+    }
+
+    /// A new session for a browser that presented the token: the `Set-Cookie` value.
+    pub(crate) fn open_session(&self) -> anyhow::Result<String> {
+        let id = random_hex(32).map_err(|e| anyhow::anyhow!("no randomness from the operating system: {e}"))?;
+        let mut sessions = self.lock();
+        let now = Instant::now();
+        sessions.retain(|_, opened| now.duration_since(*opened) < SESSION_LIFETIME);
+        if sessions.len() >= MAX_SESSIONS
+            && let Some(oldest) = sessions.iter().min_by_key(|(_, opened)| **opened).map(|(id, _)| id.clone())
+        {
+            sessions.remove(&oldest);
+        }
+        sessions.insert(id.clone(), now);
+        Ok(format!("{COOKIE}={id}; HttpOnly; SameSite=Strict; Path=/"))
+    }
+
+    /// Forgets the request's session (logout).
+    pub(crate) fn close_session(&self, headers: &HeaderMap) {
+        if let Some(id) = session_of(headers) {
+            self.lock().remove(id);
+        }
+    }
+
+    /// Whether the request may see the dashboard.
+    fn admits(&self, headers: &HeaderMap) -> bool {
+        if self.token.is_none() {
+            return true;
+        }
+        let bearer =
+            headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
+        if bearer.is_some_and(|b| self.accepts(b)) {
+            return true;
+        }
+        session_of(headers)
+            .is_some_and(|id| self.lock().get(id).is_some_and(|opened| opened.elapsed() < SESSION_LIFETIME))
+    }
+
+    fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Instant>> {
+        self.sessions.lock().unwrap_or_else(|poisoned| poisoned.into_inner())
+    }
+}
+
+/// The session id in the request's cookies, if any.
+fn session_of(headers: &HeaderMap) -> Option<&str> {
+    headers
+        .get_all(header::COOKIE)
+        .iter()
+        .filter_map(|v| v.to_str().ok())
+        .flat_map(|v| v.split(';'))
+        .find_map(|pair| pair.trim().strip_prefix(COOKIE)?.strip_prefix('='))
+}
+
+/// Whether a state-changing request comes from the dashboard's own pages.
+pub(crate) fn same_origin(headers: &HeaderMap) -> bool {
+    let host = headers.get(header::HOST).and_then(|v| v.to_str().ok());
+    match (headers.get(header::ORIGIN).and_then(|v| v.to_str().ok()), host) {
+        (Some(origin), Some(host)) => {
+            origin.strip_prefix("http://").or_else(|| origin.strip_prefix("https://")) == Some(host)
+        }
+        (Some(_), None) => false,
+        // Browsers send Origin on every POST; without it, only a same-origin fetch metadata header will do.
+        (None, _) => headers.get("sec-fetch-site").and_then(|v| v.to_str().ok()) == Some("same-origin"),
+    }
+}
+
+/// Paths served before login: the form itself and the compiled-in assets it uses (nothing in them is
+/// the database's).
+fn is_public(path: &str) -> bool {
+    matches!(path, "/login" | "/assets/dashboard.css" | "/assets/dashboard.js" | "/assets/icon.svg" | "/favicon.ico")
+}
+
+/// The middleware: cross-site POSTs are refused (403); without the token, pages redirect to the login
+/// form and everything else answers 401.
+pub(crate) async fn guard(State(gate): State<Arc<Gate>>, request: Request, next: Next) -> Response {
+    let headers = request.headers();
+    if request.method() == Method::POST && !same_origin(headers) {
+        return (StatusCode::FORBIDDEN, "cross-site request refused: POST only from the dashboard's own pages")
+            .into_response();
+    }
+    if is_public(request.uri().path()) || gate.admits(headers) {
+        return next.run(request).await;
+    }
+    let wants_page = request.method() == Method::GET
+        && headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("text/html"));
+    if wants_page {
+        let target = request.uri().path_and_query().map_or("/", |p| p.as_str());
+        let next_param: String = form_urlencoded_component(target);
+        return Redirect::to(&format!("/login?next={next_param}")).into_response();
+    }
+    (StatusCode::UNAUTHORIZED, [(header::WWW_AUTHENTICATE, "Bearer")], "this dashboard needs the coordinator's token")
+        .into_response()
+}
+
+/// `text` percent-encoded for a query parameter.
+pub(crate) fn form_urlencoded_component(text: &str) -> String {
+    let mut out = String::with_capacity(text.len());
+    for b in text.bytes() {
+        match b {
+            b'A'..=b'Z' | b'a'..=b'z' | b'0'..=b'9' | b'-' | b'_' | b'.' | b'~' | b'/' => out.push(b as char),
+            _ => out.push_str(&format!("%{b:02X}")),
+        }
+    }
+    out
+}
+
+/// Where to go after login: a path of this site, never another site (`//host` or `scheme:`).
+pub(crate) fn safe_next(next: Option<&str>) -> &str {
+    match next {
+        Some(n) if n.starts_with('/') && !n.starts_with("//") && !n.contains('\\') => n,
+        _ => "/",
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use axum::http::HeaderValue;
+
+    fn headers(pairs: &[(&'static str, &str)]) -> HeaderMap {
+        let mut h = HeaderMap::new();
+        for (k, v) in pairs {
+            h.append(*k, HeaderValue::from_str(v).expect("header"));
+        }
+        h
+    }
+
+    #[test]
+    fn sessions_open_only_with_the_token_and_close() {
+        let gate = Gate::new(Some(Token::new("s3cret-token-value").expect("token")));
+        assert!(!gate.admits(&headers(&[])));
+        assert!(!gate.accepts("wrong"));
+        assert!(gate.admits(&headers(&[("authorization", "Bearer s3cret-token-value")])));
+        assert!(!gate.admits(&headers(&[("authorization", "Bearer s3cret-token-valuf")])));
+        let cookie = gate.open_session().expect("session");
+        assert!(cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"), "{cookie}");
+        assert!(!cookie.contains("s3cret"), "the token never goes into the cookie");
+        let id = cookie.split(';').next().expect("pair");
+        let browser = headers(&[("cookie", &format!("theme=dark; {id}"))]);
+        assert!(gate.admits(&browser));
+        gate.close_session(&browser);
+        assert!(!gate.admits(&browser));
+        assert!(!format!("{gate:?}").contains("s3cret"));
+    }
+
+    #[test]
+    fn only_same_origin_posts_pass_and_next_stays_on_the_site() {
+        assert!(same_origin(&headers(&[("host", "127.0.0.1:8080"), ("origin", "http://127.0.0.1:8080")])));
+        assert!(!same_origin(&headers(&[("host", "127.0.0.1:8080"), ("origin", "http://evil.example")])));
+        assert!(!same_origin(&headers(&[("host", "127.0.0.1:8080")])));
+        assert!(same_origin(&headers(&[("host", "127.0.0.1:8080"), ("sec-fetch-site", "same-origin")])));
+        assert!(!same_origin(&headers(&[("host", "127.0.0.1:8080"), ("sec-fetch-site", "cross-site")])));
+        assert_eq!(safe_next(Some("/runs/1")), "/runs/1");
+        assert_eq!(safe_next(Some("//evil.example/")), "/");
+        assert_eq!(safe_next(Some("https://evil.example/")), "/");
+        assert_eq!(safe_next(None), "/");
+    }
+}
