@@ -46,4 +46,8 @@ pub use vehicle::VehicleParams;
 /// Version 2: projection onto waypoint paths finds the nearest point across sharp corners (version 1
 /// could stop on the leg being left, over-stating cross-track error and aborting falsely); results on
 /// generated paths, and so the golden values and the paper's experiment, are unchanged.
-pub const SIM_VERSION: &str = "evoadapt-sim/2";
+///
+/// Version 3: the localization can report a mis-calibrated covariance (`covariance_scale`,
+/// `covariance_delay_s`). Scenarios without them evaluate and hash exactly as in version 2, but a version
+/// 2 worker cannot read the scenarios that have them.
+pub const SIM_VERSION: &str = "evoadapt-sim/3";

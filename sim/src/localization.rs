@@ -15,9 +15,17 @@
 //! ```
 //!
 //! Because `P` is propagated exactly, Σ is the true variance of the injected error at every update, not a
-//! guess: the covariance the adapter reads is consistent with the error the controller suffers. Between
-//! updates the error is held while the true pose moves, as an INS that integrates odometry at a high rate
-//! and is corrected at the localization rate would report it.
+//! guess: by default the covariance the adapter reads is consistent with the error the controller suffers.
+//! Between updates the error is held while the true pose moves, as an INS that integrates odometry at a
+//! high rate and is corrected at the localization rate would report it.
+//!
+//! # Mis-calibrated covariance
+//! Real localization stacks rarely report their own error that well: filters tuned for the nominal case
+//! report optimistic covariances, and a covariance computed by a slower back end arrives late. Two
+//! parameters model this without touching the error itself: the reported Σ is the consistent Σ times
+//! `covariance_scale` (below 1 over-confident, above 1 under-confident), and it is the one of
+//! `covariance_delay_s` earlier (rounded to whole updates; before that much time has passed, the first
+//! update's). The defaults (1 and 0) report the consistent Σ exactly as before.
 //!
 //! # Schedules
 //! * [`Schedule::Outages`] — the paper-like intermittent outages: nominal RTK-level σ, outages at seeded
@@ -150,7 +158,33 @@ pub struct ErrorModel {
     pub heading_sigma_per_m: f64,
     /// σ(t).
     pub schedule: Schedule,
+    /// Factor on the reported Σ: below 1 the localization is over-confident, above 1 under-confident
+    /// (default 1, consistent). Left out of the JSON when 1, so scenarios without it keep their hashes.
+    #[serde(default = "one", skip_serializing_if = "is_one")]
+    pub covariance_scale: f64,
+    /// How late the reported Σ is, seconds (default 0). Left out of the JSON when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub covariance_delay_s: f64,
 }
+
+fn one() -> f64 {
+    1.0
+}
+
+// Serde's `skip_serializing_if` hands the field by reference.
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_one(x: &f64) -> bool {
+    *x == 1.0
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)]
+fn is_zero(x: &f64) -> bool {
+    *x == 0.0
+}
+
+/// Longest [`ErrorModel::covariance_delay_s`], seconds: the delayed covariances are kept in a buffer of
+/// one entry per update.
+pub const MAX_COVARIANCE_DELAY_S: f64 = 60.0;
 
 impl Default for ErrorModel {
     fn default() -> Self {
@@ -159,6 +193,8 @@ impl Default for ErrorModel {
             white_fraction: 0.1,
             heading_sigma_per_m: 0.05,
             schedule: Schedule::Outages(OutageParams::default()),
+            covariance_scale: 1.0,
+            covariance_delay_s: 0.0,
         }
     }
 }
@@ -169,6 +205,11 @@ impl ErrorModel {
         positive("localization.time_constant_s", self.time_constant_s)?;
         non_negative("localization.white_fraction", self.white_fraction)?;
         non_negative("localization.heading_sigma_per_m", self.heading_sigma_per_m)?;
+        positive("localization.covariance_scale", self.covariance_scale)?;
+        non_negative("localization.covariance_delay_s", self.covariance_delay_s)?;
+        if self.covariance_delay_s > MAX_COVARIANCE_DELAY_S {
+            return Err(invalid("localization.covariance_delay_s", format!("at most {MAX_COVARIANCE_DELAY_S} s")));
+        }
         match &self.schedule {
             Schedule::Constant(sigma) => non_negative("localization.schedule.constant", *sigma),
             Schedule::Outages(p) => {
@@ -355,6 +396,11 @@ pub struct ErrorProcess {
     heading_ratio: f64,
     drift: [f64; 3],
     variance: [f64; 3],
+    covariance_scale: f64,
+    /// The last `delay + 1` consistent covariance diagonals, oldest first, when the reported Σ is late;
+    /// empty when it is not.
+    delayed: std::collections::VecDeque<[f64; 3]>,
+    delay_updates: usize,
 }
 
 impl ErrorProcess {
@@ -374,6 +420,9 @@ impl ErrorProcess {
             heading_ratio: model.heading_sigma_per_m,
             drift,
             variance,
+            covariance_scale: model.covariance_scale,
+            delayed: std::collections::VecDeque::new(),
+            delay_updates: (model.covariance_delay_s / update_period_s).round() as usize,
         }
     }
 
@@ -398,6 +447,15 @@ impl ErrorProcess {
             reported[axis] = self.drift[axis] + white * self.rng.normal();
             diag[axis] = self.variance[axis] + white * white;
         }
+        if self.delay_updates > 0 {
+            // The first update fills the buffer, so that until `delay` has passed the first Σ is reported.
+            if self.delayed.is_empty() {
+                self.delayed.extend(std::iter::repeat_n(diag, self.delay_updates));
+            }
+            self.delayed.push_back(diag);
+            diag = self.delayed.pop_front().unwrap_or(diag);
+        }
+        let diag = diag.map(|d| d * self.covariance_scale);
         Estimate {
             position_error: [reported[0], reported[1]],
             heading_error: reported[2],
@@ -470,6 +528,43 @@ mod tests {
         }
         let empirical = sum_sq / runs as f64;
         assert!((empirical / reported - 1.0).abs() < 0.08, "empirical {empirical} vs reported {reported}");
+    }
+
+    #[test]
+    fn a_miscalibrated_covariance_changes_what_is_reported_and_nothing_else() {
+        let model = ErrorModel { schedule: Schedule::Series(vec![[0.0, 0.05], [10.0, 1.0]]), ..ErrorModel::default() };
+        let period = 0.05;
+        let run = |model: &ErrorModel| {
+            let mut process = ErrorProcess::new(model, period, 7, 20.0);
+            (0..=200).map(|k| process.update(k as f64 * period)).collect::<Vec<_>>()
+        };
+        let consistent = run(&model);
+        let scaled = run(&ErrorModel { covariance_scale: 0.25, ..model.clone() });
+        let late = run(&ErrorModel { covariance_delay_s: 1.0, ..model.clone() });
+        for k in 0..consistent.len() {
+            // The error the controller suffers is the same bit for bit; only the reported Σ differs.
+            assert_eq!(scaled[k].position_error, consistent[k].position_error);
+            assert_eq!(late[k].position_error, consistent[k].position_error);
+            assert_eq!(scaled[k].covariance, consistent[k].covariance * 0.25);
+            // One second late at 20 Hz: the Σ of 20 updates earlier, the first one before that.
+            assert_eq!(late[k].covariance, consistent[k.saturating_sub(20)].covariance, "update {k}");
+        }
+        assert!(late[100].uncertainty() < consistent[100].uncertainty(), "a growing σ is reported late and low");
+    }
+
+    #[test]
+    fn covariance_calibration_is_validated_and_left_out_of_the_json_when_default() {
+        let bad = |model: ErrorModel| model.validate().expect_err("invalid").to_string();
+        assert!(bad(ErrorModel { covariance_scale: 0.0, ..ErrorModel::default() }).contains("covariance_scale"));
+        assert!(bad(ErrorModel { covariance_delay_s: -1.0, ..ErrorModel::default() }).contains("covariance_delay_s"));
+        assert!(bad(ErrorModel { covariance_delay_s: 61.0, ..ErrorModel::default() }).contains("at most 60"));
+        let json = serde_json::to_string(&ErrorModel::default()).expect("json");
+        assert!(!json.contains("covariance"), "{json}");
+        let round: ErrorModel = serde_json::from_str(&json).expect("parse");
+        assert_eq!(round, ErrorModel::default());
+        let tuned = ErrorModel { covariance_scale: 2.0, covariance_delay_s: 0.5, ..ErrorModel::default() };
+        let back: ErrorModel = serde_json::from_str(&serde_json::to_string(&tuned).expect("json")).expect("parse");
+        assert_eq!(back, tuned);
     }
 
     #[test]

@@ -1,5 +1,5 @@
 //! The lockstep evaluator against the scalar one: for random genomes and random sets of scenarios (noise,
-//! generated and waypoint paths, speeds, rates, horizons, schedules), every metric of every lane has the
+//! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration), every metric of every lane has the
 //! bits of evaluating that scenario alone.
 
 use evoadapt_sim::{
@@ -30,14 +30,16 @@ fn scenario() -> impl Strategy<Value = Scenario> {
     ];
     let rates =
         prop_oneof![Just(Rates::default()), Just(Rates { physics_hz: 100, control_hz: 25, localization_hz: 10 }),];
-    (path, schedule, rates, any::<u64>(), 0.5f64..2.0, 1.0f64..45.0).prop_map(
-        |(path, schedule, rates, noise_seed, speed, horizon_s)| {
+    // Calibration: consistent (as by default), or over- or under-confident by a factor and late.
+    let calibration = prop_oneof![Just((1.0, 0.0)), (0.2f64..5.0, 0.0f64..3.0)];
+    (path, schedule, rates, any::<u64>(), 0.5f64..2.0, 1.0f64..45.0, calibration).prop_map(
+        |(path, schedule, rates, noise_seed, speed, horizon_s, (covariance_scale, covariance_delay_s))| {
             let mut s = Scenario {
                 path,
                 rates,
                 noise_seed,
                 horizon_s,
-                localization: ErrorModel { schedule, ..ErrorModel::default() },
+                localization: ErrorModel { schedule, covariance_scale, covariance_delay_s, ..ErrorModel::default() },
                 ..Scenario::default()
             };
             s.controller.target_speed_m_s = speed;
