@@ -127,9 +127,13 @@ pub(crate) struct CampaignArgs {
     /// Generations [default: 25].
     #[arg(long)]
     pub(crate) generations: Option<u32>,
-    /// Scenarios (noise seeds) per genome [default: 1].
+    /// Scenarios (noise seeds) per genome [default: 2].
     #[arg(long)]
     pub(crate) scenarios_per_genome: Option<u32>,
+    /// Train each run on all the presets at once (a genome's scenarios cycle through them) instead of one
+    /// run per preset; needs --scenarios-per-genome of at least the number of presets.
+    #[arg(long)]
+    pub(crate) mix_variants: bool,
     /// How a genome's fitnesses on its scenarios become its fitness [default: mean].
     #[arg(long, value_enum)]
     pub(crate) fitness_aggregate: Option<AggregateArg>,
@@ -189,6 +193,9 @@ impl CampaignArgs {
         }
         if let Some(aggregate) = self.fitness_aggregate {
             spec.fitness_aggregate = aggregate.into();
+        }
+        if self.mix_variants {
+            spec.mix_variants = true;
         }
         if let Some(name) = &self.name {
             spec.name = name.clone();

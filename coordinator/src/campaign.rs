@@ -225,6 +225,12 @@ pub struct CampaignSpec {
     pub max_task_failures: u32,
     /// How each run's reported adapter is chosen on scenarios the GA never saw.
     pub validation: ValidationPolicy,
+    /// Train every run on all the variants at once instead of one run per variant: a genome's K
+    /// scenarios cycle through the variants (scenario k is variant k mod V), and so do its validation
+    /// scenarios. It is how an adapter learns more than one kind of degradation — say intermittent
+    /// outages and GNSS fix states — without over-fitting to either. K (and validation's scenarios,
+    /// unless 0) must be at least the number of variants.
+    pub mix_variants: bool,
 }
 
 /// How a run's reported adapter is chosen. The GA ranks genomes on the scenarios it trains on, so its best
@@ -306,6 +312,7 @@ impl Default for CampaignSpec {
             verification: VerificationPolicy::default(),
             max_task_failures: DEFAULT_MAX_TASK_FAILURES,
             validation: ValidationPolicy::default(),
+            mix_variants: false,
         }
     }
 }
@@ -334,6 +341,10 @@ pub struct RunConfig {
     pub variant_index: u32,
     /// The variant's scenario with the campaign path applied.
     pub base_scenario: Scenario,
+    /// With `mix_variants`, the campaign's other variants (path applied): scenario k of a genome is
+    /// variant k mod (1 + their number), `base_scenario` being variant 0. Empty otherwise.
+    #[serde(default, skip_serializing_if = "Vec::is_empty")]
+    pub mixed_variants: Vec<Scenario>,
     /// GA settings.
     pub ga: GaConfig,
     /// K.
@@ -398,9 +409,26 @@ impl CampaignSpec {
                 self.ga.population
             )));
         }
+        let variant_count = self.presets.len() + self.scenarios.len();
+        if self.mix_variants {
+            if self.scenarios_per_genome < variant_count as u32 {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "scenarios_per_genome: mixing {variant_count} variants needs at least {variant_count} scenarios per \
+                     genome, got {}",
+                    self.scenarios_per_genome
+                )));
+            }
+            if self.validation.scenarios != 0 && self.validation.scenarios < variant_count as u32 {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "validation.scenarios: mixing {variant_count} variants needs 0 or at least {variant_count}, got {}",
+                    self.validation.scenarios
+                )));
+            }
+        }
         // Sizes are checked before anything is built, so that no campaign makes the coordinator allocate
         // or compute without bound.
-        let runs = (self.presets.len() + self.scenarios.len()) * self.path_seeds.len().max(1) * self.seeds.len();
+        let runs_per_path = if self.mix_variants { 1 } else { variant_count };
+        let runs = runs_per_path * self.path_seeds.len().max(1) * self.seeds.len();
         if runs > MAX_RUNS_PER_CAMPAIGN {
             return Err(CoordinatorError::InvalidConfig(format!(
                 "seeds × path_seeds × variants: {runs} runs, at most {MAX_RUNS_PER_CAMPAIGN} per campaign"
@@ -441,12 +469,14 @@ impl CampaignSpec {
         if variants.is_empty() {
             return Err(CoordinatorError::InvalidConfig("presets/scenarios: at least one variant is needed".into()));
         }
-        let mut runs = Vec::new();
+        let paths: Vec<Option<u64>> =
+            if self.path_seeds.is_empty() { vec![None] } else { self.path_seeds.iter().copied().map(Some).collect() };
+        let mut mixed_bytes = 0;
         for (variant_index, variant) in variants.iter().enumerate() {
             variant
                 .validate()
                 .map_err(|e| CoordinatorError::InvalidConfig(format!("scenario variant {variant_index}: {e}")))?;
-            // Every run stores its scenario and every lease carries it: bounded, so that no answer about
+            // Every run stores its scenarios and every lease carries one: bounded, so that no answer about
             // a run can outgrow a message limit.
             let bytes = variant.canonical_json().len();
             if bytes > MAX_SCENARIO_BYTES {
@@ -454,32 +484,49 @@ impl CampaignSpec {
                     "scenario variant {variant_index}: {bytes} bytes as JSON, at most {MAX_SCENARIO_BYTES}"
                 )));
             }
+            mixed_bytes += bytes;
             if self.path_regime != PathRegime::Fixed && !matches!(variant.path.shape, PathShape::Generated(_)) {
                 return Err(CoordinatorError::InvalidConfig(format!(
                     "path_regime: {:?} needs generated paths, but variant {variant_index} has waypoints",
                     self.path_regime
                 )));
             }
-            let paths: Vec<Option<u64>> = if self.path_seeds.is_empty() {
-                vec![None]
-            } else {
-                self.path_seeds.iter().copied().map(Some).collect()
-            };
+        }
+        if self.mix_variants && mixed_bytes > MAX_SCENARIO_BYTES {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "mix_variants: the variants take {mixed_bytes} bytes as JSON together, at most {MAX_SCENARIO_BYTES} \
+                 for one run"
+            )));
+        }
+        // The variants each run trains on: all of them in one run when mixed, else one run each.
+        let groups: Vec<(usize, &[Scenario])> = if self.mix_variants {
+            vec![(0, &variants[..])]
+        } else {
+            variants.iter().enumerate().map(|(i, v)| (i, std::slice::from_ref(v))).collect()
+        };
+        let mut runs = Vec::new();
+        for (variant_index, group) in groups {
             for (path_index, path_seed) in paths.iter().enumerate() {
-                let mut base = variant.clone();
-                if let Some(seed) = path_seed {
-                    base.path = with_path_seed(&base.path, *seed).ok_or_else(|| {
-                        CoordinatorError::InvalidConfig(format!(
-                            "path_seeds: variant {variant_index} has a waypoint path, which has no seed to replace"
-                        ))
-                    })?;
-                }
+                let with_path = |variant: &Scenario| -> Result<Scenario> {
+                    let mut scenario = variant.clone();
+                    if let Some(seed) = path_seed {
+                        scenario.path = with_path_seed(&scenario.path, *seed).ok_or_else(|| {
+                            CoordinatorError::InvalidConfig(format!(
+                                "path_seeds: variant {variant_index} has a waypoint path, which has no seed to replace"
+                            ))
+                        })?;
+                    }
+                    Ok(scenario)
+                };
+                let base = with_path(&group[0])?;
+                let mixed_variants = group[1..].iter().map(with_path).collect::<Result<Vec<_>>>()?;
                 for &seed in &self.seeds {
                     runs.push(RunConfig {
                         seed,
                         path_index: path_index as u32,
                         variant_index: variant_index as u32,
                         base_scenario: base.clone(),
+                        mixed_variants: mixed_variants.clone(),
                         ga: self.ga.clone(),
                         scenarios_per_genome: self.scenarios_per_genome,
                         fitness_aggregate: self.fitness_aggregate,
@@ -531,7 +578,7 @@ impl RunConfig {
             PathRegime::PerRun => Some(derive_seed(self.seed, "run-path")),
             PathRegime::PerGeneration => Some(derive_indexed_seed(self.seed, "generation-path", u64::from(generation))),
         };
-        self.scenario_with(derive_indexed_seed(self.seed, "noise", u64::from(k)), path_seed)
+        self.scenario_with(k, derive_indexed_seed(self.seed, "noise", u64::from(k)), path_seed)
     }
 
     /// Validation scenario `j` (see [`ValidationPolicy`]): never one the GA trains on.
@@ -542,12 +589,25 @@ impl RunConfig {
                 Some(derive_indexed_seed(self.seed, "validation-path", u64::from(j)))
             }
         };
-        self.scenario_with(derive_indexed_seed(self.seed, "validation-noise", u64::from(j)), path_seed)
+        self.scenario_with(j, derive_indexed_seed(self.seed, "validation-noise", u64::from(j)), path_seed)
     }
 
-    /// The base scenario with this noise seed and, if given, this generated path's seed.
-    fn scenario_with(&self, noise_seed: u64, path_seed: Option<u64>) -> Scenario {
-        let mut scenario = self.base_scenario.clone();
+    /// How many variants the run trains on (1 unless the campaign mixes them).
+    pub fn variant_count(&self) -> u32 {
+        1 + self.mixed_variants.len() as u32
+    }
+
+    /// Variant `index mod` [`Self::variant_count`]: the base scenario or one of the mixed variants.
+    pub fn variant(&self, index: u32) -> &Scenario {
+        match (index % self.variant_count()).checked_sub(1) {
+            None => &self.base_scenario,
+            Some(i) => &self.mixed_variants[i as usize],
+        }
+    }
+
+    /// Variant `index` (cycling) with this noise seed and, if given, this generated path's seed.
+    fn scenario_with(&self, index: u32, noise_seed: u64, path_seed: Option<u64>) -> Scenario {
+        let mut scenario = self.variant(index).clone();
         scenario.noise_seed = noise_seed;
         if let Some(seed) = path_seed {
             // Validated at expansion: a non-fixed regime only runs on generated paths.
@@ -653,5 +713,38 @@ mod tests {
         assert_eq!(runs.len(), 4);
         assert_ne!(runs[0].scenario(0, 0).path, runs[0].scenario(1, 0).path);
         assert_ne!(runs[0].scenario(0, 0).noise_seed, runs[0].scenario(0, 1).noise_seed);
+    }
+
+    #[test]
+    fn mixed_variants_train_one_run_on_every_variant_in_turn() {
+        let spec = CampaignSpec::from_toml(
+            "seeds = [1, 2]\npresets = [\"paper\", \"gnss\"]\nmix_variants = true\nscenarios_per_genome = 4\n",
+        )
+        .expect("valid");
+        let runs = spec.expand().expect("valid");
+        assert_eq!(runs.len(), 2, "one run per seed, not per variant");
+        let schedule = |s: Scenario| s.localization.schedule;
+        let (paper, gnss) =
+            (schedule(Scenario::preset("paper").expect("p")), schedule(Scenario::preset("gnss").expect("g")));
+        let run = &runs[0];
+        assert_eq!(run.variant_count(), 2);
+        for k in 0..4 {
+            assert_eq!(schedule(run.scenario(3, k)), if k % 2 == 0 { paper.clone() } else { gnss.clone() }, "k = {k}");
+            assert_eq!(schedule(run.validation_scenario(k)), if k % 2 == 0 { paper.clone() } else { gnss.clone() });
+        }
+        let seeds: std::collections::HashSet<u64> = (0..4).map(|k| run.scenario(0, k).noise_seed).collect();
+        assert_eq!(seeds.len(), 4, "every scenario its own noise");
+        // A stored run configuration of before the mix reads as one variant.
+        let mut json: serde_json::Value =
+            serde_json::to_value(&CampaignSpec::default().expand().expect("v")[0]).expect("json");
+        assert!(json.get("mixed_variants").is_none(), "left out when empty");
+        json.as_object_mut().expect("object").remove("mixed_variants");
+        let old: RunConfig = serde_json::from_value(json).expect("old form");
+        assert_eq!(old.variant_count(), 1);
+
+        let too_few = CampaignSpec { scenarios_per_genome: 1, ..spec.clone() };
+        assert!(too_few.expand().expect_err("bad").to_string().contains("mixing 2 variants needs at least 2"));
+        let few_checks = CampaignSpec { validation: ValidationPolicy { scenarios: 1, candidates: 5 }, ..spec };
+        assert!(few_checks.expand().expect_err("bad").to_string().contains("validation.scenarios"));
     }
 }

@@ -124,6 +124,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
             },
         },
         max_task_failures: s.max_task_failures.unwrap_or(defaults.max_task_failures),
+        mix_variants: s.mix_variants,
         validation: match &s.validation {
             None => defaults.validation,
             Some(v) => ValidationPolicy {
@@ -195,6 +196,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             by_workers: Some(spec.verification.by_workers),
         }),
         max_task_failures: Some(spec.max_task_failures),
+        mix_variants: spec.mix_variants,
         validation: Some(pb::ValidationPolicy {
             scenarios: Some(spec.validation.scenarios),
             candidates: Some(spec.validation.candidates),

@@ -159,6 +159,7 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 fitness_aggregate: path_regime,
                 // Arbitrary, out-of-range values included: the handler refuses them, it never panics.
                 validation: Some(pb::ValidationPolicy { scenarios: Some(k * 40), candidates: Some(k) }),
+                mix_variants: k % 2 == 1,
             }
         })
 }
