@@ -1,7 +1,8 @@
 //! Figures as SVG (plotters): fitness history (paper Fig. 6), trajectories against the path (Fig. 4),
-//! commands and uncertainty over time (Figs. 5 and 8), and a path with its start and end (Fig. 3); for
-//! the dashboard also one run's history with its spread, cross-track error over time with the degraded
-//! localization shaded, adaptation curves drawn from the genes, and a population's genes in parallel
+//! commands and uncertainty over time (Figs. 5 and 8), a path with its start and end (Fig. 3), one run's
+//! history with its spread, cross-track error over time with degraded localization and stops shaded,
+//! completion of a test suite with its interval, speed and look-ahead per GNSS fix state; for the
+//! dashboard also adaptation curves drawn from the genes and a population's genes in parallel
 //! coordinates.
 //!
 //! Every function returns the SVG document as a string; the command line writes it to a file.
@@ -165,23 +166,76 @@ fn thinned(rows: &[TraceRow]) -> impl Iterator<Item = &TraceRow> {
     rows.iter().step_by(rows.len().div_ceil(3000).max(1))
 }
 
-/// Three panels over time: commanded and adapted linear velocity; commanded and adapted angular velocity;
-/// nominal and adapted look-ahead with the uncertainty u.
+/// Below this speed the vehicle counts as stopped, m/s (figures shade it; `reproduce` counts it).
+pub const STOPPED_BELOW_M_S: f64 = 0.05;
+
+/// `range` with room above the data for a legend of `entries` lines in the upper corner, so that the
+/// legend never covers a curve.
+fn range_with_legend(values: impl Iterator<Item = f64>, entries: usize) -> std::ops::Range<f64> {
+    let r = range(values);
+    let headroom = 0.12 * (entries as f64 + 1.0);
+    r.start..(r.end + headroom * (r.end - r.start))
+}
+
+/// The time intervals of consecutive rows for which `inside` holds.
+fn intervals(rows: &[TraceRow], inside: impl Fn(&TraceRow) -> bool) -> Vec<(f64, f64)> {
+    let mut out = Vec::new();
+    let mut start = None;
+    for r in rows {
+        match (inside(r), start) {
+            (true, None) => start = Some(r.t),
+            (false, Some(s)) => {
+                out.push((s, r.t));
+                start = None;
+            }
+            _ => {}
+        }
+    }
+    if let (Some(s), Some(last)) = (start, rows.last()) {
+        out.push((s, last.t));
+    }
+    out
+}
+
+/// Shades `spans` of time over the chart's whole height, with one legend entry.
+fn shade(
+    chart: &mut Chart,
+    spans: &[(f64, f64)],
+    y: &std::ops::Range<f64>,
+    color: RGBColor,
+    label: &str,
+) -> Result<()> {
+    let style = color.mix(0.18).filled();
+    chart
+        .draw_series(spans.iter().map(|&(a, b)| Rectangle::new([(a, y.start), (b, y.end)], style)))
+        .map_err(plot_error)?
+        .label(label)
+        .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], style));
+    Ok(())
+}
+
+const DEGRADED_SHADE: RGBColor = RGBColor(120, 120, 120);
+const STOPPED_SHADE: RGBColor = RGBColor(255, 127, 14);
+
+/// Five panels over time, each quantity on its own axis with its unit: linear velocity (commanded,
+/// adapted, measured), angular velocity (commanded, adapted), the steering angle commanded, the
+/// look-ahead (nominal, adapted), and the uncertainty u with the degraded localization shaded.
 pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
     let mut svg = String::new();
     {
-        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 * 3 / 2)).into_drawing_area();
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 * 2)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
         let root = root.titled(title, ("sans-serif", 22)).map_err(plot_error)?;
-        let panels = root.split_evenly((3, 1));
+        let panels = root.split_evenly((5, 1));
         let t_end = rows.last().map_or(1.0, |r| r.t.max(1e-3));
         type Series<'a> = (&'a str, Box<dyn Fn(&TraceRow) -> f64>, RGBColor);
-        let specs: [(&str, Vec<Series>); 3] = [
+        let specs: [(&str, Vec<Series>); 5] = [
             (
                 "linear velocity (m/s)",
                 vec![
                     ("v commanded", Box::new(|r: &TraceRow| r.v_command), COLORS[0]),
                     ("v adapted", Box::new(|r: &TraceRow| r.v_adapted), COLORS[1]),
+                    ("speed measured", Box::new(|r: &TraceRow| r.speed), COLORS[2]),
                 ],
             ),
             (
@@ -192,23 +246,34 @@ pub fn commands(rows: &[TraceRow], title: &str) -> Result<String> {
                 ],
             ),
             (
-                "look-ahead (m) and uncertainty u",
+                "steering angle (°)",
+                vec![("steering commanded", Box::new(|r: &TraceRow| r.steering_command_rad.to_degrees()), COLORS[4])],
+            ),
+            (
+                "look-ahead (m)",
                 vec![
                     ("look-ahead nominal", Box::new(|r: &TraceRow| r.lookahead_nominal_m), COLORS[0]),
                     ("look-ahead adapted", Box::new(|r: &TraceRow| r.lookahead_m), COLORS[1]),
-                    ("u = ‖Σ‖_F", Box::new(|r: &TraceRow| r.uncertainty), COLORS[2]),
                 ],
             ),
+            ("u = ‖Σ‖_F (m²)", vec![("u", Box::new(|r: &TraceRow| r.uncertainty), COLORS[3])]),
         ];
-        for (panel, (label, series)) in panels.iter().zip(specs) {
-            let y = range(series.iter().flat_map(|(_, f, _)| rows.iter().map(f)));
+        let degraded_spans = intervals(rows, |r| degraded(r.condition));
+        let last = specs.len() - 1;
+        for (i, (panel, (label, series))) in panels.iter().zip(specs).enumerate() {
+            let shaded = i == last;
+            let entries = series.len() + usize::from(shaded);
+            let y = range_with_legend(series.iter().flat_map(|(_, f, _)| rows.iter().map(f)), entries);
             let mut chart = ChartBuilder::on(panel)
-                .margin(10)
+                .margin(8)
                 .x_label_area_size(30)
                 .y_label_area_size(60)
-                .build_cartesian_2d(0f64..t_end, y)
+                .build_cartesian_2d(0f64..t_end, y.clone())
                 .map_err(plot_error)?;
             chart.configure_mesh().x_desc("time (s)").y_desc(label).draw().map_err(plot_error)?;
+            if shaded {
+                shade(&mut chart, &degraded_spans, &y, DEGRADED_SHADE, "localization degraded")?;
+            }
             for (name, f, color) in &series {
                 line(&mut chart, thinned(rows).map(|r| (r.t, f(r))).collect(), *color, 1, name)?;
             }
@@ -257,14 +322,18 @@ fn degraded(condition: Condition) -> bool {
 }
 
 /// Cross-track error over time of each trace, with the intervals in which the first trace's localization
-/// was degraded shaded.
+/// was degraded, and those in which its vehicle stood still, shaded. Time rather than distance on the
+/// horizontal axis, so that a stop — where distance does not advance — has a width.
 pub fn cross_track(traces: &[(String, &[TraceRow])], title: &str) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1 / 2 + 80)).into_drawing_area();
         root.fill(&WHITE).map_err(plot_error)?;
         let t_end = traces.iter().filter_map(|t| t.1.last()).map(|r| r.t).fold(1e-3, f64::max);
-        let y = range(traces.iter().flat_map(|t| t.1.iter().map(|r| r.cross_track_m)).chain([0.0]));
+        let y = range_with_legend(
+            traces.iter().flat_map(|t| t.1.iter().map(|r| r.cross_track_m)).chain([0.0]),
+            traces.len() + 2,
+        );
         let mut chart = ChartBuilder::on(&root)
             .caption(title, ("sans-serif", 20))
             .margin(12)
@@ -273,34 +342,138 @@ pub fn cross_track(traces: &[(String, &[TraceRow])], title: &str) -> Result<Stri
             .build_cartesian_2d(0f64..t_end, y.clone())
             .map_err(plot_error)?;
         chart.configure_mesh().x_desc("time (s)").y_desc("cross-track error (m)").draw().map_err(plot_error)?;
-        if let Some((_, rows)) = traces.first() {
-            let mut intervals = Vec::new();
-            let mut start = None;
-            for r in *rows {
-                match (degraded(r.condition), start) {
-                    (true, None) => start = Some(r.t),
-                    (false, Some(s)) => {
-                        intervals.push((s, r.t));
-                        start = None;
-                    }
-                    _ => {}
-                }
-            }
-            if let (Some(s), Some(last)) = (start, rows.last()) {
-                intervals.push((s, last.t));
-            }
-            let shade = RGBColor(120, 120, 120).mix(0.18).filled();
-            chart
-                .draw_series(intervals.iter().map(|&(a, b)| Rectangle::new([(a, y.start), (b, y.end)], shade)))
-                .map_err(plot_error)?
-                .label("localization degraded")
-                .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], shade));
+        if let Some((label, rows)) = traces.first() {
+            shade(
+                &mut chart,
+                &intervals(rows, |r| degraded(r.condition)),
+                &y,
+                DEGRADED_SHADE,
+                "localization degraded",
+            )?;
+            let stopped = format!("{label} stopped (< {STOPPED_BELOW_M_S} m/s)");
+            shade(&mut chart, &intervals(rows, |r| r.speed < STOPPED_BELOW_M_S), &y, STOPPED_SHADE, &stopped)?;
         }
         for (i, (label, rows)) in traces.iter().enumerate() {
             let points = thinned(rows).map(|r| (r.t, r.cross_track_m)).collect();
             line(&mut chart, points, COLORS[i % COLORS.len()], 1, label)?;
         }
-        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// One controller's completion of a test suite: label, completed, trials, and the 95 % interval in percent.
+pub struct Completion {
+    pub label: String,
+    pub completed: usize,
+    pub trials: usize,
+    pub interval: (f64, f64),
+}
+
+/// Completion rate of each controller as a horizontal bar with its 95 % interval.
+pub fn completion(rows: &[Completion], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let height = 120 + 34 * rows.len() as u32;
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, height)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let n = rows.len().max(1) as f64;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(300)
+            .build_cartesian_2d(0f64..100f64, -0.5f64..(n - 0.5))
+            .map_err(plot_error)?;
+        // The first row on top.
+        let y_of = |i: usize| n - 1.0 - i as f64;
+        chart
+            .configure_mesh()
+            .disable_y_mesh()
+            .y_labels(rows.len())
+            .y_label_formatter(&|y| {
+                let i = (n - 1.0 - y).round();
+                if (y - y.round()).abs() > 1e-6 || i < 0.0 {
+                    return String::new();
+                }
+                rows.get(i as usize).map_or_else(String::new, |r| r.label.clone())
+            })
+            .x_desc("completed (%), with its 95 % interval")
+            .draw()
+            .map_err(plot_error)?;
+        for (i, row) in rows.iter().enumerate() {
+            let pct = 100.0 * row.completed as f64 / row.trials.max(1) as f64;
+            let y = y_of(i);
+            let color = if i == 0 { RGBColor(128, 128, 128) } else { COLORS[0] };
+            chart
+                .draw_series([Rectangle::new([(0.0, y - 0.32), (pct, y + 0.32)], color.mix(0.8).filled())])
+                .map_err(plot_error)?;
+            let (low, high) = row.interval;
+            let whisker = [
+                vec![(low, y), (high, y)],
+                vec![(low, y - 0.15), (low, y + 0.15)],
+                vec![(high, y - 0.15), (high, y + 0.15)],
+            ];
+            chart
+                .draw_series(whisker.into_iter().map(|points| PathElement::new(points, BLACK.stroke_width(2))))
+                .map_err(plot_error)?;
+        }
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Mean speed command and look-ahead per GNSS fix state for each controller: `(label, [(v, L); 3])` in
+/// the order RTK fix, RTK float, single point.
+pub fn fix_states(rows: &[(String, [(f64, f64); 3])], title: &str) -> Result<String> {
+    const STATES: [&str; 3] = ["RTK fix", "RTK float", "single point"];
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, (SIZE.0, SIZE.1)).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let root = root.titled(title, ("sans-serif", 20)).map_err(plot_error)?;
+        let panels = root.split_evenly((2, 1));
+        let n = rows.len().max(1) as f64;
+        type Pick = fn(&(f64, f64)) -> f64;
+        let specs: [(&str, Pick); 2] = [("mean speed command (m/s)", |p| p.0), ("mean look-ahead (m)", |p| p.1)];
+        for (panel, (label, pick)) in panels.iter().zip(specs) {
+            let top = rows.iter().flat_map(|r| r.1.iter().map(pick)).filter(|v| v.is_finite()).fold(0.0, f64::max);
+            let y = 0.0..(top * (1.0 + 0.12 * 4.0)).max(1e-3);
+            let mut chart = ChartBuilder::on(panel)
+                .margin(10)
+                .x_label_area_size(40)
+                .y_label_area_size(60)
+                .build_cartesian_2d(-0.5f64..(n - 0.5), y)
+                .map_err(plot_error)?;
+            chart
+                .configure_mesh()
+                .disable_x_mesh()
+                .x_labels(rows.len())
+                .x_label_formatter(&|x| {
+                    if (x - x.round()).abs() > 1e-6 {
+                        return String::new();
+                    }
+                    rows.get(x.round().max(0.0) as usize).map_or_else(String::new, |r| r.0.clone())
+                })
+                .y_desc(label)
+                .draw()
+                .map_err(plot_error)?;
+            for (state, name) in STATES.iter().enumerate() {
+                let color = COLORS[state];
+                let bars = rows.iter().enumerate().filter_map(|(i, r)| {
+                    let v = pick(&r.1[state]);
+                    let left = i as f64 - 0.39 + 0.26 * state as f64;
+                    v.is_finite().then(|| Rectangle::new([(left, 0.0), (left + 0.24, v)], color.filled()))
+                });
+                chart
+                    .draw_series(bars)
+                    .map_err(plot_error)?
+                    .label(*name)
+                    .legend(move |(x, y)| Rectangle::new([(x, y - 5), (x + 20, y + 5)], color.filled()));
+            }
+            legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        }
         root.present().map_err(plot_error)?;
     }
     Ok(svg)

@@ -199,6 +199,7 @@ pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
         "omega_command",
         "v_adapted",
         "omega_adapted",
+        "steering_command_rad",
         "speed",
         "cross_track_m",
         "condition",
@@ -218,6 +219,7 @@ pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
                     r.omega_command,
                     r.v_adapted,
                     r.omega_adapted,
+                    r.steering_command_rad,
                     r.speed,
                     r.cross_track_m,
                 ])

@@ -11,8 +11,8 @@ use evoadapt_coordinator::model::GenomeRecord;
 use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
-    Condition, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION, Scenario, Schedule,
-    StopReason, VehicleParams,
+    Condition, GENE_BOUNDS, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION,
+    Scenario, Schedule, StopReason, VehicleParams,
 };
 
 use crate::plot;
@@ -43,6 +43,7 @@ pub struct ReproduceArgs {
 /// A run's chosen adapter: the genome it reports ([`crate::evolve::reported_genome`]).
 struct Evolved {
     seed: u64,
+    run_id: evoadapt_coordinator::model::RunId,
     record: GenomeRecord,
     /// The fitness that chose it on the validation scenarios (`None` when the run was not validated).
     validation_fitness: Option<f64>,
@@ -57,6 +58,7 @@ async fn evolved(store: &Store, campaign_id: i64) -> Result<Vec<Evolved>> {
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         out.push(Evolved {
             seed: run.seed,
+            run_id: run.run_id,
             validation_fitness: run.validation_fitness,
             baseline: crate::evolve::baseline_metrics(&config)?,
             run_scenario: config.scenario(record.generation, 0),
@@ -113,6 +115,9 @@ fn held_out(n: u64) -> Vec<Scenario> {
             });
             s.localization.time_constant_s = draw.uniform_in(2.0, 10.0);
             s.localization.white_fraction = draw.uniform_in(0.0, 0.3);
+            // Σ reported over- or under-confident by up to 4× either way (log-uniform) and late by up to 2 s.
+            s.localization.covariance_scale = libm::exp2(draw.uniform_in(-2.0, 2.0));
+            s.localization.covariance_delay_s = draw.uniform_in(0.0, 2.0);
             s
         })
         .collect()
@@ -121,12 +126,13 @@ fn held_out(n: u64) -> Vec<Scenario> {
 /// The numbers of scenarios per genome compared in the K study (1 is the paper's setup).
 const SCENARIOS_PER_GENOME_STUDIED: [u32; 4] = [1, 2, 4, 8];
 
-/// Below this speed the vehicle counts as stopped, m/s.
-const STOPPED_BELOW_M_S: f64 = 0.05;
+use plot::STOPPED_BELOW_M_S;
 
 struct Generalization {
     completed: usize,
     total: usize,
+    /// Completed and total over the scenarios whose reported Σ is over-confident (scaled below 1).
+    over_confident: (usize, usize),
     mean_xte: f64,
     max_xte: f64,
     distance: f64,
@@ -137,16 +143,22 @@ struct Generalization {
 fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<Generalization> {
     let mut metrics = Vec::with_capacity(scenarios.len());
     let (mut stopped, mut ticks) = (0usize, 0usize);
+    let mut over_confident = (0, 0);
     for scenario in scenarios {
         let (m, trace) = scenario.evaluate_traced(genome)?;
         stopped += trace.iter().filter(|row| row.speed < STOPPED_BELOW_M_S).count();
         ticks += trace.len();
+        if scenario.scenario().localization.covariance_scale < 1.0 {
+            over_confident.0 += usize::from(m.stop != StopReason::Aborted);
+            over_confident.1 += 1;
+        }
         metrics.push(m);
     }
     let n = metrics.len() as f64;
     Ok(Generalization {
         completed: metrics.iter().filter(|m| m.stop != StopReason::Aborted).count(),
         total: metrics.len(),
+        over_confident,
         mean_xte: metrics.iter().map(|m| m.mean_cross_track_m).sum::<f64>() / n,
         max_xte: metrics.iter().map(|m| m.max_cross_track_m).fold(0.0, f64::max),
         distance: metrics.iter().map(|m| m.distance_m).sum::<f64>() / n,
@@ -375,10 +387,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
             cut.iter().map(|r| (r.omega_adapted.abs() / r.v_adapted) / (r.omega_command.abs() / r.v_command)).collect();
         gains.sort_by(f64::total_cmp);
         let median = gains.get(gains.len() / 2).copied();
-        let saturated = cut
-            .iter()
-            .filter(|r| vehicle.wheelbase_m * r.omega_adapted.abs() / r.v_adapted >= vehicle.max_steering_rad.tan())
-            .count();
+        let saturated = cut.iter().filter(|r| r.steering_command_rad.abs() >= vehicle.max_steering_rad).count();
         let share = |n: usize, of: usize| 100.0 * n as f64 / of.max(1) as f64;
         mostly_stopped += usize::from(share(stopped, trace.len()) >= 15.0);
         harder += usize::from(median.is_some_and(|g| g > 1.0));
@@ -437,6 +446,17 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         figures.join("commands.svg"),
         plot::commands(&adapted_trace, &format!("seed {}: commands and uncertainty over time", best.seed))?,
     )?;
+    std::fs::write(
+        figures.join("cross_track.svg"),
+        plot::cross_track(&traces, &format!("seed {}: cross-track error, adapted and baseline", best.seed))?,
+    )?;
+    std::fs::write(
+        figures.join("fitness_spread.svg"),
+        plot::run_history(
+            &store.history(best.run_id).await?,
+            &format!("seed {}: the population per generation", best.seed),
+        )?,
+    )?;
     let default_path = PreparedScenario::new(&Scenario::default())?;
     let path_title = format!("default path: {:.0} m", default_path.path().length());
     std::fs::write(figures.join("path.svg"), plot::trajectories(default_path.path().points(), &[], &path_title)?)?;
@@ -451,7 +471,23 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         best.seed,
         best.record.genome_id
     )?;
-    writeln!(doc, "Its commands, look-ahead and u over time (paper Fig. 5):\n\n![commands](figures/commands.svg)\n")?;
+    writeln!(
+        doc,
+        "Its cross-track error and the baseline's over time, with the intervals of degraded localization and \
+         those in which the adapted vehicle stood still shaded (time, not distance, on the axis, so that a stop \
+         has a width):\n\n![cross-track error](figures/cross_track.svg)\n"
+    )?;
+    writeln!(
+        doc,
+        "Its commands over time, each on its own axis: speeds, angular velocities, the steering angle \
+         commanded, the look-ahead, and u with degraded localization shaded (paper Fig. 5):\n\n\
+         ![commands](figures/commands.svg)\n"
+    )?;
+    writeln!(
+        doc,
+        "Its run's population per generation: best, mean ± one standard deviation, and worst:\n\n\
+         ![fitness spread](figures/fitness_spread.svg)\n"
+    )?;
 
     // 4. Past the paper: generalization.
     let held = held_out(args.held_out);
@@ -461,36 +497,59 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         crate::evolve::run_embedded(&work.join("per_generation.db"), Some(&per_generation), args.threads, false, None)
             .await?;
     let pg_adapters = evolved(&pg_store, pg_campaign).await?;
+    // Outages and GNSS fix states together: every genome scored on one scenario of each.
+    let mixed_spec = CampaignSpec {
+        presets: vec!["paper".into(), "gnss".into()],
+        mix_variants: true,
+        scenarios_per_genome: 2,
+        ..spec(args, "outages + GNSS", PathRegime::Fixed)
+    };
+    let (mixed_store, mixed_campaign) =
+        crate::evolve::run_embedded(&work.join("mixed.db"), Some(&mixed_spec), args.threads, false, None).await?;
+    let mixed_adapters = evolved(&mixed_store, mixed_campaign).await?;
     writeln!(doc, "## Past the paper\n\n{provenance}")?;
     writeln!(
         doc,
         "### Generalization to unseen paths and noise\n\n{} held-out scenarios, none seen in evolution or \
          validation: the default scenario on generated path seeds 1000–{} and noise seeds 2000–{}, each with \
          its own target speed (1–2 m/s), outage length and gap, drift time constant (2–10 s) and white-noise \
-         share (0–0.3), drawn from the stream `derive_seed(3000 + i, \"held-out\")` (see `held_out` in \
+         share (0–0.3), and a mis-calibrated reported covariance — Σ scaled by 2^x with x uniform in [−2, 2] \
+         (over-confident below 1, as real localization stacks often are, under-confident above) and delayed \
+         by 0–2 s — drawn from the stream `derive_seed(3000 + i, \"held-out\")` (see `held_out` in \
          `src/reproduce.rs`). \"Fixed path\" adapters evolved on the default path (the paper's setup), and \
          each is the one its run reports (chosen on validation scenarios); \"training best\" rows are a \
          run's best genome on its one training scenario where that is another genome — the adapter reported \
          before validation existed. \"New path per generation\" adapters evolved with a new generated path \
-         every generation. Completed = not aborted, with its 95 % Wilson interval; stopped = share of \
-         control ticks below {STOPPED_BELOW_M_S} m/s. Not varied yet: a mis-calibrated reported covariance.\n",
+         every generation. \"Outages + GNSS\" adapters scored every genome on one outage scenario and one \
+         GNSS fix-state scenario (see below). Completed = not aborted, with its 95 % Wilson interval; \
+         over-confident Σ = completed among the scenarios whose Σ is scaled below 1; stopped = share of \
+         control ticks below {STOPPED_BELOW_M_S} m/s.\n",
         held.len(),
         999 + held.len(),
         1999 + held.len()
     )?;
     writeln!(
         doc,
-        "| controller | completed | 95 % interval | mean distance | mean avg. cross-track | worst max cross-track | \
-         stopped |"
+        "| controller | completed | 95 % interval | over-confident Σ | mean distance | mean avg. cross-track | \
+         worst max cross-track | stopped |"
     )?;
-    writeln!(doc, "|---|---|---|---|---|---|---|")?;
+    writeln!(doc, "|---|---|---|---|---|---|---|---|")?;
+    let mut completions = Vec::new();
     let mut line = |label: String, g: &Generalization| {
         let (low, high) = wilson_95(g.completed, g.total);
+        completions.push(plot::Completion {
+            label: label.clone(),
+            completed: g.completed,
+            trials: g.total,
+            interval: (low, high),
+        });
         writeln!(
             doc,
-            "| {label} | {}/{} | {low:.0}–{high:.0} % | {:.1} m | {:.3} m | {:.3} m | {:.0} % |",
+            "| {label} | {}/{} | {low:.0}–{high:.0} % | {}/{} | {:.1} m | {:.3} m | {:.3} m | {:.0} % |",
             g.completed,
             g.total,
+            g.over_confident.0,
+            g.over_confident.1,
             g.distance,
             g.mean_xte,
             g.max_xte,
@@ -498,8 +557,11 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         )
     };
     line("baseline".into(), &generalize(&Genome::baseline(), &held_prepared)?)?;
+    let mut fixed_held = 0;
     for e in &adapters {
-        line(format!("fixed path, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
+        let g = generalize(&e.record.genes, &held_prepared)?;
+        fixed_held += usize::from(g.completed as f64 >= 0.95 * g.total as f64);
+        line(format!("fixed path, seed {}", e.seed), &g)?;
     }
     for (seed, genome) in training_best(&store, campaign, &adapters).await? {
         line(format!("fixed path, seed {seed}, training best"), &generalize(&genome, &held_prepared)?)?;
@@ -507,6 +569,17 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     for e in &pg_adapters {
         line(format!("new path per generation, seed {}", e.seed), &generalize(&e.record.genes, &held_prepared)?)?;
     }
+    let mut mixed_completion = Vec::new();
+    for e in &mixed_adapters {
+        let g = generalize(&e.record.genes, &held_prepared)?;
+        line(format!("outages + GNSS, seed {}", e.seed), &g)?;
+        mixed_completion.push(g.completed as f64 / g.total.max(1) as f64);
+    }
+    std::fs::write(
+        figures.join("held_out.svg"),
+        plot::completion(&completions, &format!("{} held-out scenarios: completed", held.len()))?,
+    )?;
+    writeln!(doc, "\n![held-out completion](figures/held_out.svg)")?;
 
     // 4b. Which genes carry weight: the reported adapters with one gene changed, on the same suite.
     writeln!(
@@ -622,13 +695,16 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         )?;
     }
 
-    // 5. GNSS fix states (the paper's physical test, Fig. 8), as a transfer test.
+    // 5. GNSS fix states (the paper's physical test, Fig. 8): the outage adapters transferred, and the
+    // adapters evolved on outages and GNSS together.
     writeln!(
         doc,
-        "\n### GNSS fix states (paper §V, Fig. 8)\n\nThe adapters evolved on outages, transferred unchanged to \
-         the `gnss` preset (RTK fix σ = 0.02 m, RTK float 0.4 m, single point 2.5 m, as a Markov chain), on \
-         noise seeds 1–{}. Mean adapted speed command and look-ahead per fix state, over all control ticks in \
-         that state:\n",
+        "\n### GNSS fix states (paper §V, Fig. 8)\n\nThe `gnss` preset: RTK fix σ = 0.02 m, RTK float 0.4 m, \
+         single point 2.5 m, as a Markov chain, on noise seeds 1–{} (no run trained on them). \"Adapter\" rows \
+         evolved on outages only and are transferred unchanged; \"outages + GNSS\" rows evolved with every \
+         genome scored on one outage scenario and one GNSS scenario (`presets = [\"paper\", \"gnss\"]`, \
+         `mix_variants = true`, K = 2) and chosen on validation scenarios of both kinds. Mean adapted speed \
+         command and look-ahead per fix state, over all control ticks in that state:\n",
         args.seeds
     )?;
     writeln!(doc, "| controller | RTK fix: v, L | RTK float: v, L | single point: v, L | aborted |")?;
@@ -637,54 +713,179 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     let gnss: Vec<PreparedScenario> = (1..=args.seeds)
         .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..Scenario::preset("gnss").expect("preset") }))
         .collect::<Result<_, _>>()?;
-    let per_state = |genome: &Genome| -> Result<([(f64, f64); 3], usize)> {
-        let mut sums = [(0.0, 0.0, 0usize); 3];
-        let mut aborted = 0;
+    // Per fix state: mean v̂, mean L, mean u and the largest |cross-track error|; and the aborted count
+    // and mean fitness over the GNSS scenarios.
+    struct PerState {
+        means: [(f64, f64); 3],
+        uncertainty: [f64; 3],
+        max_xte: [f64; 3],
+        aborted: usize,
+        fitness: f64,
+    }
+    let per_state = |genome: &Genome| -> Result<PerState> {
+        let mut sums = [(0.0, 0.0, 0.0, 0usize); 3];
+        let mut max_xte = [0.0f64; 3];
+        let (mut aborted, mut fitness) = (0, 0.0);
         for scenario in &gnss {
             let (m, trace) = scenario.evaluate_traced(genome)?;
             aborted += usize::from(m.stop == StopReason::Aborted);
+            fitness += m.fitness / gnss.len() as f64;
             for r in &trace {
                 if let Some(i) = states.iter().position(|c| *c == r.condition) {
                     sums[i].0 += r.v_adapted;
                     sums[i].1 += r.lookahead_m;
-                    sums[i].2 += 1;
+                    sums[i].2 += r.uncertainty;
+                    sums[i].3 += 1;
+                    max_xte[i] = max_xte[i].max(r.cross_track_m.abs());
                 }
             }
         }
-        Ok((sums.map(|(v, l, n)| if n == 0 { (f64::NAN, f64::NAN) } else { (v / n as f64, l / n as f64) }), aborted))
+        let mean = |x: f64, n: usize| if n == 0 { f64::NAN } else { x / n as f64 };
+        Ok(PerState {
+            means: sums.map(|(v, l, _, n)| (mean(v, n), mean(l, n))),
+            uncertainty: sums.map(|(_, _, u, n)| mean(u, n)),
+            max_xte,
+            aborted,
+            fitness,
+        })
     };
-    let mut verdicts = Vec::new();
-    let mut row = |label: String, genome: &Genome, doc: &mut String| -> Result<()> {
-        let (means, aborted) = per_state(genome)?;
+    let mut figure_rows = Vec::new();
+    let row = |label: String, genome: &Genome, doc: &mut String| -> Result<PerState> {
+        let p = per_state(genome)?;
+        let m = p.means;
         writeln!(
             doc,
-            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {aborted}/{} |",
-            means[0].0,
-            means[0].1,
-            means[1].0,
-            means[1].1,
-            means[2].0,
-            means[2].1,
+            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {}/{} |",
+            m[0].0,
+            m[0].1,
+            m[1].0,
+            m[1].1,
+            m[2].0,
+            m[2].1,
+            p.aborted,
             gnss.len()
         )?;
-        verdicts.push((label, means));
-        Ok(())
+        Ok(p)
     };
-    row("baseline".into(), &Genome::baseline(), &mut doc)?;
+    let baseline_states = row("baseline".into(), &Genome::baseline(), &mut doc)?;
+    figure_rows.push(("baseline".to_owned(), baseline_states.means));
+    let mut transferred = Vec::new();
     for e in &adapters {
-        row(format!("adapter, seed {}", e.seed), &e.record.genes, &mut doc)?;
+        transferred.push(row(format!("adapter, seed {}", e.seed), &e.record.genes, &mut doc)?.means);
     }
-    let adapters_only = &verdicts[1..];
-    let stops = adapters_only.iter().filter(|(_, m)| m[2].0 < 0.05).count();
-    let slows = adapters_only.iter().filter(|(_, m)| m[1].0 < m[0].0 - 0.05).count();
+    let mut mixed = Vec::new();
+    for e in &mixed_adapters {
+        let p = row(format!("outages + GNSS, seed {}", e.seed), &e.record.genes, &mut doc)?;
+        figure_rows.push((format!("outages + GNSS, seed {}", e.seed), p.means));
+        mixed.push(p);
+    }
+    std::fs::write(
+        figures.join("fix_states.svg"),
+        plot::fix_states(&figure_rows, "Speed command and look-ahead per GNSS fix state")?,
+    )?;
+    writeln!(doc, "\n![per fix state](figures/fix_states.svg)\n")?;
+    let stops_in_single_point = |m: &[(f64, f64); 3]| m[2].0 < 0.05;
+    let slower_in_float = |m: &[(f64, f64); 3]| m[1].0 <= 0.8 * m[0].0;
+    let count =
+        |set: &[[(f64, f64); 3]], test: &dyn Fn(&[(f64, f64); 3]) -> bool| set.iter().filter(|m| test(m)).count();
+    let mixed_means: Vec<[(f64, f64); 3]> = mixed.iter().map(|p| p.means).collect();
+    let all_three = mixed_means
+        .iter()
+        .zip(&mixed_completion)
+        .filter(|(m, c)| stops_in_single_point(m) && slower_in_float(m) && **c >= 0.95)
+        .count();
     writeln!(
         doc,
-        "\nOn the real car the adapter stopped in single point and drove slower in float. Here {stops} of {} \
-         adapters nearly stop in single point (mean v < 0.05 m/s) and {slows} of {} drive slower in float than \
-         in fix (float's σ = 0.4 m gives u ≈ 0.23, below most evolved velocity offsets in the table above: \
-         the outages they were evolved on never lingered at that level); the baseline does not adapt.\n",
-        adapters_only.len(),
-        adapters_only.len()
+        "On the real car the adapter stopped in single point and drove slower in float. Transferred from \
+         outages, {} of {} adapters nearly stop in single point (mean v < 0.05 m/s) and {} of {} drive at most \
+         0.8 × their fix speed in float. Evolved on outages and GNSS, {} of {} nearly stop in single point, {} \
+         of {} drive at most 0.8 × their fix speed in float, and {} of {} do both while completing ≥ 95 % of the \
+         held-out suite (the goal was 4 of 5). The baseline does not adapt.\n",
+        count(&transferred, &stops_in_single_point),
+        transferred.len(),
+        count(&transferred, &slower_in_float),
+        transferred.len(),
+        count(&mixed_means, &stops_in_single_point),
+        mixed.len(),
+        count(&mixed_means, &slower_in_float),
+        mixed.len(),
+        all_three,
+        mixed.len()
+    )?;
+    // Why float does or does not slow them: what slowing to 0.8 × in float would have scored, with the
+    // speed gain's offset moved so that v̂ = 0.8 v at float's mean u and nothing else changed.
+    writeln!(
+        doc,
+        "What slowing in float would buy here: each outages + GNSS adapter as evolved against the same adapter \
+         with its speed offset O_v moved so that v̂ = 0.8·v at the mean u of float ticks (everything else \
+         unchanged), mean fitness over the {} GNSS scenarios; and the largest |cross-track error| seen in \
+         float (abort at 2.5 m):\n",
+        gnss.len()
+    )?;
+    writeln!(
+        doc,
+        "| seed | u in float | v float / fix | fitness as evolved | fitness slowing in float | max cross-track in float |"
+    )?;
+    writeln!(doc, "|---|---|---|---|---|---|")?;
+    // Relative change of the mean GNSS fitness when the adapter slows in float, per adapter that can.
+    let mut changes = Vec::new();
+    for (e, p) in mixed_adapters.iter().zip(&mixed) {
+        let g = e.record.genes;
+        let u_float = p.uncertainty[1];
+        let slowed = if g.w_v > 0.0 && u_float.is_finite() {
+            let o_v = (u_float - 0.2 / g.w_v).clamp(GENE_BOUNDS[2].0, GENE_BOUNDS[2].1);
+            Some(per_state(&Genome { o_v, ..g })?)
+        } else {
+            None
+        };
+        let ratio = p.means[1].0 / p.means[0].0;
+        let slowed_cell = match &slowed {
+            Some(q) => {
+                let change = 100.0 * (q.fitness - p.fitness) / p.fitness.abs().max(1e-9);
+                changes.push(change);
+                format!("{:.1} ({change:+.1} %; v float / fix {:.2})", q.fitness, q.means[1].0 / q.means[0].0)
+            }
+            None => "— (W_v = 0: v never adapts)".to_owned(),
+        };
+        writeln!(
+            doc,
+            "| {} | {u_float:.3} | {ratio:.2} | {:.1} | {slowed_cell} | {:.2} m |",
+            e.seed, p.fitness, p.max_xte[1]
+        )?;
+    }
+    let largest = changes.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+    let within_one = changes.iter().filter(|c| c.abs() <= 1.0).count();
+    let held = mixed_completion.iter().filter(|c| **c >= 0.95).count();
+    let why = if largest <= 3.0 {
+        format!(
+            "Float speed is nearly free of consequence here: moving it to about 0.8 × changed the mean fitness by \
+             at most {largest:.1} % ({within_one} of {} within 1 %), so selection barely acts on it and the \
+             evolved float speed is whatever the adapter's outage behaviour implies. The reason is in the \
+             model: a float solution's error is a slowly drifting offset of about 0.4 m that does not grow with \
+             speed and stays far from the 2.5 m abort, so driving slower covers less distance (which fitness \
+             rewards) without reducing the cross-track error (which it penalizes). On the car, slower driving \
+             presumably helped through what this kinematic model leaves out (tracking lag and tyre dynamics that \
+             grow with speed, a controller reacting to a jumping estimate); reproducing the finding needs a \
+             vehicle model in which speed makes a given localization error costlier.",
+            changes.len()
+        )
+    } else {
+        format!(
+            "Moving float speed to about 0.8 × changed the mean fitness by up to {largest:.1} %: there is a \
+             reward to find, and the GA did not find it everywhere within this budget."
+        )
+    };
+    writeln!(
+        doc,
+        "\nThe baseline, which never slows, stayed within {:.2} m of the path in float (single point: {:.2} m). \
+         {why} Training on both kinds of degradation also halves the outage scenarios each genome is scored on: \
+         {held} of {} outages + GNSS adapters completed ≥ 95 % of the held-out (outage) suite, against {} of {} \
+         fixed-path ones.\n",
+        baseline_states.max_xte[1],
+        baseline_states.max_xte[2],
+        mixed_completion.len(),
+        fixed_held,
+        adapters.len()
     )?;
     writeln!(
         doc,
@@ -717,7 +918,11 @@ mod tests {
             assert!((1.0..=2.0).contains(&s.controller.target_speed_m_s));
             assert!((2.0..=10.0).contains(&s.localization.time_constant_s));
             assert!((0.0..=0.3).contains(&s.localization.white_fraction));
+            assert!((0.25..=4.0).contains(&s.localization.covariance_scale));
+            assert!((0.0..=2.0).contains(&s.localization.covariance_delay_s));
         }
+        let over_confident = suite.iter().filter(|s| s.localization.covariance_scale < 1.0).count();
+        assert!((30..=70).contains(&over_confident), "both kinds of mis-calibration: {over_confident} over-confident");
         let hashes: std::collections::HashSet<String> = suite.iter().map(Scenario::content_hash).collect();
         assert_eq!(hashes.len(), 100);
         assert_eq!(held_out(3), suite[..3].to_vec(), "deterministic");

@@ -187,7 +187,7 @@ impl FitnessAggregate {
 
 /// K by default. Measured by `evoadapt reproduce` (docs/REPRODUCTION.md, "How many scenarios per
 /// genome"): the paper's setup, K = 1, lets a genome win on one lucky noise seed — its five seeds'
-/// validation-chosen adapters completed 437 of 500 held-out scenarios (84–90 %) — while K = 2 completed
+/// validation-chosen adapters completed 436 of 500 held-out scenarios (84–90 %) — while K = 2 completed
 /// all 500 (99–100 %), as did K = 4 and 8 at two and four times the simulation. Two is the smallest K that
 /// buys the robustness; the paper's experiment itself is `--scenarios-per-genome 1`.
 pub const DEFAULT_SCENARIOS_PER_GENOME: u32 = 2;

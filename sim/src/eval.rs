@@ -142,6 +142,9 @@ pub struct TraceRow {
     pub v_adapted: f64,
     /// Angular velocity after adaptation.
     pub omega_adapted: f64,
+    /// The front steering angle commanded for the adapted twist, radians (within the vehicle's limit; the
+    /// wheels follow it at the steering rate).
+    pub steering_command_rad: f64,
     /// Measured speed of the vehicle.
     pub speed: f64,
     /// Signed cross-track error of the true pose (after the previous physics step).
@@ -365,6 +368,7 @@ impl<'a> Lane<'a> {
                     omega_command,
                     v_adapted,
                     omega_adapted,
+                    steering_command_rad: self.actuation.steering_rad,
                     speed: vehicle.speed,
                     cross_track_m: self.cross_track,
                     condition: self.estimate.condition,
