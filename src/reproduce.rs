@@ -784,11 +784,12 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         plot::fix_states(&figure_rows, "Speed command and look-ahead per GNSS fix state")?,
     )?;
     writeln!(doc, "\n![per fix state](figures/fix_states.svg)\n")?;
-    let stops_in_single_point = |m: &[(f64, f64); 3]| m[2].0 < 0.05;
-    let slower_in_float = |m: &[(f64, f64); 3]| m[1].0 <= 0.8 * m[0].0;
-    let count =
-        |set: &[[(f64, f64); 3]], test: &dyn Fn(&[(f64, f64); 3]) -> bool| set.iter().filter(|m| test(m)).count();
-    let mixed_means: Vec<[(f64, f64); 3]> = mixed.iter().map(|p| p.means).collect();
+    // Mean (v, L) in RTK fix, RTK float and single point.
+    type StateMeans = [(f64, f64); 3];
+    let stops_in_single_point = |m: &StateMeans| m[2].0 < 0.05;
+    let slower_in_float = |m: &StateMeans| m[1].0 <= 0.8 * m[0].0;
+    let count = |set: &[StateMeans], test: &dyn Fn(&StateMeans) -> bool| set.iter().filter(|m| test(m)).count();
+    let mixed_means: Vec<StateMeans> = mixed.iter().map(|p| p.means).collect();
     let all_three = mixed_means
         .iter()
         .zip(&mixed_completion)
