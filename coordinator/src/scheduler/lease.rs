@@ -111,7 +111,7 @@ impl Scheduler {
                 granted: now,
                 expires: now + self.config.lease_timeout,
                 expired: false,
-                delivered: false,
+                delivered_at: None,
             },
         );
         Ok(Some(Grant { lease_id, tasks, scenarios }))
@@ -275,12 +275,20 @@ impl Scheduler {
         let ended: Vec<(String, String)> = state
             .leases
             .iter()
-            .filter(|(_, l)| !l.expired && !l.delivered)
+            .filter(|(_, l)| !l.expired && l.delivered_at.is_none())
             .filter(|(_, l)| l.expires <= now || now.duration_since(l.granted) >= max_age || superseded(l))
             .map(|(id, l)| (id.clone(), l.worker_id.clone()))
             .collect();
-        // Keep ended leases a while so a late result from their worker is still recognised as its own.
-        state.leases.retain(|_, lease| !((lease.expired || lease.delivered) && lease.expires + forget_after <= now));
+        // Keep ended leases a while so that a late result from their worker is still recognised as its own:
+        // an expired one long (its worker may come back from a partition with its results), a delivered
+        // one for one lease timeout, which covers a worker resending a submission whose answer it lost.
+        // Delivered leases are most leases — thousands a second under many workers — and holding each
+        // for 20 lease timeouts made the coordinator's memory grow for ten minutes at full rate.
+        let delivered_grace = self.config.lease_timeout;
+        state.leases.retain(|_, lease| match lease.delivered_at {
+            Some(at) => at + delivered_grace > now,
+            None => !(lease.expired && lease.expires + forget_after <= now),
+        });
         for (id, worker_id) in &ended {
             let tasks = match state.leases.get_mut(id) {
                 Some(lease) => {
@@ -381,7 +389,7 @@ fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<
     state
         .leases
         .values()
-        .filter(move |l| !l.expired && !l.delivered && l.worker_id != worker_id)
+        .filter(move |l| !l.expired && l.delivered_at.is_none() && l.worker_id != worker_id)
         .flat_map(|l| l.tasks.iter().map(move |(run, key)| (l.granted, *run, *key)))
         .filter(|(_, run, key)| {
             state.runs.get(run).is_some_and(|r| {
@@ -399,8 +407,12 @@ impl Scheduler {
     /// lease, in memory and in the database, so that registrations cannot pile up for ever.
     fn forget_idle_workers(&self, state: &mut State, now: Instant) {
         let idle_after = self.config.lease_timeout * crate::scheduler::WORKER_IDLE_TIMEOUTS;
-        let holding: std::collections::HashSet<&str> =
-            state.leases.values().filter(|l| !l.expired && !l.delivered).map(|l| l.worker_id.as_str()).collect();
+        let holding: std::collections::HashSet<&str> = state
+            .leases
+            .values()
+            .filter(|l| !l.expired && l.delivered_at.is_none())
+            .map(|l| l.worker_id.as_str())
+            .collect();
         let mut idle: Vec<String> = state
             .workers
             .iter()

@@ -237,8 +237,8 @@ pub(super) struct Lease {
     /// It ended without its results (its tasks were re-queued); it is kept a while so that a late result
     /// is still recognised.
     pub expired: bool,
-    /// Its worker submitted results on it.
-    pub delivered: bool,
+    /// When its worker submitted results on it (`None` until then).
+    pub delivered_at: Option<Instant>,
 }
 
 impl Lease {

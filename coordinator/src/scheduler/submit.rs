@@ -155,9 +155,9 @@ impl Scheduler {
 /// `accepted` new results and clears its strikes when it brought any.
 fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: Instant, accepted: u64) {
     if let Some(lease) = state.leases.get_mut(lease_id)
-        && !lease.delivered
+        && lease.delivered_at.is_none()
     {
-        lease.delivered = true;
+        lease.delivered_at = Some(Instant::now());
         let seconds = granted.elapsed().as_secs_f64();
         state.lease_seconds = Some(state.lease_seconds.map_or(seconds, |s| 0.8 * s + 0.2 * seconds));
     }

@@ -155,6 +155,27 @@ async fn expired_leases_are_re_leased_and_only_the_owner_may_act_on_a_lease() {
 }
 
 #[tokio::test]
+async fn delivered_leases_are_forgotten_after_one_lease_timeout_and_expired_ones_kept_longer() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_millis(100)).await;
+    s.create_campaign(&spec()).await.expect("create");
+    let (a, b) = (worker(&s, 1).await, worker(&s, 1).await);
+    let delivered = lease(&s, &a, 2).await;
+    let silent = lease(&s, &b, 2).await;
+    assert_eq!(s.submit(&a, &delivered.lease_id, &results(&delivered)).await.expect("submit").accepted, 2);
+    // A resent submission (its answer lost) is still recognised as the worker's own within a lease timeout.
+    let resent = s.submit(&a, &delivered.lease_id, &results(&delivered)).await.expect("resent");
+    assert_eq!(resent, SubmitOutcome { accepted: 0, duplicates: 2, mismatches: 0 });
+    tokio::time::sleep(Duration::from_millis(150)).await;
+    assert_eq!(s.reap(), 1, "b's lease expired");
+    // Delivered leases are most leases: holding them longer would make memory grow with the rate.
+    let forgotten = s.submit(&a, &delivered.lease_id, &results(&delivered)).await.expect_err("forgotten");
+    assert!(matches!(forgotten, CoordinatorError::NotFound(_)), "{forgotten}");
+    // An expired lease is kept for 20 lease timeouts: a worker back from a partition still delivers.
+    assert_eq!(s.submit(&b, &silent.lease_id, &results(&silent)).await.expect("late").accepted, 2);
+}
+
+#[tokio::test]
 async fn a_different_duplicate_is_recorded_as_a_mismatch_and_an_impossible_result_is_refused() {
     let dir = tempfile::tempdir().expect("tempdir");
     let s = scheduler(&dir.path().join("a.db"), Duration::from_millis(100)).await;
