@@ -11,8 +11,8 @@
 //! own HTTP/2 connection, registration and lease → evaluate → submit loop, as a single-thread
 //! `evoadapt worker` has — as tasks of one tokio runtime, so that the sessions do not take the cores a
 //! process each would. Every second it samples the coordinator's RSS and CPU time from /proc. At the end it
-//! prints evaluations persisted per second (counted in the database), the p50/p99 latency of Lease and
-//! Submit, the coordinator's CPU and RSS (peak, at the end of the first minute and at the end, and once
+//! prints evaluations persisted per second (counted in the database), the p50/p99 latency of Lease (of
+//! the leases that brought work: one that found none long-polls for up to 500 ms) and Submit, the coordinator's CPU and RSS (peak, at the end of the first minute and at the end, and once
 //! the campaign is over and the sessions are gone), and the evaluations per session (min/median/max).
 //! Linux only (it reads /proc).
 
@@ -109,6 +109,7 @@ struct Shared {
     submit: Latencies,
     stop: AtomicBool,
     errors: AtomicU64,
+    empty_leases: AtomicU64,
 }
 
 /// One worker session: connect, register, then lease → evaluate → submit until told to stop. Returns the
@@ -144,10 +145,13 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, shared: Arc<S
                 continue;
             }
         };
-        shared.lease.record(started);
+        // A lease that found no work waited (long-poll, up to wait_ms) for some: that is the barrier
+        // between generations, not the coordinator's service time, so it is counted apart.
         if lease.tasks.is_empty() {
+            shared.empty_leases.fetch_add(1, Ordering::Relaxed);
             continue;
         }
+        shared.lease.record(started);
         let mut results = Vec::with_capacity(lease.tasks.len());
         for task in &lease.tasks {
             let prepared = {
@@ -247,6 +251,7 @@ async fn main() -> Result<()> {
         submit: Latencies::default(),
         stop: AtomicBool::new(false),
         errors: AtomicU64::new(0),
+        empty_leases: AtomicU64::new(0),
     });
     let endpoint = Endpoint::from_shared(url.clone())?
         .http2_keep_alive_interval(Duration::from_secs(10))
@@ -290,7 +295,10 @@ async fn main() -> Result<()> {
     let cpu = samples.last().map_or(0.0, |s| s.2) - idle.1;
     println!("sessions {}  measured {elapsed:.1} s  population {} × 4 runs", args.sessions, args.population);
     println!("evaluations persisted      {persisted} ({:.0} per second)", persisted as f64 / elapsed);
-    println!("lease latency p50 / p99    {lease50:.2} / {lease99:.2} ms");
+    println!(
+        "lease latency p50 / p99    {lease50:.2} / {lease99:.2} ms (leases with work; {} found none and waited)",
+        shared.empty_leases.load(Ordering::Relaxed)
+    );
     println!("submit latency p50 / p99   {submit50:.2} / {submit99:.2} ms");
     println!("coordinator CPU            {cpu:.1} s ({:.2} cores)", cpu / elapsed);
     println!(
