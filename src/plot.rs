@@ -173,8 +173,12 @@ pub const STOPPED_BELOW_M_S: f64 = 0.05;
 /// legend never covers a curve.
 fn range_with_legend(values: impl Iterator<Item = f64>, entries: usize) -> std::ops::Range<f64> {
     let r = range(values);
-    let headroom = 0.12 * (entries as f64 + 1.0);
-    r.start..(r.end + headroom * (r.end - r.start))
+    r.start..(r.end + legend_headroom(entries) * (r.end - r.start))
+}
+
+/// The share of a chart's data span added above it for a legend of `entries` lines.
+fn legend_headroom(entries: usize) -> f64 {
+    0.12 * (entries as f64 + 1.0)
 }
 
 /// The time intervals of consecutive rows for which `inside` holds.
@@ -439,7 +443,8 @@ pub fn fix_states(rows: &[(String, [(f64, f64); 3])], title: &str) -> Result<Str
         let specs: [(&str, Pick); 2] = [("mean speed command (m/s)", |p| p.0), ("mean look-ahead (m)", |p| p.1)];
         for (panel, (label, pick)) in panels.iter().zip(specs) {
             let top = rows.iter().flat_map(|r| r.1.iter().map(pick)).filter(|v| v.is_finite()).fold(0.0, f64::max);
-            let y = 0.0..(top * (1.0 + 0.12 * 4.0)).max(1e-3);
+            // Bars start at zero, so only the top gets the legend's room.
+            let y = 0.0..(top * (1.0 + legend_headroom(STATES.len()))).max(1e-3);
             let mut chart = ChartBuilder::on(panel)
                 .margin(10)
                 .x_label_area_size(40)

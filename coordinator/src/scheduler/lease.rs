@@ -275,7 +275,7 @@ impl Scheduler {
         let ended: Vec<(String, String)> = state
             .leases
             .iter()
-            .filter(|(_, l)| !l.expired && l.delivered_at.is_none())
+            .filter(|(_, l)| l.is_open())
             .filter(|(_, l)| l.expires <= now || now.duration_since(l.granted) >= max_age || superseded(l))
             .map(|(id, l)| (id.clone(), l.worker_id.clone()))
             .collect();
@@ -389,7 +389,7 @@ fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<
     state
         .leases
         .values()
-        .filter(move |l| !l.expired && l.delivered_at.is_none() && l.worker_id != worker_id)
+        .filter(move |l| l.is_open() && l.worker_id != worker_id)
         .flat_map(|l| l.tasks.iter().map(move |(run, key)| (l.granted, *run, *key)))
         .filter(|(_, run, key)| {
             state.runs.get(run).is_some_and(|r| {
@@ -407,12 +407,8 @@ impl Scheduler {
     /// lease, in memory and in the database, so that registrations cannot pile up for ever.
     fn forget_idle_workers(&self, state: &mut State, now: Instant) {
         let idle_after = self.config.lease_timeout * crate::scheduler::WORKER_IDLE_TIMEOUTS;
-        let holding: std::collections::HashSet<&str> = state
-            .leases
-            .values()
-            .filter(|l| !l.expired && l.delivered_at.is_none())
-            .map(|l| l.worker_id.as_str())
-            .collect();
+        let holding: std::collections::HashSet<&str> =
+            state.leases.values().filter(|l| l.is_open()).map(|l| l.worker_id.as_str()).collect();
         let mut idle: Vec<String> = state
             .workers
             .iter()

@@ -337,7 +337,7 @@ impl Scheduler {
         let state = self.lock();
         let now = Instant::now();
         let mut leases: HashMap<&str, u32> = HashMap::new();
-        for lease in state.leases.values().filter(|l| !l.expired && l.delivered_at.is_none()) {
+        for lease in state.leases.values().filter(|l| l.is_open()) {
             *leases.entry(lease.worker_id.as_str()).or_default() += 1;
         }
         let mut workers: Vec<WorkerStatus> = state

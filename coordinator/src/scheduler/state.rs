@@ -242,6 +242,11 @@ pub(super) struct Lease {
 }
 
 impl Lease {
+    /// Neither expired nor delivered: its worker is still expected to answer it.
+    pub fn is_open(&self) -> bool {
+        !self.expired && self.delivered_at.is_none()
+    }
+
     /// The run of each of the lease's tasks, after checking that `keys` are tasks of the lease named once
     /// each: the one check of what a worker sends back on a lease. `field` prefixes the error and `within`
     /// says where a key may not appear twice.
