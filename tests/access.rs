@@ -126,31 +126,10 @@ fn a_token_is_required_everywhere_but_health() {
     assert!(session_secret.len() == 32 && !logs.contains(&session_secret), "nor does a worker's session secret");
 }
 
-/// A CA, a server certificate for "localhost" and two client certificates (common names `worker-1` and
-/// `worker-2`), as PEM files in `dir`.
-fn certificates(dir: &std::path::Path) {
-    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
-    let ca_key = KeyPair::generate().expect("key");
-    let mut ca_params = CertificateParams::new(Vec::<String>::new()).expect("params");
-    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
-    ca_params.distinguished_name.push(DnType::CommonName, "evoadapt test CA");
-    let ca_cert = ca_params.self_signed(&ca_key).expect("CA");
-    let issuer = Issuer::new(ca_params, ca_key);
-    for (name, common) in [("server", "localhost"), ("client", "worker-1"), ("client2", "worker-2")] {
-        let key = KeyPair::generate().expect("key");
-        let mut params = CertificateParams::new(vec![common.to_owned()]).expect("params");
-        params.distinguished_name.push(DnType::CommonName, common);
-        let cert = params.signed_by(&key, &issuer).expect("signed");
-        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).expect("write");
-        std::fs::write(dir.join(format!("{name}.key")), key.serialize_pem()).expect("write");
-    }
-    std::fs::write(dir.join("ca.pem"), ca_cert.pem()).expect("write");
-}
-
 #[test]
 fn tls_and_mutual_tls_with_generated_certificates() {
     let dir = tempfile::tempdir().expect("tempdir");
-    certificates(dir.path());
+    certificates(dir.path(), "localhost");
     let p = |name: &str| dir.path().join(name).to_str().expect("utf-8").to_owned();
     let (ca, server_cert, server_key, client_cert, client_key) =
         (p("ca.pem"), p("server.pem"), p("server.key"), p("client.pem"), p("client.key"));

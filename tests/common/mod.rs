@@ -3,6 +3,7 @@
 #![allow(dead_code)] // Each test file uses a different subset.
 
 pub mod browser;
+pub mod fault_proxy;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
@@ -251,4 +252,25 @@ pub fn wait_until(limit: Duration, what: &str, mut condition: impl FnMut() -> bo
 pub fn all_finished(db: &Path) -> bool {
     let runs = runs(db);
     !runs.is_empty() && runs.iter().all(|r| r.status.name() == "finished")
+}
+
+/// A CA (`ca.pem`), a server certificate for `server_name` (`server.pem`, `server.key`) and two client
+/// certificates with common names `worker-1` and `worker-2` (`client…`, `client2…`), as PEM files in `dir`.
+pub fn certificates(dir: &Path, server_name: &str) {
+    use rcgen::{BasicConstraints, CertificateParams, DnType, IsCa, Issuer, KeyPair};
+    let ca_key = KeyPair::generate().expect("key");
+    let mut ca_params = CertificateParams::new(Vec::<String>::new()).expect("params");
+    ca_params.is_ca = IsCa::Ca(BasicConstraints::Unconstrained);
+    ca_params.distinguished_name.push(DnType::CommonName, "evoadapt test CA");
+    let ca_cert = ca_params.self_signed(&ca_key).expect("CA");
+    let issuer = Issuer::new(ca_params, ca_key);
+    for (name, common) in [("server", server_name), ("client", "worker-1"), ("client2", "worker-2")] {
+        let key = KeyPair::generate().expect("key");
+        let mut params = CertificateParams::new(vec![common.to_owned()]).expect("params");
+        params.distinguished_name.push(DnType::CommonName, common);
+        let cert = params.signed_by(&key, &issuer).expect("signed");
+        std::fs::write(dir.join(format!("{name}.pem")), cert.pem()).expect("write");
+        std::fs::write(dir.join(format!("{name}.key")), key.serialize_pem()).expect("write");
+    }
+    std::fs::write(dir.join("ca.pem"), ca_cert.pem()).expect("write");
 }

@@ -22,6 +22,21 @@ pub(crate) type Client = WorkerServiceClient<InterceptedService<Channel, ClientA
 /// Largest message the worker accepts (a lease of many tasks with their scenarios).
 const MAX_DECODING_BYTES: usize = 64 * 1024 * 1024;
 
+/// Longest wait for a registration's answer (before the lease timeout is known).
+const REGISTER_DEADLINE: Duration = Duration::from_secs(10);
+
+/// `message` as a request that fails with `DEADLINE_EXCEEDED` after `deadline`.
+///
+/// Every call of a session has a deadline of about one lease timeout: an answer later than that is of no
+/// use (the lease has expired by then), and it makes a worker behind a partition notice within one lease
+/// timeout, where the connection's keep-alive would take up to twenty seconds and the endpoint's own
+/// timeout a minute.
+fn within<T>(message: T, deadline: Duration) -> tonic::Request<T> {
+    let mut request = tonic::Request::new(message);
+    request.set_timeout(deadline);
+    request
+}
+
 /// One evaluation to run.
 #[derive(Debug, Clone)]
 pub(crate) struct Task {
@@ -59,15 +74,13 @@ pub(crate) async fn register(endpoint: &Endpoint, config: &WorkerConfig) -> Resu
     let mut client =
         WorkerServiceClient::with_interceptor(endpoint.connect_lazy(), ClientAuth::new(config.token.as_ref()))
             .max_decoding_message_size(MAX_DECODING_BYTES);
-    let registered = client
-        .register(pb::RegisterRequest {
-            protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
-            sim_version: evoadapt_sim::SIM_VERSION.into(),
-            name: config.name.clone(),
-            threads: config.threads as u32,
-        })
-        .await?
-        .into_inner();
+    let request = pb::RegisterRequest {
+        protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
+        sim_version: evoadapt_sim::SIM_VERSION.into(),
+        name: config.name.clone(),
+        threads: config.threads as u32,
+    };
+    let registered = client.register(within(request, REGISTER_DEADLINE)).await?.into_inner();
     Ok(Session {
         client,
         secret: SessionSecret::from_wire(&registered.session_secret),
@@ -86,7 +99,7 @@ impl Session {
             max_tasks,
             wait_ms: wait.as_millis().min(u128::from(u32::MAX)) as u32,
         };
-        let lease = self.client.lease(request).await?.into_inner();
+        let lease = self.client.lease(within(request, wait + self.lease_timeout)).await?.into_inner();
         if lease.lease_id.is_empty() || lease.tasks.is_empty() {
             return Ok(None);
         }
@@ -113,7 +126,7 @@ impl Session {
             session_secret: self.secret.expose().to_owned(),
             lease_ids: vec![lease_id.to_owned()],
         };
-        self.client.heartbeat(request).await.map(|_| ())
+        self.client.heartbeat(within(request, self.lease_timeout)).await.map(|_| ())
     }
 }
 
@@ -167,13 +180,17 @@ impl Report {
     }
 }
 
-/// Gives a lease back with the tasks that failed.
-pub(crate) async fn release(mut client: Client, request: pb::ReleaseRequest) -> Result<(), Status> {
-    client.release(request).await.map(|_| ())
+/// Gives a lease back with the tasks that failed, waiting up to `deadline` for the answer.
+pub(crate) async fn release(mut client: Client, request: pb::ReleaseRequest, deadline: Duration) -> Result<(), Status> {
+    client.release(within(request, deadline)).await.map(|_| ())
 }
 
-/// Submits results: (accepted, duplicates and mismatches).
-pub(crate) async fn submit(mut client: Client, request: pb::SubmitRequest) -> Result<(u32, u32), Status> {
-    let r = client.submit(request).await?.into_inner();
+/// Submits results, waiting up to `deadline` for the answer: (accepted, duplicates and mismatches).
+pub(crate) async fn submit(
+    mut client: Client,
+    request: pb::SubmitRequest,
+    deadline: Duration,
+) -> Result<(u32, u32), Status> {
+    let r = client.submit(within(request, deadline)).await?.into_inner();
     Ok((r.accepted, r.duplicates + r.mismatches))
 }

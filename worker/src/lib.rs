@@ -307,6 +307,13 @@ impl Worker {
 /// How long a stopping worker waits for its last delivery.
 pub const STOP_GRACE: Duration = Duration::from_secs(10);
 
+/// For how many lease timeouts a worker keeps trying to deliver results. Results that arrive after their
+/// lease expired are still worth sending: the coordinator stores them if nobody has delivered the same
+/// work yet, and otherwise compares them with what was stored, which is how a worker back from a
+/// partition is checked. The coordinator recognises an expired lease as the worker's own for 20 lease
+/// timeouts; half that leaves a margin.
+pub const LATE_DELIVERY_LEASES: u32 = 10;
+
 /// How long a lease request waits for work before the coordinator answers with none.
 const LONG_POLL: Duration = Duration::from_secs(2);
 
@@ -342,21 +349,22 @@ fn absorb(stats: &mut WorkerStats, delivery: Result<Delivery, tokio::task::JoinE
 }
 
 /// Submits a lease's results, then gives the lease back with its failed tasks, if any; each call is
-/// retried on transient failures while the lease still stands (the heartbeat keeps it alive until the
-/// delivery ends). Results that cannot be delivered by then are dropped, because the coordinator will
-/// re-lease the work; so are unreported failures (the tasks come back when the lease expires).
+/// retried on transient failures for [`LATE_DELIVERY_LEASES`] lease timeouts (the heartbeat keeps the
+/// lease alive while the coordinator can be reached). Results that cannot be delivered by then are
+/// dropped, because the coordinator re-leases the work; so are unreported failures (the tasks come back
+/// when the lease expires).
 async fn deliver(
     client: Client,
     report: client::Report,
     heartbeat: JoinHandle<()>,
     lease_timeout: Duration,
 ) -> Delivery {
-    let deadline = Instant::now() + lease_timeout;
+    let deadline = Instant::now() + lease_timeout * LATE_DELIVERY_LEASES;
     let mut backoff = Backoff::new(lease_timeout / 4);
     let results = report.results();
     let mut delivered = Delivery::Done { accepted: 0, duplicates: 0 };
     if let Some(request) = report.submit {
-        match retried(deadline, &mut backoff, || client::submit(client.clone(), request.clone())).await {
+        match retried(deadline, &mut backoff, || client::submit(client.clone(), request.clone(), lease_timeout)).await {
             Ok((accepted, duplicates)) => delivered = Delivery::Done { accepted, duplicates },
             Err(status) => {
                 // The lease or worker is unknown (the coordinator restarted), the results were refused, or
@@ -367,7 +375,8 @@ async fn deliver(
         }
     }
     if let (Some(request), Delivery::Done { .. }) = (report.release, &delivered)
-        && let Err(status) = retried(deadline, &mut backoff, || client::release(client.clone(), request.clone())).await
+        && let Err(status) =
+            retried(deadline, &mut backoff, || client::release(client.clone(), request.clone(), lease_timeout)).await
     {
         tracing::warn!(code = ?status.code(), message = status.message(), "failed tasks not reported");
     }

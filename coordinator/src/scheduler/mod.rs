@@ -232,6 +232,7 @@ impl Scheduler {
             }
             state.quarantined_certificates.extend(quarantined_certificates);
             let mut outdated = Vec::new();
+            let mut resumed = 0usize;
             for run in loaded {
                 // A run is evaluated by one simulator from start to end, or its results would mix two
                 // scorings of the same genome; one begun by another version cannot be continued here.
@@ -247,6 +248,10 @@ impl Scheduler {
                     continue;
                 }
                 scheduler.install(&mut state, run.run_id, Self::loaded_state(run)?);
+                resumed += 1;
+            }
+            if resumed > 0 {
+                tracing::info!(runs = resumed, "resumed unfinished runs from the database");
             }
             if !outdated.is_empty() {
                 scheduler.writer.queue(outdated);
