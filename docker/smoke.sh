@@ -15,7 +15,8 @@
 #    checks that the database survived on its volume, the coordinator resumed, and every run, history
 #    and genome (with its lineage) equals an embedded run of the same campaign.
 #
-# Everything it starts is stopped and removed on exit, also when it fails (the debootstrap cache stays).
+# Everything it starts or makes is stopped and removed on exit, also when it fails; only the
+# debootstrap base stays, cached.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 repo=$PWD
@@ -48,6 +49,7 @@ cleanup() {
         "${compose[@]}" down --volumes --timeout 10 >/dev/null 2>&1
         kill "$dockerd_pid" 2>/dev/null
         wait "$dockerd_pid" 2>/dev/null
+        rm -rf /var/lib/evoadapt-smoke-docker
     fi
     rm -rf "$work" "$state"
 }
@@ -71,7 +73,7 @@ say "dockerd $("$docker" version --format '{{.Server.Version}}') on $DOCKER_HOST
 cache=${XDG_CACHE_HOME:-$HOME/.cache}/evoadapt-smoke
 base=$cache/bookworm-minbase.tar
 if [ ! -s "$base" ]; then
-    mirror=$(grep -hoE 'https?://[^ ]+/debian/?' /etc/apt/sources.list /etc/apt/sources.list.d/* 2>/dev/null | head -1)
+    mirror=$(cat /etc/apt/sources.list /etc/apt/sources.list.d/* 2>/dev/null | grep -oE "https?://[^ ]+/debian/?$|https?://[^ ]+/debian/? " | head -1 | tr -d " " || true)
     say "debootstrap bookworm from ${mirror:=http://deb.debian.org/debian} (once; cached in $cache)"
     mkdir -p "$cache"
     debootstrap --variant=minbase bookworm "$work/base" "$mirror" >"$work/debootstrap.log" 2>&1 ||
@@ -137,31 +139,42 @@ for _ in $(seq 600); do
 done
 [ "$done_before" -ge 20 ] || fail "the campaign made no progress in 120 s"
 "${compose[@]}" down --timeout 30 >/dev/null 2>&1 || fail "docker-compose down"
-[ "$done_before" -lt 120 ] || fail "the campaign finished before the stack went down; make it longer"
 "$docker" volume inspect evoadapt-smoke_evoadapt-data >/dev/null || fail "the database volume did not survive down"
 
 up
 done_after=$(generations_done)
 [ "$done_after" -ge "$done_before" ] || fail "after up, $done_after generations done; before down, $done_before"
-say "up again: the database kept $done_after generations (at least $done_before); resuming"
-cli watch "$campaign" --coordinator "$url" >/dev/null || fail "watch"
-"${compose[@]}" logs coordinator 2>&1 | grep -q "resum" ||
-    { "${compose[@]}" logs coordinator | tail -20 >&2; fail "the coordinator's log does not say it resumed"; }
+[ "$done_after" -lt 120 ] || fail "the campaign finished before the stack went down; make it longer"
+say "up again: the database kept $done_after of 120 generations (at least $done_before); resuming"
+cli watch "$campaign" --coordinator "$url" >/dev/null 2>&1 || fail "watch"
+"${compose[@]}" logs --no-color coordinator >"$work/coordinator.log" 2>&1
+grep -q "resumed unfinished runs" "$work/coordinator.log" ||
+    { tail -20 "$work/coordinator.log" >&2; fail "the coordinator's log does not say it resumed"; }
 
-# The results equal an embedded run's.
+# The results equal an embedded run's: runs and histories asked of the live coordinator, genomes with
+# their lineage links read from the database file on the volume once the stack is down.
 cli evolve --db "$work/embedded.db" --config "$work/campaign.toml" >/dev/null 2>&1 || fail "the embedded run"
-compare() {
+same() {
+    cmp -s "$work/compose.out" "$work/embedded.out" ||
+        { diff "$work/compose.out" "$work/embedded.out" | head -10 >&2; fail "$1 differs from the embedded run"; }
+}
+compare_live() {
     local what=$1
     shift
     cli "$@" --coordinator "$url" >"$work/compose.out" || fail "$* from the coordinator"
     cli "$@" --db "$work/embedded.db" >"$work/embedded.out" || fail "$* from the embedded run"
-    cmp -s "$work/compose.out" "$work/embedded.out" ||
-        { diff "$work/compose.out" "$work/embedded.out" | head -10 >&2; fail "$what differs from the embedded run"; }
+    same "$what"
 }
-compare "the runs" runs --json
+compare_live "the runs" runs --json
 runs=$(cli runs --db "$work/embedded.db" --json | python3 -c 'import json,sys; print(" ".join(str(r["run_id"]) for r in json.load(sys.stdin)))')
 for run in $runs; do
-    compare "run $run's history" history "$run" --json
-    compare "run $run's genomes and lineage" export genomes "$run" --format csv
+    compare_live "run $run's history" history "$run" --json
+done
+"${compose[@]}" down --timeout 30 >/dev/null 2>&1 || fail "docker-compose down"
+volume=$("$docker" volume inspect evoadapt-smoke_evoadapt-data --format '{{.Mountpoint}}')
+for run in $runs; do
+    cli export genomes "$run" --format csv --db "$volume/evoadapt.db" >"$work/compose.out" || fail "genomes of run $run on the volume"
+    cli export genomes "$run" --format csv --db "$work/embedded.db" >"$work/embedded.out" || fail "genomes of run $run"
+    same "run $run's genomes and lineage"
 done
 say "passed: $(wc -w <<<"$runs") runs through down and up equal the embedded run, bit for bit"

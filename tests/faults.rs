@@ -139,6 +139,41 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
     assert_eq!(mismatches, 0, "the late results matched bit for bit");
 }
 
+/// Workers ask for their next lease one round trip before their evaluation ends; one that is stopped
+/// hands that lease back instead of letting it expire. With a lease timeout longer than the whole test,
+/// a lease left to expire would hold its run until the limit below fails.
+#[test]
+fn a_stopped_worker_hands_back_the_lease_it_asked_for_ahead() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let coordinator = start_coordinator(&dir.path().join("ahead.db"), "127.0.0.1:0", &["--lease-timeout-ms", "120000"]);
+    let mut stopping = start_worker(&coordinator.url, 1, &["--name", "stopping"]);
+    let _staying = start_worker(&coordinator.url, 1, &["--name", "staying"]);
+    wait_for_workers(&coordinator.db, 2);
+    submit(
+        &coordinator.url,
+        dir.path(),
+        "seeds = [1, 2]\npath_seeds = [11, 12]\nscenarios_per_genome = 2\n[ga]\npopulation = 16\ngenerations = 10\n",
+    );
+    let total = 4 * 16 * 2 * 10;
+    wait_until(Duration::from_secs(60), "a third of the campaign", || evaluation_stats(&coordinator.db).0 >= total / 3);
+    stopping.signal("TERM");
+    assert!(stopping.wait_for_exit(Duration::from_secs(15)).is_some_and(|s| s.success()), "it stops cleanly");
+    let url = coordinator.url.clone();
+    let held: Vec<(String, u32)> = block_on(async move {
+        let mut client =
+            evoadapt_proto::v1::campaign_service_client::CampaignServiceClient::connect(url).await.expect("connect");
+        let workers = client.list_workers(evoadapt_proto::v1::ListWorkersRequest {}).await.expect("workers");
+        workers.into_inner().workers.into_iter().map(|w| (w.name, w.leases)).collect()
+    });
+    assert!(
+        held.iter().all(|(name, leases)| name != "stopping" || *leases == 0),
+        "the stopped worker holds no lease: {held:?}"
+    );
+    wait_until(Duration::from_secs(60), "the other worker to finish the campaign", || all_finished(&coordinator.db));
+    let (stored, distinct, _) = evaluation_stats(&coordinator.db);
+    assert_eq!((stored, distinct), (total, total));
+}
+
 #[test]
 fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     let dir = tempfile::tempdir().expect("tempdir");

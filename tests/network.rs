@@ -6,6 +6,10 @@
 //!
 //! It needs root (namespaces, veth, iptables), as CI has. A machine where namespaces cannot be made fails
 //! the test with one line that says so; it never passes silently.
+//!
+//! To measure what the delay alone costs, `EVOADAPT_NETWORK_DELAY_ONLY=1` leaves out every fault but the
+//! delay (no throttle, loss, reset or partition), and `EVOADAPT_NETWORK_DELAY_MS` sets the delay (jitter
+//! a fifth of it); the test prints the campaign's time either way (`-- --nocapture`).
 
 mod common;
 
@@ -181,6 +185,70 @@ fn path(p: &Path) -> &str {
     p.to_str().expect("utf-8 path")
 }
 
+/// Host `i`'s worker log in `dir`.
+fn worker_log(dir: &Path, i: usize) -> PathBuf {
+    dir.join(format!("w{i}.log"))
+}
+
+/// What was seen around the partition of host 1, checked once the campaign is over.
+struct Partition {
+    coordinator_log_before: usize,
+    host_log_at_heal: usize,
+    noticed: String,
+    inside_the_run: bool,
+}
+
+/// In the middle of the run, while host 1 holds a lease: black-holes host 1 for [`PARTITION`] (nothing in
+/// or out, no reset: its connections just fall silent), resets host 2's connections, then heals.
+fn partition_host_1(
+    network: &Network,
+    host_2_link: &FaultProxy,
+    db: &Path,
+    coordinator_log: &Path,
+    token: &str,
+    dir: &Path,
+) -> Partition {
+    wait_until(Duration::from_secs(120), "a quarter of the campaign", || evaluation_stats(db).0 >= EVALUATIONS / 4);
+    wait_until(Duration::from_secs(30), "host 1 to hold a lease", || {
+        leases_by_name(network, &dir.join("ca.pem"), token).iter().any(|(name, leases)| name == "host-1" && *leases > 0)
+    });
+    let host_log = worker_log(dir, 1);
+    let (coordinator_log_before, host_log_before) = (size(coordinator_log), size(&host_log));
+    for (chain, direction) in [("INPUT", "-i"), ("OUTPUT", "-o")] {
+        network.iptables("w1", &["-I", chain, direction, "eth0", "-j", "DROP"]);
+    }
+    host_2_link.reset_connections();
+    std::thread::sleep(PARTITION);
+    let noticed = log_since(&host_log, host_log_before);
+    let inside_the_run = !all_finished(db);
+    for (chain, direction) in [("INPUT", "-i"), ("OUTPUT", "-o")] {
+        network.iptables("w1", &["-D", chain, direction, "eth0", "-j", "DROP"]);
+    }
+    Partition { coordinator_log_before, host_log_at_heal: size(&host_log), noticed, inside_the_run }
+}
+
+impl Partition {
+    fn check(&self, coordinator_log: &Path, host_log: &Path) {
+        assert!(self.inside_the_run, "the partition must fall inside the run, or this test proves nothing about it");
+        // The black-holed worker noticed within the partition (a call's deadline or the keep-alive),
+        // rather than hanging in a call, and came back after it.
+        assert!(
+            self.noticed.contains("lease failed; reconnecting") || self.noticed.contains("coordinator unreachable"),
+            "host 1 noticed the partition: {}",
+            self.noticed
+        );
+        let after_heal = log_since(host_log, self.host_log_at_heal);
+        assert!(after_heal.contains("registered"), "host 1 registered again after the partition: {after_heal}");
+        // Its leases expired and were redone by the others; its late results were compared, not stored twice.
+        assert!(
+            log_since(coordinator_log, self.coordinator_log_before).contains("leases ended without their results"),
+            "the black-holed worker's lease expired and was re-queued"
+        );
+        let [_, accepted, duplicates, _, _] = closing_figures(host_log);
+        assert!(duplicates > 0, "host 1's late results were compared as duplicates ({accepted} accepted)");
+    }
+}
+
 #[test]
 fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -212,9 +280,9 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
     };
     logged(&coordinator_log, "coordinator listening on ", Duration::from_secs(30));
 
-    // Every worker link: 50 ± 10 ms each way (EVOADAPT_NETWORK_DELAY_MS sets another delay, jitter a fifth
-    // of it, to measure what the delay costs). Link 2 is also throttled to 200 kB/s and will be reset
+    // Every worker link: 50 ± 10 ms each way. Link 2 is also throttled to 200 kB/s and will be reset
     // mid-stream; link 3 also loses 2 % of its packets (in the worker host's own firewall, both ways).
+    let delay_only = std::env::var_os("EVOADAPT_NETWORK_DELAY_ONLY").is_some();
     let delay_ms: u64 = std::env::var("EVOADAPT_NETWORK_DELAY_MS").map_or(50, |v| v.parse().expect("milliseconds"));
     let delay = Faults {
         delay: Duration::from_millis(delay_ms),
@@ -225,13 +293,14 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
     let proxies: Vec<FaultProxy> = (1..=3u16)
         .map(|i| {
             let listen = format!("{COORDINATOR_HOST}:{}", PROXY_PORT + i).parse().expect("address");
+            let throttled = i == 2 && !delay_only;
             let faults =
-                if i == 2 { Faults { bytes_per_second: Some(200_000), ..delay.clone() } } else { delay.clone() };
+                if throttled { Faults { bytes_per_second: Some(200_000), ..delay.clone() } } else { delay.clone() };
             FaultProxy::start(Some(&network.namespace("coordinator")), listen, upstream, faults, u64::from(i))
                 .expect("start the fault proxy")
         })
         .collect();
-    for chain in ["INPUT", "OUTPUT"] {
+    for chain in ["INPUT", "OUTPUT"].into_iter().filter(|_| !delay_only) {
         let direction = if chain == "INPUT" { "-i" } else { "-o" };
         network.iptables(
             "w3",
@@ -255,7 +324,7 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
     let (ca, token_file) = (file("ca.pem"), file("token"));
     let tls_client = ["--tls-ca", path(&ca), "--tls-domain", SERVER_NAME];
     let token = ["--token-file", path(&token_file)];
-    let worker_log = |i: usize| file(&format!("w{i}.log"));
+    let worker_log = |i: usize| worker_log(dir.path(), i);
     let mut workers: Vec<Proc> = (1..=3usize)
         .map(|i| {
             let url = format!("https://{COORDINATOR_HOST}:{}", PROXY_PORT + i as u16);
@@ -285,27 +354,8 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
         .expect("submit");
     assert!(submitted.status.success(), "submit: {}", String::from_utf8_lossy(&submitted.stderr));
 
-    // In the middle of the run, while host 1 holds a lease: black-hole host 1 (nothing in or out, no
-    // reset: its connections just fall silent) and reset host 2's connections.
-    let stored = || evaluation_stats(&db).0;
-    wait_until(Duration::from_secs(120), "a quarter of the campaign", || stored() >= EVALUATIONS / 4);
-    wait_until(Duration::from_secs(30), "host 1 to hold a lease", || {
-        leases_by_name(&network, &file("ca.pem"), secret).iter().any(|(name, leases)| name == "host-1" && *leases > 0)
-    });
-    let coordinator_log_at_partition = size(&coordinator_log);
-    let host_1_log_at_partition = size(&worker_log(1));
-    let partitioned = Instant::now();
-    for (chain, direction) in [("INPUT", "-i"), ("OUTPUT", "-o")] {
-        network.iptables("w1", &["-I", chain, direction, "eth0", "-j", "DROP"]);
-    }
-    proxies[1].reset_connections();
-    std::thread::sleep(PARTITION);
-    let noticed = log_since(&worker_log(1), host_1_log_at_partition);
-    let still_running = !all_finished(&db);
-    for (chain, direction) in [("INPUT", "-i"), ("OUTPUT", "-o")] {
-        network.iptables("w1", &["-D", chain, direction, "eth0", "-j", "DROP"]);
-    }
-    let healed_at = size(&worker_log(1));
+    let partition =
+        (!delay_only).then(|| partition_host_1(&network, &proxies[1], &db, &coordinator_log, secret, dir.path()));
     wait_until(Duration::from_secs(240), "the campaign to finish", || all_finished(&db));
     let elapsed = started.elapsed();
     for worker in &workers {
@@ -314,33 +364,19 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
     for worker in &mut workers {
         assert!(worker.wait_for_exit(Duration::from_secs(30)).is_some_and(|s| s.success()), "a worker stops cleanly");
     }
-
     eprintln!(
-        "across the faulty network ({delay_ms} ms delay): {EVALUATIONS} evaluations in {:.1} s ({:.0}/s), partition of {PARTITION:?} from {:.1} s",
+        "across the network ({delay_ms} ms delay, {}): {EVALUATIONS} evaluations in {:.1} s ({:.0}/s)",
+        if delay_only { "no other fault" } else { "throttle, reset, loss, 20-s partition" },
         elapsed.as_secs_f64(),
         EVALUATIONS as f64 / elapsed.as_secs_f64(),
-        (partitioned - started).as_secs_f64()
     );
-    assert!(still_running, "the partition must fall inside the run, or this test proves nothing about it");
-    // The black-holed worker noticed within the partition (a call's deadline or the keep-alive), rather
-    // than hanging in a call, and came back after it.
-    assert!(
-        noticed.contains("lease failed; reconnecting") || noticed.contains("coordinator unreachable"),
-        "host 1 noticed the partition: {noticed}"
-    );
-    let after_heal = log_since(&worker_log(1), healed_at);
-    assert!(after_heal.contains("registered"), "host 1 registered again after the partition: {after_heal}");
-    // Its leases expired and were redone by the others; its late results were compared, not stored twice.
-    assert!(
-        log_since(&coordinator_log, coordinator_log_at_partition).contains("leases ended without their results"),
-        "the black-holed worker's lease expired and was re-queued"
-    );
-    let [_, accepted_1, duplicates_1, _, _] = closing_figures(&worker_log(1));
-    assert!(duplicates_1 > 0, "host 1's late results were compared as duplicates ({accepted_1} accepted)");
-    assert!(proxies[1].stats.resets.load(std::sync::atomic::Ordering::Relaxed) > 0, "host 2's link was reset");
-    for i in 2..=3 {
-        let [evaluated, accepted, ..] = closing_figures(&worker_log(i));
-        assert!(evaluated > 0 && accepted > 0, "host {i} worked through its faults");
+    if let Some(partition) = partition {
+        partition.check(&coordinator_log, &worker_log(1));
+        assert!(proxies[1].stats.resets.load(std::sync::atomic::Ordering::Relaxed) > 0, "host 2's link was reset");
+        for i in 2..=3 {
+            let [evaluated, accepted, ..] = closing_figures(&worker_log(i));
+            assert!(evaluated > 0 && accepted > 0, "host {i} worked through its faults");
+        }
     }
 
     let (stored, distinct, _) = evaluation_stats(&db);

@@ -174,6 +174,16 @@ impl Report {
         }
     }
 
+    /// A lease handed back whole, unevaluated: a release with no failures re-queues all its tasks.
+    pub fn give_back(session: &Session, lease: &Lease) -> pb::ReleaseRequest {
+        pb::ReleaseRequest {
+            worker_id: session.worker_id.clone(),
+            session_secret: session.secret.expose().to_owned(),
+            lease_id: lease.id.clone(),
+            failures: Vec::new(),
+        }
+    }
+
     /// Results it carries.
     pub fn results(&self) -> usize {
         self.submit.as_ref().map_or(0, |s| s.results.len())

@@ -3,7 +3,9 @@
 //! It registers with a coordinator (which refuses other protocol or simulator versions), then loops: lease
 //! a batch sized to keep its threads busy for [`WorkerConfig::batch_seconds`] (half a second by default),
 //! evaluate it on all threads while a heartbeat keeps the lease alive, and submit the metrics in the
-//! background while the next batch is evaluated. It reconnects with exponential backoff when the
+//! background while the next batch is evaluated. The next lease is asked for one measured round trip
+//! before the current evaluation should end, so that across a slow network the threads do not wait for
+//! it; one that will not be evaluated (the worker stops) is handed back. It reconnects with exponential backoff when the
 //! coordinator is unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and
 //! exits.
 //!
@@ -12,8 +14,8 @@
 //!
 //! # What this crate must never do
 //! It keeps no state between leases (every lease carries its scenarios), never writes a file, and never
-//! holds a result longer than its lease: a result that cannot be delivered before then is dropped, because
-//! the coordinator will have re-leased the work.
+//! holds a result longer than [`LATE_DELIVERY_LEASES`] lease timeouts: a result that cannot be delivered
+//! by then is dropped, because the coordinator has re-leased the work and soon forgets the lease.
 
 mod client;
 mod evaluate;
@@ -144,6 +146,7 @@ pub async fn run(
         stats: WorkerStats::default(),
         seconds_per_task: 0.01,
         in_flight: None,
+        round_trip: RoundTrip::default(),
     };
     let served = worker.serve(&endpoint).await;
     // Whatever ended the loop, the delivery in flight is waited for, but no longer than the grace period:
@@ -181,6 +184,111 @@ struct Worker {
     seconds_per_task: f64,
     /// The previous lease's delivery and its number of results (at most one is in flight).
     in_flight: Option<(JoinHandle<Delivery>, usize)>,
+    /// How long a lease request takes to be answered when there is work.
+    round_trip: RoundTrip,
+}
+
+/// What a lease request returns.
+type Leased = Result<Option<Lease>, tonic::Status>;
+
+/// A lease request's answer, how long it took, and the heartbeat that keeps a granted lease alive until
+/// its evaluation starts its own.
+struct Fetched {
+    leased: Leased,
+    took: Duration,
+    heartbeat: Option<JoinHandle<()>>,
+}
+
+impl Fetched {
+    /// The answer; the interim heartbeat stops (the evaluation, or the hand-back, takes over).
+    fn into_leased(self) -> Leased {
+        if let Some(heartbeat) = self.heartbeat {
+            heartbeat.abort();
+        }
+        self.leased
+    }
+}
+
+/// The next lease, asked for ahead of time.
+struct Prefetch {
+    task: JoinHandle<Fetched>,
+    /// Set when the request goes out (after the lead time).
+    sent: Arc<std::sync::atomic::AtomicBool>,
+}
+
+impl Prefetch {
+    /// Asks for `wanted` tasks after `lead`.
+    fn spawn(mut session: Session, wanted: u32, lead: Duration) -> Prefetch {
+        let sent = Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let flag = sent.clone();
+        let task = tokio::spawn(async move {
+            tokio::time::sleep(lead).await;
+            flag.store(true, std::sync::atomic::Ordering::Release);
+            let asked = Instant::now();
+            let leased = session.lease(wanted, LONG_POLL).await;
+            let took = asked.elapsed();
+            let heartbeat = match &leased {
+                Ok(Some(lease)) => Some(spawn_heartbeat(session.clone(), lease.id.clone())),
+                _ => None,
+            };
+            Fetched { leased, took, heartbeat }
+        });
+        Prefetch { task, sent }
+    }
+}
+
+/// How long a stopping or reconnecting worker waits for the answer to a lease it asked for ahead.
+const GIVE_BACK_WAIT: Duration = Duration::from_secs(1);
+
+/// Hands back a lease asked for ahead of time that will not be evaluated (the worker stops or
+/// reconnects), so that its tasks go to another worker now instead of when it expires.
+async fn give_back(next: Option<Prefetch>, session: &Session) {
+    let Some(Prefetch { mut task, sent }) = next else { return };
+    if !sent.load(std::sync::atomic::Ordering::Acquire) {
+        task.abort();
+        return;
+    }
+    // Asked already: wait briefly for the answer (an unresponsive coordinator lets the lease expire).
+    match tokio::time::timeout(GIVE_BACK_WAIT, &mut task).await {
+        Ok(Ok(fetched)) => {
+            if let Ok(Some(lease)) = fetched.into_leased() {
+                hand_back(&lease, session).await;
+            }
+        }
+        Ok(Err(_)) => {}
+        Err(_) => task.abort(),
+    }
+}
+
+/// Hands back a lease that will not be evaluated or whose results will not be submitted; if the
+/// coordinator cannot be told, the lease expires instead.
+async fn hand_back(lease: &Lease, session: &Session) {
+    let request = client::Report::give_back(session, lease);
+    if let Err(status) = client::release(session.client.clone(), request, GIVE_BACK_WAIT).await {
+        tracing::debug!(code = ?status.code(), "a lease could not be handed back; it will expire");
+    }
+}
+
+/// The time a lease request takes to come back with work: the smallest of the last few, since a request
+/// that waited for work says nothing about the network.
+#[derive(Debug, Default)]
+struct RoundTrip {
+    recent: std::collections::VecDeque<Duration>,
+}
+
+impl RoundTrip {
+    const KEPT: usize = 8;
+
+    fn observe(&mut self, took: Duration) {
+        if self.recent.len() == Self::KEPT {
+            self.recent.pop_front();
+        }
+        self.recent.push_back(took);
+    }
+
+    fn estimate(&self) -> Duration {
+        self.recent.iter().min().copied().unwrap_or(Duration::ZERO)
+    }
 }
 
 impl Worker {
@@ -221,19 +329,54 @@ impl Worker {
         }
     }
 
+    /// Tasks to ask for: about `batch_seconds` of work on all threads.
+    fn wanted(&self) -> u32 {
+        (((self.config.batch_seconds / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads) as u32
+    }
+
     /// Leases, evaluates and delivers until stopped or the session breaks.
     async fn work(&mut self, session: &mut Session) -> Next {
+        // The next lease, asked for one round trip before the current evaluation is expected to end.
+        let mut next: Option<Prefetch> = None;
         loop {
             if self.stopping() {
+                give_back(next.take(), session).await;
                 return Next::Stop;
             }
-            let wanted =
-                ((self.config.batch_seconds / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads;
             let mut watcher = self.stop.clone();
-            let leased = tokio::select! {
-                leased = session.lease(wanted as u32, LONG_POLL) => leased,
-                // Nothing is leased yet, so stopping here loses nothing.
-                _ = watcher.wait_for(|s| *s) => return Next::Stop,
+            let leased = match next.take() {
+                Some(mut prefetch) => {
+                    let fetched = tokio::select! {
+                        fetched = &mut prefetch.task => Some(fetched),
+                        _ = watcher.wait_for(|s| *s) => None,
+                    };
+                    match fetched {
+                        Some(Ok(fetched)) => {
+                            if matches!(fetched.leased, Ok(Some(_))) {
+                                self.round_trip.observe(fetched.took);
+                            }
+                            fetched.into_leased()
+                        }
+                        Some(Err(join)) => Err(tonic::Status::unknown(format!("asking for a lease failed: {join}"))),
+                        // The lease may be granted by now: hand it back rather than let it expire.
+                        None => {
+                            give_back(Some(prefetch), session).await;
+                            return Next::Stop;
+                        }
+                    }
+                }
+                None => {
+                    let asked = Instant::now();
+                    let leased = tokio::select! {
+                        leased = session.lease(self.wanted(), LONG_POLL) => leased,
+                        // Nothing is leased yet, so stopping here loses nothing.
+                        _ = watcher.wait_for(|s| *s) => return Next::Stop,
+                    };
+                    if matches!(leased, Ok(Some(_))) {
+                        self.round_trip.observe(asked.elapsed());
+                    }
+                    leased
+                }
             };
             let lease = match leased {
                 Ok(Some(lease)) => lease,
@@ -243,6 +386,13 @@ impl Worker {
                     return Next::Reconnect;
                 }
             };
+            // Ask for the next lease so that its answer arrives when this evaluation ends: across a slow
+            // network a worker would otherwise idle one round trip per lease. Asking earlier would hold
+            // work that an idle worker could start now.
+            let expected =
+                Duration::from_secs_f64(lease.tasks.len() as f64 * self.seconds_per_task / self.config.threads as f64);
+            let lead = expected.saturating_sub(self.round_trip.estimate());
+            next = Some(Prefetch::spawn(session.clone(), self.wanted(), lead));
             let Some(outcomes) = self.evaluate(session, &lease).await else { continue };
             let report = client::Report::new(session, &lease, &outcomes);
             // Deliver in the background while the next lease is evaluated, so the cores do not wait for
@@ -250,13 +400,20 @@ impl Worker {
             let reconnect = match self.in_flight.take() {
                 Some((mut previous, results)) => {
                     let mut watcher = self.stop.clone();
-                    tokio::select! {
-                        delivered = &mut previous => absorb(&mut self.stats, delivered),
-                        // Stopping: the new results are dropped (never submitted, so the coordinator
-                        // re-leases them) and the previous delivery gets the grace period in `run`.
-                        _ = watcher.wait_for(|s| *s) => {
+                    let delivered = tokio::select! {
+                        delivered = &mut previous => Some(delivered),
+                        _ = watcher.wait_for(|s| *s) => None,
+                    };
+                    match delivered {
+                        Some(delivered) => absorb(&mut self.stats, delivered),
+                        // Stopping: the new results are dropped and their lease handed back, so the
+                        // coordinator re-leases the work at once; the previous delivery gets the grace
+                        // period in `run`.
+                        None => {
                             self.stats.dropped += report.results() as u64;
                             self.in_flight = Some((previous, results));
+                            hand_back(&lease, session).await;
+                            give_back(next.take(), session).await;
                             return Next::Stop;
                         }
                     }
@@ -268,6 +425,7 @@ impl Worker {
             let delivery = tokio::spawn(deliver(session.client.clone(), report, heartbeat, session.lease_timeout));
             self.in_flight = Some((delivery, results));
             if reconnect {
+                give_back(next.take(), session).await;
                 return Next::Reconnect;
             }
             self.backoff.reset();

@@ -1,20 +1,24 @@
 //! `cargo xtask test [ARGS...]`: makes sure the machine has what the test suite needs, then runs
 //! `cargo test --workspace --locked ARGS...`.
 //!
-//! The suite needs only the Rust toolchain, except the dashboard's browser test, which drives Debian's
-//! Chromium through ChromeDriver. When either is missing this installs the `chromium` and
-//! `chromium-driver` packages with apt (as root, or through passwordless sudo); where it cannot, it says
-//! what to install and exits 1 rather than let the browser test be skipped.
+//! The suite needs only the Rust toolchain, except two tests: the dashboard's browser test drives Debian's
+//! Chromium through ChromeDriver, and the network test (as root) makes hosts of network namespaces with
+//! iproute2's `ip` and injects partitions and loss with `iptables`. When any of these is missing this
+//! installs its Debian package with apt (as root, or through passwordless sudo); where it cannot, it says
+//! what to install and exits 1 rather than let a test be skipped.
 //!
 //! It depends on nothing but the standard library, so that it builds in seconds on a fresh machine.
 
 use std::path::Path;
 use std::process::{Command, ExitCode};
 
-/// What the browser test runs, and the Debian packages that provide them.
-const BROWSER: [(&str, &str, &str); 2] = [
-    ("EVOADAPT_CHROMIUM", "/usr/bin/chromium", "chromium"),
-    ("EVOADAPT_CHROMEDRIVER", "/usr/bin/chromedriver", "chromium-driver"),
+/// What the tests run, as (the variable that names another path, the default path, the Debian package
+/// that provides it).
+const NEEDED: [(Option<&str>, &str, &str); 4] = [
+    (Some("EVOADAPT_CHROMIUM"), "/usr/bin/chromium", "chromium"),
+    (Some("EVOADAPT_CHROMEDRIVER"), "/usr/bin/chromedriver", "chromium-driver"),
+    (None, "/usr/sbin/ip", "iproute2"),
+    (None, "/usr/sbin/iptables", "iptables"),
 ];
 
 fn main() -> ExitCode {
@@ -29,7 +33,7 @@ fn main() -> ExitCode {
         },
         _ => {
             eprintln!(
-                "usage: cargo xtask test [ARGS...]   (installs the browser test's packages if missing, then runs cargo test --workspace --locked ARGS...)"
+                "usage: cargo xtask test [ARGS...]   (installs the browser and network tests' packages if missing, then runs cargo test --workspace --locked ARGS...)"
             );
             ExitCode::from(2)
         }
@@ -47,12 +51,12 @@ fn test(extra: &[String]) -> Result<ExitCode, String> {
     Ok(if status.success() { ExitCode::SUCCESS } else { ExitCode::FAILURE })
 }
 
-/// Installs the packages of whichever browser executables are missing.
+/// Installs the packages of whichever executables are missing.
 fn install_missing() -> Result<(), String> {
-    let missing: Vec<&str> = BROWSER
+    let missing: Vec<&str> = NEEDED
         .iter()
         .filter(|(variable, default, _)| {
-            let path = std::env::var(variable).unwrap_or_else(|_| (*default).to_owned());
+            let path = variable.and_then(|v| std::env::var(v).ok()).unwrap_or_else(|| (*default).to_owned());
             !Path::new(&path).exists()
         })
         .map(|(_, _, package)| *package)
@@ -64,12 +68,12 @@ fn install_missing() -> Result<(), String> {
         format!("install Debian's {} (apt-get install {}) and run again", missing.join(" and "), missing.join(" "));
     if !Path::new("/usr/bin/apt-get").exists() {
         return Err(format!(
-            "the browser test needs Chromium and ChromeDriver and this machine has no apt-get: {advice}"
+            "the browser and network tests need Chromium, ChromeDriver, ip and iptables, and this machine has no apt-get: {advice}"
         ));
     }
     let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
     let prefix: &[&str] = if root { &[] } else { &["sudo", "-n"] };
-    eprintln!("xtask: installing {} for the browser test", missing.join(", "));
+    eprintln!("xtask: installing {} for the browser and network tests", missing.join(", "));
     let apt = |args: &[&str]| -> Result<(), String> {
         let mut command: Vec<&str> = prefix.to_vec();
         command.push("apt-get");
