@@ -20,8 +20,8 @@ use std::time::{Duration, Instant};
 use common::fault_proxy::{FaultProxy, Faults, enter_network_namespace};
 use common::*;
 
-/// Two seeds × two paths, K = 2, population 16, 40 generations: long enough (about a minute across the
-/// faulty network) for a 20-s partition to fall well inside it.
+/// Two seeds × two paths, K = 2, population 16, 50 generations: long enough (about 45 s across the
+/// faulty network on 2 cores) for a 20-s partition to begin at a fifth of it and end with work to spare.
 const CAMPAIGN: &str = r#"
 name = "across a network"
 seeds = [1, 2]
@@ -29,9 +29,9 @@ path_seeds = [11, 12]
 scenarios_per_genome = 2
 [ga]
 population = 16
-generations = 40
+generations = 50
 "#;
-const EVALUATIONS: i64 = 4 * 16 * 2 * 40;
+const EVALUATIONS: i64 = 4 * 16 * 2 * 50;
 
 /// The hosts' subnet: part of 198.18.0.0/15, the range reserved for testing network devices (RFC 2544),
 /// on interfaces that exist only inside this test's namespaces.
@@ -172,6 +172,38 @@ fn closing_figures(log: &Path) -> [u64; 5] {
     numbers.try_into().expect("five counts")
 }
 
+/// The row id of the last evaluation stored in `db`.
+fn last_evaluation(db: &Path) -> i64 {
+    query_count(db, "SELECT COALESCE(MAX(rowid), 0) FROM evaluations", None)
+}
+
+/// Evaluations stored after row `after` from workers registered under `name`.
+fn stored_by_since(db: &Path, name: &str, after: i64) -> i64 {
+    query_count(
+        db,
+        "SELECT COUNT(*) FROM evaluations e JOIN workers w ON w.id = e.worker_id WHERE e.rowid > ?1 AND w.name = ?2",
+        Some((after, name)),
+    )
+}
+
+fn query_count(db: &Path, sql: &str, bind: Option<(i64, &str)>) -> i64 {
+    let (db, sql, bind) = (db.to_owned(), sql.to_owned(), bind.map(|(n, s)| (n, s.to_owned())));
+    block_on(async move {
+        use sqlx::{ConnectOptions, Row};
+        let mut connection = sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(&db)
+            .read_only(true)
+            .connect()
+            .await
+            .expect("open the database");
+        let mut query = sqlx::query(&sql);
+        if let Some((n, s)) = bind {
+            query = query.bind(n).bind(s);
+        }
+        query.fetch_one(&mut connection).await.expect("query").get::<i64, _>(0)
+    })
+}
+
 /// Lines of `log` from byte `from` on.
 fn log_since(log: &Path, from: usize) -> String {
     std::fs::read_to_string(log).unwrap_or_default().get(from..).unwrap_or("").to_owned()
@@ -193,7 +225,8 @@ fn worker_log(dir: &Path, i: usize) -> PathBuf {
 /// What was seen around the partition of host 1, checked once the campaign is over.
 struct Partition {
     coordinator_log_before: usize,
-    host_log_at_heal: usize,
+    /// The last stored evaluation's row id when the partition healed.
+    last_evaluation_at_heal: i64,
     noticed: String,
     inside_the_run: bool,
 }
@@ -208,7 +241,7 @@ fn partition_host_1(
     token: &str,
     dir: &Path,
 ) -> Partition {
-    wait_until(Duration::from_secs(120), "a quarter of the campaign", || evaluation_stats(db).0 >= EVALUATIONS / 4);
+    wait_until(Duration::from_secs(120), "a fifth of the campaign", || evaluation_stats(db).0 >= EVALUATIONS / 5);
     wait_until(Duration::from_secs(30), "host 1 to hold a lease", || {
         leases_by_name(network, &dir.join("ca.pem"), token).iter().any(|(name, leases)| name == "host-1" && *leases > 0)
     });
@@ -224,21 +257,23 @@ fn partition_host_1(
     for (chain, direction) in [("INPUT", "-i"), ("OUTPUT", "-o")] {
         network.iptables("w1", &["-D", chain, direction, "eth0", "-j", "DROP"]);
     }
-    Partition { coordinator_log_before, host_log_at_heal: size(&host_log), noticed, inside_the_run }
+    Partition { coordinator_log_before, last_evaluation_at_heal: last_evaluation(db), noticed, inside_the_run }
 }
 
 impl Partition {
-    fn check(&self, coordinator_log: &Path, host_log: &Path) {
+    fn check(&self, db: &Path, coordinator_log: &Path, host_log: &Path) {
         assert!(self.inside_the_run, "the partition must fall inside the run, or this test proves nothing about it");
         // The black-holed worker noticed within the partition (a call's deadline or the keep-alive),
         // rather than hanging in a call, and came back after it.
         assert!(
-            self.noticed.contains("lease failed; reconnecting") || self.noticed.contains("coordinator unreachable"),
+            ["lease failed; reconnecting", "coordinator unreachable"].iter().any(|said| self.noticed.contains(said)),
             "host 1 noticed the partition: {}",
             self.noticed
         );
-        let after_heal = log_since(host_log, self.host_log_at_heal);
-        assert!(after_heal.contains("registered"), "host 1 registered again after the partition: {after_heal}");
+        assert!(
+            stored_by_since(db, "host-1", self.last_evaluation_at_heal) > 0,
+            "host 1 had results stored after the partition healed"
+        );
         // Its leases expired and were redone by the others; its late results were compared, not stored twice.
         assert!(
             log_since(coordinator_log, self.coordinator_log_before).contains("leases ended without their results"),
@@ -371,7 +406,7 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
         EVALUATIONS as f64 / elapsed.as_secs_f64(),
     );
     if let Some(partition) = partition {
-        partition.check(&coordinator_log, &worker_log(1));
+        partition.check(&db, &coordinator_log, &worker_log(1));
         assert!(proxies[1].stats.resets.load(std::sync::atomic::Ordering::Relaxed) > 0, "host 2's link was reset");
         for i in 2..=3 {
             let [evaluated, accepted, ..] = closing_figures(&worker_log(i));

@@ -548,6 +548,7 @@ where
     F: FnMut() -> Fut,
     Fut: Future<Output = Result<T, tonic::Status>>,
 {
+    let mut warned = false;
     loop {
         match call().await {
             Err(status)
@@ -556,6 +557,12 @@ where
                     Code::Unavailable | Code::Unknown | Code::Cancelled | Code::DeadlineExceeded
                 ) && Instant::now() < deadline =>
             {
+                // Said once per delivery, so that a worker behind a partition says so while it waits.
+                if !warned {
+                    let left = deadline.saturating_duration_since(Instant::now());
+                    tracing::warn!(code = ?status.code(), message = status.message(), ?left, "coordinator unreachable while delivering results; retrying");
+                    warned = true;
+                }
                 tokio::time::sleep(backoff.next().min(deadline.saturating_duration_since(Instant::now()))).await;
             }
             outcome => return outcome,
