@@ -334,8 +334,9 @@ pub(crate) struct WorkerArgs {
     /// A name for the coordinator's workers table [default: the host name].
     #[arg(long)]
     pub(crate) name: Option<String>,
-    /// Work per lease, in seconds of evaluation per thread: larger batches mean fewer round trips,
-    /// smaller ones less work redone if this worker dies.
+    /// Most work per lease, in seconds of evaluation per thread: larger batches mean fewer round trips,
+    /// smaller ones less work redone if this worker dies. Leases hold ten round trips' worth of work
+    /// (at least 0.1 s) up to this.
     #[arg(long, default_value_t = 0.5)]
     pub(crate) batch_seconds: f64,
     #[command(flatten)]

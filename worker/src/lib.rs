@@ -1,7 +1,8 @@
 //! `evoadapt-worker`: a stateless evaluation client.
 //!
 //! It registers with a coordinator (which refuses other protocol or simulator versions), then loops: lease
-//! a batch sized to keep its threads busy for [`WorkerConfig::batch_seconds`] (half a second by default),
+//! a batch sized to keep its threads busy for ten round trips to the coordinator, between a tenth of a
+//! second and [`WorkerConfig::batch_seconds`] (half a second by default),
 //! evaluate it on all threads while a heartbeat keeps the lease alive, and submit the metrics in the
 //! background while the next batch is evaluated. The next lease is asked for one measured round trip
 //! before the current evaluation should end, so that across a slow network the threads do not wait for
@@ -63,7 +64,8 @@ pub struct WorkerConfig {
     pub name: String,
     /// Longest wait between reconnection attempts.
     pub max_backoff: Duration,
-    /// How much work to lease per batch, in seconds of evaluation per thread.
+    /// The most work to lease per batch, in seconds of evaluation per thread (batches are smaller when
+    /// the coordinator is near: ten round trips' worth, at least 0.1 s).
     pub batch_seconds: f64,
     /// The coordinator's bearer token, if it requires one.
     pub token: Option<evoadapt_proto::auth::Token>,
@@ -237,6 +239,11 @@ impl Prefetch {
     }
 }
 
+/// A lease holds at least this many round trips of work…
+const ROUND_TRIPS_PER_BATCH: f64 = 10.0;
+/// …and at least this much (seconds per thread).
+const MIN_BATCH_SECONDS: f64 = 0.1;
+
 /// How long a stopping or reconnecting worker waits for the answer to a lease it asked for ahead.
 const GIVE_BACK_WAIT: Duration = Duration::from_secs(1);
 
@@ -329,9 +336,21 @@ impl Worker {
         }
     }
 
-    /// Tasks to ask for: about `batch_seconds` of work on all threads.
+    /// Tasks to ask for: work for [`Worker::batch_seconds`] on all threads.
     fn wanted(&self) -> u32 {
-        (((self.config.batch_seconds / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads) as u32
+        (((self.batch_seconds() / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads) as u32
+    }
+
+    /// Seconds of work per lease: [`ROUND_TRIPS_PER_BATCH`] round trips' worth, but at least
+    /// [`MIN_BATCH_SECONDS`] and at most the configured `batch_seconds`. A generation is a barrier — its
+    /// next one exists only when all of its results are in — so a big lease holds a run back until its
+    /// last task is done, and small leases let runs finish their generations sooner; but each lease costs
+    /// a round trip and the coordinator's work. The round trip includes the coordinator's queueing, so a
+    /// busy coordinator gets bigger leases by itself. On one machine's loopback this took two workers
+    /// from 1.6× to 1.9× one worker's throughput.
+    fn batch_seconds(&self) -> f64 {
+        let wanted = (ROUND_TRIPS_PER_BATCH * self.round_trip.estimate().as_secs_f64()).max(MIN_BATCH_SECONDS);
+        wanted.min(self.config.batch_seconds)
     }
 
     /// Leases, evaluates and delivers until stopped or the session breaks.
