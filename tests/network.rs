@@ -279,8 +279,12 @@ impl Partition {
             log_since(coordinator_log, self.coordinator_log_before).contains("leases ended without their results"),
             "the black-holed worker's lease expired and was re-queued"
         );
-        let [_, accepted, duplicates, _, _] = closing_figures(host_log);
-        assert!(duplicates > 0, "host 1's late results were compared as duplicates ({accepted} accepted)");
+        // Whether it was carrying results depends on the moment: its lease may have been one whose grant
+        // the partition swallowed. When it was (it said so while retrying), they were delivered late.
+        if self.noticed.contains("while delivering results") {
+            let [_, accepted, duplicates, _, _] = closing_figures(host_log);
+            assert!(duplicates > 0, "host 1's late results were compared as duplicates ({accepted} accepted)");
+        }
     }
 }
 
