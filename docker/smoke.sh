@@ -43,10 +43,11 @@ state=/run/evoadapt-smoke
 export DOCKER_HOST=unix://$state/docker.sock
 compose=(docker-compose --project-name evoadapt-smoke --file docker/compose.yaml)
 dockerd_pid=
+stack=
 cleanup() {
     set +e
+    [ -n "$stack" ] && "${compose[@]}" down --volumes --timeout 10 >/dev/null 2>&1
     if [ -n "$dockerd_pid" ]; then
-        "${compose[@]}" down --volumes --timeout 10 >/dev/null 2>&1
         kill "$dockerd_pid" 2>/dev/null
         wait "$dockerd_pid" 2>/dev/null
         rm -rf /var/lib/evoadapt-smoke-docker
@@ -55,17 +56,23 @@ cleanup() {
 }
 trap cleanup EXIT
 
-# 1. A private dockerd.
+# 1. A private dockerd — unless one already runs here: two daemons would fight over the same bridge and
+# iptables chains, so then the stack runs on that one (as project evoadapt-smoke, removed at the end).
 mkdir -p "$state"
-dockerd --host "$DOCKER_HOST" --data-root /var/lib/evoadapt-smoke-docker --exec-root "$state/exec" \
-    --pidfile "$state/dockerd.pid" --bip 198.19.0.1/24 \
-    --default-address-pool base=198.19.16.0/20,size=24 >"$work/dockerd.log" 2>&1 &
-dockerd_pid=$!
-for _ in $(seq 100); do
-    "$docker" version >/dev/null 2>&1 && break
-    kill -0 "$dockerd_pid" 2>/dev/null || { tail -20 "$work/dockerd.log" >&2; fail "dockerd did not start"; }
-    sleep 0.3
-done
+if pgrep -x dockerd >/dev/null; then
+    export DOCKER_HOST=unix:///var/run/docker.sock
+    say "a dockerd already runs on this machine; using it (its bridge, not 198.19.0.0/16; evoadapt:latest is replaced)"
+else
+    dockerd --host "$DOCKER_HOST" --data-root /var/lib/evoadapt-smoke-docker --exec-root "$state/exec" \
+        --pidfile "$state/dockerd.pid" --bip 198.19.0.1/24 \
+        --default-address-pool base=198.19.16.0/20,size=24 >"$work/dockerd.log" 2>&1 &
+    dockerd_pid=$!
+    for _ in $(seq 100); do
+        "$docker" version >/dev/null 2>&1 && break
+        kill -0 "$dockerd_pid" 2>/dev/null || { tail -20 "$work/dockerd.log" >&2; fail "dockerd did not start"; }
+        sleep 0.3
+    done
+fi
 "$docker" version >/dev/null 2>&1 || fail "dockerd did not answer within 30 s"
 say "dockerd $("$docker" version --format '{{.Server.Version}}') on $DOCKER_HOST"
 
@@ -124,6 +131,7 @@ up() {
     "${compose[@]}" logs --tail 30 >&2
     fail "the coordinator did not answer on $url within 60 s"
 }
+stack=1
 generations_done() { cli runs --coordinator "$url" --json | python3 -c 'import json,sys; print(sum(r["generations_done"] for r in json.load(sys.stdin)))'; }
 
 up
