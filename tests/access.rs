@@ -33,16 +33,7 @@ fn a_token_is_required_everywhere_but_health() {
         .stderr(std::fs::File::create(&log).expect("log file"))
         .spawn()
         .expect("spawn");
-    let mut url = String::new();
-    wait_until(Duration::from_secs(30), "the coordinator to listen", || {
-        let text = std::fs::read_to_string(&log).unwrap_or_default();
-        if let Some(line) = text.lines().find_map(|l| l.strip_prefix("coordinator listening on ")) {
-            url = format!("http://{line}");
-            true
-        } else {
-            false
-        }
-    });
+    let url = format!("http://{}", logged_line(&log, "coordinator listening on ", Duration::from_secs(30)));
 
     let missing = run_cli(&["runs", "--coordinator", &url]);
     assert_eq!(missing.status.code(), Some(3));

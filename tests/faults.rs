@@ -119,12 +119,7 @@ fn stalled_worker_results_are_recognised_as_duplicates() {
     assert!(status.success());
     let mut err = String::new();
     std::io::Read::read_to_string(stalled.child.stderr.as_mut().expect("stderr"), &mut err).expect("read");
-    let duplicates: u64 = err
-        .split("accepted, ")
-        .nth(1)
-        .and_then(|rest| rest.split(' ').next())
-        .and_then(|n| n.parse().ok())
-        .unwrap_or_else(|| panic!("worker summary in {err:?}"));
+    let [_, _, duplicates, _, _] = worker_closing_figures(&err);
     assert!(duplicates > 0, "late results were compared as duplicates: {err}");
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
     assert_eq!((stored, distinct), (LONG_LEASE_EVALUATIONS, LONG_LEASE_EVALUATIONS), "nothing stored twice");

@@ -125,19 +125,6 @@ fn ip(args: &[&str]) {
     assert!(out.status.success(), "ip {args:?}: {}", String::from_utf8_lossy(&out.stderr));
 }
 
-/// Waits for a line starting with `prefix` in the log file `log` and returns the rest of it.
-fn logged(log: &Path, prefix: &str, limit: Duration) -> String {
-    let mut found = String::new();
-    wait_until(limit, prefix, || {
-        let text = std::fs::read_to_string(log).unwrap_or_default();
-        text.lines().find_map(|l| l.find(prefix).map(|at| l[at + prefix.len()..].to_owned())).is_some_and(|rest| {
-            found = rest;
-            true
-        })
-    });
-    found
-}
-
 /// The leases each worker name holds now, asked of the coordinator from inside its host.
 fn leases_by_name(network: &Network, ca: &Path, token: &str) -> Vec<(String, u32)> {
     let namespace = network.namespace("coordinator");
@@ -163,13 +150,9 @@ fn leases_by_name(network: &Network, ca: &Path, token: &str) -> Vec<(String, u32
     .expect("no panic")
 }
 
-/// The numbers of a worker's closing line: (evaluated, accepted, duplicates, dropped, failed).
+/// The counts of the closing line in a worker's log: [evaluated, accepted, duplicates, dropped, failed].
 fn closing_figures(log: &Path) -> [u64; 5] {
-    let text = std::fs::read_to_string(log).expect("worker log");
-    let line = text.lines().find_map(|l| l.strip_prefix("worker stopped: ")).expect("the worker's closing line");
-    let numbers: Vec<u64> =
-        line.split(", ").map(|part| part.split(' ').next().unwrap_or("").parse().expect("a count")).collect();
-    numbers.try_into().expect("five counts")
+    worker_closing_figures(&std::fs::read_to_string(log).expect("worker log"))
 }
 
 /// The row id of the last evaluation stored in `db`.
@@ -317,7 +300,7 @@ fn a_campaign_across_a_faulty_network_equals_an_embedded_run() {
             .spawn()
             .expect("spawn the coordinator"),
     };
-    logged(&coordinator_log, "coordinator listening on ", Duration::from_secs(30));
+    logged_line(&coordinator_log, "coordinator listening on ", Duration::from_secs(30));
 
     // Every worker link: 50 ± 10 ms each way. Link 2 is also throttled to 200 kB/s and will be reset
     // mid-stream; link 3 also loses 2 % of its packets (in the worker host's own firewall, both ways).

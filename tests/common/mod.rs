@@ -248,6 +248,24 @@ pub fn wait_until(limit: Duration, what: &str, mut condition: impl FnMut() -> bo
     }
 }
 
+/// Waits up to `limit` for a line of the file `log` that starts with `prefix`; returns the rest of it.
+pub fn logged_line(log: &Path, prefix: &str, limit: Duration) -> String {
+    let mut found = String::new();
+    wait_until(limit, prefix, || {
+        let text = std::fs::read_to_string(log).unwrap_or_default();
+        text.lines().find_map(|l| l.strip_prefix(prefix)).map(|rest| found = rest.to_owned()).is_some()
+    });
+    found
+}
+
+/// The counts of a worker's closing line in `output`: [evaluated, accepted, duplicates, dropped, failed].
+pub fn worker_closing_figures(output: &str) -> [u64; 5] {
+    let line = output.lines().find_map(|l| l.strip_prefix("worker stopped: ")).expect("the worker's closing line");
+    let numbers: Vec<u64> =
+        line.split(", ").map(|part| part.split(' ').next().unwrap_or("").parse().expect("a count")).collect();
+    numbers.try_into().expect("five counts")
+}
+
 /// Whether every run in the database has finished.
 pub fn all_finished(db: &Path) -> bool {
     let runs = runs(db);

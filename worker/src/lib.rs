@@ -2,13 +2,12 @@
 //!
 //! It registers with a coordinator (which refuses other protocol or simulator versions), then loops: lease
 //! a batch sized to keep its threads busy for ten round trips to the coordinator, between a tenth of a
-//! second and [`WorkerConfig::batch_seconds`] (half a second by default),
-//! evaluate it on all threads while a heartbeat keeps the lease alive, and submit the metrics in the
-//! background while the next batch is evaluated. The next lease is asked for one measured round trip
-//! before the current evaluation should end, so that across a slow network the threads do not wait for
-//! it; one that will not be evaluated (the worker stops) is handed back. It reconnects with exponential backoff when the
-//! coordinator is unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and
-//! exits.
+//! second and [`WorkerConfig::batch_seconds`] (half a second by default), evaluate it on all threads
+//! while a heartbeat keeps the lease alive, and submit the metrics in the background while the next batch
+//! is evaluated. The next lease is asked for one measured round trip before the current evaluation should
+//! end, so that across a slow network the threads do not wait for it; one that will not be evaluated (the
+//! worker stops) is handed back. It reconnects with exponential backoff when the coordinator is
+//! unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and exits.
 //!
 //! * `client` — the wire messages of the worker service (the only module that touches them);
 //! * `evaluate` — a lease's evaluation on all threads.
@@ -211,7 +210,7 @@ impl Fetched {
     }
 }
 
-/// The next lease, asked for ahead of time.
+/// A lease request running on its own task: the next lease, asked for ahead of time (or at once).
 struct Prefetch {
     task: JoinHandle<Fetched>,
     /// Set when the request goes out (after the lead time).
@@ -362,39 +361,26 @@ impl Worker {
                 give_back(next.take(), session).await;
                 return Next::Stop;
             }
+            // The lease asked for ahead, or, without one, a request now.
+            let mut asked =
+                next.take().unwrap_or_else(|| Prefetch::spawn(session.clone(), self.wanted(), Duration::ZERO));
             let mut watcher = self.stop.clone();
-            let leased = match next.take() {
-                Some(mut prefetch) => {
-                    let fetched = tokio::select! {
-                        fetched = &mut prefetch.task => Some(fetched),
-                        _ = watcher.wait_for(|s| *s) => None,
-                    };
-                    match fetched {
-                        Some(Ok(fetched)) => {
-                            if matches!(fetched.leased, Ok(Some(_))) {
-                                self.round_trip.observe(fetched.took);
-                            }
-                            fetched.into_leased()
-                        }
-                        Some(Err(join)) => Err(tonic::Status::unknown(format!("asking for a lease failed: {join}"))),
-                        // The lease may be granted by now: hand it back rather than let it expire.
-                        None => {
-                            give_back(Some(prefetch), session).await;
-                            return Next::Stop;
-                        }
+            let fetched = tokio::select! {
+                fetched = &mut asked.task => Some(fetched),
+                _ = watcher.wait_for(|s| *s) => None,
+            };
+            let leased = match fetched {
+                Some(Ok(fetched)) => {
+                    if matches!(fetched.leased, Ok(Some(_))) {
+                        self.round_trip.observe(fetched.took);
                     }
+                    fetched.into_leased()
                 }
+                Some(Err(join)) => Err(tonic::Status::unknown(format!("asking for a lease failed: {join}"))),
+                // The lease may be granted by now: hand it back rather than let it expire.
                 None => {
-                    let asked = Instant::now();
-                    let leased = tokio::select! {
-                        leased = session.lease(self.wanted(), LONG_POLL) => leased,
-                        // Nothing is leased yet, so stopping here loses nothing.
-                        _ = watcher.wait_for(|s| *s) => return Next::Stop,
-                    };
-                    if matches!(leased, Ok(Some(_))) {
-                        self.round_trip.observe(asked.elapsed());
-                    }
-                    leased
+                    give_back(Some(asked), session).await;
+                    return Next::Stop;
                 }
             };
             let lease = match leased {
