@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, non_negative, positive};
 use crate::path::{Path, distance_sq};
-use crate::vehicle::{Actuation, VehicleParams};
+use crate::vehicle::{Actuations, VehicleParams};
 
 /// Parameters of both controller stages.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -121,51 +121,73 @@ impl PurePursuit {
     }
 }
 
-/// Stage 2: twist to steering and throttle/brake.
-#[derive(Debug, Clone, Default)]
-pub struct TwistController {
-    integral: f64,
-    last_error: f64,
-    steering: f64,
-    tan_steering: f64,
+/// Stage 2: twist to steering and throttle/brake, for `W` lanes as a structure of arrays (see
+/// [`crate::vehicle::Vehicles`]); `W = 1` is one controller.
+#[derive(Debug, Clone)]
+pub struct TwistControllers<const W: usize> {
+    integral: [f64; W],
+    last_error: [f64; W],
+    steering: [f64; W],
+    tan_steering: [f64; W],
+    wheelbase: [f64; W],
+    max_steering: [f64; W],
+    /// `tan(+max_steering)` and `tan(−max_steering)`: the tangent of a limited steering angle, computed
+    /// once instead of on every tick that hits the limit (the same libm call, so the same bits).
+    tan_limit: [[f64; 2]; W],
+    kp: [f64; W],
+    ki: [f64; W],
+    kd: [f64; W],
+    /// `integral_limit / ki`, the bound of the integral state; unused when `ki` is 0.
+    integral_bound: [f64; W],
 }
 
-impl TwistController {
-    /// A controller with zeroed PID state and straight wheels.
-    pub fn new() -> Self {
-        Self::default()
+impl<const W: usize> TwistControllers<W> {
+    /// Controllers with zeroed PID state and straight wheels, lane `l` with `params[l]` and `vehicle[l]`.
+    pub fn new(params: [&ControllerParams; W], vehicle: [&VehicleParams; W]) -> Self {
+        Self {
+            integral: [0.0; W],
+            last_error: [0.0; W],
+            steering: [0.0; W],
+            tan_steering: [0.0; W],
+            wheelbase: vehicle.map(|v| v.wheelbase_m),
+            max_steering: vehicle.map(|v| v.max_steering_rad),
+            tan_limit: vehicle.map(|v| [libm::tan(v.max_steering_rad), libm::tan(-v.max_steering_rad)]),
+            kp: params.map(|p| p.speed_kp),
+            ki: params.map(|p| p.speed_ki),
+            kd: params.map(|p| p.speed_kd),
+            integral_bound: params.map(|p| p.integral_limit / p.speed_ki),
+        }
     }
 
-    /// Actuator commands for twist `(v, ω)` given the measured speed; `dt` is the control period.
-    pub fn actuate(
-        &mut self,
-        params: &ControllerParams,
-        vehicle: &VehicleParams,
-        v: f64,
-        omega: f64,
-        measured_speed: f64,
-        dt: f64,
-    ) -> Actuation {
-        if v.abs() > 1e-3 {
-            let tan = vehicle.wheelbase_m * omega / v.abs();
-            let steering = libm::atan(tan);
-            if steering.abs() <= vehicle.max_steering_rad {
-                self.steering = steering;
-                self.tan_steering = tan;
-            } else {
-                self.steering = vehicle.max_steering_rad.copysign(steering);
-                self.tan_steering = libm::tan(self.steering);
+    /// Actuator commands for twists `(v, ω)` given the measured speeds; `dt` is the control period.
+    #[inline(always)]
+    pub fn actuate(&mut self, v: &[f64; W], omega: &[f64; W], measured_speed: &[f64; W], dt: f64) -> Actuations<W> {
+        let mut out = Actuations::default();
+        // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
+        let moving: [bool; W] = std::array::from_fn(|l| v[l].abs() > 1e-3);
+        let tan: [f64; W] = std::array::from_fn(|l| self.wheelbase[l] * omega[l] / v[l].abs());
+        let angle: [f64; W] = std::array::from_fn(|l| if moving[l] { libm::atan(tan[l]) } else { 0.0 });
+        for l in 0..W {
+            let within = angle[l].abs() <= self.max_steering[l];
+            let limited = self.max_steering[l].copysign(angle[l]);
+            let limited_tan = self.tan_limit[l][usize::from(angle[l].is_sign_negative())];
+            if moving[l] {
+                self.steering[l] = if within { angle[l] } else { limited };
+                self.tan_steering[l] = if within { tan[l] } else { limited_tan };
             }
+            let error = v[l] - measured_speed[l];
+            if self.ki[l] > 0.0 {
+                let bound = self.integral_bound[l];
+                self.integral[l] = (self.integral[l] + error * dt).clamp(-bound, bound);
+            }
+            let derivative = (error - self.last_error[l]) / dt;
+            self.last_error[l] = error;
+            let throttle = self.kp[l] * error + self.ki[l] * self.integral[l] + self.kd[l] * derivative;
+            out.steering_rad[l] = self.steering[l];
+            out.tan_steering[l] = self.tan_steering[l];
+            out.throttle[l] = throttle.clamp(-1.0, 1.0);
         }
-        let error = v - measured_speed;
-        if params.speed_ki > 0.0 {
-            let bound = params.integral_limit / params.speed_ki;
-            self.integral = (self.integral + error * dt).clamp(-bound, bound);
-        }
-        let derivative = (error - self.last_error) / dt;
-        self.last_error = error;
-        let throttle = params.speed_kp * error + params.speed_ki * self.integral + params.speed_kd * derivative;
-        Actuation { steering_rad: self.steering, tan_steering: self.tan_steering, throttle: throttle.clamp(-1.0, 1.0) }
+        out
     }
 }
 
@@ -220,14 +242,17 @@ mod tests {
     fn speed_loop_accelerates_brakes_and_steers() {
         let params = ControllerParams::default();
         let vehicle = VehicleParams::default();
-        let mut c = TwistController::new();
-        let a = c.actuate(&params, &vehicle, 1.0, 0.0, 0.0, 0.02);
-        assert!(a.throttle > 0.99);
-        let a = c.actuate(&params, &vehicle, 0.0, 0.0, 2.0, 0.02);
-        assert!(a.throttle < 0.0);
-        let a = c.actuate(&params, &vehicle, 1.0, 0.5, 1.0, 0.02);
-        assert!((a.steering_rad - libm::atan(0.57 * 0.5)).abs() < 1e-12);
-        let a = c.actuate(&params, &vehicle, 1.0, 50.0, 1.0, 0.02);
-        assert_eq!(a.steering_rad, vehicle.max_steering_rad);
+        let mut c = TwistControllers::new([&params], [&vehicle]);
+        let a = c.actuate(&[1.0], &[0.0], &[0.0], 0.02);
+        assert!(a.throttle[0] > 0.99);
+        let a = c.actuate(&[0.0], &[0.0], &[2.0], 0.02);
+        assert!(a.throttle[0] < 0.0);
+        let a = c.actuate(&[1.0], &[0.5], &[1.0], 0.02);
+        assert!((a.steering_rad[0] - libm::atan(0.57 * 0.5)).abs() < 1e-12);
+        let a = c.actuate(&[1.0], &[50.0], &[1.0], 0.02);
+        assert_eq!(a.steering_rad[0], vehicle.max_steering_rad);
+        assert_eq!(a.tan_steering[0], libm::tan(vehicle.max_steering_rad));
+        let a = c.actuate(&[1.0], &[-50.0], &[1.0], 0.02);
+        assert_eq!((a.steering_rad[0], a.tan_steering[0]), (-vehicle.max_steering_rad, libm::tan(-vehicle.max_steering_rad)));
     }
 }

@@ -15,12 +15,11 @@
 use serde::{Deserialize, Serialize};
 
 use crate::adapt::Genome;
-use crate::control::{PurePursuit, TwistController};
 use crate::error::Result;
-use crate::localization::{Condition, ErrorProcess, Estimate};
-use crate::path::{Path, Tracker};
+use crate::localization::Condition;
+use crate::lockstep::Lanes;
+use crate::path::Path;
 use crate::scenario::Scenario;
-use crate::vehicle::{Actuation, StepConstants, VehicleState, rotate};
 
 /// The σ of the Gaussian in Equation 5, metres.
 pub const FITNESS_SIGMA_M: f64 = 0.25;
@@ -153,22 +152,6 @@ pub struct TraceRow {
     pub condition: Condition,
 }
 
-/// cos and sin of a heading error. Errors are small (σθ is a few hundredths of a radian per metre of
-/// position σ), where Taylor series to the 10th/11th order are within 1e-12 of the exact values and need no
-/// libm call; larger angles use `libm`.
-#[inline]
-fn cos_sin(a: f64) -> (f64, f64) {
-    if a.abs() >= 0.5 {
-        return (libm::cos(a), libm::sin(a));
-    }
-    let a2 = a * a;
-    // Multiplying by constant reciprocals (folded at compile time) instead of dividing keeps this cheap.
-    let term = |x: f64, n: f64| a2 * (1.0 / n) * x;
-    let cos = 1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 90.0), 56.0), 30.0), 12.0), 2.0);
-    let sin = a * (1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 110.0), 72.0), 42.0), 20.0), 6.0));
-    (cos, sin)
-}
-
 /// A scenario whose path is built and validated once, for evaluating many genomes.
 #[derive(Debug, Clone)]
 pub struct PreparedScenario {
@@ -207,205 +190,11 @@ impl PreparedScenario {
         Ok((metrics, trace))
     }
 
-    /// The simulation loop of one evaluation. `TRACE` is a compile-time switch so the untraced loop
-    /// computes no trace rows.
+    /// The simulation loop of one evaluation: the lockstep loop with one lane. `TRACE` is a compile-time
+    /// switch so the untraced loop computes no trace rows.
     fn run<const TRACE: bool>(&self, genome: &Genome, record: &mut impl FnMut(TraceRow)) -> Metrics {
-        let mut lane = Lane::new(self);
-        loop {
-            if let Some(stop) = lane.step::<TRACE>(genome, record) {
-                return lane.metrics(stop);
-            }
-        }
-    }
-}
-
-/// Evaluates one validated genome on several prepared scenarios in lockstep and returns their metrics
-/// in the order of `scenarios`, each bit-identical to [`PreparedScenario::evaluate`] on its own.
-///
-/// # Why lockstep
-/// One evaluation is a long chain of dependent floating-point operations and data-dependent branches:
-/// each physics step needs the previous one, so a single evaluation leaves most of a core's execution
-/// units idle. The scenarios of one genome are independent of each other, so advancing all of them one
-/// physics step at a time interleaves independent chains, which the processor overlaps. Every lane runs
-/// exactly the code of the scalar evaluator, operation for operation in the same order, which is why
-/// the results cannot differ by a bit; lanes that stop (abort, path end, horizon) leave the rotation.
-/// The scenarios may differ in anything (noise, path, speed, rates, horizon).
-pub fn evaluate_lockstep(genome: &Genome, scenarios: &[&PreparedScenario]) -> Result<Vec<Metrics>> {
-    genome.validate()?;
-    let mut results = vec![None; scenarios.len()];
-    let mut lanes: Vec<(usize, Lane<'_>)> = scenarios.iter().map(|s| Lane::new(s)).enumerate().collect();
-    while !lanes.is_empty() {
-        let mut k = 0;
-        while k < lanes.len() {
-            let (index, lane) = &mut lanes[k];
-            if let Some(stop) = lane.step::<false>(genome, &mut |_| {}) {
-                results[*index] = Some(lane.metrics(stop));
-                lanes.swap_remove(k);
-            } else {
-                k += 1;
-            }
-        }
-    }
-    Ok(results.into_iter().flatten().collect())
-}
-
-/// The state one evaluation carries from one physics step to the next: a lane of
-/// [`evaluate_lockstep`], and the whole of a scalar evaluation.
-struct Lane<'a> {
-    scenario: &'a Scenario,
-    path: &'a Path,
-    dt: f64,
-    control_dt: f64,
-    control_every: u32,
-    localize_every: u32,
-    total_steps: u64,
-    finish_s: f64,
-    step_constants: StepConstants,
-    vehicle: VehicleState,
-    errors: ErrorProcess,
-    estimate: Estimate,
-    uncertainty: f64,
-    heading_error: (f64, f64),
-    true_tracker: Tracker,
-    estimate_tracker: Tracker,
-    pursuit: PurePursuit,
-    twist_controller: TwistController,
-    actuation: Actuation,
-    sum_abs: f64,
-    max_abs: f64,
-    cross_track: f64,
-    progress: f64,
-    steps: u64,
-    // Countdowns to the next localization and control ticks (cheaper than a modulo per step).
-    until_localize: u32,
-    until_control: u32,
-}
-
-impl<'a> Lane<'a> {
-    /// A vehicle at rest at the start of the path, with the localization's first estimate.
-    fn new(prepared: &'a PreparedScenario) -> Self {
-        let s = &prepared.scenario;
-        let path = &prepared.path;
-        let rates = &s.rates;
-        let dt = 1.0 / rates.physics_hz as f64;
-        let (start, start_heading) = path.start();
-        let mut errors =
-            ErrorProcess::new(&s.localization, 1.0 / rates.localization_hz as f64, s.noise_seed, s.horizon_s);
-        let estimate = errors.update(0.0);
-        Lane {
-            scenario: s,
-            path,
-            dt,
-            control_dt: 1.0 / rates.control_hz as f64,
-            control_every: rates.physics_hz / rates.control_hz,
-            localize_every: rates.physics_hz / rates.localization_hz,
-            total_steps: (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64,
-            finish_s: path.length() - s.end_tolerance_m,
-            step_constants: StepConstants::new(&s.vehicle, dt),
-            vehicle: VehicleState::at_rest(start, start_heading),
-            errors,
-            uncertainty: estimate.uncertainty(),
-            heading_error: cos_sin(estimate.heading_error),
-            estimate,
-            true_tracker: Tracker::new(),
-            estimate_tracker: Tracker::new(),
-            pursuit: PurePursuit::new(),
-            twist_controller: TwistController::new(),
-            actuation: Actuation::default(),
-            sum_abs: 0.0,
-            max_abs: 0.0,
-            cross_track: 0.0,
-            progress: 0.0,
-            steps: 0,
-            until_localize: rates.physics_hz / rates.localization_hz,
-            until_control: 0,
-        }
-    }
-
-    /// Advances one physics step (with the localization update and control tick due before it) and says
-    /// why the evaluation stopped, if it did.
-    #[inline(always)]
-    fn step<const TRACE: bool>(&mut self, genome: &Genome, record: &mut impl FnMut(TraceRow)) -> Option<StopReason> {
-        let s = self.scenario;
-        let path = self.path;
-        let t = self.steps as f64 * self.dt;
-        if self.until_localize == 0 {
-            self.until_localize = self.localize_every;
-            self.estimate = self.errors.update(t);
-            self.uncertainty = self.estimate.uncertainty();
-            self.heading_error = cos_sin(self.estimate.heading_error);
-        }
-        self.until_localize -= 1;
-        if self.until_control == 0 {
-            self.until_control = self.control_every;
-            let vehicle = &mut self.vehicle;
-            vehicle.renormalize();
-            let error = self.estimate.position_error;
-            let position = [vehicle.position[0] + error[0], vehicle.position[1] + error[1]];
-            let heading = rotate(vehicle.heading, self.heading_error.0, self.heading_error.1);
-            let segment = self.estimate_tracker.project(path, position).segment;
-            let lookahead = genome.lookahead(self.uncertainty);
-            let (v_command, omega_command) =
-                self.pursuit.twist(path, segment, position, heading, lookahead, s.controller.target_speed_m_s);
-            let (v_adapted, omega_adapted) = genome.twist(v_command, omega_command, self.uncertainty);
-            self.actuation = self.twist_controller.actuate(
-                &s.controller,
-                &s.vehicle,
-                v_adapted,
-                omega_adapted,
-                vehicle.speed,
-                self.control_dt,
-            );
-            if TRACE {
-                record(TraceRow {
-                    t,
-                    true_pose: [vehicle.position[0], vehicle.position[1], vehicle.heading_angle()],
-                    estimated_pose: [position[0], position[1], libm::atan2(heading[1], heading[0])],
-                    uncertainty: self.uncertainty,
-                    lookahead_nominal_m: genome.l_b,
-                    lookahead_m: lookahead,
-                    v_command,
-                    omega_command,
-                    v_adapted,
-                    omega_adapted,
-                    steering_command_rad: self.actuation.steering_rad,
-                    speed: vehicle.speed,
-                    cross_track_m: self.cross_track,
-                    condition: self.estimate.condition,
-                });
-            }
-        }
-        self.until_control -= 1;
-        self.vehicle.step(&self.step_constants, self.actuation);
-        self.steps += 1;
-        let projection = self.true_tracker.project(path, self.vehicle.position);
-        self.cross_track = projection.cross_track;
-        self.progress = projection.s;
-        let abs = self.cross_track.abs();
-        self.sum_abs += abs;
-        self.max_abs = self.max_abs.max(abs);
-        if abs > s.abort_cross_track_m {
-            Some(StopReason::Aborted)
-        } else if self.progress >= self.finish_s {
-            Some(StopReason::PathEnd)
-        } else if self.steps >= self.total_steps {
-            Some(StopReason::Horizon)
-        } else {
-            None
-        }
-    }
-
-    /// The metrics of an evaluation that stopped for `stop`.
-    fn metrics(&self, stop: StopReason) -> Metrics {
-        let mean = self.sum_abs / self.steps as f64;
-        Metrics {
-            fitness: fitness(self.progress, mean),
-            distance_m: self.progress,
-            mean_cross_track_m: mean,
-            max_cross_track_m: self.max_abs,
-            sim_time_s: self.steps as f64 * self.dt,
-            stop,
-        }
+        let metrics = Lanes::<1>::new(genome, &[self]).run::<TRACE>(record);
+        metrics[0]
     }
 }
 
@@ -432,16 +221,6 @@ mod tests {
         for stop in StopReason::ALL {
             assert_eq!(StopReason::from_name(stop.name()), Some(stop));
         }
-    }
-
-    #[test]
-    fn small_angle_cos_sin_matches_libm() {
-        for k in -500..=500 {
-            let a = k as f64 * 0.001;
-            let (c, s) = cos_sin(a);
-            assert!((c - libm::cos(a)).abs() < 1e-12 && (s - libm::sin(a)).abs() < 1e-12, "{a}");
-        }
-        assert_eq!(cos_sin(0.7), (libm::cos(0.7), libm::sin(0.7)));
     }
 
     #[test]

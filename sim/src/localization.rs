@@ -428,6 +428,19 @@ impl ErrorProcess {
 
     /// Advances the process to time `t` (one localization update) and reports the error.
     pub fn update(&mut self, t: f64) -> Estimate {
+        let sample = self.advance(t);
+        let d = sample.covariance_diagonal;
+        Estimate {
+            position_error: sample.position_error,
+            heading_error: sample.heading_error,
+            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(d[0], d[1], d[2])),
+            condition: sample.condition,
+        }
+    }
+
+    /// [`ErrorProcess::update`] without building the covariance matrix: what the simulation loop reads.
+    #[inline]
+    pub(crate) fn advance(&mut self, t: f64) -> Sample {
         let (sigma, condition) = self.profile.at(t);
         let sigmas = [sigma, sigma, self.heading_ratio * sigma];
         let mut reported = [0.0; 3];
@@ -455,13 +468,32 @@ impl ErrorProcess {
             self.delayed.push_back(diag);
             diag = self.delayed.pop_front().unwrap_or(diag);
         }
-        let diag = diag.map(|d| d * self.covariance_scale);
-        Estimate {
+        Sample {
             position_error: [reported[0], reported[1]],
             heading_error: reported[2],
-            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(diag[0], diag[1], diag[2])),
+            covariance_diagonal: diag.map(|d| d * self.covariance_scale),
             condition,
         }
+    }
+}
+
+/// One localization update as the simulation loop reads it: the error and the diagonal of the reported
+/// covariance (which is diagonal: the axes are independent).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct Sample {
+    pub position_error: [f64; 2],
+    pub heading_error: f64,
+    pub covariance_diagonal: [f64; 3],
+    pub condition: Condition,
+}
+
+impl Sample {
+    /// `u = ‖Σ‖_F` of the diagonal Σ, summed in the order nalgebra's `norm` sums a 3 × 3 matrix (column by
+    /// column, so the zero entries add nothing), so that it equals [`Estimate::uncertainty`] bit for bit.
+    #[inline]
+    pub fn uncertainty(&self) -> f64 {
+        let d = self.covariance_diagonal;
+        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
     }
 }
 
@@ -565,6 +597,19 @@ mod tests {
         let tuned = ErrorModel { covariance_scale: 2.0, covariance_delay_s: 0.5, ..ErrorModel::default() };
         let back: ErrorModel = serde_json::from_str(&serde_json::to_string(&tuned).expect("json")).expect("parse");
         assert_eq!(back, tuned);
+    }
+
+    #[test]
+    fn the_loops_uncertainty_has_the_bits_of_the_estimates() {
+        let model = ErrorModel { covariance_scale: 1.7, ..ErrorModel::default() };
+        let mut a = ErrorProcess::new(&model, 0.05, 11, 240.0);
+        let mut b = a.clone();
+        for k in 0..4800 {
+            let t = k as f64 * 0.05;
+            let (estimate, sample) = (a.update(t), b.advance(t));
+            assert_eq!(estimate.uncertainty().to_bits(), sample.uncertainty().to_bits(), "update {k}");
+            assert_eq!((estimate.position_error, estimate.heading_error), (sample.position_error, sample.heading_error));
+        }
     }
 
     #[test]

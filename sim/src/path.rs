@@ -396,6 +396,61 @@ pub struct Projection {
     pub cross_track: f64,
 }
 
+/// The projections of the lanes of a lockstep evaluation (see [`Tracker::project_lanes`]).
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Projections<const W: usize> {
+    /// Index of the polyline segment the closest point lies on.
+    pub segment: [usize; W],
+    /// Arc length of the closest point.
+    pub s: [f64; W],
+    /// Signed distance to the closest point: positive left of the path's direction, negative right.
+    pub cross_track: [f64; W],
+}
+
+impl<const W: usize> Default for Projections<W> {
+    fn default() -> Self {
+        Self { segment: [0; W], s: [0.0; W], cross_track: [0.0; W] }
+    }
+}
+
+/// The usual case of a projection, computed without branches: `p` projects inside the previous answer's
+/// segment, the bounds rule out both neighbours, and the path has no legs to measure. When `holds` is
+/// false the numbers mean nothing and the general walk answers; when it is true, the walk would compute
+/// exactly these numbers.
+struct UsualProjection {
+    holds: bool,
+    segment: usize,
+    along: f64,
+    s: f64,
+    cross_track: f64,
+}
+
+impl UsualProjection {
+    #[inline(always)]
+    fn of(path: &Path, previous: usize, p: [f64; 2]) -> Self {
+        let last = path.segments.len() - 1;
+        let i = previous.min(last);
+        let seg = &path.segments[i];
+        let rx = p[0] - seg.start[0];
+        let ry = p[1] - seg.start[1];
+        let along = rx * seg.dir[0] + ry * seg.dir[1];
+        let inside = (along >= 0.0) & (along <= seg.len) & path.legs.is_empty();
+        let ahead = seg.len - along;
+        let wx = rx - seg.len * seg.dir[0];
+        let wy = ry - seg.len * seg.dir[1];
+        let next_ruled_out = (i == last) | (4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end);
+        let previous_ruled_out = (i == 0) | (4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start);
+        let side = seg.dir[0] * ry - seg.dir[1] * rx;
+        UsualProjection {
+            holds: inside & next_ruled_out & previous_ruled_out,
+            segment: i,
+            along,
+            s: seg.arc + along,
+            cross_track: side.abs().copysign(side),
+        }
+    }
+}
+
 /// Incremental projection onto a [`Path`]; keep one per trajectory.
 #[derive(Debug, Clone, Default)]
 pub struct Tracker {
@@ -432,29 +487,58 @@ impl Tracker {
     /// jump to a later part of the path that merely passes close.
     #[inline]
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
-        // The usual case, kept small enough to inline into the simulation loop: `p` projects inside the
-        // previous answer's segment, the bounds rule out both neighbours, and the path has no legs to
-        // measure. The general walk below computes exactly the same numbers in this case.
-        let last = path.segments.len() - 1;
-        let i = self.segment.min(last);
-        let seg = &path.segments[i];
-        let rx = p[0] - seg.start[0];
-        let ry = p[1] - seg.start[1];
-        let along = rx * seg.dir[0] + ry * seg.dir[1];
-        if along >= 0.0 && along <= seg.len && path.legs.is_empty() {
-            let ahead = seg.len - along;
-            let wx = rx - seg.len * seg.dir[0];
-            let wy = ry - seg.len * seg.dir[1];
-            let next_ruled_out = i == last || 4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end;
-            let previous_ruled_out = i == 0 || 4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start;
-            if next_ruled_out && previous_ruled_out {
-                self.segment = i;
-                let side = seg.dir[0] * ry - seg.dir[1] * rx;
-                let point = [seg.start[0] + along * seg.dir[0], seg.start[1] + along * seg.dir[1]];
-                return Projection { segment: i, point, s: seg.arc + along, cross_track: side.abs().copysign(side) };
-            }
+        let usual = UsualProjection::of(path, self.segment, p);
+        if usual.holds {
+            let seg = &path.segments[usual.segment];
+            self.segment = usual.segment;
+            return Projection {
+                segment: usual.segment,
+                point: [seg.start[0] + usual.along * seg.dir[0], seg.start[1] + usual.along * seg.dir[1]],
+                s: usual.s,
+                cross_track: usual.cross_track,
+            };
         }
         self.walk(path, p)
+    }
+
+    /// Projects the points `(x[l], y[l])` onto `paths[l]` with `trackers[l]`, for the lanes whose `live` is
+    /// set, and returns the segment, arc length and cross-track error of each: [`Tracker::project`] for the
+    /// lanes of a lockstep evaluation. The usual case is computed for every lane in one loop without
+    /// branches (so the lanes' independent chains overlap), and the lanes it does not hold for take the
+    /// general walk one by one. Lanes that are not live keep what they had.
+    #[inline(always)]
+    pub(crate) fn project_lanes<const W: usize>(
+        paths: &[&Path; W],
+        trackers: &mut [Tracker; W],
+        x: &[f64; W],
+        y: &[f64; W],
+        live: &[bool; W],
+        out: &mut Projections<W>,
+    ) {
+        let mut all_usual = true;
+        let mut usual_lanes = [false; W];
+        for l in 0..W {
+            let usual = UsualProjection::of(paths[l], trackers[l].segment, [x[l], y[l]]);
+            let take = usual.holds & live[l];
+            out.segment[l] = if take { usual.segment } else { out.segment[l] };
+            out.s[l] = if take { usual.s } else { out.s[l] };
+            out.cross_track[l] = if take { usual.cross_track } else { out.cross_track[l] };
+            usual_lanes[l] = usual.holds | !live[l];
+            all_usual &= usual_lanes[l];
+        }
+        if !all_usual {
+            for l in 0..W {
+                if !usual_lanes[l] {
+                    let projection = trackers[l].walk(paths[l], [x[l], y[l]]);
+                    out.segment[l] = projection.segment;
+                    out.s[l] = projection.s;
+                    out.cross_track[l] = projection.cross_track;
+                }
+            }
+        }
+        for l in 0..W {
+            trackers[l].segment = out.segment[l];
+        }
     }
 
     /// The general case of [`Tracker::project`]: the descent over segments and legs.

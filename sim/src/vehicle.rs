@@ -64,121 +64,170 @@ impl VehicleParams {
     }
 }
 
-/// Actuator commands held over a physics step.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Actuation {
+/// Actuator commands held over a physics step, one per lane.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Actuations<const W: usize> {
     /// Wanted steering angle, radians (clamped to the limit by the vehicle).
-    pub steering_rad: f64,
+    pub steering_rad: [f64; W],
     /// `tan(steering_rad)`, which the controller knows without a libm call (it is `wheelbase·ω/|v|`); the
     /// vehicle uses it when the steering reaches the wanted angle within the step.
-    pub tan_steering: f64,
+    pub tan_steering: [f64; W],
     /// Throttle in `[0, 1]` when positive, brake in `[-1, 0]` when negative.
-    pub throttle: f64,
+    pub throttle: [f64; W],
 }
 
-impl Actuation {
-    /// Commands for a steering angle and a throttle (positive) or brake (negative).
+impl<const W: usize> Default for Actuations<W> {
+    fn default() -> Self {
+        Self { steering_rad: [0.0; W], tan_steering: [0.0; W], throttle: [0.0; W] }
+    }
+}
+
+impl Actuations<1> {
+    /// Commands for one vehicle: a steering angle and a throttle (positive) or brake (negative).
     pub fn new(steering_rad: f64, throttle: f64) -> Self {
-        Self { steering_rad, tan_steering: libm::tan(steering_rad), throttle }
+        Self { steering_rad: [steering_rad], tan_steering: [libm::tan(steering_rad)], throttle: [throttle] }
     }
 }
 
-/// The vehicle's true state.
+/// The true state of `W` vehicles, one per lane of a lockstep evaluation, as a structure of arrays: the
+/// same quantity of every lane lies side by side, so each line of [`Vehicles::step`] is one loop over the
+/// lanes that the compiler turns into vector instructions. `W = 1` is a single vehicle.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct VehicleState {
-    /// Rear-axle position, metres.
-    pub position: [f64; 2],
-    /// Heading as a unit vector (cos θ, sin θ).
-    pub heading: [f64; 2],
+pub struct Vehicles<const W: usize> {
+    /// Rear-axle position x, metres.
+    pub x: [f64; W],
+    /// Rear-axle position y, metres.
+    pub y: [f64; W],
+    /// Heading as a unit vector: cos θ.
+    pub heading_cos: [f64; W],
+    /// Heading as a unit vector: sin θ.
+    pub heading_sin: [f64; W],
     /// Forward speed, m/s.
-    pub speed: f64,
+    pub speed: [f64; W],
     /// Front steering angle, radians.
-    pub steering: f64,
+    pub steering: [f64; W],
     /// `tan(steering)`, recomputed only when the steering angle changes.
-    tan_steering: f64,
+    tan_steering: [f64; W],
 }
 
-impl VehicleState {
-    /// A vehicle at rest at `position`, facing along the unit vector `heading`.
-    pub fn at_rest(position: [f64; 2], heading: [f64; 2]) -> Self {
-        Self { position, heading, speed: 0.0, steering: 0.0, tan_steering: 0.0 }
+impl<const W: usize> Vehicles<W> {
+    /// Vehicles at rest, lane `l` at `starts[l].0` facing along the unit vector `starts[l].1`.
+    pub fn at_rest(starts: [([f64; 2], [f64; 2]); W]) -> Self {
+        Self {
+            x: starts.map(|s| s.0[0]),
+            y: starts.map(|s| s.0[1]),
+            heading_cos: starts.map(|s| s.1[0]),
+            heading_sin: starts.map(|s| s.1[1]),
+            speed: [0.0; W],
+            steering: [0.0; W],
+            tan_steering: [0.0; W],
+        }
     }
 
-    /// Rescales the heading to unit length. Each step's rotation preserves length to about 1e-16, so the
+    /// Rescales the headings to unit length. Each step's rotation preserves length to about 1e-16, so the
     /// simulation loop calls this once per control tick rather than every step; one Newton step
     /// (1/|h| ≈ (3 − |h|²)/2 near 1) avoids a square root and a division.
-    #[inline]
-    pub fn renormalize(&mut self) {
-        let h = self.heading;
-        let correction = 1.5 - 0.5 * (h[0] * h[0] + h[1] * h[1]);
-        self.heading = [h[0] * correction, h[1] * correction];
-    }
-
-    /// The heading angle θ in radians.
-    pub fn heading_angle(&self) -> f64 {
-        libm::atan2(self.heading[1], self.heading[0])
-    }
-
-    /// Advances the state by one fixed step.
     #[inline(always)]
-    pub fn step(&mut self, k: &StepConstants, command: Actuation) {
-        let wanted = command.steering_rad.max(-k.max_steering).min(k.max_steering);
-        if wanted != self.steering {
-            let change = wanted - self.steering;
-            if change.abs() <= k.max_steering_change && wanted == command.steering_rad {
-                self.steering = wanted;
-                self.tan_steering = command.tan_steering;
+    pub fn renormalize(&mut self) {
+        for l in 0..W {
+            let (c, s) = (self.heading_cos[l], self.heading_sin[l]);
+            let correction = 1.5 - 0.5 * (c * c + s * s);
+            self.heading_cos[l] = c * correction;
+            self.heading_sin[l] = s * correction;
+        }
+    }
+
+    /// The heading angle θ of lane `l` in radians.
+    pub fn heading_angle(&self, l: usize) -> f64 {
+        libm::atan2(self.heading_sin[l], self.heading_cos[l])
+    }
+
+    /// Advances every lane by one fixed step.
+    ///
+    /// The steering branch of the equations (settle on the wanted angle, or slew towards it) is taken as
+    /// a choice between two computed values, which vectorizes; only the slew-limited case needs a `tan`,
+    /// computed afterwards for the lanes that took it.
+    #[inline(always)]
+    pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
+        let mut needs_tan = false;
+        let mut slewed = [false; W];
+        for l in 0..W {
+            let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
+            let steering = self.steering[l];
+            let change = wanted - steering;
+            let limit = k.max_steering_change[l];
+            let settles = change.abs() <= limit && wanted == command.steering_rad[l];
+            let moves = wanted != steering;
+            let slews = moves && !settles;
+            self.steering[l] = if !moves {
+                steering
+            } else if settles {
+                wanted
             } else {
-                self.steering += change.max(-k.max_steering_change).min(k.max_steering_change);
-                self.tan_steering = libm::tan(self.steering);
+                steering + change.max(-limit).min(limit)
+            };
+            self.tan_steering[l] = if moves && settles { command.tan_steering[l] } else { self.tan_steering[l] };
+            slewed[l] = slews;
+            needs_tan |= slews;
+        }
+        if needs_tan {
+            for l in 0..W {
+                if slewed[l] {
+                    self.tan_steering[l] = libm::tan(self.steering[l]);
+                }
             }
         }
-        let throttle = command.throttle.clamp(-1.0, 1.0);
-        let accel = if throttle >= 0.0 { throttle * k.max_accel } else { throttle * k.max_brake };
-
-        let half_turn = self.speed * self.tan_steering * k.half_dt_per_wheelbase;
-        let (c, s) = small_angle_cos_sin(half_turn);
-        // The midpoint heading moves the position; the full turn (double angle, computed beside it rather
-        // than as a second rotation after it) moves the heading.
-        let mid = rotate(self.heading, c, s);
-        let travel = self.speed * k.dt;
-        self.position[0] += travel * mid[0];
-        self.position[1] += travel * mid[1];
-        self.heading = rotate(self.heading, c * c - s * s, 2.0 * c * s);
-        self.speed = (self.speed + accel * k.dt).max(0.0).min(k.top_speed);
+        for l in 0..W {
+            let throttle = command.throttle[l].clamp(-1.0, 1.0);
+            let accel = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
+            let speed = self.speed[l];
+            let half_turn = speed * self.tan_steering[l] * k.half_dt_per_wheelbase[l];
+            let (c, s) = small_angle_cos_sin(half_turn);
+            // The midpoint heading moves the position; the full turn (double angle, computed beside it
+            // rather than as a second rotation after it) moves the heading.
+            let heading = [self.heading_cos[l], self.heading_sin[l]];
+            let mid = rotate(heading, c, s);
+            let travel = speed * k.dt;
+            self.x[l] += travel * mid[0];
+            self.y[l] += travel * mid[1];
+            let turned = rotate(heading, c * c - s * s, 2.0 * c * s);
+            self.heading_cos[l] = turned[0];
+            self.heading_sin[l] = turned[1];
+            self.speed[l] = (speed + accel * k.dt).max(0.0).min(k.top_speed[l]);
+        }
     }
 }
 
-/// Per-step constants derived once from [`VehicleParams`] and the step length, so the step itself divides
-/// nothing.
+/// Per-step constants of every lane, derived once from [`VehicleParams`] and the step length (shared by
+/// the lanes), so the step itself divides nothing.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct StepConstants {
+pub struct StepConstants<const W: usize> {
     dt: f64,
-    half_dt_per_wheelbase: f64,
-    max_steering: f64,
-    max_steering_change: f64,
-    max_accel: f64,
-    max_brake: f64,
-    top_speed: f64,
+    half_dt_per_wheelbase: [f64; W],
+    max_steering: [f64; W],
+    max_steering_change: [f64; W],
+    max_accel: [f64; W],
+    max_brake: [f64; W],
+    top_speed: [f64; W],
 }
 
-impl StepConstants {
-    /// Constants for steps of `dt` seconds.
-    pub fn new(params: &VehicleParams, dt: f64) -> Self {
+impl<const W: usize> StepConstants<W> {
+    /// Constants for steps of `dt` seconds, lane `l` with vehicle `params[l]`.
+    pub fn new(params: [&VehicleParams; W], dt: f64) -> Self {
         Self {
             dt,
-            half_dt_per_wheelbase: 0.5 * dt / params.wheelbase_m,
-            max_steering: params.max_steering_rad,
-            max_steering_change: params.steering_rate_rad_s * dt,
-            max_accel: params.max_accel_m_s2,
-            max_brake: params.max_brake_m_s2,
-            top_speed: params.top_speed_m_s,
+            half_dt_per_wheelbase: params.map(|p| 0.5 * dt / p.wheelbase_m),
+            max_steering: params.map(|p| p.max_steering_rad),
+            max_steering_change: params.map(|p| p.steering_rate_rad_s * dt),
+            max_accel: params.map(|p| p.max_accel_m_s2),
+            max_brake: params.map(|p| p.max_brake_m_s2),
+            top_speed: params.map(|p| p.top_speed_m_s),
         }
     }
 }
 
 /// cos and sin of a small angle by their Taylor series to fifth order.
-#[inline]
+#[inline(always)]
 fn small_angle_cos_sin(a: f64) -> (f64, f64) {
     let a2 = a * a;
     let cos = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
@@ -187,7 +236,7 @@ fn small_angle_cos_sin(a: f64) -> (f64, f64) {
 }
 
 /// Rotates a vector by the angle whose cosine and sine are given.
-#[inline]
+#[inline(always)]
 pub(crate) fn rotate(v: [f64; 2], cos: f64, sin: f64) -> [f64; 2] {
     [v[0] * cos - v[1] * sin, v[0] * sin + v[1] * cos]
 }
@@ -207,39 +256,40 @@ mod tests {
     #[test]
     fn constant_steering_drives_the_bicycle_circle() {
         let params = VehicleParams::default();
-        let k = StepConstants::new(&params, 0.01);
-        let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
-        v.speed = 1.0;
+        let k = StepConstants::new([&params], 0.01);
+        let mut v = Vehicles::at_rest([([0.0, 0.0], [1.0, 0.0])]);
+        v.speed = [1.0];
         let delta = 0.2;
         // Let the steering settle, then drive a full circle of radius L / tan δ.
-        v.step(&k, Actuation::new(delta, 0.0));
-        let start = v.position;
+        v.step(&k, &Actuations::new(delta, 0.0));
+        let start = [v.x[0], v.y[0]];
         let radius = params.wheelbase_m / libm::tan(delta);
         let steps = (2.0 * std::f64::consts::PI * radius / 0.01).round() as usize;
         for _ in 0..steps {
-            v.step(&k, Actuation::new(delta, 0.0));
+            v.step(&k, &Actuations::new(delta, 0.0));
         }
-        let dx = v.position[0] - start[0];
-        let dy = v.position[1] - start[1];
+        let dx = v.x[0] - start[0];
+        let dy = v.y[0] - start[1];
         assert!((dx * dx + dy * dy).sqrt() < 0.01, "closed the circle within 1 cm");
-        assert!(((v.heading[0].powi(2) + v.heading[1].powi(2)) - 1.0).abs() < 1e-12);
+        assert!(((v.heading_cos[0].powi(2) + v.heading_sin[0].powi(2)) - 1.0).abs() < 1e-12);
     }
 
     #[test]
     fn limits_are_enforced() {
         let params = VehicleParams::default();
-        let k = StepConstants::new(&params, 0.01);
-        let mut v = VehicleState::at_rest([0.0, 0.0], [1.0, 0.0]);
-        v.step(&k, Actuation::new(1.0, 5.0));
-        assert!((v.steering - 0.08).abs() < 1e-12, "slew-rate limited");
+        let k = StepConstants::new([&params], 0.01);
+        let mut v = Vehicles::at_rest([([0.0, 0.0], [1.0, 0.0])]);
+        v.step(&k, &Actuations::new(1.0, 5.0));
+        assert!((v.steering[0] - 0.08).abs() < 1e-12, "slew-rate limited");
+        assert_eq!(v.tan_steering[0], libm::tan(0.08), "tan of the slewed angle");
         for _ in 0..100 {
-            v.step(&k, Actuation::new(1.0, 1.0));
+            v.step(&k, &Actuations::new(1.0, 1.0));
         }
-        assert_eq!(v.steering, params.max_steering_rad);
-        assert!((v.speed - 2.02).abs() < 1e-9, "full throttle accelerates at max_accel");
+        assert_eq!(v.steering[0], params.max_steering_rad);
+        assert!((v.speed[0] - 2.02).abs() < 1e-9, "full throttle accelerates at max_accel");
         for _ in 0..200 {
-            v.step(&k, Actuation::new(0.0, -1.0));
+            v.step(&k, &Actuations::new(0.0, -1.0));
         }
-        assert_eq!(v.speed, 0.0, "brakes to a stop, never reverses");
+        assert_eq!(v.speed[0], 0.0, "brakes to a stop, never reverses");
     }
 }

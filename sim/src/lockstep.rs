@@ -1,0 +1,353 @@
+//! The simulation loop, over `W` lanes at once: one genome on up to `W` scenarios, advancing together.
+//!
+//! # Why lanes
+//! One evaluation is a long chain of dependent floating-point operations: each physics step needs the
+//! previous one, so a single evaluation leaves most of a core's execution units idle. The scenarios of one
+//! genome are independent of each other. Here every quantity of the state is an array with one entry per
+//! lane (a structure of arrays), and every stage of a step — vehicle integration, projection, adapter,
+//! controller — is a loop over the lanes: the compiler turns those loops into vector instructions, and
+//! where it cannot (libm calls, table lookups) the lanes' independent chains still overlap in the
+//! processor. The rare branches (a projection that must walk to another segment, pure pursuit's cursor,
+//! a slew-limited steering `tan`, the ziggurat's rejections) are taken lane by lane.
+//!
+//! # Why the results cannot differ by a bit
+//! Each lane performs exactly the operations of a one-lane evaluation, in the same order, on its own
+//! data: the loops only place the same operation of different lanes next to each other, and no operation
+//! ever combines two lanes. `W = 1` is the scalar evaluator ([`crate::PreparedScenario::evaluate`]), so
+//! the one-lane and many-lane evaluators are one piece of code. Rust never fuses a multiply and an add
+//! on its own, and vector and scalar IEEE-754 arithmetic round alike, so the target's vector width
+//! does not change a result either.
+//!
+//! Lanes must share the loop's rates (their localization and control ticks then fall on the same
+//! steps); everything else — noise, path, vehicle, controller, horizon — may differ. A lane that stops
+//! (abort, path end, horizon) is recorded and then left out of the lane-by-lane work; the vector loops
+//! keep computing it, because skipping one entry of a vector costs more than computing it.
+
+use crate::adapt::Genome;
+use crate::control::{PurePursuit, TwistControllers};
+use crate::error::Result;
+use crate::eval::{Metrics, PreparedScenario, StopReason, TraceRow, fitness};
+use crate::localization::{Condition, ErrorProcess};
+use crate::path::{Path, Projections, Tracker};
+use crate::scenario::Rates;
+use crate::vehicle::{Actuations, StepConstants, Vehicles, rotate};
+
+/// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
+/// register per quantity, and a genome's scenarios usually number 1–16.
+const MAX_LANES: usize = 8;
+
+/// Evaluates one validated genome on several prepared scenarios in lockstep and returns their metrics
+/// in the order of `scenarios`, each bit-identical to [`PreparedScenario::evaluate`] on its own.
+///
+/// Scenarios with the same rates are evaluated together, up to eight at a time; see the module
+/// documentation for how and why.
+pub fn evaluate_lockstep(genome: &Genome, scenarios: &[&PreparedScenario]) -> Result<Vec<Metrics>> {
+    genome.validate()?;
+    let mut results: Vec<Option<Metrics>> = vec![None; scenarios.len()];
+    let mut pending: Vec<usize> = (0..scenarios.len()).collect();
+    while let Some(&first) = pending.first() {
+        let rates = &scenarios[first].scenario().rates;
+        let (group, rest): (Vec<usize>, Vec<usize>) =
+            pending.iter().partition(|&&i| scenarios[i].scenario().rates == *rates);
+        for chunk in group.chunks(MAX_LANES) {
+            let lanes: Vec<&PreparedScenario> = chunk.iter().map(|&i| scenarios[i]).collect();
+            let metrics = match chunk.len() {
+                1 => Lanes::<1>::run_untraced(genome, &lanes),
+                2 => Lanes::<2>::run_untraced(genome, &lanes),
+                3 | 4 => Lanes::<4>::run_untraced(genome, &lanes),
+                _ => Lanes::<MAX_LANES>::run_untraced(genome, &lanes),
+            };
+            for (&i, m) in chunk.iter().zip(metrics) {
+                results[i] = Some(m);
+            }
+        }
+        pending = rest;
+    }
+    Ok(results.into_iter().flatten().collect())
+}
+
+/// The state `W` evaluations carry from one physics step to the next.
+pub(crate) struct Lanes<'a, const W: usize> {
+    genome: Genome,
+    paths: [&'a Path; W],
+    /// Lanes `0..lanes` hold scenarios; the rest, if any, repeat lane 0 and are never live.
+    lanes: usize,
+    live: [bool; W],
+    // Shared by the lanes: the rates.
+    dt: f64,
+    control_dt: f64,
+    control_every: u32,
+    localize_every: u32,
+    // Countdowns to the next localization and control ticks (cheaper than a modulo per step).
+    until_localize: u32,
+    until_control: u32,
+    steps: u64,
+    // Per lane: what ends the run, and the controller's speed.
+    total_steps: [u64; W],
+    finish_s: [f64; W],
+    abort_cross_track: [f64; W],
+    target_speed: [f64; W],
+    step_constants: StepConstants<W>,
+    vehicles: Vehicles<W>,
+    errors: [ErrorProcess; W],
+    condition: [Condition; W],
+    position_error: [[f64; 2]; W],
+    heading_error: [(f64, f64); W],
+    uncertainty: [f64; W],
+    true_trackers: [Tracker; W],
+    true_projections: Projections<W>,
+    estimate_trackers: [Tracker; W],
+    estimate_projections: Projections<W>,
+    pursuits: [PurePursuit; W],
+    twist_controllers: TwistControllers<W>,
+    actuations: Actuations<W>,
+    sum_abs: [f64; W],
+    max_abs: [f64; W],
+    metrics: [Option<Metrics>; W],
+}
+
+impl<'a, const W: usize> Lanes<'a, W> {
+    /// The metrics of evaluating `genome` on each of `scenarios` (at most `W`, sharing their rates).
+    fn run_untraced(genome: &Genome, scenarios: &[&'a PreparedScenario]) -> Vec<Metrics> {
+        Lanes::<W>::new(genome, scenarios).run::<false>(&mut |_| {})
+    }
+
+    /// Vehicles at rest at the start of their paths, with the localization's first estimate.
+    pub(crate) fn new(genome: &Genome, scenarios: &[&'a PreparedScenario]) -> Self {
+        assert!(!scenarios.is_empty() && scenarios.len() <= W, "1 to {W} scenarios per group of lanes");
+        let prepared: [&'a PreparedScenario; W] = std::array::from_fn(|l| scenarios[l.min(scenarios.len() - 1)]);
+        let s = prepared.map(PreparedScenario::scenario);
+        let rates: &Rates = &s[0].rates;
+        debug_assert!(s.iter().all(|x| x.rates == *rates), "lanes share their rates");
+        let dt = 1.0 / rates.physics_hz as f64;
+        let localize_period = 1.0 / rates.localization_hz as f64;
+        let mut errors: [ErrorProcess; W] = std::array::from_fn(|l| {
+            ErrorProcess::new(&s[l].localization, localize_period, s[l].noise_seed, s[l].horizon_s)
+        });
+        let first = std::array::from_fn(|l| errors[l].advance(0.0));
+        Lanes {
+            genome: *genome,
+            paths: prepared.map(PreparedScenario::path),
+            lanes: scenarios.len(),
+            live: std::array::from_fn(|l| l < scenarios.len()),
+            dt,
+            control_dt: 1.0 / rates.control_hz as f64,
+            control_every: rates.physics_hz / rates.control_hz,
+            localize_every: rates.physics_hz / rates.localization_hz,
+            until_localize: rates.physics_hz / rates.localization_hz,
+            until_control: 0,
+            steps: 0,
+            total_steps: s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64),
+            finish_s: prepared.map(|p| p.path().length() - p.scenario().end_tolerance_m),
+            abort_cross_track: s.map(|s| s.abort_cross_track_m),
+            target_speed: s.map(|s| s.controller.target_speed_m_s),
+            step_constants: StepConstants::new(s.map(|s| &s.vehicle), dt),
+            vehicles: Vehicles::at_rest(prepared.map(|p| p.path().start())),
+            errors,
+            condition: first.map(|f| f.condition),
+            position_error: first.map(|f| f.position_error),
+            heading_error: first.map(|f| cos_sin(f.heading_error)),
+            uncertainty: first.map(|f| f.uncertainty()),
+            true_trackers: std::array::from_fn(|_| Tracker::new()),
+            true_projections: Projections::default(),
+            estimate_trackers: std::array::from_fn(|_| Tracker::new()),
+            estimate_projections: Projections::default(),
+            pursuits: std::array::from_fn(|_| PurePursuit::new()),
+            twist_controllers: TwistControllers::new(s.map(|s| &s.controller), s.map(|s| &s.vehicle)),
+            actuations: Actuations::default(),
+            sum_abs: [0.0; W],
+            max_abs: [0.0; W],
+            metrics: [None; W],
+        }
+    }
+
+    /// Steps until every lane has stopped and returns the lanes' metrics in order. With `TRACE`, `record`
+    /// receives every control tick of lane 0 (used with one lane).
+    pub(crate) fn run<const TRACE: bool>(mut self, record: &mut impl FnMut(TraceRow)) -> Vec<Metrics> {
+        while self.live.iter().any(|&l| l) {
+            self.step::<TRACE>(record);
+        }
+        self.metrics[..self.lanes].iter().flatten().copied().collect()
+    }
+
+    /// Advances one physics step (with the localization update and control tick due before it) and
+    /// records the metrics of the lanes that stop.
+    #[inline(always)]
+    fn step<const TRACE: bool>(&mut self, record: &mut impl FnMut(TraceRow)) {
+        let t = self.steps as f64 * self.dt;
+        if self.until_localize == 0 {
+            self.until_localize = self.localize_every;
+            self.localize(t);
+        }
+        self.until_localize -= 1;
+        if self.until_control == 0 {
+            self.until_control = self.control_every;
+            self.control::<TRACE>(t, record);
+        }
+        self.until_control -= 1;
+        self.vehicles.step(&self.step_constants, &self.actuations);
+        self.steps += 1;
+        Tracker::project_lanes(
+            &self.paths,
+            &mut self.true_trackers,
+            &self.vehicles.x,
+            &self.vehicles.y,
+            &self.live,
+            &mut self.true_projections,
+        );
+        let mut any_stops = false;
+        let mut stops = [false; W];
+        for l in 0..W {
+            let abs = self.true_projections.cross_track[l].abs();
+            self.sum_abs[l] += abs;
+            self.max_abs[l] = self.max_abs[l].max(abs);
+            stops[l] = self.live[l]
+                & ((abs > self.abort_cross_track[l])
+                    | (self.true_projections.s[l] >= self.finish_s[l])
+                    | (self.steps >= self.total_steps[l]));
+            any_stops |= stops[l];
+        }
+        if any_stops {
+            for l in 0..W {
+                if stops[l] {
+                    self.stop(l);
+                }
+            }
+        }
+    }
+
+    /// A localization update of every live lane.
+    #[inline(always)]
+    fn localize(&mut self, t: f64) {
+        for l in 0..W {
+            if self.live[l] {
+                let sample = self.errors[l].advance(t);
+                self.condition[l] = sample.condition;
+                self.position_error[l] = sample.position_error;
+                self.heading_error[l] = cos_sin(sample.heading_error);
+                self.uncertainty[l] = sample.uncertainty();
+            }
+        }
+    }
+
+    /// A control tick: each lane's controller reads its estimated pose (true pose + current error), adapts
+    /// the look-ahead and twist with the genome, and sets the actuators, which then hold until the next
+    /// control tick.
+    #[inline(always)]
+    fn control<const TRACE: bool>(&mut self, t: f64, record: &mut impl FnMut(TraceRow)) {
+        let vehicles = &mut self.vehicles;
+        vehicles.renormalize();
+        let mut x = [0.0; W];
+        let mut y = [0.0; W];
+        let mut heading = [[0.0; 2]; W];
+        for l in 0..W {
+            x[l] = vehicles.x[l] + self.position_error[l][0];
+            y[l] = vehicles.y[l] + self.position_error[l][1];
+            let (c, s) = self.heading_error[l];
+            heading[l] = rotate([vehicles.heading_cos[l], vehicles.heading_sin[l]], c, s);
+        }
+        Tracker::project_lanes(
+            &self.paths,
+            &mut self.estimate_trackers,
+            &x,
+            &y,
+            &self.live,
+            &mut self.estimate_projections,
+        );
+        let lookahead: [f64; W] = std::array::from_fn(|l| self.genome.lookahead(self.uncertainty[l]));
+        let mut v_command = [0.0; W];
+        let mut omega_command = [0.0; W];
+        for l in 0..W {
+            if self.live[l] {
+                (v_command[l], omega_command[l]) = self.pursuits[l].twist(
+                    self.paths[l],
+                    self.estimate_projections.segment[l],
+                    [x[l], y[l]],
+                    heading[l],
+                    lookahead[l],
+                    self.target_speed[l],
+                );
+            }
+        }
+        let mut v_adapted = [0.0; W];
+        let mut omega_adapted = [0.0; W];
+        for l in 0..W {
+            (v_adapted[l], omega_adapted[l]) = self.genome.twist(v_command[l], omega_command[l], self.uncertainty[l]);
+        }
+        self.actuations = self.twist_controllers.actuate(&v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
+        if TRACE {
+            record(TraceRow {
+                t,
+                true_pose: [vehicles.x[0], vehicles.y[0], vehicles.heading_angle(0)],
+                estimated_pose: [x[0], y[0], libm::atan2(heading[0][1], heading[0][0])],
+                uncertainty: self.uncertainty[0],
+                lookahead_nominal_m: self.genome.l_b,
+                lookahead_m: lookahead[0],
+                v_command: v_command[0],
+                omega_command: omega_command[0],
+                v_adapted: v_adapted[0],
+                omega_adapted: omega_adapted[0],
+                steering_command_rad: self.actuations.steering_rad[0],
+                speed: vehicles.speed[0],
+                cross_track_m: self.true_projections.cross_track[0],
+                condition: self.condition[0],
+            });
+        }
+    }
+
+    /// Records the metrics of lane `l`, which stopped after this step, and takes it out of the lane-by-lane
+    /// work.
+    #[cold]
+    fn stop(&mut self, l: usize) {
+        let abs = self.true_projections.cross_track[l].abs();
+        let progress = self.true_projections.s[l];
+        let stop = if abs > self.abort_cross_track[l] {
+            StopReason::Aborted
+        } else if progress >= self.finish_s[l] {
+            StopReason::PathEnd
+        } else {
+            StopReason::Horizon
+        };
+        let mean = self.sum_abs[l] / self.steps as f64;
+        self.metrics[l] = Some(Metrics {
+            fitness: fitness(progress, mean),
+            distance_m: progress,
+            mean_cross_track_m: mean,
+            max_cross_track_m: self.max_abs[l],
+            sim_time_s: self.steps as f64 * self.dt,
+            stop,
+        });
+        self.live[l] = false;
+    }
+}
+
+/// cos and sin of a heading error. Errors are small (σθ is a few hundredths of a radian per metre of
+/// position σ), where Taylor series to the 10th/11th order are within 1e-12 of the exact values and need no
+/// libm call; larger angles use `libm`.
+#[inline]
+fn cos_sin(a: f64) -> (f64, f64) {
+    if a.abs() >= 0.5 {
+        return (libm::cos(a), libm::sin(a));
+    }
+    let a2 = a * a;
+    // Multiplying by constant reciprocals (folded at compile time) instead of dividing keeps this cheap.
+    let term = |x: f64, n: f64| a2 * (1.0 / n) * x;
+    let cos = 1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 90.0), 56.0), 30.0), 12.0), 2.0);
+    let sin = a * (1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 110.0), 72.0), 42.0), 20.0), 6.0));
+    (cos, sin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn small_angle_cos_sin_matches_libm() {
+        for k in -500..=500 {
+            let a = k as f64 * 0.001;
+            let (c, s) = cos_sin(a);
+            assert!((c - libm::cos(a)).abs() < 1e-12 && (s - libm::sin(a)).abs() < 1e-12, "{a}");
+        }
+        assert_eq!(cos_sin(0.7), (libm::cos(0.7), libm::sin(0.7)));
+    }
+}
