@@ -189,7 +189,7 @@ pub struct Path {
 }
 
 /// One polyline segment.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
 struct Segment {
     /// The sample it starts at.
     start: [f64; 2],
@@ -430,16 +430,21 @@ impl UsualProjection {
     fn of(path: &Path, previous: usize, p: [f64; 2]) -> Self {
         let last = path.segments.len() - 1;
         let i = previous.min(last);
-        let seg = &path.segments[i];
+        Self::on(&path.segments[i], i, i == 0, i == last, path.legs.is_empty(), p)
+    }
+
+    /// The usual case on segment `i`, the path's first and/or last when said.
+    #[inline(always)]
+    fn on(seg: &Segment, i: usize, first: bool, last: bool, no_legs: bool, p: [f64; 2]) -> Self {
         let rx = p[0] - seg.start[0];
         let ry = p[1] - seg.start[1];
         let along = rx * seg.dir[0] + ry * seg.dir[1];
-        let inside = (along >= 0.0) & (along <= seg.len) & path.legs.is_empty();
+        let inside = (along >= 0.0) & (along <= seg.len) & no_legs;
         let ahead = seg.len - along;
         let wx = rx - seg.len * seg.dir[0];
         let wy = ry - seg.len * seg.dir[1];
-        let next_ruled_out = (i == last) | (4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end);
-        let previous_ruled_out = (i == 0) | (4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start);
+        let next_ruled_out = last | (4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end);
+        let previous_ruled_out = first | (4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start);
         let side = seg.dir[0] * ry - seg.dir[1] * rx;
         UsualProjection {
             holds: inside & next_ruled_out & previous_ruled_out,
@@ -447,6 +452,18 @@ impl UsualProjection {
             along,
             s: seg.arc + along,
             cross_track: side.abs().copysign(side),
+        }
+    }
+
+    /// The answer, when the usual case holds.
+    #[inline(always)]
+    fn projection(&self, path: &Path) -> Projection {
+        let seg = &path.segments[self.segment];
+        Projection {
+            segment: self.segment,
+            point: [seg.start[0] + self.along * seg.dir[0], seg.start[1] + self.along * seg.dir[1]],
+            s: self.s,
+            cross_track: self.cross_track,
         }
     }
 }
@@ -489,14 +506,28 @@ impl Tracker {
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
         let usual = UsualProjection::of(path, self.segment, p);
         if usual.holds {
-            let seg = &path.segments[usual.segment];
             self.segment = usual.segment;
-            return Projection {
-                segment: usual.segment,
-                point: [seg.start[0] + usual.along * seg.dir[0], seg.start[1] + usual.along * seg.dir[1]],
-                s: usual.s,
-                cross_track: usual.cross_track,
-            };
+            return usual.projection(path);
+        }
+        self.beyond_usual(path, p)
+    }
+
+    /// [`Tracker::project`] when its usual case does not hold. A trajectory crosses into the next segment
+    /// every few steps, so that case comes first: `p` lies beyond the end of the previous answer's
+    /// segment, the next segment is strictly closer (which is the walk's first move), and the usual case
+    /// holds there (which is where the walk would stop). Anything else takes the walk.
+    #[inline(never)]
+    fn beyond_usual(&mut self, path: &Path, p: [f64; 2]) -> Projection {
+        let i = self.segment.min(path.segments.len() - 1);
+        if i + 1 < path.segments.len() && path.legs.is_empty() {
+            let (along, here) = closest_on_segment(path, i, p);
+            if along >= path.segments[i].len && closest_on_segment(path, i + 1, p).1 < here {
+                let usual = UsualProjection::of(path, i + 1, p);
+                if usual.holds {
+                    self.segment = i + 1;
+                    return usual.projection(path);
+                }
+            }
         }
         self.walk(path, p)
     }
@@ -529,7 +560,7 @@ impl Tracker {
         if !all_usual {
             for l in 0..W {
                 if !usual_lanes[l] {
-                    let projection = trackers[l].walk(paths[l], [x[l], y[l]]);
+                    let projection = trackers[l].beyond_usual(paths[l], [x[l], y[l]]);
                     out.segment[l] = projection.segment;
                     out.s[l] = projection.s;
                     out.cross_track[l] = projection.cross_track;

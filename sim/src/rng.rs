@@ -95,7 +95,7 @@ impl SimRng {
 
     /// A uniform deviate in `[0, 1)` with 53 random bits.
     pub fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        ((self.next_u64() >> 11) as i64) as f64 * (1.0 / (1u64 << 53) as f64)
     }
 
     /// A uniform deviate in `[low, high)`.
@@ -118,14 +118,40 @@ impl SimRng {
     }
 
     /// A standard normal deviate (256-layer ziggurat; tables and tail use `libm`).
+    ///
+    /// The usual case (about 99 % of draws: the candidate lies inside its layer's rectangle) is small and
+    /// inlined; the rest, which calls libm, is a separate cold function, so that the usual case does not
+    /// pay for saving the registers the libm calls need.
+    #[inline]
     pub fn normal(&mut self) -> f64 {
+        let (bits, candidate) = self.ziggurat_candidate();
+        let layer = (bits & 0xff) as usize;
+        if candidate.abs() < self.ziggurat.0[layer + 1] {
+            return candidate;
+        }
+        self.normal_outside_rectangle(bits, candidate)
+    }
+
+    /// A layer and a candidate: the low 8 bits of a draw pick the layer, the top 53 bits make a uniform
+    /// deviate in (-1, 1) that scales the layer's edge.
+    #[inline(always)]
+    fn ziggurat_candidate(&mut self) -> (u64, f64) {
+        let bits = self.next_u64();
+        let layer = (bits & 0xff) as usize;
+        // `bits >> 11` is below 2^53, so converting it through i64 is exact and takes one instruction
+        // (there is no unsigned 64-bit conversion before AVX-512).
+        let u = 2.0 * (((bits >> 11) as i64) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64) - 1.0;
+        (bits, u * self.ziggurat.0[layer])
+    }
+
+    /// The ziggurat's rare cases, from a first candidate outside its layer's rectangle: the tail beyond R,
+    /// the wedge test, and new draws after a rejection.
+    #[cold]
+    #[inline(never)]
+    fn normal_outside_rectangle(&mut self, mut bits: u64, mut candidate: f64) -> f64 {
         let (x, f) = self.ziggurat;
         loop {
-            let bits = self.next_u64();
             let layer = (bits & 0xff) as usize;
-            // The top 53 bits make a uniform deviate in (-1, 1), independent of the layer bits.
-            let u = 2.0 * ((bits >> 11) as f64 + 0.5) * (1.0 / (1u64 << 53) as f64) - 1.0;
-            let candidate = u * x[layer];
             if candidate.abs() < x[layer + 1] {
                 return candidate;
             }
@@ -135,13 +161,14 @@ impl SimRng {
                     let t = -libm::log(1.0 - self.uniform()) / ZIGGURAT_R;
                     let y = -libm::log(1.0 - self.uniform());
                     if 2.0 * y >= t * t {
-                        return (ZIGGURAT_R + t).copysign(u);
+                        return (ZIGGURAT_R + t).copysign(candidate);
                     }
                 }
             }
             if f[layer + 1] + (f[layer] - f[layer + 1]) * self.uniform() < libm::exp(-0.5 * candidate * candidate) {
                 return candidate;
             }
+            (bits, candidate) = self.ziggurat_candidate();
         }
     }
 
