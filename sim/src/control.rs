@@ -70,6 +70,7 @@ impl PurePursuit {
     ///
     /// `segment` is the polyline segment of the estimate's projection; `heading` is the estimated heading as
     /// a unit vector.
+    #[inline(always)]
     pub fn twist(
         &mut self,
         path: &Path,

@@ -546,30 +546,15 @@ impl Tracker {
         live: &[bool; W],
         out: &mut Projections<W>,
     ) {
-        let mut all_usual = true;
-        let mut usual_lanes = [false; W];
         for l in 0..W {
-            let usual = UsualProjection::of(paths[l], trackers[l].segment, [x[l], y[l]]);
-            let take = usual.holds & live[l];
-            out.segment[l] = if take { usual.segment } else { out.segment[l] };
-            out.s[l] = if take { usual.s } else { out.s[l] };
-            out.cross_track[l] = if take { usual.cross_track } else { out.cross_track[l] };
-            usual_lanes[l] = usual.holds | !live[l];
-            all_usual &= usual_lanes[l];
-        }
-        if !all_usual {
-            for l in 0..W {
-                if !usual_lanes[l] {
-                    let projection = trackers[l].beyond_usual(paths[l], [x[l], y[l]]);
-                    out.segment[l] = projection.segment;
-                    out.s[l] = projection.s;
-                    out.cross_track[l] = projection.cross_track;
-                }
+            if live[l] {
+                let projection = trackers[l].project(paths[l], [x[l], y[l]]);
+                out.segment[l] = projection.segment;
+                out.s[l] = projection.s;
+                out.cross_track[l] = projection.cross_track;
             }
         }
-        for l in 0..W {
-            trackers[l].segment = out.segment[l];
-        }
+
     }
 
     /// The general case of [`Tracker::project`]: the descent over segments and legs.

@@ -142,37 +142,22 @@ impl<const W: usize> Vehicles<W> {
         libm::atan2(self.heading_sin[l], self.heading_cos[l])
     }
 
-    /// Advances every lane by one fixed step.
-    ///
-    /// The steering branch of the equations (settle on the wanted angle, or slew towards it) is taken as
-    /// a choice between two computed values, which vectorizes; only the slew-limited case needs a `tan`,
-    /// computed afterwards for the lanes that took it.
+    /// Advances every lane by one fixed step: the steering lane by lane (it branches, and the slew-limited
+    /// case needs a `tan`), then the integration as one loop over the lanes without branches.
     #[inline(always)]
     pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
-        let mut needs_tan = false;
-        let mut slewed = [false; W];
         for l in 0..W {
             let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
-            let steering = self.steering[l];
-            let change = wanted - steering;
-            let limit = k.max_steering_change[l];
-            let settles = change.abs() <= limit && wanted == command.steering_rad[l];
-            let moves = wanted != steering;
-            let slews = moves && !settles;
-            self.steering[l] = if !moves {
-                steering
-            } else if settles {
-                wanted
-            } else {
-                steering + change.max(-limit).min(limit)
-            };
-            self.tan_steering[l] = if moves && settles { command.tan_steering[l] } else { self.tan_steering[l] };
-            slewed[l] = slews;
-            needs_tan |= slews;
-        }
-        if needs_tan {
-            for l in 0..W {
-                if slewed[l] {
+            // In lockstep the lanes' steering changes on the same steps (those after a control tick), so
+            // this branch is as predictable as in a single evaluation.
+            if wanted != self.steering[l] {
+                let change = wanted - self.steering[l];
+                let limit = k.max_steering_change[l];
+                if change.abs() <= limit && wanted == command.steering_rad[l] {
+                    self.steering[l] = wanted;
+                    self.tan_steering[l] = command.tan_steering[l];
+                } else {
+                    self.steering[l] += change.max(-limit).min(limit);
                     self.tan_steering[l] = libm::tan(self.steering[l]);
                 }
             }
