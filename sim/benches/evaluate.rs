@@ -1,10 +1,11 @@
 //! One default-scenario evaluation of a completing genome: the cost of one fitness evaluation; and one
-//! genome on K noise seeds, evaluated one after the other and in lockstep.
+//! genome on K noise seeds, evaluated one after the other and in lockstep (on the detected vector
+//! instructions, and on the target's baseline ones).
 //!
 //! Run with `cargo bench -p evoadapt-sim`. Figures are recorded in `docs/PERFORMANCE.md`.
 
 use criterion::{BenchmarkId, Criterion, Throughput, criterion_group, criterion_main};
-use evoadapt_sim::{Genome, PreparedScenario, Scenario, evaluate_lockstep};
+use evoadapt_sim::{Genome, InstructionSet, PreparedScenario, Scenario, evaluate_lockstep_on};
 use std::hint::black_box;
 
 fn evaluate_default(c: &mut Criterion) {
@@ -40,7 +41,10 @@ fn evaluate_k_scenarios(c: &mut Criterion) {
             b.iter(|| lanes.iter().map(|p| p.evaluate(black_box(&genome)).expect("valid")).collect::<Vec<_>>())
         });
         group.bench_with_input(BenchmarkId::new("lockstep", k), &lanes, |b, lanes| {
-            b.iter(|| evaluate_lockstep(black_box(&genome), lanes).expect("valid"))
+            b.iter(|| evaluate_lockstep_on(InstructionSet::Detected, black_box(&genome), lanes).expect("valid"))
+        });
+        group.bench_with_input(BenchmarkId::new("lockstep_baseline_instructions", k), &lanes, |b, lanes| {
+            b.iter(|| evaluate_lockstep_on(InstructionSet::Baseline, black_box(&genome), lanes).expect("valid"))
         });
     }
     group.finish();

@@ -6,9 +6,10 @@
 //! cargo build --release -p evoadapt-sim --example evaluate_many
 //! valgrind --tool=callgrind target/release/examples/evaluate_many 8 lockstep 2
 //! ```
-//! Arguments: K (default 8), `lockstep` or `one_after_another` (default lockstep), N (default 1).
+//! Arguments: K (default 8), `lockstep`, `lockstep_baseline` (lockstep on the target's baseline
+//! instructions only) or `one_after_another` (default lockstep), N (default 1).
 
-use evoadapt_sim::{Metrics, PreparedScenario, REFERENCE_ADAPTER, Scenario, evaluate_lockstep};
+use evoadapt_sim::{InstructionSet, Metrics, PreparedScenario, REFERENCE_ADAPTER, Scenario, evaluate_lockstep_on};
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut args = std::env::args().skip(1);
@@ -23,9 +24,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let mut steps = 0.0;
     for _ in 0..repeats {
         let metrics: Vec<Metrics> = match mode.as_str() {
-            "lockstep" => evaluate_lockstep(&REFERENCE_ADAPTER, &lanes)?,
+            "lockstep" => evaluate_lockstep_on(InstructionSet::Detected, &REFERENCE_ADAPTER, &lanes)?,
+            "lockstep_baseline" => evaluate_lockstep_on(InstructionSet::Baseline, &REFERENCE_ADAPTER, &lanes)?,
             "one_after_another" => lanes.iter().map(|p| p.evaluate(&REFERENCE_ADAPTER)).collect::<Result<_, _>>()?,
-            other => return Err(format!("unknown mode {other}: lockstep or one_after_another").into()),
+            other => {
+                return Err(format!("unknown mode {other}: lockstep, lockstep_baseline or one_after_another").into());
+            }
         };
         steps += metrics.iter().map(|m| m.sim_time_s * 100.0).sum::<f64>();
     }

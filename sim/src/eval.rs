@@ -17,7 +17,7 @@ use serde::{Deserialize, Serialize};
 use crate::adapt::Genome;
 use crate::error::Result;
 use crate::localization::Condition;
-use crate::lockstep::Lanes;
+use crate::lockstep::{InstructionSet, Lanes};
 use crate::path::Path;
 use crate::scenario::Scenario;
 
@@ -193,7 +193,7 @@ impl PreparedScenario {
     /// The simulation loop of one evaluation: the lockstep loop with one lane. `TRACE` is a compile-time
     /// switch so the untraced loop computes no trace rows.
     fn run<const TRACE: bool>(&self, genome: &Genome, record: &mut impl FnMut(TraceRow)) -> Metrics {
-        let metrics = Lanes::<1>::new(genome, &[self]).run::<TRACE>(record);
+        let metrics = Lanes::<1>::new(genome, &[self]).run::<TRACE>(InstructionSet::Detected, record);
         metrics[0]
     }
 }

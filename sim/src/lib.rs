@@ -36,7 +36,7 @@ pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
 pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, StopReason, TraceRow, evaluate, fitness};
-pub use lockstep::evaluate_lockstep;
+pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};

@@ -36,12 +36,42 @@ use crate::vehicle::{Actuations, StepConstants, Vehicles, rotate};
 /// register per quantity, and a genome's scenarios usually number 1–16.
 const MAX_LANES: usize = 8;
 
+/// The instructions the simulation loop runs on. Every choice gives the same bits; the choice exists so
+/// that tests can show that and benchmarks can measure what the wider instructions gain.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum InstructionSet {
+    /// The widest vector instructions this processor has that the loop is compiled for (on x86-64,
+    /// AVX2 where present), detected at run time.
+    #[default]
+    Detected,
+    /// The target's baseline instructions only (on x86-64, SSE2).
+    Baseline,
+}
+
+impl InstructionSet {
+    fn arch(self) -> pulp::Arch {
+        match self {
+            InstructionSet::Detected => pulp::Arch::new(),
+            InstructionSet::Baseline => pulp::Arch::Scalar,
+        }
+    }
+}
+
 /// Evaluates one validated genome on several prepared scenarios in lockstep and returns their metrics
 /// in the order of `scenarios`, each bit-identical to [`PreparedScenario::evaluate`] on its own.
 ///
 /// Scenarios with the same rates are evaluated together, up to eight at a time; see the module
 /// documentation for how and why.
 pub fn evaluate_lockstep(genome: &Genome, scenarios: &[&PreparedScenario]) -> Result<Vec<Metrics>> {
+    evaluate_lockstep_on(InstructionSet::Detected, genome, scenarios)
+}
+
+/// [`evaluate_lockstep`] on the given instructions.
+pub fn evaluate_lockstep_on(
+    instructions: InstructionSet,
+    genome: &Genome,
+    scenarios: &[&PreparedScenario],
+) -> Result<Vec<Metrics>> {
     genome.validate()?;
     let mut results: Vec<Option<Metrics>> = vec![None; scenarios.len()];
     let mut pending: Vec<usize> = (0..scenarios.len()).collect();
@@ -52,10 +82,10 @@ pub fn evaluate_lockstep(genome: &Genome, scenarios: &[&PreparedScenario]) -> Re
         for chunk in group.chunks(MAX_LANES) {
             let lanes: Vec<&PreparedScenario> = chunk.iter().map(|&i| scenarios[i]).collect();
             let metrics = match chunk.len() {
-                1 => Lanes::<1>::run_untraced(genome, &lanes),
-                2 => Lanes::<2>::run_untraced(genome, &lanes),
-                3 | 4 => Lanes::<4>::run_untraced(genome, &lanes),
-                _ => Lanes::<MAX_LANES>::run_untraced(genome, &lanes),
+                1 => Lanes::<1>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
+                2 => Lanes::<2>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
+                3 | 4 => Lanes::<4>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
+                _ => Lanes::<MAX_LANES>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
             };
             for (&i, m) in chunk.iter().zip(metrics) {
                 results[i] = Some(m);
@@ -107,11 +137,6 @@ pub(crate) struct Lanes<'a, const W: usize> {
 }
 
 impl<'a, const W: usize> Lanes<'a, W> {
-    /// The metrics of evaluating `genome` on each of `scenarios` (at most `W`, sharing their rates).
-    fn run_untraced(genome: &Genome, scenarios: &[&'a PreparedScenario]) -> Vec<Metrics> {
-        Lanes::<W>::new(genome, scenarios).run::<false>(&mut |_| {})
-    }
-
     /// Vehicles at rest at the start of their paths, with the localization's first estimate.
     pub(crate) fn new(genome: &Genome, scenarios: &[&'a PreparedScenario]) -> Self {
         assert!(!scenarios.is_empty() && scenarios.len() <= W, "1 to {W} scenarios per group of lanes");
@@ -163,10 +188,12 @@ impl<'a, const W: usize> Lanes<'a, W> {
 
     /// Steps until every lane has stopped and returns the lanes' metrics in order. With `TRACE`, `record`
     /// receives every control tick of lane 0 (used with one lane).
-    pub(crate) fn run<const TRACE: bool>(mut self, record: &mut impl FnMut(TraceRow)) -> Vec<Metrics> {
-        while self.live.iter().any(|&l| l) {
-            self.step::<TRACE>(record);
-        }
+    pub(crate) fn run<const TRACE: bool>(
+        mut self,
+        instructions: InstructionSet,
+        record: &mut impl FnMut(TraceRow),
+    ) -> Vec<Metrics> {
+        instructions.arch().dispatch(ToTheEnd::<W, TRACE, _> { lanes: &mut self, record });
         self.metrics[..self.lanes].iter().flatten().copied().collect()
     }
 
@@ -318,6 +345,25 @@ impl<'a, const W: usize> Lanes<'a, W> {
             stop,
         });
         self.live[l] = false;
+    }
+}
+
+/// The stepping loop, as an operation that `pulp` compiles once per instruction set (with the loop and
+/// everything it inlines inside a function enabled for that set) and runs on the one detected. The
+/// `unsafe` of enabling instructions at run time is pulp's, behind its safe interface.
+struct ToTheEnd<'l, 'a, 'r, const W: usize, const TRACE: bool, R> {
+    lanes: &'l mut Lanes<'a, W>,
+    record: &'r mut R,
+}
+
+impl<const W: usize, const TRACE: bool, R: FnMut(TraceRow)> pulp::WithSimd for ToTheEnd<'_, '_, '_, W, TRACE, R> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _: S) {
+        while self.lanes.live.iter().any(|&l| l) {
+            self.lanes.step::<TRACE>(self.record);
+        }
     }
 }
 

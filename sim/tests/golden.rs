@@ -9,12 +9,19 @@
 //! which rewrites `sim/tests/golden/metrics.json`. Review the diff: an unexpected change here means the
 //! simulator is no longer deterministic or no longer computes what it did.
 
-use evoadapt_sim::{Genome, Metrics, REFERENCE_ADAPTER, SIM_VERSION, Scenario, evaluate};
+use evoadapt_sim::{
+    Genome, InstructionSet, Metrics, PreparedScenario, REFERENCE_ADAPTER, SIM_VERSION, Scenario, evaluate,
+    evaluate_lockstep_on,
+};
 use serde_json::{Value, json};
 
 fn case(preset: &str, name: &str, genome: &Genome) -> (String, Value) {
     let scenario = Scenario::preset(preset).expect("preset");
     let m: Metrics = evaluate(genome, &scenario).expect("valid");
+    // The golden values hold on the target's baseline instructions as on the detected vector ones.
+    let prepared = PreparedScenario::new(&scenario).expect("valid");
+    let baseline = evaluate_lockstep_on(InstructionSet::Baseline, genome, &[&prepared]).expect("valid");
+    assert!(baseline[0].bit_eq(&m), "{preset}/{name}: {:?} on baseline instructions, {m:?} detected", baseline[0]);
     let key = format!("{preset}/{name}");
     let value = json!({
         "scenario_hash": scenario.content_hash(),

@@ -1,10 +1,11 @@
 //! The lockstep evaluator against the scalar one: for random genomes and random sets of scenarios (noise,
-//! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration), every metric of every lane has the
-//! bits of evaluating that scenario alone.
+//! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration), every metric
+//! of every lane has the bits of evaluating that scenario alone, on the detected vector instructions and on
+//! the baseline ones alike.
 
 use evoadapt_sim::{
-    ErrorModel, GENE_BOUNDS, Genome, GnssParams, PathShape, PathSpec, PreparedScenario, Rates, Scenario, Schedule,
-    evaluate_lockstep,
+    ErrorModel, GENE_BOUNDS, Genome, GnssParams, InstructionSet, PathShape, PathSpec, PreparedScenario, Rates,
+    Scenario, Schedule, evaluate_lockstep, evaluate_lockstep_on,
 };
 use proptest::prelude::*;
 
@@ -54,15 +55,19 @@ proptest! {
     #[test]
     fn every_lane_has_the_bits_of_a_scalar_evaluation(
         genome in genome(),
-        scenarios in proptest::collection::vec(scenario(), 1..10),
+        scenarios in proptest::collection::vec(scenario(), 1..18),
     ) {
+        // Up to 17 scenarios: groups of 8, 4, 2 and 1 lanes, and scenarios of different rates in one call.
         let prepared: Vec<PreparedScenario> = scenarios.iter().filter_map(|s| PreparedScenario::new(s).ok()).collect();
         let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
         let together = evaluate_lockstep(&genome, &lanes).expect("valid genome");
+        let baseline = evaluate_lockstep_on(InstructionSet::Baseline, &genome, &lanes).expect("valid genome");
         prop_assert_eq!(together.len(), prepared.len());
-        for (lane, scenario) in together.iter().zip(&prepared) {
+        prop_assert_eq!(baseline.len(), prepared.len());
+        for ((lane, on_baseline), scenario) in together.iter().zip(&baseline).zip(&prepared) {
             let alone = scenario.evaluate(&genome).expect("valid genome");
             prop_assert!(lane.bit_eq(&alone), "{:?} != {:?}", lane, alone);
+            prop_assert!(on_baseline.bit_eq(&alone), "baseline instructions: {:?} != {:?}", on_baseline, alone);
         }
     }
 }
