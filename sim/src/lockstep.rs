@@ -23,6 +23,10 @@
 //! (abort, path end, horizon) is recorded and then left out of the lane-by-lane work; the vector loops
 //! keep computing it, because skipping one entry of a vector costs more than computing it.
 
+// A loop over the lanes indexes several arrays with one lane index: that is the structure of arrays,
+// not an iterator written out by hand.
+#![allow(clippy::needless_range_loop)]
+
 use crate::adapt::Genome;
 use crate::control::{PurePursuit, TwistControllers};
 use crate::error::Result;
