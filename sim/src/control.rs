@@ -254,6 +254,9 @@ mod tests {
         assert_eq!(a.steering_rad[0], vehicle.max_steering_rad);
         assert_eq!(a.tan_steering[0], libm::tan(vehicle.max_steering_rad));
         let a = c.actuate(&[1.0], &[-50.0], &[1.0], 0.02);
-        assert_eq!((a.steering_rad[0], a.tan_steering[0]), (-vehicle.max_steering_rad, libm::tan(-vehicle.max_steering_rad)));
+        assert_eq!(
+            (a.steering_rad[0], a.tan_steering[0]),
+            (-vehicle.max_steering_rad, libm::tan(-vehicle.max_steering_rad))
+        );
     }
 }

@@ -5,14 +5,17 @@
 //! twist-to-actuator stage with a PID speed loop) from an estimated pose that carries time-varying,
 //! correlated localization error ([`localization`]). An uncertainty adapter ([`adapt`], the paper's Equations
 //! 1–4 in corrected form, nine genes) changes the look-ahead distance and scales the velocity commands as
-//! `u = ‖Σ‖_F` rises. [`eval`] runs the loop and scores it with Equation 5; [`Scenario`] describes one
-//! evaluation completely.
+//! `u = ‖Σ‖_F` rises. The loop advances a genome's scenarios together, lane by lane
+//! ([`evaluate_lockstep`]; one scenario is one lane), and [`eval`] scores each with Equation 5;
+//! [`Scenario`] describes one evaluation completely.
 //!
 //! # What this crate must never do
 //! It performs no I/O (files, network, clocks, environment), spawns no threads and depends on no tokio,
 //! tonic or sqlx. It draws randomness only from seeded streams ([`rng`]) and computes transcendental
 //! functions with the `libm` crate, so the same inputs give bit-identical [`Metrics`] on every thread, run
-//! and machine. Anything that changes results must bump [`SIM_VERSION`].
+//! and machine. It contains no `unsafe`: the loop's choice of vector instructions at run time
+//! ([`InstructionSet`]) is `pulp`'s, and no choice changes a bit. Anything that changes results must
+//! bump [`SIM_VERSION`].
 //!
 //! # Example
 //! ```
@@ -36,8 +39,8 @@ pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
 pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, StopReason, TraceRow, evaluate, fitness};
-pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule};
+pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};
 pub use vehicle::VehicleParams;

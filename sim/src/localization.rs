@@ -608,7 +608,10 @@ mod tests {
             let t = k as f64 * 0.05;
             let (estimate, sample) = (a.update(t), b.advance(t));
             assert_eq!(estimate.uncertainty().to_bits(), sample.uncertainty().to_bits(), "update {k}");
-            assert_eq!((estimate.position_error, estimate.heading_error), (sample.position_error, sample.heading_error));
+            assert_eq!(
+                (estimate.position_error, estimate.heading_error),
+                (sample.position_error, sample.heading_error)
+            );
         }
     }
 
