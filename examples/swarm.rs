@@ -96,6 +96,9 @@ impl Latencies {
     fn record(&self, since: Instant) {
         self.0.lock().expect("unpoisoned").push(since.elapsed().as_secs_f64() * 1e3);
     }
+    fn count(&self) -> usize {
+        self.0.lock().expect("unpoisoned").len()
+    }
     fn p50_p99(&self) -> (f64, f64) {
         let mut v = self.0.lock().expect("unpoisoned").clone();
         v.sort_by(f64::total_cmp);
@@ -300,6 +303,11 @@ async fn main() -> Result<()> {
         shared.empty_leases.load(Ordering::Relaxed)
     );
     println!("submit latency p50 / p99   {submit50:.2} / {submit99:.2} ms");
+    let leases = shared.lease.count();
+    println!(
+        "leases with work           {leases} ({:.1} evaluations each on average)",
+        persisted as f64 / leases.max(1) as f64
+    );
     println!("coordinator CPU            {cpu:.1} s ({:.2} cores)", cpu / elapsed);
     println!(
         "coordinator RSS            idle {} MB, peak {} MB, at 60 s {} MB, at the end {} MB, 5 s after {} MB",

@@ -232,8 +232,26 @@ impl WriteConnection {
     /// Applies `ops` in one transaction, in order. Nothing is written unless all succeed.
     pub async fn write(&mut self, ops: &[WriteOp]) -> Result<()> {
         let mut tx = self.conn.begin().await?;
-        for op in ops {
-            apply(&mut tx, op).await?;
+        // A batch holds one evaluation insert per submission; under many workers that is hundreds of
+        // inserts of a few rows each. Adjacent ones go in together, as few statements as their rows need
+        // (nothing between them reads the table, so the order within the run does not matter).
+        let adjacent_inserts =
+            |a: &WriteOp, b: &WriteOp| matches!((a, b), (WriteOp::InsertEvaluations(_), WriteOp::InsertEvaluations(_)));
+        for group in ops.chunk_by(adjacent_inserts) {
+            if let [WriteOp::InsertEvaluations(_), ..] = group {
+                let rows: Vec<&EvaluationRow> = group
+                    .iter()
+                    .flat_map(|op| match op {
+                        WriteOp::InsertEvaluations(rows) => rows.as_slice(),
+                        _ => &[],
+                    })
+                    .collect();
+                insert_evaluations(&mut tx, &rows).await?;
+            } else {
+                for op in group {
+                    apply(&mut tx, op).await?;
+                }
+            }
         }
         tx.commit().await?;
         Ok(())
@@ -321,6 +339,23 @@ async fn insert_scenarios(tx: &mut SqliteConnection, scenarios: &[(String, Strin
     Ok(())
 }
 
+/// `rows` cut into statements of [`ROWS_PER_STATEMENT`] rows and, for the rest, of powers of two (largest
+/// first). Each row count is its own SQL text, prepared once and then found in the connection's statement
+/// cache; with any count allowed, batches of varying size would prepare a new statement (hundreds of
+/// parameters to parse) almost every time, and push the useful ones out of the cache.
+fn statement_chunks<T>(rows: &[T]) -> impl Iterator<Item = &[T]> {
+    let mut rest = rows;
+    std::iter::from_fn(move || {
+        if rest.is_empty() {
+            return None;
+        }
+        let len = if rest.len() >= ROWS_PER_STATEMENT { ROWS_PER_STATEMENT } else { 1 << rest.len().ilog2() };
+        let (chunk, after) = rest.split_at(len);
+        rest = after;
+        Some(chunk)
+    })
+}
+
 /// Binds the values of [`METRIC_COLUMNS`] (every numeric metric, then the stop reason) to a row.
 fn push_metrics<'q>(row: &mut sqlx::query_builder::Separated<'_, 'q, Sqlite, &'static str>, metrics: &Metrics) {
     for value in metrics.numbers() {
@@ -329,8 +364,8 @@ fn push_metrics<'q>(row: &mut sqlx::query_builder::Separated<'_, 'q, Sqlite, &'s
     row.push_bind(metrics.stop.name());
 }
 
-async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[EvaluationRow]) -> Result<()> {
-    for chunk in rows.chunks(ROWS_PER_STATEMENT) {
+async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[&EvaluationRow]) -> Result<()> {
+    for chunk in statement_chunks(rows) {
         let mut q = QueryBuilder::<Sqlite>::new(format!(
             "INSERT INTO evaluations (genome_id, scenario_index, scenario_hash, {}, worker_id, attempt) ",
             *METRIC_COLUMNS
@@ -348,7 +383,7 @@ async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[EvaluationRow]) -
 async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
     match op {
         WriteOp::InsertGeneration(rows) => insert_generation(tx, rows).await?,
-        WriteOp::InsertEvaluations(rows) => insert_evaluations(tx, rows).await?,
+        WriteOp::InsertEvaluations(rows) => insert_evaluations(tx, &rows.iter().collect::<Vec<_>>()).await?,
         WriteOp::CompleteGeneration { run_id, fitness, summary, expected_evaluations, finished } => {
             let stored: i64 = sqlx::query_scalar(
                 "SELECT COUNT(*) FROM evaluations e JOIN genomes g ON g.id = e.genome_id
@@ -552,4 +587,29 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
         }
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::{ROWS_PER_STATEMENT, statement_chunks};
+
+    proptest! {
+        /// Any number of rows is covered in order, by chunks of at most eleven sizes, so that every
+        /// statement's text is one the connection has prepared before.
+        #[test]
+        fn statement_chunks_cover_the_rows_in_order_with_few_sizes(len in 0usize..5000) {
+            let rows: Vec<usize> = (0..len).collect();
+            let chunks: Vec<&[usize]> = statement_chunks(&rows).collect();
+            prop_assert_eq!(&chunks.concat(), &rows);
+            for pair in chunks.windows(2) {
+                prop_assert!(pair[0].len() >= pair[1].len(), "largest first");
+            }
+            for chunk in &chunks {
+                prop_assert!(chunk.len() == ROWS_PER_STATEMENT || (chunk.len().is_power_of_two() && chunk.len() < ROWS_PER_STATEMENT));
+            }
+            prop_assert!(chunks.len() <= len / ROWS_PER_STATEMENT + 10);
+        }
+    }
 }
