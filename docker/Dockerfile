@@ -2,6 +2,8 @@
 #   docker build -f docker/Dockerfile -t evoadapt .
 #   docker run -p 50051:50051 -v evoadapt-data:/data evoadapt
 FROM rust:1-slim-bookworm AS build
+# jemalloc, the binary's allocator, is built from C sources with make, which the slim image lacks.
+RUN apt-get update && apt-get install -y --no-install-recommends make && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY . .
 RUN cargo build --release --locked --bin evoadapt

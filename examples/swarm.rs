@@ -12,8 +12,10 @@
 //! `evoadapt worker` has — as tasks of one tokio runtime, so that the sessions do not take the cores a
 //! process each would. Every second it samples the coordinator's RSS and CPU time from /proc. At the end it
 //! prints evaluations persisted per second (counted in the database), the p50/p99 latency of Lease (of
-//! the leases that brought work: one that found none long-polls for up to 500 ms) and Submit, the coordinator's CPU and RSS (peak, at the end of the first minute and at the end, and once
-//! the campaign is over and the sessions are gone), and the evaluations per session (min/median/max).
+//! the leases that brought work: one that found none long-polls for up to 500 ms) and Submit, the number
+//! of leases and evaluations per lease, the coordinator's CPU and RSS (peak, at the end of the first
+//! minute and at the end, and 5 s and 40 s after the campaign is cancelled and the sessions are gone), and
+//! the evaluations per session (min/median/max).
 //! Linux only (it reads /proc).
 
 use std::collections::HashMap;
@@ -280,8 +282,12 @@ async fn main() -> Result<()> {
     for &run_id in &created.run_ids {
         campaigns.cancel_run(pb::RunRequest { run_id }).await.ok();
     }
+    // Twice: the allocator hands freed memory back to the system over seconds (jemalloc's decay is 10 s),
+    // and delivered leases are forgotten one lease timeout (30 s) after delivery.
     tokio::time::sleep(Duration::from_secs(5)).await;
     let after = sample(pid);
+    tokio::time::sleep(Duration::from_secs(35)).await;
+    let later = sample(pid);
     let _ = coordinator.kill();
     let _ = coordinator.wait();
 
@@ -303,19 +309,23 @@ async fn main() -> Result<()> {
         shared.empty_leases.load(Ordering::Relaxed)
     );
     println!("submit latency p50 / p99   {submit50:.2} / {submit99:.2} ms");
+    // Persisted evaluations include the ones the coordinator reused (a genome identical to one already
+    // evaluated): only the sessions' accepted results came through leases.
     let leases = shared.lease.count();
+    let accepted: f64 = per_session.iter().sum();
     println!(
-        "leases with work           {leases} ({:.1} evaluations each on average)",
-        persisted as f64 / leases.max(1) as f64
+        "leases with work           {leases} ({:.1} evaluations each on average; {accepted:.0} accepted from the sessions)",
+        accepted / leases.max(1) as f64
     );
     println!("coordinator CPU            {cpu:.1} s ({:.2} cores)", cpu / elapsed);
     println!(
-        "coordinator RSS            idle {} MB, peak {} MB, at 60 s {} MB, at the end {} MB, 5 s after {} MB",
+        "coordinator RSS            idle {} MB, peak {} MB, at 60 s {} MB, at the end {} MB, 5 s after {} MB, 40 s after {} MB",
         idle.0 / 1024,
         peak / 1024,
         at(60.0) / 1024,
         samples.last().map_or(0, |s| s.1) / 1024,
-        after.map_or(0, |a| a.0) / 1024
+        after.map_or(0, |a| a.0) / 1024,
+        later.map_or(0, |a| a.0) / 1024
     );
     println!(
         "accepted per session       min {:.0}  median {:.0}  max {:.0}  (max/min {:.2})",

@@ -27,6 +27,11 @@ use cli::{Cli, Command};
 use exit::ExitKind;
 use output::{print_genomes, print_history, print_runs};
 
+// Why jemalloc: see the `jemalloc` feature in Cargo.toml.
+#[cfg(all(feature = "jemalloc", not(target_env = "msvc")))]
+#[global_allocator]
+static ALLOCATOR: tikv_jemallocator::Jemalloc = tikv_jemallocator::Jemalloc;
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     // Services log their lifecycle by default; one-shot commands only warnings. `evolve` and `reproduce`

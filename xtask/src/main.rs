@@ -1,9 +1,10 @@
 //! `cargo xtask test [ARGS...]`: makes sure the machine has what the test suite needs, then runs
 //! `cargo test --workspace --locked ARGS...`.
 //!
-//! The suite needs only the Rust toolchain, except two tests: the dashboard's browser test drives Debian's
-//! Chromium through ChromeDriver, and the network test (as root) makes hosts of network namespaces with
-//! iproute2's `ip` and injects partitions and loss with `iptables`. When any of these is missing this
+//! The suite needs the Rust toolchain, make (jemalloc, the binary's allocator, is built from C sources),
+//! and for two tests more: the dashboard's browser test drives Debian's Chromium through ChromeDriver, and
+//! the network test (as root) makes hosts of network namespaces with iproute2's `ip` and injects
+//! partitions and loss with `iptables`. When any of these is missing this
 //! installs its Debian package with apt (as root, or through passwordless sudo); where it cannot, it says
 //! what to install and exits 1 rather than let a test be skipped.
 //!
@@ -14,7 +15,8 @@ use std::process::{Command, ExitCode};
 
 /// What the tests run, as (the variable that names another path, the default path, the Debian package
 /// that provides it).
-const NEEDED: [(Option<&str>, &str, &str); 4] = [
+const NEEDED: [(Option<&str>, &str, &str); 5] = [
+    (None, "/usr/bin/make", "make"),
     (Some("EVOADAPT_CHROMIUM"), "/usr/bin/chromium", "chromium"),
     (Some("EVOADAPT_CHROMEDRIVER"), "/usr/bin/chromedriver", "chromium-driver"),
     (None, "/usr/sbin/ip", "iproute2"),
@@ -33,7 +35,7 @@ fn main() -> ExitCode {
         },
         _ => {
             eprintln!(
-                "usage: cargo xtask test [ARGS...]   (installs the browser and network tests' packages if missing, then runs cargo test --workspace --locked ARGS...)"
+                "usage: cargo xtask test [ARGS...]   (installs the tests' packages if missing, then runs cargo test --workspace --locked ARGS...)"
             );
             ExitCode::from(2)
         }
@@ -68,12 +70,12 @@ fn install_missing() -> Result<(), String> {
         format!("install Debian's {} (apt-get install {}) and run again", missing.join(" and "), missing.join(" "));
     if !Path::new("/usr/bin/apt-get").exists() {
         return Err(format!(
-            "the browser and network tests need Chromium, ChromeDriver, ip and iptables, and this machine has no apt-get: {advice}"
+            "the tests need make, Chromium, ChromeDriver, ip and iptables, and this machine has no apt-get: {advice}"
         ));
     }
     let root = Command::new("id").arg("-u").output().is_ok_and(|o| String::from_utf8_lossy(&o.stdout).trim() == "0");
     let prefix: &[&str] = if root { &[] } else { &["sudo", "-n"] };
-    eprintln!("xtask: installing {} for the browser and network tests", missing.join(", "));
+    eprintln!("xtask: installing {} for the tests", missing.join(", "));
     let apt = |args: &[&str]| -> Result<(), String> {
         let mut command: Vec<&str> = prefix.to_vec();
         command.push("apt-get");
