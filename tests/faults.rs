@@ -94,7 +94,10 @@ fn worker_churn_completes_with_exactly_one_evaluation_each() {
 #[test]
 fn stalled_worker_results_are_recognised_as_duplicates() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "800"]);
+    // The coordinator recognises the stalled worker's lease for 20 lease timeouts after it expires, and
+    // the rescuer must finish the campaign within that window: with 800 ms (a 16-s window) it did not on a
+    // slow, loaded CI machine, and the late results were refused as unknown instead of compared.
+    let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "2000"]);
     let mut stalled = Proc {
         child: std::process::Command::new(binary())
             .args(["worker", "--coordinator", &coordinator.url, "--threads", "1"])
