@@ -32,6 +32,7 @@ use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
 use evoadapt_sim::{PreparedScenario, Scenario};
+use evoadapt_worker::tasks_per_round_trip;
 use tonic::transport::{Channel, Endpoint};
 
 struct Args {
@@ -39,6 +40,9 @@ struct Args {
     seconds: u64,
     max_tasks: u32,
     population: u32,
+    /// Ask for no fewer tasks than a round trip's worth, as `evoadapt worker` does (`--floor none`: no
+    /// floor, as workers before it did, so that leases are only the fair share).
+    floor: bool,
     binary: PathBuf,
 }
 
@@ -48,6 +52,7 @@ fn args() -> Result<Args> {
         seconds: 60,
         max_tasks: 16,
         population: 5000,
+        floor: true,
         binary: std::env::current_exe()?
             .parent()
             .and_then(|examples| examples.parent())
@@ -62,8 +67,17 @@ fn args() -> Result<Args> {
             "--seconds" => args.seconds = value.parse()?,
             "--max-tasks" => args.max_tasks = value.parse()?,
             "--population" => args.population = value.parse()?,
+            "--floor" => {
+                args.floor = match value.as_str() {
+                    "round-trip" => true,
+                    "none" => false,
+                    other => bail!("--floor is round-trip or none, not {other}"),
+                }
+            }
             "--evoadapt" => args.binary = value.into(),
-            other => bail!("unknown flag {other} (known: --sessions --seconds --max-tasks --population --evoadapt)"),
+            other => {
+                bail!("unknown flag {other} (known: --sessions --seconds --max-tasks --population --floor --evoadapt)")
+            }
         }
     }
     if args.sessions == 0 || args.seconds == 0 || args.max_tasks == 0 {
@@ -95,8 +109,11 @@ fn percentile(sorted: &[f64], p: f64) -> f64 {
 struct Latencies(Mutex<Vec<f64>>);
 
 impl Latencies {
-    fn record(&self, since: Instant) {
-        self.0.lock().expect("unpoisoned").push(since.elapsed().as_secs_f64() * 1e3);
+    /// Records the time since `since`, and returns it.
+    fn record(&self, since: Instant) -> Duration {
+        let took = since.elapsed();
+        self.0.lock().expect("unpoisoned").push(took.as_secs_f64() * 1e3);
+        took
     }
     fn count(&self) -> usize {
         self.0.lock().expect("unpoisoned").len()
@@ -119,7 +136,7 @@ struct Shared {
 
 /// One worker session: connect, register, then lease → evaluate → submit until told to stop. Returns the
 /// evaluations the coordinator accepted from it.
-async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, shared: Arc<Shared>) -> Result<u64> {
+async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, floor: bool, shared: Arc<Shared>) -> Result<u64> {
     let mut client = WorkerServiceClient::new(endpoint.connect().await?).max_decoding_message_size(64 << 20);
     let registered = client
         .register(pb::RegisterRequest {
@@ -132,13 +149,17 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, shared: Arc<S
         .into_inner();
     let (worker_id, secret) = (registered.worker_id, registered.session_secret);
     let mut accepted = 0;
+    // The last lease's round trip and seconds per evaluation, for the floor.
+    let (mut round_trip, mut seconds_per_task) = (Duration::ZERO, 1e-3);
     while !shared.stop.load(Ordering::Relaxed) {
         let started = Instant::now();
+        let worth = if floor { tasks_per_round_trip(round_trip, seconds_per_task, 1).min(max_tasks) } else { 0 };
         let lease = match client
             .lease(pb::LeaseRequest {
                 worker_id: worker_id.clone(),
                 session_secret: secret.clone(),
                 max_tasks,
+                min_tasks: worth,
                 wait_ms: 500,
             })
             .await
@@ -156,7 +177,8 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, shared: Arc<S
             shared.empty_leases.fetch_add(1, Ordering::Relaxed);
             continue;
         }
-        shared.lease.record(started);
+        round_trip = shared.lease.record(started);
+        let evaluating = Instant::now();
         let mut results = Vec::with_capacity(lease.tasks.len());
         for task in &lease.tasks {
             let prepared = {
@@ -179,6 +201,7 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, shared: Arc<S
                 metrics: Some(metrics_to(&prepared.evaluate(&genome)?)),
             });
         }
+        seconds_per_task = evaluating.elapsed().as_secs_f64() / lease.tasks.len() as f64;
         let started = Instant::now();
         match client
             .submit(pb::SubmitRequest {
@@ -263,7 +286,7 @@ async fn main() -> Result<()> {
         .connect_timeout(Duration::from_secs(10));
     let started = Instant::now();
     let sessions: Vec<_> = (0..args.sessions)
-        .map(|i| tokio::spawn(session(endpoint.clone(), i, args.max_tasks, shared.clone())))
+        .map(|i| tokio::spawn(session(endpoint.clone(), i, args.max_tasks, args.floor, shared.clone())))
         .collect();
     let mut samples = Vec::new();
     while started.elapsed() < Duration::from_secs(args.seconds) {
@@ -302,7 +325,12 @@ async fn main() -> Result<()> {
     let peak = samples.iter().map(|s| s.1).max().unwrap_or(0);
     let at = |t: f64| samples.iter().find(|s| s.0 >= t).or(samples.last()).map_or(0, |s| s.1);
     let cpu = samples.last().map_or(0.0, |s| s.2) - idle.1;
-    println!("sessions {}  measured {elapsed:.1} s  population {} × 4 runs", args.sessions, args.population);
+    println!(
+        "sessions {}  measured {elapsed:.1} s  population {} × 4 runs  floor {}",
+        args.sessions,
+        args.population,
+        if args.floor { "round-trip" } else { "none" }
+    );
     println!("evaluations persisted      {persisted} ({:.0} per second)", persisted as f64 / elapsed);
     println!(
         "lease latency p50 / p99    {lease50:.2} / {lease99:.2} ms (leases with work; {} found none and waited)",

@@ -63,6 +63,7 @@ async fn lease_one(
             session_secret: me.session_secret.clone(),
             max_tasks: 1,
             wait_ms: 5000,
+            min_tasks: 0,
         })
         .await
         .expect("lease")
@@ -186,6 +187,7 @@ fn bad_requests_are_refused_precisely_and_write_nothing() {
                     session_secret: "x".into(),
                     max_tasks: 1,
                     wait_ms: 0,
+                    min_tasks: 0,
                 })
                 .await,
             Code::NotFound,

@@ -250,6 +250,7 @@ fn lease_hog(url: String, stop: std::sync::Arc<std::sync::atomic::AtomicBool>) -
                     session_secret: registered.session_secret.clone(),
                     max_tasks: 4096,
                     wait_ms: 200,
+                    min_tasks: 0,
                 };
                 if let Ok(lease) = client.lease(request).await {
                     let lease = lease.into_inner();
@@ -324,6 +325,7 @@ fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> 
                     session_secret: me.session_secret.clone(),
                     max_tasks: 16,
                     wait_ms: 500,
+                    min_tasks: 0,
                 };
                 let lease = match client.lease(request).await {
                     Ok(lease) => lease.into_inner(),
@@ -411,6 +413,7 @@ fn failing_worker(
                     session_secret: me.session_secret.clone(),
                     max_tasks: 4,
                     wait_ms: 200,
+                    min_tasks: 0,
                 };
                 let Ok(lease) = client.lease(request).await else { break };
                 let lease = lease.into_inner();

@@ -16,7 +16,7 @@ use crate::error::{CoordinatorError, Result};
 use crate::model::{
     CampaignProgress, EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus, WorkerStatus,
 };
-use crate::scheduler::{Grant, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
+use crate::scheduler::{Grant, LeaseSize, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
 use crate::store::Page;
 use evoadapt_proto::auth::SessionSecret;
 
@@ -433,6 +433,11 @@ pub fn caller_from(worker_id: &str, session_secret: &str) -> Result<WorkerSessio
         worker_id: required(worker_id, "worker_id")?.to_owned(),
         secret: SessionSecret::from_wire(required(session_secret, "session_secret")?),
     })
+}
+
+/// The size a lease request asks for.
+pub fn lease_size_from(request: &pb::LeaseRequest) -> LeaseSize {
+    LeaseSize { most: request.max_tasks, worth: request.min_tasks }
 }
 
 /// A campaign's progress to the wire: the runs, the evaluations stored for them so far and in all, and

@@ -13,8 +13,8 @@ use tonic::Status;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
-use crate::WorkerConfig;
 use crate::evaluate::Outcome;
+use crate::{LeaseSize, WorkerConfig};
 
 /// The worker's gRPC client, with the bearer token added to every call.
 pub(crate) type Client = WorkerServiceClient<InterceptedService<Channel, ClientAuth>>;
@@ -90,13 +90,15 @@ pub(crate) async fn register(endpoint: &Endpoint, config: &WorkerConfig) -> Resu
 }
 
 impl Session {
-    /// Asks for up to `max_tasks` evaluations, waiting up to `wait` for work; `None` when there is none.
-    /// A task whose genes are missing is a coordinator bug, refused as `INVALID_ARGUMENT`.
-    pub async fn lease(&mut self, max_tasks: u32, wait: Duration) -> Result<Option<Lease>, Status> {
+    /// Asks for up to `size.most` evaluations (not fewer than `size.worth` for the fair share's sake),
+    /// waiting up to `wait` for work; `None` when there is none. A task whose genes are missing is a
+    /// coordinator bug, refused as `INVALID_ARGUMENT`.
+    pub async fn lease(&mut self, size: LeaseSize, wait: Duration) -> Result<Option<Lease>, Status> {
         let request = pb::LeaseRequest {
             worker_id: self.worker_id.clone(),
             session_secret: self.secret.expose().to_owned(),
-            max_tasks,
+            max_tasks: size.most,
+            min_tasks: size.worth,
             wait_ms: wait.as_millis().min(u128::from(u32::MAX)) as u32,
         };
         let lease = self.client.lease(within(request, wait + self.lease_timeout)).await?.into_inner();

@@ -33,6 +33,28 @@ use tonic::transport::Endpoint;
 use client::{Client, Lease, Session};
 pub use evaluate::EvaluationError;
 
+/// How many evaluations a lease request asks for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LeaseSize {
+    /// At most this many.
+    pub most: u32,
+    /// The fewest worth the round trip (see [`tasks_per_round_trip`]); the coordinator's fair share does
+    /// not cut a lease below it.
+    pub worth: u32,
+}
+
+/// Most tasks per thread in one lease.
+const MAX_TASKS_PER_THREAD: usize = 2048;
+
+/// Tasks that keep `threads` threads busy for one `round_trip` at `seconds_per_task` each (per thread):
+/// the fewest worth a lease. With fewer, the worker waits for calls longer than it evaluates, and the
+/// coordinator spends its time on calls instead of results: a thousand single-thread workers sharing a
+/// generation of cheap evaluations fairly would get leases of four. Zero until a round trip is measured.
+pub fn tasks_per_round_trip(round_trip: Duration, seconds_per_task: f64, threads: usize) -> u32 {
+    let per_thread = (round_trip.as_secs_f64() / seconds_per_task.max(1e-9)).ceil();
+    ((per_thread as usize).min(MAX_TASKS_PER_THREAD) * threads) as u32
+}
+
 /// Worker errors that end the worker (everything else is retried).
 #[derive(Debug, thiserror::Error)]
 pub enum WorkerError {
@@ -219,7 +241,7 @@ struct Prefetch {
 
 impl Prefetch {
     /// Asks for `wanted` tasks after `lead`.
-    fn spawn(mut session: Session, wanted: u32, lead: Duration) -> Prefetch {
+    fn spawn(mut session: Session, wanted: LeaseSize, lead: Duration) -> Prefetch {
         let sent = Arc::new(std::sync::atomic::AtomicBool::new(false));
         let flag = sent.clone();
         let task = tokio::spawn(async move {
@@ -335,9 +357,13 @@ impl Worker {
         }
     }
 
-    /// Tasks to ask for: work for [`Worker::batch_seconds`] on all threads.
-    fn wanted(&self) -> u32 {
-        (((self.batch_seconds() / self.seconds_per_task) as usize).clamp(1, 2048) * self.config.threads) as u32
+    /// Tasks to ask for: work for [`Worker::batch_seconds`] on all threads, and no fewer than a round
+    /// trip's worth.
+    fn wanted(&self) -> LeaseSize {
+        let threads = self.config.threads;
+        let most = ((self.batch_seconds() / self.seconds_per_task) as usize).clamp(1, MAX_TASKS_PER_THREAD) * threads;
+        let worth = tasks_per_round_trip(self.round_trip.estimate(), self.seconds_per_task, threads);
+        LeaseSize { most: most as u32, worth: worth.min(most as u32) }
     }
 
     /// Seconds of work per lease: [`ROUND_TRIPS_PER_BATCH`] round trips' worth, but at least
@@ -623,6 +649,16 @@ mod tests {
         assert_eq!(seq, vec![100, 200, 400, 500, 500]);
         b.reset();
         assert_eq!(b.next().as_millis(), 100);
+    }
+
+    #[test]
+    fn a_round_trip_is_worth_the_tasks_that_fill_it_on_every_thread() {
+        let ms = Duration::from_millis;
+        assert_eq!(tasks_per_round_trip(Duration::ZERO, 1e-3, 4), 0, "nothing measured yet: no floor");
+        assert_eq!(tasks_per_round_trip(ms(50), 1e-3, 1), 50);
+        assert_eq!(tasks_per_round_trip(ms(50), 1e-3, 4), 200, "per thread");
+        assert_eq!(tasks_per_round_trip(ms(1), 3e-3, 2), 2, "at least one per thread once measured");
+        assert_eq!(tasks_per_round_trip(ms(100), 1e-9, 1), MAX_TASKS_PER_THREAD as u32, "capped");
     }
 
     #[test]

@@ -7,31 +7,36 @@ use std::time::{Duration, Instant};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures, WorkerSeen};
-use crate::scheduler::{Grant, LeasedTask, Scheduler, WorkerSession};
+use crate::scheduler::{Grant, LeaseSize, LeasedTask, Scheduler, WorkerSession};
 use crate::store::{WriteOp, WriterHandle};
 use evoadapt_proto::auth::random_hex;
 
 impl Scheduler {
-    /// Leases up to `max_tasks` evaluations, waiting up to `wait` for work.
-    pub async fn lease(&self, caller: &WorkerSession, max_tasks: u32, wait: Duration) -> Result<Option<Grant>> {
+    /// Leases up to `size.most` evaluations, waiting up to `wait` for work.
+    pub async fn lease(&self, caller: &WorkerSession, size: LeaseSize, wait: Duration) -> Result<Option<Grant>> {
         let worker_id = caller.worker_id.as_str();
         let deadline = Instant::now() + wait.min(self.config.max_wait);
         loop {
             let notified = self.work_available.notified();
             tokio::pin!(notified);
             notified.as_mut().enable();
-            if let Some(grant) = self.try_lease(caller, max_tasks)? {
+            let drained = self.writer.drained();
+            tokio::pin!(drained);
+            drained.as_mut().enable();
+            if let Some(grant) = self.try_lease(caller, size)? {
                 return Ok(Some(grant));
             }
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
             }
-            // New work is announced; a lease turning into a straggler is not, so wake for that too.
+            // New work is announced, and so is the end of a backlog of writes; a lease turning into a
+            // straggler is not, so wake for that too.
             let wake = self.next_straggler(worker_id).map_or(deadline, |at| at.clamp(now, deadline));
             // A stopping coordinator answers long polls at once, so that its shutdown does not wait.
             tokio::select! {
                 _ = tokio::time::timeout(wake - now, notified) => {}
+                () = drained => {}
                 () = self.stopper.stopped() => return Ok(None),
             }
         }
@@ -41,19 +46,36 @@ impl Scheduler {
     /// workers seen within a lease timeout. Without the cap the first worker to ask would take a whole
     /// generation and leave the others idle until the next one. Declared threads count once a worker
     /// has delivered (see [`WorkerSeen::share_weight`]).
-    fn fair_share(&self, state: &State, worker_id: &str, pending: usize) -> usize {
+    ///
+    /// A worker that has not delivered more than its share so far (by threads, give or take one lease)
+    /// gets at least `worth` — the tasks worth a round trip to it, [`LeaseSize::worth`] — so that cheap
+    /// evaluations are not cut into leases that cost more in calls than in work. Those ahead get only the
+    /// share, so the others catch up: which workers get the big leases follows who is behind, not who
+    /// asks first.
+    fn fair_share(&self, state: &State, worker_id: &str, pending: usize, worth: usize) -> usize {
         let now = Instant::now();
-        let active: u64 = state
+        let (mut active, mut accepted) = (0u64, 0u64);
+        for worker in state
             .workers
             .values()
             .filter(|w| w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
-            .map(WorkerSeen::share_weight)
-            .sum();
-        let mine = state.workers.get(worker_id).map_or(1, WorkerSeen::share_weight);
-        ((pending as u64 * mine).div_ceil(active.max(mine)) as usize).max(1)
+        {
+            active += worker.share_weight();
+            accepted += worker.accepted;
+        }
+        let me = state.workers.get(worker_id);
+        let mine = me.map_or(1, WorkerSeen::share_weight);
+        let active = active.max(mine);
+        let share = ((pending as u64 * mine).div_ceil(active) as usize).max(1);
+        // Mine per thread at most the mean per thread plus one lease of `worth`: cross-multiplied.
+        let behind = me.is_none_or(|w| {
+            u128::from(w.accepted) * u128::from(active)
+                <= u128::from(accepted) * u128::from(mine) + worth as u128 * u128::from(active)
+        });
+        if behind { share.max(worth) } else { share }
     }
 
-    fn try_lease(&self, caller: &WorkerSession, max_tasks: u32) -> Result<Option<Grant>> {
+    fn try_lease(&self, caller: &WorkerSession, size: LeaseSize) -> Result<Option<Grant>> {
         let mut state = self.lock();
         state.check_worker(caller)?;
         let worker_id = caller.worker_id.as_str();
@@ -73,16 +95,20 @@ impl Scheduler {
             .filter(|(_, r)| r.status == RunStatus::Running && r.pending_len() > 0)
             .map(|(id, _)| *id)
             .collect();
-        let wanted = max_tasks.clamp(1, self.config.max_lease_tasks) as usize;
+        let wanted = size.most.clamp(1, self.config.max_lease_tasks) as usize;
         // Confirmations first: a complete generation waits for them.
         let confirmations = pick_confirmations(&mut state, worker_id, wanted);
         let picked = if !confirmations.is_empty() {
             confirmations
         } else if runnable.is_empty() {
             self.pick_backups(&mut state, worker_id, (wanted >> strikes.min(16)).max(1), now)
+        } else if self.writer.is_backlogged() {
+            // New results would only queue behind the ones the disk has not taken yet.
+            Vec::new()
         } else {
             let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
-            let max = (wanted.min(self.fair_share(&state, worker_id, pending)) >> strikes.min(16)).max(1);
+            let worth = (size.worth as usize).min(wanted);
+            let max = (wanted.min(self.fair_share(&state, worker_id, pending, worth)) >> strikes.min(16)).max(1);
             pick_pending(&mut state, &runnable, worker_id, max)
         };
         if picked.is_empty() {
@@ -103,7 +129,7 @@ impl Scheduler {
             scenarios.entry(slot.hash.clone()).or_insert_with(|| slot.json.clone());
             tasks.push(LeasedTask { key: *key, scenario_hash: slot.hash.clone(), genome: *genome });
         }
-        state.leases.insert(
+        state.grant(
             lease_id.clone(),
             Lease {
                 worker_id: worker_id.to_owned(),
@@ -123,8 +149,9 @@ impl Scheduler {
     /// evaluation gets at most one backup.
     fn pick_backups(&self, state: &mut State, worker_id: &str, max: usize, now: Instant) -> Vec<(RunId, EvalKey)> {
         let after = straggling_after(state);
-        let mut candidates: Vec<(Instant, RunId, EvalKey)> =
-            backup_candidates(state, worker_id).filter(|(granted, ..)| now.duration_since(*granted) > after).collect();
+        let mut candidates: Vec<(Instant, RunId, EvalKey)> = backup_candidates(state, worker_id)
+            .take_while(|(granted, ..)| now.duration_since(*granted) > after)
+            .collect();
         // Oldest leases first, then in key order, so the choice depends on nothing but the state.
         candidates.sort_unstable_by(|a, b| a.0.cmp(&b.0).then(a.1.cmp(&b.1)).then(a.2.cmp(&b.2)));
         candidates.truncate(max);
@@ -203,6 +230,9 @@ impl Scheduler {
             if let Some(lease) = state.leases.remove(lease_id)
                 && !lease.expired
             {
+                if lease.is_open() {
+                    state.close(lease_id, lease.granted);
+                }
                 requeue(&mut state, &lease.tasks);
                 self.work_available.notify_waiters();
             }
@@ -260,6 +290,11 @@ impl Scheduler {
     /// held, strikes their workers, and forgets leases long ended. Returns how many ended.
     pub fn reap(&self) -> usize {
         let mut state = self.lock();
+        debug_assert_eq!(
+            state.open_leases.len(),
+            state.leases.values().filter(|l| l.is_open()).count(),
+            "the index of open leases names exactly the open leases"
+        );
         let now = Instant::now();
         let forget_after = self.config.lease_timeout * 20;
         let max_age = self.config.max_lease_age;
@@ -273,11 +308,9 @@ impl Scheduler {
             })
         };
         let ended: Vec<(String, String)> = state
-            .leases
-            .iter()
-            .filter(|(_, l)| l.is_open())
+            .open()
             .filter(|(_, l)| l.expires <= now || now.duration_since(l.granted) >= max_age || superseded(l))
-            .map(|(id, l)| (id.clone(), l.worker_id.clone()))
+            .map(|(id, l)| (id.to_owned(), l.worker_id.clone()))
             .collect();
         // Keep ended leases a while so that a late result from their worker is still recognised as its own:
         // an expired one long (its worker may come back from a partition with its results), a delivered
@@ -290,13 +323,14 @@ impl Scheduler {
             None => !(lease.expired && lease.expires + forget_after <= now),
         });
         for (id, worker_id) in &ended {
-            let tasks = match state.leases.get_mut(id) {
+            let (tasks, granted) = match state.leases.get_mut(id) {
                 Some(lease) => {
                     lease.expired = true;
-                    lease.tasks.clone()
+                    (lease.tasks.clone(), lease.granted)
                 }
                 None => continue,
             };
+            state.close(id, granted);
             requeue(&mut state, &tasks);
             let bench = self.config.lease_timeout * 2;
             if let Some(worker) = state.workers.get_mut(worker_id) {
@@ -384,22 +418,25 @@ pub(super) fn straggling_after(state: &State) -> Duration {
     STRAGGLER_MIN.max(Duration::from_secs_f64(STRAGGLER_FACTOR * state.lease_seconds.unwrap_or(0.0)))
 }
 
-/// Evaluations another worker's live lease holds that could get a backup copy: (lease granted, run, key).
+/// Evaluations another worker's open lease holds that could get a backup copy, oldest lease first:
+/// (lease granted, run, key).
 fn backup_candidates<'a>(state: &'a State, worker_id: &'a str) -> impl Iterator<Item = (Instant, RunId, EvalKey)> + 'a {
     state
-        .leases
-        .values()
-        .filter(move |l| l.is_open() && l.worker_id != worker_id)
-        .flat_map(|l| l.tasks.iter().map(move |(run, key)| (l.granted, *run, *key)))
-        .filter(|(_, run, key)| {
-            state.runs.get(run).is_some_and(|r| {
-                r.status == RunStatus::Running
-                    && r.contains(*key)
-                    && !r.done.contains_key(key)
-                    && !r.backed_up.contains(key)
-                    && !r.failed_on_worker(*key, worker_id)
-            })
-        })
+        .open()
+        .filter(move |(_, l)| l.worker_id != worker_id)
+        .flat_map(|(_, l)| l.tasks.iter().map(move |(run, key)| (l.granted, *run, *key)))
+        .filter(|(_, run, key)| could_back_up(state, *run, *key, worker_id))
+}
+
+/// Whether `worker_id` could take a backup copy of this leased evaluation.
+fn could_back_up(state: &State, run: RunId, key: EvalKey, worker_id: &str) -> bool {
+    state.runs.get(&run).is_some_and(|r| {
+        r.status == RunStatus::Running
+            && r.contains(key)
+            && !r.done.contains_key(&key)
+            && !r.backed_up.contains(&key)
+            && !r.failed_on_worker(key, worker_id)
+    })
 }
 
 impl Scheduler {
@@ -407,8 +444,7 @@ impl Scheduler {
     /// lease, in memory and in the database, so that registrations cannot pile up for ever.
     fn forget_idle_workers(&self, state: &mut State, now: Instant) {
         let idle_after = self.config.lease_timeout * crate::scheduler::WORKER_IDLE_TIMEOUTS;
-        let holding: std::collections::HashSet<&str> =
-            state.leases.values().filter(|l| l.is_open()).map(|l| l.worker_id.as_str()).collect();
+        let holding: std::collections::HashSet<&str> = state.open().map(|(_, l)| l.worker_id.as_str()).collect();
         let mut idle: Vec<String> = state
             .workers
             .iter()
@@ -426,11 +462,17 @@ impl Scheduler {
         self.writer.queue(vec![WriteOp::ForgetWorkers(idle)]);
     }
 
-    /// When the oldest lease of another worker that could be backed up turns into a straggler.
+    /// When the oldest lease of another worker that could be backed up turns into a straggler. A lease not
+    /// straggling yet counts without a look at its evaluations — at worst the worker wakes once for
+    /// nothing — so that a thousand workers waiting for work do not each walk every lease's evaluations.
     fn next_straggler(&self, worker_id: &str) -> Option<Instant> {
         let state = self.lock();
         let after = straggling_after(&state);
-        backup_candidates(&state, worker_id).map(|(granted, ..)| granted + after).min()
+        let now = Instant::now();
+        state.open().filter(|(_, l)| l.worker_id != worker_id).find_map(|(_, l)| {
+            let at = l.granted + after;
+            (at > now || l.tasks.iter().any(|(run, key)| could_back_up(&state, *run, *key, worker_id))).then_some(at)
+        })
     }
 }
 

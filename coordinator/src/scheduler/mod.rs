@@ -120,6 +120,25 @@ pub struct LeasedTask {
     pub genome: Genome,
 }
 
+/// How many evaluations a worker asks for in one lease.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct LeaseSize {
+    /// At most this many (and at most the coordinator's `max_lease_tasks`; at least one).
+    pub most: u32,
+    /// The fewest worth a round trip to the worker. The fair share, which leaves work for the other
+    /// workers, does not cut a lease below this (though fewer may be pending): when evaluations take less
+    /// time than the call that carries them, dividing a generation among all workers only multiplies the
+    /// calls — at a thousand workers, leases of four evaluations cost two thirds of the throughput.
+    pub worth: u32,
+}
+
+impl LeaseSize {
+    /// Up to `most` evaluations, as few as the fair share says.
+    pub fn up_to(most: u32) -> LeaseSize {
+        LeaseSize { most, worth: 0 }
+    }
+}
+
 /// A granted lease.
 #[derive(Debug, Clone)]
 pub struct Grant {

@@ -1,7 +1,7 @@
 //! What the scheduler keeps in memory, behind its one lock: each live run's current generation with its
 //! queue of pending evaluations, the leases out, and the registered workers.
 
-use std::collections::{BTreeMap, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::time::Instant;
 
 use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
@@ -350,6 +350,10 @@ impl WorkerSeen {
 pub(super) struct State {
     pub runs: BTreeMap<RunId, RunState>,
     pub leases: HashMap<String, Lease>,
+    /// The open leases ([`Lease::is_open`]) by grant time and id, oldest first. Most of `leases` are
+    /// ended ones kept to recognise late results — tens of thousands under a thousand workers — so what
+    /// looks for open ones, on every long poll (stragglers) and every reaper round, walks this instead.
+    pub open_leases: BTreeSet<(Instant, String)>,
     /// Registered workers (versions were checked at registration).
     pub workers: HashMap<String, WorkerSeen>,
     /// Round-robin position over runs, for fairness.
@@ -365,6 +369,22 @@ pub(super) struct State {
 }
 
 impl State {
+    /// Records a granted lease, open.
+    pub fn grant(&mut self, id: String, lease: Lease) {
+        self.open_leases.insert((lease.granted, id.clone()));
+        self.leases.insert(id, lease);
+    }
+
+    /// Takes a lease that was delivered, expired or given back off the open ones.
+    pub fn close(&mut self, id: &str, granted: Instant) {
+        self.open_leases.remove(&(granted, id.to_owned()));
+    }
+
+    /// The open leases, oldest first, with their ids.
+    pub fn open(&self) -> impl Iterator<Item = (&str, &Lease)> {
+        self.open_leases.iter().filter_map(|(_, id)| self.leases.get_key_value(id).map(|(id, l)| (id.as_str(), l)))
+    }
+
     /// Checks the caller is a registered worker proving its identity with its session secret, and
     /// records that it is alive. Ownership is decided by the secret, never by an id the client names.
     pub fn check_worker(&mut self, caller: &WorkerSession) -> Result<()> {

@@ -77,13 +77,13 @@ fn results(grant: &Grant) -> Vec<Submitted> {
 }
 
 async fn lease(s: &Scheduler, worker: &WorkerSession, max: u32) -> Grant {
-    s.lease(worker, max, Duration::ZERO).await.expect("lease").expect("work available")
+    s.lease(worker, LeaseSize::up_to(max), Duration::ZERO).await.expect("lease").expect("work available")
 }
 
 /// Leases and submits everything until no run is left; returns how many results were accepted.
 async fn drain(s: &Arc<Scheduler>, worker: &WorkerSession) -> u32 {
     let mut accepted = 0;
-    while let Some(grant) = s.lease(worker, 1000, Duration::ZERO).await.expect("lease") {
+    while let Some(grant) = s.lease(worker, LeaseSize::up_to(1000), Duration::ZERO).await.expect("lease") {
         accepted += s.submit(worker, &grant.lease_id, &results(&grant)).await.expect("submit").accepted;
     }
     s.flush().await.expect("flush");
@@ -104,7 +104,10 @@ async fn a_lease_hands_out_each_pending_evaluation_once() {
     keys.dedup();
     assert_eq!(keys.len(), 8, "no evaluation is handed out twice");
     assert!(keys.iter().all(|k| k.genome.run() == runs[0] && k.genome.generation() == 0));
-    assert!(s.lease(&w, 100, Duration::ZERO).await.expect("lease").is_none(), "nothing left until results come");
+    assert!(
+        s.lease(&w, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease").is_none(),
+        "nothing left until results come"
+    );
 }
 
 #[tokio::test]
@@ -121,6 +124,51 @@ async fn fair_share_leaves_work_for_other_active_workers() {
     s.submit(&big, &first.lease_id, &results(&first)).await.expect("submit");
     assert_eq!(lease(&s, &small, 100).await.tasks.len(), 1, "3 : 1 now: 1 of the 4 left");
     assert_eq!(lease(&s, &big, 100).await.tasks.len(), 3, "3 of 4 threads: the 3 left");
+}
+
+#[tokio::test]
+async fn a_round_trip_worth_of_tasks_is_not_cut_by_the_fair_share_while_its_worker_is_not_ahead() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let (a, b, _c, _d) = (worker(&s, 1).await, worker(&s, 1).await, worker(&s, 1).await, worker(&s, 1).await);
+    let sized = |worth| LeaseSize { most: 100, worth };
+    let first = s.lease(&a, sized(6), Duration::ZERO).await.expect("lease").expect("work");
+    assert_eq!(first.tasks.len(), 6, "the fair share of 8 among 4 is 2, but 6 are worth a's round trip");
+    s.submit(&a, &first.lease_id, &results(&first)).await.expect("submit");
+    let ahead = s.lease(&a, sized(2), Duration::ZERO).await.expect("lease").expect("work");
+    assert_eq!(ahead.tasks.len(), 1, "a has 6 of 6 results, more than its share and a lease: only its share of 2");
+    let behind = s.lease(&b, sized(2), Duration::ZERO).await.expect("lease").expect("work");
+    assert_eq!(behind.tasks.len(), 1, "b is behind and gets what is left");
+    assert!(s.lease(&b, sized(2), Duration::ZERO).await.expect("lease").is_none(), "all 8 handed out once");
+}
+
+/// On the test's current-thread runtime the writer task runs only when the test waits: a submission
+/// polled once has queued its results and waits for their commit.
+#[tokio::test]
+async fn no_work_is_leased_while_the_writer_is_backlogged_and_leasing_resumes_when_it_catches_up() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let mut big = by_the_coordinator(spec());
+    big.scenarios_per_genome = 1;
+    big.ga.population = (crate::store::writer::MAX_BACKLOG + 100) as u32;
+    s.create_campaign(&big).await.expect("create");
+    let w = worker(&s, 1).await;
+    let mut queued = Vec::new();
+    while !s.writer.is_backlogged() {
+        let grant = lease(&s, &w, 4096).await;
+        let (results, s, w) = (results(&grant), s.clone(), w.clone());
+        let mut submit = Box::pin(async move { s.submit(&w, &grant.lease_id, &results).await.map(|_| ()) });
+        let polled = submit.as_mut().poll(&mut std::task::Context::from_waker(std::task::Waker::noop()));
+        assert!(polled.is_pending(), "queued, waiting for the commit");
+        queued.push(submit);
+    }
+    assert!(s.lease(&w, LeaseSize::up_to(10), Duration::ZERO).await.expect("lease").is_none(), "paused");
+    for submit in queued {
+        submit.await.expect("committed");
+    }
+    assert!(!s.writer.is_backlogged());
+    assert_eq!(lease(&s, &w, 1000).await.tasks.len(), 100, "the rest of the generation");
 }
 
 #[tokio::test]
@@ -257,7 +305,10 @@ async fn a_straggling_lease_is_backed_up_once_for_an_idle_worker() {
     let held = lease(&s, &slow, 100).await;
     assert_eq!(held.tasks.len(), 8, "alone, it takes the whole generation");
     let idle = worker(&s, 1).await;
-    assert!(s.lease(&idle, 100, Duration::ZERO).await.expect("lease").is_none(), "not straggling yet");
+    assert!(
+        s.lease(&idle, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease").is_none(),
+        "not straggling yet"
+    );
     tokio::time::sleep(STRAGGLER_MIN + Duration::from_millis(100)).await;
     let backup = lease(&s, &idle, 100).await;
     assert_eq!(
@@ -286,7 +337,7 @@ async fn a_worker_whose_leases_keep_ending_without_results_gets_smaller_leases_t
         assert_eq!(s.reap(), 1, "silent past its lease timeout");
     }
     assert_eq!(sizes, vec![8, 4, 2], "each strike halves the next lease");
-    assert!(s.lease(&hog, 100, Duration::ZERO).await.expect("lease").is_none(), "benched");
+    assert!(s.lease(&hog, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease").is_none(), "benched");
     let honest = worker(&s, 1).await;
     assert!(drain(&s, &honest).await > 0, "everything the hog held is done by the honest worker");
     assert_eq!(s.store().list_runs(None).await.expect("runs")[0].status, RunStatus::Finished);
@@ -306,7 +357,7 @@ async fn idle_workers_are_forgotten_in_memory_and_in_the_database() {
     s.flush().await.expect("flush");
     let stored: Vec<String> = s.store().workers().await.expect("workers").into_iter().map(|w| w.id).collect();
     assert_eq!(stored, vec![fresh.worker_id.clone()], "only the worker heard from recently remains");
-    let forgotten = s.lease(&gone, 1, Duration::ZERO).await.expect_err("forgotten");
+    let forgotten = s.lease(&gone, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("forgotten");
     assert!(matches!(forgotten, CoordinatorError::NotFound(m) if m.contains("register first")));
 }
 
@@ -325,7 +376,10 @@ async fn only_the_session_secret_proves_who_calls_and_it_never_shows() {
         assert!(matches!(refused, CoordinatorError::Unauthenticated(_)), "{refused}");
         assert!(matches!(s.release(&posing, &grant.lease_id, &[]).await, Err(CoordinatorError::Unauthenticated(_))));
         assert!(matches!(s.heartbeat(&posing, &[]), Err(CoordinatorError::Unauthenticated(_))));
-        assert!(matches!(s.lease(&posing, 1, Duration::ZERO).await, Err(CoordinatorError::Unauthenticated(_))));
+        assert!(matches!(
+            s.lease(&posing, LeaseSize::up_to(1), Duration::ZERO).await,
+            Err(CoordinatorError::Unauthenticated(_))
+        ));
     }
     // As itself, the attacker may not touch the victim's lease.
     let denied = s.submit(&attacker, &grant.lease_id, &results(&grant)).await.expect_err("another's lease");
@@ -380,7 +434,7 @@ async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
     let h = worker(&s, 1).await;
     drain(&s, &h).await;
     assert_eq!(snapshot_of(&s).await, expected, "genomes, lineage, fitness and history as if nobody lied");
-    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    let refused = s.lease(&liar, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("quarantined");
     assert!(matches!(&refused, CoordinatorError::PermissionDenied(m) if m.contains("quarantined")), "{refused}");
     assert!(s.verified_count() > 0);
 
@@ -475,7 +529,7 @@ async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
     s.submit(&liar, &grant.lease_id, &deflated).await.expect("plausible");
     let h = worker(&s, 1).await;
     drain(&s, &h).await;
-    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    let refused = s.lease(&liar, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("quarantined");
     assert!(matches!(refused, CoordinatorError::PermissionDenied(_)), "{refused}");
 
     let honest = scheduler(&dir.path().join("honest.db"), Duration::from_secs(30)).await;
@@ -503,7 +557,7 @@ async fn a_failed_task_goes_to_another_worker_and_fails_its_run_after_max_task_f
     s.release(&a, &grant.lease_id, &fail(&grant, "out of memory")).await.expect("release");
     // Worker a never gets that task again; the next worker does, first.
     let mut everything_else = Vec::new();
-    while let Some(grant) = s.lease(&a, 100, Duration::ZERO).await.expect("lease") {
+    while let Some(grant) = s.lease(&a, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease") {
         everything_else.push(grant);
     }
     let keys: Vec<EvalKey> = everything_else.iter().flat_map(|g| g.tasks.iter().map(|t| t.key)).collect();
@@ -524,7 +578,10 @@ async fn a_failed_task_goes_to_another_worker_and_fails_its_run_after_max_task_f
         "{failure}"
     );
     assert!(failure.len() < 1200, "a worker's reason is bounded: {} bytes", failure.len());
-    assert!(s.lease(&c, 100, Duration::ZERO).await.expect("lease").is_none(), "a failed run leases nothing");
+    assert!(
+        s.lease(&c, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease").is_none(),
+        "a failed run leases nothing"
+    );
     // The other results of the failed run are ignored, not errors.
     for grant in &everything_else {
         s.submit(&a, &grant.lease_id, &results(grant)).await.expect("late results of a failed run");
@@ -620,7 +677,7 @@ async fn a_generation_completes_even_if_the_submission_completing_it_is_dropped_
     assert!(dropped.is_err(), "the submission was cut short");
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     let next = loop {
-        if let Some(next) = s.lease(&w, 100, Duration::from_millis(50)).await.expect("lease") {
+        if let Some(next) = s.lease(&w, LeaseSize::up_to(100), Duration::from_millis(50)).await.expect("lease") {
             break next;
         }
         assert!(std::time::Instant::now() < deadline, "no later generation became leasable");
@@ -638,7 +695,7 @@ async fn drain_together(s: &Arc<Scheduler>, workers: &[(&WorkerSession, Answer<'
     loop {
         let mut progressed = false;
         for (worker, answer) in workers {
-            if let Ok(Some(grant)) = s.lease(worker, 1000, Duration::ZERO).await {
+            if let Ok(Some(grant)) = s.lease(worker, LeaseSize::up_to(1000), Duration::ZERO).await {
                 s.submit(worker, &grant.lease_id, &answer(&grant)).await.expect("submit");
                 progressed = true;
             }
@@ -689,9 +746,9 @@ async fn a_liar_is_caught_through_the_confirmations_it_is_asked_for_and_those_it
     };
     drain_together(&s, &[(&liar, &lies), (&h, &results)]).await;
     assert_eq!(snapshot_of(&s).await, expected, "genomes, lineage and history as if nobody lied");
-    let refused = s.lease(&liar, 1, Duration::ZERO).await.expect_err("quarantined");
+    let refused = s.lease(&liar, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("quarantined");
     assert!(matches!(&refused, CoordinatorError::PermissionDenied(m) if m.contains("quarantined")), "{refused}");
-    assert!(s.lease(&h, 1, Duration::ZERO).await.is_ok(), "the honest worker is not");
+    assert!(s.lease(&h, LeaseSize::up_to(1), Duration::ZERO).await.is_ok(), "the honest worker is not");
     let evidence: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM quarantines WHERE worker_id = ?")
         .bind(&liar.worker_id)
         .fetch_one(&s.store().pool)
@@ -709,7 +766,7 @@ async fn confirmations_left_unanswered_fall_back_to_the_coordinator_soon() {
     // The silent worker delivers once (so it counts as a worker that can be asked), then goes silent.
     let once = lease(&s, &silent, 1).await;
     s.submit(&silent, &once.lease_id, &results(&once)).await.expect("submit");
-    while let Some(grant) = s.lease(&busy, 100, Duration::ZERO).await.expect("lease") {
+    while let Some(grant) = s.lease(&busy, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease") {
         assert!(grant.tasks.iter().all(|t| t.key.genome.generation() == 0), "generation 0 waits");
         s.submit(&busy, &grant.lease_id, &results(&grant)).await.expect("submit");
     }
@@ -720,7 +777,7 @@ async fn confirmations_left_unanswered_fall_back_to_the_coordinator_soon() {
     s.tick();
     let deadline = std::time::Instant::now() + Duration::from_secs(10);
     let next = loop {
-        if let Some(next) = s.lease(&busy, 100, Duration::from_millis(50)).await.expect("lease") {
+        if let Some(next) = s.lease(&busy, LeaseSize::up_to(100), Duration::from_millis(50)).await.expect("lease") {
             break next;
         }
         assert!(std::time::Instant::now() < deadline, "the coordinator never took over");
@@ -742,7 +799,7 @@ async fn colluding_liars_that_confirm_each_other_never_reach_an_elite_or_the_bes
     };
     drain_together(&s, &[(&a, &lies), (&b, &lies), (&h, &results)]).await;
     for liar in [&a, &b] {
-        let refused = s.lease(liar, 1, Duration::ZERO).await.expect_err("quarantined");
+        let refused = s.lease(liar, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("quarantined");
         assert!(matches!(refused, CoordinatorError::PermissionDenied(_)), "{refused}");
     }
     let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
@@ -798,7 +855,10 @@ async fn a_run_begun_by_another_simulator_version_fails_at_start_instead_of_mixi
     let failure = run.failure.expect("a reason");
     assert!(failure.contains("started with simulator evoadapt-sim/0"), "{failure}");
     let w = worker(&s, 1).await;
-    assert!(s.lease(&w, 10, Duration::ZERO).await.expect("lease").is_none(), "nothing of it is leased");
+    assert!(
+        s.lease(&w, LeaseSize::up_to(10), Duration::ZERO).await.expect("lease").is_none(),
+        "nothing of it is leased"
+    );
 }
 
 #[tokio::test]

@@ -48,7 +48,10 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn lease(&self, request: Request<pb::LeaseRequest>) -> Result<Response<pb::LeaseResponse>, Status> {
         let r = request.into_inner();
         let caller = convert::caller_from(&r.worker_id, &r.session_secret)?;
-        let grant = self.scheduler.lease(&caller, r.max_tasks, Duration::from_millis(u64::from(r.wait_ms))).await?;
+        let grant = self
+            .scheduler
+            .lease(&caller, convert::lease_size_from(&r), Duration::from_millis(u64::from(r.wait_ms)))
+            .await?;
         Ok(Response::new(convert::lease_to(grant, self.lease_timeout_ms)))
     }
 

@@ -9,7 +9,7 @@ use evoadapt_proto::v1::worker_service_server::WorkerService;
 use proptest::prelude::*;
 
 use super::*;
-use crate::scheduler::SchedulerConfig;
+use crate::scheduler::{LeaseSize, SchedulerConfig};
 use crate::store::Store;
 
 struct Services {
@@ -51,7 +51,7 @@ async fn services() -> Services {
         .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None)
         .await
         .expect("register");
-    let grant = scheduler.lease(&session, 2, Duration::ZERO).await.expect("lease").expect("work");
+    let grant = scheduler.lease(&session, LeaseSize::up_to(2), Duration::ZERO).await.expect("lease").expect("work");
     Services {
         workers: WorkerApi::new(scheduler.clone(), Duration::from_secs(600)),
         campaigns: CampaignApi::new(
@@ -235,7 +235,7 @@ proptest! {
                 .collect();
             answered(s.workers.submit(Request::new(pb::SubmitRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), lease_id: lease.clone(), results })).await);
             answered(s.workers.heartbeat(Request::new(pb::HeartbeatRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), lease_ids: vec![lease.clone()] })).await);
-            answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), max_tasks: max_tasks % 3, wait_ms: 0 })).await);
+            answered(s.workers.lease(Request::new(pb::LeaseRequest { worker_id: worker.clone(), session_secret: session_secret.clone(), max_tasks: max_tasks % 3, wait_ms: 0, min_tasks: max_tasks.rotate_left(16) })).await);
             if lease != s.lease_id {
                 let failures = failures
                     .into_iter()

@@ -92,6 +92,16 @@ pub struct NewRun {
     pub sim_version: String,
 }
 
+impl WriteOp {
+    /// Evaluation results it stores: what the writer's backlog is counted in.
+    pub fn evaluation_rows(&self) -> usize {
+        match self {
+            WriteOp::InsertEvaluations(rows) => rows.len(),
+            _ => 0,
+        }
+    }
+}
+
 /// One write, applied inside a transaction with the others of its batch.
 #[derive(Debug, Clone)]
 pub enum WriteOp {

@@ -7,17 +7,22 @@
 //! rather than go on with memory that the database does not back (crash-only; a restart rebuilds memory
 //! from what was committed).
 
+use std::sync::Arc;
+use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::{Duration, Instant};
 
-use tokio::sync::{mpsc, oneshot};
+use tokio::sync::{Notify, mpsc, oneshot};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::RunId;
 use crate::stop::Stopper;
 use crate::store::write::{GenerationRows, NewRun, WriteConnection, WriteOp};
 
-/// Most queued commands committed in one transaction.
+/// Most queued commands committed in one transaction…
 const MAX_BATCH: usize = 512;
+/// …and about the most evaluation results: a backlog is committed in parts, so that the scheduler
+/// leases again (when it falls below [`MAX_BACKLOG`]) while the writer still has work queued.
+const MAX_BATCH_ROWS: usize = MAX_BACKLOG / 4;
 
 /// How often a long-running writer checkpoints the WAL into the database file.
 const CHECKPOINT_EVERY: Duration = Duration::from_secs(60);
@@ -51,7 +56,21 @@ enum Command {
 #[derive(Debug, Clone)]
 pub struct WriterHandle {
     commands: mpsc::UnboundedSender<Command>,
+    backlog: Arc<Backlog>,
 }
+
+/// Evaluation results queued and not yet committed, and the signal that their number fell below
+/// [`MAX_BACKLOG`].
+#[derive(Debug, Default)]
+struct Backlog {
+    rows: AtomicUsize,
+    drained: Notify,
+}
+
+/// Evaluation results queued for the database, not yet committed, beyond which the scheduler leases no
+/// new work (about half a second of the writer's work on a slow machine): see
+/// [`WriterHandle::is_backlogged`].
+pub const MAX_BACKLOG: usize = 16_384;
 
 impl std::fmt::Debug for Command {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
@@ -70,15 +89,33 @@ fn writer_stopped() -> CoordinatorError {
 impl WriterHandle {
     /// Queues writes without waiting for them; they are committed in queue order.
     pub fn queue(&self, ops: Vec<WriteOp>) {
-        // If the writer is gone the coordinator is stopping; the next acknowledged write reports it.
-        let _ = self.commands.send(Command::Write { ops, ack: None });
+        self.enqueue(ops, None);
     }
 
     /// Queues writes; the returned receiver answers once they are committed.
     pub fn send(&self, ops: Vec<WriteOp>) -> Pending {
         let (tx, rx) = oneshot::channel();
-        let _ = self.commands.send(Command::Write { ops, ack: Some(tx) });
+        self.enqueue(ops, Some(tx));
         rx
+    }
+
+    fn enqueue(&self, ops: Vec<WriteOp>, ack: Option<oneshot::Sender<Result<()>>>) {
+        self.backlog.rows.fetch_add(ops.iter().map(WriteOp::evaluation_rows).sum(), Ordering::Relaxed);
+        // If the writer is gone the coordinator is stopping; the next acknowledged write reports it.
+        let _ = self.commands.send(Command::Write { ops, ack });
+    }
+
+    /// Whether [`MAX_BACKLOG`] evaluation results wait for their commit. The scheduler leases no new work
+    /// then, so that workers wait for a lease rather than for their results' commit, and memory holds a
+    /// bounded queue instead of everything a thousand workers can deliver faster than the disk takes it.
+    pub fn is_backlogged(&self) -> bool {
+        self.backlog.rows.load(Ordering::Relaxed) >= MAX_BACKLOG
+    }
+
+    /// Resolves once a commit takes the backlog below [`MAX_BACKLOG`] (enable it before checking
+    /// [`WriterHandle::is_backlogged`], so that the signal is not missed in between).
+    pub fn drained(&self) -> tokio::sync::futures::Notified<'_> {
+        self.backlog.drained.notified()
     }
 
     /// Waits for a queued write's commit.
@@ -111,11 +148,17 @@ impl WriterHandle {
 /// Starts the writer task on `connection`; it stops the coordinator through `stopper` if a write fails.
 pub fn spawn(connection: WriteConnection, stopper: Stopper) -> WriterHandle {
     let (commands, receiver) = mpsc::unbounded_channel();
-    tokio::spawn(run(connection, receiver, stopper));
-    WriterHandle { commands }
+    let backlog = Arc::new(Backlog::default());
+    tokio::spawn(run(connection, receiver, stopper, backlog.clone()));
+    WriterHandle { commands, backlog }
 }
 
-async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedReceiver<Command>, stopper: Stopper) {
+async fn run(
+    mut connection: WriteConnection,
+    mut commands: mpsc::UnboundedReceiver<Command>,
+    stopper: Stopper,
+    backlog: Arc<Backlog>,
+) {
     let mut last_checkpoint = Instant::now();
     let mut next: Option<Command> = None;
     loop {
@@ -145,9 +188,11 @@ async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedRecei
                 let mut ops = ops;
                 let mut acks: Vec<_> = ack.into_iter().collect();
                 // Take whatever else is queued, up to a campaign creation, which commits on its own.
-                while acks.len() < MAX_BATCH {
+                let mut rows: usize = ops.iter().map(WriteOp::evaluation_rows).sum();
+                while acks.len() < MAX_BATCH && rows < MAX_BATCH_ROWS {
                     match commands.try_recv() {
                         Ok(Command::Write { ops: more, ack }) => {
+                            rows += more.iter().map(WriteOp::evaluation_rows).sum::<usize>();
                             ops.extend(more);
                             acks.extend(ack);
                         }
@@ -159,6 +204,11 @@ async fn run(mut connection: WriteConnection, mut commands: mpsc::UnboundedRecei
                     }
                 }
                 let result = if ops.is_empty() { Ok(()) } else { connection.write(&ops).await };
+                if backlog.rows.fetch_sub(rows, Ordering::Relaxed) >= MAX_BACKLOG
+                    && backlog.rows.load(Ordering::Relaxed) < MAX_BACKLOG
+                {
+                    backlog.drained.notify_waiters();
+                }
                 match result {
                     Ok(()) => {
                         for ack in acks {
