@@ -230,9 +230,7 @@ impl Scheduler {
             if let Some(lease) = state.leases.remove(lease_id)
                 && !lease.expired
             {
-                if lease.is_open() {
-                    state.close(lease_id, lease.granted);
-                }
+                state.close(lease_id, lease.granted);
                 requeue(&mut state, &lease.tasks);
                 self.work_available.notify_waiters();
             }

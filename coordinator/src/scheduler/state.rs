@@ -375,7 +375,8 @@ impl State {
         self.leases.insert(id, lease);
     }
 
-    /// Takes a lease that was delivered, expired or given back off the open ones.
+    /// Takes a lease that was delivered, expired or given back off the open ones (if it is still among
+    /// them: closing twice is harmless).
     pub fn close(&mut self, id: &str, granted: Instant) {
         self.open_leases.remove(&(granted, id.to_owned()));
     }

@@ -158,12 +158,9 @@ fn record_delivery(state: &mut State, worker_id: &str, lease_id: &str, granted: 
         && lease.delivered_at.is_none()
     {
         lease.delivered_at = Some(Instant::now());
-        let was_open = !lease.expired;
         let seconds = granted.elapsed().as_secs_f64();
         state.lease_seconds = Some(state.lease_seconds.map_or(seconds, |s| 0.8 * s + 0.2 * seconds));
-        if was_open {
-            state.close(lease_id, granted);
-        }
+        state.close(lease_id, granted);
     }
     if accepted > 0
         && let Some(worker) = state.workers.get_mut(worker_id)
