@@ -224,7 +224,8 @@ struct NextGeneration {
 /// Confirms what matters of a complete generation and, if everything holds, breeds the next one: a pure
 /// function of the generation (and the run's configuration), so where and when it runs changes nothing.
 fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
-    let verify::Checked { confirmed, contradicted, disputes } = verify::check(finished)?;
+    let fitness = finished.fitness();
+    let verify::Checked { confirmed, contradicted, disputes } = verify::check(finished, &fitness)?;
     let checked = confirmed.len() + contradicted.len();
     if !contradicted.is_empty() {
         return Ok(Outcome { checked, confirmed, contradicted, disputes, advance: None });
@@ -232,9 +233,9 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
     let parents: Vec<Parent> = finished
         .genomes
         .iter()
-        .map(|(id, genome)| Parent { id: *id, genome: *genome, fitness: finished.fitness(*id) })
+        .zip(&fitness)
+        .map(|(&(id, genome), &(_, fitness))| Parent { id, genome, fitness })
         .collect();
-    let fitness: Vec<(GenomeId, f64)> = parents.iter().map(|p| (p.id, p.fitness)).collect();
     let summary = GenerationSummary::of(finished.generation, &fitness);
     let next = finished.generation + 1;
     let last = next >= finished.config.ga.generations;

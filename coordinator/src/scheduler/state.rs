@@ -168,12 +168,20 @@ impl RunState {
         self.genomes.len() * self.config.scenarios_per_genome as usize
     }
 
-    /// A genome's fitness: the run's aggregate (by default the mean) of its K results, all of which
-    /// must be known.
-    pub fn fitness(&self, genome: GenomeId) -> f64 {
+    /// Every genome's fitness, in population order: the run's aggregate (by default the mean) of its K
+    /// results, all of which must be known. Computed once per use and passed on, since a generation
+    /// of many genomes costs a hash lookup per result.
+    pub fn fitness(&self) -> Vec<(GenomeId, f64)> {
         let k = self.config.scenarios_per_genome;
-        let mut fitnesses: Vec<f64> = (0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness).collect();
-        self.config.fitness_aggregate.of(&mut fitnesses)
+        let mut results = Vec::with_capacity(k as usize);
+        self.genomes
+            .iter()
+            .map(|&(genome, _)| {
+                results.clear();
+                results.extend((0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness));
+                (genome, self.config.fitness_aggregate.of(&mut results))
+            })
+            .collect()
     }
 
     /// Whether every evaluation of the generation has a result.

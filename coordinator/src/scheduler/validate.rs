@@ -37,8 +37,7 @@ pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<O
     if policy.scenarios == 0 {
         return Ok(None);
     }
-    let mut ranked = fitness.to_vec();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
+    let ranked = super::verify::ranked(fitness);
     // Identical genes score identically, so each is validated once (elites and unchanged copies repeat).
     let mut candidates: Vec<(GenomeId, Genome, f64)> = Vec::new();
     for (id, training) in ranked {

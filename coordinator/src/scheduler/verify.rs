@@ -18,7 +18,7 @@ use std::time::Instant;
 use evoadapt_sim::{Metrics, PreparedScenario};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, REUSED, RunId, RunStatus, VERIFIER};
+use crate::model::{EvalKey, GenomeId, REUSED, RunId, RunStatus, VERIFIER};
 use crate::scheduler::Scheduler;
 use crate::scheduler::state::{Confirmation, RunState, State};
 use crate::store::WriteOp;
@@ -38,24 +38,31 @@ fn spot_checked(run_seed: u64, key: EvalKey, fraction: f64) -> bool {
 }
 
 /// The results of `run`'s complete generation to check now: every unconfirmed result of its best
-/// `elites + top_extra` genomes (by mean fitness, ties by population order, as selection ranks them),
-/// then the spot checks.
-fn to_check(run: &RunState) -> Vec<EvalKey> {
+/// `elites + top_extra` genomes (by `fitness`, the run's [`RunState::fitness`], ranked as selection ranks
+/// them), then the spot checks; and the elites' results among all, which the coordinator confirms itself.
+fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let policy = run.config.verification;
-    let top = (run.config.ga.elites + policy.top_extra) as usize;
-    let elites = elite_keys(run);
-    let mut keys = best_keys(run, top);
+    let k = run.config.scenarios_per_genome;
+    let ranked = ranked(fitness);
+    let results_of_best = |count: usize| {
+        ranked.iter().take(count).flat_map(move |&(genome, _)| (0..k).map(move |scenario| EvalKey { genome, scenario }))
+    };
+    let elites: HashSet<EvalKey> = results_of_best(run.config.ga.elites as usize).collect();
+    let mut keys: Vec<EvalKey> = results_of_best((run.config.ga.elites + policy.top_extra) as usize).collect();
     let chosen: HashSet<EvalKey> = keys.iter().copied().collect();
     keys.extend(
         run.keys().filter(|key| !chosen.contains(key) && spot_checked(run.config.seed, *key, policy.spot_fraction)),
     );
     keys.retain(|key| needs_check(run, &elites, *key));
-    keys
+    ToCheck { elites, keys }
 }
 
-/// The elites' results: the coordinator's to confirm, whoever else has.
-fn elite_keys(run: &RunState) -> HashSet<EvalKey> {
-    best_keys(run, run.config.ga.elites as usize).into_iter().collect()
+/// What [`to_check`] picked.
+struct ToCheck {
+    /// The elites' results: the coordinator's to confirm, whoever else has.
+    elites: HashSet<EvalKey>,
+    /// The results to check, in the order picked.
+    keys: Vec<EvalKey>,
 }
 
 /// Whether a result still needs a check: an elite's until the coordinator confirmed it (elites carry
@@ -65,18 +72,11 @@ fn needs_check(run: &RunState, elites: &HashSet<EvalKey>, key: EvalKey) -> bool 
     if elites.contains(&key) { !run.verified.contains(&key) } else { !run.confirmed.contains(&key) }
 }
 
-/// Every result of the generation's best `count` genomes (by mean fitness, ties by population order, as
-/// selection ranks them).
-fn best_keys(run: &RunState, count: usize) -> Vec<EvalKey> {
-    let k = run.config.scenarios_per_genome;
-    let mut ranked: Vec<(usize, f64)> =
-        run.genomes.iter().enumerate().map(|(i, (id, _))| (i, run.fitness(*id))).collect();
+/// Genomes by fitness, best first, ties by genome id — population order — as selection ranks them.
+pub(super) fn ranked(fitness: &[(GenomeId, f64)]) -> Vec<(GenomeId, f64)> {
+    let mut ranked = fitness.to_vec();
     ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
     ranked
-        .iter()
-        .take(count)
-        .flat_map(|(i, _)| (0..k).map(move |scenario| EvalKey { genome: run.genomes[*i].0, scenario }))
-        .collect()
 }
 
 /// What evaluating a generation's results again found.
@@ -93,7 +93,7 @@ pub(super) struct Checked {
 /// Evaluates again, itself, the results of a complete generation that must be confirmed before they can
 /// matter and are not confirmed yet, and every disputed one (see the module doc). Pure, so it runs
 /// without the scheduler's lock.
-pub(super) fn check(run: &RunState) -> Result<Checked> {
+pub(super) fn check(run: &RunState, fitness: &[(GenomeId, f64)]) -> Result<Checked> {
     let mut checked = Checked::default();
     if !run.config.verification.enabled {
         return Ok(checked);
@@ -112,8 +112,7 @@ pub(super) fn check(run: &RunState) -> Result<Checked> {
         };
         scenario.evaluate(genome).map_err(|e| CoordinatorError::Server(e.to_string()))
     };
-    let elites = elite_keys(run);
-    let mut keys = to_check(run);
+    let ToCheck { elites, mut keys } = to_check(run, fitness);
     keys.extend(run.disputed.keys().copied());
     keys.sort_unstable();
     keys.dedup();
@@ -162,9 +161,9 @@ impl Scheduler {
             return run.awaiting_confirmations(now, patience);
         }
         // The elites' results are the coordinator's to confirm (see `needs_check`).
-        let elites = elite_keys(run);
+        let ToCheck { elites, keys } = to_check(run, &run.fitness());
         let mut asked = Vec::new();
-        for key in to_check(run) {
+        for key in keys {
             if run.disputed.contains_key(&key) || elites.contains(&key) {
                 continue;
             }
