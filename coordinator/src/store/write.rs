@@ -2,6 +2,7 @@
 //! read-write connection ([`WriteConnection`]) that the writer task owns.
 
 use std::path::Path;
+use std::sync::LazyLock;
 
 use evoadapt_sim::{Genome, Metrics};
 use sqlx::sqlite::SqliteConnection;
@@ -320,19 +321,17 @@ async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> 
     insert_scenarios(&mut *tx, &rows.scenarios).await?;
     // Multi-row statements: the sqlite driver runs each statement on its own thread, so one statement per
     // row would cost two context switches per row.
-    for chunk in rows.genomes.chunks(ROWS_PER_STATEMENT) {
-        let mut q = QueryBuilder::<Sqlite>::new(format!(
-            "INSERT INTO genomes (id, run_id, generation, idx, {}, operator, parent1, parent2) ",
-            *GENE_COLUMNS
-        ));
-        q.push_values(chunk, |mut row, g| {
-            row.push_bind(g.id).push_bind(rows.run_id).push_bind(rows.generation).push_bind(g.id.index());
+    for chunk in statement_chunks(&rows.genomes) {
+        let sql = INSERT_GENOMES.text(chunk.len());
+        let mut q = sqlx::query(&sql);
+        for g in chunk {
+            q = q.bind(g.id).bind(rows.run_id).bind(rows.generation).bind(g.id.index());
             for gene in g.genome.to_array() {
-                row.push_bind(gene);
+                q = q.bind(gene);
             }
-            row.push_bind(g.operator).push_bind(g.parents.first().copied()).push_bind(g.parents.get(1).copied());
-        });
-        q.build().execute(&mut *tx).await?;
+            q = q.bind(g.operator).bind(g.parents.first().copied()).bind(g.parents.get(1).copied());
+        }
+        q.execute(&mut *tx).await?;
     }
     Ok(())
 }
@@ -376,19 +375,71 @@ fn push_metrics<'q>(row: &mut sqlx::query_builder::Separated<'_, 'q, Sqlite, &'s
 
 async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[&EvaluationRow]) -> Result<()> {
     for chunk in statement_chunks(rows) {
-        let mut q = QueryBuilder::<Sqlite>::new(format!(
-            "INSERT INTO evaluations (genome_id, scenario_index, scenario_hash, {}, worker_id, attempt) ",
-            *METRIC_COLUMNS
-        ));
-        q.push_values(chunk, |mut row, e| {
-            row.push_bind(e.genome_id).push_bind(e.scenario_index).push_bind(&e.scenario_hash);
-            push_metrics(&mut row, &e.metrics);
-            row.push_bind(&e.worker_id).push_bind(e.attempt);
-        });
-        q.build().execute(&mut *tx).await?;
+        let sql = INSERT_EVALUATIONS.text(chunk.len());
+        let mut q = sqlx::query(&sql);
+        for e in chunk {
+            q = q.bind(e.genome_id).bind(e.scenario_index).bind(e.scenario_hash.as_str());
+            for value in e.metrics.numbers() {
+                q = q.bind(value);
+            }
+            q = q.bind(e.metrics.stop.name()).bind(e.worker_id.as_str()).bind(e.attempt);
+        }
+        q.execute(&mut *tx).await?;
     }
     Ok(())
 }
+
+/// The texts of a multi-row `INSERT`, built once for every row count [`statement_chunks`] makes:
+/// formatting the thousands of placeholders of each statement anew (as `QueryBuilder` does) took a
+/// few percent of a busy coordinator's CPU. The values are bound in column order.
+struct InsertTexts {
+    head: String,
+    row: String,
+    texts: Vec<(usize, String)>,
+}
+
+impl InsertTexts {
+    fn new(table: &str, columns: &str) -> Self {
+        let head = format!("INSERT INTO {table} ({columns}) VALUES ");
+        let row = format!("({})", vec!["?"; columns.split(',').count()].join(", "));
+        let mut texts = InsertTexts { head, row, texts: Vec::new() };
+        texts.texts = (0..=ROWS_PER_STATEMENT.ilog2())
+            .map(|k| 1 << k)
+            .filter(|&len| len < ROWS_PER_STATEMENT)
+            .chain([ROWS_PER_STATEMENT])
+            .map(|len| (len, texts.build(len)))
+            .collect();
+        texts
+    }
+
+    fn build(&self, rows: usize) -> String {
+        format!("{}{}", self.head, vec![self.row.as_str(); rows].join(", "))
+    }
+
+    /// The text for `rows` rows: built before for the counts [`statement_chunks`] makes.
+    fn text(&self, rows: usize) -> std::borrow::Cow<'_, str> {
+        match self.texts.iter().find(|(len, _)| *len == rows) {
+            Some((_, text)) => text.as_str().into(),
+            None => self.build(rows).into(),
+        }
+    }
+
+    #[cfg(test)]
+    fn is_built(&self, rows: usize) -> bool {
+        self.texts.iter().any(|(len, _)| *len == rows)
+    }
+}
+
+static INSERT_EVALUATIONS: LazyLock<InsertTexts> = LazyLock::new(|| {
+    InsertTexts::new(
+        "evaluations",
+        &format!("genome_id, scenario_index, scenario_hash, {}, worker_id, attempt", *METRIC_COLUMNS),
+    )
+});
+
+static INSERT_GENOMES: LazyLock<InsertTexts> = LazyLock::new(|| {
+    InsertTexts::new("genomes", &format!("id, run_id, generation, idx, {}, operator, parent1, parent2", *GENE_COLUMNS))
+});
 
 async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
     match op {
@@ -603,11 +654,11 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
 mod tests {
     use proptest::prelude::*;
 
-    use super::{ROWS_PER_STATEMENT, statement_chunks};
+    use super::{INSERT_EVALUATIONS, INSERT_GENOMES, ROWS_PER_STATEMENT, statement_chunks};
 
     proptest! {
         /// Any number of rows is covered in order, by chunks of at most eleven sizes, so that every
-        /// statement's text is one the connection has prepared before.
+        /// statement's text is one the connection has prepared before, and built once.
         #[test]
         fn statement_chunks_cover_the_rows_in_order_with_few_sizes(len in 0usize..5000) {
             let rows: Vec<usize> = (0..len).collect();
@@ -618,6 +669,7 @@ mod tests {
             }
             for chunk in &chunks {
                 prop_assert!(chunk.len() == ROWS_PER_STATEMENT || (chunk.len().is_power_of_two() && chunk.len() < ROWS_PER_STATEMENT));
+                prop_assert!(INSERT_EVALUATIONS.is_built(chunk.len()) && INSERT_GENOMES.is_built(chunk.len()));
             }
             prop_assert!(chunks.len() <= len / ROWS_PER_STATEMENT + 10);
         }
