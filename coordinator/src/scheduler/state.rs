@@ -148,7 +148,14 @@ impl RunState {
             disputed: HashMap::new(),
             config,
         };
+        // The maps that end up holding every result of the generation are sized for it once, rather than
+        // rehashed as they grow (which showed in profiles of generations of thousands of genomes).
+        let tasks = run.task_count();
+        run.done.reserve(tasks.saturating_sub(run.done.len()));
+        run.producers.reserve(tasks);
+        run.attempts.reserve(tasks);
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
+        run.queued.reserve(keys.len());
         for key in keys {
             run.queued.insert(key);
             run.pending.push_back(key);
