@@ -36,6 +36,24 @@ fn cpu_ticks(pid: u32) -> u64 {
     fields[11].parse::<u64>().expect("utime") + fields[12].parse::<u64>().expect("stime")
 }
 
+/// Waits (up to 30 s) for a 2-s window in which process `pid` uses less than 20 clock ticks of CPU, and
+/// fails naming `what` and every window's use otherwise. A worker that still finishes the work in hand
+/// — which takes longer on a slow or loaded machine than a fixed pause allows for — settles into such a
+/// window; one that spins never does.
+fn assert_settles_without_spinning(pid: u32, what: &str) {
+    let mut used = Vec::new();
+    while used.len() < 15 {
+        let before = cpu_ticks(pid);
+        std::thread::sleep(Duration::from_secs(2));
+        let ticks = cpu_ticks(pid) - before;
+        if ticks < 20 {
+            return;
+        }
+        used.push(ticks);
+    }
+    panic!("{what} used {used:?} ticks of CPU in successive 2-s windows, never less than 20");
+}
+
 #[test]
 fn coordinator_killed_at_twenty_points_loses_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -178,23 +196,16 @@ fn workers_wait_for_an_unreachable_coordinator_without_spinning() {
     let listen = free_port();
     let url = format!("http://{listen}");
     let early = start_worker(&url, 1, &[]);
-    std::thread::sleep(Duration::from_millis(1500));
-    let before = cpu_ticks(early.child.id());
-    std::thread::sleep(Duration::from_secs(2));
-    let used = cpu_ticks(early.child.id()) - before;
-    assert!(used < 20, "a waiting worker used {used} ticks of CPU in 2 s");
+    assert_settles_without_spinning(early.child.id(), "a worker waiting for a coordinator");
 
     let db = dir.path().join("late.db");
     let mut coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
     submit(&url, dir.path(), SMALL_CAMPAIGN);
     wait_until(Duration::from_secs(60), "progress", || evaluation_stats(&db).0 > 0);
     coordinator.proc.kill();
-    // The worker first finishes the batch in hand (about half a second of work), then waits.
-    std::thread::sleep(Duration::from_millis(1500));
-    let before = cpu_ticks(early.child.id());
-    std::thread::sleep(Duration::from_secs(2));
-    let used = cpu_ticks(early.child.id()) - before;
-    assert!(used < 20, "a worker waiting for a restart used {used} ticks of CPU in 2 s");
+    // The worker first finishes the batch in hand (about half a second of work on an idle machine), then
+    // waits.
+    assert_settles_without_spinning(early.child.id(), "a worker waiting for a restart");
     let _coordinator = start_coordinator(&db, &listen, &["--lease-timeout-ms", "1000"]);
     wait_until(Duration::from_secs(90), "the campaign to finish after the restart", || all_finished(&db));
     let (stored, distinct, _) = evaluation_stats(&db);
