@@ -5,7 +5,7 @@ use std::path::Path;
 use std::sync::LazyLock;
 
 use evoadapt_sim::{Genome, Metrics};
-use sqlx::sqlite::SqliteConnection;
+use sqlx::sqlite::{SqliteArguments, SqliteConnection};
 use sqlx::{Connection, QueryBuilder, Sqlite};
 
 use crate::error::{CoordinatorError, Result};
@@ -319,21 +319,18 @@ impl WriteConnection {
 
 async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> Result<()> {
     insert_scenarios(&mut *tx, &rows.scenarios).await?;
-    // Multi-row statements: the sqlite driver runs each statement on its own thread, so one statement per
-    // row would cost two context switches per row.
-    for chunk in statement_chunks(&rows.genomes) {
-        let sql = INSERT_GENOMES.text(chunk.len());
-        let mut q = sqlx::query(&sql);
-        for g in chunk {
-            q = q.bind(g.id).bind(rows.run_id).bind(rows.generation).bind(g.id.index());
-            for gene in g.genome.to_array() {
-                q = q.bind(gene);
-            }
-            q = q.bind(g.operator).bind(g.parents.first().copied()).bind(g.parents.get(1).copied());
-        }
-        q.execute(&mut *tx).await?;
-    }
-    Ok(())
+    INSERT_GENOMES
+        .insert(tx, &rows.genomes, |q, g| {
+            let q = q.bind(g.id).bind(rows.run_id).bind(rows.generation).bind(g.id.index());
+            g.genome
+                .to_array()
+                .into_iter()
+                .fold(q, |q, gene| q.bind(gene))
+                .bind(g.operator)
+                .bind(g.parents.first().copied())
+                .bind(g.parents.get(1).copied())
+        })
+        .await
 }
 
 /// Stores (hash, canonical JSON) scenario rows that are not stored yet.
@@ -365,68 +362,61 @@ fn statement_chunks<T>(rows: &[T]) -> impl Iterator<Item = &[T]> {
     })
 }
 
-/// Binds the values of [`METRIC_COLUMNS`] (every numeric metric, then the stop reason) to a row.
-fn push_metrics<'q>(row: &mut sqlx::query_builder::Separated<'_, 'q, Sqlite, &'static str>, metrics: &Metrics) {
-    for value in metrics.numbers() {
-        row.push_bind(value);
-    }
-    row.push_bind(metrics.stop.name());
+/// A statement with its values bound so far.
+type BoundQuery<'q> = sqlx::query::Query<'q, Sqlite, SqliteArguments<'q>>;
+
+/// Binds the values of [`METRIC_COLUMNS`] (every numeric metric, then the stop reason).
+fn bind_metrics<'q>(q: BoundQuery<'q>, metrics: &Metrics) -> BoundQuery<'q> {
+    metrics.numbers().into_iter().fold(q, |q, value| q.bind(value)).bind(metrics.stop.name())
 }
 
 async fn insert_evaluations(tx: &mut SqliteConnection, rows: &[&EvaluationRow]) -> Result<()> {
-    for chunk in statement_chunks(rows) {
-        let sql = INSERT_EVALUATIONS.text(chunk.len());
-        let mut q = sqlx::query(&sql);
-        for e in chunk {
-            q = q.bind(e.genome_id).bind(e.scenario_index).bind(e.scenario_hash.as_str());
-            for value in e.metrics.numbers() {
-                q = q.bind(value);
-            }
-            q = q.bind(e.metrics.stop.name()).bind(e.worker_id.as_str()).bind(e.attempt);
-        }
-        q.execute(&mut *tx).await?;
-    }
-    Ok(())
+    INSERT_EVALUATIONS
+        .insert(tx, rows, |q, e| {
+            let q = q.bind(e.genome_id).bind(e.scenario_index).bind(e.scenario_hash.as_str());
+            bind_metrics(q, &e.metrics).bind(e.worker_id.as_str()).bind(e.attempt)
+        })
+        .await
 }
 
-/// The texts of a multi-row `INSERT`, built once for every row count [`statement_chunks`] makes:
-/// formatting the thousands of placeholders of each statement anew (as `QueryBuilder` does) took a
-/// few percent of a busy coordinator's CPU. The values are bound in column order.
+/// A multi-row `INSERT` whose texts are built once, for every row count [`statement_chunks`] makes:
+/// formatting the thousands of placeholders of each statement anew (as `QueryBuilder` does) took a few
+/// percent of a busy coordinator's CPU. Multi-row, because the sqlite driver runs each statement on its
+/// own thread, so one statement per row would cost two context switches per row.
 struct InsertTexts {
-    head: String,
-    row: String,
     texts: Vec<(usize, String)>,
 }
 
 impl InsertTexts {
     fn new(table: &str, columns: &str) -> Self {
-        let head = format!("INSERT INTO {table} ({columns}) VALUES ");
         let row = format!("({})", vec!["?"; columns.split(',').count()].join(", "));
-        let mut texts = InsertTexts { head, row, texts: Vec::new() };
-        texts.texts = (0..=ROWS_PER_STATEMENT.ilog2())
+        let texts = (0..=ROWS_PER_STATEMENT.ilog2())
             .map(|k| 1 << k)
             .filter(|&len| len < ROWS_PER_STATEMENT)
             .chain([ROWS_PER_STATEMENT])
-            .map(|len| (len, texts.build(len)))
+            .map(|len| (len, format!("INSERT INTO {table} ({columns}) VALUES {}", vec![row.as_str(); len].join(", "))))
             .collect();
-        texts
+        InsertTexts { texts }
     }
 
-    fn build(&self, rows: usize) -> String {
-        format!("{}{}", self.head, vec![self.row.as_str(); rows].join(", "))
-    }
-
-    /// The text for `rows` rows: built before for the counts [`statement_chunks`] makes.
-    fn text(&self, rows: usize) -> std::borrow::Cow<'_, str> {
-        match self.texts.iter().find(|(len, _)| *len == rows) {
-            Some((_, text)) => text.as_str().into(),
-            None => self.build(rows).into(),
+    /// Inserts `rows`, `bind` binding each row's values in column order.
+    async fn insert<'q, T>(
+        &'q self,
+        tx: &mut SqliteConnection,
+        rows: &'q [T],
+        bind: impl Fn(BoundQuery<'q>, &'q T) -> BoundQuery<'q>,
+    ) -> Result<()> {
+        for chunk in statement_chunks(rows) {
+            let sql = self.text(chunk.len()).ok_or_else(|| {
+                CoordinatorError::Server(format!("no statement text for {} rows (statement_chunks)", chunk.len()))
+            })?;
+            chunk.iter().fold(sqlx::query(sql), &bind).execute(&mut *tx).await?;
         }
+        Ok(())
     }
 
-    #[cfg(test)]
-    fn is_built(&self, rows: usize) -> bool {
-        self.texts.iter().any(|(len, _)| *len == rows)
+    fn text(&self, rows: usize) -> Option<&str> {
+        self.texts.iter().find(|(len, _)| *len == rows).map(|(_, text)| text.as_str())
     }
 }
 
@@ -439,6 +429,10 @@ static INSERT_EVALUATIONS: LazyLock<InsertTexts> = LazyLock::new(|| {
 
 static INSERT_GENOMES: LazyLock<InsertTexts> = LazyLock::new(|| {
     InsertTexts::new("genomes", &format!("id, run_id, generation, idx, {}, operator, parent1, parent2", *GENE_COLUMNS))
+});
+
+static INSERT_VALIDATIONS: LazyLock<InsertTexts> = LazyLock::new(|| {
+    InsertTexts::new("validations", &format!("run_id, genome_id, scenario_index, scenario_hash, {}", *METRIC_COLUMNS))
 });
 
 async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
@@ -496,20 +490,12 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
         }
         WriteOp::RecordValidation { run_id, scenarios, rows, chosen, fitness } => {
             insert_scenarios(&mut *tx, scenarios).await?;
-            for chunk in rows.chunks(ROWS_PER_STATEMENT) {
-                let mut q = QueryBuilder::<Sqlite>::new(format!(
-                    "INSERT INTO validations (run_id, genome_id, scenario_index, scenario_hash, {}) ",
-                    *METRIC_COLUMNS
-                ));
-                q.push_values(chunk, |mut row, v| {
-                    row.push_bind(run_id)
-                        .push_bind(v.genome_id)
-                        .push_bind(v.scenario_index)
-                        .push_bind(&v.scenario_hash);
-                    push_metrics(&mut row, &v.metrics);
-                });
-                q.build().execute(&mut *tx).await?;
-            }
+            INSERT_VALIDATIONS
+                .insert(tx, rows, |q, v| {
+                    let q = q.bind(run_id).bind(v.genome_id).bind(v.scenario_index).bind(v.scenario_hash.as_str());
+                    bind_metrics(q, &v.metrics)
+                })
+                .await?;
             sqlx::query("UPDATE runs SET validated_genome_id = ?, validation_fitness = ? WHERE id = ?")
                 .bind(chosen)
                 .bind(fitness)
@@ -654,7 +640,7 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
 mod tests {
     use proptest::prelude::*;
 
-    use super::{INSERT_EVALUATIONS, INSERT_GENOMES, ROWS_PER_STATEMENT, statement_chunks};
+    use super::{INSERT_EVALUATIONS, INSERT_GENOMES, INSERT_VALIDATIONS, ROWS_PER_STATEMENT, statement_chunks};
 
     proptest! {
         /// Any number of rows is covered in order, by chunks of at most eleven sizes, so that every
@@ -669,7 +655,9 @@ mod tests {
             }
             for chunk in &chunks {
                 prop_assert!(chunk.len() == ROWS_PER_STATEMENT || (chunk.len().is_power_of_two() && chunk.len() < ROWS_PER_STATEMENT));
-                prop_assert!(INSERT_EVALUATIONS.is_built(chunk.len()) && INSERT_GENOMES.is_built(chunk.len()));
+                for texts in [&*INSERT_EVALUATIONS, &*INSERT_GENOMES, &*INSERT_VALIDATIONS] {
+                    prop_assert!(texts.text(chunk.len()).is_some());
+                }
             }
             prop_assert!(chunks.len() <= len / ROWS_PER_STATEMENT + 10);
         }
