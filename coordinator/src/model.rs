@@ -70,6 +70,16 @@ pub struct EvalKey {
     pub scenario: u32,
 }
 
+/// The hasher of the coordinator's per-evaluation maps. Each result passes through several of them
+/// (known results, producers, attempts, the queue), so the standard SipHash was 4 % of the coordinator's
+/// CPU under a thousand workers; foldhash is several times cheaper on small keys and still seeded at
+/// random per process. The keys are ids the coordinator assigns, and no output depends on a map's order.
+pub type KeyHasher = foldhash::fast::RandomState;
+/// A map keyed by evaluation.
+pub type KeyMap<V> = std::collections::HashMap<EvalKey, V, KeyHasher>;
+/// A set of evaluations.
+pub type KeySet = std::collections::HashSet<EvalKey, KeyHasher>;
+
 /// Status of a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]

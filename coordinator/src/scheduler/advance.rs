@@ -2,13 +2,13 @@
 //! and the finished generation, [`crate::ga`]), and the reuse of known results for genomes identical to
 //! one of their parents.
 
-use std::collections::{HashMap, HashSet};
+use std::collections::HashMap;
 
 use evoadapt_sim::Metrics;
 
 use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, REUSED, RunId, VERIFIER};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId, VERIFIER};
 use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
@@ -263,7 +263,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
 /// them whose source result was confirmed (a copy of a confirmed result is confirmed; the others are checked
 /// if they come to matter).
 struct Reused {
-    done: HashMap<EvalKey, Metrics>,
+    done: KeyMap<Metrics>,
     rows: Vec<EvaluationRow>,
     confirmed: Vec<EvalKey>,
     /// Those of `confirmed` whose source the coordinator itself confirmed.
@@ -288,10 +288,10 @@ struct Known<'a> {
 /// scenario): a genome of the next generation identical to one of the finished generation (elites,
 /// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
 /// gets the stored metrics instead of a second simulation.
-fn reuse_known(finished: &RunState, just_verified: &HashSet<EvalKey>, next: &GenerationRows) -> Reused {
+fn reuse_known(finished: &RunState, just_verified: &KeySet, next: &GenerationRows) -> Reused {
     // Identical genomes of the finished generation have identical results; the copy is confirmed (by the
     // coordinator) if any of them was.
-    let mut known: HashMap<([u64; 9], &str), Known<'_>> = HashMap::new();
+    let mut known: HashMap<([u64; 9], &str), Known<'_>, KeyHasher> = HashMap::default();
     for key in finished.keys() {
         let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
@@ -312,7 +312,7 @@ fn reuse_known(finished: &RunState, just_verified: &HashSet<EvalKey>, next: &Gen
         }
     }
     let mut reused = Reused {
-        done: HashMap::new(),
+        done: KeyMap::default(),
         rows: Vec::new(),
         confirmed: Vec::new(),
         verified: Vec::new(),

@@ -42,7 +42,7 @@ use evoadapt_proto::auth::SessionSecret;
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
 use crate::ga;
-use crate::model::{EvalKey, RunId, RunStatus, WorkerStatus};
+use crate::model::{EvalKey, KeyMap, RunId, RunStatus, WorkerStatus};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
 pub use lease::{MAX_FAILURE_REASON, TaskFailure};
@@ -346,8 +346,15 @@ impl Scheduler {
         {
             let mut state = self.lock();
             for ((rows, config), scenarios) in generations.iter().zip(configs).zip(scenarios) {
-                let run =
-                    RunState::new(campaign_id, config, RunStatus::Running, 0, members(rows), scenarios, HashMap::new());
+                let run = RunState::new(
+                    campaign_id,
+                    config,
+                    RunStatus::Running,
+                    0,
+                    members(rows),
+                    scenarios,
+                    KeyMap::default(),
+                );
                 self.install(&mut state, rows.run_id, run);
             }
         }

@@ -8,7 +8,7 @@ use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenomeId, RunId, RunStatus};
+use crate::model::{EvalKey, GenomeId, KeyMap, KeySet, RunId, RunStatus};
 use crate::scheduler::WorkerSession;
 use evoadapt_proto::auth::SessionSecret;
 
@@ -54,38 +54,38 @@ pub(super) struct RunState {
     pub genomes: Vec<(GenomeId, Genome)>,
     pub scenarios: Vec<ScenarioSlot>,
     /// Results known for this generation (stored, or queued to the writer).
-    pub done: HashMap<EvalKey, Metrics>,
+    pub done: KeyMap<Metrics>,
     /// Evaluations to lease, in order; `queued` holds the same keys, for constant-time membership.
     pending: VecDeque<EvalKey>,
-    queued: HashSet<EvalKey>,
+    queued: KeySet,
     /// How many times each evaluation has been leased.
-    pub attempts: HashMap<EvalKey, u32>,
+    pub attempts: KeyMap<u32>,
     /// Evaluations of straggling leases that were also handed to another worker.
-    pub backed_up: HashSet<EvalKey>,
+    pub backed_up: KeySet,
     /// Who produced each known result (a worker id, [`crate::model::REUSED`] or
     /// [`crate::model::VERIFIER`]).
-    pub producers: HashMap<EvalKey, String>,
+    pub producers: KeyMap<String>,
     /// Results a second evaluation confirmed: another worker's or the coordinator's.
-    pub confirmed: HashSet<EvalKey>,
+    pub confirmed: KeySet,
     /// Those of them the coordinator's own evaluation confirmed (or computed).
-    pub verified: HashSet<EvalKey>,
+    pub verified: KeySet,
     /// The worker that confirmed each result another worker confirmed: if it is ever caught lying, its
     /// confirmations count for nothing.
-    pub confirmers: HashMap<EvalKey, String>,
+    pub confirmers: KeyMap<String>,
     /// For copies ([`crate::model::REUSED`]), the worker that produced the result they copy (in this
     /// coordinator's memory only): a copy of a liar's result goes with the liar's results.
-    pub origins: HashMap<EvalKey, String>,
+    pub origins: KeyMap<String>,
     /// Evaluations that failed on workers; they are not leased to those workers again.
-    pub failed: HashMap<EvalKey, TaskFailures>,
+    pub failed: KeyMap<TaskFailures>,
     /// The complete generation is being completed off the lock (see `advance`).
     pub completing: bool,
     /// Results that other workers were asked to confirm (see `verify`), not confirmed yet.
-    pub confirming: HashMap<EvalKey, Confirmation>,
+    pub confirming: KeyMap<Confirmation>,
     /// Of those, the ones waiting for a lease, in the order they were asked for.
     pub to_confirm: VecDeque<EvalKey>,
     /// Confirmations that disagreed with the stored result: who sent them, and what. The coordinator's
     /// own evaluation decides which side is wrong.
-    pub disputed: HashMap<EvalKey, (String, Metrics)>,
+    pub disputed: KeyMap<(String, Metrics)>,
 }
 
 /// A result another worker is asked to evaluate again.
@@ -123,7 +123,7 @@ impl RunState {
         generation: u32,
         genomes: Vec<(GenomeId, Genome)>,
         scenarios: Vec<ScenarioSlot>,
-        done: HashMap<EvalKey, Metrics>,
+        done: KeyMap<Metrics>,
     ) -> RunState {
         let mut run = RunState {
             campaign_id,
@@ -133,19 +133,19 @@ impl RunState {
             scenarios,
             done,
             pending: VecDeque::new(),
-            queued: HashSet::new(),
-            attempts: HashMap::new(),
-            backed_up: HashSet::new(),
-            producers: HashMap::new(),
-            confirmed: HashSet::new(),
-            verified: HashSet::new(),
-            confirmers: HashMap::new(),
-            origins: HashMap::new(),
-            failed: HashMap::new(),
+            queued: Default::default(),
+            attempts: Default::default(),
+            backed_up: Default::default(),
+            producers: Default::default(),
+            confirmed: Default::default(),
+            verified: Default::default(),
+            confirmers: Default::default(),
+            origins: Default::default(),
+            failed: Default::default(),
             completing: false,
-            confirming: HashMap::new(),
+            confirming: Default::default(),
             to_confirm: VecDeque::new(),
-            disputed: HashMap::new(),
+            disputed: Default::default(),
             config,
         };
         // The maps that end up holding every result of the generation are sized for it once, rather than
@@ -271,8 +271,8 @@ impl Lease {
         keys: impl IntoIterator<Item = EvalKey>,
         field: &str,
         within: &str,
-    ) -> Result<HashMap<EvalKey, RunId>> {
-        let leased: HashMap<EvalKey, RunId> = self.tasks.iter().map(|(run, key)| (*key, *run)).collect();
+    ) -> Result<KeyMap<RunId>> {
+        let leased: KeyMap<RunId> = self.tasks.iter().map(|(run, key)| (*key, *run)).collect();
         let mut seen = HashSet::new();
         for key in keys {
             if !leased.contains_key(&key) {

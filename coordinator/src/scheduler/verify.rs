@@ -18,7 +18,7 @@ use std::time::Instant;
 use evoadapt_sim::{Metrics, PreparedScenario};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenomeId, REUSED, RunId, RunStatus, VERIFIER};
+use crate::model::{EvalKey, GenomeId, KeySet, REUSED, RunId, RunStatus, VERIFIER};
 use crate::scheduler::Scheduler;
 use crate::scheduler::state::{Confirmation, RunState, State};
 use crate::store::WriteOp;
@@ -47,9 +47,9 @@ fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let results_of_best = |count: usize| {
         ranked.iter().take(count).flat_map(move |&(genome, _)| (0..k).map(move |scenario| EvalKey { genome, scenario }))
     };
-    let elites: HashSet<EvalKey> = results_of_best(run.config.ga.elites as usize).collect();
+    let elites: KeySet = results_of_best(run.config.ga.elites as usize).collect();
     let mut keys: Vec<EvalKey> = results_of_best((run.config.ga.elites + policy.top_extra) as usize).collect();
-    let chosen: HashSet<EvalKey> = keys.iter().copied().collect();
+    let chosen: KeySet = keys.iter().copied().collect();
     keys.extend(
         run.keys().filter(|key| !chosen.contains(key) && spot_checked(run.config.seed, *key, policy.spot_fraction)),
     );
@@ -60,7 +60,7 @@ fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
 /// What [`to_check`] picked.
 struct ToCheck {
     /// The elites' results: the coordinator's to confirm, whoever else has.
-    elites: HashSet<EvalKey>,
+    elites: KeySet,
     /// The results to check, in the order picked.
     keys: Vec<EvalKey>,
 }
@@ -68,7 +68,7 @@ struct ToCheck {
 /// Whether a result still needs a check: an elite's until the coordinator confirmed it (elites carry
 /// over into every later generation and become the reported best, so they never rest on workers alone:
 /// two colluding workers could confirm each other's lies), any other until anyone did.
-fn needs_check(run: &RunState, elites: &HashSet<EvalKey>, key: EvalKey) -> bool {
+fn needs_check(run: &RunState, elites: &KeySet, key: EvalKey) -> bool {
     if elites.contains(&key) { !run.verified.contains(&key) } else { !run.confirmed.contains(&key) }
 }
 
