@@ -20,8 +20,11 @@ use std::time::{Duration, Instant};
 use common::fault_proxy::{FaultProxy, Faults, enter_network_namespace};
 use common::*;
 
-/// Two seeds × two paths, K = 2, population 16, 50 generations: long enough (about 45 s across the
-/// faulty network on 2 cores) for a 20-s partition to begin at a fifth of it and end with work to spare.
+/// Two seeds × two paths, K = 2, population 16, 80 generations: long enough (about 40 s across the
+/// faulty network on 2 cores; the generations' round trips, not the simulation, set the pace) for a 20-s
+/// partition to begin at a fifth of it and end with work to spare. With 50 generations the run ended
+/// about a second after the heal once the debug build's simulator got fast, too soon for the healed
+/// host to have anything stored.
 const CAMPAIGN: &str = r#"
 name = "across a network"
 seeds = [1, 2]
@@ -29,9 +32,9 @@ path_seeds = [11, 12]
 scenarios_per_genome = 2
 [ga]
 population = 16
-generations = 50
+generations = 80
 "#;
-const EVALUATIONS: i64 = 4 * 16 * 2 * 50;
+const EVALUATIONS: i64 = 4 * 16 * 2 * 80;
 
 /// The hosts' subnet: part of 198.18.0.0/15, the range reserved for testing network devices (RFC 2544),
 /// on interfaces that exist only inside this test's namespaces.
