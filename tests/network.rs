@@ -20,11 +20,10 @@ use std::time::{Duration, Instant};
 use common::fault_proxy::{FaultProxy, Faults, enter_network_namespace};
 use common::*;
 
-/// Two seeds × two paths, K = 2, population 16, 80 generations: long enough (about 40 s across the
-/// faulty network on 2 cores; the generations' round trips, not the simulation, set the pace) for a 20-s
-/// partition to begin at a fifth of it and end with work to spare. With 50 generations the run ended
-/// about a second after the heal once the debug build's simulator got fast, too soon for the healed
-/// host to have anything stored.
+/// Two seeds × two paths, K = 2, population 16, 80 generations: long enough (about 44 s across the
+/// faulty network on 2 cores) for a 20-s partition to begin at a fifth of it and end with about a third
+/// of the work still to do. With 50 generations the run ended about a second after the heal once the
+/// debug build's simulator got fast, too soon for the healed host to have anything stored.
 const CAMPAIGN: &str = r#"
 name = "across a network"
 seeds = [1, 2]
