@@ -148,14 +148,7 @@ impl RunState {
             disputed: Default::default(),
             config,
         };
-        // The maps that end up holding every result of the generation are sized for it once, rather than
-        // rehashed as they grow (which showed in profiles of generations of thousands of genomes).
-        let tasks = run.task_count();
-        run.done.reserve(tasks.saturating_sub(run.done.len()));
-        run.producers.reserve(tasks);
-        run.attempts.reserve(tasks);
         let keys: Vec<EvalKey> = run.keys().filter(|key| !run.done.contains_key(key)).collect();
-        run.queued.reserve(keys.len());
         for key in keys {
             run.queued.insert(key);
             run.pending.push_back(key);
@@ -273,7 +266,7 @@ impl Lease {
         within: &str,
     ) -> Result<KeyMap<RunId>> {
         let leased: KeyMap<RunId> = self.tasks.iter().map(|(run, key)| (*key, *run)).collect();
-        let mut seen = HashSet::new();
+        let mut seen = KeySet::default();
         for key in keys {
             if !leased.contains_key(&key) {
                 return Err(CoordinatorError::InvalidArgument(format!(

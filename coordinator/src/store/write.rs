@@ -355,11 +355,16 @@ fn statement_chunks<T>(rows: &[T]) -> impl Iterator<Item = &[T]> {
         if rest.is_empty() {
             return None;
         }
-        let len = if rest.len() >= ROWS_PER_STATEMENT { ROWS_PER_STATEMENT } else { 1 << rest.len().ilog2() };
-        let (chunk, after) = rest.split_at(len);
+        let (chunk, after) = rest.split_at(chunk_len(rest.len()));
         rest = after;
         Some(chunk)
     })
+}
+
+/// The rows of the next statement when `remaining` (at least one) are left: the one rule of
+/// [`statement_chunks`], which [`InsertTexts`] also builds its texts from.
+fn chunk_len(remaining: usize) -> usize {
+    if remaining >= ROWS_PER_STATEMENT { ROWS_PER_STATEMENT } else { 1 << remaining.ilog2() }
 }
 
 /// A statement with its values bound so far.
@@ -390,10 +395,11 @@ struct InsertTexts {
 impl InsertTexts {
     fn new(table: &str, columns: &str) -> Self {
         let row = format!("({})", vec!["?"; columns.split(',').count()].join(", "));
-        let texts = (0..=ROWS_PER_STATEMENT.ilog2())
-            .map(|k| 1 << k)
-            .filter(|&len| len < ROWS_PER_STATEMENT)
-            .chain([ROWS_PER_STATEMENT])
+        // Every row count `chunk_len` can give, in increasing order (it never decreases as rows grow).
+        let mut lens: Vec<usize> = (1..=ROWS_PER_STATEMENT).map(chunk_len).collect();
+        lens.dedup();
+        let texts = lens
+            .into_iter()
             .map(|len| (len, format!("INSERT INTO {table} ({columns}) VALUES {}", vec![row.as_str(); len].join(", "))))
             .collect();
         InsertTexts { texts }
