@@ -418,6 +418,11 @@ pub fn released_to() -> pb::ReleaseResponse {
     pb::ReleaseResponse {}
 }
 
+/// The answer to a worker's leave.
+pub fn left_to() -> pb::LeaveResponse {
+    pb::LeaveResponse {}
+}
+
 /// A registration's answer to the wire: the only message that carries a session secret out.
 pub fn registered_to(session: WorkerSession, lease_timeout_ms: u32) -> pb::RegisterResponse {
     pb::RegisterResponse {

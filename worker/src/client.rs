@@ -121,6 +121,14 @@ impl Session {
         Ok(Some(Lease { id: lease.lease_id, tasks, scenarios: lease.scenarios }))
     }
 
+    /// Ends the session: the coordinator gives back every lease of it and answers its waiting lease
+    /// request at once.
+    pub async fn leave(&mut self, deadline: Duration) -> Result<(), Status> {
+        let request =
+            pb::LeaveRequest { worker_id: self.worker_id.clone(), session_secret: self.secret.expose().to_owned() };
+        self.client.leave(within(request, deadline)).await.map(|_| ())
+    }
+
     /// Keeps a lease alive.
     pub async fn heartbeat(&mut self, lease_id: &str) -> Result<(), Status> {
         let request = pb::HeartbeatRequest {

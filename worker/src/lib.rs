@@ -7,7 +7,8 @@
 //! is evaluated. The next lease is asked for one measured round trip before the current evaluation should
 //! end, so that across a slow network the threads do not wait for it; one that will not be evaluated (the
 //! worker stops) is handed back. It reconnects with exponential backoff when the coordinator is
-//! unreachable or restarts, and on shutdown finishes the batch in hand, submits it, and exits.
+//! unreachable or restarts, and on shutdown finishes the batch in hand, submits it, ends its session
+//! (which answers its waiting lease request at once) and exits.
 //!
 //! * `client` — the wire messages of the worker service (the only module that touches them);
 //! * `evaluate` — a lease's evaluation on all threads.
@@ -172,19 +173,7 @@ pub async fn run(
         round_trip: RoundTrip::default(),
     };
     let served = worker.serve(&endpoint).await;
-    // Whatever ended the loop, the delivery in flight is waited for, but no longer than the grace period:
-    // a coordinator that stopped answering must not keep a stopping worker alive.
-    if let Some((delivery, results)) = worker.in_flight.take() {
-        match tokio::time::timeout(STOP_GRACE, delivery).await {
-            Ok(delivered) => {
-                absorb(&mut worker.stats, delivered);
-            }
-            Err(_) => {
-                tracing::warn!(results, grace = ?STOP_GRACE, "the coordinator did not take the last results in time; dropping them");
-                worker.stats.dropped += results as u64;
-            }
-        }
-    }
+    worker.finish_delivery().await;
     served.map(|()| worker.stats)
 }
 
@@ -237,15 +226,21 @@ struct Prefetch {
     task: JoinHandle<Fetched>,
     /// Set when the request goes out (after the lead time).
     sent: Arc<std::sync::atomic::AtomicBool>,
+    /// Sends the request now, whatever is left of the lead time.
+    now: Arc<tokio::sync::Notify>,
 }
 
 impl Prefetch {
-    /// Asks for `wanted` tasks after `lead`.
+    /// Asks for `wanted` tasks after `lead`, or when [`Prefetch::send_now`] is called if that is sooner.
     fn spawn(mut session: Session, wanted: LeaseSize, lead: Duration) -> Prefetch {
         let sent = Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let flag = sent.clone();
+        let now = Arc::new(tokio::sync::Notify::new());
+        let (flag, go) = (sent.clone(), now.clone());
         let task = tokio::spawn(async move {
-            tokio::time::sleep(lead).await;
+            tokio::select! {
+                () = tokio::time::sleep(lead) => {}
+                () = go.notified() => {}
+            }
             flag.store(true, std::sync::atomic::Ordering::Release);
             let asked = Instant::now();
             let leased = session.lease(wanted, LONG_POLL).await;
@@ -256,7 +251,14 @@ impl Prefetch {
             };
             Fetched { leased, took, heartbeat }
         });
-        Prefetch { task, sent }
+        Prefetch { task, sent, now }
+    }
+
+    /// Sends the request at once: the lead time was estimated from the evaluation's expected length, and
+    /// an evaluation that ended sooner must not wait for it.
+    fn send_now(&self) {
+        // A stored permit: works whether or not the task is already waiting.
+        self.now.notify_one();
     }
 }
 
@@ -271,7 +273,7 @@ const GIVE_BACK_WAIT: Duration = Duration::from_secs(1);
 /// Hands back a lease asked for ahead of time that will not be evaluated (the worker stops or
 /// reconnects), so that its tasks go to another worker now instead of when it expires.
 async fn give_back(next: Option<Prefetch>, session: &Session) {
-    let Some(Prefetch { mut task, sent }) = next else { return };
+    let Some(Prefetch { mut task, sent, .. }) = next else { return };
     if !sent.load(std::sync::atomic::Ordering::Acquire) {
         task.abort();
         return;
@@ -344,6 +346,47 @@ impl Worker {
         Ok(())
     }
 
+    /// Waits for the delivery in flight, but no longer than the grace period: a coordinator that stopped
+    /// answering must not keep a stopping worker alive.
+    async fn finish_delivery(&mut self) {
+        if let Some((delivery, results)) = self.in_flight.take() {
+            match tokio::time::timeout(STOP_GRACE, delivery).await {
+                Ok(delivered) => {
+                    absorb(&mut self.stats, delivered);
+                }
+                Err(_) => {
+                    tracing::warn!(results, grace = ?STOP_GRACE, "the coordinator did not take the last results in time; dropping them");
+                    self.stats.dropped += results as u64;
+                }
+            }
+        }
+    }
+
+    /// Stops working for the coordinator: the last results are delivered, then the session ends, which
+    /// gives back any lease asked for ahead (granted or not) and answers its request at once — without it,
+    /// a stopping worker would wait for its long poll to run out when there is no more work. A
+    /// coordinator that does not know the call (an older release) gets the lease handed back instead.
+    async fn leave(&mut self, session: &mut Session, next: Option<Prefetch>) -> Next {
+        self.finish_delivery().await;
+        match session.leave(GIVE_BACK_WAIT).await {
+            Ok(()) => {
+                if let Some(Prefetch { mut task, .. }) = next {
+                    // Answered at once now; its lease, if one was granted, was given back by the leave.
+                    match tokio::time::timeout(GIVE_BACK_WAIT, &mut task).await {
+                        Ok(Ok(fetched)) => drop(fetched.into_leased()),
+                        Ok(Err(_)) => {}
+                        Err(_) => task.abort(),
+                    }
+                }
+            }
+            Err(status) => {
+                tracing::debug!(code = ?status.code(), "the coordinator could not be told this worker leaves");
+                give_back(next, session).await;
+            }
+        }
+        Next::Stop
+    }
+
     fn stopping(&self) -> bool {
         *self.stop.borrow()
     }
@@ -384,12 +427,12 @@ impl Worker {
         let mut next: Option<Prefetch> = None;
         loop {
             if self.stopping() {
-                give_back(next.take(), session).await;
-                return Next::Stop;
+                return self.leave(session, next.take()).await;
             }
             // The lease asked for ahead, or, without one, a request now.
             let mut asked =
                 next.take().unwrap_or_else(|| Prefetch::spawn(session.clone(), self.wanted(), Duration::ZERO));
+            asked.send_now();
             let mut watcher = self.stop.clone();
             let fetched = tokio::select! {
                 fetched = &mut asked.task => Some(fetched),
@@ -403,11 +446,8 @@ impl Worker {
                     fetched.into_leased()
                 }
                 Some(Err(join)) => Err(tonic::Status::unknown(format!("asking for a lease failed: {join}"))),
-                // The lease may be granted by now: hand it back rather than let it expire.
-                None => {
-                    give_back(Some(asked), session).await;
-                    return Next::Stop;
-                }
+                // The lease may be granted by now: leaving hands it back rather than let it expire.
+                None => return self.leave(session, Some(asked)).await,
             };
             let lease = match leased {
                 Ok(Some(lease)) => lease,
@@ -444,8 +484,7 @@ impl Worker {
                             self.stats.dropped += report.results() as u64;
                             self.in_flight = Some((previous, results));
                             hand_back(&lease, session).await;
-                            give_back(next.take(), session).await;
-                            return Next::Stop;
+                            return self.leave(session, next.take()).await;
                         }
                     }
                 }

@@ -11,7 +11,7 @@ use crate::ga::{self, Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId, VERIFIER};
 use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
-use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp};
+use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
 
 /// A generation's rows, with each genome's id derived from (run, generation, index): the one place that
 /// numbers genomes.
@@ -50,10 +50,21 @@ pub(super) fn members(rows: &GenerationRows) -> Vec<(GenomeId, evoadapt_sim::Gen
 
 impl Scheduler {
     /// Starts [`Scheduler::complete_generations`] for `runs` on a blocking thread, which runs to its end
-    /// even if whoever started it (a request) is dropped.
+    /// even if whoever started it (a request) is dropped. Watchers are told once what the completions
+    /// wrote is committed, so that a campaign's last generation is seen at once, not at a watcher's next
+    /// refresh.
     pub(super) fn spawn_completions(self: &std::sync::Arc<Self>, runs: Vec<RunId>) -> tokio::task::JoinHandle<()> {
         let scheduler = self.clone();
-        tokio::task::spawn_blocking(move || runs.into_iter().for_each(|run_id| scheduler.complete_generations(run_id)))
+        tokio::task::spawn_blocking(move || {
+            runs.into_iter().for_each(|run_id| scheduler.complete_generations(run_id));
+            // Queued after the completions' writes, this empty write is acknowledged once they are committed.
+            let written = scheduler.writer.send(Vec::new());
+            tokio::spawn(async move {
+                if WriterHandle::committed(written).await.is_ok() {
+                    scheduler.bump_progress();
+                }
+            });
+        })
     }
 
     /// Completes the run's generation if it is fully evaluated, then the next ones while they are complete

@@ -58,7 +58,7 @@ impl Scheduler {
         for worker in state
             .workers
             .values()
-            .filter(|w| w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
+            .filter(|w| !w.left && w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
         {
             active += worker.share_weight();
             accepted += worker.accepted;
@@ -242,6 +242,30 @@ impl Scheduler {
         if !failed_runs.is_empty() {
             self.bump_progress();
         }
+        Ok(())
+    }
+
+    /// Ends a worker's session: its open leases are given back (their tasks re-queued at once), its long
+    /// poll is woken to find the session gone, and later calls with its id are refused until it registers
+    /// again. Its record stays (quarantine and audit can still name it) until it is forgotten as idle.
+    pub fn leave(&self, caller: &WorkerSession) -> Result<()> {
+        let mut state = self.lock();
+        state.check_session(caller)?;
+        let worker_id = caller.worker_id.as_str();
+        let held: Vec<String> =
+            state.open().filter(|(_, l)| l.worker_id == worker_id).map(|(id, _)| id.to_owned()).collect();
+        for lease_id in &held {
+            if let Some(lease) = state.leases.remove(lease_id) {
+                state.close(lease_id, lease.granted);
+                requeue(&mut state, &lease.tasks);
+            }
+        }
+        if let Some(worker) = state.workers.get_mut(worker_id) {
+            worker.left = true;
+        }
+        // Wakes this worker's own long poll too, which then finds its session ended.
+        self.work_available.notify_waiters();
+        tracing::debug!(worker = worker_id, leases = held.len(), "worker left");
         Ok(())
     }
 

@@ -304,6 +304,12 @@ impl Scheduler {
         self.progress.subscribe()
     }
 
+    /// Whether no run of the campaign can change any more: all finished, cancelled or failed (a run leaves
+    /// memory when it finishes). Cheap, from memory, for watchers deciding whether to look now.
+    pub fn campaign_settled(&self, campaign_id: i64) -> bool {
+        !self.lock().runs.values().any(|r| r.campaign_id == campaign_id && !r.status.is_final())
+    }
+
     fn bump_progress(&self) {
         self.progress.send_modify(|v| *v += 1);
     }

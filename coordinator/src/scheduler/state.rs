@@ -311,6 +311,9 @@ pub(super) struct WorkerSeen {
     pub proven: bool,
     /// Results of it accepted in this coordinator session (new ones, not duplicates).
     pub accepted: u64,
+    /// It ended its session ([`crate::scheduler::Scheduler::leave`]): its calls are refused, and it
+    /// counts in no fair share.
+    pub left: bool,
 }
 
 impl WorkerSeen {
@@ -322,7 +325,7 @@ impl WorkerSeen {
 
     /// Whether it may still work for this coordinator: not quarantined, and heard from within `timeout`.
     pub fn is_live(&self, now: Instant, timeout: std::time::Duration) -> bool {
-        self.quarantined.is_none() && now.duration_since(self.last_heard()) <= timeout
+        !self.left && self.quarantined.is_none() && now.duration_since(self.last_heard()) <= timeout
     }
 
     /// When it was last heard from (its registration, or the coordinator's start, if never since).
@@ -349,6 +352,7 @@ impl WorkerSeen {
             certificate: None,
             proven: false,
             accepted: 0,
+            left: false,
         }
     }
 }
@@ -397,21 +401,22 @@ impl State {
     /// Checks the caller is a registered worker proving its identity with its session secret, and
     /// records that it is alive. Ownership is decided by the secret, never by an id the client names.
     pub fn check_worker(&mut self, caller: &WorkerSession) -> Result<()> {
+        self.check_session(caller)?;
         let id = &caller.worker_id;
-        let worker = self
-            .workers
-            .get_mut(id)
-            .ok_or_else(|| CoordinatorError::NotFound(format!("unknown worker id {id:?}; register first")))?;
+        let worker = self.workers.get_mut(id).ok_or_else(|| unknown_worker(id))?;
+        worker.last_seen = Some(Instant::now());
+        match &worker.quarantined {
+            Some(reason) => Err(CoordinatorError::PermissionDenied(format!("worker {id:?} is quarantined: {reason}"))),
+            None => Ok(()),
+        }
+    }
+
+    /// Checks the caller's session secret (and that the session has not ended), without recording a call.
+    pub fn check_session(&self, caller: &WorkerSession) -> Result<()> {
+        let id = &caller.worker_id;
+        let worker = self.workers.get(id).filter(|w| !w.left).ok_or_else(|| unknown_worker(id))?;
         match &worker.secret {
-            Some(secret) if secret.matches(&caller.secret) => {
-                worker.last_seen = Some(Instant::now());
-                match &worker.quarantined {
-                    Some(reason) => {
-                        Err(CoordinatorError::PermissionDenied(format!("worker {id:?} is quarantined: {reason}")))
-                    }
-                    None => Ok(()),
-                }
-            }
+            Some(secret) if secret.matches(&caller.secret) => Ok(()),
             // Loaded from the database after a restart: its session ended with the previous coordinator.
             None => Err(CoordinatorError::Unauthenticated(format!(
                 "worker {id:?} registered with a previous coordinator; register again"
@@ -433,4 +438,8 @@ impl State {
         }
         Ok(lease)
     }
+}
+
+fn unknown_worker(id: &str) -> CoordinatorError {
+    CoordinatorError::NotFound(format!("unknown worker id {id:?}; register first"))
 }

@@ -6,7 +6,7 @@ use std::collections::HashMap;
 use std::net::IpAddr;
 use std::pin::Pin;
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use evoadapt_proto::v1 as pb;
 use tokio_stream::Stream;
@@ -81,6 +81,12 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
         self.scheduler.release(&caller, required(&r.lease_id, "lease_id")?, &failures).await?;
         Ok(Response::new(convert::released_to()))
     }
+
+    async fn leave(&self, request: Request<pb::LeaveRequest>) -> Result<Response<pb::LeaveResponse>, Status> {
+        let r = request.into_inner();
+        self.scheduler.leave(&convert::caller_from(&r.worker_id, &r.session_secret)?)?;
+        Ok(Response::new(convert::left_to()))
+    }
 }
 
 /// Implements `evoadapt.v1.CampaignService`.
@@ -147,8 +153,12 @@ impl Drop for WatchSlot {
     }
 }
 
-/// A watch stream sends at most one update per this interval, however often generations complete.
+/// A watch stream sends at most one update per this interval, however often generations complete (but
+/// the last one at once).
 const WATCH_MIN_INTERVAL: Duration = Duration::from_millis(250);
+/// Without a change, a watch stream sends an update this often (the evaluation count moves between
+/// generations).
+const WATCH_REFRESH: Duration = Duration::from_secs(2);
 
 impl CampaignApi {
     /// A service over `scheduler`, describing itself with `info`.
@@ -244,16 +254,32 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         let (tx, rx) = tokio::sync::mpsc::channel(16);
         let updates = async move {
             let _permit = permit;
+            // The promise of `evaluations_done`: it never goes down on one stream, even when a caught
+            // liar's results are discarded and evaluated again.
+            let mut most_done = 0;
             loop {
                 changes.borrow_and_update();
-                let progress = api.progress(campaign_id).await.map_err(Status::from);
+                let progress = api.progress(campaign_id).await.map_err(Status::from).map(|mut p| {
+                    most_done = p.evaluations_done.max(most_done);
+                    p.evaluations_done = most_done;
+                    p
+                });
                 let finished = progress.as_ref().map(|p| p.finished).unwrap_or(true);
                 if tx.send(progress).await.is_err() || finished {
                     return;
                 }
-                tokio::time::sleep(WATCH_MIN_INTERVAL).await;
-                // Wake on the next change, or every few seconds to refresh the evaluation count.
-                let _ = tokio::time::timeout(Duration::from_secs(2), changes.changed()).await;
+                let sent = Instant::now();
+                // Wake on the next change, or every few seconds to refresh the evaluation count; send at
+                // most one update per interval, except the one saying the campaign has ended, which goes
+                // out at once (a small campaign must not wait for the interval to end).
+                let _ = tokio::time::timeout(WATCH_REFRESH, changes.changed()).await;
+                while !api.scheduler.campaign_settled(campaign_id) {
+                    let left = (sent + WATCH_MIN_INTERVAL).saturating_duration_since(Instant::now());
+                    if left.is_zero() {
+                        break;
+                    }
+                    let _ = tokio::time::timeout(left, changes.changed()).await;
+                }
             }
         };
         // A stopping coordinator ends every stream at once (the client sees the stream end), so that
