@@ -115,6 +115,8 @@ pub const MAX_RUNS_PER_CAMPAIGN: usize = 1_000;
 pub const MAX_EVALUATIONS_PER_GENERATION: u64 = 2_000_000;
 /// Most generations.
 pub const MAX_GENERATIONS: u32 = 100_000;
+/// Longest campaign name, in bytes.
+pub const MAX_CAMPAIGN_NAME_BYTES: usize = 256;
 // Genome ids pack the generation and the index in 20 bits each.
 const _: () = assert!(MAX_POPULATION <= crate::model::MAX_INDEX && MAX_GENERATIONS <= crate::model::MAX_INDEX);
 
@@ -390,6 +392,12 @@ impl CampaignSpec {
     /// Validates the spec and expands it into one configuration per run.
     pub fn expand(&self) -> Result<Vec<RunConfig>> {
         self.ga.validate()?;
+        if self.name.len() > MAX_CAMPAIGN_NAME_BYTES {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "name: {} bytes; at most {MAX_CAMPAIGN_NAME_BYTES} are accepted",
+                self.name.len()
+            )));
+        }
         if self.seeds.is_empty() {
             return Err(CoordinatorError::InvalidConfig("seeds: at least one seed is needed".into()));
         }

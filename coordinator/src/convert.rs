@@ -658,6 +658,11 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
         max_scenario_bytes: c::MAX_SCENARIO_BYTES as u64,
         max_validation_scenarios: c::MAX_VALIDATION_SCENARIOS,
         max_validation_candidates: c::MAX_VALIDATION_CANDIDATES,
+        max_campaign_name_bytes: c::MAX_CAMPAIGN_NAME_BYTES as u32,
+        max_worker_name_bytes: crate::scheduler::MAX_WORKER_NAME_BYTES as u32,
+        max_version_bytes: crate::scheduler::MAX_VERSION_BYTES as u32,
+        max_unproven_sessions_per_client: crate::scheduler::MAX_UNPROVEN_SESSIONS_PER_CLIENT as u32,
+        unproven_idle_ms: crate::scheduler::UNPROVEN_IDLE.as_millis() as u32,
     }
 }
 

@@ -7,7 +7,10 @@ use std::time::{Duration, Instant};
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures, WorkerSeen};
-use crate::scheduler::{Grant, LeaseSize, LeasedTask, Scheduler, WorkerSession};
+use crate::scheduler::{
+    Grant, LeaseSize, LeasedTask, MAX_REGISTERED_WORKERS, MAX_UNPROVEN_SESSIONS_PER_CLIENT, Scheduler, UNPROVEN_IDLE,
+    WORKER_IDLE_TIMEOUTS, WorkerSession,
+};
 use crate::store::{WriteOp, WriterHandle};
 use evoadapt_proto::auth::random_hex;
 
@@ -55,17 +58,25 @@ impl Scheduler {
     fn fair_share(&self, state: &State, worker_id: &str, pending: usize, worth: usize) -> usize {
         let now = Instant::now();
         let (mut active, mut accepted) = (0u64, 0u64);
-        for worker in state
-            .workers
-            .values()
-            .filter(|w| !w.left && w.last_seen.is_some_and(|t| now.duration_since(t) <= self.config.lease_timeout))
-        {
+        // Sessions that only register and heartbeat get no share for long: a worker counts once it has
+        // delivered, while it holds a lease, and for one lease timeout after registering (its chance to
+        // ask); the caller counts itself below.
+        let timeout = self.config.lease_timeout;
+        let holding = lease_holders(state);
+        for (_, worker) in state.workers.iter().filter(|(id, w)| {
+            *id != worker_id
+                && !w.left
+                && w.secret.is_some()
+                && (w.proven || holding.contains(id.as_str()) || now.duration_since(w.since) <= timeout)
+                && w.last_seen.is_some_and(|t| now.duration_since(t) <= timeout)
+        }) {
             active += worker.share_weight();
             accepted += worker.accepted;
         }
         let me = state.workers.get(worker_id);
         let mine = me.map_or(1, WorkerSeen::share_weight);
-        let active = active.max(mine);
+        accepted += me.map_or(0, |w| w.accepted);
+        let active = active + mine;
         let share = ((pending as u64 * mine).div_ceil(active) as usize).max(1);
         // Mine per thread at most the mean per thread plus one lease of `worth`: cross-multiplied.
         let behind = me.is_none_or(|w| {
@@ -462,15 +473,20 @@ fn could_back_up(state: &State, run: RunId, key: EvalKey, worker_id: &str) -> bo
 }
 
 impl Scheduler {
-    /// Forgets workers silent for [`crate::scheduler::WORKER_IDLE_TIMEOUTS`] lease timeouts that hold no
-    /// lease, in memory and in the database, so that registrations cannot pile up for ever.
-    fn forget_idle_workers(&self, state: &mut State, now: Instant) {
-        let idle_after = self.config.lease_timeout * crate::scheduler::WORKER_IDLE_TIMEOUTS;
-        let holding: std::collections::HashSet<&str> = state.open().map(|(_, l)| l.worker_id.as_str()).collect();
+    /// Forgets workers that hold no lease and have been silent for [`WORKER_IDLE_TIMEOUTS`] lease
+    /// timeouts, or for [`UNPROVEN_IDLE`] if sooner and they never delivered a result in this coordinator
+    /// session, in memory and in the database, so that registrations cannot pile up.
+    pub(super) fn forget_idle_workers(&self, state: &mut State, now: Instant) {
+        let idle_after = self.config.lease_timeout * WORKER_IDLE_TIMEOUTS;
+        let holding = lease_holders(state);
         let mut idle: Vec<String> = state
             .workers
             .iter()
-            .filter(|(id, w)| now.duration_since(w.last_heard()) > idle_after && !holding.contains(id.as_str()))
+            .filter(|(id, w)| {
+                let silent = now.duration_since(w.last_heard());
+                !holding.contains(id.as_str())
+                    && silent > if w.proven { idle_after } else { UNPROVEN_IDLE.min(idle_after) }
+            })
             .map(|(id, _)| id.clone())
             .collect();
         if idle.is_empty() {
@@ -482,6 +498,39 @@ impl Scheduler {
         }
         tracing::info!(workers = idle.len(), "forgot idle workers");
         self.writer.queue(vec![WriteOp::ForgetWorkers(idle)]);
+    }
+
+    /// Makes room for a registration of `client`, or refuses it: see [`Scheduler::register`]. A client
+    /// with too many sessions that have not delivered is refused (the flooder, not the next worker); a
+    /// full table forgets the longest-silent session that has not delivered (or has left) and holds no
+    /// lease, and is refused only when every session has delivered or holds a lease.
+    pub(super) fn admit(&self, state: &mut State, client: &str) -> Result<()> {
+        let unproven_mine = state.workers.values().filter(|w| !w.proven && !w.left && w.client == client).count();
+        if unproven_mine >= MAX_UNPROVEN_SESSIONS_PER_CLIENT {
+            return Err(CoordinatorError::ResourceExhausted(format!(
+                "this client ({client}) holds {unproven_mine} worker sessions that have not delivered a result, the \
+                 most one client may; a session that does not deliver is forgotten {UNPROVEN_IDLE:?} after its last call"
+            )));
+        }
+        if state.workers.len() < MAX_REGISTERED_WORKERS {
+            return Ok(());
+        }
+        let holding = lease_holders(state);
+        let evicted = state
+            .workers
+            .iter()
+            .filter(|(id, w)| (!w.proven || w.left) && !holding.contains(id.as_str()))
+            .min_by(|a, b| (!a.1.left, a.1.last_heard(), a.0).cmp(&(!b.1.left, b.1.last_heard(), b.0)))
+            .map(|(id, _)| id.clone());
+        let Some(evicted) = evicted else {
+            return Err(CoordinatorError::ResourceExhausted(format!(
+                "{MAX_REGISTERED_WORKERS} workers are registered, and every one has delivered results or holds a lease"
+            )));
+        };
+        state.workers.remove(&evicted);
+        tracing::debug!(worker = %evicted, "forgot a session that never delivered, to make room for a registration");
+        self.writer.queue(vec![WriteOp::ForgetWorkers(vec![evicted])]);
+        Ok(())
     }
 
     /// When the oldest lease of another worker that could be backed up turns into a straggler. A lease not
@@ -533,6 +582,11 @@ fn pick_pending(state: &mut State, runnable: &[RunId], worker_id: &str, max: usi
 
 /// Puts leased tasks back at the front of their runs' queues, in their original order, so re-leased work
 /// goes out first; unanswered confirmations go back to theirs.
+/// The workers holding an open lease.
+fn lease_holders(state: &State) -> std::collections::HashSet<&str> {
+    state.open().map(|(_, l)| l.worker_id.as_str()).collect()
+}
+
 fn requeue(state: &mut State, tasks: &[(RunId, EvalKey)]) {
     for (run_id, key) in tasks.iter().rev() {
         if let Some(run) = state.runs.get_mut(run_id) {

@@ -50,8 +50,21 @@ pub use state::ScenarioSlot;
 use state::{RunState, State, WorkerSeen, generation_scenarios};
 pub use submit::validate_metrics;
 
-/// Most workers registered at once.
+/// Most workers registered at once. When the table is full, a registration makes room by forgetting
+/// the session idle longest among those that never delivered a result and hold no lease.
 pub const MAX_REGISTERED_WORKERS: usize = 10_000;
+/// Most sessions one client (its client certificate under mutual TLS, else its address) may hold that
+/// have not delivered a result yet: beyond it that client's registrations are refused, not anyone else's.
+/// High enough for a thousand single-thread sessions of one load generator on one address.
+pub const MAX_UNPROVEN_SESSIONS_PER_CLIENT: usize = 1024;
+/// A session that never delivered a result and holds no lease is forgotten after this long without a
+/// call: longer than a long poll ([`SchedulerConfig::max_wait`] is 10 s), far shorter than
+/// [`WORKER_IDLE_TIMEOUTS`], so that registrations nobody uses do not hold places for minutes.
+pub const UNPROVEN_IDLE: Duration = Duration::from_secs(15);
+/// Longest worker name a registration may carry, in bytes (a host name has at most 253).
+pub const MAX_WORKER_NAME_BYTES: usize = 256;
+/// Longest protocol or simulator version string a registration may carry, in bytes.
+pub const MAX_VERSION_BYTES: usize = 64;
 /// A worker silent for this many lease timeouts (and holding no lease) is forgotten; it registers again
 /// if it comes back.
 pub const WORKER_IDLE_TIMEOUTS: u32 = 20;
@@ -399,6 +412,11 @@ impl Scheduler {
     /// Registers a worker; `certificate` is the subject of the client certificate it connected with, under
     /// mutual TLS. A certificate of a quarantined worker is refused, and so, with
     /// [`SchedulerConfig::bind_worker_names`], is a name first registered with another certificate.
+    ///
+    /// Admission: `address` (the connection's peer) or, under mutual TLS, the certificate names the
+    /// client; a client holding [`MAX_UNPROVEN_SESSIONS_PER_CLIENT`] sessions that have not delivered is
+    /// refused, and a full table makes room by forgetting the longest-idle such session of anyone that
+    /// holds no lease ([`MAX_REGISTERED_WORKERS`]). Free text is bounded before anything is kept.
     pub async fn register(
         &self,
         name: &str,
@@ -406,7 +424,20 @@ impl Scheduler {
         protocol: &str,
         sim: &str,
         certificate: Option<&str>,
+        address: Option<std::net::IpAddr>,
     ) -> Result<WorkerSession> {
+        for (field, value, most) in [
+            ("name", name, MAX_WORKER_NAME_BYTES),
+            ("protocol_version", protocol, MAX_VERSION_BYTES),
+            ("sim_version", sim, MAX_VERSION_BYTES),
+        ] {
+            if value.len() > most {
+                return Err(CoordinatorError::InvalidArgument(format!(
+                    "{field} is {} bytes; at most {most} are accepted",
+                    value.len()
+                )));
+            }
+        }
         if threads == 0 || threads > MAX_WORKER_THREADS {
             return Err(CoordinatorError::InvalidArgument(format!(
                 "threads must lie in 1..={MAX_WORKER_THREADS}, got {threads}"
@@ -419,14 +450,14 @@ impl Scheduler {
                 evoadapt_sim::SIM_VERSION
             )));
         }
+        let client = match (certificate, address) {
+            (Some(subject), _) => format!("certificate {subject}"),
+            (None, Some(address)) => format!("address {address}"),
+            (None, None) => "unknown".to_owned(),
+        };
         let (commit, id) = {
             let mut state = self.lock();
-            if state.workers.len() >= MAX_REGISTERED_WORKERS {
-                return Err(CoordinatorError::ResourceExhausted(format!(
-                    "{MAX_REGISTERED_WORKERS} workers are registered; idle ones are forgotten after {:?} without a call",
-                    self.config.lease_timeout * WORKER_IDLE_TIMEOUTS
-                )));
-            }
+            self.admit(&mut state, &client)?;
             if let Some(subject) = certificate
                 && state.quarantined_certificates.contains(subject)
             {
@@ -452,14 +483,16 @@ impl Scheduler {
                     }
                 }
             }
-            let id = format!(
-                "w{:016x}",
-                evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.workers.len() as u64)
-            );
+            // Numbered by registrations, never by the table's size, which shrinks as workers are forgotten:
+            // a number used twice would give a new session a live worker's id.
+            state.registrations += 1;
+            let id =
+                format!("w{:016x}", evoadapt_sim::rng::derive_indexed_seed(self.epoch, "worker", state.registrations));
             let secret = SessionSecret::generate()
                 .map_err(|e| CoordinatorError::Server(format!("the OS random source failed: {e}")))?;
             let mut seen = WorkerSeen::new(name, threads, Some(Instant::now()), Some(secret.clone()));
             seen.certificate = certificate.map(str::to_owned);
+            seen.client = client;
             state.workers.insert(id.clone(), seen);
             let op = WriteOp::RegisterWorker {
                 id: id.clone(),

@@ -311,6 +311,8 @@ pub(super) struct WorkerSeen {
     pub proven: bool,
     /// Results of it accepted in this coordinator session (new ones, not duplicates).
     pub accepted: u64,
+    /// Who registered it, for admission: its client certificate, else its address.
+    pub client: String,
     /// It ended its session ([`crate::scheduler::Scheduler::leave`]): its calls are refused, and it
     /// counts in no fair share.
     pub left: bool,
@@ -352,6 +354,7 @@ impl WorkerSeen {
             certificate: None,
             proven: false,
             accepted: 0,
+            client: String::new(),
             left: false,
         }
     }
@@ -378,6 +381,8 @@ pub(super) struct State {
     /// The certificate subject each worker name registered with first, when names are bound to
     /// certificates ([`crate::scheduler::SchedulerConfig::bind_worker_names`]).
     pub name_certificates: HashMap<String, String>,
+    /// Registrations so far in this coordinator session (numbers worker ids).
+    pub registrations: u64,
 }
 
 impl State {

@@ -61,7 +61,7 @@ async fn scheduler_binding_names(db: &Path, lease_timeout: Duration, bind_worker
 }
 
 async fn worker(s: &Scheduler, threads: u32) -> WorkerSession {
-    s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None)
+    s.register("unit", threads, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None, None)
         .await
         .expect("register")
 }
@@ -617,7 +617,7 @@ async fn a_task_that_every_live_worker_failed_fails_its_run_when_no_other_comes_
 }
 
 async fn worker_with_certificate(s: &Scheduler, name: &str, subject: &str) -> Result<WorkerSession> {
-    s.register(name, 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, Some(subject)).await
+    s.register(name, 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, Some(subject), None).await
 }
 
 #[tokio::test]
@@ -656,7 +656,7 @@ async fn bound_worker_names_register_again_only_with_their_certificate() {
     worker_with_certificate(&s, "rack-1", "CN=rack-1").await.expect("the same certificate registers again");
     let posing = worker_with_certificate(&s, "rack-1", "CN=rack-2").await.expect_err("another certificate");
     assert!(matches!(&posing, CoordinatorError::PermissionDenied(m) if m.contains("bound to another")), "{posing}");
-    let bare = s.register("rack-3", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None).await;
+    let bare = s.register("rack-3", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None, None).await;
     assert!(matches!(bare, Err(CoordinatorError::Unauthenticated(_))), "a certificate is needed at all");
     drop(s);
     let restarted = scheduler_binding_names(&db, Duration::from_secs(30), true).await;
@@ -963,4 +963,142 @@ async fn with_validation_off_a_run_reports_nothing_validated_and_evolves_the_sam
     let run = s.store().get_run(runs[0]).await.expect("run");
     assert_eq!((run.validated_genome_id, run.validation_fitness), (None, None));
     assert_eq!(snapshot_of(&s).await, with, "validation chooses what is reported, never what evolves");
+}
+
+async fn worker_at(s: &Scheduler, address: [u8; 4]) -> Result<WorkerSession> {
+    let address = std::net::IpAddr::from(address);
+    s.register("flood", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None, Some(address)).await
+}
+
+/// `n` registrations from `address` at once (so that the writer commits them in few transactions).
+async fn register_many(s: &Arc<Scheduler>, address: [u8; 4], n: usize) -> Vec<WorkerSession> {
+    let mut tasks = tokio::task::JoinSet::new();
+    for _ in 0..n {
+        let s = s.clone();
+        tasks.spawn(async move { worker_at(&s, address).await.expect("register") });
+    }
+    tasks.join_all().await
+}
+
+#[tokio::test]
+async fn a_registration_flood_is_refused_to_the_flooder_not_to_the_next_worker() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    register_many(&s, [10, 0, 0, 1], MAX_UNPROVEN_SESSIONS_PER_CLIENT).await;
+    let refused = worker_at(&s, [10, 0, 0, 1]).await.expect_err("the flooder is refused");
+    assert!(matches!(&refused, CoordinatorError::ResourceExhausted(m) if m.contains("address 10.0.0.1")), "{refused}");
+    worker_at(&s, [10, 0, 0, 2]).await.expect("another client registers");
+}
+
+#[tokio::test]
+async fn a_full_table_makes_room_by_forgetting_sessions_that_never_delivered() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let honest = worker(&s, 1).await;
+    let grant = lease(&s, &honest, 1).await;
+    s.submit(&honest, &grant.lease_id, &results(&grant)).await.expect("submit");
+    let holder = worker(&s, 1).await;
+    lease(&s, &holder, 1).await;
+    let mut flood = Vec::new();
+    for client in 0..10u8 {
+        let room = MAX_REGISTERED_WORKERS - 2 - flood.len();
+        flood.extend(register_many(&s, [10, 0, 1, client], room.min(MAX_UNPROVEN_SESSIONS_PER_CLIENT)).await);
+    }
+    assert_eq!(s.workers().len(), MAX_REGISTERED_WORKERS, "full");
+    let newcomer = worker_at(&s, [10, 0, 2, 1]).await.expect("a new worker finds room");
+    let known: std::collections::HashSet<String> = s.workers().into_iter().map(|w| w.id).collect();
+    assert_eq!(known.len(), MAX_REGISTERED_WORKERS);
+    for kept in [&honest, &holder, &newcomer] {
+        assert!(known.contains(&kept.worker_id), "{} is kept", kept.worker_id);
+    }
+    assert!(!known.contains(&flood[0].worker_id), "the session silent longest that never delivered made room");
+}
+
+#[tokio::test]
+async fn sessions_that_never_deliver_are_forgotten_within_seconds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let (idle, delivered) = (worker(&s, 1).await, worker(&s, 1).await);
+    let grant = lease(&s, &delivered, 1).await;
+    s.submit(&delivered, &grant.lease_id, &results(&grant)).await.expect("submit");
+    let later = std::time::Instant::now() + UNPROVEN_IDLE + Duration::from_secs(1);
+    s.forget_idle_workers(&mut s.lock(), later);
+    let known: Vec<String> = s.workers().into_iter().map(|w| w.id).collect();
+    assert_eq!(
+        known,
+        vec![delivered.worker_id.clone()],
+        "not 20 lease timeouts (10 min) for a session that did nothing"
+    );
+    let forgotten = s.heartbeat(&idle, &[]).expect_err("forgotten");
+    assert!(matches!(forgotten, CoordinatorError::NotFound(_)), "{forgotten}");
+}
+
+#[tokio::test]
+async fn sessions_that_only_heartbeat_take_no_share_of_the_work() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let timeout = Duration::from_millis(300);
+    let s = scheduler(&dir.path().join("a.db"), timeout).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let idlers = register_many(&s, [10, 0, 0, 1], 300).await;
+    // They keep their sessions alive past the lease timeout after registering, and never ask for work.
+    for _ in 0..4 {
+        tokio::time::sleep(timeout / 3).await;
+        for idler in &idlers {
+            s.heartbeat(idler, &[]).expect("heartbeat");
+        }
+    }
+    let honest = worker(&s, 1).await;
+    assert_eq!(lease(&s, &honest, 100).await.tasks.len(), 8, "all 8 pending evaluations, not 1 in 301");
+}
+
+#[tokio::test]
+async fn worker_ids_stay_unique_when_workers_are_forgotten() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let (_first, holder) = (worker(&s, 1).await, worker(&s, 1).await);
+    lease(&s, &holder, 1).await;
+    s.forget_idle_workers(&mut s.lock(), std::time::Instant::now() + UNPROVEN_IDLE + Duration::from_secs(1));
+    assert_eq!(s.workers().len(), 1, "the first is forgotten, the lease holder kept");
+    let next = worker(&s, 1).await;
+    assert_ne!(next.worker_id, holder.worker_id, "a new session never gets a live worker's id");
+    s.heartbeat(&holder, &[]).expect("the holder's session is still its own");
+}
+
+#[tokio::test]
+async fn a_worker_that_leaves_hands_back_its_leases_and_its_session_ends() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let (leaving, staying) = (worker(&s, 1).await, worker(&s, 1).await);
+    let held = lease(&s, &leaving, 100).await.tasks.len();
+    let mut rest = 0;
+    while let Some(grant) = s.lease(&staying, LeaseSize::up_to(100), Duration::ZERO).await.expect("lease") {
+        rest += grant.tasks.len();
+    }
+    assert_eq!(held + rest, 8);
+    s.leave(&leaving).expect("leave");
+    assert_eq!(lease(&s, &staying, 100).await.tasks.len(), held, "its tasks are leased again at once");
+    let gone = s.lease(&leaving, LeaseSize::up_to(1), Duration::ZERO).await.expect_err("session ended");
+    assert!(matches!(gone, CoordinatorError::NotFound(m) if m.contains("register")));
+}
+
+#[tokio::test]
+async fn registrations_carry_bounded_text() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let register = |name: String| {
+        let s = s.clone();
+        async move { s.register(&name, 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None, None).await }
+    };
+    register("h".repeat(MAX_WORKER_NAME_BYTES)).await.expect("a name of the most bytes");
+    let long = register("h".repeat(MAX_WORKER_NAME_BYTES + 1)).await.expect_err("too long");
+    assert!(matches!(&long, CoordinatorError::InvalidArgument(m) if m.contains("name is 257 bytes")), "{long}");
+    let version = "v".repeat(3 << 20);
+    let refused = s.register("h", 1, &version, evoadapt_sim::SIM_VERSION, None, None).await.expect_err("too long");
+    assert!(refused.to_string().len() < 200, "a long field is not echoed back: {refused}");
+    s.flush().await.expect("flush");
+    assert_eq!(s.store().workers().await.expect("workers").len(), 1, "nothing of the refused ones is stored");
 }

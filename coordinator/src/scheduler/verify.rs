@@ -304,9 +304,12 @@ fn quarantine(
     quarantined: &mut HashSet<String>,
 ) {
     tracing::warn!(%worker, genome = %key.genome, k = key.scenario, "a result contradicted by the coordinator's own evaluation");
-    let Some(seen) = state.workers.get_mut(worker) else { return };
-    seen.quarantined.get_or_insert(crate::model::quarantine_reason(key));
-    let certificate = seen.certificate.clone();
+    // A worker no longer in memory (it left, or was forgotten as idle) is quarantined all the same: the
+    // record is what `audit` and a restarted coordinator go by.
+    let certificate = state.workers.get_mut(worker).and_then(|seen| {
+        seen.quarantined.get_or_insert(crate::model::quarantine_reason(key));
+        seen.certificate.clone()
+    });
     if let Some(subject) = &certificate {
         state.quarantined_certificates.insert(subject.clone());
     }

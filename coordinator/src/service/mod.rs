@@ -36,10 +36,11 @@ impl WorkerApi {
 impl pb::worker_service_server::WorkerService for WorkerApi {
     async fn register(&self, request: Request<pb::RegisterRequest>) -> Result<Response<pb::RegisterResponse>, Status> {
         let certificate = evoadapt_proto::tls::client_subject(&request);
+        let address = request.remote_addr().map(|a| a.ip());
         let r = request.into_inner();
         let session = self
             .scheduler
-            .register(&r.name, r.threads, &r.protocol_version, &r.sim_version, certificate.as_deref())
+            .register(&r.name, r.threads, &r.protocol_version, &r.sim_version, certificate.as_deref(), address)
             .await?;
         tracing::info!(worker = %session.worker_id, name = %r.name, threads = r.threads, certificate = ?certificate, "worker registered");
         Ok(Response::new(convert::registered_to(session, self.lease_timeout_ms)))

@@ -48,7 +48,7 @@ async fn services() -> Services {
     };
     scheduler.create_campaign(&spec).await.expect("campaign");
     let session = scheduler
-        .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None)
+        .register("t", 1, evoadapt_proto::PROTOCOL_VERSION, evoadapt_sim::SIM_VERSION, None, None)
         .await
         .expect("register");
     let grant = scheduler.lease(&session, LeaseSize::up_to(2), Duration::ZERO).await.expect("lease").expect("work");
