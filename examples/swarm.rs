@@ -134,9 +134,16 @@ struct Shared {
     empty_leases: AtomicU64,
 }
 
-/// One worker session: connect, register, then lease → evaluate → submit until told to stop. Returns the
-/// evaluations the coordinator accepted from it.
-async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, floor: bool, shared: Arc<Shared>) -> Result<u64> {
+/// What one session did: the evaluations the coordinator accepted from it as new, and all it delivered
+/// (with the confirmations of other sessions' results, which are work too but not new results).
+#[derive(Default, Clone, Copy)]
+struct Served {
+    accepted: u64,
+    delivered: u64,
+}
+
+/// One worker session: connect, register, then lease → evaluate → submit until told to stop.
+async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, floor: bool, shared: Arc<Shared>) -> Result<Served> {
     let mut client = WorkerServiceClient::new(endpoint.connect().await?).max_decoding_message_size(64 << 20);
     let registered = client
         .register(pb::RegisterRequest {
@@ -148,7 +155,7 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, floor: bool, 
         .await?
         .into_inner();
     let (worker_id, secret) = (registered.worker_id, registered.session_secret);
-    let mut accepted = 0;
+    let mut served = Served::default();
     // The last lease's round trip and seconds per evaluation, for the floor.
     let (mut round_trip, mut seconds_per_task) = (Duration::ZERO, 1e-3);
     while !shared.stop.load(Ordering::Relaxed) {
@@ -214,14 +221,16 @@ async fn session(endpoint: Endpoint, index: usize, max_tasks: u32, floor: bool, 
         {
             Ok(r) => {
                 shared.submit.record(started);
-                accepted += u64::from(r.into_inner().accepted);
+                let r = r.into_inner();
+                served.accepted += u64::from(r.accepted);
+                served.delivered += u64::from(r.accepted + r.duplicates + r.mismatches);
             }
             Err(_) => {
                 shared.errors.fetch_add(1, Ordering::Relaxed);
             }
         }
     }
-    Ok(accepted)
+    Ok(served)
 }
 
 #[tokio::main]
@@ -299,7 +308,7 @@ async fn main() -> Result<()> {
     let elapsed = started.elapsed().as_secs_f64();
     let mut per_session = Vec::new();
     for s in sessions {
-        per_session.push(s.await?.unwrap_or(0) as f64);
+        per_session.push(s.await?.unwrap_or_default());
     }
     // Cancelled, so that the last sample shows the coordinator with its campaign over and no sessions.
     for &run_id in &created.run_ids {
@@ -319,7 +328,12 @@ async fn main() -> Result<()> {
     drop(store);
     let _ = std::fs::remove_dir_all(&dir);
 
-    per_session.sort_by(f64::total_cmp);
+    let sorted = |pick: fn(&Served) -> u64| {
+        let mut v: Vec<f64> = per_session.iter().map(|s| pick(s) as f64).collect();
+        v.sort_by(f64::total_cmp);
+        v
+    };
+    let (accepted_by, delivered_by) = (sorted(|s| s.accepted), sorted(|s| s.delivered));
     let (lease50, lease99) = shared.lease.p50_p99();
     let (submit50, submit99) = shared.submit.p50_p99();
     let peak = samples.iter().map(|s| s.1).max().unwrap_or(0);
@@ -340,7 +354,7 @@ async fn main() -> Result<()> {
     // Persisted evaluations include the ones the coordinator reused (a genome identical to one already
     // evaluated): only the sessions' accepted results came through leases.
     let leases = shared.lease.count();
-    let accepted: f64 = per_session.iter().sum();
+    let accepted: f64 = accepted_by.iter().sum();
     println!(
         "leases with work           {leases} ({:.1} evaluations each on average; {accepted:.0} accepted from the sessions)",
         accepted / leases.max(1) as f64
@@ -355,13 +369,15 @@ async fn main() -> Result<()> {
         after.map_or(0, |a| a.0) / 1024,
         later.map_or(0, |a| a.0) / 1024
     );
-    println!(
-        "accepted per session       min {:.0}  median {:.0}  max {:.0}  (max/min {:.2})",
-        percentile(&per_session, 0.0),
-        percentile(&per_session, 0.5),
-        percentile(&per_session, 1.0),
-        percentile(&per_session, 1.0) / percentile(&per_session, 0.0).max(1.0)
-    );
+    for (what, v) in [("accepted per session ", &accepted_by), ("delivered per session", &delivered_by)] {
+        println!(
+            "{what}      min {:.0}  median {:.0}  max {:.0}  (max/min {:.2})",
+            percentile(v, 0.0),
+            percentile(v, 0.5),
+            percentile(v, 1.0),
+            percentile(v, 1.0) / percentile(v, 0.0).max(1.0)
+        );
+    }
     println!("failed calls               {}", shared.errors.load(Ordering::Relaxed));
     let series: Vec<String> = samples
         .iter()

@@ -19,6 +19,10 @@ impl Scheduler {
     pub async fn lease(&self, caller: &WorkerSession, size: LeaseSize, wait: Duration) -> Result<Option<Grant>> {
         let worker_id = caller.worker_id.as_str();
         let deadline = Instant::now() + wait.min(self.config.max_wait);
+        let _waiting = Waiting::new(self, worker_id);
+        // When this call first yielded to a worker behind: it yields for at most YIELD_LIMIT, so that a
+        // worker behind that cannot take the work (benched, or the tasks failed on it) holds nobody up.
+        let mut yielded: Option<Instant> = None;
         loop {
             let notified = self.work_available.notified();
             tokio::pin!(notified);
@@ -26,16 +30,22 @@ impl Scheduler {
             let drained = self.writer.drained();
             tokio::pin!(drained);
             drained.as_mut().enable();
-            if let Some(grant) = self.try_lease(caller, size)? {
-                return Ok(Some(grant));
+            let may_yield = yielded.is_none_or(|at| at.elapsed() < YIELD_LIMIT);
+            match self.try_lease(caller, size, may_yield)? {
+                Leased::Granted(grant) => return Ok(Some(grant)),
+                Leased::Yielded => {
+                    yielded.get_or_insert_with(Instant::now);
+                }
+                Leased::Nothing => {}
             }
             let now = Instant::now();
             if now >= deadline {
                 return Ok(None);
             }
             // New work is announced, and so is the end of a backlog of writes; a lease turning into a
-            // straggler is not, so wake for that too.
+            // straggler is not, so wake for that too, and for the end of a yield.
             let wake = self.next_straggler(worker_id).map_or(deadline, |at| at.clamp(now, deadline));
+            let wake = yielded.map_or(wake, |at| wake.min((at + YIELD_LIMIT).max(now)));
             // A stopping coordinator answers long polls at once, so that its shutdown does not wait.
             tokio::select! {
                 _ = tokio::time::timeout(wake - now, notified) => {}
@@ -55,7 +65,19 @@ impl Scheduler {
     /// evaluations are not cut into leases that cost more in calls than in work. Those ahead get only the
     /// share, so the others catch up: which workers get the big leases follows who is behind, not who
     /// asks first.
-    fn fair_share(&self, state: &State, worker_id: &str, pending: usize, worth: usize) -> usize {
+    ///
+    /// A worker ahead yields (`None`: it waits) while a worker below the mean waits for work: when there is
+    /// less work than workers want — a generation is a barrier, so under many workers there usually is —
+    /// the work goes to those behind, instead of to whoever the wake-up happens to reach first, which over
+    /// thirty seconds left some of a thousand sessions with nothing at all.
+    fn fair_share(
+        &self,
+        state: &State,
+        worker_id: &str,
+        pending: usize,
+        worth: usize,
+        may_yield: bool,
+    ) -> Option<usize> {
         let now = Instant::now();
         let (mut active, mut accepted) = (0u64, 0u64);
         // Sessions that only register and heartbeat get no share for long: a worker counts once it has
@@ -83,17 +105,31 @@ impl Scheduler {
             u128::from(w.accepted) * u128::from(active)
                 <= u128::from(accepted) * u128::from(mine) + worth as u128 * u128::from(active)
         });
-        if behind { share.max(worth) } else { share }
+        let size = if behind { share.max(worth) } else { share };
+        // Per thread, more than one lease of `worth` behind the caller: cross-multiplied.
+        let (my_accepted, my_weight) = me.map_or((0, 1), |w| (w.accepted, w.share_weight()));
+        let further_behind = |w: &WorkerSeen| {
+            u128::from(w.accepted) * u128::from(my_weight) + worth as u128 * u128::from(w.share_weight())
+                < u128::from(my_accepted) * u128::from(w.share_weight())
+        };
+        let someone_further_behind_waits = may_yield
+            && state.waiting.keys().any(|id| {
+                id != worker_id
+                    && state.workers.get(id).is_some_and(|w| {
+                        !w.left && w.benched_until.is_none_or(|until| now >= until) && further_behind(w)
+                    })
+            });
+        (!someone_further_behind_waits).then_some(size)
     }
 
-    fn try_lease(&self, caller: &WorkerSession, size: LeaseSize) -> Result<Option<Grant>> {
+    fn try_lease(&self, caller: &WorkerSession, size: LeaseSize, may_yield: bool) -> Result<Leased> {
         let mut state = self.lock();
         state.check_worker(caller)?;
         let worker_id = caller.worker_id.as_str();
         let now = Instant::now();
         // A worker whose leases keep ending without its results gets smaller leases, then none for a while.
         let strikes = match state.workers.get_mut(worker_id) {
-            Some(worker) if worker.benched_until.is_some_and(|until| now < until) => return Ok(None),
+            Some(worker) if worker.benched_until.is_some_and(|until| now < until) => return Ok(Leased::Nothing),
             Some(worker) => {
                 worker.benched_until = None;
                 worker.strikes
@@ -119,11 +155,15 @@ impl Scheduler {
         } else {
             let pending: usize = runnable.iter().map(|id| state.runs[id].pending_len()).sum();
             let worth = (size.worth as usize).min(wanted);
-            let max = (wanted.min(self.fair_share(&state, worker_id, pending, worth)) >> strikes.min(16)).max(1);
-            pick_pending(&mut state, &runnable, worker_id, max)
+            match self.fair_share(&state, worker_id, pending, worth, may_yield) {
+                Some(share) => {
+                    pick_pending(&mut state, &runnable, worker_id, (wanted.min(share) >> strikes.min(16)).max(1))
+                }
+                None => return Ok(Leased::Yielded),
+            }
         };
         if picked.is_empty() {
-            return Ok(None);
+            return Ok(Leased::Nothing);
         }
         // Unguessable, so that knowing another worker's lease ids grants nothing either.
         let lease_id = format!(
@@ -151,7 +191,7 @@ impl Scheduler {
                 delivered_at: None,
             },
         );
-        Ok(Some(Grant { lease_id, tasks, scenarios }))
+        Ok(Leased::Granted(Grant { lease_id, tasks, scenarios }))
     }
 
     /// Backup copies, for an idle worker, of evaluations that other workers' leases have held for much
@@ -582,6 +622,43 @@ fn pick_pending(state: &mut State, runnable: &[RunId], worker_id: &str, max: usi
 
 /// Puts leased tasks back at the front of their runs' queues, in their original order, so re-leased work
 /// goes out first; unanswered confirmations go back to theirs.
+/// What one look for work found.
+enum Leased {
+    Granted(Grant),
+    Nothing,
+    /// There was work, but this worker is ahead and left it to a worker behind that is waiting for some.
+    Yielded,
+}
+
+/// How long a lease call yields to workers behind, at most: the workers behind were woken by the same
+/// announcement of work and take their leases within it; then the one that yielded takes what is left.
+const YIELD_LIMIT: Duration = Duration::from_millis(25);
+
+/// A worker's place among those waiting in a long poll (for the fair share), while its lease call lasts.
+struct Waiting<'a> {
+    scheduler: &'a Scheduler,
+    worker_id: &'a str,
+}
+
+impl<'a> Waiting<'a> {
+    fn new(scheduler: &'a Scheduler, worker_id: &'a str) -> Self {
+        *scheduler.lock().waiting.entry(worker_id.to_owned()).or_insert(0) += 1;
+        Waiting { scheduler, worker_id }
+    }
+}
+
+impl Drop for Waiting<'_> {
+    fn drop(&mut self) {
+        let mut state = self.scheduler.lock();
+        if let Some(calls) = state.waiting.get_mut(self.worker_id) {
+            *calls -= 1;
+            if *calls == 0 {
+                state.waiting.remove(self.worker_id);
+            }
+        }
+    }
+}
+
 /// The workers holding an open lease.
 fn lease_holders(state: &State) -> std::collections::HashSet<&str> {
     state.open().map(|(_, l)| l.worker_id.as_str()).collect()

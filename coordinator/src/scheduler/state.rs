@@ -383,6 +383,8 @@ pub(super) struct State {
     pub name_certificates: HashMap<String, String>,
     /// Registrations so far in this coordinator session (numbers worker ids).
     pub registrations: u64,
+    /// Workers in a lease call now, with how many such calls each has open.
+    pub waiting: HashMap<String, u32>,
 }
 
 impl State {

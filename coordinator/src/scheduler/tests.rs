@@ -1102,3 +1102,34 @@ async fn registrations_carry_bounded_text() {
     s.flush().await.expect("flush");
     assert_eq!(s.store().workers().await.expect("workers").len(), 1, "nothing of the refused ones is stored");
 }
+
+#[tokio::test]
+async fn scarce_work_goes_first_to_the_waiting_workers_furthest_behind_and_nobody_waits_long() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let (ahead, behind) = (worker(&s, 1).await, worker(&s, 1).await);
+    // `ahead` delivers generation 0 alone: 8 results to `behind`'s none.
+    loop {
+        let grant = lease(&s, &ahead, 100).await;
+        if grant.tasks[0].key.genome.generation() > 0 {
+            s.release(&ahead, &grant.lease_id, &[]).await.expect("give generation 1 back");
+            break;
+        }
+        s.submit(&ahead, &grant.lease_id, &results(&grant)).await.expect("submit");
+    }
+    // `behind` is in a long poll (as when a new generation wakes every waiting worker at once).
+    s.lock().waiting.insert(behind.worker_id.clone(), 1);
+    let size = LeaseSize { most: 100, worth: 2 };
+    let yielded = s.lease(&ahead, size, Duration::ZERO).await.expect("lease");
+    assert!(yielded.is_none(), "more than a lease ahead of a waiting worker, it leaves the work to it");
+    let started = std::time::Instant::now();
+    let taken = s.lease(&ahead, size, Duration::from_secs(2)).await.expect("lease").expect("work");
+    assert!(
+        started.elapsed() < Duration::from_secs(1) && !taken.tasks.is_empty(),
+        "a worker behind that does not take the work holds nobody up for long: {:?}",
+        started.elapsed()
+    );
+    s.lock().waiting.remove(&behind.worker_id);
+    assert!(lease(&s, &behind, 100).await.tasks.len() > 0, "the worker behind is served");
+}
