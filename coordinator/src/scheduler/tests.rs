@@ -1131,5 +1131,5 @@ async fn scarce_work_goes_first_to_the_waiting_workers_furthest_behind_and_nobod
         started.elapsed()
     );
     s.lock().waiting.remove(&behind.worker_id);
-    assert!(lease(&s, &behind, 100).await.tasks.len() > 0, "the worker behind is served");
+    assert!(!lease(&s, &behind, 100).await.tasks.is_empty(), "the worker behind is served");
 }
