@@ -390,7 +390,8 @@ fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() 
     let dir = tempfile::tempdir().expect("tempdir");
     let honest = uninterrupted(dir.path());
     let coordinator = start_coordinator(&dir.path().join("hostile.db"), "127.0.0.1:0", &[]);
-    submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
+    let campaign = submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
+    let watched = watched_counts(coordinator.url.clone(), campaign);
     let liar = inflating_liar(coordinator.url.clone());
     std::thread::sleep(Duration::from_millis(300));
     let _worker = start_worker(&coordinator.url, 2, &[]);
@@ -398,9 +399,31 @@ fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() 
     let (sent, lies, refused) = liar.join().expect("liar");
     eprintln!("the liar sent {sent} results, {lies} of them lies, before it was refused: {refused}");
     assert!(lies > 0 && refused, "it lied and was quarantined");
+    let counts = watched.join().expect("watcher");
+    assert!(counts.windows(2).all(|w| w[0] <= w[1]), "a watched count only grows, discarded lies or not: {counts:?}");
     assert_eq!(snapshot(&coordinator.db), honest, "genomes, lineage, history and best as an honest run's");
     let (stored, distinct, _) = evaluation_stats(&coordinator.db);
     assert_eq!(stored, distinct, "one evaluation per genome and scenario");
+}
+
+/// The `evaluations_done` of every update a `WatchCampaign` stream sends until the campaign finishes.
+fn watched_counts(url: String, campaign: u64) -> std::thread::JoinHandle<Vec<u64>> {
+    use evoadapt_proto::v1 as pb;
+    std::thread::spawn(move || {
+        block_on(async move {
+            let mut client = pb::campaign_service_client::CampaignServiceClient::connect(url).await.expect("connect");
+            let request = pb::WatchCampaignRequest { campaign_id: campaign };
+            let mut stream = client.watch_campaign(request).await.expect("watch").into_inner();
+            let mut counts = Vec::new();
+            while let Ok(Some(progress)) = stream.message().await {
+                counts.push(progress.evaluations_done);
+                if progress.finished {
+                    break;
+                }
+            }
+            counts
+        })
+    })
 }
 
 /// A worker that cannot evaluate some tasks: it reports the first task of each lease as failed (every
