@@ -486,6 +486,10 @@ pub(crate) struct BestQuery {
     /// How many genomes.
     #[arg(long, default_value_t = 1)]
     pub(crate) limit: u32,
+    /// List by training fitness only; by default the adapter the run reports (chosen on validation
+    /// scenarios) comes first.
+    #[arg(long)]
+    pub(crate) by_training: bool,
     #[command(flatten)]
     pub(crate) source: Source,
 }

@@ -118,9 +118,15 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Best(args) => {
             let mut backend = args.source.location.open().await?;
             let run = backend.run(run_id(args.run)?).await?;
-            let genomes = backend.best(run.run_id, None, 0, args.limit).await?.0;
+            let mut genomes = backend.best(run.run_id, None, 0, args.limit).await?.0;
+            // The adapter the run reports comes first, then the others by training fitness.
+            if let (Some(reported), false) = (run.validated_genome_id, args.by_training) {
+                genomes.retain(|g| g.genome_id != reported);
+                genomes.truncate(args.limit.saturating_sub(1) as usize);
+                genomes.insert(0, backend.genome(reported).await?);
+            }
             if !args.source.json {
-                output::print_reported(&run)?;
+                output::print_reported(&run, args.by_training)?;
             }
             print_genomes(&genomes, args.source.json)
         }

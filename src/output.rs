@@ -119,11 +119,16 @@ pub fn print_audit(run: u64, tainted: &[Tainted], json: bool) -> Result<()> {
 
 /// Prints genomes with their lineage links and genes, or JSON.
 /// Which adapter a run reports and on what it was chosen, before its genomes ranked by training fitness.
-pub fn print_reported(run: &RunInfo) -> Result<()> {
+pub fn print_reported(run: &RunInfo, by_training: bool) -> Result<()> {
     match (run.validated_genome_id, run.validation_fitness) {
-        (Some(genome), Some(fitness)) => outln!(
+        (Some(genome), Some(fitness)) if by_training => outln!(
             "run {} reports genome {genome}: validation fitness {fitness:.3} on scenarios the GA never saw; by \
              training fitness:",
+            run.run_id
+        ),
+        (Some(genome), Some(fitness)) => outln!(
+            "run {} reports genome {genome}: validation fitness {fitness:.3} on scenarios the GA never saw; it \
+             comes first, then the others by training fitness:",
             run.run_id
         ),
         _ if run.status == RunStatus::Finished => {

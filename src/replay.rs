@@ -326,3 +326,31 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
     eprintln!("wrote {}", out.display());
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Genome files in JSON come back bit for bit (serde_json's `float_roundtrip`): without it, serde_json's
+    /// faster float parsing returned some genes one ulp off, and replays of stored genomes gave other
+    /// metrics than the stored ones.
+    #[test]
+    fn a_genome_file_in_json_reads_back_bit_for_bit() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let path = dir.path().join("genome.json");
+        // Genes spread over every binade a gene can take, from a fixed-seed generator.
+        let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            f64::from_bits(0x3f00_0000_0000_0000 | (state >> 12)) * 8.0
+        };
+        for _ in 0..2_000 {
+            let genome = Genome::from_array(std::array::from_fn(|_| next()));
+            std::fs::write(&path, serde_json::to_string(&genome).expect("json")).expect("write");
+            let read: Genome = read_structured(&path, "genome").expect("read");
+            assert_eq!(read.to_array().map(f64::to_bits), genome.to_array().map(f64::to_bits), "{genome:?}");
+        }
+    }
+}

@@ -100,6 +100,13 @@ fn queries_answer_from_a_database_file() {
     let reported = json[0]["validated_genome_id"].as_u64().expect("a finished run reports a validated genome");
     let best = stdout(&run_cli(&["best", "1", "--db", s(db)]));
     assert!(best.starts_with(&format!("run 1 reports genome {reported}: validation fitness ")), "{best}");
+    let first = |args: &[&str]| -> Option<u64> {
+        let listed: serde_json::Value = serde_json::from_slice(&run_cli(args).stdout).expect("json");
+        listed[0]["genome_id"].as_u64()
+    };
+    assert_eq!(first(&["best", "1", "--db", s(db), "--json"]), Some(reported), "the reported adapter, also in JSON");
+    let by_training = first(&["best", "1", "--db", s(db), "--json", "--by-training", "--limit", "3"]);
+    assert_eq!(by_training, json[0]["best_genome_id"].as_u64(), "the training best with --by-training");
     let campaigns: serde_json::Value =
         serde_json::from_slice(&run_cli(&["campaigns", "--db", s(db), "--json"]).stdout).expect("json");
     assert_eq!(campaigns[0]["runs"].as_u64(), Some(2));
