@@ -262,6 +262,29 @@ mod tests {
     }
 
     #[tokio::test]
+    async fn the_periodic_checkpoint_never_waits_for_a_reader() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let db = dir.path().join("a.db");
+        let (_store, mut writer) = Store::open(&db).await.expect("open");
+        sqlx::query("INSERT INTO campaigns (name, spec_json) VALUES ('x', '{}')")
+            .execute(&mut writer.conn)
+            .await
+            .expect("insert");
+        // An outside reader holds a snapshot that needs the WAL (as a `sqlite3` shell in a transaction).
+        let mut reader = Store::read_only_options(&db).connect().await.expect("reader");
+        sqlx::query("BEGIN").execute(&mut reader).await.expect("begin");
+        let _: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM campaigns").fetch_one(&mut reader).await.expect("read");
+        sqlx::query("INSERT INTO campaigns (name, spec_json) VALUES ('y', '{}')")
+            .execute(&mut writer.conn)
+            .await
+            .expect("insert");
+        let started = std::time::Instant::now();
+        writer.checkpoint_passive().await.expect("checkpoint");
+        assert!(started.elapsed() < BUSY_TIMEOUT / 4, "waited {:?} for the reader", started.elapsed());
+        sqlx::query("COMMIT").execute(&mut reader).await.expect("commit");
+    }
+
+    #[tokio::test]
     async fn the_store_cannot_write_and_a_second_open_for_reading_works_beside_the_writer() {
         let dir = tempfile::tempdir().expect("tempdir");
         let db = dir.path().join("a.db");

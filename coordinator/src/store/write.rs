@@ -305,9 +305,19 @@ impl WriteConnection {
         Ok((campaign_id, generations))
     }
 
-    /// Checkpoints the WAL into the database file and truncates it.
+    /// Checkpoints the WAL into the database file and truncates it; waits (up to the busy timeout) for
+    /// readers whose snapshots still need the WAL. For a clean stop.
     pub async fn checkpoint(&mut self) -> Result<()> {
         sqlx::query("PRAGMA wal_checkpoint(TRUNCATE)").execute(&mut self.conn).await?;
+        Ok(())
+    }
+
+    /// Copies what it can of the WAL into the database file without waiting for anyone: frames a reader's
+    /// snapshot still needs stay in the WAL until a later checkpoint. For the periodic checkpoint of a
+    /// running writer, which must never stall on an outside reader (a `sqlite3` shell holding a
+    /// transaction open stalled every write for the 10-s busy timeout).
+    pub async fn checkpoint_passive(&mut self) -> Result<()> {
+        sqlx::query("PRAGMA wal_checkpoint(PASSIVE)").execute(&mut self.conn).await?;
         Ok(())
     }
 

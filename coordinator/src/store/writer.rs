@@ -237,7 +237,7 @@ async fn run(
         }
         if last_checkpoint.elapsed() > CHECKPOINT_EVERY {
             last_checkpoint = Instant::now();
-            if let Err(e) = connection.checkpoint().await {
+            if let Err(e) = connection.checkpoint_passive().await {
                 tracing::warn!(error = %e, "WAL checkpoint failed");
             }
         }
