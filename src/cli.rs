@@ -227,7 +227,19 @@ pub(crate) struct EvolveArgs {
     #[arg(long)]
     pub(crate) http: Option<SocketAddr>,
     #[command(flatten)]
+    pub(crate) http_hosts: DashboardHosts,
+    #[command(flatten)]
     pub(crate) campaign: CampaignArgs,
+}
+
+/// The host names a dashboard answers to, besides loopback names and IP addresses.
+#[derive(Debug, Args)]
+pub(crate) struct DashboardHosts {
+    /// A host name the dashboard is reached by (repeatable). Requests whose `Host` names any other are
+    /// refused, so that a web page elsewhere cannot reach the dashboard through DNS rebinding; `localhost`
+    /// and IP addresses are always accepted.
+    #[arg(long = "http-host", value_name = "NAME")]
+    pub(crate) names: Vec<String>,
 }
 
 /// The coordinator's shared bearer token.
@@ -321,6 +333,8 @@ pub(crate) struct CoordinatorArgs {
     /// ask for it.
     #[arg(long)]
     pub(crate) http: Option<SocketAddr>,
+    #[command(flatten)]
+    pub(crate) http_hosts: DashboardHosts,
 }
 
 #[derive(Debug, Args)]

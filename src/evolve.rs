@@ -19,7 +19,9 @@ use crate::serve::shutdown_signal;
 /// `evoadapt evolve`: runs (or continues) the campaign, then prints the summary.
 pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {
     let spec = if args.resume { None } else { Some(args.campaign.spec()?) };
-    let (store, campaign_id) = run_embedded(&args.db, spec.as_ref(), args.threads, args.new, args.http).await?;
+    let (store, campaign_id) =
+        run_embedded(&args.db, spec.as_ref(), args.threads, args.new, args.http.map(|l| (l, args.http_hosts.names)))
+            .await?;
     summary(&store, campaign_id, args.json).await?;
     crate::remote::no_failed_runs(&store.list_runs(Some(campaign_id)).await?)
 }
@@ -35,7 +37,7 @@ pub(crate) async fn run_embedded(
     spec: Option<&CampaignSpec>,
     threads: Option<usize>,
     new: bool,
-    http: Option<SocketAddr>,
+    http: Option<(SocketAddr, Vec<String>)>,
 ) -> Result<(Store, i64)> {
     // The embedded coordinator is the only writer of `db`; this function reads it only through it.
     let running = evoadapt_coordinator::start(CoordinatorConfig {
@@ -95,8 +97,8 @@ pub(crate) async fn run_embedded(
         }
     };
     let dashboard = match http {
-        Some(listen) => {
-            let dashboard = crate::dashboard::start_local(listen, running.scheduler.clone(), None).await?;
+        Some((listen, hosts)) => {
+            let dashboard = crate::dashboard::start_local(listen, running.scheduler.clone(), None, hosts).await?;
             eprintln!(
                 "dashboard on http://{}/ while the campaign runs (afterwards: evoadapt dashboard --db {})",
                 dashboard.addr,

@@ -15,7 +15,9 @@ pub(crate) async fn coordinator(args: CoordinatorArgs) -> Result<()> {
     eprintln!("coordinator listening on {}", running.addr);
     let dashboard = match args.http {
         Some(listen) => {
-            let dashboard = crate::dashboard::start_local(listen, running.scheduler.clone(), token).await?;
+            let dashboard =
+                crate::dashboard::start_local(listen, running.scheduler.clone(), token, args.http_hosts.names.clone())
+                    .await?;
             eprintln!("dashboard on http://{}/", dashboard.addr);
             Some(dashboard)
         }

@@ -13,7 +13,7 @@ use tonic::Code;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
-const TOKEN: &str = "api-test-token";
+const TOKEN: &str = "api-test-token-0123456789";
 
 type Client = CampaignServiceClient<InterceptedService<Channel, ClientAuth>>;
 

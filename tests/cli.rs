@@ -203,6 +203,11 @@ fn exports_in_every_format() {
 fn bad_input_gets_an_exit_code_and_one_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = evolved();
+    let x_db = dir.path().join("short-token.db");
+    let short = ["--db", s(&x_db), "--listen", "127.0.0.1:0", "--token", "abc"];
+    fails(&run_cli(&[&["coordinator"], &short[..]].concat()), 3, "the token must have at least 16 characters");
+    let dashboard = ["dashboard", "--db", s(db), "--listen", "127.0.0.1:0", "--token", "abc"];
+    fails(&run_cli(&dashboard), 3, "the dashboard's token must have at least 16 characters");
     fails(&run_cli(&["history", "42", "--db", s(db)]), 3, "no run with id 42");
     fails(&run_cli(&["lineage", "7", "--db", s(db)]), 3, "no genome with id 7");
     let bad = dir.path().join("bad.toml");

@@ -68,6 +68,11 @@ fn a_database_file_is_served_read_only_and_bad_requests_get_clear_answers() {
     let db_arg = db.to_str().expect("utf-8");
     let (_dashboard, addr) = start_dashboard(&["--db", db_arg]);
 
+    // A page elsewhere that rebinds its own name to this address reaches the dashboard with that name.
+    let (code, body) =
+        http(&addr, "GET", "/api/campaigns", &[("Host", "evil.example"), ("Origin", "http://evil.example")], "");
+    assert_eq!(code, 421, "DNS rebinding is refused: {body}");
+
     // The same runs as `evoadapt runs`, the same history as `evoadapt history`.
     let campaigns = get_json(&addr, "/api/campaigns", &[]);
     let runs = cli_json(&["runs", "--db", db_arg, "--json"]);

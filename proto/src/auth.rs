@@ -31,6 +31,10 @@ pub enum TokenError {
     },
 }
 
+/// The fewest characters of a token a coordinator or dashboard accepts to require (a one-character token
+/// is guessed at once); `openssl rand -hex 16` makes one of 32.
+pub const MIN_SERVER_TOKEN_CHARS: usize = 16;
+
 /// A shared secret. `Debug` prints `Token(<redacted>)`.
 #[derive(Clone)]
 pub struct Token {
@@ -62,6 +66,22 @@ impl Token {
         let text = std::fs::read_to_string(path)
             .map_err(|e| TokenError::File { path: path.display().to_string(), reason: e.to_string() })?;
         Token::new(&text)
+    }
+
+    /// Its length in characters (all printable ASCII).
+    pub fn len(&self) -> usize {
+        self.secret.len()
+    }
+
+    /// Never: an empty token is refused when made.
+    pub fn is_empty(&self) -> bool {
+        self.secret.is_empty()
+    }
+
+    /// Whether it is long enough for a server to require: at least [`MIN_SERVER_TOKEN_CHARS`] characters.
+    /// A server checks this at start; a client presents whatever it was given.
+    pub fn is_strong(&self) -> bool {
+        self.len() >= MIN_SERVER_TOKEN_CHARS
     }
 
     /// Whether `presented` is this token, in time independent of both.

@@ -24,23 +24,50 @@ const SESSION_LIFETIME: Duration = Duration::from_secs(12 * 3600);
 /// Sessions kept at most: the oldest is forgotten first (its browser logs in again).
 const MAX_SESSIONS: usize = 1024;
 
-/// The gate: the token (if any) and the sessions that presented it.
+/// The gate: the token (if any), the sessions that presented it, and the host names it answers to.
 pub(crate) struct Gate {
     token: Option<Token>,
     sessions: Mutex<HashMap<String, Instant>>,
+    /// Host names accepted in `Host` besides loopback names and IP addresses, lower case.
+    hosts: Vec<String>,
 }
 
 impl std::fmt::Debug for Gate {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("Gate").field("token", &self.token).field("sessions", &"[redacted]").finish()
+        f.debug_struct("Gate")
+            .field("token", &self.token)
+            .field("sessions", &"[redacted]")
+            .field("hosts", &self.hosts)
+            .finish()
     }
 }
 
 impl Gate {
     /// A gate for `token`; without one, every page is open (the dashboard then listens on loopback
-    /// unless told otherwise).
-    pub(crate) fn new(token: Option<Token>) -> Arc<Gate> {
-        Arc::new(Gate { token, sessions: Mutex::default() })
+    /// unless told otherwise). `hosts` are the names it may be reached by besides loopback names and IP
+    /// addresses.
+    pub(crate) fn new(token: Option<Token>, hosts: Vec<String>) -> Arc<Gate> {
+        let hosts = hosts.into_iter().map(|h| h.to_ascii_lowercase()).collect();
+        Arc::new(Gate { token, sessions: Mutex::default(), hosts })
+    }
+
+    /// Whether the request's `Host` is one this dashboard answers to: `localhost`, an IP address, or a
+    /// configured name. A page on another site can make the browser send requests to a name it controls
+    /// whose address it then points at this machine (DNS rebinding); the `Host` such requests carry is
+    /// that name, so refusing unknown names keeps them out, token or not.
+    fn serves_host(&self, headers: &HeaderMap) -> bool {
+        let Some(host) = headers.get(header::HOST).and_then(|v| v.to_str().ok()) else { return false };
+        let name = match host.strip_prefix('[') {
+            // [v6]:port
+            Some(bracketed) => {
+                return bracketed.split_once(']').is_some_and(|(ip, _)| ip.parse::<std::net::Ipv6Addr>().is_ok());
+            }
+            None => host
+                .rsplit_once(':')
+                .map_or(host, |(name, port)| if port.bytes().all(|b| b.is_ascii_digit()) { name } else { host }),
+        };
+        let name = name.to_ascii_lowercase();
+        name == "localhost" || name.parse::<std::net::Ipv4Addr>().is_ok() || self.hosts.contains(&name)
     }
 
     /// Whether a token is required.
@@ -127,6 +154,13 @@ fn is_public(path: &str) -> bool {
 /// form and everything else answers 401.
 pub(crate) async fn guard(State(gate): State<Arc<Gate>>, request: Request, next: Next) -> Response {
     let headers = request.headers();
+    if !gate.serves_host(headers) {
+        return (
+            StatusCode::MISDIRECTED_REQUEST,
+            "this dashboard does not answer to that host name (start it with --http-host NAME to allow one)",
+        )
+            .into_response();
+    }
     if request.method() == Method::POST && !same_origin(headers) {
         return (StatusCode::FORBIDDEN, "cross-site request refused: POST only from the dashboard's own pages")
             .into_response();
@@ -160,7 +194,13 @@ pub(crate) fn form_urlencoded_component(text: &str) -> String {
 /// Where to go after login: a path of this site, never another site (`//host` or `scheme:`).
 pub(crate) fn safe_next(next: Option<&str>) -> &str {
     match next {
-        Some(n) if n.starts_with('/') && !n.starts_with("//") && !n.contains('\\') => n,
+        // Printable ASCII only: browsers drop tabs and line breaks from a URL, so "/\t/evil.example" would
+        // become "//evil.example", another site.
+        Some(n)
+            if n.starts_with('/') && !n.starts_with("//") && n.bytes().all(|b| b.is_ascii_graphic() && b != b'\\') =>
+        {
+            n
+        }
         _ => "/",
     }
 }
@@ -180,7 +220,7 @@ mod tests {
 
     #[test]
     fn sessions_open_only_with_the_token_and_close() {
-        let gate = Gate::new(Some(Token::new("s3cret-token-value").expect("token")));
+        let gate = Gate::new(Some(Token::new("s3cret-token-value").expect("token")), Vec::new());
         assert!(!gate.admits(&headers(&[])));
         assert!(!gate.accepts("wrong"));
         assert!(gate.admits(&headers(&[("authorization", "Bearer s3cret-token-value")])));
@@ -197,6 +237,18 @@ mod tests {
     }
 
     #[test]
+    fn only_loopback_names_ip_addresses_and_configured_hosts_are_served() {
+        let gate = Gate::new(None, vec!["Rack1.lab".into()]);
+        for host in ["127.0.0.1:8080", "localhost:8080", "LOCALHOST", "[::1]:8080", "10.1.2.3", "rack1.lab:8080"] {
+            assert!(gate.serves_host(&headers(&[("host", host)])), "{host}");
+        }
+        for host in ["evil.example", "evil.example:8080", "127.0.0.1.evil.example", "[evil]:80", "localhost.evil"] {
+            assert!(!gate.serves_host(&headers(&[("host", host)])), "{host} (DNS rebinding)");
+        }
+        assert!(!gate.serves_host(&headers(&[])), "no Host at all");
+    }
+
+    #[test]
     fn only_same_origin_posts_pass_and_next_stays_on_the_site() {
         assert!(same_origin(&headers(&[("host", "127.0.0.1:8080"), ("origin", "http://127.0.0.1:8080")])));
         assert!(!same_origin(&headers(&[("host", "127.0.0.1:8080"), ("origin", "http://evil.example")])));
@@ -206,6 +258,9 @@ mod tests {
         assert_eq!(safe_next(Some("/runs/1")), "/runs/1");
         assert_eq!(safe_next(Some("//evil.example/")), "/");
         assert_eq!(safe_next(Some("https://evil.example/")), "/");
+        assert_eq!(safe_next(Some("/\t/evil.example/")), "/", "a browser drops the tab: //evil.example/");
+        assert_eq!(safe_next(Some("/\n/evil.example/")), "/");
+        assert_eq!(safe_next(Some("/runs?page=2&x=%20")), "/runs?page=2&x=%20");
         assert_eq!(safe_next(None), "/");
     }
 }

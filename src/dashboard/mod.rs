@@ -25,7 +25,7 @@ use evoadapt_proto::auth::Token;
 use tokio::sync::watch;
 
 use crate::backend::Backend;
-use crate::cli::Location;
+use crate::cli::{DashboardHosts, Location};
 pub(crate) use source::{Control, Source};
 
 /// `evoadapt dashboard`.
@@ -37,6 +37,8 @@ pub(crate) struct DashboardArgs {
     /// then ask for it).
     #[arg(long, default_value = "127.0.0.1:8080")]
     listen: SocketAddr,
+    #[command(flatten)]
+    hosts: DashboardHosts,
 }
 
 /// `evoadapt dashboard`: serves until SIGINT/SIGTERM.
@@ -47,7 +49,7 @@ pub(crate) async fn dashboard(args: DashboardArgs) -> Result<()> {
         Backend::File(_) => Control::ReadOnly,
     };
     let token = args.location.auth.token.resolve()?;
-    let running = start(args.listen, Source { reads, control }, token).await?;
+    let running = start(args.listen, Source { reads, control }, token, args.hosts.names).await?;
     eprintln!("dashboard on http://{}/", running.addr);
     crate::serve::shutdown_signal().await;
     running.stop().await
@@ -69,14 +71,27 @@ impl RunningDashboard {
     }
 }
 
-/// Starts serving `source` on `listen`; with `token`, every page asks for it first.
-pub(crate) async fn start(listen: SocketAddr, source: Source, token: Option<Token>) -> Result<RunningDashboard> {
+/// Starts serving `source` on `listen`; with `token`, every page asks for it first. Requests must name
+/// a loopback name, an IP address or one of `hosts` in `Host`.
+pub(crate) async fn start(
+    listen: SocketAddr,
+    source: Source,
+    token: Option<Token>,
+    hosts: Vec<String>,
+) -> Result<RunningDashboard> {
+    if token.as_ref().is_some_and(|t| !t.is_strong()) {
+        return Err(crate::exit::CliError::bad_input(format!(
+            "the dashboard's token must have at least {} characters (`openssl rand -hex 16` makes one)",
+            evoadapt_proto::auth::MIN_SERVER_TOKEN_CHARS
+        ))
+        .into());
+    }
     let listener = tokio::net::TcpListener::bind(listen)
         .await
         .map_err(|e| crate::exit::CliError::bad_input(format!("cannot serve the dashboard on {listen}: {e}")))?;
     let addr = listener.local_addr()?;
     let (stop, stopped) = watch::channel(false);
-    let app = routes::router(routes::App { source, gate: gate::Gate::new(token), stopped: stopped.clone() });
+    let app = routes::router(routes::App { source, gate: gate::Gate::new(token, hosts), stopped: stopped.clone() });
     let mut on_stop = stopped;
     let task = tokio::spawn(async move {
         axum::serve(listener, app)
@@ -94,7 +109,8 @@ pub(crate) async fn start_local(
     listen: SocketAddr,
     scheduler: Arc<evoadapt_coordinator::scheduler::Scheduler>,
     token: Option<Token>,
+    hosts: Vec<String>,
 ) -> Result<RunningDashboard> {
     let source = Source { reads: Backend::File(scheduler.store().clone()), control: Control::Local(scheduler) };
-    start(listen, source, token).await
+    start(listen, source, token, hosts).await
 }
