@@ -30,6 +30,23 @@ pub fn write_stdout(text: &str) -> Result<()> {
     }
 }
 
+/// `text` with its control characters escaped (`\u{1b}` for ESC), for a terminal: a name or a reason
+/// someone else chose must not clear the screen, move the cursor or plant a hyperlink.
+pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
+    if !text.chars().any(char::is_control) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    let mut out = String::with_capacity(text.len() + 8);
+    for c in text.chars() {
+        if c.is_control() {
+            out.push_str(&format!("\\u{{{:x}}}", u32::from(c)));
+        } else {
+            out.push(c);
+        }
+    }
+    std::borrow::Cow::Owned(out)
+}
+
 /// Prints campaigns as a table or JSON.
 pub fn print_campaigns(campaigns: &[CampaignInfo], json: bool) -> Result<()> {
     if json {
@@ -37,7 +54,7 @@ pub fn print_campaigns(campaigns: &[CampaignInfo], json: bool) -> Result<()> {
     }
     outln!("{:<9} {:<24} {:>6} {:>6}  created", "campaign", "name", "runs", "ended")?;
     for c in campaigns {
-        outln!("{:<9} {:<24} {:>6} {:>6}  {}", c.campaign_id, c.name, c.runs, c.ended_runs, c.created_at)?;
+        outln!("{:<9} {:<24} {:>6} {:>6}  {}", c.campaign_id, printable(&c.name), c.runs, c.ended_runs, c.created_at)?;
     }
     Ok(())
 }
@@ -74,7 +91,7 @@ pub fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
     }
     for r in runs {
         if let Some(failure) = &r.failure {
-            outln!("run {} failed: {failure}", r.run_id)?;
+            outln!("run {} failed: {}", r.run_id, printable(failure))?;
         }
     }
     Ok(())
@@ -180,4 +197,22 @@ pub fn csv(header: &[&str], rows: impl Iterator<Item = Vec<String>>) -> String {
         out.push('\n');
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn names_reach_the_terminal_without_their_control_characters() {
+        assert_eq!(printable("paper"), "paper");
+        assert_eq!(printable("x\x1b[2Jy"), "x\\u{1b}[2Jy", "no screen clearing");
+        assert_eq!(
+            printable("a\x1b]8;;http://evil.example\x07b"),
+            "a\\u{1b}]8;;http://evil.example\\u{7}b",
+            "no hyperlink"
+        );
+        assert_eq!(printable("tab\there\u{9b}"), "tab\\u{9}here\\u{9b}", "C1 controls too");
+        assert_eq!(printable("über"), "über");
+    }
 }

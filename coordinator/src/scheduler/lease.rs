@@ -267,7 +267,7 @@ impl Scheduler {
                     continue;
                 }
                 let reason = bounded_reason(&failure.reason);
-                tracing::warn!(worker = worker_id, genome = %failure.key.genome, scenario = failure.key.scenario, %reason, "a worker could not evaluate a task");
+                tracing::warn!(worker = worker_id, genome = %failure.key.genome, scenario = failure.key.scenario, ?reason, "a worker could not evaluate a task");
                 ops.push(WriteOp::RecordTaskFailure {
                     key: failure.key,
                     worker_id: worker_id.to_owned(),
@@ -461,7 +461,7 @@ fn count_failure(state: &mut State, run_id: RunId, key: EvalKey, worker_id: &str
 /// Ends a run as failed: it leaves the scheduler (its leases' late results are ignored) and the returned
 /// write stores the status with the reason.
 pub(super) fn fail_run(state: &mut State, run_id: RunId, reason: String) -> WriteOp {
-    tracing::error!(run = %run_id, %reason, "run failed");
+    tracing::error!(run = %run_id, ?reason, "run failed");
     state.runs.remove(&run_id);
     WriteOp::FailRun { run_id, reason }
 }

@@ -275,7 +275,7 @@ impl Scheduler {
                         run.config.sim_version,
                         evoadapt_sim::SIM_VERSION
                     );
-                    tracing::error!(run = %run.run_id, %reason, "run failed");
+                    tracing::error!(run = %run.run_id, ?reason, "run failed");
                     outdated.push(WriteOp::FailRun { run_id: run.run_id, reason });
                     continue;
                 }

@@ -42,7 +42,7 @@ impl pb::worker_service_server::WorkerService for WorkerApi {
             .scheduler
             .register(&r.name, r.threads, &r.protocol_version, &r.sim_version, certificate.as_deref(), address)
             .await?;
-        tracing::info!(worker = %session.worker_id, name = %r.name, threads = r.threads, certificate = ?certificate, "worker registered");
+        tracing::info!(worker = %session.worker_id, name = ?r.name, threads = r.threads, certificate = ?certificate, "worker registered");
         Ok(Response::new(convert::registered_to(session, self.lease_timeout_ms)))
     }
 
@@ -196,7 +196,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<pb::CreateCampaignResponse>, Status> {
         let spec = convert::campaign_from(request.into_inner().spec.as_ref())?;
         let (campaign_id, run_ids) = self.scheduler.create_campaign(&spec).await?;
-        tracing::info!(campaign = campaign_id, runs = run_ids.len(), name = %spec.name, "campaign created");
+        tracing::info!(campaign = campaign_id, runs = run_ids.len(), name = ?spec.name, "campaign created");
         Ok(Response::new(convert::created_to(campaign_id, &run_ids)))
     }
 
