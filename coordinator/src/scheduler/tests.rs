@@ -1133,3 +1133,40 @@ async fn scarce_work_goes_first_to_the_waiting_workers_furthest_behind_and_nobod
     s.lock().waiting.remove(&behind.worker_id);
     assert!(!lease(&s, &behind, 100).await.tasks.is_empty(), "the worker behind is served");
 }
+
+#[tokio::test]
+async fn a_lie_found_on_a_reused_copy_quarantines_the_worker_that_produced_the_original() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let (_, runs) = s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
+    let producer = worker(&s, 1).await;
+    loop {
+        let grant = lease(&s, &producer, 100).await;
+        if grant.tasks[0].key.genome.generation() > 0 {
+            s.release(&producer, &grant.lease_id, &[]).await.expect("give generation 1 back");
+            break;
+        }
+        s.submit(&producer, &grant.lease_id, &results(&grant)).await.expect("submit");
+    }
+    // Generation 1 carries copies of generation-0 results (its elite at least).
+    let (copy, claimed) = {
+        let state = s.lock();
+        let run = &state.runs[&runs[0]];
+        let key = *run.producers.iter().find(|(_, p)| *p == crate::model::REUSED).expect("a reused copy").0;
+        (key, run.done[&key])
+    };
+    // Suppose the coordinator's own evaluation contradicts the copy: the original was a lie.
+    let truth = Metrics { distance_m: claimed.distance_m / 2.0, ..claimed };
+    s.correct(&mut s.lock(), runs[0], &[(copy, truth)]);
+    let listed = s.workers();
+    let blamed = listed.iter().find(|w| w.id == producer.worker_id).expect("the producer");
+    assert!(blamed.quarantined.is_some(), "the original's producer is quarantined");
+    assert!(listed.iter().all(|w| w.id != crate::model::REUSED), "nobody called 'reused' is");
+    s.flush().await.expect("flush");
+    let recorded: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM quarantines WHERE worker_id = ?")
+        .bind(&producer.worker_id)
+        .fetch_one(&s.store().pool)
+        .await
+        .expect("count");
+    assert_eq!(recorded, 1, "the quarantine is recorded against the producer");
+}

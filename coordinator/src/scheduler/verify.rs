@@ -223,7 +223,11 @@ impl Scheduler {
         for (key, truth) in contradicted {
             let Some(run) = state.runs.get_mut(&run_id) else { return };
             let Some(claimed) = run.done.insert(*key, *truth) else { continue };
-            let producer = run.producers.insert(*key, VERIFIER.to_owned()).unwrap_or_else(|| REUSED.to_owned());
+            // A copy's lie is its source's: the worker that produced the original is the liar.
+            let producer = match run.producers.insert(*key, VERIFIER.to_owned()) {
+                Some(p) if p == REUSED => run.origins.get(key).cloned(),
+                other => other,
+            };
             let confirmer = run.confirmers.remove(key);
             run.confirmed.insert(*key);
             run.verified.insert(*key);
@@ -237,7 +241,10 @@ impl Scheduler {
                 metrics: *truth,
                 worker_id: VERIFIER.to_owned(),
             });
-            quarantine(state, &producer, *key, &claimed, truth, &mut ops, &mut quarantined);
+            // A copy whose source is not known any more (made before a restart) names nobody to blame.
+            if let Some(producer) = producer {
+                quarantine(state, &producer, *key, &claimed, truth, &mut ops, &mut quarantined);
+            }
         }
         self.discard_unconfirmed_of(state, &quarantined, &mut ops);
         self.writer.queue(ops);
