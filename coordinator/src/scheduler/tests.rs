@@ -1134,10 +1134,10 @@ async fn scarce_work_goes_first_to_the_waiting_workers_furthest_behind_and_nobod
     assert!(!lease(&s, &behind, 100).await.tasks.is_empty(), "the worker behind is served");
 }
 
-#[tokio::test]
-async fn a_lie_found_on_a_reused_copy_quarantines_the_worker_that_produced_the_original() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+/// A scheduler whose run's generation 1 holds a copy of a result `producer` delivered in generation 0:
+/// the scheduler, the run, the producer, the copy's key and the metrics it carries.
+async fn a_copy_of_a_delivered_result(db: &Path) -> (Arc<Scheduler>, RunId, WorkerSession, EvalKey, Metrics) {
+    let s = scheduler(db, Duration::from_secs(30)).await;
     let (_, runs) = s.create_campaign(&by_the_coordinator(spec())).await.expect("create");
     let producer = worker(&s, 1).await;
     loop {
@@ -1155,18 +1155,42 @@ async fn a_lie_found_on_a_reused_copy_quarantines_the_worker_that_produced_the_o
         let key = *run.producers.iter().find(|(_, p)| *p == crate::model::REUSED).expect("a reused copy").0;
         (key, run.done[&key])
     };
+    (s, runs[0], producer, copy, claimed)
+}
+
+async fn quarantines_of(s: &Scheduler, worker: &WorkerSession) -> i64 {
+    s.flush().await.expect("flush");
+    sqlx::query_scalar("SELECT COUNT(*) FROM quarantines WHERE worker_id = ?")
+        .bind(&worker.worker_id)
+        .fetch_one(&s.store().pool)
+        .await
+        .expect("count")
+}
+
+#[tokio::test]
+async fn a_lie_found_on_a_reused_copy_quarantines_the_worker_that_produced_the_original() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (s, run, producer, copy, claimed) = a_copy_of_a_delivered_result(&dir.path().join("a.db")).await;
     // Suppose the coordinator's own evaluation contradicts the copy: the original was a lie.
     let truth = Metrics { distance_m: claimed.distance_m / 2.0, ..claimed };
-    s.correct(&mut s.lock(), runs[0], &[(copy, truth)]);
+    s.correct(&mut s.lock(), run, &[(copy, truth)]);
     let listed = s.workers();
     let blamed = listed.iter().find(|w| w.id == producer.worker_id).expect("the producer");
     assert!(blamed.quarantined.is_some(), "the original's producer is quarantined");
     assert!(listed.iter().all(|w| w.id != crate::model::REUSED), "nobody called 'reused' is");
-    s.flush().await.expect("flush");
-    let recorded: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM quarantines WHERE worker_id = ?")
-        .bind(&producer.worker_id)
-        .fetch_one(&s.store().pool)
-        .await
-        .expect("count");
-    assert_eq!(recorded, 1, "the quarantine is recorded against the producer");
+    assert_eq!(quarantines_of(&s, &producer).await, 1, "the quarantine is recorded against the producer");
+}
+
+#[tokio::test]
+async fn a_liar_that_left_and_was_forgotten_is_quarantined_all_the_same() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let (s, run, producer, copy, claimed) = a_copy_of_a_delivered_result(&dir.path().join("a.db")).await;
+    s.leave(&producer).expect("leave");
+    let much_later =
+        std::time::Instant::now() + Duration::from_secs(30) * WORKER_IDLE_TIMEOUTS + Duration::from_secs(1);
+    s.forget_idle_workers(&mut s.lock(), much_later);
+    assert!(s.workers().is_empty(), "forgotten");
+    let truth = Metrics { distance_m: claimed.distance_m / 2.0, ..claimed };
+    s.correct(&mut s.lock(), run, &[(copy, truth)]);
+    assert_eq!(quarantines_of(&s, &producer).await, 1, "recorded though no longer in memory");
 }
