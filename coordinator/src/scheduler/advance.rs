@@ -183,6 +183,7 @@ impl Scheduler {
         next_run.verified = verified.iter().copied().collect();
         next_run.confirmers = confirmers.into_iter().collect();
         next_run.origins = origins.into_iter().collect();
+        next_run.spot_secret = run.spot_secret.clone();
         let by_workers: Vec<_> =
             confirmed.iter().filter(|k| !next_run.verified.contains(k)).map(|k| (k.genome, k.scenario)).collect();
         let by_coordinator: Vec<_> = verified.iter().map(|k| (k.genome, k.scenario)).collect();

@@ -338,6 +338,7 @@ impl Scheduler {
         state.confirmed = run.confirmed.iter().map(|(genome, scenario, _)| key(*genome, *scenario)).collect();
         state.verified =
             run.confirmed.iter().filter(|c| c.2).map(|(genome, scenario, _)| key(*genome, *scenario)).collect();
+        state.spot_secret = run.spot_check_secret.map(verify::SpotSecret::from_stored);
         Ok(state)
     }
 
@@ -350,11 +351,13 @@ impl Scheduler {
     pub async fn create_campaign(&self, spec: &CampaignSpec) -> Result<(i64, Vec<RunId>)> {
         let CampaignPlan { configs, runs, scenarios, offspring } = plan_campaign(spec)?;
         let scenario_json: Vec<Vec<(String, String)>> = scenarios.iter().map(|s| scenario_rows(s)).collect();
+        let spot_secret = verify::SpotSecret::generate()?;
         let (campaign_id, generations) = self
             .writer
             .create_campaign(NewCampaign {
                 name: spec.name.clone(),
                 spec_json: json(spec)?,
+                spot_check_secret: spot_secret.expose().to_owned(),
                 runs,
                 generation_zero: Box::new(move |run_id, i| {
                     generation_rows(run_id, 0, &offspring[i], scenario_json[i].clone())
@@ -365,7 +368,7 @@ impl Scheduler {
         {
             let mut state = self.lock();
             for ((rows, config), scenarios) in generations.iter().zip(configs).zip(scenarios) {
-                let run = RunState::new(
+                let mut run = RunState::new(
                     campaign_id,
                     config,
                     RunStatus::Running,
@@ -374,6 +377,7 @@ impl Scheduler {
                     scenarios,
                     KeyMap::default(),
                 );
+                run.spot_secret = Some(spot_secret.clone());
                 self.install(&mut state, rows.run_id, run);
             }
         }

@@ -79,6 +79,8 @@ pub(super) struct RunState {
     pub failed: KeyMap<TaskFailures>,
     /// The complete generation is being completed off the lock (see `advance`).
     pub completing: bool,
+    /// The key of its campaign's spot-check draw (`None` for campaigns older than it).
+    pub spot_secret: Option<super::verify::SpotSecret>,
     /// Results that other workers were asked to confirm (see `verify`), not confirmed yet.
     pub confirming: KeyMap<Confirmation>,
     /// Of those, the ones waiting for a lease, in the order they were asked for.
@@ -143,6 +145,7 @@ impl RunState {
             origins: Default::default(),
             failed: Default::default(),
             completing: false,
+            spot_secret: None,
             confirming: Default::default(),
             to_confirm: VecDeque::new(),
             disputed: Default::default(),

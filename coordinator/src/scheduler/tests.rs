@@ -483,12 +483,13 @@ async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
     assert!(!tainted.is_empty(), "generation 0 used results nobody checked");
     assert!(tainted.iter().all(|t| t.generation == 0 && t.worker_id == liar.worker_id), "{tainted:?}");
     assert!(tainted.len() < first.tasks.len(), "its confirmed results are not listed");
-    // Its unchecked results were not carried forward either: no copy in a later generation stands on one.
+    // Its unchecked results were not carried forward either: no copy in a later generation stands on one
+    // unless the copy itself was checked (a spot check may draw it).
     let tainted: std::collections::HashSet<(crate::model::GenomeId, u32)> =
         tainted.iter().map(|t| (t.genome_id, t.scenario_index)).collect();
     let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
-    let evaluations = s.store().evaluations_of_run(runs[0]).await.expect("evaluations");
-    for copy in evaluations.iter().filter(|e| e.worker_id == crate::model::REUSED) {
+    let (evaluations, _) = s.store().evaluations_page(runs[0], crate::store::Page::ALL).await.expect("evaluations");
+    for copy in evaluations.iter().filter(|e| e.row.worker_id == crate::model::REUSED && !e.confirmed).map(|e| &e.row) {
         let genome = genomes.iter().find(|g| g.genome_id == copy.genome_id).expect("its genome");
         let source = genomes.iter().find(|g| g.generation + 1 == genome.generation && g.genes == genome.genes);
         if let Some(source) = source {
@@ -1193,4 +1194,43 @@ async fn a_liar_that_left_and_was_forgotten_is_quarantined_all_the_same() {
     let truth = Metrics { distance_m: claimed.distance_m / 2.0, ..claimed };
     s.correct(&mut s.lock(), run, &[(copy, truth)]);
     assert_eq!(quarantines_of(&s, &producer).await, 1, "recorded though no longer in memory");
+}
+
+/// Which of a run's current evaluations the spot-check draw picks (at a fraction of one half).
+fn spot_picks(s: &Scheduler, run: RunId) -> Vec<EvalKey> {
+    let state = s.lock();
+    let run = &state.runs[&run];
+    run.keys().filter(|key| super::verify::spot_checked(run, *key, 0.5)).collect()
+}
+
+#[tokio::test]
+async fn the_spot_check_draw_is_keyed_by_a_secret_that_no_answer_shows_and_resume_keeps() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("a.db");
+    let mut campaign = spec();
+    campaign.ga.population = 64;
+    let (picks_before, run) = {
+        let s = scheduler(&db, Duration::from_secs(30)).await;
+        let (_, first) = s.create_campaign(&campaign).await.expect("create");
+        let (_, second) = s.create_campaign(&campaign).await.expect("the same campaign again");
+        let picks = (spot_picks(&s, first[0]), spot_picks(&s, second[0]));
+        // Same seed, same keys but for the run id: what a worker can read decides nothing.
+        let relabel = |keys: &[EvalKey]| -> Vec<(u32, u32, u32)> {
+            keys.iter().map(|k| (k.genome.generation(), k.genome.index(), k.scenario)).collect()
+        };
+        assert_ne!(relabel(&picks.0), relabel(&picks.1), "two campaigns of one seed draw differently");
+        let secret = s.lock().runs[&first[0]].spot_secret.clone().expect("a new campaign has a secret");
+        assert!(!format!("{:?}", s.lock().runs[&first[0]].spot_secret).contains(secret.expose()), "Debug redacts");
+        let shown = format!(
+            "{}{}{}",
+            serde_json::to_string(&s.store().list_campaigns().await.expect("campaigns")).expect("json"),
+            serde_json::to_string(&s.store().list_runs(None).await.expect("runs")).expect("json"),
+            s.store().campaign_specs().await.expect("specs").into_iter().map(|(_, spec)| spec).collect::<String>(),
+        );
+        assert!(!shown.contains(secret.expose()), "no listing, run or specification carries the secret");
+        s.flush().await.expect("flush");
+        (picks.0, first[0])
+    };
+    let resumed = scheduler(&db, Duration::from_secs(30)).await;
+    assert_eq!(spot_picks(&resumed, run), picks_before, "a restarted coordinator draws exactly as before");
 }

@@ -23,17 +23,73 @@ use crate::scheduler::Scheduler;
 use crate::scheduler::state::{Confirmation, RunState, State};
 use crate::store::WriteOp;
 
-/// Whether the seeded draw picks this result for a spot check: a function of the run seed and the key
-/// only, so which results are checked does not depend on timing or workers.
-fn spot_checked(run_seed: u64, key: EvalKey, fraction: f64) -> bool {
+/// The key of a campaign's spot-check draw: 128 bits from the operating system's random source, stored
+/// with the campaign (so that a resumed run draws the same) and never sent or shown. `Debug` redacts it.
+#[derive(Clone, PartialEq, Eq)]
+pub struct SpotSecret(std::sync::Arc<str>);
+
+impl std::fmt::Debug for SpotSecret {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("SpotSecret(<redacted>)")
+    }
+}
+
+impl SpotSecret {
+    /// A new secret, hex-encoded.
+    #[cfg(not(test))]
+    pub fn generate() -> crate::error::Result<SpotSecret> {
+        evoadapt_proto::auth::random_hex(16)
+            .map(|hex| SpotSecret(hex.into()))
+            .map_err(|e| crate::error::CoordinatorError::Server(format!("the OS random source failed: {e}")))
+    }
+
+    /// In this crate's unit tests, the n-th campaign a test thread creates gets the secret n, so that each
+    /// test draws the same spot checks every time it runs (and two campaigns of one test still differ).
+    #[cfg(test)]
+    pub fn generate() -> crate::error::Result<SpotSecret> {
+        thread_local!(static MADE: std::cell::Cell<u64> = const { std::cell::Cell::new(0) });
+        let n = MADE.with(|made| {
+            made.set(made.get() + 1);
+            made.get()
+        });
+        Ok(SpotSecret(format!("{n:032x}").into()))
+    }
+
+    /// The stored form.
+    pub fn from_stored(hex: String) -> SpotSecret {
+        SpotSecret(hex.into())
+    }
+
+    /// Its hex text, for the database only.
+    pub fn expose(&self) -> &str {
+        &self.0
+    }
+}
+
+/// Whether the draw picks this result for a spot check: a function of the key and the campaign's secret
+/// (SHA-256 of both), so that which results are checked depends neither on timing nor on workers, and no
+/// worker can compute it — the run seed and the keys, all it depended on before, are readable through the
+/// API, and a worker that answered the draw's picks honestly and lied elsewhere was never caught. Campaigns
+/// made before the secret existed keep the seeded draw (and so resume exactly).
+pub(super) fn spot_checked(run: &RunState, key: EvalKey, fraction: f64) -> bool {
+    use sha2::Digest;
     if fraction <= 0.0 {
         return false;
     }
-    let draw = evoadapt_sim::rng::derive_indexed_seed(
-        run_seed,
-        "spot-check",
-        (key.genome.0 as u64) << 8 | u64::from(key.scenario),
-    );
+    let index = (key.genome.0 as u64) << 8 | u64::from(key.scenario);
+    let draw = match &run.spot_secret {
+        Some(secret) => {
+            let digest = sha2::Sha256::new()
+                .chain_update(b"evoadapt spot-check\0")
+                .chain_update(secret.expose().as_bytes())
+                .chain_update(index.to_le_bytes())
+                .finalize();
+            let mut first = [0u8; 8];
+            first.copy_from_slice(&digest[..8]);
+            u64::from_le_bytes(first)
+        }
+        None => evoadapt_sim::rng::derive_indexed_seed(run.config.seed, "spot-check", index),
+    };
     ((draw >> 11) as f64 / (1u64 << 53) as f64) < fraction
 }
 
@@ -50,9 +106,7 @@ fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let elites: KeySet = results_of_best(run.config.ga.elites as usize).collect();
     let mut keys: Vec<EvalKey> = results_of_best((run.config.ga.elites + policy.top_extra) as usize).collect();
     let chosen: KeySet = keys.iter().copied().collect();
-    keys.extend(
-        run.keys().filter(|key| !chosen.contains(key) && spot_checked(run.config.seed, *key, policy.spot_fraction)),
-    );
+    keys.extend(run.keys().filter(|key| !chosen.contains(key) && spot_checked(run, *key, policy.spot_fraction)));
     keys.retain(|key| needs_check(run, &elites, *key));
     ToCheck { elites, keys }
 }

@@ -34,6 +34,8 @@ pub struct LoadedRun {
     pub evaluations: Vec<EvaluationRow>,
     /// Those of them a second evaluation confirmed: (genome, scenario index, whether the coordinator's).
     pub confirmed: Vec<(GenomeId, u32, bool)>,
+    /// The campaign's spot-check secret (hex); `None` for campaigns made before there was one.
+    pub spot_check_secret: Option<String>,
 }
 
 /// A page of a listing: `size` items from `offset`.
@@ -128,8 +130,9 @@ impl Store {
     /// Every run that is running or paused, with the state needed to continue it.
     pub async fn load_unfinished(&self) -> Result<Vec<LoadedRun>> {
         let rows = sqlx::query(
-            "SELECT id, campaign_id, config_json, status, generations_done FROM runs
-             WHERE status IN ('running', 'paused') ORDER BY id",
+            "SELECT id, campaign_id, config_json, status, generations_done,
+                    (SELECT spot_check_secret FROM campaigns c WHERE c.id = runs.campaign_id) AS spot_check_secret
+             FROM runs WHERE status IN ('running', 'paused') ORDER BY id",
         )
         .fetch_all(&self.pool)
         .await?;
@@ -185,6 +188,7 @@ impl Store {
                 genomes,
                 evaluations,
                 confirmed,
+                spot_check_secret: column(&row, "campaigns", "spot_check_secret")?,
             });
         }
         Ok(out)

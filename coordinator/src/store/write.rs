@@ -274,15 +274,19 @@ impl WriteConnection {
         &mut self,
         name: &str,
         spec_json: &str,
+        spot_check_secret: &str,
         runs: &[NewRun],
         generation_zero: &(dyn Fn(RunId, usize) -> GenerationRows + Send + Sync),
     ) -> Result<(i64, Vec<GenerationRows>)> {
         let mut tx = self.conn.begin().await?;
-        let campaign_id: i64 = sqlx::query_scalar("INSERT INTO campaigns (name, spec_json) VALUES (?, ?) RETURNING id")
-            .bind(name)
-            .bind(spec_json)
-            .fetch_one(&mut *tx)
-            .await?;
+        let campaign_id: i64 = sqlx::query_scalar(
+            "INSERT INTO campaigns (name, spec_json, spot_check_secret) VALUES (?, ?, ?) RETURNING id",
+        )
+        .bind(name)
+        .bind(spec_json)
+        .bind(spot_check_secret)
+        .fetch_one(&mut *tx)
+        .await?;
         let mut generations = Vec::with_capacity(runs.len());
         for (i, run) in runs.iter().enumerate() {
             let run_id: RunId = sqlx::query_scalar(

@@ -40,6 +40,8 @@ pub struct NewCampaign {
     pub name: String,
     /// The campaign's specification as JSON.
     pub spec_json: String,
+    /// The key of its spot-check draw (hex), never shown.
+    pub spot_check_secret: String,
     /// Its runs.
     pub runs: Vec<NewRun>,
     /// Each run's generation 0.
@@ -177,7 +179,13 @@ async fn run(
             }
             Command::CreateCampaign { campaign, ack } => {
                 let result = connection
-                    .create_campaign(&campaign.name, &campaign.spec_json, &campaign.runs, &*campaign.generation_zero)
+                    .create_campaign(
+                        &campaign.name,
+                        &campaign.spec_json,
+                        &campaign.spot_check_secret,
+                        &campaign.runs,
+                        &*campaign.generation_zero,
+                    )
                     .await;
                 // A campaign that cannot be stored changes neither the database (its transaction rolls back)
                 // nor memory (nothing is installed before the answer), so it is refused, not fatal.
