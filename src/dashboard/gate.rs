@@ -23,11 +23,37 @@ pub(crate) const COOKIE: &str = "evoadapt_session";
 const SESSION_LIFETIME: Duration = Duration::from_secs(12 * 3600);
 /// Sessions kept at most: the oldest is forgotten first (its browser logs in again).
 const MAX_SESSIONS: usize = 1024;
+/// Wrong tokens a client may present before it has to wait…
+const FREE_ATTEMPTS: u32 = 3;
+/// …first this long, doubling with every further wrong token…
+const FIRST_WAIT: Duration = Duration::from_millis(250);
+/// …up to this: guessing a 16-character token then takes longer than anyone has.
+const LONGEST_WAIT: Duration = Duration::from_secs(60);
+/// Clients whose wrong tokens are counted at most (the oldest record is forgotten first).
+const MAX_COUNTED_CLIENTS: usize = 4096;
+
+/// A client's wrong tokens since its last right one, and until when it must wait.
+#[derive(Debug, Clone, Copy)]
+struct WrongTokens {
+    count: u32,
+    until: Instant,
+}
+
+/// What a presented token earns.
+#[derive(Debug, PartialEq, Eq)]
+pub(crate) enum Presented {
+    Right,
+    Wrong,
+    /// Not even compared: the client's earlier wrong tokens make it wait this much longer.
+    Wait(Duration),
+}
 
 /// The gate: the token (if any), the sessions that presented it, and the host names it answers to.
 pub(crate) struct Gate {
     token: Option<Token>,
     sessions: Mutex<HashMap<String, Instant>>,
+    /// Wrong tokens by client address (`None`: a transport without one).
+    wrong: Mutex<HashMap<Option<std::net::IpAddr>, WrongTokens>>,
     /// Host names accepted in `Host` besides loopback names and IP addresses, lower case.
     hosts: Vec<String>,
 }
@@ -48,7 +74,7 @@ impl Gate {
     /// addresses.
     pub(crate) fn new(token: Option<Token>, hosts: Vec<String>) -> Arc<Gate> {
         let hosts = hosts.into_iter().map(|h| h.to_ascii_lowercase()).collect();
-        Arc::new(Gate { token, sessions: Mutex::default(), hosts })
+        Arc::new(Gate { token, sessions: Mutex::default(), wrong: Mutex::default(), hosts })
     }
 
     /// Whether the request's `Host` is one this dashboard answers to: `localhost`, an IP address, or a
@@ -76,8 +102,38 @@ impl Gate {
     }
 
     /// Whether `presented` is the token.
-    pub(crate) fn accepts(&self, presented: &str) -> bool {
+    fn accepts(&self, presented: &str) -> bool {
         self.token.as_ref().is_none_or(|t| t.matches(presented.as_bytes()))
+    }
+
+    /// Checks a token `client` presents, throttled: after [`FREE_ATTEMPTS`] wrong ones the client waits
+    /// [`FIRST_WAIT`], doubling with each further wrong one up to [`LONGEST_WAIT`], before its next token
+    /// is even compared; a right one clears its record. (Two thousand guesses took 0.8 s before.)
+    pub(crate) fn present(&self, client: Option<std::net::IpAddr>, presented: &str) -> Presented {
+        let now = Instant::now();
+        let mut wrong = self.wrong.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(record) = wrong.get(&client)
+            && record.until > now
+        {
+            return Presented::Wait(record.until - now);
+        }
+        if self.accepts(presented) {
+            wrong.remove(&client);
+            return Presented::Right;
+        }
+        if !wrong.contains_key(&client)
+            && wrong.len() >= MAX_COUNTED_CLIENTS
+            && let Some(oldest) = wrong.iter().min_by_key(|(_, r)| r.until).map(|(c, _)| *c)
+        {
+            wrong.remove(&oldest);
+        }
+        let record = wrong.entry(client).or_insert(WrongTokens { count: 0, until: now });
+        record.count += 1;
+        if record.count > FREE_ATTEMPTS {
+            let doublings = (record.count - FREE_ATTEMPTS - 1).min(16);
+            record.until = now + (FIRST_WAIT * (1 << doublings)).min(LONGEST_WAIT);
+        }
+        Presented::Wrong
     }
 
     /// A new session for a browser that presented the token: the `Set-Cookie` value.
@@ -102,18 +158,21 @@ impl Gate {
         }
     }
 
-    /// Whether the request may see the dashboard.
-    fn admits(&self, headers: &HeaderMap) -> bool {
+    /// Whether the request may see the dashboard: a live session, or a right bearer token (throttled as
+    /// [`Gate::present`] says).
+    fn admits(&self, headers: &HeaderMap, client: Option<std::net::IpAddr>) -> Presented {
         if self.token.is_none() {
-            return true;
+            return Presented::Right;
         }
-        let bearer =
-            headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer "));
-        if bearer.is_some_and(|b| self.accepts(b)) {
-            return true;
-        }
-        session_of(headers)
+        if session_of(headers)
             .is_some_and(|id| self.lock().get(id).is_some_and(|opened| opened.elapsed() < SESSION_LIFETIME))
+        {
+            return Presented::Right;
+        }
+        match headers.get(header::AUTHORIZATION).and_then(|v| v.to_str().ok()).and_then(|v| v.strip_prefix("Bearer ")) {
+            Some(bearer) => self.present(client, bearer),
+            None => Presented::Wrong,
+        }
     }
 
     fn lock(&self) -> std::sync::MutexGuard<'_, HashMap<String, Instant>> {
@@ -165,8 +224,14 @@ pub(crate) async fn guard(State(gate): State<Arc<Gate>>, request: Request, next:
         return (StatusCode::FORBIDDEN, "cross-site request refused: POST only from the dashboard's own pages")
             .into_response();
     }
-    if is_public(request.uri().path()) || gate.admits(headers) {
+    let client = request.extensions().get::<axum::extract::ConnectInfo<std::net::SocketAddr>>().map(|c| c.0.ip());
+    if is_public(request.uri().path()) {
         return next.run(request).await;
+    }
+    match gate.admits(headers, client) {
+        Presented::Right => return next.run(request).await,
+        Presented::Wait(wait) => return too_many_wrong_tokens(wait),
+        Presented::Wrong => {}
     }
     let wants_page = request.method() == Method::GET
         && headers.get(header::ACCEPT).and_then(|v| v.to_str().ok()).is_some_and(|a| a.contains("text/html"));
@@ -176,6 +241,17 @@ pub(crate) async fn guard(State(gate): State<Arc<Gate>>, request: Request, next:
         return Redirect::to(&format!("/login?next={next_param}")).into_response();
     }
     (StatusCode::UNAUTHORIZED, [(header::WWW_AUTHENTICATE, "Bearer")], "this dashboard needs the coordinator's token")
+        .into_response()
+}
+
+/// The answer to a client that must wait after wrong tokens.
+pub(crate) fn too_many_wrong_tokens(wait: Duration) -> Response {
+    let seconds = wait.as_secs() + 1;
+    (
+        StatusCode::TOO_MANY_REQUESTS,
+        [(header::RETRY_AFTER, seconds.to_string())],
+        format!("too many wrong tokens from this address; try again in {seconds} s"),
+    )
         .into_response()
 }
 
@@ -221,19 +297,43 @@ mod tests {
     #[test]
     fn sessions_open_only_with_the_token_and_close() {
         let gate = Gate::new(Some(Token::new("s3cret-token-value").expect("token")), Vec::new());
-        assert!(!gate.admits(&headers(&[])));
+        let admits = |h: &HeaderMap| gate.admits(h, None) == Presented::Right;
+        assert!(!admits(&headers(&[])));
         assert!(!gate.accepts("wrong"));
-        assert!(gate.admits(&headers(&[("authorization", "Bearer s3cret-token-value")])));
-        assert!(!gate.admits(&headers(&[("authorization", "Bearer s3cret-token-valuf")])));
+        assert!(admits(&headers(&[("authorization", "Bearer s3cret-token-value")])));
+        assert!(!admits(&headers(&[("authorization", "Bearer s3cret-token-valuf")])));
         let cookie = gate.open_session().expect("session");
         assert!(cookie.contains("HttpOnly") && cookie.contains("SameSite=Strict"), "{cookie}");
         assert!(!cookie.contains("s3cret"), "the token never goes into the cookie");
         let id = cookie.split(';').next().expect("pair");
         let browser = headers(&[("cookie", &format!("theme=dark; {id}"))]);
-        assert!(gate.admits(&browser));
+        assert!(admits(&browser));
         gate.close_session(&browser);
-        assert!(!gate.admits(&browser));
+        assert!(!admits(&browser));
         assert!(!format!("{gate:?}").contains("s3cret"));
+    }
+
+    #[test]
+    fn wrong_tokens_make_their_client_wait_longer_and_longer_and_nobody_else() {
+        let gate = Gate::new(Some(Token::new("s3cret-token-value").expect("token")), Vec::new());
+        let (guesser, other) =
+            (Some(std::net::IpAddr::from([10, 0, 0, 1])), Some(std::net::IpAddr::from([10, 0, 0, 2])));
+        for _ in 0..FREE_ATTEMPTS {
+            assert_eq!(gate.present(guesser, "guess"), Presented::Wrong);
+        }
+        assert_eq!(gate.present(guesser, "guess"), Presented::Wrong, "the first wrong one past the free ones");
+        let Presented::Wait(first) = gate.present(guesser, "s3cret-token-value") else {
+            panic!("waiting: not even the right token is compared")
+        };
+        assert!(first > FIRST_WAIT / 2 && first <= FIRST_WAIT, "{first:?}");
+        assert_eq!(gate.present(other, "s3cret-token-value"), Presented::Right, "another client is not held up");
+        std::thread::sleep(FIRST_WAIT);
+        assert_eq!(gate.present(guesser, "guess"), Presented::Wrong);
+        let Presented::Wait(second) = gate.present(guesser, "guess") else { panic!("waiting again") };
+        assert!(second > FIRST_WAIT, "the wait doubles: {second:?}");
+        // Two thousand guesses in a row: only the first few are even compared.
+        let compared = (0..2000).filter(|_| gate.present(guesser, "guess") == Presented::Wrong).count();
+        assert_eq!(compared, 0);
     }
 
     #[test]

@@ -94,7 +94,7 @@ pub(crate) async fn start(
     let app = routes::router(routes::App { source, gate: gate::Gate::new(token, hosts), stopped: stopped.clone() });
     let mut on_stop = stopped;
     let task = tokio::spawn(async move {
-        axum::serve(listener, app)
+        axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())
             .with_graceful_shutdown(async move {
                 let _ = on_stop.wait_for(|s| *s).await;
             })

@@ -173,11 +173,19 @@ struct LoginForm {
     next: Option<String>,
 }
 
-async fn login(State(app): State<App>, Form(form): Form<LoginForm>) -> Page {
+async fn login(
+    State(app): State<App>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+    Form(form): Form<LoginForm>,
+) -> Page {
     let next = gate::safe_next(form.next.as_deref()).to_owned();
-    if !app.gate.accepts(&form.token) {
-        let page = pages::login_page(&next, Some("That is not the token."), true);
-        return Ok((StatusCode::UNAUTHORIZED, Html(page)).into_response());
+    match app.gate.present(Some(peer.ip()), &form.token) {
+        gate::Presented::Right => {}
+        gate::Presented::Wrong => {
+            let page = pages::login_page(&next, Some("That is not the token."), true);
+            return Ok((StatusCode::UNAUTHORIZED, Html(page)).into_response());
+        }
+        gate::Presented::Wait(wait) => return Ok(gate::too_many_wrong_tokens(wait)),
     }
     let cookie = app.gate.open_session()?;
     let mut response = Redirect::to(&next).into_response();
