@@ -4,12 +4,14 @@
 
 mod common;
 
+use std::io::{Read, Write};
+use std::net::TcpStream;
 use std::path::Path;
 use std::process::{Command, Stdio};
 use std::time::Duration;
 
 use common::browser::http;
-use common::{Proc, announcements, binary, run_cli, start_coordinator, start_worker};
+use common::{Proc, announcements, binary, run_cli, start_coordinator, start_worker, wait_until};
 use serde_json::Value;
 
 const TOKEN: &str = "dashboard-test-token-0123456789";
@@ -39,6 +41,20 @@ fn get_json(addr: &str, path: &str, headers: &[(&str, &str)]) -> Value {
     let (code, body) = http(addr, "GET", path, headers, "");
     assert_eq!(code, 200, "GET {path}: {body}");
     serde_json::from_str(&body).expect("json")
+}
+
+/// An open `/events` stream (its connection), if the dashboard answered 200.
+fn open_event_stream(addr: &str) -> Option<TcpStream> {
+    let mut stream = TcpStream::connect(addr).expect("connect");
+    stream.set_read_timeout(Some(Duration::from_secs(10))).expect("timeout");
+    write!(stream, "GET /events HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n").expect("send");
+    let mut head = Vec::new();
+    let mut byte = [0u8; 1];
+    while !head.ends_with(b"\r\n\r\n") {
+        stream.read_exact(&mut byte).expect("the answer's head");
+        head.push(byte[0]);
+    }
+    String::from_utf8_lossy(&head).starts_with("HTTP/1.1 200").then_some(stream)
 }
 
 fn evolve_small(db: &Path) {
@@ -72,6 +88,16 @@ fn a_database_file_is_served_read_only_and_bad_requests_get_clear_answers() {
     let (code, body) =
         http(&addr, "GET", "/api/campaigns", &[("Host", "evil.example"), ("Origin", "http://evil.example")], "");
     assert_eq!(code, 421, "DNS rebinding is refused: {body}");
+
+    // Event streams are bounded per client (and in all): the 17th of one address is refused, and a closed
+    // one gives its place back.
+    let mut streams: Vec<TcpStream> = (0..16).map(|_| open_event_stream(&addr).expect("a stream")).collect();
+    let (code, body) = http(&addr, "GET", "/events", &[], "");
+    assert_eq!(code, 429, "{body}");
+    assert!(body.contains("this client holds 16 event streams"), "{body}");
+    streams.pop();
+    wait_until(Duration::from_secs(10), "a closed stream's place", || open_event_stream(&addr).is_some());
+    drop(streams);
 
     // The same runs as `evoadapt runs`, the same history as `evoadapt history`.
     let campaigns = get_json(&addr, "/api/campaigns", &[]);

@@ -21,6 +21,7 @@ use std::sync::Arc;
 
 use anyhow::{Context, Result};
 use clap::Args;
+use evoadapt_coordinator::service::StreamSlots;
 use evoadapt_proto::auth::Token;
 use tokio::sync::watch;
 
@@ -91,7 +92,12 @@ pub(crate) async fn start(
         .map_err(|e| crate::exit::CliError::bad_input(format!("cannot serve the dashboard on {listen}: {e}")))?;
     let addr = listener.local_addr()?;
     let (stop, stopped) = watch::channel(false);
-    let app = routes::router(routes::App { source, gate: gate::Gate::new(token, hosts), stopped: stopped.clone() });
+    let app = routes::router(routes::App {
+        source,
+        gate: gate::Gate::new(token, hosts),
+        stopped: stopped.clone(),
+        streams: StreamSlots::new(routes::MAX_EVENT_STREAMS, routes::MAX_EVENT_STREAMS_PER_CLIENT, "event streams"),
+    });
     let mut on_stop = stopped;
     let task = tokio::spawn(async move {
         axum::serve(listener, app.into_make_service_with_connect_info::<SocketAddr>())

@@ -13,6 +13,7 @@ use axum::response::{Html, IntoResponse, Redirect, Response};
 use axum::routing::{get, post};
 use evoadapt_coordinator::CoordinatorError;
 use evoadapt_coordinator::model::{GenomeId, GenomeRecord};
+use evoadapt_coordinator::service::{StreamSlot, StreamSlots};
 use evoadapt_sim::{Genome, PreparedScenario, Scenario, TraceRow};
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
@@ -41,7 +42,14 @@ pub(super) struct App {
     pub(super) gate: Arc<Gate>,
     /// Becomes true when the dashboard stops: event streams end then.
     pub(super) stopped: watch::Receiver<bool>,
+    /// Places for event streams: each polls the database twice a second.
+    pub(super) streams: Arc<StreamSlots>,
 }
+
+/// Most event streams open at once, and per client address (as for the coordinator's watch streams):
+/// five hundred streams took the coordinator from 19 % to over 100 % CPU.
+pub(super) const MAX_EVENT_STREAMS: usize = evoadapt_coordinator::service::MAX_WATCH_STREAMS;
+pub(super) const MAX_EVENT_STREAMS_PER_CLIENT: usize = evoadapt_coordinator::service::MAX_WATCH_STREAMS_PER_CLIENT;
 
 /// Every route, behind the gate, with headers that keep pages from being framed or sniffed and scripts
 /// from anywhere but the dashboard itself. (The referrer policy is `same-origin`, not `no-referrer`:
@@ -228,12 +236,18 @@ async fn api_campaigns(State(app): State<App>) -> Page {
 fn changes<F, Fut>(
     stopped: watch::Receiver<bool>,
     name: &'static str,
+    slot: StreamSlot,
     poll: F,
 ) -> impl Stream<Item = Result<Event, Infallible>>
 where
     F: Fn() -> Fut + Send + 'static,
     Fut: std::future::Future<Output = Result<serde_json::Value>> + Send,
 {
+    // The slot goes with the stream and is given back when the stream is dropped.
+    let poll = move || {
+        let _held = &slot;
+        poll()
+    };
     let stream = futures_util::stream::unfold((poll, None::<String>, true), move |(poll, last, first)| async move {
         loop {
             if !first {
@@ -256,13 +270,25 @@ where
     })
 }
 
-async fn overview_events(State(app): State<App>) -> impl IntoResponse {
+/// A place for an event stream of `peer`, or 429 naming the bound that is reached.
+fn stream_slot(app: &App, peer: std::net::SocketAddr) -> std::result::Result<StreamSlot, Response> {
+    app.streams.take(Some(peer.ip())).map_err(|e| (StatusCode::TOO_MANY_REQUESTS, e.to_string()).into_response())
+}
+
+async fn overview_events(
+    State(app): State<App>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+) -> Response {
+    let slot = match stream_slot(&app, peer) {
+        Ok(slot) => slot,
+        Err(refused) => return refused,
+    };
     let source = app.source.clone();
-    let stream = changes(app.stopped.clone(), "progress", move || {
+    let stream = changes(app.stopped.clone(), "progress", slot, move || {
         let source = source.clone();
         async move { Ok(pages::campaigns_json(&campaigns(&source).await?)) }
     });
-    Sse::new(stream).keep_alive(KeepAlive::default())
+    Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
 }
 
 #[derive(Deserialize)]
@@ -305,11 +331,19 @@ async fn run_page(State(app): State<App>, Path(run): Path<u64>, Query(q): Query<
     Ok(Html(pages::run_page(&view, app.source.can_control(), app.gate.is_closed())).into_response())
 }
 
-async fn run_events(State(app): State<App>, Path(run): Path<u64>) -> Page {
+async fn run_events(
+    State(app): State<App>,
+    axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
+    Path(run): Path<u64>,
+) -> Page {
     let run_id = run_id(run)?;
     app.source.reads.clone().run(run_id).await?;
+    let slot = match stream_slot(&app, peer) {
+        Ok(slot) => slot,
+        Err(refused) => return Ok(refused),
+    };
     let source = app.source.clone();
-    let stream = changes(app.stopped.clone(), "run", move || {
+    let stream = changes(app.stopped.clone(), "run", slot, move || {
         let mut reads = source.reads.clone();
         async move {
             let run = reads.run(run_id).await?;

@@ -96,7 +96,7 @@ pub struct CampaignApi {
     scheduler: Arc<Scheduler>,
     info: convert::ServiceInfo,
     /// The open watch streams, by client.
-    watch_slots: Arc<WatchSlots>,
+    watch_slots: Arc<StreamSlots>,
 }
 
 /// Most watch streams open at once: each costs a task and a database query per update.
@@ -105,42 +105,55 @@ pub const MAX_WATCH_STREAMS: usize = 256;
 /// Most watch streams one client address may hold, so that one client cannot take every place.
 pub const MAX_WATCH_STREAMS_PER_CLIENT: usize = 16;
 
-/// Places for watch streams, counted in all and per client address (`None`: a transport without one).
-#[derive(Debug, Default)]
-struct WatchSlots {
+/// Places for long-lived streams (gRPC watches here, the dashboard's event streams), counted in all and
+/// per client address (`None`: a transport without one): each open stream costs a task and a query per
+/// update, so their number is bounded, and one client cannot take every place.
+#[derive(Debug)]
+pub struct StreamSlots {
+    most: usize,
+    most_per_client: usize,
+    /// What the streams are, for the refusal ("watch streams").
+    what: &'static str,
     open: std::sync::Mutex<(usize, HashMap<Option<IpAddr>, usize>)>,
 }
 
-/// One open watch stream's place, given back when the stream ends.
+/// One open stream's place, given back when it is dropped (with the stream).
 #[derive(Debug)]
-struct WatchSlot {
-    slots: Arc<WatchSlots>,
+pub struct StreamSlot {
+    slots: Arc<StreamSlots>,
     client: Option<IpAddr>,
 }
 
-impl WatchSlots {
-    fn take(self: &Arc<Self>, client: Option<IpAddr>) -> Result<WatchSlot, CoordinatorError> {
+impl StreamSlots {
+    /// Places for at most `most` streams, `most_per_client` of one client; `what` names them in refusals.
+    pub fn new(most: usize, most_per_client: usize, what: &'static str) -> Arc<StreamSlots> {
+        Arc::new(StreamSlots { most, most_per_client, what, open: std::sync::Mutex::default() })
+    }
+
+    /// A place for a stream of `client`, or `RESOURCE_EXHAUSTED` naming the bound that is reached.
+    pub fn take(self: &Arc<Self>, client: Option<IpAddr>) -> Result<StreamSlot, CoordinatorError> {
         let mut open = self.open.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let (total, by_client) = &mut *open;
-        if *total >= MAX_WATCH_STREAMS {
+        if *total >= self.most {
             return Err(CoordinatorError::ResourceExhausted(format!(
-                "{MAX_WATCH_STREAMS} watch streams are open; close one or poll ListRuns instead"
+                "{} {} are open, the most there may be; close one or poll instead",
+                self.most, self.what
             )));
         }
         let mine = by_client.entry(client).or_insert(0);
-        if *mine >= MAX_WATCH_STREAMS_PER_CLIENT {
+        if *mine >= self.most_per_client {
             return Err(CoordinatorError::ResourceExhausted(format!(
-                "this client holds {MAX_WATCH_STREAMS_PER_CLIENT} watch streams, the most one client may; close \
-                 one or poll ListRuns instead"
+                "this client holds {} {}, the most one client may; close one or poll instead",
+                self.most_per_client, self.what
             )));
         }
         *mine += 1;
         *total += 1;
-        Ok(WatchSlot { slots: self.clone(), client })
+        Ok(StreamSlot { slots: self.clone(), client })
     }
 }
 
-impl Drop for WatchSlot {
+impl Drop for StreamSlot {
     fn drop(&mut self) {
         let mut open = self.slots.open.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         let (total, by_client) = &mut *open;
@@ -164,7 +177,11 @@ const WATCH_REFRESH: Duration = Duration::from_secs(2);
 impl CampaignApi {
     /// A service over `scheduler`, describing itself with `info`.
     pub fn new(scheduler: Arc<Scheduler>, info: convert::ServiceInfo) -> Self {
-        Self { scheduler, info, watch_slots: Arc::default() }
+        Self {
+            scheduler,
+            info,
+            watch_slots: StreamSlots::new(MAX_WATCH_STREAMS, MAX_WATCH_STREAMS_PER_CLIENT, "watch streams"),
+        }
     }
 
     async fn progress(&self, campaign_id: i64) -> Result<pb::CampaignProgress, CoordinatorError> {
