@@ -20,10 +20,11 @@ use std::time::{Duration, Instant};
 use common::fault_proxy::{FaultProxy, Faults, enter_network_namespace};
 use common::*;
 
-/// Two seeds × two paths, K = 2, population 16, 80 generations: long enough (about 44 s across the
-/// faulty network on 2 cores) for a 20-s partition to begin at a fifth of it and end with about a third
-/// of the work still to do. With 50 generations the run ended about a second after the heal once the
-/// debug build's simulator got fast, too soon for the healed host to have anything stored.
+/// Two seeds × two paths, K = 2, population 16, 100 generations: long enough for a 20-s partition to
+/// begin at a fifth of the work and end with a good part of it still to do. With 50 generations the run
+/// ended about a second after the heal once the debug build's simulator got fast, too soon for the healed
+/// host to have anything stored; with 80 it ended about 8 s after the heal once the waits between leases
+/// were gone (34.9 s in all).
 const CAMPAIGN: &str = r#"
 name = "across a network"
 seeds = [1, 2]
@@ -31,9 +32,9 @@ path_seeds = [11, 12]
 scenarios_per_genome = 2
 [ga]
 population = 16
-generations = 80
+generations = 100
 "#;
-const EVALUATIONS: i64 = 4 * 16 * 2 * 80;
+const EVALUATIONS: i64 = 4 * 16 * 2 * 100;
 
 /// The hosts' subnet: part of 198.18.0.0/15, the range reserved for testing network devices (RFC 2544),
 /// on interfaces that exist only inside this test's namespaces.
