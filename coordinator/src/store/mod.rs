@@ -48,7 +48,8 @@ impl Store {
     /// Opens (creating if needed) a database for its one writer and applies migrations: the read-only
     /// store for queries and the write connection for the writer task. Only the coordinator calls this.
     pub(crate) async fn open(path: &Path) -> Result<(Store, WriteConnection)> {
-        if path.exists() {
+        let existed = path.exists();
+        if existed {
             // Look before touching: opening read-write would switch a foreign file to WAL mode.
             let mut conn = Self::read_only_options(path).connect().await.map_err(|e| database_error(path, e))?;
             let checked = check_foreign(&mut conn, path, true).await;
@@ -71,6 +72,9 @@ impl Store {
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(false);
         let mut conn: SqliteConnection = options.connect().await.map_err(|e| database_error(path, e))?;
+        if existed {
+            back_up_before_migrating(&mut conn, path).await?;
+        }
         migrate(&mut conn).await?;
         let store = Self::open_read_only(path).await?;
         Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }))
@@ -95,6 +99,39 @@ impl Store {
     fn read_only_options(path: &Path) -> SqliteConnectOptions {
         SqliteConnectOptions::new().filename(path).read_only(true).busy_timeout(BUSY_TIMEOUT)
     }
+}
+
+/// Before migrations change an existing file, copies it beside itself as `FILE.pre-schema-N.db` (N the
+/// newest schema version, `-2`, `-3`… appended if that name is taken) with `VACUUM INTO`, a consistent
+/// copy taken inside SQLite, and says so: the release that wrote the file can go on reading the copy
+/// (once migrated, an older release refuses the file). The log says where the copy is.
+async fn back_up_before_migrating(conn: &mut SqliteConnection, path: &Path) -> Result<()> {
+    let applied: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success")
+        .fetch_all(&mut *conn)
+        .await
+        .unwrap_or_default();
+    let newest = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
+    if MIGRATOR.iter().all(|m| applied.contains(&m.version)) {
+        return Ok(());
+    }
+    let backup = (1..)
+        .map(|n| {
+            let mut name = path.as_os_str().to_owned();
+            name.push(if n == 1 { format!(".pre-schema-{newest}.db") } else { format!(".pre-schema-{newest}-{n}.db") });
+            PathBuf::from(name)
+        })
+        .find(|candidate| !candidate.exists())
+        .unwrap_or_else(|| path.with_extension("pre-schema.db"));
+    sqlx::query("VACUUM INTO ?").bind(backup.to_string_lossy().into_owned()).execute(&mut *conn).await.map_err(
+        |e| database_error(path, format!("cannot copy it to {} before upgrading it: {e}", backup.display())),
+    )?;
+    let from = applied.iter().max().copied().unwrap_or(0);
+    tracing::warn!(
+        db = %path.display(),
+        backup = %backup.display(),
+        "the database was written by an older evoadapt (schema {from}); upgrading it to schema {newest}, the file as it was is kept as the backup"
+    );
+    Ok(())
 }
 
 /// Applies the migrations with foreign-key enforcement off, as SQLite's procedure for rebuilding a table
@@ -244,6 +281,18 @@ mod tests {
             conn.close().await.expect("close");
         }
         let (store, mut writer) = Store::open(&db).await.expect("upgraded");
+        // The file as the older release left it is kept beside it, readable by that release's schema.
+        let newest = MIGRATOR.iter().map(|m| m.version).max().expect("migrations");
+        let backup = dir.path().join(format!("a.db.pre-schema-{newest}.db"));
+        let mut old =
+            SqliteConnectOptions::new().filename(&backup).read_only(true).connect().await.expect("the backup");
+        let columns: Vec<String> = sqlx::query_scalar("SELECT name FROM pragma_table_info('runs')")
+            .fetch_all(&mut old)
+            .await
+            .expect("columns");
+        assert!(!columns.contains(&"failure".to_owned()), "the backup has the old schema: {columns:?}");
+        let kept: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM genomes").fetch_one(&mut old).await.expect("genomes");
+        assert_eq!(kept, 1, "and the old rows");
         let (seed, status, failure): (i64, String, Option<String>) =
             sqlx::query_as("SELECT seed, status, failure FROM runs WHERE id = 1")
                 .fetch_one(&store.pool)
@@ -259,6 +308,13 @@ mod tests {
             .execute(&mut writer.conn)
             .await;
         assert!(dangling.expect_err("references are enforced again").to_string().contains("FOREIGN KEY"));
+        drop((store, writer));
+        let _reopened = Store::open(&db).await.expect("reopened");
+        let backups = std::fs::read_dir(dir.path())
+            .expect("dir")
+            .filter(|e| e.as_ref().is_ok_and(|e| e.file_name().to_string_lossy().contains(".pre-schema-")))
+            .count();
+        assert_eq!(backups, 1, "a file already of the newest schema is not copied again");
     }
 
     #[tokio::test]
@@ -289,6 +345,7 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let db = dir.path().join("a.db");
         let (store, _writer) = Store::open(&db).await.expect("open");
+        assert_eq!(std::fs::read_dir(dir.path()).expect("dir").count(), 4, "a new file, -wal, -shm, -lock: no backup");
         let refused =
             sqlx::query("INSERT INTO campaigns (name, spec_json) VALUES ('x', '{}')").execute(&store.pool).await;
         assert!(refused.expect_err("read-only").to_string().contains("readonly"));
