@@ -66,10 +66,11 @@ impl Scheduler {
     /// share, so the others catch up: which workers get the big leases follows who is behind, not who
     /// asks first.
     ///
-    /// A worker ahead yields (`None`: it waits) while a worker below the mean waits for work: when there is
-    /// less work than workers want — a generation is a barrier, so under many workers there usually is —
-    /// the work goes to those behind, instead of to whoever the wake-up happens to reach first, which over
-    /// thirty seconds left some of a thousand sessions with nothing at all.
+    /// The caller yields (`None`: it waits, for at most [`YIELD_LIMIT`]) while a worker more than one lease
+    /// (per thread) behind it waits in a long poll: when there is less work than workers want — a
+    /// generation is a barrier, so under many workers there usually is — the work goes to those furthest
+    /// behind, instead of to whoever the wake-up happens to reach first, which over thirty seconds left
+    /// some of a thousand sessions with nothing at all.
     fn fair_share(
         &self,
         state: &State,
