@@ -203,6 +203,8 @@ fn exports_in_every_format() {
 fn bad_input_gets_an_exit_code_and_one_line() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = evolved();
+    fails(&run_cli(&["runs", "--db", s(dir.path())]), 4, "a directory, not a database file");
+    fails(&run_cli(&["evolve", "--db", s(dir.path())]), 4, "a directory, not a database file");
     let x_db = dir.path().join("short-token.db");
     let short = ["--db", s(&x_db), "--listen", "127.0.0.1:0", "--token", "abc"];
     fails(&run_cli(&[&["coordinator"], &short[..]].concat()), 3, "the token must have at least 16 characters");

@@ -48,6 +48,9 @@ impl Store {
     /// Opens (creating if needed) a database for its one writer and applies migrations: the read-only
     /// store for queries and the write connection for the writer task. Only the coordinator calls this.
     pub(crate) async fn open(path: &Path) -> Result<(Store, WriteConnection)> {
+        if path.is_dir() {
+            return Err(database_error(path, "a directory, not a database file"));
+        }
         let existed = path.exists();
         if existed {
             // Look before touching: opening read-write would switch a foreign file to WAL mode.
@@ -84,6 +87,9 @@ impl Store {
     pub async fn open_read_only(path: &Path) -> Result<Store> {
         if !path.exists() {
             return Err(database_error(path, "no such file"));
+        }
+        if path.is_dir() {
+            return Err(database_error(path, "a directory, not a database file"));
         }
         let pool = SqlitePoolOptions::new()
             .max_connections(4)
