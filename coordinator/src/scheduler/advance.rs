@@ -110,6 +110,8 @@ impl Scheduler {
         }
         let run = state.runs.get_mut(&run_id)?;
         run.completing = true;
+        // Drawn on the run itself, so that this copy and the next ones of the generation carry the draw.
+        verify::spot_drawn(run);
         Some(run.clone())
     }
 

@@ -81,6 +81,8 @@ pub(super) struct RunState {
     pub completing: bool,
     /// The key of its campaign's spot-check draw (`None` for campaigns older than it).
     pub spot_secret: Option<super::verify::SpotSecret>,
+    /// The generation's results its spot-check draw picks, drawn on first use (see `verify`).
+    pub spot_draw: std::sync::OnceLock<KeySet>,
     /// Results that other workers were asked to confirm (see `verify`), not confirmed yet.
     pub confirming: KeyMap<Confirmation>,
     /// Of those, the ones waiting for a lease, in the order they were asked for.
@@ -146,6 +148,7 @@ impl RunState {
             failed: Default::default(),
             completing: false,
             spot_secret: None,
+            spot_draw: std::sync::OnceLock::new(),
             confirming: Default::default(),
             to_confirm: VecDeque::new(),
             disputed: Default::default(),

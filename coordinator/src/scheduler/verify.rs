@@ -79,8 +79,9 @@ pub(super) fn spot_checked(run: &RunState, key: EvalKey, fraction: f64) -> bool 
     let index = (key.genome.0 as u64) << 8 | u64::from(key.scenario);
     let draw = match &run.spot_secret {
         Some(secret) => {
+            // 45 bytes: one SHA-256 block.
             let digest = sha2::Sha256::new()
-                .chain_update(b"evoadapt spot-check\0")
+                .chain_update(b"spot\0")
                 .chain_update(secret.expose().as_bytes())
                 .chain_update(index.to_le_bytes())
                 .finalize();
@@ -91,6 +92,16 @@ pub(super) fn spot_checked(run: &RunState, key: EvalKey, fraction: f64) -> bool 
         None => evoadapt_sim::rng::derive_indexed_seed(run.config.seed, "spot-check", index),
     };
     ((draw >> 11) as f64 / (1u64 << 53) as f64) < fraction
+}
+
+/// The results of the generation the draw picks for a spot check, drawn once per generation: each draw is
+/// a SHA-256, and a generation is looked at whenever one of its results comes in (drawing every time cost
+/// 14 000 instructions per evaluation in the overhead bench).
+pub(super) fn spot_drawn(run: &RunState) -> &KeySet {
+    run.spot_draw.get_or_init(|| {
+        let fraction = run.config.verification.spot_fraction;
+        run.keys().filter(|key| spot_checked(run, *key, fraction)).collect()
+    })
 }
 
 /// The results of `run`'s complete generation to check now: every unconfirmed result of its best
@@ -106,7 +117,8 @@ fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let elites: KeySet = results_of_best(run.config.ga.elites as usize).collect();
     let mut keys: Vec<EvalKey> = results_of_best((run.config.ga.elites + policy.top_extra) as usize).collect();
     let chosen: KeySet = keys.iter().copied().collect();
-    keys.extend(run.keys().filter(|key| !chosen.contains(key) && spot_checked(run, *key, policy.spot_fraction)));
+    let drawn = spot_drawn(run);
+    keys.extend(run.keys().filter(|key| !chosen.contains(key) && drawn.contains(key)));
     keys.retain(|key| needs_check(run, &elites, *key));
     ToCheck { elites, keys }
 }
