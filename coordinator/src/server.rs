@@ -64,11 +64,8 @@ impl CoordinatorConfig {
         if self.max_message_bytes < 1024 {
             return Err(CoordinatorError::InvalidArgument("max message size must be at least 1024 bytes".into()));
         }
-        if self.token.as_ref().is_some_and(|t| !t.is_strong()) {
-            return Err(CoordinatorError::InvalidArgument(format!(
-                "the token must have at least {} characters (`openssl rand -hex 16` makes one)",
-                evoadapt_proto::auth::MIN_SERVER_TOKEN_CHARS
-            )));
+        if let Some(weakness) = self.token.as_ref().and_then(evoadapt_proto::auth::Token::weakness) {
+            return Err(CoordinatorError::InvalidArgument(format!("the token {weakness}")));
         }
         if self.max_lease_tasks == 0 {
             return Err(CoordinatorError::InvalidArgument("max lease tasks must be at least 1".into()));

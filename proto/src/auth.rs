@@ -68,20 +68,13 @@ impl Token {
         Token::new(&text)
     }
 
-    /// Its length in characters (all printable ASCII).
-    pub fn len(&self) -> usize {
-        self.secret.len()
-    }
-
-    /// Never: an empty token is refused when made.
-    pub fn is_empty(&self) -> bool {
-        self.secret.is_empty()
-    }
-
-    /// Whether it is long enough for a server to require: at least [`MIN_SERVER_TOKEN_CHARS`] characters.
-    /// A server checks this at start; a client presents whatever it was given.
-    pub fn is_strong(&self) -> bool {
-        self.len() >= MIN_SERVER_TOKEN_CHARS
+    /// What makes it too weak for a server to require (fewer than [`MIN_SERVER_TOKEN_CHARS`]
+    /// characters), to follow "the token …" in a refusal; `None` if it will do. A server checks this at
+    /// start; a client presents whatever it was given.
+    pub fn weakness(&self) -> Option<String> {
+        (self.secret.len() < MIN_SERVER_TOKEN_CHARS).then(|| {
+            format!("must have at least {MIN_SERVER_TOKEN_CHARS} characters (`openssl rand -hex 16` makes one)")
+        })
     }
 
     /// Whether `presented` is this token, in time independent of both.

@@ -80,12 +80,8 @@ pub(crate) async fn start(
     token: Option<Token>,
     hosts: Vec<String>,
 ) -> Result<RunningDashboard> {
-    if token.as_ref().is_some_and(|t| !t.is_strong()) {
-        return Err(crate::exit::CliError::bad_input(format!(
-            "the dashboard's token must have at least {} characters (`openssl rand -hex 16` makes one)",
-            evoadapt_proto::auth::MIN_SERVER_TOKEN_CHARS
-        ))
-        .into());
+    if let Some(weakness) = token.as_ref().and_then(Token::weakness) {
+        return Err(crate::exit::CliError::bad_input(format!("the dashboard's token {weakness}")).into());
     }
     let listener = tokio::net::TcpListener::bind(listen)
         .await

@@ -243,11 +243,6 @@ where
     F: Fn() -> Fut + Send + 'static,
     Fut: std::future::Future<Output = Result<serde_json::Value>> + Send,
 {
-    // The slot goes with the stream and is given back when the stream is dropped.
-    let poll = move || {
-        let _held = &slot;
-        poll()
-    };
     let stream = futures_util::stream::unfold((poll, None::<String>, true), move |(poll, last, first)| async move {
         loop {
             if !first {
@@ -265,7 +260,9 @@ where
         }
     });
     let mut stopped = stopped;
+    // The slot lives in the stream's stop condition, so it is given back when the stream is dropped.
     stream.take_until(async move {
+        let _slot = slot;
         let _ = stopped.wait_for(|s| *s).await;
     })
 }
