@@ -18,10 +18,30 @@ use crate::exit::CliError;
 use crate::{export, replay, reproduce};
 
 #[derive(Debug, Parser)]
-#[command(name = "evoadapt", version, about = "Evolve localization-uncertainty adapters for path-following robots.")]
+#[command(
+    name = "evoadapt",
+    version = version_text(),
+    about = "Evolve localization-uncertainty adapters for path-following robots."
+)]
 pub(crate) struct Cli {
     #[command(subcommand)]
     pub(crate) command: Command,
+}
+
+/// `--version`: the release and the three versions that decide what it can read and talk to: the
+/// database schema it writes, the worker protocol, and the simulator whose scoring a run keeps from
+/// start to end. The release number moves whenever one of them does.
+fn version_text() -> &'static str {
+    static TEXT: std::sync::LazyLock<String> = std::sync::LazyLock::new(|| {
+        format!(
+            "{} (database schema {}, protocol {}, simulator {})",
+            env!("CARGO_PKG_VERSION"),
+            evoadapt_coordinator::store::newest_schema(),
+            evoadapt_proto::PROTOCOL_VERSION,
+            evoadapt_sim::SIM_VERSION
+        )
+    });
+    &TEXT
 }
 
 #[derive(Debug, Subcommand)]
@@ -102,6 +122,11 @@ pub(crate) enum Command {
     ///
     /// Example: evoadapt best 1 --db evoadapt.db --limit 5
     Best(BestQuery),
+    /// Upgrade a database file written by an older evoadapt to this release's schema, keeping a copy of
+    /// it as it was (`FILE.pre-schema-N.db`).
+    ///
+    /// Example: evoadapt migrate evoadapt.db
+    Migrate(crate::migrate::MigrateArgs),
     /// Results of quarantined workers that nobody confirmed in a run's completed generations (exit 0 with
     /// "nothing tainted" when there are none).
     ///
@@ -427,6 +452,10 @@ pub(crate) struct RunControl {
     /// The coordinator's URL.
     #[arg(long, default_value = "http://127.0.0.1:50051")]
     pub(crate) coordinator: String,
+    /// Act on this database file instead, with no coordinator running on it (one is started in this
+    /// process for the change and stopped after it).
+    #[arg(long, conflicts_with = "coordinator")]
+    pub(crate) db: Option<PathBuf>,
     /// Print the run as JSON.
     #[arg(long)]
     pub(crate) json: bool,

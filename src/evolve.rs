@@ -54,6 +54,16 @@ pub(crate) async fn run_embedded(
             .into_iter()
             .filter(|r| !r.status.is_final())
             .collect();
+    let held: Vec<String> = unfinished.iter().filter_map(RunInfo::cannot_continue).collect();
+    if !held.is_empty() {
+        running.shutdown().await?;
+        return Err(CliError::bad_input(format!(
+            "{} holds unfinished runs this release cannot continue, so no campaign was started or continued: {}",
+            db.display(),
+            held.join("; ")
+        ))
+        .into());
+    }
     let finished = match spec {
         Some(spec) if unfinished.is_empty() && !new => finished_campaign(running.scheduler.store(), spec).await?,
         _ => None,

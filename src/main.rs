@@ -14,6 +14,7 @@ mod dashboard;
 mod evolve;
 mod exit;
 mod export;
+mod migrate;
 mod output;
 mod plot;
 mod progress;
@@ -75,6 +76,7 @@ fn main() -> ExitCode {
 async fn dispatch(command: Command) -> Result<()> {
     match command {
         Command::Evolve(args) => evolve::evolve(args).await,
+        Command::Migrate(args) => migrate::migrate(args).await,
         Command::Coordinator(args) => serve::coordinator(args).await,
         Command::Worker(args) => serve::worker(args).await,
         Command::Submit(args) => remote::submit(args).await,

@@ -93,6 +93,9 @@ pub fn print_runs(runs: &[RunInfo], json: bool) -> Result<()> {
         if let Some(failure) = &r.failure {
             outln!("run {} failed: {}", r.run_id, printable(failure))?;
         }
+        if let Some(held) = r.cannot_continue() {
+            outln!("{}", printable(&held))?;
+        }
     }
     Ok(())
 }

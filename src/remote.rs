@@ -64,7 +64,20 @@ pub(crate) type RunCall = Pin<Box<dyn Future<Output = Result<tonic::Response<pb:
 /// Pause, resume or cancel: one request naming a run, answered with the run.
 pub(crate) async fn control(args: RunControl, call: impl FnOnce(Client, pb::RunRequest) -> RunCall) -> Result<()> {
     let run_id = run_id(args.run)?;
-    let client = connect(&args.coordinator, Some(&args.auth)).await?;
-    let run = convert::run_from(&call(client, convert::run_request(run_id)).await?.into_inner())?;
-    print_runs(&[run], args.json)
+    let Some(db) = &args.db else {
+        let client = connect(&args.coordinator, Some(&args.auth)).await?;
+        let run = convert::run_from(&call(client, convert::run_request(run_id)).await?.into_inner())?;
+        return print_runs(&[run], args.json);
+    };
+    // The file's own coordinator, on a loopback port only this process knows, for this one change.
+    let running = evoadapt_coordinator::start(evoadapt_coordinator::CoordinatorConfig {
+        db: db.clone(),
+        listen: std::net::SocketAddr::from(([127, 0, 0, 1], 0)),
+        ..evoadapt_coordinator::CoordinatorConfig::default()
+    })
+    .await?;
+    let client = connect(&format!("http://{}", running.addr), None).await?;
+    let answer = call(client, convert::run_request(run_id)).await;
+    running.shutdown().await?;
+    print_runs(&[convert::run_from(&answer?.into_inner())?], args.json)
 }

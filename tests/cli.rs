@@ -288,6 +288,126 @@ fn the_same_evolve_command_again_reports_the_finished_campaign_instead_of_repeat
     assert_eq!(campaigns(&db), Some(3), "other settings are another campaign");
 }
 
+/// Runs SQL on a database file outside evoadapt, as a user with `sqlite3` would.
+fn edit(db: &Path, sql: &str) {
+    block_on(async {
+        use sqlx::ConnectOptions;
+        let options =
+            sqlx::sqlite::SqliteConnectOptions::new().filename(db).create_if_missing(true).foreign_keys(false);
+        let mut c = options.connect().await.expect("open");
+        sqlx::query(sql).execute(&mut c).await.expect("edit");
+    });
+}
+
+/// A database as evoadapt 0.1 left it (`tests/fixtures/make-v0.1-database.sh`): campaign 1 finished, campaign
+/// 2's run interrupted in generation 8 of 20, both with simulator `evoadapt-sim/1` and schema 1.
+fn database_of_0_1(dir: &Path) -> PathBuf {
+    let db = dir.join("v0.1.db");
+    edit(&db, include_str!("fixtures/v0.1-interrupted.sql"));
+    db
+}
+
+#[test]
+fn upgrading_a_database_of_0_1_keeps_every_run_and_starts_nothing_by_itself() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = database_of_0_1(dir.path());
+    // Reading an older schema says what to do, not that the file is damaged.
+    for query in [&["runs"][..], &["history", "1"], &["best", "1"], &["export", "runs"], &["audit", "1"]] {
+        let mut args = query.to_vec();
+        args.extend(["--db", s(&db)]);
+        fails(&run_cli(&args), 4, "written by an older evoadapt (schema 1");
+    }
+    fails(&run_cli(&["runs", "--db", s(&db)]), 4, &format!("open it once with `evoadapt migrate {}`", s(&db)));
+
+    // `evolve` upgrades the file (keeping the copy) but starts no campaign beside a run it cannot continue.
+    let evolve = ["evolve", "--db", s(&db), "--seeds", "3", "--population", "4", "--generations", "2"];
+    let refused = run_cli(&evolve);
+    let said = stderr(&refused);
+    assert_eq!(refused.status.code(), Some(3), "{said}");
+    let lines: Vec<&str> = said.trim_end().lines().collect();
+    assert!(lines[0].contains("written by an older evoadapt (schema 1)") && lines[0].contains("pre-schema-"), "{said}");
+    assert!(lines[1].starts_with("error: ") && lines[1].contains("run 2 needs evoadapt-sim/1"), "{said}");
+    assert_eq!(lines.len(), 2, "{said}");
+    let backup = dir.path().join(format!("v0.1.db.pre-schema-{}.db", evoadapt_coordinator::store::newest_schema()));
+    let kept: Vec<(i64, String, i64)> = block_on(async {
+        use sqlx::ConnectOptions;
+        let mut c =
+            sqlx::sqlite::SqliteConnectOptions::new().filename(&backup).read_only(true).connect().await.unwrap();
+        sqlx::query_as("SELECT id, status, generations_done FROM runs ORDER BY id").fetch_all(&mut c).await.unwrap()
+    });
+    assert_eq!(kept, [(1, "finished".into(), 2), (2, "running".into(), 8)], "the copy is the file as 0.1 left it");
+    let listed = run_cli(&["runs", "--db", s(&db)]);
+    assert!(listed.status.success(), "{}", stderr(&listed));
+    let stored = runs(&db);
+    assert_eq!(stored.len(), 2, "no campaign was started: {}", stdout(&listed));
+    assert_eq!((stored[0].status.name(), stored[0].generations_done), ("finished", 2));
+    assert_eq!((stored[1].status.name(), stored[1].generations_done), ("paused", 8), "paused, never failed");
+    assert!(stdout(&listed).contains("run 2 needs evoadapt-sim/1"), "the listing says why: {}", stdout(&listed));
+    assert!(stored.iter().all(|r| r.failure.is_none()));
+    // 0.1's results are read as 0.1 stored them.
+    let history = run_cli(&["history", "1", "--db", s(&db), "--json"]);
+    assert!(history.status.success(), "{}", stderr(&history));
+    assert!(stdout(&history).contains("\"best_fitness\": 145.15683473523123"), "{}", stdout(&history));
+
+    fails(&run_cli(&["resume", "2", "--db", s(&db)]), 3, "run 2 needs evoadapt-sim/1");
+    let cancelled = run_cli(&["cancel", "2", "--db", s(&db)]);
+    assert!(cancelled.status.success(), "{}", stderr(&cancelled));
+    assert_eq!(runs(&db)[1].status.name(), "cancelled");
+    let evolved = run_cli(&evolve);
+    assert!(evolved.status.success(), "with the old run ended, a campaign starts: {}", stderr(&evolved));
+    assert_eq!(runs(&db).len(), 3);
+}
+
+#[test]
+fn migrate_upgrades_once_keeping_a_copy_and_names_what_stays_paused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = database_of_0_1(dir.path());
+    let newest = evoadapt_coordinator::store::newest_schema();
+    let first = run_cli(&["migrate", s(&db)]);
+    assert!(first.status.success(), "{}", stderr(&first));
+    let said = stdout(&first);
+    assert!(said.contains(&format!("from schema 1 to schema {newest}")), "{said}");
+    assert!(said.contains(&format!("v0.1.db.pre-schema-{newest}.db")) && said.contains("run 2 needs evoadapt-sim/1"));
+    let again = run_cli(&["migrate", s(&db)]);
+    assert!(stdout(&again).contains(&format!("already has schema {newest}")), "{}", stdout(&again));
+    assert!(run_cli(&["runs", "--db", s(&db)]).status.success());
+    fails(&run_cli(&["migrate", s(&dir.path().join("none.db"))]), 4, "no such file");
+}
+
+#[test]
+fn a_schema_missing_a_column_or_table_or_from_a_newer_release_is_named() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let cases = [
+        ("ALTER TABLE genomes DROP COLUMN o_l", "its table genomes has no column o_l"),
+        ("DROP TABLE quarantines", "it has no table quarantines"),
+        (
+            "INSERT INTO _sqlx_migrations VALUES (99, 'later', '2027-01-01', 1, X'00', 0)",
+            "written by a newer evoadapt (schema 99",
+        ),
+    ];
+    for (i, (sql, needle)) in cases.into_iter().enumerate() {
+        let db = dir.path().join(format!("{i}.db"));
+        std::fs::copy(evolved(), &db).expect("copy");
+        edit(&db, sql);
+        fails(&run_cli(&["runs", "--db", s(&db)]), 4, needle);
+        fails(&run_cli(&["evolve", "--db", s(&db), "--resume"]), 4, needle);
+    }
+}
+
+#[test]
+fn version_names_the_schema_the_protocol_and_the_simulator() {
+    let out = run_cli(&["--version"]);
+    let text = stdout(&out);
+    for part in [
+        env!("CARGO_PKG_VERSION").to_owned(),
+        format!("database schema {}", evoadapt_coordinator::store::newest_schema()),
+        evoadapt_proto::PROTOCOL_VERSION.to_owned(),
+        evoadapt_sim::SIM_VERSION.to_owned(),
+    ] {
+        assert!(text.contains(&part), "{text:?} lacks {part:?}");
+    }
+}
+
 #[test]
 fn a_value_that_cannot_be_read_from_a_database_is_named_not_a_panic() {
     let dir = tempfile::tempdir().expect("tempdir");

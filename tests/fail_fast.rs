@@ -223,3 +223,65 @@ fn an_outside_process_holding_the_write_lock_stops_the_coordinator_with_5() {
     holder.join().expect("lock holder");
     assert_eq!(status.code(), Some(5), "a write that waited out the busy timeout is a failed write");
 }
+
+/// A directory nobody may create files in: a tmpfs remounted read-only (as root, whom permission bits do
+/// not stop), or else one without write permission.
+struct ReadOnlyDir {
+    dir: PathBuf,
+    mounted: bool,
+}
+
+impl ReadOnlyDir {
+    /// Makes it holding `files`.
+    fn with(parent: &Path, files: &[&Path]) -> ReadOnlyDir {
+        let dir = parent.join("read-only");
+        std::fs::create_dir_all(&dir).expect("mkdir");
+        let mount = |args: &[&str]| {
+            Command::new("mount").args(args).stderr(Stdio::null()).status().is_ok_and(|st| st.success())
+        };
+        let mounted = mount(&["-t", "tmpfs", "-o", "size=16m", "tmpfs", s(&dir)]);
+        for file in files {
+            std::fs::copy(file, dir.join(file.file_name().expect("name"))).expect("copy");
+        }
+        if mounted {
+            assert!(mount(&["-o", "remount,ro", s(&dir)]), "remount read-only");
+        } else {
+            let mut permissions = std::fs::metadata(&dir).expect("metadata").permissions();
+            permissions.set_readonly(true);
+            std::fs::set_permissions(&dir, permissions).expect("chmod");
+        }
+        eprintln!("read-only by {}", if mounted { "a read-only tmpfs" } else { "permissions" });
+        ReadOnlyDir { dir, mounted }
+    }
+}
+
+impl Drop for ReadOnlyDir {
+    fn drop(&mut self) {
+        if self.mounted {
+            let _ = Command::new("umount").arg("-l").arg(&self.dir).status();
+        } else if let Ok(metadata) = std::fs::metadata(&self.dir) {
+            let mut permissions = metadata.permissions();
+            #[allow(clippy::permissions_set_readonly_false)] // the test's own directory, made writable to be removed
+            permissions.set_readonly(false);
+            let _ = std::fs::set_permissions(&self.dir, permissions);
+        }
+    }
+}
+
+#[test]
+fn a_database_on_a_read_only_medium_is_read_and_refused_for_writing_in_words() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("copied.db");
+    let evolve = run_cli(&["evolve", "--db", s(&db), "--seeds", "1", "--population", "4", "--generations", "2"]);
+    assert!(evolve.status.success(), "{}", String::from_utf8_lossy(&evolve.stderr));
+    // SQLite reads a WAL database through an index file it creates beside it, which it cannot here.
+    let medium = ReadOnlyDir::with(dir.path(), &[&db]);
+    let db = medium.dir.join("copied.db");
+    let listed = run_cli(&["runs", "--db", s(&db)]);
+    assert!(listed.status.success(), "{}", String::from_utf8_lossy(&listed.stderr));
+    assert!(String::from_utf8_lossy(&listed.stdout).contains("finished"));
+    let mut resume = spawn(&["evolve", "--db", s(&db), "--resume"]);
+    let (code, stderr) = exit_of(&mut resume, Duration::from_secs(60));
+    assert_eq!(code, Some(4), "{stderr}");
+    assert!(last_line(&stderr).contains("its directory cannot be written"), "{stderr}");
+}

@@ -138,3 +138,34 @@ fn only_the_writer_task_writes() {
         }
     }
 }
+
+/// Every release with the versions it has: (crate, newest database schema, protocol, simulator). A
+/// release that changes any of the three moves the crate version, so that `--version`, a bug report or
+/// a package name says what a binary reads, talks to and scores with. A change to one of them updates
+/// the last row while it is unreleased, and adds a row with a new crate version once it has been.
+const RELEASES: &[(&str, i64, &str, &str)] =
+    &[("0.1.0", 1, "evoadapt.v1/1", "evoadapt-sim/1"), ("0.2.0", 7, "evoadapt.v1/2", "evoadapt-sim/3")];
+
+#[test]
+fn the_version_moves_with_the_schema_the_protocol_and_the_simulator() {
+    let now = (
+        env!("CARGO_PKG_VERSION"),
+        evoadapt_coordinator::store::newest_schema(),
+        evoadapt_proto::PROTOCOL_VERSION,
+        evoadapt_sim::SIM_VERSION,
+    );
+    assert_eq!(
+        RELEASES.last(),
+        Some(&now),
+        "the last row of RELEASES is this version (crate, schema, protocol, simulator)"
+    );
+    for pair in RELEASES.windows(2) {
+        let (older, newer) = (pair[0], pair[1]);
+        assert_ne!(older.0, newer.0, "two rows of one crate version");
+        assert!(
+            (older.1, older.2, older.3) != (newer.1, newer.2, newer.3),
+            "{} changes none of schema, protocol and simulator: no row needed",
+            newer.0
+        );
+    }
+}

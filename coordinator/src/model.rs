@@ -157,6 +157,24 @@ pub struct RunInfo {
     pub failure: Option<String>,
 }
 
+impl RunInfo {
+    /// Why this release cannot continue the run: it is unfinished and was started by another simulator.
+    pub fn cannot_continue(&self) -> Option<String> {
+        (!self.status.is_final() && self.sim_version != evoadapt_sim::SIM_VERSION)
+            .then(|| cannot_continue(self.run_id, &self.sim_version))
+    }
+}
+
+/// Why an unfinished run started by simulator `sim_version` stays paused under this release.
+pub fn cannot_continue(run: RunId, sim_version: &str) -> String {
+    format!(
+        "run {run} needs {sim_version} and this release has {}: a run is scored by one simulator from start to end, \
+         so it stays paused here; finish it with the release that started it (on the copy `FILE.pre-schema-N.db` \
+         kept when this release upgraded the file), or end it with `evoadapt cancel {run} --db FILE`",
+        evoadapt_sim::SIM_VERSION
+    )
+}
+
 /// Why a worker was quarantined: its result for `key` differed from the coordinator's own evaluation.
 pub fn quarantine_reason(key: EvalKey) -> String {
     format!("its result for genome {} scenario {} differed from the coordinator's evaluation", key.genome, key.scenario)

@@ -42,7 +42,7 @@ use evoadapt_proto::auth::SessionSecret;
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
 use crate::ga;
-use crate::model::{EvalKey, KeyMap, RunId, RunStatus, WorkerStatus};
+use crate::model::{EvalKey, KeyMap, RunId, RunStatus, WorkerStatus, cannot_continue};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
 pub use lease::{MAX_FAILURE_REASON, TaskFailure};
@@ -246,6 +246,7 @@ impl Scheduler {
             cross_checked: std::sync::atomic::AtomicU64::new(0),
         });
         let loaded = store.load_unfinished().await?;
+        let other_simulators = store.unfinished_of_other_simulators().await?;
         let run_ids: Vec<RunId> = loaded.iter().map(|run| run.run_id).collect();
         let workers = store.workers().await?;
         let quarantined_certificates = store.quarantined_certificates().await?;
@@ -263,30 +264,27 @@ impl Scheduler {
                 state.workers.insert(worker.id, seen);
             }
             state.quarantined_certificates.extend(quarantined_certificates);
-            let mut outdated = Vec::new();
             let mut resumed = 0usize;
             for run in loaded {
-                // A run is evaluated by one simulator from start to end, or its results would mix two
-                // scorings of the same genome; one begun by another version cannot be continued here.
-                if run.config.sim_version != evoadapt_sim::SIM_VERSION {
-                    let reason = format!(
-                        "it was started with simulator {} and this coordinator has {}: a run cannot be continued \
-                         by another simulator version (run the release that started it, or submit the campaign again)",
-                        run.config.sim_version,
-                        evoadapt_sim::SIM_VERSION
-                    );
-                    tracing::error!(run = %run.run_id, ?reason, "run failed");
-                    outdated.push(WriteOp::FailRun { run_id: run.run_id, reason });
-                    continue;
-                }
                 scheduler.install(&mut state, run.run_id, Self::loaded_state(run)?);
                 resumed += 1;
+            }
+            // A run is evaluated by one simulator from start to end, or its results would mix two scorings
+            // of the same genome; one begun by another version stays as it is, paused, for the release
+            // that started it.
+            let mut held = Vec::new();
+            for (run_id, status, sim_version) in other_simulators {
+                // Info, not a warning: whoever acts on the run (`evolve`, `resume`) is told as an error.
+                tracing::info!(run = %run_id, reason = %cannot_continue(run_id, &sim_version), "run held");
+                if status == RunStatus::Running {
+                    held.push(WriteOp::SetStatus { run_id, status: RunStatus::Paused });
+                }
             }
             if resumed > 0 {
                 tracing::info!(runs = resumed, "resumed unfinished runs from the database");
             }
-            if !outdated.is_empty() {
-                scheduler.writer.queue(outdated);
+            if !held.is_empty() {
+                scheduler.writer.queue(held);
             }
         }
         // A crash between a generation's last result and its completion leaves it complete here.
@@ -514,7 +512,12 @@ impl Scheduler {
 
     /// Pauses, resumes or cancels a run.
     pub async fn set_status(&self, run_id: RunId, wanted: RunStatus) -> Result<()> {
-        let current = self.store.get_run(run_id).await?.status;
+        let stored = self.store.get_run(run_id).await?;
+        if wanted == RunStatus::Running && !stored.status.is_final() && stored.sim_version != evoadapt_sim::SIM_VERSION
+        {
+            return Err(CoordinatorError::FailedPrecondition(cannot_continue(run_id, &stored.sim_version)));
+        }
+        let current = stored.status;
         let commit = {
             let mut state = self.lock();
             let live = state.runs.get(&run_id).map(|r| r.status).unwrap_or(current);

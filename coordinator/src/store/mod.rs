@@ -48,14 +48,36 @@ impl Store {
     /// Opens (creating if needed) a database for its one writer and applies migrations: the read-only
     /// store for queries and the write connection for the writer task. Only the coordinator calls this.
     pub(crate) async fn open(path: &Path) -> Result<(Store, WriteConnection)> {
+        let (store, connection, _upgrade) = Self::open_for_writing(path).await?;
+        Ok((store, connection))
+    }
+
+    /// [`Store::open`], also saying whether the file was upgraded from an older schema.
+    async fn open_for_writing(path: &Path) -> Result<(Store, WriteConnection, Option<Upgrade>)> {
         if path.is_dir() {
             return Err(database_error(path, "a directory, not a database file"));
         }
+        if unwritable_directory(path) {
+            return Err(database_error(
+                path,
+                "its directory cannot be written (a read-only medium, or no permission), and a coordinator \
+                 creates files beside the database (`-wal`, `-shm`, `-lock`); queries such as `evoadapt runs --db` \
+                 only read",
+            ));
+        }
         let existed = path.exists();
         if existed {
-            // Look before touching: opening read-write would switch a foreign file to WAL mode.
-            let mut conn = Self::read_only_options(path).connect().await.map_err(|e| database_error(path, e))?;
-            let checked = check_foreign(&mut conn, path, true).await;
+            // Look before touching: opening read-write would switch a foreign file to WAL mode, and
+            // migrating would change a file a newer release wrote.
+            let mut conn = Self::read_only_options(path).connect().await.map_err(|e| opening_error(path, e))?;
+            let checked = async {
+                check_foreign(&mut conn, path, true).await?;
+                if let SchemaState::Newer { schema } = schema_state(&mut conn).await? {
+                    return Err(database_error(path, newer_schema(schema)));
+                }
+                Ok(())
+            }
+            .await;
             let _ = conn.close().await;
             checked?;
             if std::fs::metadata(path).map_err(|e| database_error(path, e))?.permissions().readonly() {
@@ -74,13 +96,12 @@ impl Store {
             .synchronous(SqliteSynchronous::Full)
             .busy_timeout(BUSY_TIMEOUT)
             .foreign_keys(false);
-        let mut conn: SqliteConnection = options.connect().await.map_err(|e| database_error(path, e))?;
-        if existed {
-            back_up_before_migrating(&mut conn, path).await?;
-        }
+        let mut conn: SqliteConnection = options.connect().await.map_err(|e| opening_error(path, e))?;
+        let upgrade = if existed { back_up_before_migrating(&mut conn, path).await? } else { None };
         migrate(&mut conn).await?;
+        check_shape(&mut conn, path).await?;
         let store = Self::open_read_only(path).await?;
-        Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }))
+        Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }, upgrade))
     }
 
     /// Opens an existing evoadapt database read-only: queries, from the command line or a coordinator.
@@ -91,15 +112,47 @@ impl Store {
         if path.is_dir() {
             return Err(database_error(path, "a directory, not a database file"));
         }
-        let pool = SqlitePoolOptions::new()
-            .max_connections(4)
-            .connect_with(Self::read_only_options(path))
-            .await
-            .map_err(|e| database_error(path, e))?;
-        let mut conn = pool.acquire().await.map_err(|e| database_error(path, e))?;
+        let pool = match Self::read_only_pool(path, false).await {
+            Ok(pool) => pool,
+            // SQLite reads a WAL database through its `-shm` index, which it must be able to create
+            // beside the file: on a read-only medium (or in a directory this user may not write) that
+            // fails. Nobody can be writing such a file either, so it is read as immutable, without the
+            // index. A failure there is reported as the first one.
+            Err(first) if unwritable_directory(path) => {
+                Self::read_only_pool(path, true).await.map_err(|_| opening_error(path, first))?
+            }
+            Err(e) => return Err(opening_error(path, e)),
+        };
+        let mut conn = pool.acquire().await.map_err(|e| opening_error(path, e))?;
         check_foreign(&mut conn, path, false).await?;
+        match schema_state(&mut conn).await? {
+            SchemaState::Current => check_shape(&mut conn, path).await?,
+            SchemaState::Older { schema } => {
+                return Err(database_error(
+                    path,
+                    format!(
+                        "written by an older evoadapt (schema {schema}; this release reads schema {}): open it once \
+                         with `evoadapt migrate {}`, which upgrades it and keeps a copy of the file as it was",
+                        newest_schema(),
+                        path.display()
+                    ),
+                ));
+            }
+            SchemaState::Newer { schema } => return Err(database_error(path, newer_schema(schema))),
+        }
         drop(conn);
         Ok(Store { pool })
+    }
+
+    /// A pool of read-only connections that has read the file once (the first read is where SQLite
+    /// opens the WAL index, and where a file that is not SQLite is found out).
+    async fn read_only_pool(path: &Path, immutable: bool) -> std::result::Result<SqlitePool, sqlx::Error> {
+        let pool = SqlitePoolOptions::new()
+            .max_connections(4)
+            .connect_with(Self::read_only_options(path).immutable(immutable))
+            .await?;
+        sqlx::query("SELECT COUNT(*) FROM sqlite_master").execute(&pool).await?;
+        Ok(pool)
     }
 
     fn read_only_options(path: &Path) -> SqliteConnectOptions {
@@ -107,19 +160,141 @@ impl Store {
     }
 }
 
+/// A file upgraded to this release's schema.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Upgrade {
+    /// The schema it had.
+    pub from_schema: i64,
+    /// The schema it has now.
+    pub to_schema: i64,
+    /// The copy of the file as it was.
+    pub backup: PathBuf,
+}
+
+/// `evoadapt migrate`: upgrades a database to this release's schema, keeping a copy as it was (see
+/// [`back_up_before_migrating`]), under the one-writer lock; `None` when it already had this schema.
+pub async fn migrate_file(path: &Path) -> Result<Option<Upgrade>> {
+    if !path.exists() {
+        return Err(database_error(path, "no such file"));
+    }
+    let (store, connection, upgrade) = Store::open_for_writing(path).await?;
+    connection.close().await?;
+    store.pool.close().await;
+    Ok(upgrade)
+}
+
+/// The newest schema this release knows: its last migration's version.
+pub fn newest_schema() -> i64 {
+    MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0)
+}
+
+fn newer_schema(schema: i64) -> String {
+    format!(
+        "written by a newer evoadapt (schema {schema}; this release knows schema {} at most): use that release",
+        newest_schema()
+    )
+}
+
+/// Where a file's schema stands against this release's migrations.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum SchemaState {
+    /// Every migration of this release is applied, and no other.
+    Current,
+    /// Some of this release's migrations are not applied yet (`schema` is the newest applied).
+    Older { schema: i64 },
+    /// A migration this release does not know is applied (`schema` is the newest applied).
+    Newer { schema: i64 },
+}
+
+async fn schema_state(conn: &mut SqliteConnection) -> Result<SchemaState> {
+    let tracked: i64 =
+        sqlx::query_scalar("SELECT COUNT(*) FROM sqlite_master WHERE type = 'table' AND name = '_sqlx_migrations'")
+            .fetch_one(&mut *conn)
+            .await?;
+    if tracked == 0 {
+        return Ok(SchemaState::Older { schema: 0 });
+    }
+    let applied: Vec<i64> =
+        sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success").fetch_all(&mut *conn).await?;
+    let schema = applied.iter().max().copied().unwrap_or(0);
+    Ok(if applied.iter().any(|v| MIGRATOR.iter().all(|m| m.version != *v)) {
+        SchemaState::Newer { schema }
+    } else if MIGRATOR.iter().any(|m| !applied.contains(&m.version)) {
+        SchemaState::Older { schema }
+    } else {
+        SchemaState::Current
+    })
+}
+
+/// Refuses a file of the current schema version that lacks a table or column the schema has (a
+/// hand-edited or damaged file), naming what is missing, before any query meets it as a raw SQL error.
+/// The expected shape is what the migrations build in an empty in-memory database.
+async fn check_shape(conn: &mut SqliteConnection, path: &Path) -> Result<()> {
+    const SHAPE: &str = "SELECT m.name, c.name FROM sqlite_master m JOIN pragma_table_info(m.name) c
+                         WHERE m.type = 'table' AND m.name NOT LIKE 'sqlite_%' ORDER BY m.name, c.cid";
+    let mut reference = SqliteConnectOptions::new().in_memory(true).connect().await?;
+    MIGRATOR.run_direct(&mut reference).await?;
+    let expected: Vec<(String, String)> = sqlx::query_as(SHAPE).fetch_all(&mut reference).await?;
+    let _ = reference.close().await;
+    let actual: std::collections::HashSet<(String, String)> =
+        sqlx::query_as(SHAPE).fetch_all(&mut *conn).await?.into_iter().collect();
+    let tables: std::collections::HashSet<&str> = actual.iter().map(|(t, _)| t.as_str()).collect();
+    match expected.iter().find(|column| !actual.contains(*column)) {
+        None => Ok(()),
+        Some((table, column)) => Err(database_error(
+            path,
+            if tables.contains(table.as_str()) {
+                format!("its table {table} has no column {column}, which schema {} has", newest_schema())
+            } else {
+                format!("it has no table {table}, which schema {} has", newest_schema())
+            } + ": a hand-edited or damaged file (restore it from a backup)",
+        )),
+    }
+}
+
+/// Whether `path`'s directory refuses new files (a read-only medium or mount, or no write permission).
+fn unwritable_directory(path: &Path) -> bool {
+    let dir = match path.parent() {
+        Some(dir) if !dir.as_os_str().is_empty() => dir,
+        _ => Path::new("."),
+    };
+    // Only trying tells: permission bits say nothing of a read-only mount, nor of root.
+    let probe = dir.join(format!(".evoadapt-probe-{}", std::process::id()));
+    match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
+        Ok(_) => {
+            let _ = std::fs::remove_file(&probe);
+            false
+        }
+        Err(e) => e.kind() != std::io::ErrorKind::NotFound && e.kind() != std::io::ErrorKind::AlreadyExists,
+    }
+}
+
+/// An error opening a file, in words: SQLite answers a file it may not read with messages that do not
+/// say so.
+fn opening_error(path: &Path, error: sqlx::Error) -> CoordinatorError {
+    let cause = crate::error::sql_cause(&error);
+    let reason = if cause.contains("not a database") {
+        format!("not a SQLite database ({cause})")
+    } else if path.exists() && std::fs::File::open(path).is_err() {
+        format!("cannot read the file (permission denied; {cause})")
+    } else if unwritable_directory(path) {
+        format!("cannot open it ({cause}); its directory cannot be written, which a coordinator needs")
+    } else {
+        cause
+    };
+    database_error(path, reason)
+}
+
 /// Before migrations change an existing file, copies it beside itself as `FILE.pre-schema-N.db` (N the
 /// newest schema version, `-2`, `-3`… appended if that name is taken) with `VACUUM INTO`, a consistent
 /// copy taken inside SQLite, and says so: the release that wrote the file can go on reading the copy
 /// (once migrated, an older release refuses the file). The log says where the copy is.
-async fn back_up_before_migrating(conn: &mut SqliteConnection, path: &Path) -> Result<()> {
-    let applied: Vec<i64> = sqlx::query_scalar("SELECT version FROM _sqlx_migrations WHERE success")
-        .fetch_all(&mut *conn)
-        .await
-        .unwrap_or_default();
-    let newest = MIGRATOR.iter().map(|m| m.version).max().unwrap_or(0);
-    if MIGRATOR.iter().all(|m| applied.contains(&m.version)) {
-        return Ok(());
-    }
+async fn back_up_before_migrating(conn: &mut SqliteConnection, path: &Path) -> Result<Option<Upgrade>> {
+    // An empty file (schema 0) holds nothing to keep.
+    let SchemaState::Older { schema: from @ 1.. } = schema_state(conn).await? else {
+        return Ok(None);
+    };
+    let newest = newest_schema();
     let backup = (1..)
         .map(|n| {
             let mut name = path.as_os_str().to_owned();
@@ -131,20 +306,19 @@ async fn back_up_before_migrating(conn: &mut SqliteConnection, path: &Path) -> R
     sqlx::query("VACUUM INTO ?").bind(backup.to_string_lossy().into_owned()).execute(&mut *conn).await.map_err(
         |e| database_error(path, format!("cannot copy it to {} before upgrading it: {e}", backup.display())),
     )?;
-    let from = applied.iter().max().copied().unwrap_or(0);
     tracing::warn!(
         db = %path.display(),
         backup = %backup.display(),
         "the database was written by an older evoadapt (schema {from}); upgrading it to schema {newest}, the file as it was is kept as the backup"
     );
-    Ok(())
+    Ok(Some(Upgrade { from_schema: from, to_schema: newest, backup }))
 }
 
 /// Applies the migrations with foreign-key enforcement off, as SQLite's procedure for rebuilding a table
 /// that others reference requires (a transaction cannot switch it), then checks every reference and turns
 /// enforcement on for the writer's whole life.
 async fn migrate(conn: &mut SqliteConnection) -> Result<()> {
-    MIGRATOR.run(&mut *conn).await?;
+    MIGRATOR.run_direct(&mut *conn).await?;
     let dangling: Vec<(String,)> =
         sqlx::query_as("SELECT \"table\" FROM pragma_foreign_key_check").fetch_all(&mut *conn).await?;
     if let Some((table,)) = dangling.first() {
@@ -364,11 +538,12 @@ mod tests {
         let dir = tempfile::tempdir().expect("tempdir");
         let db = dir.path().join("a.db");
         let (store, mut writer) = Store::open(&db).await.expect("open");
-        sqlx::query(
-            "INSERT INTO campaigns (id, name, spec_json) VALUES (1, 'c', '{}');
+        sqlx::query(&format!(
+            "INSERT INTO campaigns (id, name, spec_json) VALUES (1, 'c', '{{}}');
              INSERT INTO runs (id, campaign_id, seed, path_index, variant_index, config_json, sim_version, status)
-             VALUES (1, 1, 1, 0, 0, '{}', 's', 'running');",
-        )
+             VALUES (1, 1, 1, 0, 0, '{{}}', '{}', 'running');",
+            evoadapt_sim::SIM_VERSION
+        ))
         .execute(&mut writer.conn)
         .await
         .expect("insert");

@@ -127,13 +127,16 @@ impl Store {
         Ok(sqlx::query_scalar("PRAGMA integrity_check").fetch_one(&self.pool).await?)
     }
 
-    /// Every run that is running or paused, with the state needed to continue it.
+    /// Every run that is running or paused and was started by this release's simulator, with the state
+    /// needed to continue it (runs of another simulator: [`Store::unfinished_of_other_simulators`]; their
+    /// configurations, written by another release, are not decoded).
     pub async fn load_unfinished(&self) -> Result<Vec<LoadedRun>> {
         let rows = sqlx::query(
             "SELECT id, campaign_id, config_json, status, generations_done,
                     (SELECT spot_check_secret FROM campaigns c WHERE c.id = runs.campaign_id) AS spot_check_secret
-             FROM runs WHERE status IN ('running', 'paused') ORDER BY id",
+             FROM runs WHERE status IN ('running', 'paused') AND sim_version = ? ORDER BY id",
         )
+        .bind(evoadapt_sim::SIM_VERSION)
         .fetch_all(&self.pool)
         .await?;
         let mut out = Vec::new();
@@ -192,6 +195,21 @@ impl Store {
             });
         }
         Ok(out)
+    }
+
+    /// The running or paused runs started by another simulator version than this release's: (run, its
+    /// status, its simulator version).
+    pub async fn unfinished_of_other_simulators(&self) -> Result<Vec<(RunId, RunStatus, String)>> {
+        let rows = sqlx::query(
+            "SELECT id, status, sim_version FROM runs
+             WHERE status IN ('running', 'paused') AND sim_version <> ? ORDER BY id",
+        )
+        .bind(evoadapt_sim::SIM_VERSION)
+        .fetch_all(&self.pool)
+        .await?;
+        rows.iter()
+            .map(|r| Ok((column(r, "runs", "id")?, rows::status_of(r)?, column(r, "runs", "sim_version")?)))
+            .collect()
     }
 
     /// The client certificate subjects of quarantined workers.

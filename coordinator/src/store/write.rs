@@ -240,6 +240,12 @@ pub struct WriteConnection {
 }
 
 impl WriteConnection {
+    /// Closes the connection cleanly (SQLite checkpoints the WAL into the file) and releases the lock.
+    pub(crate) async fn close(self) -> Result<()> {
+        self.conn.close().await?;
+        Ok(())
+    }
+
     /// Applies `ops` in one transaction, in order. Nothing is written unless all succeed.
     pub async fn write(&mut self, ops: &[WriteOp]) -> Result<()> {
         let mut tx = self.conn.begin().await?;
