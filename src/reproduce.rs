@@ -38,6 +38,23 @@ pub struct ReproduceArgs {
     /// Evaluation threads [default: all cores].
     #[arg(long)]
     threads: Option<usize>,
+    /// Where the experiments' databases are kept while it runs, removed when it succeeds [default: a
+    /// directory in the system's temporary directory named by the settings]. The same command after an
+    /// interruption (even SIGKILL) continues from what is there instead of starting again.
+    #[arg(long)]
+    work: Option<PathBuf>,
+}
+
+impl ReproduceArgs {
+    /// The default working directory: one per set of settings that change results (not `--out` or
+    /// `--threads`) and per release, so that a rerun finds its own work and nothing else's.
+    fn work_dir(&self) -> PathBuf {
+        use std::hash::{Hash, Hasher};
+        let mut hasher = std::hash::DefaultHasher::new();
+        (self.seeds, self.population, self.generations, self.held_out, SIM_VERSION, env!("CARGO_PKG_VERSION"))
+            .hash(&mut hasher);
+        std::env::temp_dir().join(format!("evoadapt-reproduce-{:016x}", hasher.finish()))
+    }
 }
 
 /// A run's chosen adapter: the genome it reports ([`crate::evolve::reported_genome`]).
@@ -191,11 +208,11 @@ pub async fn reproduce(args: ReproduceArgs) -> Result<()> {
     let started = std::time::Instant::now();
     let figures = args.out.join("figures");
     std::fs::create_dir_all(&figures).with_context(|| format!("cannot create {}", figures.display()))?;
-    let work = std::env::temp_dir().join(format!("evoadapt-reproduce-{}", std::process::id()));
-    std::fs::create_dir_all(&work)?;
-    let result = run(&args, &figures, &work).await;
-    let _ = std::fs::remove_dir_all(&work);
-    let doc = result?;
+    let work = args.work.clone().unwrap_or_else(|| args.work_dir());
+    std::fs::create_dir_all(&work).with_context(|| format!("cannot create {}", work.display()))?;
+    eprintln!("working in {} (kept if interrupted: the same command continues from it)", work.display());
+    let doc = run(&args, &figures, &work).await?;
+    std::fs::remove_dir_all(&work).with_context(|| format!("cannot remove {}", work.display()))?;
     let path = args.out.join("REPRODUCTION.md");
     std::fs::write(&path, doc).with_context(|| format!("cannot write {}", path.display()))?;
     eprintln!("wrote {} and {} in {:.0} s", path.display(), figures.display(), started.elapsed().as_secs_f64());

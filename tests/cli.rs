@@ -428,23 +428,46 @@ fn a_value_that_cannot_be_read_from_a_database_is_named_not_a_panic() {
 }
 
 #[test]
-fn reproduce_writes_the_document_and_its_figures() {
+fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let out = run_cli(&[
-        "reproduce",
-        "--out",
-        s(dir.path()),
-        "--seeds",
-        "2",
-        "--population",
-        "6",
-        "--generations",
-        "2",
-        "--held-out",
-        "3",
-    ]);
+    let args = |name: &str| -> Vec<String> {
+        let (out, work) = (dir.path().join(name), dir.path().join(format!("{name}-work")));
+        ["reproduce", "--out", s(&out), "--work", s(&work), "--seeds", "2", "--population", "6", "--generations", "2"]
+            .into_iter()
+            .chain(["--held-out", "3"])
+            .map(String::from)
+            .collect()
+    };
+    // Killed once its first experiment has a finished run (wherever it has got to by then)...
+    let killed = args("killed");
+    let mut child = std::process::Command::new(binary())
+        .args(&killed)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("spawn");
+    let first = dir.path().join("killed-work").join("paper.db");
+    wait_until(std::time::Duration::from_secs(120), "a finished run", || {
+        first.exists()
+            && block_on(async {
+                let Ok(store) = evoadapt_coordinator::Store::open_read_only(&first).await else { return false };
+                store.list_runs(None).await.is_ok_and(|runs| runs.iter().any(|r| r.status.is_final()))
+            })
+    });
+    child.kill().expect("SIGKILL");
+    child.wait().expect("reaped");
+    assert!(dir.path().join("killed-work").exists(), "the work is kept");
+    // ...the same command continues it, and the result is the uninterrupted one's.
+    let resumed = run_cli(&killed.iter().map(String::as_str).collect::<Vec<_>>());
+    assert!(resumed.status.success(), "{}", stderr(&resumed));
+    assert!(stderr(&resumed).contains("finished; its summary follows") || stderr(&resumed).contains("continuing"));
+    let whole = args("whole");
+    let out = run_cli(&whole.iter().map(String::as_str).collect::<Vec<_>>());
     assert!(out.status.success(), "{}", stderr(&out));
-    let doc = std::fs::read_to_string(dir.path().join("REPRODUCTION.md")).expect("written");
+    for name in ["killed-work", "whole-work"] {
+        assert!(!dir.path().join(name).exists(), "{name} removed after success");
+    }
+    let doc = std::fs::read_to_string(dir.path().join("whole").join("REPRODUCTION.md")).expect("written");
     for section in [
         "## Table II analog",
         "## The paper's findings, checked",
@@ -455,8 +478,13 @@ fn reproduce_writes_the_document_and_its_figures() {
     ] {
         assert!(doc.contains(section), "REPRODUCTION.md has {section:?}");
     }
+    let again = std::fs::read_to_string(dir.path().join("killed").join("REPRODUCTION.md")).expect("written");
+    let strip =
+        |text: &str| text.replace(s(&dir.path().join("killed")), "OUT").replace(s(&dir.path().join("whole")), "OUT");
+    assert_eq!(strip(&again), strip(&doc), "continuing gives the uninterrupted document");
     for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg"] {
-        let svg = std::fs::read_to_string(dir.path().join("figures").join(figure)).expect("figure written");
+        let svg =
+            std::fs::read_to_string(dir.path().join("whole").join("figures").join(figure)).expect("figure written");
         assert!(svg.starts_with("<svg"), "{figure}");
     }
 }
