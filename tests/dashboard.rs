@@ -45,9 +45,14 @@ fn get_json(addr: &str, path: &str, headers: &[(&str, &str)]) -> Value {
 
 /// An open `/events` stream (its connection), if the dashboard answered 200.
 fn open_event_stream(addr: &str) -> Option<TcpStream> {
+    open_stream(addr, "/events")
+}
+
+/// An open event stream at `path`, if the dashboard answered 200.
+fn open_stream(addr: &str, path: &str) -> Option<TcpStream> {
     let mut stream = TcpStream::connect(addr).expect("connect");
     stream.set_read_timeout(Some(Duration::from_secs(10))).expect("timeout");
-    write!(stream, "GET /events HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n").expect("send");
+    write!(stream, "GET {path} HTTP/1.1\r\nHost: {addr}\r\nAccept: text/event-stream\r\n\r\n").expect("send");
     let mut head = Vec::new();
     let mut byte = [0u8; 1];
     while !head.ends_with(b"\r\n\r\n") {
@@ -55,6 +60,20 @@ fn open_event_stream(addr: &str) -> Option<TcpStream> {
         head.push(byte[0]);
     }
     String::from_utf8_lossy(&head).starts_with("HTTP/1.1 200").then_some(stream)
+}
+
+/// The data of the first event of the stream at `path`.
+fn first_event(addr: &str, path: &str) -> Value {
+    let mut stream = open_stream(addr, path).expect("a stream");
+    let mut body = String::new();
+    let mut byte = [0u8; 1];
+    loop {
+        stream.read_exact(&mut byte).expect("an event");
+        body.push(byte[0] as char);
+        if let Some(data) = body.lines().find_map(|l| l.strip_prefix("data: ")).filter(|_| body.ends_with("\n\n")) {
+            return serde_json::from_str(data).expect("json");
+        }
+    }
 }
 
 fn evolve_small(db: &Path) {
@@ -114,6 +133,15 @@ fn a_database_file_is_served_read_only_and_bad_requests_get_clear_answers() {
     assert_eq!(campaigns[0]["evaluations_done"], 2 * 6 * 3 * k, "runs × population × generations × K");
     let history = get_json(&addr, "/api/runs/1/history", &[]);
     assert_eq!(history["history"], cli_json(&["history", "1", "--db", db_arg, "--json"]));
+    // A run's event stream sends only the generations its page does not show.
+    let increment = first_event(&addr, "/runs/1/events?from=1");
+    assert_eq!(increment["history_from"], 1);
+    assert_eq!(increment["history"].as_array().expect("rows")[..], history["history"].as_array().expect("rows")[1..]);
+    let none_new = first_event(&addr, "/runs/1/events?from=3");
+    assert_eq!(
+        (none_new["history"].as_array().map(Vec::len), &none_new["run"]["run_id"]),
+        (Some(0), &history["run"]["run_id"])
+    );
     let population = get_json(&addr, "/api/runs/1/population?generation=2", &[]);
     assert_eq!(population.as_array().expect("genomes").len(), 6, "the whole last generation");
     let best = cli_json(&["best", "1", "--db", db_arg, "--json"]);

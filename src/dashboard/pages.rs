@@ -166,7 +166,7 @@ pub(super) fn campaigns_json(campaigns: &[CampaignView]) -> Value {
     )
 }
 
-fn run_summary_json(r: &RunInfo) -> Value {
+pub(super) fn run_summary_json(r: &RunInfo) -> Value {
     json!({
         "run_id": r.run_id.0,
         "status": r.status.name(),
@@ -180,9 +180,10 @@ fn run_summary_json(r: &RunInfo) -> Value {
     })
 }
 
-/// A run and its whole history, as the run page's event stream sends it.
-pub(super) fn run_json(run: &RunInfo, history: &[GenerationSummary]) -> Value {
-    json!({ "run": run_summary_json(run), "history": history })
+/// A run and the generation summaries from `from` on that its page does not show yet, as the run
+/// page's event stream sends them.
+pub(super) fn run_json(run: &RunInfo, from: u32, history: &[GenerationSummary]) -> Value {
+    json!({ "run": run_summary_json(run), "history_from": from, "history": history })
 }
 
 /// A cell per metric from the `first` on (1 leaves out fitness, which the population table shows once,
@@ -209,7 +210,7 @@ fn history_row(g: &GenerationSummary) -> Markup {
 pub(super) fn run_page(v: &RunView, can_control: bool, logged_in: bool) -> String {
     let r = v.run;
     let body = html! {
-        div #run data-live={ "/runs/" (r.run_id) "/events" } data-run=(r.run_id) {
+        div #run data-live={ "/runs/" (r.run_id) "/events?from=" (v.history.len()) } data-run=(r.run_id) {
             table.facts {
                 tr { th { "status" } td.status { (r.status.name()) } }
                 @if let Some(f) = &r.failure { tr { th { "failure" } td.failure { (f) } } }

@@ -1,7 +1,8 @@
 //! The dashboard's routes: pages, figures, downloads, event streams and run control.
 
 use std::convert::Infallible;
-use std::sync::Arc;
+use std::sync::atomic::{AtomicU32, Ordering};
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use anyhow::Result;
@@ -231,8 +232,8 @@ async fn api_campaigns(State(app): State<App>) -> Page {
     json(&pages::campaigns_json(&campaigns(&app.source).await?))
 }
 
-/// A stream of `name` events: `poll`'s answer whenever it differs from the last one sent, until the
-/// dashboard stops. A failed poll is sent as an `error` event and tried again.
+/// A stream of `name` events: each news `poll` answers (it answers `None` when there is none), until the
+/// dashboard stops. A failed poll is sent as an `error` event (once while it lasts) and tried again.
 fn changes<F, Fut>(
     stopped: watch::Receiver<bool>,
     name: &'static str,
@@ -241,21 +242,31 @@ fn changes<F, Fut>(
 ) -> impl Stream<Item = Result<Event, Infallible>>
 where
     F: Fn() -> Fut + Send + 'static,
-    Fut: std::future::Future<Output = Result<serde_json::Value>> + Send,
+    Fut: std::future::Future<Output = Result<Option<serde_json::Value>>> + Send,
 {
-    let stream = futures_util::stream::unfold((poll, None::<String>, true), move |(poll, last, first)| async move {
-        loop {
-            if !first {
-                tokio::time::sleep(POLL).await;
-            }
-            let (event, text) = match poll().await {
-                Ok(value) => (name, value.to_string()),
-                Err(e) => ("error", serde_json::json!({ "error": exit::one_line(&e) }).to_string()),
-            };
-            // Nothing has been sent before the first poll, so it is always sent.
-            if last.as_deref() != Some(text.as_str()) {
-                let sent = Event::default().event(event).data(text.clone());
-                return Some((Ok(sent), (poll, Some(text), false)));
+    let stream = futures_util::stream::unfold((poll, None::<String>, true), move |(poll, mut last_error, first)| {
+        async move {
+            // The first poll is at once: a new stream has its page's news to send.
+            let mut wait = !first;
+            loop {
+                if wait {
+                    tokio::time::sleep(POLL).await;
+                }
+                wait = true;
+                match poll().await {
+                    Ok(Some(value)) => {
+                        let sent = Event::default().event(name).data(value.to_string());
+                        return Some((Ok(sent), (poll, None, false)));
+                    }
+                    Ok(None) => last_error = None,
+                    Err(e) => {
+                        let text = serde_json::json!({ "error": exit::one_line(&e) }).to_string();
+                        if last_error.as_deref() != Some(text.as_str()) {
+                            let sent = Event::default().event("error").data(text.clone());
+                            return Some((Ok(sent), (poll, Some(text), false)));
+                        }
+                    }
+                }
             }
         }
     });
@@ -265,6 +276,22 @@ where
         let _slot = slot;
         let _ = stopped.wait_for(|s| *s).await;
     })
+}
+
+/// The last value an event stream sent, so that a poll answering the same again sends nothing.
+#[derive(Default, Clone)]
+struct LastSent(Arc<Mutex<Option<String>>>);
+
+impl LastSent {
+    /// `value` if it differs from the last one that went through here.
+    fn news(&self, value: serde_json::Value) -> Option<serde_json::Value> {
+        let text = value.to_string();
+        let mut last = self.0.lock().unwrap_or_else(|poisoned| poisoned.into_inner());
+        (last.as_deref() != Some(text.as_str())).then(|| {
+            *last = Some(text);
+            value
+        })
+    }
 }
 
 /// A place for an event stream of `peer`, or 429 naming the bound that is reached.
@@ -281,9 +308,10 @@ async fn overview_events(
         Err(refused) => return refused,
     };
     let source = app.source.clone();
+    let last = LastSent::default();
     let stream = changes(app.stopped.clone(), "progress", slot, move || {
-        let source = source.clone();
-        async move { Ok(pages::campaigns_json(&campaigns(&source).await?)) }
+        let (source, last) = (source.clone(), last.clone());
+        async move { Ok(last.news(pages::campaigns_json(&campaigns(&source).await?))) }
     });
     Sse::new(stream).keep_alive(KeepAlive::default()).into_response()
 }
@@ -328,10 +356,21 @@ async fn run_page(State(app): State<App>, Path(run): Path<u64>, Query(q): Query<
     Ok(Html(pages::run_page(&view, app.source.can_control(), app.gate.is_closed())).into_response())
 }
 
+#[derive(Deserialize)]
+struct HistoryFrom {
+    /// Generations of the run's history the page already shows (its stream sends the later ones).
+    from: Option<u32>,
+}
+
+/// A run's event stream sends increments: the run's row when it changes, with the generation summaries
+/// the client does not have yet (from `?from=N`, the rows its page was drawn with). The history is read
+/// only when the run's row says that a generation was added, so a stream of an idle run costs one row
+/// read per poll and sends nothing.
 async fn run_events(
     State(app): State<App>,
     axum::extract::ConnectInfo(peer): axum::extract::ConnectInfo<std::net::SocketAddr>,
     Path(run): Path<u64>,
+    Query(q): Query<HistoryFrom>,
 ) -> Page {
     let run_id = run_id(run)?;
     app.source.reads.clone().run(run_id).await?;
@@ -340,12 +379,20 @@ async fn run_events(
         Err(refused) => return Ok(refused),
     };
     let source = app.source.clone();
+    let (last, sent) = (LastSent::default(), Arc::new(AtomicU32::new(q.from.unwrap_or(0))));
     let stream = changes(app.stopped.clone(), "run", slot, move || {
-        let mut reads = source.reads.clone();
+        let (mut reads, last, sent) = (source.reads.clone(), last.clone(), sent.clone());
         async move {
             let run = reads.run(run_id).await?;
-            let history = reads.history(run_id).await?;
-            Ok(pages::run_json(&run, &history))
+            let from = sent.load(Ordering::Relaxed);
+            let rows = if run.generations_done > from { reads.history(run_id).await? } else { Vec::new() };
+            let rows = rows.get(from as usize..).unwrap_or_default();
+            let summary = last.news(pages::run_summary_json(&run));
+            if rows.is_empty() && summary.is_none() {
+                return Ok(None);
+            }
+            sent.store(from + rows.len() as u32, Ordering::Relaxed);
+            Ok(Some(pages::run_json(&run, from, rows)))
         }
     });
     Ok(Sse::new(stream).keep_alive(KeepAlive::default()).into_response())
@@ -383,7 +430,7 @@ async fn api_history(State(app): State<App>, Path(run): Path<u64>) -> Page {
     let run_id = run_id(run)?;
     let mut reads = app.source.reads.clone();
     let run = reads.run(run_id).await?;
-    json(&pages::run_json(&run, &reads.history(run_id).await?))
+    json(&pages::run_json(&run, 0, &reads.history(run_id).await?))
 }
 
 async fn api_population(State(app): State<App>, Path(run): Path<u64>, Query(q): Query<GenerationQuery>) -> Page {

@@ -117,8 +117,11 @@ function followRun(root) {
     const body = document.querySelector("#history tbody");
     const chart = document.getElementById("history-chart");
     if (!body || !chart) return;
-    for (let i = body.rows.length; i < data.history.length; i += 1) {
-      const g = data.history[i];
+    // Increments: the rows from data.history_from on (a reconnected stream may send some again).
+    const total = data.history_from + data.history.length;
+    for (let i = body.rows.length; i < total; i += 1) {
+      const g = data.history[i - data.history_from];
+      if (!g) break;
       const row = body.insertRow();
       [g.generation, fmt(g.best_fitness), fmt(g.mean_fitness), fmt(g.min_fitness), fmt(g.std_fitness)].forEach((v) => {
         row.insertCell().textContent = String(v);
@@ -128,10 +131,10 @@ function followRun(root) {
       link.textContent = String(g.best_genome_id);
       row.insertCell().appendChild(link);
     }
-    if (Number(chart.dataset.points) !== data.history.length) {
-      chart.dataset.points = String(data.history.length);
-      chart.src = "/runs/" + root.dataset.run + "/history.svg?n=" + data.history.length;
-      text(document.querySelector(".history-count"), String(data.history.length));
+    if (Number(chart.dataset.points) !== body.rows.length) {
+      chart.dataset.points = String(body.rows.length);
+      chart.src = "/runs/" + root.dataset.run + "/history.svg?n=" + body.rows.length;
+      text(document.querySelector(".history-count"), String(body.rows.length));
     }
   });
 }
