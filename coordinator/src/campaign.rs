@@ -283,7 +283,9 @@ pub struct VerificationPolicy {
     pub enabled: bool,
     /// Genomes beyond the elites whose results are confirmed (default 3).
     pub top_extra: u32,
-    /// Fraction of the other results checked at random (default 0.02).
+    /// The least fraction of the other results checked at random (default 0.025): a new worker session has
+    /// every result checked until ten are confirmed, then fewer and fewer down to this floor
+    /// (the scheduler's `verify::check_chance` says how); 0 turns random checks off.
     pub spot_fraction: f64,
     /// Whether other workers confirm results when there are any (default on); off, the coordinator
     /// evaluates every check itself.
@@ -292,7 +294,7 @@ pub struct VerificationPolicy {
 
 impl Default for VerificationPolicy {
     fn default() -> Self {
-        Self { enabled: true, top_extra: 3, spot_fraction: 0.02, by_workers: true }
+        Self { enabled: true, top_extra: 3, spot_fraction: 0.025, by_workers: true }
     }
 }
 

@@ -9,7 +9,7 @@ use evoadapt_sim::Metrics;
 use crate::error::Result;
 use crate::ga::{self, Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId, VERIFIER};
-use crate::scheduler::state::{RunState, ScenarioSlot, generation_scenarios};
+use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
 
@@ -104,14 +104,20 @@ impl Scheduler {
         if !run.is_complete() || run.status.is_final() || run.completing {
             return None;
         }
+        // Drawn on the run itself, so that this copy and the next ones of the generation carry the draw.
+        let streaks: HashMap<&str, u32> = state
+            .workers
+            .iter()
+            .filter(|(_, w)| w.secret.is_some())
+            .map(|(id, w)| (id.as_str(), w.confirmed_streak))
+            .collect();
+        verify::draw_spot_checks(run, |worker| streaks.get(worker).copied());
         // Other workers confirm first, when there are any; their answers start the completion again.
         if self.ask_workers_to_confirm(&mut state, run_id, std::time::Instant::now()) {
             return None;
         }
         let run = state.runs.get_mut(&run_id)?;
         run.completing = true;
-        // Drawn on the run itself, so that this copy and the next ones of the generation carry the draw.
-        verify::spot_drawn(run);
         Some(run.clone())
     }
 
@@ -141,6 +147,9 @@ impl Scheduler {
             }]);
             run.confirmed.extend(outcome.confirmed.iter().copied());
             run.verified.extend(outcome.confirmed.iter().copied());
+            let producers: Vec<String> =
+                outcome.confirmed.iter().filter_map(|key| run.producer_of(key).map(str::to_owned)).collect();
+            credit(&mut state, producers);
         }
         if !outcome.disputes.is_empty() {
             // A confirmer that lied is quarantined, and its unconfirmed results (here too) discarded.
@@ -202,6 +211,15 @@ impl Scheduler {
         self.install(&mut state, run_id, next_run);
         self.writer.queue(ops);
         Ok(complete)
+    }
+}
+
+/// Lengthens the confirmed streak of each producer, once per result of it confirmed.
+pub(super) fn credit(state: &mut State, producers: impl IntoIterator<Item = String>) {
+    for producer in producers {
+        if let Some(seen) = state.workers.get_mut(&producer) {
+            seen.confirmed_streak = seen.confirmed_streak.saturating_add(1);
+        }
     }
 }
 

@@ -8,7 +8,7 @@ use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
 
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenomeId, KeyMap, KeySet, RunId, RunStatus};
+use crate::model::{EvalKey, GenomeId, KeyMap, KeySet, REUSED, RunId, RunStatus, VERIFIER};
 use crate::scheduler::WorkerSession;
 use evoadapt_proto::auth::SessionSecret;
 
@@ -160,6 +160,16 @@ impl RunState {
             run.pending.push_back(key);
         }
         run
+    }
+
+    /// Who produced a result: the worker that sent it, or for a copy of an earlier generation's result
+    /// the worker that sent the original (when known); `None` for the coordinator's own results.
+    pub fn producer_of(&self, key: &EvalKey) -> Option<&str> {
+        match self.producers.get(key).map(String::as_str) {
+            Some(REUSED) => self.origins.get(key).map(String::as_str),
+            Some(VERIFIER) | None => None,
+            Some(worker) => Some(worker),
+        }
     }
 
     /// Every evaluation of the generation, in population order then scenario order.
@@ -322,6 +332,10 @@ pub(super) struct WorkerSeen {
     /// It ended its session ([`crate::scheduler::Scheduler::leave`]): its calls are refused, and it
     /// counts in no fair share.
     pub left: bool,
+    /// Its results confirmed in this session, by the coordinator or another worker (one contradicted
+    /// result quarantines it, so this is a streak): the longer, the fewer of its results are checked
+    /// ([`super::verify::check_chance`]).
+    pub confirmed_streak: u32,
 }
 
 impl WorkerSeen {
@@ -360,6 +374,7 @@ impl WorkerSeen {
             certificate: None,
             proven: false,
             accepted: 0,
+            confirmed_streak: 0,
             client: String::new(),
             left: false,
         }

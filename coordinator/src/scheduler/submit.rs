@@ -42,6 +42,7 @@ impl Scheduler {
             let mut ops = Vec::new();
             let mut touched = Vec::new();
             let mut confirmed = Vec::new();
+            let mut credited = Vec::new();
             for r in results {
                 let run_id = leased[&r.key];
                 // A run that has moved on (its generation completed) or ended keeps its results only in the
@@ -52,7 +53,9 @@ impl Scheduler {
                     continue;
                 };
                 // An answer to a request for confirmation, from a worker other than the producer.
-                let confirming = run.confirming.get(&r.key).is_some_and(|c| c.producer != worker_id);
+                let confirming = run.confirming.get(&r.key).filter(|c| c.producer != worker_id);
+                let producer = confirming.map(|c| c.producer.clone());
+                let confirming = confirming.is_some();
                 match run.done.get(&r.key) {
                     Some(stored) if stored.bit_eq(&r.metrics) => {
                         outcome.duplicates += 1;
@@ -61,6 +64,7 @@ impl Scheduler {
                             run.confirmed.insert(r.key);
                             run.confirmers.insert(r.key, worker_id.to_owned());
                             confirmed.push((r.key.genome, r.key.scenario));
+                            credited.extend(producer);
                             touched.push(run_id);
                         }
                     }
@@ -96,6 +100,7 @@ impl Scheduler {
                 self.cross_checked.fetch_add(confirmed.len() as u64, std::sync::atomic::Ordering::Relaxed);
                 ops.push(WriteOp::ConfirmEvaluations { keys: confirmed, by_coordinator: false });
             }
+            super::advance::credit(&mut state, credited);
             record_delivery(&mut state, worker_id, lease_id, granted, u64::from(outcome.accepted));
             let commit = if ops.is_empty() { None } else { Some(self.writer.send(ops)) };
             touched.sort_unstable();

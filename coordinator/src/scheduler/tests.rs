@@ -10,7 +10,7 @@ use evoadapt_sim::{Metrics, Scenario};
 use super::lease::STRAGGLER_MIN;
 use super::state::MAX_STRIKES;
 use super::*;
-use crate::campaign::GaConfig;
+use crate::campaign::{GaConfig, VerificationPolicy};
 use crate::store::Store;
 
 /// One run of population 4, 3 generations, 2 scenarios per genome, on the 0.05-s `tiny` scenario.
@@ -463,7 +463,10 @@ async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
     });
     let (_, runs) = s.create_campaign(&wide).await.expect("create");
     let liar = worker(&s, 1).await;
-    // Honest in generation 0, where most of its results are neither among the best nor spot-checked…
+    // A session with a long record of confirmed results, whose results are checked at the floor's chance
+    // only (a new session's are all checked)…
+    s.lock().workers.get_mut(&liar.worker_id).expect("registered").confirmed_streak = 1_000;
+    // …honest in generation 0, where most of its results are neither among the best nor spot-checked…
     let first = lease(&s, &liar, 20).await;
     s.submit(&liar, &first.lease_id, &results(&first)).await.expect("honest");
     let h = worker(&s, 1).await;
@@ -503,15 +506,14 @@ async fn an_audit_lists_what_a_later_caught_liar_contributed_unchecked() {
 }
 
 #[tokio::test]
-async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
+async fn a_new_session_that_makes_good_genomes_look_bad_is_caught_at_once() {
     let dir = tempfile::tempdir().expect("tempdir");
-    // Deflated results sink out of the top, so only spot checks can catch them; check every result here
-    // so that the test does not depend on which ones the seeded draw picks.
-    let mut all_checked = by_the_coordinator(CampaignSpec {
+    // Deflated results sink out of the top, so only spot checks can catch them; at the default spot
+    // fraction, because every result of a new session is checked (adaptive replication).
+    let all_checked = by_the_coordinator(CampaignSpec {
         ga: GaConfig { population: 12, generations: 2, ..GaConfig::default() },
         ..spec()
     });
-    all_checked.verification.spot_fraction = 1.0;
     let s = scheduler(&dir.path().join("deflating.db"), Duration::from_secs(30)).await;
     s.create_campaign(&all_checked).await.expect("create");
     let liar = worker(&s, 1).await;
@@ -538,6 +540,28 @@ async fn spot_checks_catch_a_worker_that_makes_good_genomes_look_bad() {
     let w = worker(&honest, 1).await;
     drain(&honest, &w).await;
     assert_eq!(snapshot_of(&s).await, snapshot_of(&honest).await, "as if nobody had lied");
+}
+
+#[tokio::test]
+async fn a_trusted_session_has_its_results_checked_at_the_floor_and_a_new_one_all() {
+    let checks = |streak: u32| async move {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+        let campaign = by_the_coordinator(CampaignSpec {
+            ga: GaConfig { population: 100, generations: 1, ..GaConfig::default() },
+            verification: VerificationPolicy { top_extra: 0, ..VerificationPolicy::default() },
+            ..spec()
+        });
+        s.create_campaign(&campaign).await.expect("create");
+        let w = worker(&s, 1).await;
+        s.lock().workers.get_mut(&w.worker_id).expect("registered").confirmed_streak = streak;
+        drain(&s, &w).await;
+        s.verified_count()
+    };
+    // 100 genomes × K = 2, one elite (always checked, 2 results).
+    assert_eq!(checks(0).await, 200, "a new session: everything");
+    let trusted = checks(1_000_000).await;
+    assert!((2..=2 + 20).contains(&trusted), "the elite and about 2.5 % of 198: {trusted}");
 }
 
 #[tokio::test]
@@ -828,7 +852,7 @@ async fn a_worker_never_confirms_a_copy_of_a_result_because_its_source_may_be_it
 }
 
 #[tokio::test]
-async fn a_run_begun_by_another_simulator_version_fails_at_start_instead_of_mixing_two_scorings() {
+async fn a_run_begun_by_another_simulator_version_stays_paused_with_the_reason_instead_of_mixing_two_scorings() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("a.db");
     let s = scheduler(&db, Duration::from_secs(30)).await;
@@ -843,22 +867,29 @@ async fn a_run_begun_by_another_simulator_version_fails_at_start_instead_of_mixi
                 Err(_) => tokio::time::sleep(Duration::from_millis(20)).await,
             }
         };
-        sqlx::query("UPDATE runs SET config_json = json_set(config_json, '$.sim_version', 'evoadapt-sim/0')")
-            .execute(&mut writer.conn)
-            .await
-            .expect("edit");
+        sqlx::query(
+            "UPDATE runs SET sim_version = 'evoadapt-sim/0',
+                             config_json = json_set(config_json, '$.sim_version', 'evoadapt-sim/0')",
+        )
+        .execute(&mut writer.conn)
+        .await
+        .expect("edit");
         drop((store, writer));
     }
     let s = scheduler(&db, Duration::from_secs(30)).await;
     s.flush().await.expect("flush");
     let run = s.store().get_run(runs[0]).await.expect("run");
-    assert_eq!(run.status, RunStatus::Failed);
-    let failure = run.failure.expect("a reason");
-    assert!(failure.contains("started with simulator evoadapt-sim/0"), "{failure}");
+    assert_eq!((run.status, &run.failure), (RunStatus::Paused, &None), "paused, never failed");
+    assert!(run.cannot_continue().is_some_and(|why| why.contains("needs evoadapt-sim/0")), "{run:?}");
     let w = worker(&s, 1).await;
     assert!(
         s.lease(&w, LeaseSize::up_to(10), Duration::ZERO).await.expect("lease").is_none(),
         "nothing of it is leased"
+    );
+    let refused = s.set_status(runs[0], RunStatus::Running).await;
+    assert!(
+        matches!(&refused, Err(CoordinatorError::FailedPrecondition(m)) if m.contains("needs evoadapt-sim/0")),
+        "{refused:?}"
     );
 }
 
@@ -1200,7 +1231,7 @@ async fn a_liar_that_left_and_was_forgotten_is_quarantined_all_the_same() {
 fn spot_picks(s: &Scheduler, run: RunId) -> Vec<EvalKey> {
     let state = s.lock();
     let run = &state.runs[&run];
-    run.keys().filter(|key| super::verify::spot_checked(run, *key, 0.5)).collect()
+    run.keys().filter(|key| super::verify::spot_value(run, *key) < 0.5).collect()
 }
 
 #[tokio::test]

@@ -66,42 +66,84 @@ impl SpotSecret {
     }
 }
 
-/// Whether the draw picks this result for a spot check: a function of the key and the campaign's secret
-/// (SHA-256 of both), so that which results are checked depends neither on timing nor on workers, and no
-/// worker can compute it — the run seed and the keys, all it depended on before, are readable through the
-/// API, and a worker that answered the draw's picks honestly and lied elsewhere was never caught. Campaigns
-/// made before the secret existed keep the seeded draw (and so resume exactly).
-pub(super) fn spot_checked(run: &RunState, key: EvalKey, fraction: f64) -> bool {
-    use sha2::Digest;
-    if fraction <= 0.0 {
-        return false;
+/// A session's results are all checked until this many of them are confirmed (see [`check_chance`]).
+pub const TRUST_AFTER: u32 = 10;
+
+/// The chance that a result is spot-checked, from how many results of its producer's session were
+/// confirmed so far (`streak`): adaptive replication as BOINC does it. Every result of a new session is
+/// checked until [`TRUST_AFTER`] are confirmed, then the chance falls as (TRUST_AFTER / streak)² to the
+/// campaign's spot fraction (`floor`), where it stays; one contradicted result quarantines the session.
+/// A liar therefore cannot lie early (everything is checked), and however long its honest start, each lie
+/// is checked with at least the floor's chance: at the default 0.025, 200 lies go unchecked with
+/// probability 0.975²⁰⁰ = 0.6 %. The streak of a session is not shown by any API, and which results are
+/// checked is the secret draw's ([`spot_value`]), so knowing the rule does not tell a worker when to lie.
+/// A floor of 0 turns random checks off, a new session's included.
+pub fn check_chance(streak: u32, floor: f64) -> f64 {
+    if floor <= 0.0 {
+        0.0
+    } else if streak < TRUST_AFTER {
+        1.0
+    } else {
+        (f64::from(TRUST_AFTER) / f64::from(streak)).powi(2).max(floor)
     }
-    let index = (key.genome.0 as u64) << 8 | u64::from(key.scenario);
-    let draw = match &run.spot_secret {
-        Some(secret) => {
-            // 45 bytes: one SHA-256 block.
-            let digest = sha2::Sha256::new()
-                .chain_update(b"spot\0")
-                .chain_update(secret.expose().as_bytes())
-                .chain_update(index.to_le_bytes())
-                .finalize();
-            let mut first = [0u8; 8];
-            first.copy_from_slice(&digest[..8]);
-            u64::from_le_bytes(first)
-        }
-        None => evoadapt_sim::rng::derive_indexed_seed(run.config.seed, "spot-check", index),
-    };
-    ((draw >> 11) as f64 / (1u64 << 53) as f64) < fraction
 }
 
-/// The results of the generation the draw picks for a spot check, drawn once per generation: each draw is
-/// a SHA-256, and a generation is looked at whenever one of its results comes in (drawing every time cost
-/// 14 000 instructions per evaluation in the overhead bench).
-pub(super) fn spot_drawn(run: &RunState) -> &KeySet {
+/// The draw for a result, uniform in [0, 1): a function of the key and the campaign's secret (SHA-256 of
+/// both), so that which results are checked depends neither on timing nor on workers, and no worker can
+/// compute it — the run seed and the keys, all it depended on before, are readable through the API, and a
+/// worker that answered the draw's picks honestly and lied elsewhere was never caught. Campaigns made
+/// before the secret existed keep the seeded draw (and so resume exactly).
+pub(super) fn spot_value(run: &RunState, key: EvalKey) -> f64 {
+    let index = (key.genome.0 as u64) << 8 | u64::from(key.scenario);
+    match &run.spot_secret {
+        Some(secret) => secret_draw(secret, index),
+        None => unit(evoadapt_sim::rng::derive_indexed_seed(run.config.seed, "spot-check", index)),
+    }
+}
+
+/// The secret's draw for the `index`-th result, uniform in [0, 1).
+fn secret_draw(secret: &SpotSecret, index: u64) -> f64 {
+    use sha2::Digest;
+    // 45 bytes: one SHA-256 block.
+    let digest = sha2::Sha256::new()
+        .chain_update(b"spot\0")
+        .chain_update(secret.expose().as_bytes())
+        .chain_update(index.to_le_bytes())
+        .finalize();
+    let mut first = [0u8; 8];
+    first.copy_from_slice(&digest[..8]);
+    unit(u64::from_le_bytes(first))
+}
+
+/// 53 bits of `bits` as a number in [0, 1).
+fn unit(bits: u64) -> f64 {
+    (bits >> 11) as f64 / (1u64 << 53) as f64
+}
+
+/// Draws the results of the generation to spot-check, once per generation (each draw is a SHA-256, and
+/// a generation is looked at whenever one of its results comes in: drawing every time cost 14 000
+/// instructions per evaluation in the overhead bench), each with its producer's [`check_chance`]
+/// (`streak_of` answers for sessions of this coordinator; a producer it does not answer for, such as a
+/// worker registered with an earlier coordinator process, gets the floor). Call it under the scheduler's
+/// lock before anything reads the draw; later calls return the first draw.
+pub(super) fn draw_spot_checks<'a>(run: &'a RunState, streak_of: impl Fn(&str) -> Option<u32>) -> &'a KeySet {
     run.spot_draw.get_or_init(|| {
-        let fraction = run.config.verification.spot_fraction;
-        run.keys().filter(|key| spot_checked(run, *key, fraction)).collect()
+        let floor = run.config.verification.spot_fraction;
+        run.keys()
+            .filter(|key| {
+                let chance = match run.producer_of(key).and_then(&streak_of) {
+                    Some(streak) => check_chance(streak, floor),
+                    None => check_chance(u32::MAX, floor),
+                };
+                chance > 0.0 && spot_value(run, *key) < chance
+            })
+            .collect()
     })
+}
+
+/// The generation's spot checks as drawn by [`draw_spot_checks`] (at the floor alone if it never was).
+fn spot_drawn(run: &RunState) -> &KeySet {
+    draw_spot_checks(run, |_| None)
 }
 
 /// The results of `run`'s complete generation to check now: every unconfirmed result of its best
@@ -395,4 +437,101 @@ fn quarantine(
         actual_json: serde_json::to_string(truth).unwrap_or_default(),
         certificate_subject: certificate,
     });
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::VerificationPolicy;
+
+    /// How a liar that knows the whole policy (everything the API and the documentation show) behaves:
+    /// honest for its first `honest` results, then lying on one result in `every`.
+    struct Liar {
+        name: &'static str,
+        honest: u32,
+        every: u32,
+    }
+
+    /// The policy as the scheduler applies it, to one worker session in one trial: its results come in
+    /// generations of `share`; when a generation completes each result is checked with the
+    /// [`check_chance`] of the streak the session had then, drawn by the campaign's secret; checked
+    /// honest results lengthen the streak, a checked lie ends the trial. The elites' and top genomes'
+    /// checks, which catch every lie that would win, are left out: a deflating liar avoids them. Returns
+    /// the number of lies and of results from the first lie on until it was caught, if within `limit`
+    /// lies.
+    fn lies_until_caught(liar: &Liar, secret: &SpotSecret, share: u32, limit: u32) -> Option<(u32, u32)> {
+        let (mut streak, mut lies, mut index) = (0u32, 0u32, 0u32);
+        let mut first_lie = None;
+        loop {
+            let chance = check_chance(streak, VerificationPolicy::default().spot_fraction);
+            let mut confirmed = 0;
+            for _ in 0..share {
+                let lie = index >= liar.honest && (index - liar.honest) % liar.every == 0;
+                let checked = secret_draw(secret, u64::from(index)) < chance;
+                if lie {
+                    lies += 1;
+                    first_lie.get_or_insert(index);
+                    if checked {
+                        return Some((lies, index + 1 - first_lie.unwrap_or(index)));
+                    }
+                    if lies >= limit {
+                        return None;
+                    }
+                } else if checked {
+                    confirmed += 1;
+                }
+                index += 1;
+            }
+            streak += confirmed;
+        }
+    }
+
+    /// The catch-rate study of docs/RELIABILITY.md: 400 seeded trials (campaign secrets) per strategy;
+    /// `cargo test -p evoadapt-coordinator liars_are_caught -- --nocapture` prints the table.
+    #[test]
+    fn liars_that_know_the_policy_are_caught_within_200_lies_in_99_percent_of_trials() {
+        let strategies = [
+            Liar { name: "lies from its first result", honest: 0, every: 1 },
+            Liar { name: "honest for 50 results, then lies on every one", honest: 50, every: 1 },
+            Liar { name: "honest for 2 000, then lies on every one", honest: 2_000, every: 1 },
+            Liar { name: "honest for 500, then lies on 1 result in 20", honest: 500, every: 20 },
+        ];
+        const TRIALS: u32 = 400;
+        eprintln!(
+            "| liar | caught within 200 lies | median lies until caught | 99th percentile | median results from its first lie |"
+        );
+        eprintln!("|---|---|---|---|---|");
+        for liar in &strategies {
+            let mut caught: Vec<(u32, u32)> = (0..TRIALS)
+                .filter_map(|trial| lies_until_caught(liar, &SpotSecret(format!("{trial:032x}").into()), 25, 200))
+                .collect();
+            caught.sort_unstable();
+            let rate = caught.len() as f64 / f64::from(TRIALS);
+            let lies =
+                |q: f64| caught.get(((caught.len() as f64 * q) as usize).min(caught.len() - 1)).map_or(0, |c| c.0);
+            let mut results: Vec<u32> = caught.iter().map(|c| c.1).collect();
+            results.sort_unstable();
+            eprintln!(
+                "| {} | {:.1} % | {} | {} | {} |",
+                liar.name,
+                100.0 * rate,
+                lies(0.5),
+                lies(0.99),
+                results[results.len() / 2]
+            );
+            assert!(rate >= 0.99, "{}: caught in {:.1} % of trials", liar.name, 100.0 * rate);
+        }
+    }
+
+    #[test]
+    fn the_chance_is_one_for_new_sessions_and_falls_to_the_floor() {
+        assert_eq!(check_chance(0, 0.025), 1.0);
+        assert_eq!(check_chance(TRUST_AFTER - 1, 0.025), 1.0);
+        assert_eq!(check_chance(TRUST_AFTER, 0.025), 1.0);
+        assert_eq!(check_chance(2 * TRUST_AFTER, 0.025), 0.25);
+        assert_eq!(check_chance(u32::MAX, 0.025), 0.025);
+        assert_eq!(check_chance(0, 0.0), 0.0, "a floor of 0 turns random checks off");
+        let chances: Vec<f64> = (0..1000).map(|s| check_chance(s, 0.025)).collect();
+        assert!(chances.windows(2).all(|w| w[1] <= w[0]), "never rises with the streak");
+    }
 }
