@@ -487,7 +487,7 @@ mod tests {
     }
 
     /// The catch-rate study of docs/RELIABILITY.md: 400 seeded trials (campaign secrets) per strategy;
-    /// `cargo test -p evoadapt-coordinator liars_are_caught -- --nocapture` prints the table.
+    /// `cargo test -p evoadapt-coordinator liars_that_know -- --nocapture` prints the table.
     #[test]
     fn liars_that_know_the_policy_are_caught_within_200_lies_in_99_percent_of_trials() {
         let strategies = [
