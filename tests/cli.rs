@@ -331,9 +331,16 @@ fn upgrading_a_database_of_0_1_keeps_every_run_and_starts_nothing_by_itself() {
     let backup = dir.path().join(format!("v0.1.db.pre-schema-{}.db", evoadapt_coordinator::store::newest_schema()));
     let kept: Vec<(i64, String, i64)> = block_on(async {
         use sqlx::ConnectOptions;
-        let mut c =
-            sqlx::sqlite::SqliteConnectOptions::new().filename(&backup).read_only(true).connect().await.unwrap();
-        sqlx::query_as("SELECT id, status, generations_done FROM runs ORDER BY id").fetch_all(&mut c).await.unwrap()
+        let mut c = sqlx::sqlite::SqliteConnectOptions::new()
+            .filename(&backup)
+            .read_only(true)
+            .connect()
+            .await
+            .expect("the copy");
+        sqlx::query_as("SELECT id, status, generations_done FROM runs ORDER BY id")
+            .fetch_all(&mut c)
+            .await
+            .expect("its runs")
     });
     assert_eq!(kept, [(1, "finished".into(), 2), (2, "running".into(), 8)], "the copy is the file as 0.1 left it");
     let listed = run_cli(&["runs", "--db", s(&db)]);

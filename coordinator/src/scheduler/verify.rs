@@ -126,7 +126,7 @@ fn unit(bits: u64) -> f64 {
 /// (`streak_of` answers for sessions of this coordinator; a producer it does not answer for, such as a
 /// worker registered with an earlier coordinator process, gets the floor). Call it under the scheduler's
 /// lock before anything reads the draw; later calls return the first draw.
-pub(super) fn draw_spot_checks<'a>(run: &'a RunState, streak_of: impl Fn(&str) -> Option<u32>) -> &'a KeySet {
+pub(super) fn draw_spot_checks(run: &RunState, streak_of: impl Fn(&str) -> Option<u32>) -> &KeySet {
     run.spot_draw.get_or_init(|| {
         let floor = run.config.verification.spot_fraction;
         run.keys()
@@ -466,7 +466,7 @@ mod tests {
             let chance = check_chance(streak, VerificationPolicy::default().spot_fraction);
             let mut confirmed = 0;
             for _ in 0..share {
-                let lie = index >= liar.honest && (index - liar.honest) % liar.every == 0;
+                let lie = index >= liar.honest && (index - liar.honest).is_multiple_of(liar.every);
                 let checked = secret_draw(secret, u64::from(index)) < chance;
                 if lie {
                     lies += 1;
