@@ -9,7 +9,7 @@ use std::time::Duration;
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
 use evoadapt_coordinator::campaign::FitnessAggregate;
-use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError};
+use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError, StrategyConfig};
 use evoadapt_proto::auth::Token;
 use evoadapt_proto::tls::{ClientTls, ServerTls};
 use evoadapt_worker::WorkerConfig;
@@ -165,6 +165,21 @@ pub(crate) struct CampaignArgs {
     /// A campaign name.
     #[arg(long)]
     pub(crate) name: Option<String>,
+    /// How each run searches, with the strategy's default parameters (a campaign file's `[strategy]`
+    /// sets them) [default: ga].
+    #[arg(long, value_enum)]
+    pub(crate) strategy: Option<StrategyArg>,
+}
+
+/// `--strategy` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub(crate) enum StrategyArg {
+    /// The paper's genetic algorithm.
+    Ga,
+    /// Uniform random search in the gene box: the baseline.
+    Random,
+    /// CMA-ES, λ = population − elites.
+    Cmaes,
 }
 
 /// `--fitness-aggregate` values.
@@ -224,6 +239,17 @@ impl CampaignArgs {
         }
         if let Some(name) = &self.name {
             spec.name = name.clone();
+        }
+        if let Some(strategy) = self.strategy {
+            let name = match strategy {
+                StrategyArg::Ga => "ga",
+                StrategyArg::Random => "random",
+                StrategyArg::Cmaes => "cmaes",
+            };
+            // The file's parameters stay when it names the same strategy.
+            if spec.strategy.name() != name {
+                spec.strategy = StrategyConfig::named(name)?;
+            }
         }
         spec.expand()?;
         Ok(spec)

@@ -402,6 +402,38 @@ fn a_schema_missing_a_column_or_table_or_from_a_newer_release_is_named() {
 }
 
 #[test]
+fn evolve_searches_with_the_strategy_asked_for() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (strategy, operator) in [("random", "random"), ("cmaes", "sampled")] {
+        let db = dir.path().join(format!("{strategy}.db"));
+        let out = run_cli(&[
+            "evolve",
+            "--db",
+            s(&db),
+            "--strategy",
+            strategy,
+            "--seeds",
+            "1",
+            "--population",
+            "6",
+            "--generations",
+            "3",
+            "--threads",
+            "2",
+        ]);
+        assert!(out.status.success(), "{strategy}: {}", stderr(&out));
+        let genomes = run_cli(&["export", "genomes", "1", "--db", s(&db), "--format", "json"]);
+        let genomes: serde_json::Value = serde_json::from_slice(&genomes.stdout).expect("json");
+        let operators: Vec<&str> =
+            genomes.as_array().expect("genomes").iter().filter_map(|g| g["operator"].as_str()).collect();
+        assert_eq!(operators.len(), 18, "{strategy}");
+        assert!(operators.contains(&operator) && operators.contains(&"elite"), "{strategy}: {operators:?}");
+    }
+    let refused = run_cli(&["evolve", "--db", s(&dir.path().join("x.db")), "--strategy", "annealing"]);
+    assert_eq!(refused.status.code(), Some(2), "clap names the known strategies");
+}
+
+#[test]
 fn version_names_the_schema_the_protocol_and_the_simulator() {
     let out = run_cli(&["--version"]);
     let text = stdout(&out);

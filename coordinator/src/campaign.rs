@@ -208,8 +208,11 @@ pub struct CampaignSpec {
     pub scenarios: Vec<Scenario>,
     /// Seeds of generated paths replacing each variant's path; empty keeps the variant's path.
     pub path_seeds: Vec<u64>,
-    /// GA settings.
+    /// GA settings; `population` and `generations` (and `elites`) size every strategy's generations.
     pub ga: GaConfig,
+    /// How the run searches (default the paper's GA).
+    #[serde(skip_serializing_if = "StrategyConfig::is_ga")]
+    pub strategy: StrategyConfig,
     /// K: scenarios (noise seeds) per genome; fitness is their `fitness_aggregate`.
     pub scenarios_per_genome: u32,
     /// How the K fitnesses of a genome become its fitness (default the mean).
@@ -233,6 +236,85 @@ pub struct CampaignSpec {
     /// outages and GNSS fix states — without over-fitting to either. K (and validation's scenarios,
     /// unless 0) must be at least the number of variants.
     pub mix_variants: bool,
+}
+
+/// How a run searches the gene box. Every strategy's generation has `ga.population` genomes and a run
+/// has `ga.generations` of them, so strategies compare at equal cost (population × generations genome
+/// evaluations, copies included, which reuse their parents' results); each carries the `ga.elites` best
+/// genomes found so far into the next generation unchanged (so that the run's best is in its last
+/// generation, for validation and for the verification of elites), and fills the rest its own way. The
+/// GA's other settings (selection, rates, operators) apply to the GA only.
+/// (Variants without parameters are empty structs, so that a parameter given to them is refused rather
+/// than ignored.)
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case", deny_unknown_fields)]
+pub enum StrategyConfig {
+    /// The paper's genetic algorithm ([`crate::ga`]).
+    Ga {},
+    /// Uniform random search in the gene box: the baseline any other strategy is measured against.
+    Random {},
+    /// (μ/μ_w, λ)-CMA-ES with λ = population − elites ([`crate::strategy::cmaes`]).
+    Cmaes {
+        /// Initial step size, as a share of every gene's range (default 0.3).
+        #[serde(default = "default_sigma0")]
+        sigma0: f64,
+    },
+}
+
+fn default_sigma0() -> f64 {
+    0.3
+}
+
+impl Default for StrategyConfig {
+    fn default() -> Self {
+        StrategyConfig::Ga {}
+    }
+}
+
+impl StrategyConfig {
+    /// Whether it is the GA (which stored configurations leave out, so that theirs stay as they were).
+    pub fn is_ga(&self) -> bool {
+        matches!(self, StrategyConfig::Ga {})
+    }
+
+    /// Its name, as `[strategy] kind` and `--strategy` spell it.
+    pub fn name(&self) -> &'static str {
+        match self {
+            StrategyConfig::Ga {} => "ga",
+            StrategyConfig::Random {} => "random",
+            StrategyConfig::Cmaes { .. } => "cmaes",
+        }
+    }
+
+    /// The strategy of that name with its default parameters.
+    pub fn named(name: &str) -> Result<StrategyConfig> {
+        match name {
+            "ga" => Ok(StrategyConfig::Ga {}),
+            "random" => Ok(StrategyConfig::Random {}),
+            "cmaes" => Ok(StrategyConfig::Cmaes { sigma0: default_sigma0() }),
+            other => Err(CoordinatorError::InvalidConfig(format!(
+                "strategy.kind: unknown strategy {other:?}; known: ga, random, cmaes"
+            ))),
+        }
+    }
+
+    fn validate(&self, ga: &GaConfig) -> Result<()> {
+        if let StrategyConfig::Cmaes { sigma0 } = self {
+            if !(*sigma0 > 0.0 && *sigma0 <= 1.0) {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "strategy.sigma0: must lie in (0, 1], got {sigma0}"
+                )));
+            }
+            if ga.population < ga.elites + 2 {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "ga.population: CMA-ES samples population − elites candidates per generation, at least 2; got \
+                     {} − {}",
+                    ga.population, ga.elites
+                )));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// How a run's reported adapter is chosen. The GA ranks genomes on the scenarios it trains on, so its best
@@ -309,6 +391,7 @@ impl Default for CampaignSpec {
             scenarios: Vec::new(),
             path_seeds: Vec::new(),
             ga: GaConfig::default(),
+            strategy: StrategyConfig::Ga {},
             scenarios_per_genome: DEFAULT_SCENARIOS_PER_GENOME,
             fitness_aggregate: FitnessAggregate::Mean,
             path_regime: PathRegime::Fixed,
@@ -351,6 +434,9 @@ pub struct RunConfig {
     pub mixed_variants: Vec<Scenario>,
     /// GA settings.
     pub ga: GaConfig,
+    /// How the run searches (runs stored before there was a choice, and GA runs, leave it out).
+    #[serde(default, skip_serializing_if = "StrategyConfig::is_ga")]
+    pub strategy: StrategyConfig,
     /// K.
     pub scenarios_per_genome: u32,
     /// How the K fitnesses become the genome's.
@@ -394,6 +480,7 @@ impl CampaignSpec {
     /// Validates the spec and expands it into one configuration per run.
     pub fn expand(&self) -> Result<Vec<RunConfig>> {
         self.ga.validate()?;
+        self.strategy.validate(&self.ga)?;
         if self.name.len() > MAX_CAMPAIGN_NAME_BYTES {
             return Err(CoordinatorError::InvalidConfig(format!(
                 "name: {} bytes; at most {MAX_CAMPAIGN_NAME_BYTES} are accepted",
@@ -411,6 +498,14 @@ impl CampaignSpec {
         }
         for (i, genome) in self.initial_genomes.iter().enumerate() {
             genome.validate().map_err(|e| CoordinatorError::InvalidConfig(format!("initial_genomes[{i}]: {e}")))?;
+        }
+        if matches!(self.strategy, StrategyConfig::Cmaes { .. }) && self.initial_genomes.len() > self.ga.elites as usize
+        {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "initial_genomes: CMA-ES places them in generation 0's {} elite places (the rest it samples), got {}",
+                self.ga.elites,
+                self.initial_genomes.len()
+            )));
         }
         if self.initial_genomes.len() > self.ga.population as usize {
             return Err(CoordinatorError::InvalidConfig(format!(
@@ -538,6 +633,7 @@ impl CampaignSpec {
                         base_scenario: base.clone(),
                         mixed_variants: mixed_variants.clone(),
                         ga: self.ga.clone(),
+                        strategy: self.strategy,
                         scenarios_per_genome: self.scenarios_per_genome,
                         fitness_aggregate: self.fitness_aggregate,
                         path_regime: self.path_regime,
@@ -670,6 +766,33 @@ mod tests {
             "{message}"
         );
         CampaignSpec::default().expand().expect("the paper's campaign is far inside every bound");
+    }
+
+    #[test]
+    fn a_strategy_is_chosen_in_the_file_checked_and_left_out_of_a_gas_stored_form() {
+        let spec = CampaignSpec::from_toml("[strategy]\nkind = \"cmaes\"\nsigma0 = 0.2\n").expect("toml");
+        assert_eq!(spec.strategy, StrategyConfig::Cmaes { sigma0: 0.2 });
+        assert_eq!(
+            CampaignSpec::from_toml("[strategy]\nkind = \"cmaes\"\n").expect("toml").strategy,
+            StrategyConfig::Cmaes { sigma0: 0.3 }
+        );
+        assert_eq!(
+            CampaignSpec::from_toml("[strategy]\nkind = \"random\"\n").expect("toml").strategy,
+            StrategyConfig::Random {}
+        );
+        for (text, needle) in [
+            ("[strategy]\nkind = \"annealing\"\n", "annealing"),
+            ("[strategy]\nkind = \"random\"\nsigma0 = 0.2\n", "sigma0"),
+            ("[strategy]\nkind = \"cmaes\"\nsigma0 = 0.0\n", "strategy.sigma0"),
+            ("[strategy]\nkind = \"cmaes\"\n[ga]\npopulation = 2\nelites = 1\n", "ga.population"),
+        ] {
+            let refused = CampaignSpec::from_toml(text).and_then(|spec| spec.expand()).expect_err(text).to_string();
+            assert!(refused.contains(needle), "{text}: {refused}");
+        }
+        // A GA campaign's stored forms are what they were before there was a choice.
+        let ga = CampaignSpec::default();
+        assert!(!serde_json::to_string(&ga).expect("json").contains("strategy"));
+        assert!(!serde_json::to_string(&ga.expand().expect("runs")[0]).expect("json").contains("strategy"));
     }
 
     #[test]

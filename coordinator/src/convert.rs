@@ -9,8 +9,8 @@ use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{
-    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, ValidationPolicy,
-    VerificationPolicy,
+    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, StrategyConfig,
+    ValidationPolicy, VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{
@@ -101,8 +101,24 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 mutation_sigma_fraction: g.mutation_sigma_fraction.unwrap_or(ga_defaults.mutation_sigma_fraction),
             },
         };
+    let strategy = match &s.strategy {
+        None => StrategyConfig::Ga {},
+        Some(strategy) => {
+            let kind = enum_field(strategy.kind, "spec.strategy.kind", "ga", |v: pb::StrategyKind| match v {
+                pb::StrategyKind::Ga => Some("ga"),
+                pb::StrategyKind::Random => Some("random"),
+                pb::StrategyKind::Cmaes => Some("cmaes"),
+                pb::StrategyKind::Unspecified => None,
+            })?;
+            match StrategyConfig::named(kind)? {
+                StrategyConfig::Cmaes { sigma0 } => StrategyConfig::Cmaes { sigma0: strategy.sigma0.unwrap_or(sigma0) },
+                other => other,
+            }
+        }
+    };
     Ok(CampaignSpec {
         name: if s.name.is_empty() { "campaign".into() } else { s.name.clone() },
+        strategy,
         seeds: if s.seeds.is_empty() { defaults.seeds } else { s.seeds.clone() },
         presets,
         scenarios,
@@ -197,6 +213,13 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
         }),
         max_task_failures: Some(spec.max_task_failures),
         mix_variants: spec.mix_variants,
+        strategy: Some(match spec.strategy {
+            StrategyConfig::Ga {} => pb::Strategy { kind: pb::StrategyKind::Ga as i32, sigma0: None },
+            StrategyConfig::Random {} => pb::Strategy { kind: pb::StrategyKind::Random as i32, sigma0: None },
+            StrategyConfig::Cmaes { sigma0 } => {
+                pb::Strategy { kind: pb::StrategyKind::Cmaes as i32, sigma0: Some(sigma0) }
+            }
+        }),
         validation: Some(pb::ValidationPolicy {
             scenarios: Some(spec.validation.scenarios),
             candidates: Some(spec.validation.candidates),

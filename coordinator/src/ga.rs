@@ -30,6 +30,10 @@ pub enum Operator {
     Mutation,
     /// Crossover, then mutation.
     CrossoverMutation,
+    /// Drawn uniformly in the gene box by random search.
+    Random,
+    /// Sampled from CMA-ES's distribution, stored with its generation (`strategy_states`).
+    Sampled,
 }
 
 impl Operator {
@@ -43,6 +47,8 @@ impl Operator {
             Operator::Crossover => "crossover",
             Operator::Mutation => "mutation",
             Operator::CrossoverMutation => "crossover+mutation",
+            Operator::Random => "random",
+            Operator::Sampled => "sampled",
         }
     }
 }

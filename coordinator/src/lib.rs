@@ -27,8 +27,9 @@ pub mod server;
 pub mod service;
 pub mod stop;
 pub mod store;
+pub mod strategy;
 
-pub use campaign::{CampaignSpec, GaConfig, PathRegime, RunConfig};
+pub use campaign::{CampaignSpec, GaConfig, PathRegime, RunConfig, StrategyConfig};
 pub use error::{CoordinatorError, Result};
 pub use server::{CoordinatorConfig, RunningCoordinator, start};
 pub use store::Store;

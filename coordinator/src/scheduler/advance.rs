@@ -7,11 +7,12 @@ use std::collections::HashMap;
 use evoadapt_sim::Metrics;
 
 use crate::error::Result;
-use crate::ga::{self, Offspring, Parent};
+use crate::ga::{Offspring, Parent};
 use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId, VERIFIER};
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
+use crate::strategy::{self, StrategyState};
 
 /// A generation's rows, with each genome's id derived from (run, generation, index): the one place that
 /// numbers genomes.
@@ -20,8 +21,10 @@ pub(super) fn generation_rows(
     generation: u32,
     offspring: &[Offspring],
     scenarios: Vec<(String, String)>,
+    strategy_state: &StrategyState,
 ) -> GenerationRows {
     GenerationRows {
+        strategy_state: strategy_state.to_stored(),
         run_id,
         generation,
         genomes: offspring
@@ -195,6 +198,7 @@ impl Scheduler {
         next_run.confirmers = confirmers.into_iter().collect();
         next_run.origins = origins.into_iter().collect();
         next_run.spot_secret = run.spot_secret.clone();
+        next_run.strategy_state = next.strategy_state;
         let by_workers: Vec<_> =
             confirmed.iter().filter(|k| !next_run.verified.contains(k)).map(|k| (k.genome, k.scenario)).collect();
         let by_coordinator: Vec<_> = verified.iter().map(|k| (k.genome, k.scenario)).collect();
@@ -251,6 +255,7 @@ struct NextGeneration {
     rows: GenerationRows,
     scenarios: Vec<ScenarioSlot>,
     reused: Reused,
+    strategy_state: StrategyState,
 }
 
 /// Confirms what matters of a complete generation and, if everything holds, breeds the next one: a pure
@@ -275,12 +280,12 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
     let next = if last {
         None
     } else {
-        let offspring = ga::next_generation(&finished.config.ga, finished.config.seed, next, &parents);
+        let asked = strategy::next_generation(&finished.config, next, &parents, &finished.strategy_state)?;
         let scenarios = generation_scenarios(&finished.config, next)?;
-        let rows = generation_rows(run_id, next, &offspring, scenario_rows(&scenarios));
+        let rows = generation_rows(run_id, next, &asked.offspring, scenario_rows(&scenarios), &asked.state);
         // What the coordinator just confirmed counts as such for the copies the next generation takes over.
         let reused = reuse_known(finished, &confirmed.iter().copied().collect(), &rows);
-        Some(NextGeneration { rows, scenarios, reused })
+        Some(NextGeneration { rows, scenarios, reused, strategy_state: asked.state })
     };
     Ok(Outcome {
         checked,

@@ -41,7 +41,6 @@ use evoadapt_proto::auth::SessionSecret;
 
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
-use crate::ga;
 use crate::model::{EvalKey, KeyMap, RunId, RunStatus, WorkerStatus, cannot_continue};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
@@ -84,8 +83,8 @@ struct CampaignPlan {
     runs: Vec<NewRun>,
     /// Each run's generation-0 scenarios.
     scenarios: Vec<Vec<ScenarioSlot>>,
-    /// Each run's generation 0.
-    offspring: Vec<Vec<ga::Offspring>>,
+    /// Each run's generation 0, as its strategy asked for it.
+    generations: Vec<crate::strategy::Asked>,
 }
 
 fn plan_campaign(spec: &CampaignSpec) -> Result<CampaignPlan> {
@@ -103,8 +102,8 @@ fn plan_campaign(spec: &CampaignSpec) -> Result<CampaignPlan> {
         })
         .collect::<Result<Vec<_>>>()?;
     let scenarios = configs.iter().map(|c| generation_scenarios(c, 0)).collect::<Result<_>>()?;
-    let offspring = configs.iter().map(|c| ga::initial_population(&c.ga, c.seed, &c.initial_genomes)).collect();
-    Ok(CampaignPlan { configs, runs, scenarios, offspring })
+    let generations = configs.iter().map(crate::strategy::first_generation).collect();
+    Ok(CampaignPlan { configs, runs, scenarios, generations })
 }
 
 /// Checks a campaign exactly as [`Scheduler::create_campaign`] does before it writes anything.
@@ -337,6 +336,7 @@ impl Scheduler {
         state.verified =
             run.confirmed.iter().filter(|c| c.2).map(|(genome, scenario, _)| key(*genome, *scenario)).collect();
         state.spot_secret = run.spot_check_secret.map(verify::SpotSecret::from_stored);
+        state.strategy_state = crate::strategy::StrategyState::from_stored(run.strategy_state.as_deref())?;
         Ok(state)
     }
 
@@ -347,7 +347,8 @@ impl Scheduler {
 
     /// Creates a campaign: validates, stores it with every run's generation 0, and starts scheduling.
     pub async fn create_campaign(&self, spec: &CampaignSpec) -> Result<(i64, Vec<RunId>)> {
-        let CampaignPlan { configs, runs, scenarios, offspring } = plan_campaign(spec)?;
+        let CampaignPlan { configs, runs, scenarios, generations: asked } = plan_campaign(spec)?;
+        let states: Vec<_> = asked.iter().map(|a| a.state.clone()).collect();
         let scenario_json: Vec<Vec<(String, String)>> = scenarios.iter().map(|s| scenario_rows(s)).collect();
         let spot_secret = verify::SpotSecret::generate()?;
         let (campaign_id, generations) = self
@@ -358,14 +359,16 @@ impl Scheduler {
                 spot_check_secret: spot_secret.expose().to_owned(),
                 runs,
                 generation_zero: Box::new(move |run_id, i| {
-                    generation_rows(run_id, 0, &offspring[i], scenario_json[i].clone())
+                    generation_rows(run_id, 0, &asked[i].offspring, scenario_json[i].clone(), &asked[i].state)
                 }),
             })
             .await?;
         let run_ids: Vec<RunId> = generations.iter().map(|g| g.run_id).collect();
         {
             let mut state = self.lock();
-            for ((rows, config), scenarios) in generations.iter().zip(configs).zip(scenarios) {
+            for (((rows, config), scenarios), strategy_state) in
+                generations.iter().zip(configs).zip(scenarios).zip(states)
+            {
                 let mut run = RunState::new(
                     campaign_id,
                     config,
@@ -376,6 +379,7 @@ impl Scheduler {
                     KeyMap::default(),
                 );
                 run.spot_secret = Some(spot_secret.clone());
+                run.strategy_state = strategy_state;
                 self.install(&mut state, rows.run_id, run);
             }
         }

@@ -83,6 +83,8 @@ pub(super) struct RunState {
     pub spot_secret: Option<super::verify::SpotSecret>,
     /// The generation's results its spot-check draw picks, drawn on first use (see `verify`).
     pub spot_draw: std::sync::OnceLock<KeySet>,
+    /// What the run's search strategy carried into this generation (it sampled it).
+    pub strategy_state: crate::strategy::StrategyState,
     /// Results that other workers were asked to confirm (see `verify`), not confirmed yet.
     pub confirming: KeyMap<Confirmation>,
     /// Of those, the ones waiting for a lease, in the order they were asked for.
@@ -149,6 +151,7 @@ impl RunState {
             completing: false,
             spot_secret: None,
             spot_draw: std::sync::OnceLock::new(),
+            strategy_state: Default::default(),
             confirming: Default::default(),
             to_confirm: VecDeque::new(),
             disputed: Default::default(),

@@ -297,6 +297,57 @@ async fn a_half_evaluated_generation_resumes_to_the_same_result() {
 }
 
 #[tokio::test]
+async fn every_strategy_resumes_mid_run_to_the_same_result() {
+    for strategy in [
+        crate::campaign::StrategyConfig::Random {},
+        crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3 },
+        crate::campaign::StrategyConfig::Ga {},
+    ] {
+        let campaign =
+            CampaignSpec { strategy, ga: GaConfig { population: 6, generations: 4, ..GaConfig::default() }, ..spec() };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let read = |db: &Path| {
+            let db = db.to_owned();
+            async move {
+                let store = Store::open_read_only(&db).await.expect("open");
+                let run = store.list_runs(None).await.expect("runs")[0].run_id;
+                (store.genomes_of_run(run).await.expect("genomes"), store.history(run).await.expect("history"))
+            }
+        };
+        let uninterrupted = dir.path().join("whole.db");
+        {
+            let s = scheduler(&uninterrupted, Duration::from_secs(30)).await;
+            s.create_campaign(&campaign).await.expect("create");
+            drain(&s, &worker(&s, 1).await).await;
+        }
+        // Stopped with two generations complete and the third half-evaluated.
+        let resumed = dir.path().join("resumed.db");
+        {
+            let s = scheduler(&resumed, Duration::from_secs(30)).await;
+            let (_, runs) = s.create_campaign(&campaign).await.expect("create");
+            let w = worker(&s, 1).await;
+            while s.store().get_run(runs[0]).await.expect("run").generations_done < 2 {
+                let grant = lease(&s, &w, 1000).await;
+                s.submit(&w, &grant.lease_id, &results(&grant)).await.expect("submit");
+                s.flush().await.expect("flush");
+            }
+            let grant = lease(&s, &w, 3).await;
+            s.submit(&w, &grant.lease_id, &results(&grant)).await.expect("submit");
+            s.flush().await.expect("flush");
+        }
+        let s = scheduler(&resumed, Duration::from_secs(30)).await;
+        drain(&s, &worker(&s, 1).await).await;
+        let (genomes, history) = read(&resumed).await;
+        assert_eq!((genomes.len(), history.len()), (24, 4), "{strategy:?}");
+        assert_eq!(
+            (genomes, history),
+            read(&uninterrupted).await,
+            "{strategy:?}: the same genomes, lineage and history"
+        );
+    }
+}
+
+#[tokio::test]
 async fn a_straggling_lease_is_backed_up_once_for_an_idle_worker() {
     let dir = tempfile::tempdir().expect("tempdir");
     let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;

@@ -36,6 +36,8 @@ pub struct LoadedRun {
     pub confirmed: Vec<(GenomeId, u32, bool)>,
     /// The campaign's spot-check secret (hex); `None` for campaigns made before there was one.
     pub spot_check_secret: Option<String>,
+    /// The search strategy's state that sampled the generation (JSON), if it carries any.
+    pub strategy_state: Option<String>,
 }
 
 /// A page of a listing: `size` items from `offset`.
@@ -133,7 +135,9 @@ impl Store {
     pub async fn load_unfinished(&self) -> Result<Vec<LoadedRun>> {
         let rows = sqlx::query(
             "SELECT id, campaign_id, config_json, status, generations_done,
-                    (SELECT spot_check_secret FROM campaigns c WHERE c.id = runs.campaign_id) AS spot_check_secret
+                    (SELECT spot_check_secret FROM campaigns c WHERE c.id = runs.campaign_id) AS spot_check_secret,
+                    (SELECT state_json FROM strategy_states s
+                     WHERE s.run_id = runs.id AND s.generation = runs.generations_done) AS state_json
              FROM runs WHERE status IN ('running', 'paused') AND sim_version = ? ORDER BY id",
         )
         .bind(evoadapt_sim::SIM_VERSION)
@@ -192,6 +196,7 @@ impl Store {
                 evaluations,
                 confirmed,
                 spot_check_secret: column(&row, "campaigns", "spot_check_secret")?,
+                strategy_state: column(&row, "strategy_states", "state_json")?,
             });
         }
         Ok(out)

@@ -39,6 +39,8 @@ pub struct GenerationRows {
     pub genomes: Vec<NewGenome>,
     /// (hash, canonical JSON) of each scenario.
     pub scenarios: Vec<(String, String)>,
+    /// The search strategy's state that sampled the generation (JSON), if it carries any.
+    pub strategy_state: Option<String>,
 }
 
 /// One stored evaluation.
@@ -339,6 +341,14 @@ impl WriteConnection {
 
 async fn insert_generation(tx: &mut SqliteConnection, rows: &GenerationRows) -> Result<()> {
     insert_scenarios(&mut *tx, &rows.scenarios).await?;
+    if let Some(state) = &rows.strategy_state {
+        sqlx::query("INSERT INTO strategy_states (run_id, generation, state_json) VALUES (?, ?, ?)")
+            .bind(rows.run_id)
+            .bind(rows.generation)
+            .bind(state)
+            .execute(&mut *tx)
+            .await?;
+    }
     INSERT_GENOMES
         .insert(tx, &rows.genomes, |q, g| {
             let q = q.bind(g.id).bind(rows.run_id).bind(rows.generation).bind(g.id.index());

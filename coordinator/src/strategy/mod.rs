@@ -1,0 +1,226 @@
+//! How a run searches: one ask/tell interface over the paper's GA, uniform random search and CMA-ES.
+//!
+//! A strategy is pure: no I/O, and everything it does is a function of the run's configuration and seed,
+//! the generation number, the evaluated previous generation and the [`StrategyState`] it carried from
+//! there. That state is stored (JSON) with the generation it sampled, so a coordinator killed at any
+//! point resumes each run exactly; the GA and random search carry nothing (their next generation follows
+//! from what the database holds anyway). Every strategy keeps the `ga.elites` best genomes found so far
+//! as the first members of each next generation ([`crate::campaign::StrategyConfig`] says why).
+
+pub mod cmaes;
+
+use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
+use evoadapt_sim::{GENE_BOUNDS, Genome};
+use serde::{Deserialize, Serialize};
+
+use crate::campaign::{RunConfig, StrategyConfig};
+use crate::error::{CoordinatorError, Result};
+use crate::ga::{self, Offspring, Operator, Parent};
+
+/// What a strategy carries from one generation to the next.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize, Default)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum StrategyState {
+    /// Nothing (the GA, random search).
+    #[default]
+    Stateless,
+    /// CMA-ES's distribution, as it sampled the generation.
+    Cmaes(Box<cmaes::CmaState>),
+}
+
+impl StrategyState {
+    /// The stored form, `None` when there is nothing to store.
+    pub fn to_stored(&self) -> Option<String> {
+        match self {
+            StrategyState::Stateless => None,
+            // Serialising plain numbers cannot fail.
+            stateful => serde_json::to_string(stateful).ok(),
+        }
+    }
+
+    /// Reads a stored state (`None`: nothing was stored, as for stateless strategies).
+    pub fn from_stored(json: Option<&str>) -> Result<StrategyState> {
+        match json {
+            None => Ok(StrategyState::Stateless),
+            Some(json) => serde_json::from_str(json)
+                .map_err(|e| CoordinatorError::Corrupt(format!("strategy_states.state_json: {e}"))),
+        }
+    }
+}
+
+/// A generation a strategy asks to have evaluated, and the state that sampled it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Asked {
+    /// Its members, in population order.
+    pub offspring: Vec<Offspring>,
+    /// The state to store with it.
+    pub state: StrategyState,
+}
+
+/// Generation 0 of a run: `initial_genomes` first, then the strategy's own (ask).
+pub fn first_generation(config: &RunConfig) -> Asked {
+    let ga_config = &config.ga;
+    match config.strategy {
+        StrategyConfig::Ga {} | StrategyConfig::Random {} => Asked {
+            offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
+            state: StrategyState::Stateless,
+        },
+        StrategyConfig::Cmaes { sigma0 } => {
+            let elites = ga_config.elites as usize;
+            // The elite places of generation 0 hold the initial genomes, or uniform draws (the GA's).
+            let mut offspring = ga::initial_population(ga_config, config.seed, &config.initial_genomes);
+            offspring.truncate(elites);
+            let mut state = cmaes::CmaState::new([0.5; cmaes::N], sigma0);
+            let constants = cmaes::Constants::new(ga_config.population as usize - elites);
+            offspring.extend(sampled(&mut state, &constants, config.seed, 0));
+            Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
+        }
+    }
+}
+
+/// Tells the strategy how generation `generation − 1` did (`previous`, in population order, with the
+/// `state` that sampled it) and asks for generation `generation`.
+pub fn next_generation(
+    config: &RunConfig,
+    generation: u32,
+    previous: &[Parent],
+    state: &StrategyState,
+) -> Result<Asked> {
+    let ga_config = &config.ga;
+    let elites = (ga_config.elites as usize).min(previous.len());
+    let population = ga_config.population as usize;
+    Ok(match (config.strategy, state) {
+        (StrategyConfig::Ga {}, _) => Asked {
+            offspring: ga::next_generation(ga_config, config.seed, generation, previous),
+            state: StrategyState::Stateless,
+        },
+        (StrategyConfig::Random {}, _) => {
+            let mut offspring = best_so_far(previous, elites);
+            let mut rng = SimRng::new(derive_indexed_seed(config.seed, "random", u64::from(generation)));
+            offspring.extend((elites..population).map(|_| {
+                Offspring {
+                    genome: Genome::from_array(std::array::from_fn(|i| {
+                        rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1)
+                    }))
+                    .repaired(),
+                    operator: Operator::Random,
+                    parents: Vec::new(),
+                }
+            }));
+            Asked { offspring, state: StrategyState::Stateless }
+        }
+        (StrategyConfig::Cmaes { .. }, StrategyState::Cmaes(state)) => {
+            let constants = cmaes::Constants::new(population - ga_config.elites as usize);
+            // The candidates are the members after the elite places; told minus the fitness (lower
+            // better), as the genomes were evaluated (repaired into the box).
+            let candidates = &previous[(ga_config.elites as usize).min(previous.len())..];
+            let points: Vec<[f64; cmaes::N]> = candidates.iter().map(|p| cmaes::point_of(&p.genome)).collect();
+            let values: Vec<f64> = candidates.iter().map(|p| -p.fitness).collect();
+            let mut state = state.as_ref().clone();
+            state.tell(&constants, &points, &values);
+            let mut offspring = best_so_far(previous, elites);
+            offspring.extend(sampled(&mut state, &constants, config.seed, generation));
+            Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
+        }
+        (StrategyConfig::Cmaes { .. }, StrategyState::Stateless) => {
+            return Err(CoordinatorError::Corrupt(format!(
+                "generation {} of a CMA-ES run has no stored distribution (strategy_states)",
+                generation - 1
+            )));
+        }
+    })
+}
+
+/// The `count` best of `previous`, copied unchanged (ranked as the GA ranks: fitness, then population
+/// order).
+fn best_so_far(previous: &[Parent], count: usize) -> Vec<Offspring> {
+    let mut ranked: Vec<usize> = (0..previous.len()).collect();
+    ranked.sort_by(|&a, &b| previous[b].fitness.total_cmp(&previous[a].fitness).then(a.cmp(&b)));
+    ranked[..count]
+        .iter()
+        .map(|&i| Offspring { genome: previous[i].genome, operator: Operator::Elite, parents: vec![previous[i].id] })
+        .collect()
+}
+
+/// λ genomes sampled from CMA-ES's distribution for `generation`.
+fn sampled(
+    state: &mut cmaes::CmaState,
+    constants: &cmaes::Constants,
+    seed: u64,
+    generation: u32,
+) -> impl Iterator<Item = Offspring> + use<> {
+    let points = state.ask(constants, &mut cmaes::rng(seed, generation));
+    points.into_iter().map(|u| Offspring {
+        genome: cmaes::genome_of(&u),
+        operator: Operator::Sampled,
+        parents: Vec::new(),
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::campaign::CampaignSpec;
+    use crate::model::GenomeId;
+
+    fn config(strategy: StrategyConfig) -> RunConfig {
+        let mut spec = CampaignSpec { strategy, ..CampaignSpec::default() };
+        spec.seeds = vec![4];
+        spec.ga.population = 12;
+        spec.expand().expect("valid").remove(0)
+    }
+
+    /// A smooth landscape: closeness to a point inside the box.
+    fn evaluated(offspring: &[Offspring], generation: u32) -> Vec<Parent> {
+        offspring
+            .iter()
+            .enumerate()
+            .map(|(i, o)| Parent {
+                id: GenomeId::new(crate::model::RunId(1), generation, i as u32),
+                genome: o.genome,
+                fitness: 10.0 - cmaes::point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
+            })
+            .collect()
+    }
+
+    #[test]
+    fn every_strategy_is_deterministic_keeps_its_elites_and_stays_in_the_box() {
+        for strategy in [StrategyConfig::Ga {}, StrategyConfig::Random {}, StrategyConfig::Cmaes { sigma0: 0.3 }] {
+            let config = config(strategy);
+            let first = first_generation(&config);
+            assert_eq!(first, first_generation(&config), "{strategy:?}");
+            let mut asked = first;
+            for generation in 1..6 {
+                let previous = evaluated(&asked.offspring, generation - 1);
+                let next = next_generation(&config, generation, &previous, &asked.state).expect("next");
+                assert_eq!(next, next_generation(&config, generation, &previous, &asked.state).expect("again"));
+                assert_eq!(next.offspring.len(), 12);
+                let best = previous.iter().max_by(|a, b| a.fitness.total_cmp(&b.fitness)).expect("best");
+                assert_eq!(next.offspring[0].genome, best.genome, "{strategy:?}: the elite is the best so far");
+                assert!(next.offspring.iter().all(|o| o.genome.validate().is_ok()));
+                let stored = StrategyState::from_stored(next.state.to_stored().as_deref()).expect("stored");
+                assert_eq!(stored, next.state, "the state survives storage exactly");
+                asked = next;
+            }
+        }
+    }
+
+    #[test]
+    fn cmaes_approaches_the_optimum_of_a_smooth_landscape_and_random_search_does_not_use_it() {
+        let best_after = |strategy| {
+            let config = config(strategy);
+            let mut asked = first_generation(&config);
+            let mut best = f64::MIN;
+            for generation in 1..40 {
+                let previous = evaluated(&asked.offspring, generation - 1);
+                best = previous.iter().map(|p| p.fitness).fold(best, f64::max);
+                asked = next_generation(&config, generation, &previous, &asked.state).expect("next");
+            }
+            best
+        };
+        let cma = best_after(StrategyConfig::Cmaes { sigma0: 0.3 });
+        let random = best_after(StrategyConfig::Random {});
+        assert!(cma > 10.0 - 2e-3, "CMA-ES closes in on the optimum: {cma}");
+        assert!(cma > random, "and beats random search: {cma} against {random}");
+    }
+}
