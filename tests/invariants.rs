@@ -169,3 +169,20 @@ fn the_version_moves_with_the_schema_the_protocol_and_the_simulator() {
         );
     }
 }
+
+#[test]
+fn search_strategies_do_no_io_and_read_no_clock_or_outside_randomness() {
+    let strategies: Vec<PathBuf> = sources()
+        .into_iter()
+        .filter(|f| relative(f).starts_with("coordinator/src/strategy/") || relative(f) == "coordinator/src/ga.rs")
+        .collect();
+    assert!(strategies.len() >= 3, "the strategy modules are found: {strategies:?}");
+    for file in &strategies {
+        let text = code_of(file);
+        for forbidden in
+            ["std::fs", "std::net", "std::env", "Instant::now", "SystemTime", "tokio", "sqlx", "thread_rng", "rand::"]
+        {
+            assert!(!text.contains(forbidden), "{} uses {forbidden}", relative(file));
+        }
+    }
+}
