@@ -180,6 +180,10 @@ pub(crate) enum StrategyArg {
     Random,
     /// CMA-ES, λ = population − elites.
     Cmaes,
+    /// Differential evolution, DE/rand/1/bin.
+    De,
+    /// JADE: adaptive differential evolution (current-to-pbest/1 with archive).
+    Jade,
 }
 
 /// `--fitness-aggregate` values.
@@ -245,6 +249,8 @@ impl CampaignArgs {
                 StrategyArg::Ga => "ga",
                 StrategyArg::Random => "random",
                 StrategyArg::Cmaes => "cmaes",
+                StrategyArg::De => "de",
+                StrategyArg::Jade => "jade",
             };
             // The file's parameters stay when it names the same strategy.
             if spec.strategy.name() != name {

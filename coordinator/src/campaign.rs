@@ -259,6 +259,40 @@ pub enum StrategyConfig {
         #[serde(default = "default_sigma0")]
         sigma0: f64,
     },
+    /// DE/rand/1/bin on NP = population − elites ([`crate::strategy::de`]).
+    De {
+        /// The differential weight F (default 0.5, in (0, 2]).
+        #[serde(default = "default_de_f")]
+        f: f64,
+        /// The crossover probability CR (default 0.9, in [0, 1]).
+        #[serde(default = "default_de_cr")]
+        cr: f64,
+    },
+    /// JADE, adaptive DE/current-to-pbest/1/bin with archive, on NP = population − elites.
+    Jade {
+        /// How fast μ_F and μ_CR follow the successful trials (default 0.1, in (0, 1]).
+        #[serde(default = "default_jade_c")]
+        c: f64,
+        /// Share of the population x_pbest is drawn from (default 0.05, in (0, 1]).
+        #[serde(default = "default_jade_p")]
+        p: f64,
+    },
+}
+
+fn default_de_f() -> f64 {
+    0.5
+}
+
+fn default_de_cr() -> f64 {
+    0.9
+}
+
+fn default_jade_c() -> f64 {
+    0.1
+}
+
+fn default_jade_p() -> f64 {
+    0.05
 }
 
 fn default_sigma0() -> f64 {
@@ -283,6 +317,8 @@ impl StrategyConfig {
             StrategyConfig::Ga {} => "ga",
             StrategyConfig::Random {} => "random",
             StrategyConfig::Cmaes { .. } => "cmaes",
+            StrategyConfig::De { .. } => "de",
+            StrategyConfig::Jade { .. } => "jade",
         }
     }
 
@@ -292,13 +328,43 @@ impl StrategyConfig {
             "ga" => Ok(StrategyConfig::Ga {}),
             "random" => Ok(StrategyConfig::Random {}),
             "cmaes" => Ok(StrategyConfig::Cmaes { sigma0: default_sigma0() }),
+            "de" => Ok(StrategyConfig::De { f: default_de_f(), cr: default_de_cr() }),
+            "jade" => Ok(StrategyConfig::Jade { c: default_jade_c(), p: default_jade_p() }),
             other => Err(CoordinatorError::InvalidConfig(format!(
-                "strategy.kind: unknown strategy {other:?}; known: ga, random, cmaes"
+                "strategy.kind: unknown strategy {other:?}; known: ga, random, cmaes, de, jade"
             ))),
         }
     }
 
     fn validate(&self, ga: &GaConfig) -> Result<()> {
+        let within = |field: &str, value: f64, low_open: f64, high: f64| {
+            if value > low_open && value <= high {
+                Ok(())
+            } else {
+                Err(CoordinatorError::InvalidConfig(format!(
+                    "strategy.{field}: must lie in ({low_open}, {high}], got {value}"
+                )))
+            }
+        };
+        match self {
+            StrategyConfig::De { f, cr } => {
+                within("f", *f, 0.0, 2.0)?;
+                if !(0.0..=1.0).contains(cr) {
+                    return Err(CoordinatorError::InvalidConfig(format!("strategy.cr: must lie in [0, 1], got {cr}")));
+                }
+            }
+            StrategyConfig::Jade { c, p } => {
+                within("c", *c, 0.0, 1.0)?;
+                within("p", *p, 0.0, 1.0)?;
+            }
+            _ => {}
+        }
+        if matches!(self, StrategyConfig::De { .. } | StrategyConfig::Jade { .. }) && ga.population < ga.elites + 4 {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "ga.population: differential evolution needs a population of at least 4 besides the elites; got {} − {}",
+                ga.population, ga.elites
+            )));
+        }
         if let StrategyConfig::Cmaes { sigma0 } = self {
             if !(*sigma0 > 0.0 && *sigma0 <= 1.0) {
                 return Err(CoordinatorError::InvalidConfig(format!(

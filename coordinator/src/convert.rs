@@ -108,10 +108,35 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 pb::StrategyKind::Ga => Some("ga"),
                 pb::StrategyKind::Random => Some("random"),
                 pb::StrategyKind::Cmaes => Some("cmaes"),
+                pb::StrategyKind::De => Some("de"),
+                pb::StrategyKind::Jade => Some("jade"),
                 pb::StrategyKind::Unspecified => None,
             })?;
-            match StrategyConfig::named(kind)? {
+            let chosen = StrategyConfig::named(kind)?;
+            let given = [
+                ("sigma0", strategy.sigma0),
+                ("f", strategy.f),
+                ("cr", strategy.cr),
+                ("c", strategy.c),
+                ("p", strategy.p),
+            ];
+            let takes: &[&str] = match chosen {
+                StrategyConfig::Cmaes { .. } => &["sigma0"],
+                StrategyConfig::De { .. } => &["f", "cr"],
+                StrategyConfig::Jade { .. } => &["c", "p"],
+                StrategyConfig::Ga {} | StrategyConfig::Random {} => &[],
+            };
+            if let Some((name, _)) = given.iter().find(|(name, value)| value.is_some() && !takes.contains(name)) {
+                return Err(invalid(format!("spec.strategy.{name} is not a parameter of strategy {kind}")));
+            }
+            match chosen {
                 StrategyConfig::Cmaes { sigma0 } => StrategyConfig::Cmaes { sigma0: strategy.sigma0.unwrap_or(sigma0) },
+                StrategyConfig::De { f, cr } => {
+                    StrategyConfig::De { f: strategy.f.unwrap_or(f), cr: strategy.cr.unwrap_or(cr) }
+                }
+                StrategyConfig::Jade { c, p } => {
+                    StrategyConfig::Jade { c: strategy.c.unwrap_or(c), p: strategy.p.unwrap_or(p) }
+                }
                 other => other,
             }
         }
@@ -213,11 +238,18 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
         }),
         max_task_failures: Some(spec.max_task_failures),
         mix_variants: spec.mix_variants,
-        strategy: Some(match spec.strategy {
-            StrategyConfig::Ga {} => pb::Strategy { kind: pb::StrategyKind::Ga as i32, sigma0: None },
-            StrategyConfig::Random {} => pb::Strategy { kind: pb::StrategyKind::Random as i32, sigma0: None },
-            StrategyConfig::Cmaes { sigma0 } => {
-                pb::Strategy { kind: pb::StrategyKind::Cmaes as i32, sigma0: Some(sigma0) }
+        strategy: Some({
+            let kind = |kind: pb::StrategyKind| pb::Strategy { kind: kind as i32, ..pb::Strategy::default() };
+            match spec.strategy {
+                StrategyConfig::Ga {} => kind(pb::StrategyKind::Ga),
+                StrategyConfig::Random {} => kind(pb::StrategyKind::Random),
+                StrategyConfig::Cmaes { sigma0 } => {
+                    pb::Strategy { sigma0: Some(sigma0), ..kind(pb::StrategyKind::Cmaes) }
+                }
+                StrategyConfig::De { f, cr } => pb::Strategy { f: Some(f), cr: Some(cr), ..kind(pb::StrategyKind::De) },
+                StrategyConfig::Jade { c, p } => {
+                    pb::Strategy { c: Some(c), p: Some(p), ..kind(pb::StrategyKind::Jade) }
+                }
             }
         }),
         validation: Some(pb::ValidationPolicy {

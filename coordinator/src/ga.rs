@@ -34,6 +34,8 @@ pub enum Operator {
     Random,
     /// Sampled from CMA-ES's distribution, stored with its generation (`strategy_states`).
     Sampled,
+    /// A differential-evolution trial: parent 1 its target, parent 2 its base vector.
+    Differential,
 }
 
 impl Operator {
@@ -49,6 +51,7 @@ impl Operator {
             Operator::CrossoverMutation => "crossover+mutation",
             Operator::Random => "random",
             Operator::Sampled => "sampled",
+            Operator::Differential => "differential",
         }
     }
 }

@@ -161,7 +161,12 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 validation: Some(pb::ValidationPolicy { scenarios: Some(k * 40), candidates: Some(k) }),
                 mix_variants: k % 2 == 1,
                 // Every kind, unknown ones and out-of-range step sizes included.
-                strategy: Some(pb::Strategy { kind: path_regime, sigma0: Some(f64::from(k) - 1.0) }),
+                strategy: Some(pb::Strategy {
+                    kind: path_regime,
+                    sigma0: Some(f64::from(k) - 1.0),
+                    f: (k == 1).then_some(3.0),
+                    ..pb::Strategy::default()
+                }),
             }
         })
 }

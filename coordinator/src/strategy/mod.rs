@@ -8,6 +8,7 @@
 //! as the first members of each next generation ([`crate::campaign::StrategyConfig`] says why).
 
 pub mod cmaes;
+pub mod de;
 
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use evoadapt_sim::{GENE_BOUNDS, Genome};
@@ -26,6 +27,8 @@ pub enum StrategyState {
     Stateless,
     /// CMA-ES's distribution, as it sampled the generation.
     Cmaes(Box<cmaes::CmaState>),
+    /// Differential evolution's population (and JADE's archive and means), as it made the generation.
+    De(Box<de::DeState>),
 }
 
 impl StrategyState {
@@ -64,6 +67,11 @@ pub fn first_generation(config: &RunConfig) -> Asked {
         StrategyConfig::Ga {} | StrategyConfig::Random {} => Asked {
             offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
             state: StrategyState::Stateless,
+        },
+        // The first population is the GA's uniform one (after the elite places); DE learns it when told.
+        StrategyConfig::De { .. } | StrategyConfig::Jade { .. } => Asked {
+            offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
+            state: StrategyState::De(Box::default()),
         },
         StrategyConfig::Cmaes { sigma0 } => {
             let elites = ga_config.elites as usize;
@@ -122,10 +130,23 @@ pub fn next_generation(
             offspring.extend(sampled(&mut state, &constants, config.seed, generation));
             Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
         }
-        (StrategyConfig::Cmaes { .. }, StrategyState::Stateless) => {
+        (StrategyConfig::De { .. } | StrategyConfig::Jade { .. }, StrategyState::De(state)) => {
+            let variant = match config.strategy {
+                StrategyConfig::Jade { c, p } => de::Variant::Jade { c, p },
+                StrategyConfig::De { f, cr } => de::Variant::RandOneBin { f, cr },
+                _ => unreachable!("matched above"),
+            };
+            let mut state = state.as_ref().clone();
+            let trials = &previous[(ga_config.elites as usize).min(previous.len())..];
+            let mut offspring = best_so_far(previous, elites);
+            offspring.extend(state.tell_and_ask(variant, trials, config.seed, generation));
+            Asked { offspring, state: StrategyState::De(Box::new(state)) }
+        }
+        (strategy, _) => {
             return Err(CoordinatorError::Corrupt(format!(
-                "generation {} of a CMA-ES run has no stored distribution (strategy_states)",
-                generation - 1
+                "generation {} of a {} run has no stored state of its strategy (strategy_states)",
+                generation - 1,
+                strategy.name()
             )));
         }
     })
@@ -185,7 +206,13 @@ mod tests {
 
     #[test]
     fn every_strategy_is_deterministic_keeps_its_elites_and_stays_in_the_box() {
-        for strategy in [StrategyConfig::Ga {}, StrategyConfig::Random {}, StrategyConfig::Cmaes { sigma0: 0.3 }] {
+        for strategy in [
+            StrategyConfig::Ga {},
+            StrategyConfig::Random {},
+            StrategyConfig::Cmaes { sigma0: 0.3 },
+            StrategyConfig::De { f: 0.5, cr: 0.9 },
+            StrategyConfig::Jade { c: 0.1, p: 0.05 },
+        ] {
             let config = config(strategy);
             let first = first_generation(&config);
             assert_eq!(first, first_generation(&config), "{strategy:?}");
