@@ -107,6 +107,49 @@ pub fn fitness_history(runs: &[(String, Vec<GenerationSummary>)]) -> Result<Stri
     Ok(svg)
 }
 
+/// One search strategy's best-so-far training fitness against evaluations spent: the median over its
+/// runs and the band between the first and third quartiles, as (evaluations, median, q1, q3).
+pub struct SearchCurve {
+    /// The strategy.
+    pub label: String,
+    /// Its points.
+    pub points: Vec<(f64, f64, f64, f64)>,
+}
+
+/// Best-so-far curves of search strategies, median and interquartile band each.
+pub fn search_curves(curves: &[SearchCurve], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let evaluations = curves.iter().flat_map(|c| c.points.iter().map(|p| p.0)).fold(1.0, f64::max);
+        let y = range(curves.iter().flat_map(|c| c.points.iter().flat_map(|p| [p.2, p.3])));
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(0f64..evaluations, y)
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("genome evaluations")
+            .y_desc("best training fitness so far")
+            .draw()
+            .map_err(plot_error)?;
+        for (i, curve) in curves.iter().enumerate() {
+            let color = COLORS[i % COLORS.len()];
+            let band: Vec<(f64, f64)> =
+                curve.points.iter().map(|p| (p.0, p.3)).chain(curve.points.iter().rev().map(|p| (p.0, p.2))).collect();
+            chart.draw_series(std::iter::once(Polygon::new(band, color.mix(0.15).filled()))).map_err(plot_error)?;
+            line(&mut chart, curve.points.iter().map(|p| (p.0, p.1)).collect(), color, 2, &curve.label)?;
+        }
+        legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
 /// The path with start and end marked, and the true trajectory of each named trace.
 pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: &str) -> Result<String> {
     let mut svg = String::new();

@@ -35,6 +35,9 @@ pub struct ReproduceArgs {
     /// Held-out scenarios for the generalization test.
     #[arg(long, default_value_t = 100)]
     held_out: u64,
+    /// Runs per strategy in "How to search".
+    #[arg(long, default_value_t = 10)]
+    search_seeds: u64,
     /// Evaluation threads [default: all cores].
     #[arg(long)]
     threads: Option<usize>,
@@ -51,8 +54,8 @@ impl ReproduceArgs {
     fn work_dir(&self) -> PathBuf {
         use std::hash::{Hash, Hasher};
         let mut hasher = std::hash::DefaultHasher::new();
-        (self.seeds, self.population, self.generations, self.held_out, SIM_VERSION, env!("CARGO_PKG_VERSION"))
-            .hash(&mut hasher);
+        (self.seeds, self.population, self.generations, self.held_out, self.search_seeds).hash(&mut hasher);
+        (SIM_VERSION, env!("CARGO_PKG_VERSION")).hash(&mut hasher);
         std::env::temp_dir().join(format!("evoadapt-reproduce-{:016x}", hasher.finish()))
     }
 }
@@ -221,12 +224,13 @@ pub async fn reproduce(args: ReproduceArgs) -> Result<()> {
 
 async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String> {
     let command = format!(
-        "evoadapt reproduce --out {} --seeds {} --population {} --generations {} --held-out {}",
+        "evoadapt reproduce --out {} --seeds {} --population {} --generations {} --held-out {} --search-seeds {}",
         args.out.display(),
         args.seeds,
         args.population,
         args.generations,
-        args.held_out
+        args.held_out,
+        args.search_seeds
     );
     let validation = evoadapt_coordinator::campaign::ValidationPolicy::default();
     let mut doc = String::new();
@@ -905,12 +909,250 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         fixed_held,
         adapters.len()
     )?;
+    how_to_search(args, figures, work, &command, &mut doc).await?;
     writeln!(
         doc,
         "## How to regenerate\n\n```sh\ncargo run --release -- reproduce --out docs\n```\n\nThe run is deterministic: \
          the same command on any machine gives the same tables and figures (`{SIM_VERSION}`)."
     )?;
     Ok(doc)
+}
+
+/// The strategies "How to search" compares, each with the population it runs at (0: the paper's) and the
+/// least it can run with: CMA-ES at purecma's default λ = 10 for nine genes plus the elite, differential
+/// evolution at NP = 25 plus the elite.
+const SEARCHES: [(&str, u32, u32); 5] =
+    [("ga", 0, 2), ("random", 0, 2), ("cmaes", 11, 3), ("de", 26, 5), ("jade", 26, 5)];
+
+/// Noise seeds per run on which each reported adapter is scored afresh.
+const FRESH_NOISE_SEEDS: u64 = 20;
+
+/// The `q`-quantile of sorted `values` (nearest rank).
+fn quantile(sorted: &[f64], q: f64) -> f64 {
+    if sorted.is_empty() {
+        return f64::NAN;
+    }
+    sorted[((sorted.len() as f64 - 1.0) * q).round() as usize]
+}
+
+/// Mean and standard error.
+fn mean_and_se(values: &[f64]) -> (f64, f64) {
+    let n = values.len() as f64;
+    let mean = values.iter().sum::<f64>() / n;
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1.0).max(1.0);
+    (mean, (var / n).sqrt())
+}
+
+/// One strategy's runs in "How to search".
+struct Searched {
+    name: &'static str,
+    population: u32,
+    generations: u32,
+    /// Per run: best-so-far training fitness after each generation, with the evaluations spent by then.
+    curves: Vec<Vec<(u32, f64)>>,
+    /// Per run: its reported adapter's mean fitness on fresh noise seeds.
+    fresh: Vec<f64>,
+    /// Per run: its reported adapter's training fitness.
+    training: Vec<f64>,
+    /// Simulated evaluations per run (stored minus reused).
+    simulated: f64,
+}
+
+impl Searched {
+    /// Best-so-far fitness of each run once `evaluations` are spent (its generation 0 if fewer).
+    fn at(&self, evaluations: u32) -> Vec<f64> {
+        let mut out: Vec<f64> = self
+            .curves
+            .iter()
+            .filter_map(|c| c.iter().take_while(|p| p.0 <= evaluations).last().or(c.first()).map(|p| p.1))
+            .collect();
+        out.sort_by(f64::total_cmp);
+        out
+    }
+}
+
+/// "How to search": the same problem (the default scenario, K = 2 and validation, as `evolve` runs it) at
+/// the same budget in genome evaluations for each strategy, over `--search-seeds` runs each.
+async fn how_to_search(
+    args: &ReproduceArgs,
+    figures: &Path,
+    work: &Path,
+    command: &str,
+    doc: &mut String,
+) -> Result<()> {
+    let budget = args.population * args.generations;
+    let seeds: Vec<u64> = (1..=args.search_seeds).collect();
+    let mut searched = Vec::new();
+    for (name, preferred, least) in SEARCHES {
+        let population = if preferred == 0 { args.population } else { preferred.min(args.population.max(least)) };
+        let generations = (budget / population).max(1);
+        let spec = CampaignSpec {
+            name: format!("search: {name}"),
+            seeds: seeds.clone(),
+            ga: GaConfig { population, generations, ..GaConfig::default() },
+            strategy: evoadapt_coordinator::StrategyConfig::named(name)?,
+            ..CampaignSpec::default()
+        };
+        let (store, campaign) = crate::evolve::run_embedded(
+            &work.join(format!("search-{name}.db")),
+            Some(&spec),
+            args.threads,
+            false,
+            None,
+        )
+        .await?;
+        let (stored, reused) = store.campaign_evaluation_counts(campaign).await?;
+        let mut result = Searched {
+            name,
+            population,
+            generations,
+            curves: Vec::new(),
+            fresh: Vec::new(),
+            training: Vec::new(),
+            simulated: (stored - reused) as f64 / seeds.len() as f64,
+        };
+        for run in store.list_runs(Some(campaign)).await? {
+            let mut best = f64::NEG_INFINITY;
+            let curve = store
+                .history(run.run_id)
+                .await?
+                .iter()
+                .map(|g| {
+                    best = best.max(g.best_fitness);
+                    ((g.generation + 1) * population, best)
+                })
+                .collect();
+            result.curves.push(curve);
+            let record = crate::evolve::reported_genome(&store, &run).await?.context("a finished run has genomes")?;
+            result.training.push(record.mean_metrics.map_or(f64::NAN, |m| m.fitness));
+            let config: RunConfig = serde_json::from_str(&run.config_json)?;
+            let mut total = 0.0;
+            for j in 0..FRESH_NOISE_SEEDS {
+                let scenario = Scenario {
+                    noise_seed: evoadapt_sim::rng::derive_indexed_seed(run.seed, "fresh-noise", j),
+                    ..config.base_scenario.clone()
+                };
+                total += PreparedScenario::new(&scenario)?.evaluate(&record.genes)?.fitness;
+            }
+            result.fresh.push(total / FRESH_NOISE_SEEDS as f64);
+        }
+        searched.push(result);
+    }
+    let checkpoints = [budget / 5, 2 * budget / 5, budget];
+    writeln!(
+        doc,
+        "\n## How to search\n\n*Produced by `{command}` (`{SIM_VERSION}`): {} runs per strategy (seeds 1–{}), each \
+         at a budget of {budget} genome evaluations (population × generations, copies included), on the \
+         default scenario with K = 2 noise seeds per genome and the reported adapter chosen on validation, as \
+         `evolve` runs a campaign.*\n\nThe paper's GA against uniform random search, CMA-ES (λ = population − 1) \
+         and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
+         as an elite. Best training fitness so far: median (first–third quartile) over the runs. \"Fresh \
+         noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
+         validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
+        seeds.len(),
+        seeds.len()
+    )?;
+    writeln!(
+        doc,
+        "| strategy | population × generations | simulated per run | after {} | after {} | after {} | reported adapter, training | fresh noise |",
+        checkpoints[0], checkpoints[1], checkpoints[2]
+    )?;
+    writeln!(doc, "|---|---|---|---|---|---|---|---|")?;
+    let cell = |values: &[f64]| {
+        format!("{:.1} ({:.1}–{:.1})", quantile(values, 0.5), quantile(values, 0.25), quantile(values, 0.75))
+    };
+    for s in &searched {
+        let mut training = s.training.clone();
+        training.sort_by(f64::total_cmp);
+        let (fresh, se) = mean_and_se(&s.fresh);
+        writeln!(
+            doc,
+            "| {} | {} × {} | {:.0} | {} | {} | {} | {} | {fresh:.1} ± {:.1} |",
+            s.name,
+            s.population,
+            s.generations,
+            s.simulated,
+            cell(&s.at(checkpoints[0])),
+            cell(&s.at(checkpoints[1])),
+            cell(&s.at(checkpoints[2])),
+            cell(&training),
+            2.0 * se
+        )?;
+    }
+    // Against the baseline every comparison needs: random search.
+    let random = searched.iter().find(|s| s.name == "random").context("random search is compared")?;
+    let (random_fresh, random_se) = mean_and_se(&random.fresh);
+    let random_final = random.at(budget);
+    let mut verdicts = Vec::new();
+    for s in searched.iter().filter(|s| s.name != "random") {
+        let (fresh, se) = mean_and_se(&s.fresh);
+        let spread = 2.0 * (se * se + random_se * random_se).sqrt();
+        let training = quantile(&s.at(budget), 0.5);
+        let training_verdict = if training > quantile(&random_final, 0.75) {
+            "above random search's third quartile in training"
+        } else if training < quantile(&random_final, 0.25) {
+            "below random search's first quartile in training"
+        } else {
+            "within random search's interquartile range in training"
+        };
+        let fresh_verdict = if fresh - random_fresh > spread {
+            format!(
+                "better than random on fresh noise by {:.1} (more than the {spread:.1} two standard errors)",
+                fresh - random_fresh
+            )
+        } else if random_fresh - fresh > spread {
+            format!("worse than random on fresh noise by {:.1} (more than {spread:.1})", random_fresh - fresh)
+        } else {
+            format!("within two standard errors ({spread:.1}) of random on fresh noise ({:+.1})", fresh - random_fresh)
+        };
+        verdicts.push(format!("**{}**: {training_verdict}; {fresh_verdict}", s.name));
+    }
+    writeln!(doc, "\nAgainst random search: {}.\n", verdicts.join("; "))?;
+    if let Some(ga) = searched.iter().find(|s| s.name == "ga") {
+        let target = quantile(&ga.at(budget), 0.5);
+        let reached: Vec<String> = searched
+            .iter()
+            .map(|s| {
+                let mut needed: Vec<f64> = s
+                    .curves
+                    .iter()
+                    .map(|c| c.iter().find(|p| p.1 >= target).map_or(f64::INFINITY, |p| f64::from(p.0)))
+                    .collect();
+                needed.sort_by(f64::total_cmp);
+                let median = quantile(&needed, 0.5);
+                if median.is_finite() {
+                    format!("{} {median:.0}", s.name)
+                } else {
+                    format!("{} not within the budget", s.name)
+                }
+            })
+            .collect();
+        writeln!(
+            doc,
+            "Evaluations until the best so far reaches the GA's median final training fitness ({target:.1}), median \
+             over the runs: {}.\n",
+            reached.join(", ")
+        )?;
+    }
+    let curves: Vec<plot::SearchCurve> = searched
+        .iter()
+        .map(|s| {
+            let mut points = Vec::new();
+            let longest = s.curves.iter().map(Vec::len).max().unwrap_or(0);
+            for g in 0..longest {
+                let evaluations = (g as u32 + 1) * s.population;
+                let at = s.at(evaluations);
+                points.push((f64::from(evaluations), quantile(&at, 0.5), quantile(&at, 0.25), quantile(&at, 0.75)));
+            }
+            plot::SearchCurve { label: s.name.to_owned(), points }
+        })
+        .collect();
+    std::fs::write(
+        figures.join("search_strategies.svg"),
+        plot::search_curves(&curves, "Best training fitness so far: median and interquartile band")?,
+    )?;
+    writeln!(doc, "![best so far per strategy](figures/search_strategies.svg)\n")?;
+    Ok(())
 }
 
 #[cfg(test)]

@@ -473,7 +473,7 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         let (out, work) = (dir.path().join(name), dir.path().join(format!("{name}-work")));
         ["reproduce", "--out", s(&out), "--work", s(&work), "--seeds", "2", "--population", "6", "--generations", "2"]
             .into_iter()
-            .chain(["--held-out", "3"])
+            .chain(["--held-out", "3", "--search-seeds", "2"])
             .map(String::from)
             .collect()
     };
@@ -513,6 +513,8 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         "### Generalization",
         "### Which genes matter (ablation)",
         "### GNSS fix states",
+        "## How to search",
+        "| cmaes | 6 × 2 |",
         "--seeds 2 --population 6",
     ] {
         assert!(doc.contains(section), "REPRODUCTION.md has {section:?}");
