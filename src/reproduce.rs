@@ -1054,7 +1054,7 @@ async fn how_to_search(
     )?;
     writeln!(
         doc,
-        "| strategy | population × generations | simulated per run | after {} | after {} | after {} | reported adapter, training | fresh noise |",
+        "| strategy | population × generations | scenario-evaluations simulated per run | after {} | after {} | after {} | reported adapter, training | fresh noise |",
         checkpoints[0], checkpoints[1], checkpoints[2]
     )?;
     writeln!(doc, "|---|---|---|---|---|---|---|---|")?;
@@ -1113,24 +1113,19 @@ async fn how_to_search(
         let reached: Vec<String> = searched
             .iter()
             .map(|s| {
-                let mut needed: Vec<f64> = s
-                    .curves
-                    .iter()
-                    .map(|c| c.iter().find(|p| p.1 >= target).map_or(f64::INFINITY, |p| f64::from(p.0)))
-                    .collect();
+                let mut needed: Vec<f64> =
+                    s.curves.iter().filter_map(|c| c.iter().find(|p| p.1 >= target).map(|p| f64::from(p.0))).collect();
                 needed.sort_by(f64::total_cmp);
-                let median = quantile(&needed, 0.5);
-                if median.is_finite() {
-                    format!("{} {median:.0}", s.name)
-                } else {
-                    format!("{} not within the budget", s.name)
+                match needed.len() {
+                    0 => format!("{} 0 of {}", s.name, s.curves.len()),
+                    n => format!("{} {n} of {} (median {:.0})", s.name, s.curves.len(), quantile(&needed, 0.5)),
                 }
             })
             .collect();
         writeln!(
             doc,
-            "Evaluations until the best so far reaches the GA's median final training fitness ({target:.1}), median \
-             over the runs: {}.\n",
+            "Runs whose best so far reaches the GA's median final training fitness ({target:.1}) within the budget, \
+             and the evaluations they needed: {}.\n",
             reached.join(", ")
         )?;
     }

@@ -226,16 +226,7 @@ fn bad_input_gets_an_exit_code_and_one_line() {
     std::fs::write(&garbage, vec![0x42u8; 8192]).expect("write");
     fails(&run_cli(&["runs", "--db", s(&garbage)]), 4, "not a SQLite database");
     let foreign = dir.path().join("foreign.db");
-    block_on(async {
-        use sqlx::ConnectOptions;
-        let mut c = sqlx::sqlite::SqliteConnectOptions::new()
-            .filename(&foreign)
-            .create_if_missing(true)
-            .connect()
-            .await
-            .expect("create");
-        sqlx::query("CREATE TABLE invoices (id INTEGER)").execute(&mut c).await.expect("table");
-    });
+    edit(&foreign, "CREATE TABLE invoices (id INTEGER)");
     fails(&run_cli(&["runs", "--db", s(&foreign)]), 4, "not an evoadapt database");
     fails(&run_cli(&["evolve", "--db", s(&foreign)]), 4, "not an evoadapt database");
     fails(&run_cli(&["runs", "--coordinator", "http://127.0.0.1:9"]), 4, "cannot reach the coordinator");

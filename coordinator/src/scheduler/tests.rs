@@ -260,6 +260,13 @@ async fn completed_generations_advance_to_the_end_with_reuse_of_identical_genome
     assert_eq!(i64::from(simulated) + reused, stored);
 }
 
+/// The genomes (with lineage and fitness) and history of the first run of the database at `db`.
+async fn genomes_and_history(db: &Path) -> (Vec<crate::model::GenomeRecord>, Vec<crate::model::GenerationSummary>) {
+    let store = Store::open_read_only(db).await.expect("open");
+    let run = store.list_runs(None).await.expect("runs")[0].run_id;
+    (store.genomes_of_run(run).await.expect("genomes"), store.history(run).await.expect("history"))
+}
+
 #[tokio::test]
 async fn a_half_evaluated_generation_resumes_to_the_same_result() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -285,15 +292,11 @@ async fn a_half_evaluated_generation_resumes_to_the_same_result() {
     assert_eq!(rest.tasks.len(), 5, "only what was not stored is pending again");
     s.submit(&w, &rest.lease_id, &results(&rest)).await.expect("submit");
     drain(&s, &w).await;
-    let read = |db: &Path| {
-        let db = db.to_owned();
-        async move {
-            let store = Store::open_read_only(&db).await.expect("open");
-            let run = store.list_runs(None).await.expect("runs")[0].run_id;
-            (store.genomes_of_run(run).await.expect("genomes"), store.history(run).await.expect("history"))
-        }
-    };
-    assert_eq!(read(&resumed).await, read(&uninterrupted).await, "genomes, lineage, fitness and history identical");
+    assert_eq!(
+        genomes_and_history(&resumed).await,
+        genomes_and_history(&uninterrupted).await,
+        "genomes, lineage, fitness and history identical"
+    );
 }
 
 #[tokio::test]
@@ -308,14 +311,6 @@ async fn every_strategy_resumes_mid_run_to_the_same_result() {
         let campaign =
             CampaignSpec { strategy, ga: GaConfig { population: 6, generations: 4, ..GaConfig::default() }, ..spec() };
         let dir = tempfile::tempdir().expect("tempdir");
-        let read = |db: &Path| {
-            let db = db.to_owned();
-            async move {
-                let store = Store::open_read_only(&db).await.expect("open");
-                let run = store.list_runs(None).await.expect("runs")[0].run_id;
-                (store.genomes_of_run(run).await.expect("genomes"), store.history(run).await.expect("history"))
-            }
-        };
         let uninterrupted = dir.path().join("whole.db");
         {
             let s = scheduler(&uninterrupted, Duration::from_secs(30)).await;
@@ -339,11 +334,11 @@ async fn every_strategy_resumes_mid_run_to_the_same_result() {
         }
         let s = scheduler(&resumed, Duration::from_secs(30)).await;
         drain(&s, &worker(&s, 1).await).await;
-        let (genomes, history) = read(&resumed).await;
+        let (genomes, history) = genomes_and_history(&resumed).await;
         assert_eq!((genomes.len(), history.len()), (24, 4), "{strategy:?}");
         assert_eq!(
             (genomes, history),
-            read(&uninterrupted).await,
+            genomes_and_history(&uninterrupted).await,
             "{strategy:?}: the same genomes, lineage and history"
         );
     }
