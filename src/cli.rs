@@ -122,6 +122,11 @@ pub(crate) enum Command {
     ///
     /// Example: evoadapt best 1 --db evoadapt.db --limit 5
     Best(BestQuery),
+    /// The Pareto front of a run's genomes over stored metrics: what no other genome beats in every
+    /// objective at once (default: distance up, mean cross-track error down).
+    ///
+    /// Example: evoadapt front 1 --db evoadapt.db --objectives distance_m:max,mean_cross_track_m:min
+    Front(crate::front::FrontArgs),
     /// Upgrade a database file written by an older evoadapt to this release's schema, keeping a copy of
     /// it as it was (`FILE.pre-schema-N.db`).
     ///

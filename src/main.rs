@@ -14,6 +14,7 @@ mod dashboard;
 mod evolve;
 mod exit;
 mod export;
+mod front;
 mod migrate;
 mod output;
 mod plot;
@@ -77,6 +78,7 @@ async fn dispatch(command: Command) -> Result<()> {
     match command {
         Command::Evolve(args) => evolve::evolve(args).await,
         Command::Migrate(args) => migrate::migrate(args).await,
+        Command::Front(args) => front::front(args).await,
         Command::Coordinator(args) => serve::coordinator(args).await,
         Command::Worker(args) => serve::worker(args).await,
         Command::Submit(args) => remote::submit(args).await,

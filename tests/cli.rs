@@ -425,6 +425,52 @@ fn evolve_searches_with_the_strategy_asked_for() {
 }
 
 #[test]
+fn front_lists_the_genomes_no_other_beats_in_every_objective() {
+    let db = evolved();
+    let out = run_cli(&["front", "1", "--db", s(db), "--json"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let front: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let members = front.as_array().expect("members");
+    assert!(!members.is_empty());
+    let point = |g: &serde_json::Value| {
+        (
+            g["objectives"]["distance_m"].as_f64().expect("distance"),
+            g["objectives"]["mean_cross_track_m"].as_f64().expect("xte"),
+        )
+    };
+    let beats = |a: (f64, f64), b: (f64, f64)| a.0 >= b.0 && a.1 <= b.1 && (a.0 > b.0 || a.1 < b.1);
+    for a in members {
+        assert!(members.iter().all(|b| !beats(point(b), point(a))), "no member beats another: {a}");
+    }
+    // Every genome of the run that is not on it is beaten by a member.
+    let all = run_cli(&["export", "genomes", "1", "--db", s(db), "--format", "json"]);
+    let all: serde_json::Value = serde_json::from_slice(&all.stdout).expect("json");
+    for g in all.as_array().expect("genomes").iter().filter(|g| !g["mean_metrics"].is_null()) {
+        let p = (
+            g["mean_metrics"]["distance_m"].as_f64().expect("d"),
+            g["mean_metrics"]["mean_cross_track_m"].as_f64().expect("x"),
+        );
+        assert!(
+            members.iter().any(|m| point(m) == p || beats(point(m), p)),
+            "genome {} is on or behind the front",
+            g["genome_id"]
+        );
+    }
+    let table = run_cli(&["front", "1", "--db", s(db), "--generation", "2"]);
+    assert!(
+        stdout(&table).contains("on the front of distance_m (max), mean_cross_track_m (min)"),
+        "{}",
+        stdout(&table)
+    );
+    fails(
+        &run_cli(&["front", "1", "--db", s(db), "--objectives", "speed:max,fitness:max"]),
+        3,
+        "unknown metric \"speed\"",
+    );
+    fails(&run_cli(&["front", "1", "--db", s(db), "--objectives", "fitness"]), 3, "a direction");
+}
+
+#[test]
 fn version_names_the_schema_the_protocol_and_the_simulator() {
     let out = run_cli(&["--version"]);
     let text = stdout(&out);

@@ -9,6 +9,7 @@
 
 pub mod cmaes;
 pub mod de;
+pub mod pareto;
 
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use evoadapt_sim::{GENE_BOUNDS, Genome};
