@@ -122,7 +122,7 @@ pub fn next_generation(
             let constants = cmaes::Constants::new(population - ga_config.elites as usize);
             // The candidates are the members after the elite places; told minus the fitness (lower
             // better), as the genomes were evaluated (repaired into the box).
-            let candidates = &previous[(ga_config.elites as usize).min(previous.len())..];
+            let candidates = &previous[elites..];
             let points: Vec<[f64; cmaes::N]> = candidates.iter().map(|p| cmaes::point_of(&p.genome)).collect();
             let values: Vec<f64> = candidates.iter().map(|p| -p.fitness).collect();
             let mut state = state.as_ref().clone();
@@ -131,17 +131,11 @@ pub fn next_generation(
             offspring.extend(sampled(&mut state, &constants, config.seed, generation));
             Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
         }
-        (StrategyConfig::De { .. } | StrategyConfig::Jade { .. }, StrategyState::De(state)) => {
-            let variant = match config.strategy {
-                StrategyConfig::Jade { c, p } => de::Variant::Jade { c, p },
-                StrategyConfig::De { f, cr } => de::Variant::RandOneBin { f, cr },
-                _ => unreachable!("matched above"),
-            };
-            let mut state = state.as_ref().clone();
-            let trials = &previous[(ga_config.elites as usize).min(previous.len())..];
-            let mut offspring = best_so_far(previous, elites);
-            offspring.extend(state.tell_and_ask(variant, trials, config.seed, generation));
-            Asked { offspring, state: StrategyState::De(Box::new(state)) }
+        (StrategyConfig::De { f, cr }, StrategyState::De(state)) => {
+            differential(de::Variant::RandOneBin { f, cr }, state, config, generation, previous)
+        }
+        (StrategyConfig::Jade { c, p }, StrategyState::De(state)) => {
+            differential(de::Variant::Jade { c, p }, state, config, generation, previous)
         }
         (strategy, _) => {
             return Err(CoordinatorError::Corrupt(format!(
@@ -151,6 +145,22 @@ pub fn next_generation(
             )));
         }
     })
+}
+
+/// Differential evolution's next generation: the elites, then the trials of its population.
+fn differential(
+    variant: de::Variant,
+    state: &de::DeState,
+    config: &RunConfig,
+    generation: u32,
+    previous: &[Parent],
+) -> Asked {
+    let ga_config = &config.ga;
+    let elites = (ga_config.elites as usize).min(previous.len());
+    let mut state = state.clone();
+    let mut offspring = best_so_far(previous, elites);
+    offspring.extend(state.tell_and_ask(variant, &previous[elites..], config.seed, generation));
+    Asked { offspring, state: StrategyState::De(Box::new(state)) }
 }
 
 /// The `count` best of `previous`, copied unchanged (ranked as the GA ranks: fitness, then population
