@@ -14,10 +14,28 @@ fn free_port() -> String {
     listener.local_addr().expect("addr").to_string()
 }
 
-fn uninterrupted(dir: &std::path::Path) -> Snapshot {
+/// Beside [`SMALL_CAMPAIGN`], in the crash test: one run of each stateful search strategy, whose state
+/// (CMA-ES's distribution, JADE's population, archive and means) must survive every kill.
+const STRATEGY_CAMPAIGNS: [&str; 2] = [
+    "seeds = [3]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"cmaes\"\n",
+    "seeds = [4]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"jade\"\n",
+];
+
+/// Evaluations of the crash test's campaigns.
+const CRASH_EVALUATIONS: i64 = SMALL_EVALUATIONS + 2 * 8 * 2 * 4;
+
+/// The crash test's campaigns, in the order they are submitted.
+fn crash_campaigns() -> Vec<&'static str> {
+    std::iter::once(SMALL_CAMPAIGN).chain(STRATEGY_CAMPAIGNS).collect()
+}
+
+/// The database of `campaigns`, submitted in order, after an uninterrupted run of one coordinator.
+fn uninterrupted(dir: &std::path::Path, campaigns: &[&str]) -> Snapshot {
     let reference = start_coordinator(&dir.join("reference.db"), "127.0.0.1:0", &[]);
     let _worker = start_worker(&reference.url, 2, &[]);
-    submit(&reference.url, dir, SMALL_CAMPAIGN);
+    for campaign in campaigns {
+        submit(&reference.url, dir, campaign);
+    }
     wait_until(Duration::from_secs(90), "the reference campaign", || all_finished(&reference.db));
     snapshot(&reference.db)
 }
@@ -57,7 +75,7 @@ fn assert_settles_without_spinning(pid: u32, what: &str) {
 #[test]
 fn coordinator_killed_at_twenty_points_loses_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let reference = uninterrupted(dir.path());
+    let reference = uninterrupted(dir.path(), &crash_campaigns());
 
     let db = dir.path().join("crashes.db");
     let listen = free_port();
@@ -65,7 +83,9 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
     let url = coordinator.url.clone();
     // Small batches so that some work is acknowledged between kills.
     let _worker = start_worker(&url, 2, &["--batch-seconds", "0.02"]);
-    submit(&url, dir.path(), SMALL_CAMPAIGN);
+    for campaign in crash_campaigns() {
+        submit(&url, dir.path(), campaign);
+    }
     let mut rng = SimRng::new(20);
     let mut kills = 0;
     while kills < 20 && !all_finished(&db) {
@@ -80,8 +100,8 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
     wait_until(Duration::from_secs(120), "the campaign to finish after the kills", || all_finished(&db));
     assert_eq!(integrity(&db), "ok");
     let (stored, distinct, _) = evaluation_stats(&db);
-    assert_eq!((stored, distinct), (SMALL_EVALUATIONS, SMALL_EVALUATIONS), "nothing lost, nothing doubled");
-    assert_eq!(snapshot(&db), reference, "identical to the uninterrupted run");
+    assert_eq!((stored, distinct), (CRASH_EVALUATIONS, CRASH_EVALUATIONS), "nothing lost, nothing doubled");
+    assert_eq!(snapshot(&db), reference, "identical to the uninterrupted run, for every strategy");
 }
 
 #[test]
@@ -388,7 +408,7 @@ fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> 
 #[test]
 fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let honest = uninterrupted(dir.path());
+    let honest = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
     let coordinator = start_coordinator(&dir.path().join("hostile.db"), "127.0.0.1:0", &[]);
     let campaign = submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     let watched = watched_counts(coordinator.url.clone(), campaign);
@@ -497,7 +517,7 @@ fn failing_worker(
 #[test]
 fn tasks_that_fail_on_one_worker_are_done_by_another_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let honest = uninterrupted(dir.path());
+    let honest = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
     let coordinator = start_coordinator(&dir.path().join("failing.db"), "127.0.0.1:0", &[]);
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let broken = failing_worker(coordinator.url.clone(), false, stop.clone());
