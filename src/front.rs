@@ -92,7 +92,7 @@ pub(crate) async fn front(args: FrontArgs) -> Result<()> {
         .iter()
         .map(|g| values(g).iter().zip(&objectives).map(|(v, o)| if o.maximise { -v } else { *v }).collect())
         .collect();
-    let first = pareto::fronts(&points).into_iter().next().unwrap_or_default();
+    let first = pareto::first_front(&points);
     let crowding = pareto::crowding_distances(&first.iter().map(|&i| points[i].as_slice()).collect::<Vec<_>>());
     let mut members: Vec<(usize, f64)> = first.into_iter().zip(crowding).collect();
     // Along the first objective, best first.

@@ -64,6 +64,22 @@ pub fn fronts(points: &[Vec<f64>]) -> Vec<Vec<usize>> {
     fronts
 }
 
+/// The first front alone, in index order: each point against the front of the points before it, so the
+/// cost grows with the number of points times the size of the front rather than with its square (what
+/// `evoadapt front` needs for a run of many genomes; NSGA-II needs every front, [`fronts`]).
+pub fn first_front(points: &[Vec<f64>]) -> Vec<usize> {
+    let mut front: Vec<usize> = Vec::new();
+    for (i, point) in points.iter().enumerate() {
+        if front.iter().any(|&j| dominates(&points[j], point)) {
+            continue;
+        }
+        front.retain(|&j| !dominates(point, &points[j]));
+        front.push(i);
+    }
+    front.sort_unstable();
+    front
+}
+
 /// The crowding distance of each point of one front (`front[i]` its objective values).
 pub fn crowding_distances(front: &[&[f64]]) -> Vec<f64> {
     let n = front.len();
@@ -112,6 +128,9 @@ mod tests {
         for (c, case) in golden.cases.iter().enumerate() {
             let ours = fronts(&case.points);
             assert_eq!(ours, case.fronts, "case {c}: fronts, in pymoo's order");
+            let mut first = case.fronts[0].clone();
+            first.sort_unstable();
+            assert_eq!(first_front(&case.points), first, "case {c}: the first front alone");
             for (r, front) in ours.iter().enumerate() {
                 for &i in front {
                     assert_eq!(case.rank[i], r, "case {c}: point {i}");
