@@ -170,6 +170,10 @@ pub(crate) struct CampaignArgs {
     /// A campaign name.
     #[arg(long)]
     pub(crate) name: Option<String>,
+    /// Draw new noise seeds every generation, so that what survives is scored again on noise it was not
+    /// chosen on (noise handling by resampling; default: the same K seeds all run long).
+    #[arg(long)]
+    pub(crate) new_noise_every_generation: bool,
     /// How each run searches, with the strategy's default parameters (a campaign file's `[strategy]`
     /// sets them) [default: ga].
     #[arg(long, value_enum)]
@@ -248,6 +252,9 @@ impl CampaignArgs {
         }
         if let Some(name) = &self.name {
             spec.name = name.clone();
+        }
+        if self.new_noise_every_generation {
+            spec.noise_regime = evoadapt_coordinator::campaign::NoiseRegime::PerGeneration;
         }
         if let Some(strategy) = self.strategy {
             let name = match strategy {

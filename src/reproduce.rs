@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 use clap::Args;
+use evoadapt_coordinator::campaign::NoiseRegime;
 use evoadapt_coordinator::model::GenomeRecord;
 use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
 use evoadapt_sim::rng::{SimRng, derive_seed};
@@ -918,11 +919,30 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     Ok(doc)
 }
 
-/// The strategies "How to search" compares, each with the population it runs at (0: the paper's) and the
-/// least it can run with: CMA-ES at purecma's default λ = 10 for nine genes plus the elite, differential
-/// evolution at NP = 25 plus the elite.
-const SEARCHES: [(&str, u32, u32); 5] =
-    [("ga", 0, 2), ("random", 0, 2), ("cmaes", 11, 3), ("de", 26, 5), ("jade", 26, 5)];
+/// One search "How to search" compares.
+struct Search {
+    /// The row's label.
+    label: &'static str,
+    /// The strategy.
+    strategy: &'static str,
+    /// The population it runs at (0: the paper's): CMA-ES at purecma's default λ = 10 for nine genes plus
+    /// the elite, differential evolution at NP = 25 plus the elite.
+    population: u32,
+    /// The least population it can run with.
+    least: u32,
+    /// Whether every generation draws new noise seeds.
+    new_noise: bool,
+}
+
+const SEARCHES: [Search; 7] = [
+    Search { label: "ga", strategy: "ga", population: 0, least: 2, new_noise: false },
+    Search { label: "random", strategy: "random", population: 0, least: 2, new_noise: false },
+    Search { label: "cmaes", strategy: "cmaes", population: 11, least: 3, new_noise: false },
+    Search { label: "de", strategy: "de", population: 26, least: 5, new_noise: false },
+    Search { label: "jade", strategy: "jade", population: 26, least: 5, new_noise: false },
+    Search { label: "ga, new noise every generation", strategy: "ga", population: 0, least: 2, new_noise: true },
+    Search { label: "de, new noise every generation", strategy: "de", population: 26, least: 5, new_noise: true },
+];
 
 /// Noise seeds per run on which each reported adapter is scored afresh.
 const FRESH_NOISE_SEEDS: u64 = 20;
@@ -983,27 +1003,25 @@ async fn how_to_search(
     let budget = args.population * args.generations;
     let seeds: Vec<u64> = (1..=args.search_seeds).collect();
     let mut searched = Vec::new();
-    for (name, preferred, least) in SEARCHES {
-        let population = if preferred == 0 { args.population } else { preferred.min(args.population.max(least)) };
+    for (i, search) in SEARCHES.iter().enumerate() {
+        let population = match search.population {
+            0 => args.population,
+            preferred => preferred.min(args.population.max(search.least)),
+        };
         let generations = (budget / population).max(1);
         let spec = CampaignSpec {
-            name: format!("search: {name}"),
+            name: format!("search: {}", search.label),
             seeds: seeds.clone(),
             ga: GaConfig { population, generations, ..GaConfig::default() },
-            strategy: evoadapt_coordinator::StrategyConfig::named(name)?,
+            strategy: evoadapt_coordinator::StrategyConfig::named(search.strategy)?,
+            noise_regime: if search.new_noise { NoiseRegime::PerGeneration } else { NoiseRegime::Fixed },
             ..CampaignSpec::default()
         };
-        let (store, campaign) = crate::evolve::run_embedded(
-            &work.join(format!("search-{name}.db")),
-            Some(&spec),
-            args.threads,
-            false,
-            None,
-        )
-        .await?;
+        let db = work.join(format!("search-{i}-{}.db", search.strategy));
+        let (store, campaign) = crate::evolve::run_embedded(&db, Some(&spec), args.threads, false, None).await?;
         let (stored, reused) = store.campaign_evaluation_counts(campaign).await?;
         let mut result = Searched {
-            name,
+            name: search.label,
             population,
             generations,
             curves: Vec::new(),
@@ -1046,7 +1064,9 @@ async fn how_to_search(
          default scenario with K = 2 noise seeds per genome and the reported adapter chosen on validation, as \
          `evolve` runs a campaign.*\n\nThe paper's GA against uniform random search, CMA-ES (λ = population − 1) \
          and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
-         as an elite. Best training fitness so far: median (first–third quartile) over the runs. \"Fresh \
+         as an elite; the last two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
+         draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
+         its training fitness is that of its own generation's seeds. Best training fitness so far: median (first–third quartile) over the runs. \"Fresh \
          noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
          validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
         seeds.len(),

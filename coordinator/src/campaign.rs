@@ -24,6 +24,29 @@ pub enum PathRegime {
     PerGeneration,
 }
 
+/// Which noise seeds a run's scenarios carry.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum NoiseRegime {
+    /// Scenario k of every generation has the noise seed `derive_indexed_seed(run seed, "noise", k)`: the
+    /// paper's setup, where a genome's fitness is its score on the same K seeds all run long, and a copy
+    /// of a genome reuses its parent's results.
+    #[default]
+    Fixed,
+    /// Every generation draws K new noise seeds (`derive_indexed_seed(run seed, "generation-noise",
+    /// generation << 32 | k)`): noise handling by resampling. A genome that survives into the next
+    /// generation (an elite, a copy) is scored again on the new seeds, so what selection keeps is what is
+    /// good on noise it has not been chosen on, at the cost of simulating those copies again.
+    PerGeneration,
+}
+
+impl NoiseRegime {
+    /// Whether it is the default (which stored configurations leave out).
+    pub fn is_fixed(&self) -> bool {
+        matches!(self, NoiseRegime::Fixed)
+    }
+}
+
 /// Parent selection.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -219,6 +242,9 @@ pub struct CampaignSpec {
     pub fitness_aggregate: FitnessAggregate,
     /// Path regime.
     pub path_regime: PathRegime,
+    /// Noise regime: the same K noise seeds all run long (default), or new ones every generation.
+    #[serde(skip_serializing_if = "NoiseRegime::is_fixed")]
+    pub noise_regime: NoiseRegime,
     /// Known adapters that take the first places of every run's generation 0 (the rest is random), e.g. the
     /// best of an earlier campaign.
     pub initial_genomes: Vec<Genome>,
@@ -461,6 +487,7 @@ impl Default for CampaignSpec {
             scenarios_per_genome: DEFAULT_SCENARIOS_PER_GENOME,
             fitness_aggregate: FitnessAggregate::Mean,
             path_regime: PathRegime::Fixed,
+            noise_regime: NoiseRegime::Fixed,
             initial_genomes: Vec::new(),
             verification: VerificationPolicy::default(),
             max_task_failures: DEFAULT_MAX_TASK_FAILURES,
@@ -510,6 +537,9 @@ pub struct RunConfig {
     pub fitness_aggregate: FitnessAggregate,
     /// Path regime.
     pub path_regime: PathRegime,
+    /// Noise regime (runs stored before there was one, and fixed ones, leave it out).
+    #[serde(default, skip_serializing_if = "NoiseRegime::is_fixed")]
+    pub noise_regime: NoiseRegime,
     /// Adapters placed first in generation 0.
     #[serde(default)]
     pub initial_genomes: Vec<Genome>,
@@ -703,6 +733,7 @@ impl CampaignSpec {
                         scenarios_per_genome: self.scenarios_per_genome,
                         fitness_aggregate: self.fitness_aggregate,
                         path_regime: self.path_regime,
+                        noise_regime: self.noise_regime,
                         initial_genomes: self.initial_genomes.clone(),
                         verification: self.verification,
                         max_task_failures: self.max_task_failures,
@@ -750,7 +781,13 @@ impl RunConfig {
             PathRegime::PerRun => Some(derive_seed(self.seed, "run-path")),
             PathRegime::PerGeneration => Some(derive_indexed_seed(self.seed, "generation-path", u64::from(generation))),
         };
-        self.scenario_with(k, derive_indexed_seed(self.seed, "noise", u64::from(k)), path_seed)
+        let noise_seed = match self.noise_regime {
+            NoiseRegime::Fixed => derive_indexed_seed(self.seed, "noise", u64::from(k)),
+            NoiseRegime::PerGeneration => {
+                derive_indexed_seed(self.seed, "generation-noise", (u64::from(generation) << 32) | u64::from(k))
+            }
+        };
+        self.scenario_with(k, noise_seed, path_seed)
     }
 
     /// Validation scenario `j` (see [`ValidationPolicy`]): never one the GA trains on.
@@ -832,6 +869,21 @@ mod tests {
             "{message}"
         );
         CampaignSpec::default().expand().expect("the paper's campaign is far inside every bound");
+    }
+
+    #[test]
+    fn new_noise_every_generation_changes_the_seeds_between_generations_only() {
+        let spec = CampaignSpec::from_toml("noise_regime = \"per_generation\"\n").expect("toml");
+        assert_eq!(spec.noise_regime, NoiseRegime::PerGeneration);
+        let resampled = spec.expand().expect("runs").remove(0);
+        let fixed = CampaignSpec::default().expand().expect("runs").remove(0);
+        assert_eq!(fixed.scenario(0, 1), fixed.scenario(7, 1), "fixed: the same seed every generation");
+        assert_ne!(resampled.scenario(0, 1).noise_seed, resampled.scenario(1, 1).noise_seed);
+        assert_ne!(resampled.scenario(3, 0).noise_seed, resampled.scenario(3, 1).noise_seed);
+        assert_eq!(resampled.scenario(3, 1), resampled.scenario(3, 1));
+        let validation: Vec<u64> = (0..8).map(|j| resampled.validation_scenario(j).noise_seed).collect();
+        assert!((0..30).all(|g| (0..2).all(|k| !validation.contains(&resampled.scenario(g, k).noise_seed))));
+        assert!(!serde_json::to_string(&fixed).expect("json").contains("noise_regime"), "left out when fixed");
     }
 
     #[test]

@@ -9,8 +9,8 @@ use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{
-    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, PathRegime, Selection, StrategyConfig,
-    ValidationPolicy, VerificationPolicy,
+    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, NoiseRegime, PathRegime, Selection,
+    StrategyConfig, ValidationPolicy, VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{
@@ -183,6 +183,16 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 pb::FitnessAggregate::Unspecified => None,
             },
         )?,
+        noise_regime: enum_field(
+            s.noise_regime,
+            "spec.noise_regime",
+            NoiseRegime::Fixed,
+            |v: pb::NoiseRegime| match v {
+                pb::NoiseRegime::Fixed => Some(NoiseRegime::Fixed),
+                pb::NoiseRegime::PerGeneration => Some(NoiseRegime::PerGeneration),
+                pb::NoiseRegime::Unspecified => None,
+            },
+        )?,
         path_regime: enum_field(s.path_regime, "spec.path_regime", PathRegime::Fixed, |v: pb::PathRegime| match v {
             pb::PathRegime::Fixed => Some(PathRegime::Fixed),
             pb::PathRegime::PerRun => Some(PathRegime::PerRun),
@@ -224,6 +234,10 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             mutation_sigma_fraction: Some(g.mutation_sigma_fraction),
         }),
         scenarios_per_genome: Some(spec.scenarios_per_genome),
+        noise_regime: match spec.noise_regime {
+            NoiseRegime::Fixed => pb::NoiseRegime::Fixed,
+            NoiseRegime::PerGeneration => pb::NoiseRegime::PerGeneration,
+        } as i32,
         path_regime: match spec.path_regime {
             PathRegime::Fixed => pb::PathRegime::Fixed,
             PathRegime::PerRun => pb::PathRegime::PerRun,

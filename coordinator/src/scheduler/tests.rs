@@ -268,6 +268,22 @@ async fn genomes_and_history(db: &Path) -> (Vec<crate::model::GenomeRecord>, Vec
 }
 
 #[tokio::test]
+async fn with_new_noise_every_generation_survivors_are_simulated_again_not_reused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let campaign = CampaignSpec { noise_regime: crate::campaign::NoiseRegime::PerGeneration, ..spec() };
+    let (campaign_id, runs) = s.create_campaign(&campaign).await.expect("create");
+    let simulated = drain(&s, &worker(&s, 1).await).await;
+    let (stored, reused) = s.store().campaign_evaluation_counts(campaign_id).await.expect("counts");
+    assert_eq!((stored, reused, i64::from(simulated)), (3 * 4 * 2, 0, 3 * 4 * 2), "nothing is reused");
+    let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
+    let elite = genomes.iter().find(|g| g.generation == 1 && g.operator == "elite").expect("an elite");
+    let parent = genomes.iter().find(|g| Some(&g.genome_id) == elite.parent_ids.first()).expect("its parent");
+    assert_eq!(elite.genes, parent.genes);
+    assert_ne!(elite.fitness, parent.fitness, "the same genes scored on other noise");
+}
+
+#[tokio::test]
 async fn a_half_evaluated_generation_resumes_to_the_same_result() {
     let dir = tempfile::tempdir().expect("tempdir");
     let uninterrupted = dir.path().join("whole.db");

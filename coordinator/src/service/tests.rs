@@ -160,6 +160,7 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 // Arbitrary, out-of-range values included: the handler refuses them, it never panics.
                 validation: Some(pb::ValidationPolicy { scenarios: Some(k * 40), candidates: Some(k) }),
                 mix_variants: k % 2 == 1,
+                noise_regime: path_regime,
                 // Every kind, unknown ones and out-of-range step sizes included.
                 strategy: Some(pb::Strategy {
                     kind: path_regime,
