@@ -966,6 +966,8 @@ fn mean_and_se(values: &[f64]) -> (f64, f64) {
 /// One strategy's runs in "How to search".
 struct Searched {
     name: &'static str,
+    /// Whether its generations drew new noise seeds.
+    new_noise: bool,
     population: u32,
     generations: u32,
     /// Per run: best-so-far training fitness after each generation, with the evaluations spent by then.
@@ -1022,6 +1024,7 @@ async fn how_to_search(
         let (stored, reused) = store.campaign_evaluation_counts(campaign).await?;
         let mut result = Searched {
             name: search.label,
+            new_noise: search.new_noise,
             population,
             generations,
             curves: Vec::new(),
@@ -1066,7 +1069,9 @@ async fn how_to_search(
          and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
          as an elite; the last two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
          draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
-         its training fitness is that of its own generation's seeds. Best training fitness so far: median (first–third quartile) over the runs. \"Fresh \
+         its training fitness is that of its own generation's seeds (their best-so-far columns are therefore \
+         maxima over many more noise draws and do not compare with the other rows; fresh noise does). Best \
+         training fitness so far: median (first–third quartile) over the runs. \"Fresh \
          noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
          validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
         seeds.len(),
@@ -1108,7 +1113,9 @@ async fn how_to_search(
         let (fresh, se) = mean_and_se(&s.fresh);
         let spread = 2.0 * (se * se + random_se * random_se).sqrt();
         let training = quantile(&s.at(budget), 0.5);
-        let training_verdict = if training > quantile(&random_final, 0.75) {
+        let training_verdict = if s.new_noise {
+            "training not comparable (other noise every generation)"
+        } else if training > quantile(&random_final, 0.75) {
             "above random search's third quartile in training"
         } else if training < quantile(&random_final, 0.25) {
             "below random search's first quartile in training"
@@ -1132,6 +1139,7 @@ async fn how_to_search(
         let target = quantile(&ga.at(budget), 0.5);
         let reached: Vec<String> = searched
             .iter()
+            .filter(|s| !s.new_noise)
             .map(|s| {
                 let mut needed: Vec<f64> =
                     s.curves.iter().filter_map(|c| c.iter().find(|p| p.1 >= target).map(|p| f64::from(p.0))).collect();
