@@ -78,13 +78,18 @@ pub struct Offspring {
     pub parents: Vec<GenomeId>,
 }
 
+/// Genes drawn uniformly inside Table I's bounds, in canonical order (not yet repaired).
+pub fn uniform_genes(rng: &mut SimRng) -> [f64; 9] {
+    std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1))
+}
+
 /// Generation 0: the `seeded` genomes first, the rest uniform inside the bounds, repaired.
 pub fn initial_population(config: &GaConfig, run_seed: u64, seeded: &[Genome]) -> Vec<Offspring> {
     let mut rng = SimRng::new(derive_indexed_seed(run_seed, "ga", 0));
     (0..config.population as usize)
         .map(|slot| {
             // Draw for every slot, seeded or not, so seeding changes nothing about the random individuals.
-            let genes = std::array::from_fn(|i| rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1));
+            let genes = uniform_genes(&mut rng);
             match seeded.get(slot) {
                 Some(genome) => Offspring { genome: genome.repaired(), operator: Operator::Seeded, parents: vec![] },
                 None => Offspring {

@@ -8,7 +8,7 @@ use evoadapt_sim::Metrics;
 
 use crate::error::Result;
 use crate::ga::{Offspring, Parent};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId, VERIFIER};
+use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId};
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
@@ -332,11 +332,7 @@ fn reuse_known(finished: &RunState, just_verified: &KeySet, next: &GenerationRow
     for key in finished.keys() {
         let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
-        let origin = match finished.producers.get(&key).map(String::as_str) {
-            Some(REUSED) => finished.origins.get(&key).map(String::as_str),
-            Some(VERIFIER) | None => None,
-            Some(worker) => Some(worker),
-        };
+        let origin = finished.producer_of(&key);
         let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert(Known {
             metrics: *metrics,
             verified: false,

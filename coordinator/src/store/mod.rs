@@ -100,7 +100,8 @@ impl Store {
         let upgrade = if existed { back_up_before_migrating(&mut conn, path).await? } else { None };
         migrate(&mut conn).await?;
         check_shape(&mut conn, path).await?;
-        let store = Self::open_read_only(path).await?;
+        // The schema was just checked on the write connection: the readers need not check it again.
+        let store = Self::connect_read_only(path).await?;
         Ok((store, WriteConnection { conn, path: path.display().to_string(), _lock: lock }, upgrade))
     }
 
@@ -112,19 +113,8 @@ impl Store {
         if path.is_dir() {
             return Err(database_error(path, "a directory, not a database file"));
         }
-        let pool = match Self::read_only_pool(path, false).await {
-            Ok(pool) => pool,
-            // SQLite reads a WAL database through its `-shm` index, which it must be able to create
-            // beside the file: on a read-only medium (or in a directory this user may not write) that
-            // fails. Nobody can be writing such a file either, so it is read as immutable, without the
-            // index. A failure there is reported as the first one.
-            Err(first) if unwritable_directory(path) => {
-                Self::read_only_pool(path, true).await.map_err(|_| opening_error(path, first))?
-            }
-            Err(e) => return Err(opening_error(path, e)),
-        };
-        let mut conn = pool.acquire().await.map_err(|e| opening_error(path, e))?;
-        check_foreign(&mut conn, path, false).await?;
+        let store = Self::connect_read_only(path).await?;
+        let mut conn = store.pool.acquire().await.map_err(|e| opening_error(path, e))?;
         match schema_state(&mut conn).await? {
             SchemaState::Current => check_shape(&mut conn, path).await?,
             SchemaState::Older { schema } => {
@@ -140,6 +130,25 @@ impl Store {
             }
             SchemaState::Newer { schema } => return Err(database_error(path, newer_schema(schema))),
         }
+        drop(conn);
+        Ok(store)
+    }
+
+    /// The read-only pool of an existing file that is SQLite and holds evoadapt's tables.
+    async fn connect_read_only(path: &Path) -> Result<Store> {
+        let pool = match Self::read_only_pool(path, false).await {
+            Ok(pool) => pool,
+            // SQLite reads a WAL database through its `-shm` index, which it must be able to create
+            // beside the file: on a read-only medium (or in a directory this user may not write) that
+            // fails. Nobody can be writing such a file either, so it is read as immutable, without the
+            // index. A failure there is reported as the first one.
+            Err(first) if unwritable_directory(path) => {
+                Self::read_only_pool(path, true).await.map_err(|_| opening_error(path, first))?
+            }
+            Err(e) => return Err(opening_error(path, e)),
+        };
+        let mut conn = pool.acquire().await.map_err(|e| opening_error(path, e))?;
+        check_foreign(&mut conn, path, false).await?;
         drop(conn);
         Ok(Store { pool })
     }

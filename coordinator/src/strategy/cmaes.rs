@@ -8,7 +8,7 @@
 //!
 //! It searches the unit cube: gene i is `lo_i + u_i · (hi_i − lo_i)` of its box, so one σ means the same
 //! share of every gene's range. A sample outside the cube is repaired (clipped, and the look-ahead bounds
-//! ordered, by [`Genome::repaired`]), and the update learns from the repaired point — what was evaluated
+//! ordered, by [`super::genome_of`]), and the update learns from the repaired point — what was evaluated
 //! is what the distribution is told, as Hansen recommends for repair (tutorial, appendix B.3) — instead of
 //! pycma's smooth boundary transformation.
 //!
@@ -16,12 +16,10 @@
 //! and the state, serialisable, is stored with each generation it sampled.
 
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
-use evoadapt_sim::{GENE_BOUNDS, Genome};
 use nalgebra::{SMatrix, SVector};
 use serde::{Deserialize, Serialize};
 
-/// The dimension: the nine genes.
-pub const N: usize = 9;
+use super::N;
 
 type Vector = SVector<f64, N>;
 type Matrix = SMatrix<f64, N, N>;
@@ -219,18 +217,6 @@ impl CmaState {
     }
 }
 
-/// A point of the unit cube as a genome (repaired into its box).
-pub fn genome_of(u: &[f64; N]) -> Genome {
-    Genome::from_array(std::array::from_fn(|i| GENE_BOUNDS[i].0 + u[i] * (GENE_BOUNDS[i].1 - GENE_BOUNDS[i].0)))
-        .repaired()
-}
-
-/// A genome's point in the unit cube.
-pub fn point_of(genome: &Genome) -> [f64; N] {
-    let genes = genome.to_array();
-    std::array::from_fn(|i| (genes[i] - GENE_BOUNDS[i].0) / (GENE_BOUNDS[i].1 - GENE_BOUNDS[i].0))
-}
-
 /// The generator of generation `generation`'s normal deviates.
 pub fn rng(seed: u64, generation: u32) -> SimRng {
     SimRng::new(derive_indexed_seed(seed, "cmaes", u64::from(generation)))
@@ -339,17 +325,5 @@ mod tests {
         assert!((var2 - 0.04).abs() < 0.002, "σ² = 0.04: {var2}");
         let again = state.clone().ask(&constants, &mut SimRng::new(9));
         assert_eq!(again, state.clone().ask(&constants, &mut SimRng::new(9)), "the same deviates, the same samples");
-    }
-
-    #[test]
-    fn a_genome_and_its_point_correspond_inside_the_box() {
-        let u = [0.25, 0.5, 0.75, 0.1, 0.4, 0.2, 0.9, 0.3, 0.6];
-        let genome = genome_of(&u);
-        let back = point_of(&genome);
-        assert!(genome.validate().is_ok());
-        assert!(genome_of(&[2.0; N]).validate().is_ok(), "outside the cube is repaired");
-        for (a, b) in u.iter().zip(back) {
-            assert!((a - b).abs() < 1e-12, "{a} {b}");
-        }
     }
 }

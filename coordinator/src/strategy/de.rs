@@ -22,7 +22,7 @@
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use serde::{Deserialize, Serialize};
 
-use super::cmaes::{N, genome_of, point_of};
+use super::{N, genome_of, point_of};
 use crate::ga::{Offspring, Operator, Parent};
 use crate::model::GenomeId;
 
@@ -97,7 +97,7 @@ impl DeState {
                 let target = &self.population[i];
                 let (f, cr) = match variant {
                     Variant::RandOneBin { f, cr } => (f, cr),
-                    Variant::Jade { .. } => (cauchy_f(self.mean_f, &mut rng), rng_normal_cr(self.mean_cr, &mut rng)),
+                    Variant::Jade { .. } => (cauchy_f(self.mean_f, &mut rng), normal_cr(self.mean_cr, &mut rng)),
                 };
                 let (mutant, base): ([f64; N], GenomeId) = match variant {
                     Variant::RandOneBin { .. } => {
@@ -208,7 +208,7 @@ fn cauchy_f(mean: f64, rng: &mut SimRng) -> f64 {
 }
 
 /// JADE's CR_i: N(μ_CR, 0.1) clipped to [0, 1].
-fn rng_normal_cr(mean: f64, rng: &mut SimRng) -> f64 {
+fn normal_cr(mean: f64, rng: &mut SimRng) -> f64 {
     (mean + 0.1 * rng.normal()).clamp(0.0, 1.0)
 }
 
@@ -268,7 +268,7 @@ mod tests {
         for _ in 0..2000 {
             let f = cauchy_f(0.5, &mut rng);
             assert!(f > 0.0 && f <= 1.0);
-            let cr = rng_normal_cr(0.95, &mut rng);
+            let cr = normal_cr(0.95, &mut rng);
             assert!((0.0..=1.0).contains(&cr));
         }
     }

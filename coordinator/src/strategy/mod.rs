@@ -15,6 +15,23 @@ use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use evoadapt_sim::{GENE_BOUNDS, Genome};
 use serde::{Deserialize, Serialize};
 
+/// The dimension the continuous strategies search: the nine genes.
+pub const N: usize = 9;
+
+/// A point of the unit cube the continuous strategies (CMA-ES, DE) search, as a genome: gene i is
+/// `lo_i + u_i · (hi_i − lo_i)` of its box, so one step means the same share of every gene's range;
+/// repaired into the box (a point outside the cube is clipped, the look-ahead bounds ordered).
+pub fn genome_of(u: &[f64; N]) -> Genome {
+    Genome::from_array(std::array::from_fn(|i| GENE_BOUNDS[i].0 + u[i] * (GENE_BOUNDS[i].1 - GENE_BOUNDS[i].0)))
+        .repaired()
+}
+
+/// A genome's point in the unit cube.
+pub fn point_of(genome: &Genome) -> [f64; N] {
+    let genes = genome.to_array();
+    std::array::from_fn(|i| (genes[i] - GENE_BOUNDS[i].0) / (GENE_BOUNDS[i].1 - GENE_BOUNDS[i].0))
+}
+
 use crate::campaign::{RunConfig, StrategyConfig};
 use crate::error::{CoordinatorError, Result};
 use crate::ga::{self, Offspring, Operator, Parent};
@@ -79,7 +96,7 @@ pub fn first_generation(config: &RunConfig) -> Asked {
             // The elite places of generation 0 hold the initial genomes, or uniform draws (the GA's).
             let mut offspring = ga::initial_population(ga_config, config.seed, &config.initial_genomes);
             offspring.truncate(elites);
-            let mut state = cmaes::CmaState::new([0.5; cmaes::N], sigma0);
+            let mut state = cmaes::CmaState::new([0.5; N], sigma0);
             let constants = cmaes::Constants::new(ga_config.population as usize - elites);
             offspring.extend(sampled(&mut state, &constants, config.seed, 0));
             Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
@@ -106,15 +123,10 @@ pub fn next_generation(
         (StrategyConfig::Random {}, _) => {
             let mut offspring = best_so_far(previous, elites);
             let mut rng = SimRng::new(derive_indexed_seed(config.seed, "random", u64::from(generation)));
-            offspring.extend((elites..population).map(|_| {
-                Offspring {
-                    genome: Genome::from_array(std::array::from_fn(|i| {
-                        rng.uniform_in(GENE_BOUNDS[i].0, GENE_BOUNDS[i].1)
-                    }))
-                    .repaired(),
-                    operator: Operator::Random,
-                    parents: Vec::new(),
-                }
+            offspring.extend((elites..population).map(|_| Offspring {
+                genome: Genome::from_array(ga::uniform_genes(&mut rng)).repaired(),
+                operator: Operator::Random,
+                parents: Vec::new(),
             }));
             Asked { offspring, state: StrategyState::Stateless }
         }
@@ -123,7 +135,7 @@ pub fn next_generation(
             // The candidates are the members after the elite places; told minus the fitness (lower
             // better), as the genomes were evaluated (repaired into the box).
             let candidates = &previous[elites..];
-            let points: Vec<[f64; cmaes::N]> = candidates.iter().map(|p| cmaes::point_of(&p.genome)).collect();
+            let points: Vec<[f64; N]> = candidates.iter().map(|p| point_of(&p.genome)).collect();
             let values: Vec<f64> = candidates.iter().map(|p| -p.fitness).collect();
             let mut state = state.as_ref().clone();
             state.tell(&constants, &points, &values);
@@ -182,11 +194,7 @@ fn sampled(
     generation: u32,
 ) -> impl Iterator<Item = Offspring> + use<> {
     let points = state.ask(constants, &mut cmaes::rng(seed, generation));
-    points.into_iter().map(|u| Offspring {
-        genome: cmaes::genome_of(&u),
-        operator: Operator::Sampled,
-        parents: Vec::new(),
-    })
+    points.into_iter().map(|u| Offspring { genome: genome_of(&u), operator: Operator::Sampled, parents: Vec::new() })
 }
 
 #[cfg(test)]
@@ -210,9 +218,21 @@ mod tests {
             .map(|(i, o)| Parent {
                 id: GenomeId::new(crate::model::RunId(1), generation, i as u32),
                 genome: o.genome,
-                fitness: 10.0 - cmaes::point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
+                fitness: 10.0 - point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
             })
             .collect()
+    }
+
+    #[test]
+    fn a_genome_and_its_point_correspond_inside_the_box() {
+        let u = [0.25, 0.5, 0.75, 0.1, 0.4, 0.2, 0.9, 0.3, 0.6];
+        let genome = genome_of(&u);
+        let back = point_of(&genome);
+        assert!(genome.validate().is_ok());
+        assert!(genome_of(&[2.0; N]).validate().is_ok(), "outside the cube is repaired");
+        for (a, b) in u.iter().zip(back) {
+            assert!((a - b).abs() < 1e-12, "{a} {b}");
+        }
     }
 
     #[test]
