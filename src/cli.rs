@@ -8,7 +8,7 @@ use std::time::Duration;
 
 use anyhow::Result;
 use clap::{Args, Parser, Subcommand};
-use evoadapt_coordinator::campaign::FitnessAggregate;
+use evoadapt_coordinator::campaign::{FitnessAggregate, Objectives};
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, CoordinatorError, StrategyConfig};
 use evoadapt_proto::auth::Token;
 use evoadapt_proto::tls::{ClientTls, ServerTls};
@@ -178,6 +178,19 @@ pub(crate) struct CampaignArgs {
     /// sets them) [default: ga].
     #[arg(long, value_enum)]
     pub(crate) strategy: Option<StrategyArg>,
+    /// NSGA-II's objectives, comma separated, each a stored metric and its direction (fitness,
+    /// distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s; :max or :min) [default:
+    /// distance_m:max,mean_cross_track_m:min].
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) objectives: Option<Vec<String>>,
+}
+
+/// `--objectives` items, parsed.
+pub(crate) fn objectives_arg(texts: &[String]) -> Result<Objectives, CoordinatorError> {
+    Objectives::parse(texts).map_err(|e| match e {
+        CoordinatorError::InvalidConfig(m) => CoordinatorError::InvalidConfig(format!("--objectives: {m}")),
+        other => other,
+    })
 }
 
 /// `--strategy` values.
@@ -193,6 +206,8 @@ pub(crate) enum StrategyArg {
     De,
     /// JADE: adaptive differential evolution (current-to-pbest/1 with archive).
     Jade,
+    /// NSGA-II: the trade-off between `--objectives` instead of one fitness.
+    Nsga2,
 }
 
 /// `--fitness-aggregate` values.
@@ -263,11 +278,22 @@ impl CampaignArgs {
                 StrategyArg::Cmaes => "cmaes",
                 StrategyArg::De => "de",
                 StrategyArg::Jade => "jade",
+                StrategyArg::Nsga2 => "nsga2",
             };
             // The file's parameters stay when it names the same strategy.
             if spec.strategy.name() != name {
                 spec.strategy = StrategyConfig::named(name)?;
             }
+        }
+        if let Some(texts) = &self.objectives {
+            let StrategyConfig::Nsga2 { objectives, .. } = &mut spec.strategy else {
+                return Err(CliError::bad_input(format!(
+                    "--objectives: only NSGA-II has objectives (add --strategy nsga2); this campaign searches with {}",
+                    spec.strategy.name()
+                ))
+                .into());
+            };
+            *objectives = objectives_arg(texts)?;
         }
         spec.expand()?;
         Ok(spec)

@@ -5,13 +5,13 @@
 
 use anyhow::Result;
 use clap::Args;
+use evoadapt_coordinator::StrategyConfig;
+use evoadapt_coordinator::campaign::{Objectives, RunConfig};
 use evoadapt_coordinator::model::GenomeRecord;
 use evoadapt_coordinator::strategy::pareto;
-use evoadapt_sim::METRIC_NAMES;
 
 use crate::backend::run_id;
-use crate::cli::Source;
-use crate::exit::CliError;
+use crate::cli::{Source, objectives_arg};
 use crate::output::outln;
 
 /// `evoadapt front RUN`.
@@ -23,53 +23,27 @@ pub(crate) struct FrontArgs {
     #[arg(long)]
     pub(crate) generation: Option<u32>,
     /// Objectives, comma separated, each a stored metric and its direction (fitness, distance_m,
-    /// mean_cross_track_m, max_cross_track_m, sim_time_s; max or min).
-    #[arg(long, value_delimiter = ',', default_value = "distance_m:max,mean_cross_track_m:min")]
-    pub(crate) objectives: Vec<String>,
+    /// mean_cross_track_m, max_cross_track_m, sim_time_s; :max or :min) [default: an NSGA-II run's own,
+    /// else distance_m:max,mean_cross_track_m:min].
+    #[arg(long, value_delimiter = ',')]
+    pub(crate) objectives: Option<Vec<String>>,
     #[command(flatten)]
     pub(crate) source: Source,
 }
 
-/// One objective: which metric, maximised or not.
-struct Objective {
-    metric: usize,
-    maximise: bool,
-}
-
-fn parse(objectives: &[String]) -> Result<Vec<Objective>> {
-    let parsed = objectives
-        .iter()
-        .map(|text| {
-            let (name, direction) = text.split_once(':').unwrap_or((text, ""));
-            let metric = METRIC_NAMES.iter().position(|m| *m == name).ok_or_else(|| {
-                CliError::bad_input(format!(
-                    "--objectives: unknown metric {name:?}; known: {}",
-                    METRIC_NAMES.join(", ")
-                ))
-            })?;
-            let maximise = match direction {
-                "max" => true,
-                "min" => false,
-                other => {
-                    return Err(CliError::bad_input(format!(
-                        "--objectives: {name} needs a direction, :max or :min (got {other:?})"
-                    )));
-                }
-            };
-            Ok(Objective { metric, maximise })
-        })
-        .collect::<Result<Vec<_>, CliError>>()?;
-    if parsed.len() < 2 {
-        return Err(CliError::bad_input("--objectives: a front needs at least two objectives").into());
-    }
-    Ok(parsed)
-}
-
 /// Prints the front.
 pub(crate) async fn front(args: FrontArgs) -> Result<()> {
-    let objectives = parse(&args.objectives)?;
+    let given = args.objectives.as_deref().map(objectives_arg).transpose()?;
     let mut backend = args.source.location.open().await?;
     let run = backend.run(run_id(args.run)?).await?;
+    let objectives = match given {
+        Some(objectives) => objectives,
+        None => match serde_json::from_str::<RunConfig>(&run.config_json).map(|c| c.strategy) {
+            Ok(StrategyConfig::Nsga2 { objectives, .. }) => objectives,
+            _ => Objectives::default(),
+        },
+    };
+    let objectives = objectives.as_slice();
     let mut genomes: Vec<GenomeRecord> = Vec::new();
     let mut offset = 0;
     loop {
@@ -90,7 +64,7 @@ pub(crate) async fn front(args: FrontArgs) -> Result<()> {
     // Minimised, as the sort wants them.
     let points: Vec<Vec<f64>> = genomes
         .iter()
-        .map(|g| values(g).iter().zip(&objectives).map(|(v, o)| if o.maximise { -v } else { *v }).collect())
+        .map(|g| values(g).iter().zip(objectives).map(|(v, o)| if o.maximise { -v } else { *v }).collect())
         .collect();
     let first = pareto::first_front(&points);
     let crowding = pareto::crowding_distances(&first.iter().map(|&i| points[i].as_slice()).collect::<Vec<_>>());
@@ -99,10 +73,8 @@ pub(crate) async fn front(args: FrontArgs) -> Result<()> {
     members.sort_by(|a, b| {
         points[a.0][0].total_cmp(&points[b.0][0]).then(genomes[a.0].genome_id.cmp(&genomes[b.0].genome_id))
     });
-    let names: Vec<String> = objectives
-        .iter()
-        .map(|o| format!("{} ({})", METRIC_NAMES[o.metric], if o.maximise { "max" } else { "min" }))
-        .collect();
+    let names: Vec<String> =
+        objectives.iter().map(|o| format!("{} ({})", o.name(), if o.maximise { "max" } else { "min" })).collect();
     let reported = run.validated_genome_id;
     if args.source.json {
         let rows: Vec<_> = members
@@ -115,7 +87,7 @@ pub(crate) async fn front(args: FrontArgs) -> Result<()> {
                     "objectives": objectives
                         .iter()
                         .zip(values(g))
-                        .map(|(o, v)| (METRIC_NAMES[o.metric].to_owned(), serde_json::json!(v)))
+                        .map(|(o, v)| (o.name().to_owned(), serde_json::json!(v)))
                         .collect::<serde_json::Map<_, _>>(),
                     "fitness": g.mean_metrics.map(|m| m.fitness),
                     "crowding": if crowding.is_finite() { serde_json::json!(crowding) } else { serde_json::Value::Null },
@@ -133,7 +105,7 @@ pub(crate) async fn front(args: FrontArgs) -> Result<()> {
         args.generation.map(|g| format!(" (generation {g})")).unwrap_or_default(),
         names.join(", ")
     )?;
-    let header: Vec<String> = objectives.iter().map(|o| METRIC_NAMES[o.metric].to_owned()).collect();
+    let header: Vec<&str> = objectives.iter().map(|o| o.name()).collect();
     outln!(
         "{:<16} {:>10} {}  {:>10} {:>9}",
         "genome",

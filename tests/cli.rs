@@ -425,6 +425,36 @@ fn evolve_searches_with_the_strategy_asked_for() {
 }
 
 #[test]
+fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("nsga2.db");
+    let evolve = |extra: &[&str]| {
+        let mut args = vec!["evolve", "--db", s(&db), "--seeds", "1", "--population", "8", "--generations", "3"];
+        args.extend_from_slice(&["--threads", "2"]);
+        args.extend_from_slice(extra);
+        run_cli(&args)
+    };
+    fails(&evolve(&["--objectives", "fitness:max,sim_time_s:min"]), 3, "only NSGA-II has objectives");
+    fails(&evolve(&["--strategy", "nsga2", "--objectives", "fitness:max"]), 3, "at least two objectives");
+    let out = evolve(&["--strategy", "nsga2", "--objectives", "distance_m:max,max_cross_track_m:min"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let genomes = run_cli(&["export", "genomes", "1", "--db", s(&db), "--format", "json"]);
+    let genomes: serde_json::Value = serde_json::from_slice(&genomes.stdout).expect("json");
+    let genomes = genomes.as_array().expect("genomes");
+    assert_eq!(genomes.len(), 24);
+    // Offspring of the later generations name the survivors they were bred from.
+    let bred: Vec<&serde_json::Value> =
+        genomes.iter().filter(|g| g["generation"].as_u64() > Some(0) && g["operator"] != "elite").collect();
+    assert!(!bred.is_empty() && bred.iter().all(|g| !g["parent_ids"].as_array().expect("parents").is_empty()));
+    assert!(bred.iter().any(|g| g["operator"].as_str().is_some_and(|o| o.starts_with("crossover"))));
+    let front = run_cli(&["front", "1", "--db", s(&db), "--json"]);
+    assert!(front.status.success(), "{}", stderr(&front));
+    let front: serde_json::Value = serde_json::from_slice(&front.stdout).expect("json");
+    let objectives = front[0]["objectives"].as_object().expect("objectives");
+    assert_eq!(objectives.keys().collect::<Vec<_>>(), ["distance_m", "max_cross_track_m"], "the run's own");
+}
+
+#[test]
 fn front_lists_the_genomes_no_other_beats_in_every_objective() {
     let db = evolved();
     let out = run_cli(&["front", "1", "--db", s(db), "--json"]);
@@ -465,7 +495,7 @@ fn front_lists_the_genomes_no_other_beats_in_every_objective() {
     fails(
         &run_cli(&["front", "1", "--db", s(db), "--objectives", "speed:max,fitness:max"]),
         3,
-        "unknown metric \"speed\"",
+        "objective \"speed\": unknown metric",
     );
     fails(&run_cli(&["front", "1", "--db", s(db), "--objectives", "fitness"]), 3, "a direction");
 }

@@ -15,14 +15,16 @@ fn free_port() -> String {
 }
 
 /// Beside [`SMALL_CAMPAIGN`], in the crash test: one run of each stateful search strategy, whose state
-/// (CMA-ES's distribution, JADE's population, archive and means) must survive every kill.
-const STRATEGY_CAMPAIGNS: [&str; 2] = [
+/// (CMA-ES's distribution, JADE's population, archive and means, NSGA-II's survivors) must survive every
+/// kill.
+const STRATEGY_CAMPAIGNS: [&str; 3] = [
     "seeds = [3]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"cmaes\"\n",
     "seeds = [4]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"jade\"\n",
+    "seeds = [5]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"nsga2\"\n",
 ];
 
 /// Evaluations of the crash test's campaigns.
-const CRASH_EVALUATIONS: i64 = SMALL_EVALUATIONS + 2 * 8 * 2 * 4;
+const CRASH_EVALUATIONS: i64 = SMALL_EVALUATIONS + 3 * 8 * 2 * 4;
 
 /// The crash test's campaigns, in the order they are submitted.
 fn crash_campaigns() -> Vec<&'static str> {

@@ -31,6 +31,8 @@ fn strategies(c: &mut Criterion) {
                     id: GenomeId::new(RunId(1), generation, i as u32),
                     genome: o.genome,
                     fitness: o.genome.to_array().iter().map(|g| -(g - 1.0) * (g - 1.0)).sum(),
+                    means: [0.0; 5],
+                    aborted: 0.0,
                 })
                 .collect()
         };

@@ -6,7 +6,7 @@
 //! its noise seed `derive_indexed_seed(run seed, "noise", k)`.
 
 use evoadapt_sim::rng::{derive_indexed_seed, derive_seed};
-use evoadapt_sim::{Genome, PathShape, PathSpec, Scenario};
+use evoadapt_sim::{Genome, METRIC_NAMES, PathShape, PathSpec, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoordinatorError, Result};
@@ -303,6 +303,151 @@ pub enum StrategyConfig {
         #[serde(default = "default_jade_p")]
         p: f64,
     },
+    /// NSGA-II on N = population − elites, over `objectives` ([`crate::strategy::nsga2`]).
+    Nsga2 {
+        /// What it trades off, each a stored metric and its direction (default distance travelled ↑ and
+        /// mean cross-track error ↓: how far an adapter gets against how closely it follows the path).
+        #[serde(default)]
+        objectives: Objectives,
+        /// Distribution index η_c of simulated binary crossover (default 20, in [1, 100]).
+        #[serde(default = "default_eta")]
+        eta_c: f64,
+        /// Distribution index η_m of polynomial mutation (default 20, in [1, 100]).
+        #[serde(default = "default_eta")]
+        eta_m: f64,
+    },
+}
+
+fn default_eta() -> f64 {
+    20.0
+}
+
+/// One objective of a multi-objective search: the mean over a genome's scenarios of one of the stored
+/// metrics ([`METRIC_NAMES`]), maximised or minimised. Written `metric:max` or `metric:min`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Objective {
+    /// Its index in [`METRIC_NAMES`].
+    pub metric: usize,
+    /// Whether more is better.
+    pub maximise: bool,
+}
+
+impl Objective {
+    /// The metric's name.
+    pub fn name(&self) -> &'static str {
+        METRIC_NAMES[self.metric]
+    }
+
+    /// Its value from a genome's metrics in [`METRIC_NAMES`] order, as a quantity to minimise.
+    pub fn minimised(&self, numbers: &[f64; METRIC_NAMES.len()]) -> f64 {
+        if self.maximise { -numbers[self.metric] } else { numbers[self.metric] }
+    }
+}
+
+impl std::fmt::Display for Objective {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}:{}", self.name(), if self.maximise { "max" } else { "min" })
+    }
+}
+
+impl std::str::FromStr for Objective {
+    type Err = CoordinatorError;
+
+    fn from_str(text: &str) -> Result<Objective> {
+        let (name, direction) = text.split_once(':').unwrap_or((text, ""));
+        let metric = METRIC_NAMES.iter().position(|m| *m == name).ok_or_else(|| {
+            CoordinatorError::InvalidConfig(format!(
+                "objective {name:?}: unknown metric; known: {}",
+                METRIC_NAMES.join(", ")
+            ))
+        })?;
+        let maximise = match direction {
+            "max" => true,
+            "min" => false,
+            other => {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "objective {name}: needs a direction, {name}:max or {name}:min (got {other:?})"
+                )));
+            }
+        };
+        Ok(Objective { metric, maximise })
+    }
+}
+
+/// Two or more objectives, each metric at most once (so at most one per metric). A fixed-size list, so
+/// that a strategy's configuration stays a plain value.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Objectives {
+    len: usize,
+    items: [Objective; METRIC_NAMES.len()],
+}
+
+impl Objectives {
+    /// A checked list: at least two, none twice.
+    pub fn new(list: &[Objective]) -> Result<Objectives> {
+        if list.len() < 2 {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "objectives: a trade-off needs at least two objectives, got {}",
+                list.len()
+            )));
+        }
+        let mut items = [Objective { metric: 0, maximise: true }; METRIC_NAMES.len()];
+        for (i, objective) in list.iter().enumerate() {
+            if list[..i].iter().any(|o| o.metric == objective.metric) {
+                return Err(CoordinatorError::InvalidConfig(format!(
+                    "objectives: {} is named twice",
+                    objective.name()
+                )));
+            }
+            items[i] = *objective;
+        }
+        Ok(Objectives { len: list.len(), items })
+    }
+
+    /// Parses `metric:direction` items.
+    pub fn parse<S: AsRef<str>>(texts: &[S]) -> Result<Objectives> {
+        let list = texts.iter().map(|t| t.as_ref().parse()).collect::<Result<Vec<Objective>>>()?;
+        Objectives::new(&list)
+    }
+
+    /// The objectives, in the order given.
+    pub fn as_slice(&self) -> &[Objective] {
+        &self.items[..self.len]
+    }
+
+    /// A genome's objective values (from its metrics in [`METRIC_NAMES`] order), all to be minimised.
+    pub fn minimised(&self, numbers: &[f64; METRIC_NAMES.len()]) -> Vec<f64> {
+        self.as_slice().iter().map(|o| o.minimised(numbers)).collect()
+    }
+}
+
+impl Default for Objectives {
+    fn default() -> Self {
+        // distance_m:max, mean_cross_track_m:min
+        let mut items = [Objective { metric: 0, maximise: true }; METRIC_NAMES.len()];
+        items[0] = Objective { metric: 1, maximise: true };
+        items[1] = Objective { metric: 2, maximise: false };
+        Objectives { len: 2, items }
+    }
+}
+
+impl std::fmt::Debug for Objectives {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_list().entries(self.as_slice().iter().map(|o| o.to_string())).finish()
+    }
+}
+
+impl Serialize for Objectives {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> std::result::Result<S::Ok, S::Error> {
+        serializer.collect_seq(self.as_slice().iter().map(|o| o.to_string()))
+    }
+}
+
+impl<'de> Deserialize<'de> for Objectives {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> std::result::Result<Self, D::Error> {
+        let texts = Vec::<String>::deserialize(deserializer)?;
+        Objectives::parse(&texts).map_err(serde::de::Error::custom)
+    }
 }
 
 fn default_de_f() -> f64 {
@@ -345,6 +490,7 @@ impl StrategyConfig {
             StrategyConfig::Cmaes { .. } => "cmaes",
             StrategyConfig::De { .. } => "de",
             StrategyConfig::Jade { .. } => "jade",
+            StrategyConfig::Nsga2 { .. } => "nsga2",
         }
     }
 
@@ -356,8 +502,13 @@ impl StrategyConfig {
             "cmaes" => Ok(StrategyConfig::Cmaes { sigma0: default_sigma0() }),
             "de" => Ok(StrategyConfig::De { f: default_de_f(), cr: default_de_cr() }),
             "jade" => Ok(StrategyConfig::Jade { c: default_jade_c(), p: default_jade_p() }),
+            "nsga2" => Ok(StrategyConfig::Nsga2 {
+                objectives: Objectives::default(),
+                eta_c: default_eta(),
+                eta_m: default_eta(),
+            }),
             other => Err(CoordinatorError::InvalidConfig(format!(
-                "strategy.kind: unknown strategy {other:?}; known: ga, random, cmaes, de, jade"
+                "strategy.kind: unknown strategy {other:?}; known: ga, random, cmaes, de, jade, nsga2"
             ))),
         }
     }
@@ -382,6 +533,22 @@ impl StrategyConfig {
             StrategyConfig::Jade { c, p } => {
                 within("c", *c, 0.0, 1.0)?;
                 within("p", *p, 0.0, 1.0)?;
+            }
+            StrategyConfig::Nsga2 { eta_c, eta_m, .. } => {
+                for (field, eta) in [("eta_c", eta_c), ("eta_m", eta_m)] {
+                    if !(1.0..=100.0).contains(eta) {
+                        return Err(CoordinatorError::InvalidConfig(format!(
+                            "strategy.{field}: must lie in [1, 100], got {eta}"
+                        )));
+                    }
+                }
+                if ga.population < ga.elites + 2 {
+                    return Err(CoordinatorError::InvalidConfig(format!(
+                        "ga.population: NSGA-II breeds population − elites offspring per generation, at least 2; \
+                         got {} − {}",
+                        ga.population, ga.elites
+                    )));
+                }
             }
             _ => {}
         }
@@ -905,6 +1072,26 @@ mod tests {
             ("[strategy]\nkind = \"cmaes\"\n[ga]\npopulation = 2\nelites = 1\n", "ga.population"),
         ] {
             let refused = CampaignSpec::from_toml(text).and_then(|spec| spec.expand()).expect_err(text).to_string();
+            assert!(refused.contains(needle), "{text}: {refused}");
+        }
+        let nsga2 = CampaignSpec::from_toml(
+            "[strategy]\nkind = \"nsga2\"\nobjectives = [\"fitness:max\", \"max_cross_track_m:min\"]\neta_m = 5\n",
+        )
+        .expect("toml");
+        let StrategyConfig::Nsga2 { objectives, eta_c, eta_m } = nsga2.strategy else { panic!("{nsga2:?}") };
+        assert_eq!(format!("{objectives:?}"), r#"["fitness:max", "max_cross_track_m:min"]"#);
+        assert_eq!((eta_c, eta_m), (20.0, 5.0));
+        let stored = serde_json::to_string(&nsga2).expect("json");
+        assert_eq!(serde_json::from_str::<CampaignSpec>(&stored).expect("back").strategy, nsga2.strategy);
+        for (text, needle) in [
+            ("objectives = [\"distance_m:max\"]", "at least two"),
+            ("objectives = [\"distance_m:max\", \"distance_m:min\"]", "distance_m is named twice"),
+            ("objectives = [\"speed:max\", \"distance_m:min\"]", "unknown metric"),
+            ("objectives = [\"fitness\", \"distance_m:min\"]", "fitness:max or fitness:min"),
+            ("eta_c = 0.5", "strategy.eta_c"),
+        ] {
+            let text = format!("[strategy]\nkind = \"nsga2\"\n{text}\n");
+            let refused = CampaignSpec::from_toml(&text).and_then(|spec| spec.expand()).expect_err(&text).to_string();
             assert!(refused.contains(needle), "{text}: {refused}");
         }
         // A GA campaign's stored forms are what they were before there was a choice.

@@ -9,8 +9,8 @@ use evoadapt_proto::v1 as pb;
 use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{
-    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, NoiseRegime, PathRegime, Selection,
-    StrategyConfig, ValidationPolicy, VerificationPolicy,
+    CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, NoiseRegime, Objectives, PathRegime,
+    Selection, StrategyConfig, ValidationPolicy, VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{
@@ -110,6 +110,7 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 pb::StrategyKind::Cmaes => Some("cmaes"),
                 pb::StrategyKind::De => Some("de"),
                 pb::StrategyKind::Jade => Some("jade"),
+                pb::StrategyKind::Nsga2 => Some("nsga2"),
                 pb::StrategyKind::Unspecified => None,
             })?;
             let chosen = StrategyConfig::named(kind)?;
@@ -119,11 +120,15 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 ("cr", strategy.cr),
                 ("c", strategy.c),
                 ("p", strategy.p),
+                ("objectives", (!strategy.objectives.is_empty()).then_some(0.0)),
+                ("eta_c", strategy.eta_c),
+                ("eta_m", strategy.eta_m),
             ];
             let takes: &[&str] = match chosen {
                 StrategyConfig::Cmaes { .. } => &["sigma0"],
                 StrategyConfig::De { .. } => &["f", "cr"],
                 StrategyConfig::Jade { .. } => &["c", "p"],
+                StrategyConfig::Nsga2 { .. } => &["objectives", "eta_c", "eta_m"],
                 StrategyConfig::Ga {} | StrategyConfig::Random {} => &[],
             };
             if let Some((name, _)) = given.iter().find(|(name, value)| value.is_some() && !takes.contains(name)) {
@@ -137,6 +142,18 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 StrategyConfig::Jade { c, p } => {
                     StrategyConfig::Jade { c: strategy.c.unwrap_or(c), p: strategy.p.unwrap_or(p) }
                 }
+                StrategyConfig::Nsga2 { objectives, eta_c, eta_m } => StrategyConfig::Nsga2 {
+                    objectives: if strategy.objectives.is_empty() {
+                        objectives
+                    } else {
+                        Objectives::parse(&strategy.objectives).map_err(|e| match e {
+                            CoordinatorError::InvalidConfig(why) => invalid(format!("spec.strategy.{why}")),
+                            other => other,
+                        })?
+                    },
+                    eta_c: strategy.eta_c.unwrap_or(eta_c),
+                    eta_m: strategy.eta_m.unwrap_or(eta_m),
+                },
                 other => other,
             }
         }
@@ -264,6 +281,12 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
                 StrategyConfig::Jade { c, p } => {
                     pb::Strategy { c: Some(c), p: Some(p), ..kind(pb::StrategyKind::Jade) }
                 }
+                StrategyConfig::Nsga2 { objectives, eta_c, eta_m } => pb::Strategy {
+                    objectives: objectives.as_slice().iter().map(ToString::to_string).collect(),
+                    eta_c: Some(eta_c),
+                    eta_m: Some(eta_m),
+                    ..kind(pb::StrategyKind::Nsga2)
+                },
             }
         }),
         validation: Some(pb::ValidationPolicy {
@@ -859,6 +882,33 @@ mod tests {
     fn campaign_round_trips() {
         let spec = CampaignSpec::default();
         assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
+        for name in ["random", "cmaes", "de", "jade", "nsga2"] {
+            let spec =
+                CampaignSpec { strategy: StrategyConfig::named(name).expect("known"), ..CampaignSpec::default() };
+            assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec, "{name}");
+        }
+        let objectives = Objectives::parse(&["sim_time_s:min", "fitness:max", "max_cross_track_m:min"]).expect("valid");
+        let spec = CampaignSpec {
+            strategy: StrategyConfig::Nsga2 { objectives, eta_c: 3.0, eta_m: 7.0 },
+            ..CampaignSpec::default()
+        };
+        assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
+    }
+
+    #[test]
+    fn a_strategys_parameters_are_its_own_and_objectives_are_checked() {
+        let mut wire = campaign_to(&CampaignSpec::default());
+        let strategy = |kind: pb::StrategyKind, objectives: &[&str]| pb::Strategy {
+            kind: kind as i32,
+            objectives: objectives.iter().map(|o| o.to_string()).collect(),
+            ..pb::Strategy::default()
+        };
+        wire.strategy = Some(strategy(pb::StrategyKind::Cmaes, &["fitness:max", "sim_time_s:min"]));
+        let refused = campaign_from(Some(&wire)).expect_err("not CMA-ES's").to_string();
+        assert!(refused.contains("spec.strategy.objectives is not a parameter of strategy cmaes"), "{refused}");
+        wire.strategy = Some(strategy(pb::StrategyKind::Nsga2, &["fitness:max", "speed:max"]));
+        let refused = campaign_from(Some(&wire)).expect_err("unknown metric").to_string();
+        assert!(refused.contains("spec.strategy.objective \"speed\": unknown metric"), "{refused}");
     }
 
     #[test]

@@ -63,8 +63,13 @@ pub struct Parent {
     pub id: GenomeId,
     /// Its genes.
     pub genome: Genome,
-    /// Mean fitness over the run's scenarios.
+    /// Its fitness: the run's aggregate of its scenarios' fitnesses.
     pub fitness: f64,
+    /// The mean over its scenarios of each metric, in [`evoadapt_sim::METRIC_NAMES`] order (what a
+    /// multi-objective search trades off).
+    pub means: [f64; evoadapt_sim::METRIC_NAMES.len()],
+    /// The share of its scenarios on which it was aborted.
+    pub aborted: f64,
 }
 
 /// A member of the next generation.
@@ -234,6 +239,8 @@ mod tests {
                 id: GenomeId(i as i64 + 1),
                 genome: o.genome,
                 fitness: o.genome.w_v * 10.0 + i as f64 * 0.01,
+                means: [0.0; 5],
+                aborted: 0.0,
             })
             .collect()
     }

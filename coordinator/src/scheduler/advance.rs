@@ -7,7 +7,7 @@ use std::collections::HashMap;
 use evoadapt_sim::Metrics;
 
 use crate::error::Result;
-use crate::ga::{Offspring, Parent};
+use crate::ga::Offspring;
 use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId};
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
@@ -267,12 +267,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
     if !contradicted.is_empty() {
         return Ok(Outcome { checked, confirmed, contradicted, disputes, advance: None });
     }
-    let parents: Vec<Parent> = finished
-        .genomes
-        .iter()
-        .zip(&fitness)
-        .map(|(&(id, genome), &(_, fitness))| Parent { id, genome, fitness })
-        .collect();
+    let parents = finished.parents(&fitness);
     let summary = GenerationSummary::of(finished.generation, &fitness);
     let next = finished.generation + 1;
     let last = next >= finished.config.ga.generations;

@@ -4,10 +4,11 @@
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 use std::time::Instant;
 
-use evoadapt_sim::{Genome, Metrics, PreparedScenario, Scenario};
+use evoadapt_sim::{Genome, METRIC_NAMES, Metrics, PreparedScenario, Scenario, StopReason};
 
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
+use crate::ga::Parent;
 use crate::model::{EvalKey, GenomeId, KeyMap, KeySet, REUSED, RunId, RunStatus, VERIFIER};
 use crate::scheduler::WorkerSession;
 use evoadapt_proto::auth::SessionSecret;
@@ -199,6 +200,34 @@ impl RunState {
                 results.clear();
                 results.extend((0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness));
                 (genome, self.config.fitness_aggregate.of(&mut results))
+            })
+            .collect()
+    }
+
+    /// The generation's members as a strategy is told them, in population order: genes, `fitness` (from
+    /// [`Self::fitness`]), the mean of each metric over the K results and the share of them aborted.
+    pub fn parents(&self, fitness: &[(GenomeId, f64)]) -> Vec<Parent> {
+        let k = self.config.scenarios_per_genome;
+        self.genomes
+            .iter()
+            .zip(fitness)
+            .map(|(&(id, genome), &(_, fitness))| {
+                let mut sums = [0.0; METRIC_NAMES.len()];
+                let mut aborted = 0u32;
+                for scenario in 0..k {
+                    let metrics = &self.done[&EvalKey { genome: id, scenario }];
+                    for (sum, value) in sums.iter_mut().zip(metrics.numbers()) {
+                        *sum += value;
+                    }
+                    aborted += u32::from(metrics.stop == StopReason::Aborted);
+                }
+                Parent {
+                    id,
+                    genome,
+                    fitness,
+                    means: sums.map(|sum| sum / f64::from(k)),
+                    aborted: f64::from(aborted) / f64::from(k),
+                }
             })
             .collect()
     }

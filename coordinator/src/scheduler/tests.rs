@@ -322,6 +322,7 @@ async fn every_strategy_resumes_mid_run_to_the_same_result() {
         crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3 },
         crate::campaign::StrategyConfig::De { f: 0.5, cr: 0.9 },
         crate::campaign::StrategyConfig::Jade { c: 0.1, p: 0.05 },
+        crate::campaign::StrategyConfig::named("nsga2").expect("nsga2"),
         crate::campaign::StrategyConfig::Ga {},
     ] {
         let campaign =

@@ -8,6 +8,7 @@ use crate::error::{CoordinatorError, Result};
 use crate::model::GenomeId;
 use crate::scheduler::state::RunState;
 use crate::store::{ValidationRow, WriteOp};
+use crate::strategy;
 
 /// The chosen genome, with what chose it.
 pub(super) struct Validated {
@@ -37,15 +38,14 @@ pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<O
     if policy.scenarios == 0 {
         return Ok(None);
     }
-    let ranked = super::verify::ranked(fitness);
+    let told = last.parents(fitness);
     // Identical genes score identically, so each is validated once (elites and unchanged copies repeat).
     let mut candidates: Vec<(GenomeId, Genome, f64)> = Vec::new();
-    for (id, training) in ranked {
-        let genome =
-            *last.genome(id).ok_or_else(|| CoordinatorError::Server(format!("genome {id} is not in its run")))?;
+    for i in strategy::valued_order(&last.config, &told) {
+        let (id, genome) = (told[i].id, told[i].genome);
         let bits = genome.to_array().map(f64::to_bits);
         if candidates.iter().all(|(_, other, _)| other.to_array().map(f64::to_bits) != bits) {
-            candidates.push((id, genome, training));
+            candidates.push((id, genome, told[i].fitness));
         }
         if candidates.len() == policy.candidates as usize {
             break;

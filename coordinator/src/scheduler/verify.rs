@@ -22,6 +22,7 @@ use crate::model::{EvalKey, GenomeId, KeySet, REUSED, RunId, RunStatus, VERIFIER
 use crate::scheduler::Scheduler;
 use crate::scheduler::state::{Confirmation, RunState, State};
 use crate::store::WriteOp;
+use crate::strategy;
 
 /// The key of a campaign's spot-check draw: 128 bits from the operating system's random source, stored
 /// with the campaign (so that a resumed run draws the same) and never sent or shown. `Debug` redacts it.
@@ -146,18 +147,25 @@ fn spot_drawn(run: &RunState) -> &KeySet {
     draw_spot_checks(run, |_| None)
 }
 
-/// The results of `run`'s complete generation to check now: every unconfirmed result of its best
-/// `elites + top_extra` genomes (by `fitness`, the run's [`RunState::fitness`], ranked as selection ranks
-/// them), then the spot checks; and the elites' results among all, which the coordinator confirms itself.
+/// The results of `run`'s complete generation to check now: every unconfirmed result of its `elites`
+/// fittest genomes and of the best `elites + top_extra` as its strategy values them
+/// ([`strategy::valued_order`]: the fittest, or NSGA-II's front), then the spot checks; and the elites'
+/// results among all, which the coordinator confirms itself. `fitness` is the run's
+/// [`RunState::fitness`].
 fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let policy = run.config.verification;
     let k = run.config.scenarios_per_genome;
-    let ranked = ranked(fitness);
-    let results_of_best = |count: usize| {
-        ranked.iter().take(count).flat_map(move |&(genome, _)| (0..k).map(move |scenario| EvalKey { genome, scenario }))
+    let told = run.parents(fitness);
+    let results_of = |order: Vec<usize>, count: usize| -> Vec<EvalKey> {
+        let genomes = order.into_iter().take(count).map(|i| told[i].id);
+        genomes.flat_map(|genome| (0..k).map(move |scenario| EvalKey { genome, scenario })).collect()
     };
-    let elites: KeySet = results_of_best(run.config.ga.elites as usize).collect();
-    let mut keys: Vec<EvalKey> = results_of_best((run.config.ga.elites + policy.top_extra) as usize).collect();
+    let elite_keys = results_of(strategy::fitness_order(&told), run.config.ga.elites as usize);
+    let elites: KeySet = elite_keys.iter().copied().collect();
+    let mut keys = elite_keys;
+    let top =
+        results_of(strategy::valued_order(&run.config, &told), (run.config.ga.elites + policy.top_extra) as usize);
+    keys.extend(top.into_iter().filter(|key| !elites.contains(key)));
     let chosen: KeySet = keys.iter().copied().collect();
     let drawn = spot_drawn(run);
     keys.extend(run.keys().filter(|key| !chosen.contains(key) && drawn.contains(key)));
@@ -178,13 +186,6 @@ struct ToCheck {
 /// two colluding workers could confirm each other's lies), any other until anyone did.
 fn needs_check(run: &RunState, elites: &KeySet, key: EvalKey) -> bool {
     if elites.contains(&key) { !run.verified.contains(&key) } else { !run.confirmed.contains(&key) }
-}
-
-/// Genomes by fitness, best first, ties by genome id — population order — as selection ranks them.
-pub(super) fn ranked(fitness: &[(GenomeId, f64)]) -> Vec<(GenomeId, f64)> {
-    let mut ranked = fitness.to_vec();
-    ranked.sort_by(|a, b| b.1.total_cmp(&a.1).then(a.0.cmp(&b.0)));
-    ranked
 }
 
 /// What evaluating a generation's results again found.

@@ -166,6 +166,10 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                     kind: path_regime,
                     sigma0: Some(f64::from(k) - 1.0),
                     f: (k == 1).then_some(3.0),
+                    objectives: (0..k % 4)
+                        .map(|i| ["distance_m:max", "fitness:min", "fitness:max"][i as usize % 3].into())
+                        .collect(),
+                    eta_c: (k == 2).then_some(0.0),
                     ..pb::Strategy::default()
                 }),
             }

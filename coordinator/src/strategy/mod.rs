@@ -1,4 +1,5 @@
-//! How a run searches: one ask/tell interface over the paper's GA, uniform random search and CMA-ES.
+//! How a run searches: one ask/tell interface over the paper's GA, uniform random search, CMA-ES,
+//! differential evolution (DE/rand/1/bin, JADE) and NSGA-II.
 //!
 //! A strategy is pure: no I/O, and everything it does is a function of the run's configuration and seed,
 //! the generation number, the evaluated previous generation and the [`StrategyState`] it carried from
@@ -9,6 +10,7 @@
 
 pub mod cmaes;
 pub mod de;
+pub mod nsga2;
 pub mod pareto;
 
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
@@ -47,6 +49,8 @@ pub enum StrategyState {
     Cmaes(Box<cmaes::CmaState>),
     /// Differential evolution's population (and JADE's archive and means), as it made the generation.
     De(Box<de::DeState>),
+    /// NSGA-II's survivors, which bred the generation.
+    Nsga2(Box<nsga2::Nsga2State>),
 }
 
 impl StrategyState {
@@ -90,6 +94,11 @@ pub fn first_generation(config: &RunConfig) -> Asked {
         StrategyConfig::De { .. } | StrategyConfig::Jade { .. } => Asked {
             offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
             state: StrategyState::De(Box::default()),
+        },
+        // Generation 0 is the GA's uniform one; NSGA-II has no survivors until it is told.
+        StrategyConfig::Nsga2 { .. } => Asked {
+            offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
+            state: StrategyState::Nsga2(Box::default()),
         },
         StrategyConfig::Cmaes { sigma0 } => {
             let elites = ga_config.elites as usize;
@@ -149,6 +158,13 @@ pub fn next_generation(
         (StrategyConfig::Jade { c, p }, StrategyState::De(state)) => {
             differential(de::Variant::Jade { c, p }, state, config, generation, previous)
         }
+        (StrategyConfig::Nsga2 { objectives, eta_c, eta_m }, StrategyState::Nsga2(state)) => {
+            let settings = nsga2::Settings { objectives, eta_c, eta_m };
+            let mut state = state.as_ref().clone();
+            let mut offspring = best_so_far(previous, elites);
+            offspring.extend(state.tell_and_ask(&settings, previous, population - elites, config.seed, generation));
+            Asked { offspring, state: StrategyState::Nsga2(Box::new(state)) }
+        }
         (strategy, _) => {
             return Err(CoordinatorError::Corrupt(format!(
                 "generation {} of a {} run has no stored state of its strategy (strategy_states)",
@@ -175,12 +191,35 @@ fn differential(
     Asked { offspring, state: StrategyState::De(Box::new(state)) }
 }
 
-/// The `count` best of `previous`, copied unchanged (ranked as the GA ranks: fitness, then population
-/// order).
+/// The told generation's members (indices into `told`) in the order the run's strategy values them,
+/// best first: by fitness for the single-objective strategies ([`fitness_order`]); for NSGA-II by front
+/// under its constrained domination on its objectives, then larger crowding distance, then population
+/// order. So the few best that verification confirms and validation chooses among are the fittest — or
+/// the front.
+pub fn valued_order(config: &RunConfig, told: &[Parent]) -> Vec<usize> {
+    match config.strategy {
+        StrategyConfig::Nsga2 { objectives, .. } => {
+            let points: Vec<Vec<f64>> = told.iter().map(|p| objectives.minimised(&p.means)).collect();
+            let violations: Vec<f64> = told.iter().map(|p| p.aborted).collect();
+            let (rank, crowding) = pareto::rank_and_crowding(&points, &violations);
+            let mut order: Vec<usize> = (0..told.len()).collect();
+            order.sort_by(|&a, &b| rank[a].cmp(&rank[b]).then(crowding[b].total_cmp(&crowding[a])).then(a.cmp(&b)));
+            order
+        }
+        _ => fitness_order(told),
+    }
+}
+
+/// The told generation's members by fitness, best first, ties in population order (as the GA ranks).
+pub fn fitness_order(told: &[Parent]) -> Vec<usize> {
+    let mut order: Vec<usize> = (0..told.len()).collect();
+    order.sort_by(|&a, &b| told[b].fitness.total_cmp(&told[a].fitness).then(a.cmp(&b)));
+    order
+}
+
+/// The `count` best of `previous` by fitness, copied unchanged.
 fn best_so_far(previous: &[Parent], count: usize) -> Vec<Offspring> {
-    let mut ranked: Vec<usize> = (0..previous.len()).collect();
-    ranked.sort_by(|&a, &b| previous[b].fitness.total_cmp(&previous[a].fitness).then(a.cmp(&b)));
-    ranked[..count]
+    fitness_order(previous)[..count]
         .iter()
         .map(|&i| Offspring { genome: previous[i].genome, operator: Operator::Elite, parents: vec![previous[i].id] })
         .collect()
@@ -219,6 +258,8 @@ mod tests {
                 id: GenomeId::new(crate::model::RunId(1), generation, i as u32),
                 genome: o.genome,
                 fitness: 10.0 - point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
+                means: [0.0, point_of(&o.genome)[0], point_of(&o.genome)[1], 0.0, 0.0],
+                aborted: 0.0,
             })
             .collect()
     }
@@ -243,6 +284,7 @@ mod tests {
             StrategyConfig::Cmaes { sigma0: 0.3 },
             StrategyConfig::De { f: 0.5, cr: 0.9 },
             StrategyConfig::Jade { c: 0.1, p: 0.05 },
+            StrategyConfig::named("nsga2").expect("nsga2"),
         ] {
             let config = config(strategy);
             let first = first_generation(&config);

@@ -23,7 +23,24 @@ pub fn dominates(a: &[f64], b: &[f64]) -> bool {
 /// The fronts of `points`, best first: the first holds every point no other dominates, each next one
 /// those dominated only by earlier fronts. Indices into `points`.
 pub fn fronts(points: &[Vec<f64>]) -> Vec<Vec<usize>> {
-    let n = points.len();
+    fronts_by(points.len(), |i, j| dominates(&points[i], &points[j]))
+}
+
+/// The fronts under Deb's constrained domination (NSGA-II's Section VI): `i` dominates `j` when only `i`
+/// is feasible (violation 0), when both are infeasible and `i` violates less, or when both are feasible
+/// and `i` dominates `j` in the objectives. So every feasible point ranks before every infeasible one,
+/// and the infeasible ones rank by how much they violate.
+pub fn constrained_fronts(points: &[Vec<f64>], violations: &[f64]) -> Vec<Vec<usize>> {
+    fronts_by(points.len(), |i, j| match (violations[i] > 0.0, violations[j] > 0.0) {
+        (false, false) => dominates(&points[i], &points[j]),
+        (false, true) => true,
+        (true, false) => false,
+        (true, true) => violations[i] < violations[j],
+    })
+}
+
+/// Deb's fast non-dominated sort of `n` points under `dominates(i, j)`.
+fn fronts_by(n: usize, dominates: impl Fn(usize, usize) -> bool) -> Vec<Vec<usize>> {
     let mut fronts = Vec::new();
     if n == 0 {
         return fronts;
@@ -33,10 +50,10 @@ pub fn fronts(points: &[Vec<f64>]) -> Vec<Vec<usize>> {
     let mut current = Vec::new();
     for i in 0..n {
         for j in i + 1..n {
-            if dominates(&points[i], &points[j]) {
+            if dominates(i, j) {
                 dominating[i].push(j);
                 dominated_by[j] += 1;
-            } else if dominates(&points[j], &points[i]) {
+            } else if dominates(j, i) {
                 dominating[j].push(i);
                 dominated_by[i] += 1;
             }
@@ -62,6 +79,21 @@ pub fn fronts(points: &[Vec<f64>]) -> Vec<Vec<usize>> {
         current = next;
     }
     fronts
+}
+
+/// Each point's front (0 the first) and crowding distance within it, as NSGA-II's survival and its
+/// crowded-comparison tournament use them, under constrained domination.
+pub fn rank_and_crowding(points: &[Vec<f64>], violations: &[f64]) -> (Vec<u32>, Vec<f64>) {
+    let mut rank = vec![0u32; points.len()];
+    let mut crowding = vec![0.0; points.len()];
+    for (r, front) in constrained_fronts(points, violations).iter().enumerate() {
+        let members: Vec<&[f64]> = front.iter().map(|&i| points[i].as_slice()).collect();
+        for (&i, distance) in front.iter().zip(crowding_distances(&members)) {
+            rank[i] = r as u32;
+            crowding[i] = distance;
+        }
+    }
+    (rank, crowding)
 }
 
 /// The first front alone, in index order: each point against the front of the points before it, so the
@@ -154,5 +186,17 @@ mod tests {
         assert!(!dominates(&[0.0, 3.0], &[1.0, 2.0]));
         assert_eq!(fronts(&[vec![1.0, 1.0], vec![1.0, 1.0], vec![2.0, 2.0]]), vec![vec![0, 1], vec![2]]);
         assert_eq!(crowding_distances(&[&[1.0, 1.0]]), vec![0.0], "a one-point front");
+    }
+
+    #[test]
+    fn feasible_points_rank_first_and_infeasible_ones_by_their_violation() {
+        // Point 1 dominates everything in the objectives but violates most.
+        let points = vec![vec![2.0, 2.0], vec![0.0, 0.0], vec![1.0, 3.0], vec![3.0, 3.0], vec![0.5, 0.5]];
+        let violations = [0.0, 0.5, 0.0, 0.0, 0.25];
+        assert_eq!(constrained_fronts(&points, &violations), vec![vec![0, 2], vec![3], vec![4], vec![1]]);
+        let (rank, crowding) = rank_and_crowding(&points, &violations);
+        assert_eq!(rank, vec![0, 3, 0, 1, 2]);
+        assert!(crowding[0].is_infinite() && crowding[2].is_infinite());
+        assert_eq!(constrained_fronts(&points, &[0.0; 5]), fronts(&points), "without violations: plain fronts");
     }
 }
