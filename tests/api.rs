@@ -251,3 +251,87 @@ fn the_api_keeps_its_documented_promises() {
         assert!(runs.runs.iter().all(|r| r.config_json.is_empty()), "listings leave configurations to GetRun");
     });
 }
+
+#[test]
+fn pareto_front_pages_the_first_front_a_multi_objective_run_stored() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let token_file = dir.path().join("token");
+    std::fs::write(&token_file, TOKEN).expect("write");
+    let token = ["--token-file", token_file.to_str().expect("utf-8")];
+    let coordinator = start_coordinator(&dir.path().join("front.db"), "127.0.0.1:0", &token);
+    let url = coordinator.url.clone();
+    let _worker = start_worker(&url, 2, &token);
+    block_on(async move {
+        let mut campaigns = client(&url).await;
+        let ga = pb::GaConfig { population: Some(8), generations: Some(3), ..Default::default() };
+        let mut nsga2 = tiny(ga);
+        if let Some(spec) = nsga2.spec.as_mut() {
+            spec.strategy = Some(pb::Strategy { kind: pb::StrategyKind::Nsga2 as i32, ..Default::default() });
+        }
+        let created = campaigns.create_campaign(nsga2).await.expect("create").into_inner();
+        let single = tiny(pb::GaConfig { population: Some(4), generations: Some(1), ..Default::default() });
+        let single = campaigns.create_campaign(single).await.expect("create").into_inner();
+        for campaign_id in [created.campaign_id, single.campaign_id] {
+            let mut stream =
+                campaigns.watch_campaign(pb::WatchCampaignRequest { campaign_id }).await.expect("watch").into_inner();
+            while let Some(update) = stream.message().await.expect("progress") {
+                if update.finished {
+                    break;
+                }
+            }
+        }
+        let run_id = created.run_ids[0];
+        let request = |generation: Option<u32>, page_size: u32, page_token: String| pb::ParetoFrontRequest {
+            run_id,
+            generation,
+            page_size,
+            page_token,
+        };
+        let whole = campaigns.pareto_front(request(None, 0, String::new())).await.expect("front").into_inner();
+        assert_eq!(whole.generation, 2, "the last complete generation");
+        assert_eq!(whole.objectives, ["distance_m:max", "mean_cross_track_m:min"]);
+        assert!(!whole.members.is_empty() && whole.next_page_token.is_empty());
+        // Its members are exactly the generation's genomes ranked on front 0, ends first, then by crowding.
+        let generation = campaigns
+            .best_genomes(pb::BestGenomesRequest { run_id, limit: 1000, generation: Some(2), ..Default::default() })
+            .await
+            .expect("generation")
+            .into_inner()
+            .genomes;
+        assert!(generation.iter().all(|g| g.rank.is_some()), "every genome of an NSGA-II generation is ranked");
+        let mut on_front: Vec<u64> =
+            generation.iter().filter(|g| g.rank.is_some_and(|r| r.front == 0)).map(|g| g.genome_id).collect();
+        let mut members: Vec<u64> = whole.members.iter().map(|g| g.genome_id).collect();
+        on_front.sort_unstable();
+        members.sort_unstable();
+        assert_eq!(members, on_front);
+        let crowding: Vec<f64> =
+            whole.members.iter().map(|g| g.rank.and_then(|r| r.crowding).unwrap_or(f64::INFINITY)).collect();
+        assert!(crowding.windows(2).all(|w| w[0] >= w[1]), "ends first, then by crowding: {crowding:?}");
+        // No member beats another in both objectives (more distance, less cross-track).
+        let point = |g: &pb::Genome| g.mean_metrics.map(|m| (m.distance_m, m.mean_cross_track_m)).expect("metrics");
+        for a in &whole.members {
+            for b in &whole.members {
+                let (pa, pb) = (point(a), point(b));
+                assert!(!(pa.0 >= pb.0 && pa.1 <= pb.1 && pa != pb), "{pa:?} beats {pb:?}");
+            }
+        }
+        // Pages of one make up the whole.
+        let (mut paged, mut token) = (Vec::new(), String::new());
+        loop {
+            let page = campaigns.pareto_front(request(Some(2), 1, token)).await.expect("page").into_inner();
+            paged.extend(page.members);
+            if page.next_page_token.is_empty() {
+                break;
+            }
+            token = page.next_page_token;
+        }
+        assert_eq!(paged, whole.members);
+        let unfinished = campaigns.pareto_front(request(Some(3), 0, String::new())).await.expect_err("not complete");
+        assert_eq!(unfinished.code(), Code::FailedPrecondition, "{unfinished:?}");
+        let one_fitness = pb::ParetoFrontRequest { run_id: single.run_ids[0], ..Default::default() };
+        let refused = campaigns.pareto_front(one_fitness).await.expect_err("a GA run");
+        assert_eq!(refused.code(), Code::FailedPrecondition, "{refused:?}");
+        assert!(refused.message().contains("searches with ga"), "{refused:?}");
+    });
+}

@@ -419,6 +419,7 @@ fn evolve_searches_with_the_strategy_asked_for() {
             genomes.as_array().expect("genomes").iter().filter_map(|g| g["operator"].as_str()).collect();
         assert_eq!(operators.len(), 18, "{strategy}");
         assert!(operators.contains(&operator) && operators.contains(&"elite"), "{strategy}: {operators:?}");
+        assert!(genomes.as_array().expect("genomes").iter().all(|g| g.get("rank").is_none()), "one fitness: no fronts");
     }
     let refused = run_cli(&["evolve", "--db", s(&dir.path().join("x.db")), "--strategy", "annealing"]);
     assert_eq!(refused.status.code(), Some(2), "clap names the known strategies");
@@ -442,6 +443,7 @@ fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run()
     let genomes: serde_json::Value = serde_json::from_slice(&genomes.stdout).expect("json");
     let genomes = genomes.as_array().expect("genomes");
     assert_eq!(genomes.len(), 24);
+    assert!(genomes.iter().all(|g| g["rank"]["front"].is_u64()), "each genome's front is stored and exported");
     // Offspring of the later generations name the survivors they were bred from.
     let bred: Vec<&serde_json::Value> =
         genomes.iter().filter(|g| g["generation"].as_u64() > Some(0) && g["operator"] != "elite").collect();

@@ -143,8 +143,11 @@ fn only_the_writer_task_writes() {
 /// release that changes any of the three moves the crate version, so that `--version`, a bug report or
 /// a package name says what a binary reads, talks to and scores with. A change to one of them updates
 /// the last row while it is unreleased, and adds a row with a new crate version once it has been.
-const RELEASES: &[(&str, i64, &str, &str)] =
-    &[("0.1.0", 1, "evoadapt.v1/1", "evoadapt-sim/1"), ("0.2.0", 8, "evoadapt.v1/2", "evoadapt-sim/3")];
+const RELEASES: &[(&str, i64, &str, &str)] = &[
+    ("0.1.0", 1, "evoadapt.v1/1", "evoadapt-sim/1"),
+    ("0.2.0", 8, "evoadapt.v1/2", "evoadapt-sim/3"),
+    ("0.3.0", 9, "evoadapt.v1/2", "evoadapt-sim/3"),
+];
 
 #[test]
 fn the_version_moves_with_the_schema_the_protocol_and_the_simulator() {

@@ -14,7 +14,8 @@ use crate::campaign::{
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{
-    CampaignProgress, EvalKey, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus, WorkerStatus,
+    CampaignProgress, EvalKey, FrontRank, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus,
+    WorkerStatus,
 };
 use crate::scheduler::{Grant, LeaseSize, SubmitOutcome, Submitted, TaskFailure, WorkerSession};
 use crate::store::Page;
@@ -403,6 +404,7 @@ pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
         parent_ids: g.parent_ids.iter().map(|p| p.0 as u64).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(metrics_to),
+        rank: g.rank.map(|r| pb::FrontRank { front: r.front, crowding: r.crowding }),
     }
 }
 
@@ -417,6 +419,7 @@ pub fn genome_from(g: &pb::Genome) -> Result<GenomeRecord> {
         parent_ids: g.parent_ids.iter().map(|p| GenomeId(*p as i64)).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(|m| metrics_from(Some(m), "genome.mean_metrics")).transpose()?,
+        rank: g.rank.map(|r| FrontRank { front: r.front, crowding: r.crowding.filter(|c| c.is_finite()) }),
     })
 }
 
@@ -611,6 +614,16 @@ pub fn page_token(offset: u64) -> String {
 /// A page of best genomes to the wire, with the limit that was applied.
 pub fn best_to(genomes: &[GenomeRecord], limit: u32, next: Option<u64>) -> pb::BestGenomesResponse {
     pb::BestGenomesResponse { genomes: genomes.iter().map(genome_to).collect(), limit, next_page_token: token_to(next) }
+}
+
+/// A page of a run's front to the wire.
+pub fn front_to(page: &crate::store::FrontPage) -> pb::ParetoFrontResponse {
+    pb::ParetoFrontResponse {
+        generation: page.generation,
+        objectives: page.objectives.as_slice().iter().map(ToString::to_string).collect(),
+        members: page.members.iter().map(genome_to).collect(),
+        next_page_token: token_to(page.next),
+    }
 }
 
 /// A page of stored evaluations to the wire.

@@ -290,6 +290,25 @@ pub struct GenomeRecord {
     pub fitness: Option<f64>,
     /// Mean of each metric over the scenarios (stop reason of the first scenario).
     pub mean_metrics: Option<Metrics>,
+    /// Where it stands in its generation, for a multi-objective run once the generation is complete.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub rank: Option<FrontRank>,
+}
+
+/// A genome's place among its generation's trade-offs ([`crate::strategy::nsga2`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FrontRank {
+    /// Its non-dominated front, 0 the first.
+    pub front: u32,
+    /// Its crowding distance in that front; `None` at either end of an objective (infinite).
+    pub crowding: Option<f64>,
+}
+
+impl FrontRank {
+    /// From a front and a crowding distance that may be infinite.
+    pub fn new(front: u32, crowding: f64) -> FrontRank {
+        FrontRank { front, crowding: crowding.is_finite().then_some(crowding) }
+    }
 }
 
 /// Genes serialized as the array of [`evoadapt_sim::GENE_NAMES`] order, the format `--json` has always

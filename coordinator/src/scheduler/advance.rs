@@ -8,7 +8,7 @@ use evoadapt_sim::Metrics;
 
 use crate::error::Result;
 use crate::ga::Offspring;
-use crate::model::{EvalKey, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId};
+use crate::model::{EvalKey, FrontRank, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId};
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
 use crate::scheduler::{Scheduler, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
@@ -172,6 +172,7 @@ impl Scheduler {
         ops.push(WriteOp::CompleteGeneration {
             run_id,
             fitness: advance.fitness,
+            fronts: advance.fronts,
             summary: advance.summary,
             expected_evaluations: run.task_count() as i64,
             finished: advance.next.is_none(),
@@ -244,6 +245,7 @@ struct Outcome {
 /// A confirmed generation's summary and what follows it.
 struct Advance {
     fitness: Vec<(GenomeId, f64)>,
+    fronts: Vec<(GenomeId, FrontRank)>,
     summary: GenerationSummary,
     /// `None` after the last generation.
     next: Option<NextGeneration>,
@@ -268,6 +270,11 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         return Ok(Outcome { checked, confirmed, contradicted, disputes, advance: None });
     }
     let parents = finished.parents(&fitness);
+    let fronts = strategy::fronts(&finished.config, &parents)
+        .map(|ranks| parents.iter().zip(ranks).map(|(p, (front, crowding))| (p.id, FrontRank::new(front, crowding))))
+        .into_iter()
+        .flatten()
+        .collect();
     let summary = GenerationSummary::of(finished.generation, &fitness);
     let next = finished.generation + 1;
     let last = next >= finished.config.ga.generations;
@@ -287,7 +294,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         confirmed,
         contradicted,
         disputes,
-        advance: Some(Advance { fitness, summary, next, validated }),
+        advance: Some(Advance { fitness, fronts, summary, next, validated }),
     })
 }
 

@@ -344,6 +344,16 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::best_to(&genomes, limit, next)))
     }
 
+    async fn pareto_front(
+        &self,
+        request: Request<pb::ParetoFrontRequest>,
+    ) -> Result<Response<pb::ParetoFrontResponse>, Status> {
+        let r = request.into_inner();
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        Ok(Response::new(convert::front_to(&self.scheduler.store().front_page(run_id, r.generation, page).await?)))
+    }
+
     async fn list_evaluations(
         &self,
         request: Request<pb::ListEvaluationsRequest>,

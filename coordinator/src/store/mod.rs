@@ -23,8 +23,9 @@ use sqlx::sqlite::{
 };
 use sqlx::{ConnectOptions, Connection};
 
-pub use read::{CampaignInfo, LoadedRun, Page, StoredEvaluation, Tainted};
-pub use write::{EvaluationRow, GenerationRows, NewGenome, NewRun, ValidationRow, WriteConnection, WriteOp};
+pub use read::{CampaignInfo, FrontPage, LoadedRun, Page, StoredEvaluation, Tainted};
+pub use rows::EvaluationRow;
+pub use write::{GenerationRows, NewGenome, NewRun, ValidationRow, WriteConnection, WriteOp};
 pub use writer::{NewCampaign, WriterHandle};
 
 use crate::error::{CoordinatorError, Result};

@@ -12,8 +12,8 @@ use crate::model::{
     WorkerStatus, quarantine_reason,
 };
 use crate::store::Store;
+use crate::store::rows::EvaluationRow;
 use crate::store::rows::{self, GENE_COLUMNS, column};
-use crate::store::write::EvaluationRow;
 
 /// An unfinished run as loaded at start-up.
 #[derive(Debug, Clone)]
@@ -65,6 +65,19 @@ impl Page {
         let next = more.then(|| self.offset + u64::from(self.size));
         (items, next)
     }
+}
+
+/// A page of a multi-objective run's front ([`Store::front_page`]).
+#[derive(Debug, Clone, PartialEq)]
+pub struct FrontPage {
+    /// The generation it is of.
+    pub generation: u32,
+    /// The run's objectives.
+    pub objectives: crate::campaign::Objectives,
+    /// Its members on this page.
+    pub members: Vec<GenomeRecord>,
+    /// The offset of the next page, if any.
+    pub next: Option<u64>,
 }
 
 /// A campaign as listed.
@@ -484,6 +497,53 @@ impl Store {
         Ok(page.split(items))
     }
 
+    /// A page of the first front of `generation` of a multi-objective run (default: its last complete
+    /// generation), the ends first, then by crowding distance, ties by id; with the generation it is of.
+    pub async fn front_page(&self, run_id: RunId, generation: Option<u32>, page: Page) -> Result<FrontPage> {
+        let run = self.get_run(run_id).await?;
+        let strategy = serde_json::from_str::<crate::campaign::RunConfig>(&run.config_json).map(|c| c.strategy);
+        let objectives = match strategy {
+            Ok(crate::campaign::StrategyConfig::Nsga2 { objectives, .. }) => objectives,
+            other => {
+                let name = other.as_ref().map_or("an earlier release's strategy", |s| s.name());
+                return Err(CoordinatorError::FailedPrecondition(format!(
+                    "run {run_id} searches with {name}, which ranks by one fitness and stores no fronts; `evoadapt \
+                     front {run_id} --objectives …` computes one from its stored metrics"
+                )));
+            }
+        };
+        let generation = match generation {
+            Some(g) if g < run.generations_done => g,
+            Some(g) => {
+                return Err(CoordinatorError::FailedPrecondition(format!(
+                    "generation {g} of run {run_id} is not complete ({} of {} are)",
+                    run.generations_done, run.generations
+                )));
+            }
+            None => run.generations_done.checked_sub(1).ok_or_else(|| {
+                CoordinatorError::FailedPrecondition(format!("run {run_id} has no complete generation yet"))
+            })?,
+        };
+        // The page's ids from the fronts of the generation alone (a population's rows), then joined.
+        let sql = format!(
+            "{} WHERE g.id IN (SELECT f.genome_id FROM fronts f JOIN genomes m ON m.id = f.genome_id
+                               WHERE m.run_id = ?1 AND m.generation = ?2 AND f.front = 0
+                               ORDER BY f.crowding IS NOT NULL, f.crowding DESC, f.genome_id LIMIT ?3 OFFSET ?4)
+             GROUP BY g.id ORDER BY f.crowding IS NOT NULL, f.crowding DESC, g.id",
+            *GENOME_SELECT
+        );
+        let rows = sqlx::query(&sql)
+            .bind(run_id)
+            .bind(i64::from(generation))
+            .bind(page.fetch())
+            .bind(page.offset as i64)
+            .fetch_all(&self.pool)
+            .await?;
+        let items = rows.iter().map(rows::genome_of).collect::<Result<Vec<_>>>()?;
+        let (members, next) = page.split(items);
+        Ok(FrontPage { generation, objectives, members, next })
+    }
+
     /// Every genome of a run with lineage links, by id (for exports and exact comparisons).
     pub async fn genomes_of_run(&self, run_id: RunId) -> Result<Vec<GenomeRecord>> {
         self.get_run(run_id).await?;
@@ -629,15 +689,16 @@ const RUN_SELECT: &str = "SELECT r.*, (SELECT MAX(best_fitness) FROM generations
        FROM runs r";
 
 /// A genome with the mean of each metric over its evaluations (`fitness` renamed `eval_fitness`, since the
-/// genome has a `fitness` of its own) and one of their stop reasons.
+/// genome has a `fitness` of its own), one of their stop reasons, and its front and crowding distance
+/// when it has them.
 static GENOME_SELECT: LazyLock<String> = LazyLock::new(|| {
     let means: Vec<String> = METRIC_NAMES
         .iter()
         .map(|m| format!("AVG(e.{m}) AS {}", if *m == "fitness" { "eval_fitness" } else { m }))
         .collect();
     format!(
-        "SELECT g.*, COUNT(e.genome_id) AS evaluations, {}, MIN(e.stop) AS stop
-         FROM genomes g LEFT JOIN evaluations e ON e.genome_id = g.id",
+        "SELECT g.*, COUNT(e.genome_id) AS evaluations, {}, MIN(e.stop) AS stop, f.front, f.crowding
+         FROM genomes g LEFT JOIN evaluations e ON e.genome_id = g.id LEFT JOIN fronts f ON f.genome_id = g.id",
         means.join(", ")
     )
 });

@@ -10,8 +10,7 @@ use sqlx::{Decode, Row, Sqlite, Type};
 
 use crate::campaign::RunConfig;
 use crate::error::{CoordinatorError, Result};
-use crate::model::{GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
-use crate::store::write::EvaluationRow;
+use crate::model::{EvalKey, FrontRank, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus};
 
 /// The gene columns of `genomes`, in canonical gene order (the names are the genes' names).
 pub static GENE_COLUMNS: LazyLock<String> = LazyLock::new(|| GENE_NAMES.join(", "));
@@ -56,6 +55,30 @@ fn metrics_of(row: &SqliteRow, table: &str, fitness_column: &str) -> Result<Metr
         *value = column(row, table, if name == "fitness" { fitness_column } else { name })?;
     }
     Ok(Metrics::from_numbers(numbers, stop_of(row, table)?))
+}
+
+/// One stored evaluation.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EvaluationRow {
+    /// Genome id.
+    pub genome_id: GenomeId,
+    /// Scenario index k.
+    pub scenario_index: u32,
+    /// Scenario content hash.
+    pub scenario_hash: String,
+    /// The metrics.
+    pub metrics: Metrics,
+    /// Worker that produced it, or [`crate::model::REUSED`].
+    pub worker_id: String,
+    /// How many times the evaluation had been leased.
+    pub attempt: u32,
+}
+
+impl EvaluationRow {
+    /// The evaluation it stores.
+    pub fn key(&self) -> EvalKey {
+        EvalKey { genome: self.genome_id, scenario: self.scenario_index }
+    }
 }
 
 /// A row of `evaluations`.
@@ -132,5 +155,8 @@ pub fn genome_of(row: &SqliteRow) -> Result<GenomeRecord> {
         parent_ids: parents.into_iter().flatten().collect(),
         fitness: column(row, "genomes", "fitness")?,
         mean_metrics,
+        rank: column::<Option<u32>>(row, "fronts", "front")?
+            .map(|front| -> Result<FrontRank> { Ok(FrontRank { front, crowding: column(row, "fronts", "crowding")? }) })
+            .transpose()?,
     })
 }

@@ -9,8 +9,8 @@ use sqlx::sqlite::{SqliteArguments, SqliteConnection};
 use sqlx::{Connection, QueryBuilder, Sqlite};
 
 use crate::error::{CoordinatorError, Result};
-use crate::model::{EvalKey, GenerationSummary, GenomeId, RunId, RunStatus};
-use crate::store::rows::{GENE_COLUMNS, METRIC_COLUMNS};
+use crate::model::{EvalKey, FrontRank, GenerationSummary, GenomeId, RunId, RunStatus};
+use crate::store::rows::{EvaluationRow, GENE_COLUMNS, METRIC_COLUMNS};
 
 /// Rows per multi-row statement: well under SQLite's limit of 32766 bound parameters at 16 columns.
 const ROWS_PER_STATEMENT: usize = 1000;
@@ -41,30 +41,6 @@ pub struct GenerationRows {
     pub scenarios: Vec<(String, String)>,
     /// The search strategy's state that sampled the generation (JSON), if it carries any.
     pub strategy_state: Option<String>,
-}
-
-/// One stored evaluation.
-#[derive(Debug, Clone, PartialEq)]
-pub struct EvaluationRow {
-    /// Genome id.
-    pub genome_id: GenomeId,
-    /// Scenario index k.
-    pub scenario_index: u32,
-    /// Scenario content hash.
-    pub scenario_hash: String,
-    /// The metrics.
-    pub metrics: Metrics,
-    /// Worker that produced it, or [`crate::model::REUSED`].
-    pub worker_id: String,
-    /// How many times the evaluation had been leased.
-    pub attempt: u32,
-}
-
-impl EvaluationRow {
-    /// The evaluation it stores.
-    pub fn key(&self) -> EvalKey {
-        EvalKey { genome: self.genome_id, scenario: self.scenario_index }
-    }
 }
 
 /// One evaluation of a validation candidate on one of its run's validation scenarios.
@@ -118,6 +94,8 @@ pub enum WriteOp {
         run_id: RunId,
         /// Mean fitness of each genome.
         fitness: Vec<(GenomeId, f64)>,
+        /// Each genome's front and crowding distance, for a multi-objective run (else empty).
+        fronts: Vec<(GenomeId, FrontRank)>,
         /// The summary row.
         summary: GenerationSummary,
         /// Evaluations the generation must have; the transaction fails if fewer are stored.
@@ -475,7 +453,7 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
     match op {
         WriteOp::InsertGeneration(rows) => insert_generation(tx, rows).await?,
         WriteOp::InsertEvaluations(rows) => insert_evaluations(tx, &rows.iter().collect::<Vec<_>>()).await?,
-        WriteOp::CompleteGeneration { run_id, fitness, summary, expected_evaluations, finished } => {
+        WriteOp::CompleteGeneration { run_id, fitness, fronts, summary, expected_evaluations, finished } => {
             let stored: i64 = sqlx::query_scalar(
                 "SELECT COUNT(*) FROM evaluations e JOIN genomes g ON g.id = e.genome_id
                  WHERE g.run_id = ? AND g.generation = ?",
@@ -496,6 +474,13 @@ async fn apply(tx: &mut SqliteConnection, op: &WriteOp) -> Result<()> {
                     row.push_bind(id).push_bind(f);
                 });
                 q.push(") UPDATE genomes SET fitness = v.fitness FROM v WHERE genomes.id = v.id");
+                q.build().execute(&mut *tx).await?;
+            }
+            for chunk in fronts.chunks(ROWS_PER_STATEMENT) {
+                let mut q = QueryBuilder::<Sqlite>::new("INSERT INTO fronts (genome_id, front, crowding) ");
+                q.push_values(chunk, |mut row, (id, rank)| {
+                    row.push_bind(id).push_bind(rank.front).push_bind(rank.crowding);
+                });
                 q.build().execute(&mut *tx).await?;
             }
             sqlx::query(

@@ -197,17 +197,25 @@ fn differential(
 /// order. So the few best that verification confirms and validation chooses among are the fittest — or
 /// the front.
 pub fn valued_order(config: &RunConfig, told: &[Parent]) -> Vec<usize> {
-    match config.strategy {
-        StrategyConfig::Nsga2 { objectives, .. } => {
-            let points: Vec<Vec<f64>> = told.iter().map(|p| objectives.minimised(&p.means)).collect();
-            let violations: Vec<f64> = told.iter().map(|p| p.aborted).collect();
-            let (rank, crowding) = pareto::rank_and_crowding(&points, &violations);
+    match fronts(config, told) {
+        Some(ranks) => {
             let mut order: Vec<usize> = (0..told.len()).collect();
-            order.sort_by(|&a, &b| rank[a].cmp(&rank[b]).then(crowding[b].total_cmp(&crowding[a])).then(a.cmp(&b)));
+            order.sort_by(|&a, &b| ranks[a].0.cmp(&ranks[b].0).then(ranks[b].1.total_cmp(&ranks[a].1)).then(a.cmp(&b)));
             order
         }
-        _ => fitness_order(told),
+        None => fitness_order(told),
     }
+}
+
+/// For a multi-objective run (NSGA-II), each told member's front and crowding distance in its generation
+/// under the run's objectives and constrained domination (the share of its scenarios aborted); `None` for
+/// the single-objective strategies.
+pub fn fronts(config: &RunConfig, told: &[Parent]) -> Option<Vec<(u32, f64)>> {
+    let StrategyConfig::Nsga2 { objectives, .. } = config.strategy else { return None };
+    let points: Vec<Vec<f64>> = told.iter().map(|p| objectives.minimised(&p.means)).collect();
+    let violations: Vec<f64> = told.iter().map(|p| p.aborted).collect();
+    let (rank, crowding) = pareto::rank_and_crowding(&points, &violations);
+    Some(rank.into_iter().zip(crowding).collect())
 }
 
 /// The told generation's members by fitness, best first, ties in population order (as the GA ranks).
