@@ -160,6 +160,25 @@ async fn the_dashboard_shows_what_the_database_holds_live_behind_its_token() {
     common::wait_until(Duration::from_secs(120), "every run to finish", || common::all_finished(&db));
     save_screenshot(&client, "run").await;
 
+    // The trade-off plot marks the last generation's front of distance and cross-track (`front`'s), and a
+    // click on a point opens its genome.
+    client.goto(&format!("{dashboard}/runs/1")).await.expect("goto");
+    let front = cli_json(&["front", "1", "--generation", "5", "--db", db_arg, "--json"]);
+    let expected: BTreeSet<String> =
+        front.as_array().expect("front").iter().map(|m| format!("/genomes/{}", m["genome_id"])).collect();
+    let mut marked = BTreeSet::new();
+    for point in client.find_all(Locator::Css("#tradeoffs a.point[data-front='true']")).await.expect("points") {
+        marked.insert(point.attr("href").await.expect("attr").expect("href"));
+    }
+    assert_eq!(marked, expected, "the plot's front is the front command's");
+    let first = expected.iter().next().expect("a front member").clone();
+    let point = client.find(Locator::Css(&format!("#tradeoffs a.point[href='{first}'] circle"))).await.expect("point");
+    point.click().await.expect("click");
+    eventually(Duration::from_secs(20), "the genome of the clicked point", async || {
+        client.current_url().await.is_ok_and(|u| u.path() == first)
+    })
+    .await;
+
     // The overview's numbers are the database's, and the hostile name is text.
     client.goto(&format!("{dashboard}/")).await.expect("goto");
     let name = client.find(Locator::Css("section.campaign .name")).await.expect("name").text().await.expect("text");

@@ -15,6 +15,7 @@ mod gate;
 mod pages;
 mod routes;
 mod source;
+mod tradeoffs;
 
 use std::net::SocketAddr;
 use std::sync::Arc;

@@ -11,6 +11,7 @@ use serde_json::{Value, json};
 
 use super::routes::{POPULATION_PAGE, Replay, ScenarioChoice};
 use super::source::Action;
+use super::tradeoffs::TradeOffs;
 
 /// Adaptation curves span u = 0 ..= this: every offset gene lies in [0, 1].
 pub(super) const ADAPTATION_U_MAX: f64 = 1.5;
@@ -31,6 +32,8 @@ pub(super) struct RunView<'a> {
     pub(super) page: u32,
     pub(super) more: bool,
     pub(super) population: &'a [GenomeRecord],
+    /// The shown generation on two objectives.
+    pub(super) tradeoffs: Option<&'a TradeOffs>,
 }
 
 /// What the genome page shows.
@@ -248,6 +251,10 @@ pub(super) fn run_page(v: &RunView, can_control: bool, logged_in: bool) -> Strin
                 }
                 figure {
                     img src={ "/runs/" (r.run_id) "/genes.svg?generation=" (generation) } alt="genes in parallel coordinates";
+                }
+                @if let Some(tradeoffs) = v.tradeoffs {
+                    h2 { "Trade-offs of generation " (generation) }
+                    (tradeoffs.markup(r.run_id, generation))
                 }
                 @let first = u64::from(v.page) * u64::from(POPULATION_PAGE);
                 p {

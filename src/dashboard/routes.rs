@@ -12,9 +12,10 @@ use axum::http::{HeaderMap, HeaderValue, StatusCode, header};
 use axum::response::sse::{Event, KeepAlive, Sse};
 use axum::response::{Html, IntoResponse, Redirect, Response};
 use axum::routing::{get, post};
-use evoadapt_coordinator::CoordinatorError;
+use evoadapt_coordinator::campaign::Objective;
 use evoadapt_coordinator::model::{GenomeId, GenomeRecord};
 use evoadapt_coordinator::service::{StreamSlot, StreamSlots};
+use evoadapt_coordinator::{CoordinatorError, StrategyConfig};
 use evoadapt_sim::{Genome, PreparedScenario, Scenario, TraceRow};
 use futures_util::{Stream, StreamExt};
 use serde::Deserialize;
@@ -23,8 +24,9 @@ use tokio::sync::watch;
 use super::gate::{self, Gate};
 use super::pages;
 use super::source::{Action, Source};
+use super::tradeoffs;
 use crate::backend::{genome_id, run_id};
-use crate::exit::{self, ExitKind};
+use crate::exit::{self, CliError, ExitKind};
 use crate::plot;
 
 /// How often event streams look for news.
@@ -321,6 +323,9 @@ struct GenerationQuery {
     generation: Option<u32>,
     /// The population table's page, from 0.
     page: Option<u32>,
+    /// The trade-off plot's axes, each `metric:max` or `metric:min`.
+    x: Option<String>,
+    y: Option<String>,
 }
 
 impl GenerationQuery {
@@ -344,7 +349,26 @@ async fn run_page(State(app): State<App>, Path(run): Path<u64>, Query(q): Query<
         Some(g) => reads.best(run_id, Some(g), q.offset(), POPULATION_PAGE).await?,
         None => (Vec::new(), false),
     };
+    let tradeoffs = match generation {
+        Some(g) => {
+            let nsga2 = match config.strategy {
+                StrategyConfig::Nsga2 { objectives, .. } => Some(objectives),
+                _ => None,
+            };
+            let (default_x, default_y) = tradeoffs::default_axes(nsga2);
+            let axis = |given: &Option<String>, default, name: &str| -> Result<Objective, CliError> {
+                given.as_deref().map_or(Ok(default), |text| {
+                    text.parse().map_err(|e: CoordinatorError| CliError::bad_input(format!("{name}: {e}")))
+                })
+            };
+            let (x, y) = (axis(&q.x, default_x, "x")?, axis(&q.y, default_y, "y")?);
+            let (drawn, _) = reads.best(run_id, Some(g), 0, GENES_DRAWN).await?;
+            Some(tradeoffs::TradeOffs::of(&drawn, x, y, run.validated_genome_id))
+        }
+        None => None,
+    };
     let view = pages::RunView {
+        tradeoffs: tradeoffs.as_ref(),
         run: &run,
         config: &config,
         history: &history,
