@@ -6,7 +6,7 @@ use std::time::Duration;
 
 use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::{GenomeRecord, RunInfo};
-use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, convert};
+use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, StrategyConfig, convert};
 use evoadapt_sim::{Genome, Metrics, PreparedScenario};
 
 use crate::backend::connect;
@@ -183,17 +183,18 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
         let best = reported_genome(store, run).await?;
         let config: RunConfig = serde_json::from_str(&run.config_json)?;
         let baseline = baseline_metrics(&config)?;
-        rows.push((run, best, baseline));
+        rows.push((run, best, baseline, chosen_by(&config)));
     }
     if json {
         let out: Vec<_> = rows
             .iter()
-            .map(|(run, best, baseline)| {
+            .map(|(run, best, baseline, chosen_by)| {
                 serde_json::json!({
                     "run": run.run_id,
                     "seed": run.seed,
                     "status": run.status,
                     "best": best,
+                    "chosen_by": chosen_by,
                     "validation_fitness": run.validation_fitness,
                     "baseline": baseline
                 })
@@ -212,7 +213,7 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
         "max xte",
         "validation"
     )?;
-    for (run, best, _) in &rows {
+    for (run, best, _, _) in &rows {
         match best.as_ref().and_then(|b| b.mean_metrics.map(|m| (b, m))) {
             Some((b, m)) => outln!(
                 "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m {:>10}  {}",
@@ -228,7 +229,7 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
             None => outln!("{:<6} {:>6} {:>10}", run.run_id, run.seed, "-")?,
         }
     }
-    for (run, _, m) in &rows {
+    for (run, _, m, _) in &rows {
         outln!(
             "{:<6} {:>6} {:>10.3} {:>10.2}m {:>13.3}m {:>10.3}m  ({})",
             "base",
@@ -240,7 +241,31 @@ async fn summary(store: &Store, campaign_id: i64, json: bool) -> Result<()> {
             m.stop.name()
         )?;
     }
+    // How each run's reported genome was chosen, once per rule.
+    let mut rules: Vec<&str> = rows.iter().map(|row| row.3.as_str()).collect();
+    rules.dedup();
+    for rule in rules {
+        outln!("reported: {rule}")?;
+    }
     Ok(())
+}
+
+/// How a run chooses the genome it reports, in words.
+fn chosen_by(config: &RunConfig) -> String {
+    let policy = config.validation;
+    if policy.scenarios == 0 {
+        return "the best training fitness (validation off)".to_owned();
+    }
+    let among = match config.strategy {
+        StrategyConfig::Nsga2 { objectives, .. } => format!(
+            "the first {} distinct genomes of the last generation by front, then crowding distance (ends first: \
+             spread along the front of {})",
+            policy.candidates,
+            objectives.as_slice().iter().map(ToString::to_string).collect::<Vec<_>>().join(", ")
+        ),
+        _ => format!("the {} fittest distinct genomes of the last generation", policy.candidates),
+    };
+    format!("the best validation fitness on {} unseen scenarios among {among}", policy.scenarios)
 }
 
 /// The genome a run reports: the one chosen on validation scenarios, or its best by training fitness when

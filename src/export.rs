@@ -37,6 +37,12 @@ pub enum ExportCommand {
     ///
     /// Example: evoadapt export genomes 1 --db evoadapt.db --format json --out genomes.json
     Genomes(RunExport),
+    /// What a run's strategy carried from each generation to the next: CMA-ES's mean, step size,
+    /// covariance and evolution paths; DE's population; NSGA-II's survivors (none for the GA and random
+    /// search).
+    ///
+    /// Example: evoadapt export states 1 --db evoadapt.db --format json
+    States(RunExport),
     /// A run's evaluations (one row per genome × scenario).
     ///
     /// Example: evoadapt export evaluations 1 --db evoadapt.db --format csv
@@ -161,6 +167,11 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                 Store::open_read_only(&r.common.db).await?.genomes_of_run(crate::backend::run_id(r.run)?).await?;
             let mut header = vec!["genome_id", "run_id", "generation", "operator", "parent1", "parent2", "fitness"];
             header.extend(GENE_NAMES);
+            // A multi-objective run's genomes carry their front and crowding distance (empty at an end).
+            let ranked = genomes.iter().any(|g| g.rank.is_some());
+            if ranked {
+                header.extend(["front", "crowding"]);
+            }
             let text = table(r.common.format, &header, &genomes, |g| {
                 let mut row = vec![
                     g.genome_id.to_string(),
@@ -172,8 +183,34 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                     opt(g.fitness.map(|f| format!("{f:?}"))),
                 ];
                 row.extend(g.genes.to_array().iter().map(|v| format!("{v:?}")));
+                if ranked {
+                    row.push(opt(g.rank.map(|r| r.front)));
+                    row.push(opt(g.rank.and_then(|r| r.crowding).map(|c| format!("{c:?}"))));
+                }
                 row
             })?;
+            emit(r.common.out.as_deref(), &text)
+        }
+        ExportCommand::States(r) => {
+            let states =
+                Store::open_read_only(&r.common.db).await?.strategy_states(crate::backend::run_id(r.run)?).await?;
+            let text = match r.common.format {
+                Format::Json => {
+                    let rows = states
+                        .iter()
+                        .map(|(generation, json)| {
+                            let state: serde_json::Value = serde_json::from_str(json)
+                                .map_err(|e| anyhow::anyhow!("strategy state of generation {generation}: {e}"))?;
+                            Ok(serde_json::json!({ "generation": generation, "state": state }))
+                        })
+                        .collect::<Result<Vec<_>>>()?;
+                    serde_json::to_string_pretty(&rows)? + "\n"
+                }
+                Format::Csv => csv(
+                    &["generation", "state_json"],
+                    states.iter().map(|(generation, json)| vec![generation.to_string(), json.clone()]),
+                ),
+            };
             emit(r.common.out.as_deref(), &text)
         }
         ExportCommand::Evaluations(r) => {

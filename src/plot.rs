@@ -14,13 +14,15 @@ use plotters::coord::types::RangedCoordf64;
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (960, 640);
-const COLORS: [RGBColor; 6] = [
+const COLORS: [RGBColor; 8] = [
     RGBColor(31, 119, 180),
     RGBColor(214, 39, 40),
     RGBColor(44, 160, 44),
     RGBColor(255, 127, 14),
     RGBColor(148, 103, 189),
     RGBColor(140, 86, 75),
+    RGBColor(227, 119, 194),
+    RGBColor(127, 127, 127),
 ];
 
 fn plot_error<E: std::fmt::Debug>(e: E) -> anyhow::Error {
@@ -145,6 +147,54 @@ pub fn search_curves(curves: &[SearchCurve], title: &str) -> Result<String> {
             line(&mut chart, curve.points.iter().map(|p| (p.0, p.1)).collect(), color, 2, &curve.label)?;
         }
         legend(&mut chart, SeriesLabelPosition::LowerRight)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
+/// Fronts of distance against mean cross-track error (one per run, each sorted by distance), with two
+/// sets of adapters placed on them: the GA's (black crosses) and the front's own reported ones (blue).
+pub fn fronts(fronts: &[Vec<(f64, f64)>], ga: &[(f64, f64)], own: &[(f64, f64)], title: &str) -> Result<String> {
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let all = || fronts.iter().flatten().chain(ga).chain(own);
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 22))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(60)
+            .build_cartesian_2d(range(all().map(|p| p.0)), range(all().map(|p| p.1)))
+            .map_err(plot_error)?;
+        chart
+            .configure_mesh()
+            .x_desc("distance travelled, m (more is better)")
+            .y_desc("mean cross-track error, m (less is better)")
+            .draw()
+            .map_err(plot_error)?;
+        let red = COLORS[1];
+        for (i, front) in fronts.iter().enumerate() {
+            let series =
+                chart.draw_series(LineSeries::new(front.clone(), red.mix(0.6).stroke_width(1))).map_err(plot_error)?;
+            if i == 0 {
+                series
+                    .label("NSGA-II front, one per run")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], red.stroke_width(2)));
+            }
+            chart.draw_series(front.iter().map(|&p| Circle::new(p, 3, red.mix(0.6).filled()))).map_err(plot_error)?;
+        }
+        chart
+            .draw_series(own.iter().map(|&p| Circle::new(p, 6, COLORS[0].stroke_width(2))))
+            .map_err(plot_error)?
+            .label("NSGA-II's reported adapter")
+            .legend(|(x, y)| Circle::new((x + 10, y), 6, COLORS[0].stroke_width(2)));
+        chart
+            .draw_series(ga.iter().map(|&p| Cross::new(p, 6, BLACK.stroke_width(2))))
+            .map_err(plot_error)?
+            .label("GA's reported adapter")
+            .legend(|(x, y)| Cross::new((x + 10, y), 6, BLACK.stroke_width(2)));
+        legend(&mut chart, SeriesLabelPosition::UpperLeft)?;
         root.present().map_err(plot_error)?;
     }
     Ok(svg)

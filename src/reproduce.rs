@@ -9,6 +9,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use evoadapt_coordinator::campaign::NoiseRegime;
 use evoadapt_coordinator::model::GenomeRecord;
+use evoadapt_coordinator::strategy::pareto;
 use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
@@ -934,8 +935,9 @@ struct Search {
     new_noise: bool,
 }
 
-const SEARCHES: [Search; 7] = [
+const SEARCHES: [Search; 8] = [
     Search { label: "ga", strategy: "ga", population: 0, least: 2, new_noise: false },
+    Search { label: "nsga2", strategy: "nsga2", population: 0, least: 3, new_noise: false },
     Search { label: "random", strategy: "random", population: 0, least: 2, new_noise: false },
     Search { label: "cmaes", strategy: "cmaes", population: 11, least: 3, new_noise: false },
     Search { label: "de", strategy: "de", population: 26, least: 5, new_noise: false },
@@ -1005,6 +1007,8 @@ async fn how_to_search(
     let budget = args.population * args.generations;
     let seeds: Vec<u64> = (1..=args.search_seeds).collect();
     let mut searched = Vec::new();
+    // Per strategy: its store and campaign, for the trade-offs below.
+    let mut stores = Vec::new();
     for (i, search) in SEARCHES.iter().enumerate() {
         let population = match search.population {
             0 => args.population,
@@ -1058,6 +1062,7 @@ async fn how_to_search(
             result.fresh.push(total / FRESH_NOISE_SEEDS as f64);
         }
         searched.push(result);
+        stores.push((search.label, store, campaign));
     }
     let checkpoints = [budget / 5, 2 * budget / 5, budget];
     writeln!(
@@ -1067,7 +1072,10 @@ async fn how_to_search(
          default scenario with K = 2 noise seeds per genome and the reported adapter chosen on validation, as \
          `evolve` runs a campaign.*\n\nThe paper's GA against uniform random search, CMA-ES (λ = population − 1) \
          and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
-         as an elite; the last two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
+         as an elite, and NSGA-II on distance ↑ and mean cross-track error ↓ (N = population − 1, its fitness \
+         columns the Equation 5 fitness it does not optimise; its reported adapter is the member of the last \
+         generation's front, of up to five spread along it by crowding distance, with the best validation \
+         fitness); the last two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
          draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
          its training fitness is that of its own generation's seeds (their best-so-far columns are therefore \
          maxima over many more noise draws and do not compare with the other rows; fresh noise does). Best \
@@ -1175,6 +1183,81 @@ async fn how_to_search(
         plot::search_curves(&curves, "Best training fitness so far: median and interquartile band")?,
     )?;
     writeln!(doc, "![best so far per strategy](figures/search_strategies.svg)\n")?;
+    tradeoffs(&stores, figures, doc).await
+}
+
+/// "What one fitness hides": each NSGA-II run's front of distance against mean cross-track error,
+/// with the GA's reported adapter of the same seed — trained on the same scenarios — placed on it.
+async fn tradeoffs(stores: &[(&str, Store, i64)], figures: &Path, doc: &mut String) -> Result<()> {
+    let find = |label: &str| stores.iter().find(|s| s.0 == label).context("compared above");
+    let ((_, nsga2, nsga2_campaign), (_, ga, ga_campaign)) = (find("nsga2")?, find("ga")?);
+    let ga_runs = ga.list_runs(Some(*ga_campaign)).await?;
+    let point = |g: &GenomeRecord| g.mean_metrics.map(|m| (m.distance_m, m.mean_cross_track_m));
+    let mut fronts = Vec::new();
+    let (mut ga_points, mut nsga2_points) = (Vec::new(), Vec::new());
+    let mut rows = Vec::new();
+    let (mut beaten, mut beyond) = (0, 0);
+    for run in nsga2.list_runs(Some(*nsga2_campaign)).await? {
+        // Everything the run evaluated: its first front over all generations.
+        let evaluated: Vec<(f64, f64)> = nsga2.genomes_of_run(run.run_id).await?.iter().filter_map(point).collect();
+        let minimised: Vec<Vec<f64>> = evaluated.iter().map(|p| vec![-p.0, p.1]).collect();
+        let mut front: Vec<(f64, f64)> = pareto::first_front(&minimised).into_iter().map(|i| evaluated[i]).collect();
+        front.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
+        front.dedup();
+        let ga_run = ga_runs.iter().find(|r| r.seed == run.seed).context("the GA ran the same seeds")?;
+        let ga_adapter = crate::evolve::reported_genome(ga, ga_run).await?.and_then(|g| point(&g));
+        let nsga2_adapter = crate::evolve::reported_genome(nsga2, &run).await?.and_then(|g| point(&g));
+        let (Some(ga_adapter), Some(nsga2_adapter)) = (ga_adapter, nsga2_adapter) else { continue };
+        let dominated_by =
+            front.iter().filter(|p| p.0 >= ga_adapter.0 && p.1 <= ga_adapter.1 && **p != ga_adapter).count();
+        beaten += usize::from(dominated_by > 0);
+        beyond += usize::from(front.iter().all(|p| p.1 > ga_adapter.1));
+        let (far, close) = (front.last().copied().unwrap_or_default(), front.first().copied().unwrap_or_default());
+        rows.push(format!(
+            "| {} | {} | {:.1} m at {:.3} m … {:.1} m at {:.3} m | {:.1} m at {:.3} m | {dominated_by} |",
+            run.seed,
+            front.len(),
+            close.0,
+            close.1,
+            far.0,
+            far.1,
+            ga_adapter.0,
+            ga_adapter.1
+        ));
+        fronts.push(front);
+        ga_points.push(ga_adapter);
+        nsga2_points.push(nsga2_adapter);
+    }
+    writeln!(
+        doc,
+        "### What one fitness hides
+
+Equation 5 weighs distance against cross-track error at fixed rates. \
+         NSGA-II searches the trade-off itself: each run's first front over all it evaluated (distance travelled \
+         against mean cross-track error, training scenarios' means), with the GA's reported adapter of the \
+         same seed — trained on the same two scenarios — placed on it. \"Beaten by\": front members with at \
+         least its distance and at most its cross-track error.\n"
+    )?;
+    writeln!(doc, "| seed | front members | closest … farthest | GA's reported adapter | beaten by |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    for row in &rows {
+        writeln!(doc, "{row}")?;
+    }
+    writeln!(
+        doc,
+        "\nThe GA's adapter is beaten by its seed's NSGA-II front in {beaten} of {} runs{}.\n",
+        rows.len(),
+        if beyond > 0 {
+            format!(", and follows the path more closely than every member of that front in {beyond}")
+        } else {
+            String::new()
+        }
+    )?;
+    std::fs::write(
+        figures.join("search_fronts.svg"),
+        plot::fronts(&fronts, &ga_points, &nsga2_points, "NSGA-II fronts (red) and the reported adapters")?,
+    )?;
+    writeln!(doc, "![NSGA-II fronts with the GA's adapters](figures/search_fronts.svg)\n")?;
     Ok(())
 }
 

@@ -420,6 +420,14 @@ fn evolve_searches_with_the_strategy_asked_for() {
         assert_eq!(operators.len(), 18, "{strategy}");
         assert!(operators.contains(&operator) && operators.contains(&"elite"), "{strategy}: {operators:?}");
         assert!(genomes.as_array().expect("genomes").iter().all(|g| g.get("rank").is_none()), "one fitness: no fronts");
+        let states = run_cli(&["export", "states", "1", "--db", s(&db), "--format", "json"]);
+        let states: serde_json::Value = serde_json::from_slice(&states.stdout).expect("json");
+        let sigmas: Vec<bool> =
+            states.as_array().expect("states").iter().map(|s| s["state"]["sigma"].is_f64()).collect();
+        match strategy {
+            "cmaes" => assert_eq!(sigmas, [true; 3], "CMA-ES's distribution of each generation is queryable"),
+            _ => assert!(sigmas.is_empty(), "random search carries nothing"),
+        }
     }
     let refused = run_cli(&["evolve", "--db", s(&dir.path().join("x.db")), "--strategy", "annealing"]);
     assert_eq!(refused.status.code(), Some(2), "clap names the known strategies");
@@ -444,6 +452,15 @@ fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run()
     let genomes = genomes.as_array().expect("genomes");
     assert_eq!(genomes.len(), 24);
     assert!(genomes.iter().all(|g| g["rank"]["front"].is_u64()), "each genome's front is stored and exported");
+    let states = run_cli(&["export", "states", "1", "--db", s(&db), "--format", "json"]);
+    let states: serde_json::Value = serde_json::from_slice(&states.stdout).expect("json");
+    let survivors: Vec<usize> = states
+        .as_array()
+        .expect("states")
+        .iter()
+        .map(|s| s["state"]["survivors"].as_array().expect("NSGA-II's survivors").len())
+        .collect();
+    assert_eq!(survivors, [0, 7, 7], "none before generation 0 is told, then population − elites");
     // Offspring of the later generations name the survivors they were bred from.
     let bred: Vec<&serde_json::Value> =
         genomes.iter().filter(|g| g["generation"].as_u64() > Some(0) && g["operator"] != "elite").collect();
@@ -584,6 +601,8 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         "### GNSS fix states",
         "## How to search",
         "| cmaes | 6 × 2 |",
+        "| nsga2 | 6 × 2 |",
+        "### What one fitness hides",
         "--seeds 2 --population 6",
     ] {
         assert!(doc.contains(section), "REPRODUCTION.md has {section:?}");
@@ -592,7 +611,7 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
     let strip =
         |text: &str| text.replace(s(&dir.path().join("killed")), "OUT").replace(s(&dir.path().join("whole")), "OUT");
     assert_eq!(strip(&again), strip(&doc), "continuing gives the uninterrupted document");
-    for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg"] {
+    for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg", "search_fronts.svg"] {
         let svg =
             std::fs::read_to_string(dir.path().join("whole").join("figures").join(figure)).expect("figure written");
         assert!(svg.starts_with("<svg"), "{figure}");

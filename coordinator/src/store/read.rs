@@ -407,6 +407,22 @@ impl Store {
         Ok(page.split(items))
     }
 
+    /// The states a run's strategy stored, one per generation it made, by generation: (generation, the
+    /// state as JSON). Empty for the GA and random search, which carry none.
+    pub async fn strategy_states(&self, run_id: RunId) -> Result<Vec<(u32, String)>> {
+        self.get_run(run_id).await?;
+        let rows =
+            sqlx::query("SELECT generation, state_json FROM strategy_states WHERE run_id = ? ORDER BY generation")
+                .bind(run_id)
+                .fetch_all(&self.pool)
+                .await?;
+        rows.iter()
+            .map(|row| {
+                Ok((column(row, "strategy_states", "generation")?, column(row, "strategy_states", "state_json")?))
+            })
+            .collect()
+    }
+
     /// A genome and all its ancestors (recursive over both parents), latest generation first.
     pub async fn lineage(&self, genome_id: GenomeId) -> Result<Vec<GenomeRecord>> {
         Ok(self.lineage_page(genome_id, None, Page::ALL).await?.0)
