@@ -19,6 +19,7 @@ mod migrate;
 mod output;
 mod plot;
 mod progress;
+mod recording;
 mod remote;
 mod replay;
 mod reproduce;

@@ -183,7 +183,7 @@ pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
 }
 
 /// Writes a file the user asked for; a failure is a runtime failure (exit 1).
-pub fn write_file(path: &Path, contents: &str) -> Result<()> {
+pub fn write_file(path: &Path, contents: impl AsRef<[u8]>) -> Result<()> {
     std::fs::write(path, contents)
         .map_err(|e| CliError::failure(format!("cannot write {}: {e}", path.display())).into())
 }

@@ -9,8 +9,10 @@
 
 use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::GenerationSummary;
-use evoadapt_sim::{Condition, GENE_BOUNDS, GENE_NAMES, Genome, TraceRow};
+use evoadapt_sim::{Condition, GENE_BOUNDS, GENE_NAMES, Genome, STOPPED_BELOW_M_S, TraceRow};
 use plotters::coord::types::RangedCoordf64;
+
+use crate::recording::{Recorded, RecordedTick};
 use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (960, 640);
@@ -240,6 +242,103 @@ pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: 
     Ok(svg)
 }
 
+/// What Foxglove's 3D panel shows of a recording at time `at`, from the file's own messages: the path,
+/// the last `window` seconds of the true and estimated positions (and the baseline's true position when
+/// recorded), the reported covariance's one-σ ellipse every two seconds and at `at`, and the look-ahead
+/// point pure pursuit steered towards from the estimate.
+pub fn recording(recorded: &Recorded, at: f64, window: f64) -> Result<String> {
+    let main = &recorded.evaluations[0];
+    let in_window = |ticks: &[RecordedTick]| -> Vec<RecordedTick> {
+        ticks.iter().filter(|t| t.t <= at && t.t >= at - window).cloned().collect()
+    };
+    let shown = in_window(&main.ticks);
+    let Some(now) = shown.last() else { return Err(anyhow!("the recording has no tick in [{}, {at}] s", at - window)) };
+    let baseline = recorded.evaluations.get(1).map(|b| (b.label.as_str(), in_window(&b.ticks)));
+    let ellipse = |tick: &RecordedTick| -> Vec<(f64, f64)> {
+        (0..=48)
+            .map(|k| {
+                let a = f64::from(k) / 48.0 * std::f64::consts::TAU;
+                (tick.estimate[0] + tick.sigma[0] * libm::cos(a), tick.estimate[1] + tick.sigma[1] * libm::sin(a))
+            })
+            .collect()
+    };
+    let xs = shown.iter().flat_map(|t| [t.true_position[0], t.estimate[0], t.lookahead[0]]);
+    let ys = shown.iter().flat_map(|t| [t.true_position[1], t.estimate[1], t.lookahead[1]]);
+    let sized = ellipse(now);
+    let (x, y) = (range(xs.chain(sized.iter().map(|p| p.0))), range(ys.chain(sized.iter().map(|p| p.1))));
+    let (x, y) = square((x.start - 1.0)..(x.end + 1.0), (y.start - 1.0)..(y.end + 1.0));
+    let inside = |p: &(f64, f64)| x.contains(&p.0) && y.contains(&p.1);
+    let error = now.estimate_error();
+    let title = format!(
+        "{}, t = {:.1} s ({}): estimate {error:.2} m off, reported σ {:.2} m",
+        main.label, now.t, now.condition, now.sigma[0]
+    );
+    let mut svg = String::new();
+    {
+        let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
+        root.fill(&WHITE).map_err(plot_error)?;
+        let mut chart = ChartBuilder::on(&root)
+            .caption(title, ("sans-serif", 20))
+            .margin(16)
+            .x_label_area_size(40)
+            .y_label_area_size(50)
+            .build_cartesian_2d(x.clone(), y.clone())
+            .map_err(plot_error)?;
+        chart.configure_mesh().x_desc("x (m)").y_desc("y (m)").draw().map_err(plot_error)?;
+        // The path inside the view, in pieces where it leaves it and comes back.
+        let gray = RGBColor(128, 128, 128);
+        let points: Vec<(f64, f64)> = recorded.path.iter().map(|p| (p[0], p[1])).collect();
+        for (i, piece) in
+            points.chunk_by(|a, b| inside(a) == inside(b)).filter(|c| c.first().is_some_and(inside)).enumerate()
+        {
+            let series =
+                chart.draw_series(LineSeries::new(piece.to_vec(), gray.stroke_width(3))).map_err(plot_error)?;
+            if i == 0 {
+                series
+                    .label("path")
+                    .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], gray.stroke_width(3)));
+            }
+        }
+        let positions = |ticks: &[RecordedTick], of: fn(&RecordedTick) -> [f64; 2]| -> Vec<(f64, f64)> {
+            ticks.iter().map(of).map(|p| (p[0], p[1])).collect()
+        };
+        if let Some((label, ticks)) = &baseline {
+            line(&mut chart, positions(ticks, |t| t.true_position), COLORS[4], 2, &format!("{label}: true position"))?;
+        }
+        line(&mut chart, positions(&shown, |t| t.true_position), COLORS[0], 2, "true position")?;
+        line(&mut chart, positions(&shown, |t| t.estimate), COLORS[3], 2, "estimate")?;
+        let faded = COLORS[0].mix(0.25);
+        let mut due = now.t - 2.0;
+        for tick in shown.iter().rev() {
+            if tick.t <= due {
+                chart.draw_series([PathElement::new(ellipse(tick), faded.stroke_width(1))]).map_err(plot_error)?;
+                due -= 2.0;
+            }
+        }
+        chart
+            .draw_series([PathElement::new(sized, COLORS[0].stroke_width(2))])
+            .map_err(plot_error)?
+            .label("reported 1σ (now; faded: every 2 s before)")
+            .legend(|(x, y)| Circle::new((x + 10, y), 6, COLORS[0].stroke_width(2)));
+        let (estimate, lookahead) = ((now.estimate[0], now.estimate[1]), (now.lookahead[0], now.lookahead[1]));
+        chart
+            .draw_series([PathElement::new(vec![estimate, lookahead], COLORS[1].stroke_width(1))])
+            .map_err(plot_error)?;
+        chart
+            .draw_series([Circle::new(lookahead, 6, COLORS[1].filled())])
+            .map_err(plot_error)?
+            .label("look-ahead point")
+            .legend(|(x, y)| Circle::new((x + 10, y), 5, COLORS[1].filled()));
+        chart
+            .draw_series([Circle::new((now.true_position[0], now.true_position[1]), 6, COLORS[0].filled())])
+            .map_err(plot_error)?;
+        chart.draw_series([Circle::new(estimate, 6, COLORS[3].filled())]).map_err(plot_error)?;
+        legend(&mut chart, SeriesLabelPosition::UpperRight)?;
+        root.present().map_err(plot_error)?;
+    }
+    Ok(svg)
+}
+
 /// Equal scales on both axes, so paths are not distorted.
 fn square(x: std::ops::Range<f64>, y: std::ops::Range<f64>) -> (std::ops::Range<f64>, std::ops::Range<f64>) {
     let aspect = f64::from(SIZE.0) / f64::from(SIZE.1);
@@ -258,9 +357,6 @@ fn square(x: std::ops::Range<f64>, y: std::ops::Range<f64>) -> (std::ops::Range<
 fn thinned(rows: &[TraceRow]) -> impl Iterator<Item = &TraceRow> {
     rows.iter().step_by(rows.len().div_ceil(3000).max(1))
 }
-
-/// Below this speed the vehicle counts as stopped, m/s (figures shade it; `reproduce` counts it).
-pub const STOPPED_BELOW_M_S: f64 = 0.05;
 
 /// `range` with room above the data for a legend of `entries` lines in the upper corner, so that the
 /// legend never covers a curve.
@@ -448,7 +544,7 @@ pub fn cross_track(traces: &[(String, &[TraceRow])], title: &str) -> Result<Stri
                 "localization degraded",
             )?;
             let stopped = format!("{label} stopped (< {STOPPED_BELOW_M_S} m/s)");
-            shade(&mut chart, &intervals(rows, |r| r.speed < STOPPED_BELOW_M_S), &y, STOPPED_SHADE, &stopped)?;
+            shade(&mut chart, &intervals(rows, TraceRow::stands_still), &y, STOPPED_SHADE, &stopped)?;
         }
         for (i, (label, rows)) in traces.iter().enumerate() {
             let points = thinned(rows).map(|r| (r.t, r.cross_track_m)).collect();

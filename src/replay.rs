@@ -7,11 +7,12 @@ use anyhow::{Result, bail};
 use clap::{Args, Subcommand};
 use evoadapt_coordinator::RunConfig;
 use evoadapt_coordinator::model::GenomeRecord;
-use evoadapt_sim::{Genome, PreparedScenario, SIM_VERSION, Scenario, TraceRow};
+use evoadapt_sim::{Genome, Metrics, PreparedScenario, SIM_VERSION, Scenario, TraceRow};
 
 use crate::exit::CliError;
 use crate::output::{csv, outln, write_file};
 use crate::plot;
+use crate::recording;
 
 /// Which genome to replay.
 #[derive(Debug, Args)]
@@ -145,6 +146,14 @@ pub struct SimulateArgs {
     /// Write every control tick to this CSV file.
     #[arg(long)]
     trace: Option<PathBuf>,
+    /// Record the evaluation as MCAP, for Foxglove: path, true and estimated poses, covariance ellipse,
+    /// look-ahead point, commands and events on the simulated timeline.
+    #[arg(long)]
+    mcap: Option<PathBuf>,
+    /// With --mcap: the non-adapted baseline on the same scenario as a second set of topics
+    /// (/baseline/...), to compare on one timeline.
+    #[arg(long, requires = "mcap")]
+    with_baseline: bool,
     /// Print the metrics as JSON.
     #[arg(long)]
     json: bool,
@@ -156,7 +165,10 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
     let scenario = prepared.scenario();
     let (metrics, trace) = prepared.evaluate_traced(&resolved.genome)?;
     if let Some(path) = &args.trace {
-        write_file(path, &trace_csv(&trace))?;
+        write_file(path, trace_csv(&trace))?;
+    }
+    if let Some(path) = &args.mcap {
+        write_file(path, recording(&prepared, &resolved, (&metrics, &trace), args.with_baseline)?)?;
     }
     if args.json {
         outln!(
@@ -183,6 +195,25 @@ pub async fn simulate(args: SimulateArgs) -> Result<()> {
     Ok(())
 }
 
+/// The MCAP recording of `resolved`'s evaluation (its metrics and trace), with the baseline's when asked.
+pub(crate) fn recording(
+    prepared: &PreparedScenario,
+    resolved: &Resolved,
+    (metrics, trace): (&Metrics, &[TraceRow]),
+    with_baseline: bool,
+) -> Result<Vec<u8>> {
+    let adapted = recording::Evaluation { label: &resolved.label, genome: &resolved.genome, trace, metrics };
+    let baseline_genome = Genome::baseline();
+    let baseline = with_baseline.then(|| prepared.evaluate_traced(&baseline_genome)).transpose()?;
+    let baseline = baseline.as_ref().map(|(metrics, trace)| recording::Evaluation {
+        label: "baseline",
+        genome: &baseline_genome,
+        trace,
+        metrics,
+    });
+    recording::record(prepared, &adapted, baseline.as_ref())
+}
+
 pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
     let header = [
         "t",
@@ -203,6 +234,11 @@ pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
         "speed",
         "cross_track_m",
         "condition",
+        "reported_var_x",
+        "reported_var_y",
+        "reported_var_theta",
+        "lookahead_x",
+        "lookahead_y",
     ];
     csv(
         &header,
@@ -226,6 +262,7 @@ pub(crate) fn trace_csv(trace: &[TraceRow]) -> String {
                 .map(|v| format!("{v:?}"))
                 .collect();
             row.push(r.condition.name().to_owned());
+            row.extend(r.reported_variance.iter().chain(&r.lookahead_point).map(|v| format!("{v:?}")));
             row
         }),
     )
@@ -263,6 +300,25 @@ pub enum PlotCommand {
     Commands {
         #[command(flatten)]
         replay: Replay,
+        /// Output SVG file.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// A recording (`simulate --mcap`) at one moment, as Foxglove's 3D panel shows it: the path, the last
+    /// seconds of the true and estimated positions, the reported covariance ellipse and the look-ahead
+    /// point, drawn from the file's own messages.
+    ///
+    /// Example: evoadapt plot recording outage.mcap --at 118 --out outage.svg
+    Recording {
+        /// An MCAP file written by `evoadapt simulate --mcap` or the dashboard.
+        file: PathBuf,
+        /// The moment to draw, simulated seconds [default: where the estimate is farthest from the true
+        /// position].
+        #[arg(long)]
+        at: Option<f64>,
+        /// How many seconds of positions before it to draw.
+        #[arg(long, default_value_t = 20.0)]
+        window: f64,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,
@@ -314,6 +370,27 @@ pub async fn plot(command: PlotCommand) -> Result<()> {
             let (resolved, prepared) = replay.prepare().await?;
             let (_, trace) = prepared.evaluate_traced(&resolved.genome)?;
             (out, plot::commands(&trace, &format!("{}: commands and uncertainty over time", resolved.label))?)
+        }
+        PlotCommand::Recording { file, at, window, out } => {
+            let bytes = std::fs::read(&file)
+                .map_err(|e| CliError::bad_input(format!("cannot read recording {}: {e}", file.display())))?;
+            let recorded =
+                recording::read(&bytes).map_err(|e| CliError::bad_input(format!("{}: {e:#}", file.display())))?;
+            if !(window.is_finite() && window > 0.0) {
+                bail!(CliError::bad_input(format!("--window must be a positive number of seconds, not {window}")));
+            }
+            let ticks = &recorded.evaluations[0].ticks;
+            let (first, last) = (ticks[0].t, ticks[ticks.len() - 1].t);
+            let at = match at {
+                Some(at) if (first..=last).contains(&at) => at,
+                Some(at) => {
+                    bail!(CliError::bad_input(format!("--at {at}: the recording runs from {first} to {last} s")))
+                }
+                None => {
+                    ticks.iter().max_by(|a, b| a.estimate_error().total_cmp(&b.estimate_error())).map_or(last, |t| t.t)
+                }
+            };
+            (out, plot::recording(&recorded, at, window)?)
         }
         PlotCommand::Path { scenario, out } => {
             let scenario = scenario.resolve(None)?;

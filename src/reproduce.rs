@@ -14,7 +14,7 @@ use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store}
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
     Condition, GENE_BOUNDS, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION,
-    Scenario, Schedule, StopReason, VehicleParams,
+    STOPPED_BELOW_M_S, Scenario, Schedule, StopReason, VehicleParams,
 };
 
 use crate::plot;
@@ -148,8 +148,6 @@ fn held_out(n: u64) -> Vec<Scenario> {
 /// The numbers of scenarios per genome compared in the K study (1 is the paper's setup).
 const SCENARIOS_PER_GENOME_STUDIED: [u32; 4] = [1, 2, 4, 8];
 
-use plot::STOPPED_BELOW_M_S;
-
 struct Generalization {
     completed: usize,
     total: usize,
@@ -168,7 +166,7 @@ fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<General
     let mut over_confident = (0, 0);
     for scenario in scenarios {
         let (m, trace) = scenario.evaluate_traced(genome)?;
-        stopped += trace.iter().filter(|row| row.speed < STOPPED_BELOW_M_S).count();
+        stopped += trace.iter().filter(|row| row.stands_still()).count();
         ticks += trace.len();
         if scenario.scenario().localization.covariance_scale < 1.0 {
             over_confident.0 += usize::from(m.stop != StopReason::Aborted);
@@ -401,7 +399,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     for e in &adapters {
         let vehicle = &e.run_scenario.vehicle;
         let (_, trace) = PreparedScenario::new(&e.run_scenario)?.evaluate_traced(&e.record.genes)?;
-        let stopped = trace.iter().filter(|r| r.speed < STOPPED_BELOW_M_S).count();
+        let stopped = trace.iter().filter(|r| r.stands_still()).count();
         let cut: Vec<_> = trace
             .iter()
             .filter(|r| r.v_adapted < r.v_command && r.v_adapted > 1e-6 && r.omega_command.abs() > 1e-6)

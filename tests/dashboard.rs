@@ -170,6 +170,10 @@ fn a_database_file_is_served_read_only_and_bad_requests_get_clear_answers() {
         let (code, body) = http(&addr, "GET", &path, &[], "");
         assert_eq!(code, 200, "GET {path}: {body}");
     }
+    // The page's evaluation as an MCAP recording (its contents are checked in tests/recording.rs).
+    let (code, body) = http(&addr, "GET", &format!("/genomes/{genome}/recording.mcap?scenario=preset-tiny"), &[], "");
+    assert_eq!(code, 200);
+    assert!(body.starts_with('\u{FFFD}') && body[3..].starts_with("MCAP0\r\n"), "MCAP's magic first");
 
     // Read-only: run control is refused with the reason, and changes nothing.
     let origin = format!("http://{addr}");

@@ -58,12 +58,19 @@ impl ControllerParams {
 pub struct PurePursuit {
     /// Index of the first sample at or beyond the look-ahead circle, from the previous tick.
     cursor: usize,
+    /// The look-ahead point of the last tick (for traces).
+    target: [f64; 2],
 }
 
 impl PurePursuit {
     /// A controller at the start of the path.
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// The look-ahead point the last [`PurePursuit::twist`] steered towards.
+    pub fn target(&self) -> [f64; 2] {
+        self.target
     }
 
     /// The twist `(v, ω)` towards the look-ahead point at distance `lookahead` from the estimated pose.
@@ -109,6 +116,7 @@ impl PurePursuit {
                 ([a[0] + tau * d[0], a[1] + tau * d[1]], false)
             }
         };
+        self.target = target;
         let dx = target[0] - position[0];
         let dy = target[1] - position[1];
         let x = heading[0] * dx + heading[1] * dy;

@@ -129,6 +129,10 @@ pub struct TraceRow {
     pub estimated_pose: [f64; 3],
     /// Uncertainty `u = ‖Σ‖_F`.
     pub uncertainty: f64,
+    /// The reported covariance Σ, diagonal: the variances of x and y (m²) and of θ (rad²).
+    pub reported_variance: [f64; 3],
+    /// The look-ahead point pure pursuit steered towards (on the path, from the estimated pose).
+    pub lookahead_point: [f64; 2],
     /// Nominal look-ahead `L_b`.
     pub lookahead_nominal_m: f64,
     /// Adapted look-ahead.
@@ -150,6 +154,17 @@ pub struct TraceRow {
     pub cross_track_m: f64,
     /// What the localization was doing.
     pub condition: Condition,
+}
+
+/// Below this measured speed the vehicle stands still, m/s: the figures shade it, recordings log it and
+/// the reproduction counts it.
+pub const STOPPED_BELOW_M_S: f64 = 0.05;
+
+impl TraceRow {
+    /// Whether the vehicle stands still at this tick (slower than [`STOPPED_BELOW_M_S`]).
+    pub fn stands_still(&self) -> bool {
+        self.speed < STOPPED_BELOW_M_S
+    }
 }
 
 /// A scenario whose path is built and validated once, for evaluating many genomes.

@@ -128,6 +128,8 @@ pub(crate) struct Lanes<'a, const W: usize> {
     position_error: [[f64; 2]; W],
     heading_error: [(f64, f64); W],
     uncertainty: [f64; W],
+    /// The reported Σ's diagonal (for traces).
+    reported_variance: [[f64; 3]; W],
     true_trackers: [Tracker; W],
     true_projections: Projections<W>,
     estimate_trackers: [Tracker; W],
@@ -177,6 +179,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             position_error: first.map(|f| f.position_error),
             heading_error: first.map(|f| cos_sin(f.heading_error)),
             uncertainty: first.map(|f| f.uncertainty()),
+            reported_variance: first.map(|f| f.covariance_diagonal),
             true_trackers: std::array::from_fn(|_| Tracker::new()),
             true_projections: Projections::default(),
             estimate_trackers: std::array::from_fn(|_| Tracker::new()),
@@ -257,6 +260,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 self.position_error[l] = sample.position_error;
                 self.heading_error[l] = cos_sin(sample.heading_error);
                 self.uncertainty[l] = sample.uncertainty();
+                self.reported_variance[l] = sample.covariance_diagonal;
             }
         }
     }
@@ -312,6 +316,8 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 true_pose: [vehicles.x[0], vehicles.y[0], vehicles.heading_angle(0)],
                 estimated_pose: [x[0], y[0], libm::atan2(heading[0][1], heading[0][0])],
                 uncertainty: self.uncertainty[0],
+                reported_variance: self.reported_variance[0],
+                lookahead_point: self.pursuits[0].target(),
                 lookahead_nominal_m: self.genome.l_b,
                 lookahead_m: lookahead[0],
                 v_command: v_command[0],

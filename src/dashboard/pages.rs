@@ -333,6 +333,7 @@ pub(super) fn genome_page(v: &GenomeView, logged_in: bool) -> String {
             a href={ "/genomes/" (g.genome_id) "/genome.toml" } download { "genome (TOML)" } " · "
             a href={ "/genomes/" (g.genome_id) "/ros2.yaml" } download { "ROS 2 parameters (YAML)" } " · "
             a href={ "/genomes/" (g.genome_id) "/trace.csv?scenario=" (scenario) } download { "trace on this scenario (CSV)" } " · "
+            a href={ "/genomes/" (g.genome_id) "/recording.mcap?scenario=" (scenario) } download { "recording for Foxglove, with the baseline (MCAP)" } " · "
             a href={ "/compare?genomes=" (g.genome_id) } { "compare…" }
         }
         h2 { "Genes and mean metrics over its scenarios" }

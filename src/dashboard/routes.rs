@@ -28,6 +28,7 @@ use super::tradeoffs;
 use crate::backend::{genome_id, run_id};
 use crate::exit::{self, CliError, ExitKind};
 use crate::plot;
+use crate::recording;
 
 /// How often event streams look for news.
 const POLL: Duration = Duration::from_millis(500);
@@ -85,6 +86,7 @@ pub(super) fn router(app: App) -> Router {
         .route("/genomes/{genome}/genome.toml", get(genome_toml))
         .route("/genomes/{genome}/ros2.yaml", get(genome_ros2))
         .route("/genomes/{genome}/trace.csv", get(trace_csv))
+        .route("/genomes/{genome}/recording.mcap", get(recording_mcap))
         .route("/api/genomes/{genome}/lineage", get(api_lineage))
         .route("/workers", get(workers_page))
         .route("/api/workers", get(api_workers))
@@ -146,7 +148,7 @@ fn svg(body: String) -> Response {
     ([(header::CONTENT_TYPE, "image/svg+xml")], body).into_response()
 }
 
-fn download(content_type: &'static str, filename: String, body: String) -> Response {
+fn download(content_type: &'static str, filename: String, body: impl IntoResponse) -> Response {
     let disposition = format!("attachment; filename=\"{filename}\"");
     let disposition = HeaderValue::from_str(&disposition).unwrap_or(HeaderValue::from_static("attachment"));
     ([(header::CONTENT_TYPE, HeaderValue::from_static(content_type)), (header::CONTENT_DISPOSITION, disposition)], body)
@@ -640,6 +642,24 @@ async fn trace_csv(State(app): State<App>, Path(genome): Path<u64>, Query(q): Qu
         format!("trace-{}-{}.csv", record.genome_id, r.choice.key()),
         crate::replay::trace_csv(&r.genome.1),
     ))
+}
+
+/// The evaluation the page shows, with the baseline on the same scenario, as an MCAP recording.
+async fn recording_mcap(State(app): State<App>, Path(genome): Path<u64>, Query(q): Query<GenomeQuery>) -> Page {
+    let (record, r) = replayed(&app, genome, &q).await?;
+    let prepared = PreparedScenario::new(&r.scenario)?;
+    let label = format!("genome {}", record.genome_id);
+    let baseline_genome = Genome::baseline();
+    let adapted =
+        recording::Evaluation { label: &label, genome: &record.genes, trace: &r.genome.1, metrics: &r.genome.0 };
+    let baseline = recording::Evaluation {
+        label: "baseline",
+        genome: &baseline_genome,
+        trace: &r.baseline.1,
+        metrics: &r.baseline.0,
+    };
+    let bytes = recording::record(&prepared, &adapted, Some(&baseline))?;
+    Ok(download("application/octet-stream", format!("recording-{}-{}.mcap", record.genome_id, r.choice.key()), bytes))
 }
 
 #[derive(Deserialize)]
