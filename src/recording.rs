@@ -201,26 +201,34 @@ impl Channels {
 
 /// The numbers a Foxglove plot panel draws, one message per control tick: the trace row's fields.
 fn commands(r: &TraceRow) -> Value {
-    json!({
-        "timestamp": stamp(r.t),
-        "t": r.t,
-        "v_command": r.v_command,
-        "omega_command": r.omega_command,
-        "v_adapted": r.v_adapted,
-        "omega_adapted": r.omega_adapted,
-        "steering_command_rad": r.steering_command_rad,
-        "speed": r.speed,
-        "lookahead_nominal_m": r.lookahead_nominal_m,
-        "lookahead_m": r.lookahead_m,
-        "uncertainty": r.uncertainty,
-        "reported_var_x": r.reported_variance[0],
-        "reported_var_y": r.reported_variance[1],
-        "reported_var_theta": r.reported_variance[2],
-        "cross_track_m": r.cross_track_m,
-        "condition": r.condition.name(),
-        "condition_code": condition_code(r.condition),
-    })
+    let mut message: serde_json::Map<String, Value> =
+        COMMAND_NUMBERS.iter().map(|(name, of)| ((*name).to_owned(), json!(of(r)))).collect();
+    message.insert("timestamp".into(), stamp(r.t));
+    message.insert("condition".into(), json!(r.condition.name()));
+    message.insert("condition_code".into(), json!(condition_code(r.condition)));
+    Value::Object(message)
 }
+
+/// A numeric field of `/commands`: its name (the trace CSV's column) and where it comes from.
+type CommandNumber = (&'static str, fn(&TraceRow) -> f64);
+
+/// The numeric fields of `/commands`.
+const COMMAND_NUMBERS: [CommandNumber; 14] = [
+    ("t", |r| r.t),
+    ("v_command", |r| r.v_command),
+    ("omega_command", |r| r.omega_command),
+    ("v_adapted", |r| r.v_adapted),
+    ("omega_adapted", |r| r.omega_adapted),
+    ("steering_command_rad", |r| r.steering_command_rad),
+    ("speed", |r| r.speed),
+    ("lookahead_nominal_m", |r| r.lookahead_nominal_m),
+    ("lookahead_m", |r| r.lookahead_m),
+    ("uncertainty", |r| r.uncertainty),
+    ("reported_var_x", |r| r.reported_variance[0]),
+    ("reported_var_y", |r| r.reported_variance[1]),
+    ("reported_var_theta", |r| r.reported_variance[2]),
+    ("cross_track_m", |r| r.cross_track_m),
+];
 
 /// A condition as a number a plot can draw (0 the best localization, higher worse).
 fn condition_code(condition: Condition) -> u32 {
@@ -303,24 +311,9 @@ fn schemas_by_name() -> Vec<(&'static str, Value)> {
             "lines": array(&line), "triangles": array(&anything), "texts": array(&anything), "models": array(&anything),
         }
     });
-    let commands: serde_json::Map<String, Value> = [
-        "t",
-        "v_command",
-        "omega_command",
-        "v_adapted",
-        "omega_adapted",
-        "steering_command_rad",
-        "speed",
-        "lookahead_nominal_m",
-        "lookahead_m",
-        "uncertainty",
-        "reported_var_x",
-        "reported_var_y",
-        "reported_var_theta",
-        "cross_track_m",
-    ]
-    .into_iter()
-    .map(|name| (name.to_owned(), number.clone()))
+    let commands: serde_json::Map<String, Value> = COMMAND_NUMBERS
+    .iter()
+    .map(|(name, _)| ((*name).to_owned(), number.clone()))
     .chain([
         ("timestamp".to_owned(), time.clone()),
         ("condition".to_owned(), json!({ "type": "string" })),
