@@ -8,6 +8,7 @@
 //! from what the database holds anyway). Every strategy keeps the `ga.elites` best genomes found so far
 //! as the first members of each next generation ([`crate::campaign::StrategyConfig`] says why).
 
+pub mod analytic;
 pub mod cmaes;
 pub mod de;
 pub mod nsga2;

@@ -7,9 +7,10 @@
 //! survive — the paper's (μ + λ) elitism. Fronts are sorted under its constrained domination
 //! (Section VI), with the share of a genome's scenarios that aborted as the violation: an adapter that
 //! ever leaves the path ranks behind every one that never does, whatever its objectives. The next
-//! offspring come from binary tournaments among the survivors by the crowded comparison (lower front,
-//! then larger distance; two different survivors drawn uniformly, the first drawn on a tie), paired,
-//! crossed with probability 0.9 by simulated binary crossover (each coordinate with probability ½,
+//! offspring come from binary tournaments among the survivors as the reference code holds them
+//! (`tselect`: entrants taken in turn from random permutations of the survivors; the one that
+//! constrained-dominates wins, else the larger crowding distance, else a coin), paired, crossed with
+//! probability 0.9 by simulated binary crossover (each coordinate with probability ½,
 //! distribution index η_c) and mutated by polynomial mutation (each coordinate with probability 1/n,
 //! index η_m) — both in their bounded forms from the authors' reference C code (`realcross`,
 //! `real_mutate_ind` of NSGA-II v1.1.6), the parameters of the paper's Section VII. Children are the
@@ -97,14 +98,15 @@ impl Nsga2State {
         let mut order: Vec<usize> = (0..union.len()).collect();
         order.sort_by(|&a, &b| rank[a].cmp(&rank[b]).then(crowding[b].total_cmp(&crowding[a])).then(a.cmp(&b)));
         order.truncate(count);
-        let ranks: Vec<(u32, f64)> = order.iter().map(|&i| (rank[i], crowding[i])).collect();
+        let crowding: Vec<f64> = order.iter().map(|&i| crowding[i]).collect();
         let mut union: Vec<Option<Survivor>> = union.into_iter().map(Some).collect();
         self.survivors = order.iter().filter_map(|&i| union[i].take()).collect();
 
         let mut offspring = Vec::with_capacity(count);
+        let mut entrants = Vec::new();
         while offspring.len() < count {
-            let a = self.tournament(&ranks, &mut rng);
-            let b = self.tournament(&ranks, &mut rng);
+            let a = self.tournament(&mut entrants, &crowding, &mut rng);
+            let b = self.tournament(&mut entrants, &crowding, &mut rng);
             let (pa, pb) = (&self.survivors[a], &self.survivors[b]);
             // A survivor drawn twice (or two with the same genes) has nothing to cross.
             let crossed = rng.uniform() <= CROSSOVER_PROBABILITY && pa.point != pb.point;
@@ -130,16 +132,34 @@ impl Nsga2State {
         offspring
     }
 
-    /// The winner of a binary tournament between two different survivors by the crowded comparison.
-    fn tournament(&self, ranks: &[(u32, f64)], rng: &mut SimRng) -> usize {
-        let n = self.survivors.len();
-        if n < 2 {
-            return 0;
+    /// The winner of a binary tournament as the reference code's `tselect` holds it: the entrants are the
+    /// next two of a random permutation of the survivors (a new one drawn when it runs out, so each
+    /// survivor enters as often as any other), the one that constrained-dominates the other wins, else
+    /// the one with the larger crowding distance, else either with probability ½.
+    fn tournament(&self, entrants: &mut Vec<usize>, crowding: &[f64], rng: &mut SimRng) -> usize {
+        let mut entrant = || {
+            if entrants.is_empty() {
+                entrants.extend(0..self.survivors.len());
+                // Fisher–Yates, drawn from the back (what `pop` takes first).
+                for i in (1..entrants.len()).rev() {
+                    entrants.swap(i, rng.index(i + 1));
+                }
+            }
+            entrants.pop().unwrap_or(0)
+        };
+        let (a, b) = (entrant(), entrant());
+        let (x, y) = (&self.survivors[a], &self.survivors[b]);
+        if pareto::constrained_dominates((&x.objectives, x.violation), (&y.objectives, y.violation)) {
+            a
+        } else if pareto::constrained_dominates((&y.objectives, y.violation), (&x.objectives, x.violation)) {
+            b
+        } else if crowding[a] != crowding[b] {
+            if crowding[a] > crowding[b] { a } else { b }
+        } else if rng.uniform() <= 0.5 {
+            a
+        } else {
+            b
         }
-        let a = rng.index(n);
-        let b = (a + 1 + rng.index(n - 1)) % n;
-        let ((rank_a, crowd_a), (rank_b, crowd_b)) = (ranks[a], ranks[b]);
-        if rank_b < rank_a || (rank_b == rank_a && crowd_b > crowd_a) { b } else { a }
     }
 }
 

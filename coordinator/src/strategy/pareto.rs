@@ -31,12 +31,18 @@ pub fn fronts(points: &[Vec<f64>]) -> Vec<Vec<usize>> {
 /// and `i` dominates `j` in the objectives. So every feasible point ranks before every infeasible one,
 /// and the infeasible ones rank by how much they violate.
 pub fn constrained_fronts(points: &[Vec<f64>], violations: &[f64]) -> Vec<Vec<usize>> {
-    fronts_by(points.len(), |i, j| match (violations[i] > 0.0, violations[j] > 0.0) {
-        (false, false) => dominates(&points[i], &points[j]),
+    fronts_by(points.len(), |i, j| constrained_dominates((&points[i], violations[i]), (&points[j], violations[j])))
+}
+
+/// Whether `a` dominates `b` under constrained domination (see [`constrained_fronts`]), each given as
+/// its objectives and its violation.
+pub fn constrained_dominates((a, a_violation): (&[f64], f64), (b, b_violation): (&[f64], f64)) -> bool {
+    match (a_violation > 0.0, b_violation > 0.0) {
+        (false, false) => dominates(a, b),
         (false, true) => true,
         (true, false) => false,
-        (true, true) => violations[i] < violations[j],
-    })
+        (true, true) => a_violation < b_violation,
+    }
 }
 
 /// Deb's fast non-dominated sort of `n` points under `dominates(i, j)`.
