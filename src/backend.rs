@@ -10,7 +10,7 @@ use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{
     CampaignProgress, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, WorkerStatus,
 };
-use evoadapt_coordinator::store::{CampaignInfo, Page, Tainted};
+use evoadapt_coordinator::store::{CampaignInfo, Page, Tainted, ValidationRow};
 use evoadapt_proto::auth::ClientAuth;
 use evoadapt_proto::tls::ClientTls;
 use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
@@ -146,6 +146,21 @@ impl Backend {
                 .await
             }
             Backend::File(store) => Ok(store.audit(run_id).await?),
+        }
+    }
+
+    /// A finished run's validation evaluations, by genome and scenario index (none before it finishes
+    /// or without validation).
+    pub(crate) async fn validations(&mut self, run_id: RunId) -> Result<Vec<ValidationRow>> {
+        match self {
+            Backend::Live(c) => {
+                all_pages(c, |mut c, token| async move {
+                    let page = c.list_validations(convert::validations_request(run_id, token)).await?.into_inner();
+                    Ok((convert::validations_from(&page)?, page.next_page_token))
+                })
+                .await
+            }
+            Backend::File(store) => Ok(store.validations_page(run_id, Page::ALL).await?.0),
         }
     }
 

@@ -333,5 +333,47 @@ fn pareto_front_pages_the_first_front_a_multi_objective_run_stored() {
         let refused = campaigns.pareto_front(one_fitness).await.expect_err("a GA run");
         assert_eq!(refused.code(), Code::FailedPrecondition, "{refused:?}");
         assert!(refused.message().contains("searches with ga"), "{refused:?}");
+
+        // The finished run's validation evaluations, paged, and the validated front drawn from them.
+        let validations = |page_token: String| pb::ListValidationsRequest { run_id, page_size: 3, page_token };
+        let (mut validated, mut token) = (Vec::new(), String::new());
+        loop {
+            let page = campaigns.list_validations(validations(token)).await.expect("validations").into_inner();
+            assert!(page.validations.len() <= 3);
+            validated.extend(page.validations);
+            if page.next_page_token.is_empty() {
+                break;
+            }
+            token = page.next_page_token;
+        }
+        let keys: Vec<(u64, u32)> = validated.iter().map(|v| (v.genome_id, v.scenario_index)).collect();
+        assert!(!keys.is_empty() && keys.windows(2).all(|w| w[0] < w[1]), "ordered, no repeats: {keys:?}");
+        assert!(validated.iter().all(|v| v.metrics.is_some() && !v.scenario_hash.is_empty()));
+        let reported = campaigns.get_run(pb::RunRequest { run_id }).await.expect("run").into_inner();
+        assert!(keys.iter().any(|k| Some(k.0) == reported.validated_genome_id), "the reported adapter was validated");
+        let unvalidated = pb::ListValidationsRequest { run_id: 99, ..Default::default() };
+        assert_eq!(campaigns.list_validations(unvalidated).await.expect_err("no run").code(), Code::NotFound);
+        let run_arg = run_id.to_string();
+        let front = |location: &[&str]| {
+            let mut args = vec!["front", run_arg.as_str(), "--validated", "--json"];
+            args.extend_from_slice(location);
+            let out =
+                std::process::Command::new(binary()).args(&args).env("EVOADAPT_TOKEN", TOKEN).output().expect("front");
+            assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+            serde_json::from_slice::<serde_json::Value>(&out.stdout).expect("json")
+        };
+        let live = front(&["--coordinator", &url]);
+        let members = live.as_array().expect("members");
+        assert!(!members.is_empty() && members.iter().all(|m| m["on"] == "validation"));
+        assert!(members.iter().all(|m| keys.iter().any(|k| Some(k.0) == m["genome_id"].as_u64())), "candidates only");
+        // Each member's objectives are the means of its validation evaluations.
+        for member in members {
+            let id = member["genome_id"].as_u64().expect("id");
+            let own: Vec<&pb::Metrics> =
+                validated.iter().filter(|v| v.genome_id == id).filter_map(|v| v.metrics.as_ref()).collect();
+            let mean = own.iter().map(|m| m.distance_m / own.len() as f64).sum::<f64>();
+            let shown = member["objectives"]["distance_m"].as_f64().expect("distance");
+            assert!((shown - mean).abs() <= 1e-12 * mean.abs(), "{shown} against {mean}");
+        }
     });
 }

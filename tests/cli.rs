@@ -471,6 +471,30 @@ fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run()
     let front: serde_json::Value = serde_json::from_slice(&front.stdout).expect("json");
     let objectives = front[0]["objectives"].as_object().expect("objectives");
     assert_eq!(objectives.keys().collect::<Vec<_>>(), ["distance_m", "max_cross_track_m"], "the run's own");
+    // The validated front: the candidates validation scored, on its scenarios, none beating another.
+    let validated = run_cli(&["front", "1", "--db", s(&db), "--validated", "--json"]);
+    assert!(validated.status.success(), "{}", stderr(&validated));
+    let validated: serde_json::Value = serde_json::from_slice(&validated.stdout).expect("json");
+    let members = validated.as_array().expect("members");
+    let point = |m: &serde_json::Value| {
+        let o = &m["objectives"];
+        (
+            m["aborted"].as_f64().expect("aborted"),
+            o["distance_m"].as_f64().expect("d"),
+            o["max_cross_track_m"].as_f64().expect("x"),
+        )
+    };
+    assert!(!members.is_empty() && members.iter().all(|m| m["on"] == "validation"));
+    for a in members {
+        for b in members {
+            let (a, b) = (point(a), point(b));
+            let beats = a.0 < b.0 || (a.0 == 0.0 && b.0 == 0.0 && a.1 >= b.1 && a.2 <= b.2 && (a.1, a.2) != (b.1, b.2));
+            assert!(!beats, "{a:?} beats {b:?}");
+        }
+    }
+    let both = run_cli(&["front", "1", "--db", s(&db), "--validated", "--generation", "1"]);
+    assert_eq!(both.status.code(), Some(2), "clap: one or the other: {}", stderr(&both));
+    assert!(stderr(&both).contains("cannot be used with"));
 }
 
 #[test]

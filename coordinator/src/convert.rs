@@ -648,6 +648,22 @@ pub fn evaluations_to(
     }
 }
 
+/// A page of validation evaluations to the wire.
+pub fn validations_to(validations: &[crate::store::ValidationRow], next: Option<u64>) -> pb::ListValidationsResponse {
+    pb::ListValidationsResponse {
+        validations: validations
+            .iter()
+            .map(|v| pb::Validation {
+                genome_id: v.genome_id.0 as u64,
+                scenario_index: v.scenario_index,
+                scenario_hash: v.scenario_hash.clone(),
+                metrics: Some(metrics_to(&v.metrics)),
+            })
+            .collect(),
+        next_page_token: token_to(next),
+    }
+}
+
 /// A new campaign's ids to the wire.
 pub fn created_to(campaign_id: i64, run_ids: &[RunId]) -> pb::CreateCampaignResponse {
     pb::CreateCampaignResponse {
@@ -695,6 +711,11 @@ pub fn best_request(run_id: RunId, limit: u32, generation: Option<u32>, page_tok
 /// The request for a page of a run's audit.
 pub fn audit_request(run_id: RunId, page_token: String) -> pb::AuditRequest {
     pb::AuditRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
+}
+
+/// A request for a page of a run's validation evaluations, as large as pages go.
+pub fn validations_request(run_id: RunId, page_token: String) -> pb::ListValidationsRequest {
+    pb::ListValidationsRequest { run_id: run_id.0 as u64, page_size: MAX_PAGE_SIZE, page_token }
 }
 
 /// The request creating a campaign.
@@ -866,6 +887,22 @@ pub fn audit_to(tainted: &[crate::store::Tainted], next: Option<u64>) -> pb::Aud
             })
             .collect(),
     }
+}
+
+/// A page of validation evaluations from the wire.
+pub fn validations_from(response: &pb::ListValidationsResponse) -> Result<Vec<crate::store::ValidationRow>> {
+    response
+        .validations
+        .iter()
+        .map(|v| {
+            Ok(crate::store::ValidationRow {
+                genome_id: GenomeId(v.genome_id as i64),
+                scenario_index: v.scenario_index,
+                scenario_hash: v.scenario_hash.clone(),
+                metrics: metrics_from(v.metrics.as_ref(), "validation.metrics")?,
+            })
+        })
+        .collect()
 }
 
 /// An audit from the wire.

@@ -365,6 +365,17 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
         Ok(Response::new(convert::evaluations_to(&evaluations, next)))
     }
 
+    async fn list_validations(
+        &self,
+        request: Request<pb::ListValidationsRequest>,
+    ) -> Result<Response<pb::ListValidationsResponse>, Status> {
+        let r = request.into_inner();
+        let run_id = convert::run_id_from(r.run_id, "run_id")?;
+        let page = convert::page_from(r.page_size, &r.page_token)?;
+        let (validations, next) = self.scheduler.store().validations_page(run_id, page).await?;
+        Ok(Response::new(convert::validations_to(&validations, next)))
+    }
+
     async fn get_scenario(
         &self,
         request: Request<pb::GetScenarioRequest>,

@@ -271,6 +271,7 @@ proptest! {
             answered(s.campaigns.best_genomes(Request::new(pb::BestGenomesRequest { run_id: run, limit, page_token: hash.clone(), generation: Some(limit % 3) })).await);
             answered(s.campaigns.pareto_front(Request::new(pb::ParetoFrontRequest { run_id: run, generation: Some(limit % 3), page_size: limit, page_token: hash.clone() })).await);
             answered(s.campaigns.list_evaluations(Request::new(pb::ListEvaluationsRequest { run_id: run, page_size: limit, page_token: hash.clone() })).await);
+            answered(s.campaigns.list_validations(Request::new(pb::ListValidationsRequest { run_id: run, page_size: limit, page_token: hash.clone() })).await);
             answered(s.campaigns.audit(Request::new(pb::AuditRequest { run_id: run, page_size: limit, page_token: hash.clone() })).await);
             answered(s.campaigns.lineage(Request::new(pb::LineageRequest { genome_id: genome, page_size: limit, page_token: hash.clone(), max_depth: limit % 4 })).await);
             answered(s.campaigns.get_scenario(Request::new(pb::GetScenarioRequest { scenario_hash: hash })).await);

@@ -24,8 +24,8 @@ use sqlx::sqlite::{
 use sqlx::{ConnectOptions, Connection};
 
 pub use read::{CampaignInfo, FrontPage, LoadedRun, Page, StoredEvaluation, Tainted};
-pub use rows::EvaluationRow;
-pub use write::{GenerationRows, NewGenome, NewRun, ValidationRow, WriteConnection, WriteOp};
+pub use rows::{EvaluationRow, ValidationRow};
+pub use write::{GenerationRows, NewGenome, NewRun, WriteConnection, WriteOp};
 pub use writer::{NewCampaign, WriterHandle};
 
 use crate::error::{CoordinatorError, Result};

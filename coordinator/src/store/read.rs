@@ -12,8 +12,8 @@ use crate::model::{
     WorkerStatus, quarantine_reason,
 };
 use crate::store::Store;
-use crate::store::rows::EvaluationRow;
 use crate::store::rows::{self, GENE_COLUMNS, column};
+use crate::store::rows::{EvaluationRow, ValidationRow};
 
 /// An unfinished run as loaded at start-up.
 #[derive(Debug, Clone)]
@@ -621,6 +621,23 @@ impl Store {
                 })
             })
             .collect::<Result<Vec<_>>>()?;
+        Ok(page.split(items))
+    }
+
+    /// One page of a run's validation evaluations (its candidates on its validation scenarios), by
+    /// genome and scenario index, and the offset of the next page if there is one. Empty for a run that
+    /// has not finished or was not validated.
+    pub async fn validations_page(&self, run_id: RunId, page: Page) -> Result<(Vec<ValidationRow>, Option<u64>)> {
+        self.get_run(run_id).await?;
+        let rows = sqlx::query(
+            "SELECT * FROM validations WHERE run_id = ? ORDER BY genome_id, scenario_index LIMIT ? OFFSET ?",
+        )
+        .bind(run_id)
+        .bind(page.fetch())
+        .bind(page.offset as i64)
+        .fetch_all(&self.pool)
+        .await?;
+        let items = rows.iter().map(rows::validation_of).collect::<Result<Vec<_>>>()?;
         Ok(page.split(items))
     }
 

@@ -93,6 +93,29 @@ pub fn evaluation_of(row: &SqliteRow) -> Result<EvaluationRow> {
     })
 }
 
+/// One evaluation of a validation candidate on one of its run's validation scenarios.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ValidationRow {
+    /// The candidate.
+    pub genome_id: GenomeId,
+    /// j of validation scenario j.
+    pub scenario_index: u32,
+    /// Scenario content hash.
+    pub scenario_hash: String,
+    /// The metrics.
+    pub metrics: Metrics,
+}
+
+/// A stored validation evaluation.
+pub fn validation_of(row: &SqliteRow) -> Result<ValidationRow> {
+    Ok(ValidationRow {
+        genome_id: column(row, "validations", "genome_id")?,
+        scenario_index: column(row, "validations", "scenario_index")?,
+        scenario_hash: column(row, "validations", "scenario_hash")?,
+        metrics: metrics_of(row, "validations", "fitness")?,
+    })
+}
+
 /// A run's stored configuration.
 pub fn config_of(row: &SqliteRow, run_id: RunId) -> Result<RunConfig> {
     let json: String = column(row, "runs", "config_json")?;

@@ -10,7 +10,7 @@ use sqlx::{Connection, QueryBuilder, Sqlite};
 
 use crate::error::{CoordinatorError, Result};
 use crate::model::{EvalKey, FrontRank, GenerationSummary, GenomeId, RunId, RunStatus};
-use crate::store::rows::{EvaluationRow, GENE_COLUMNS, METRIC_COLUMNS};
+use crate::store::rows::{EvaluationRow, GENE_COLUMNS, METRIC_COLUMNS, ValidationRow};
 
 /// Rows per multi-row statement: well under SQLite's limit of 32766 bound parameters at 16 columns.
 const ROWS_PER_STATEMENT: usize = 1000;
@@ -41,19 +41,6 @@ pub struct GenerationRows {
     pub scenarios: Vec<(String, String)>,
     /// The search strategy's state that sampled the generation (JSON), if it carries any.
     pub strategy_state: Option<String>,
-}
-
-/// One evaluation of a validation candidate on one of its run's validation scenarios.
-#[derive(Debug, Clone, PartialEq)]
-pub struct ValidationRow {
-    /// The candidate.
-    pub genome_id: GenomeId,
-    /// j of validation scenario j.
-    pub scenario_index: u32,
-    /// Scenario content hash.
-    pub scenario_hash: String,
-    /// The metrics.
-    pub metrics: Metrics,
 }
 
 /// A run of a new campaign, with its generation 0.
