@@ -931,17 +931,36 @@ struct Search {
     least: u32,
     /// Whether every generation draws new noise seeds.
     new_noise: bool,
+    /// Noise seeds per genome (0: the campaign default); more of them buy fewer generations, so that
+    /// every row simulates about as many scenario-evaluations.
+    scenarios_per_genome: u32,
 }
 
-const SEARCHES: [Search; 8] = [
-    Search { label: "ga", strategy: "ga", population: 0, least: 2, new_noise: false },
-    Search { label: "nsga2", strategy: "nsga2", population: 0, least: 3, new_noise: false },
-    Search { label: "random", strategy: "random", population: 0, least: 2, new_noise: false },
-    Search { label: "cmaes", strategy: "cmaes", population: 11, least: 3, new_noise: false },
-    Search { label: "de", strategy: "de", population: 26, least: 5, new_noise: false },
-    Search { label: "jade", strategy: "jade", population: 26, least: 5, new_noise: false },
-    Search { label: "ga, new noise every generation", strategy: "ga", population: 0, least: 2, new_noise: true },
-    Search { label: "de, new noise every generation", strategy: "de", population: 26, least: 5, new_noise: true },
+const SEARCHES: [Search; 10] = [
+    Search { label: "ga", strategy: "ga", population: 0, least: 2, new_noise: false, scenarios_per_genome: 0 },
+    Search { label: "nsga2", strategy: "nsga2", population: 0, least: 3, new_noise: false, scenarios_per_genome: 0 },
+    Search { label: "random", strategy: "random", population: 0, least: 2, new_noise: false, scenarios_per_genome: 0 },
+    Search { label: "cmaes", strategy: "cmaes", population: 11, least: 3, new_noise: false, scenarios_per_genome: 0 },
+    Search { label: "de", strategy: "de", population: 26, least: 5, new_noise: false, scenarios_per_genome: 0 },
+    Search { label: "jade", strategy: "jade", population: 26, least: 5, new_noise: false, scenarios_per_genome: 0 },
+    Search {
+        label: "ga, new noise every generation",
+        strategy: "ga",
+        population: 0,
+        least: 2,
+        new_noise: true,
+        scenarios_per_genome: 0,
+    },
+    Search {
+        label: "de, new noise every generation",
+        strategy: "de",
+        population: 26,
+        least: 5,
+        new_noise: true,
+        scenarios_per_genome: 0,
+    },
+    Search { label: "ga, K = 8", strategy: "ga", population: 0, least: 2, new_noise: false, scenarios_per_genome: 8 },
+    Search { label: "de, K = 8", strategy: "de", population: 26, least: 5, new_noise: false, scenarios_per_genome: 8 },
 ];
 
 /// Noise seeds per run on which each reported adapter is scored afresh.
@@ -968,6 +987,8 @@ struct Searched {
     name: &'static str,
     /// Whether its generations drew new noise seeds.
     new_noise: bool,
+    /// Whether it scored each genome on more noise seeds than the others (and so ran fewer generations).
+    more_seeds: bool,
     population: u32,
     generations: u32,
     /// Per run: best-so-far training fitness after each generation, with the evaluations spent by then.
@@ -981,6 +1002,12 @@ struct Searched {
 }
 
 impl Searched {
+    /// Whether its training fitnesses compare with the other rows': the same noise seeds for a genome
+    /// throughout, as many of them.
+    fn comparable_in_training(&self) -> bool {
+        !self.new_noise && !self.more_seeds
+    }
+
     /// Best-so-far fitness of each run once `evaluations` are spent (its generation 0 if fewer).
     fn at(&self, evaluations: u32) -> Vec<f64> {
         let mut out: Vec<f64> = self
@@ -1012,13 +1039,16 @@ async fn how_to_search(
             0 => args.population,
             preferred => preferred.min(args.population.max(search.least)),
         };
-        let generations = (budget / population).max(1);
+        let default_k = CampaignSpec::default().scenarios_per_genome;
+        let k = if search.scenarios_per_genome == 0 { default_k } else { search.scenarios_per_genome };
+        let generations = (budget * default_k / k / population).max(1);
         let spec = CampaignSpec {
             name: format!("search: {}", search.label),
             seeds: seeds.clone(),
             ga: GaConfig { population, generations, ..GaConfig::default() },
             strategy: evoadapt_coordinator::StrategyConfig::named(search.strategy)?,
             noise_regime: if search.new_noise { NoiseRegime::PerGeneration } else { NoiseRegime::Fixed },
+            scenarios_per_genome: k,
             ..CampaignSpec::default()
         };
         let db = work.join(format!("search-{i}-{}.db", search.strategy));
@@ -1027,6 +1057,7 @@ async fn how_to_search(
         let mut result = Searched {
             name: search.label,
             new_noise: search.new_noise,
+            more_seeds: k > default_k,
             population,
             generations,
             curves: Vec::new(),
@@ -1073,10 +1104,13 @@ async fn how_to_search(
          as an elite, and NSGA-II on distance ↑ and mean cross-track error ↓ (N = population − 1, its fitness \
          columns the Equation 5 fitness it does not optimise; its reported adapter is the member of the last \
          generation's front, of up to five spread along it by crowding distance, with the best validation \
-         fitness); the last two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
+         fitness); two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
          draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
          its training fitness is that of its own generation's seeds (their best-so-far columns are therefore \
-         maxima over many more noise draws and do not compare with the other rows; fresh noise does). Best \
+         maxima over many more noise draws and do not compare with the other rows; fresh noise does); the \
+         last two score every genome on K = 8 noise seeds instead of 2 and so run a quarter of the genome \
+         evaluations, for about the same number of simulated scenario-evaluations (their training means are \
+         over other, more seeds: only fresh noise compares; they are left out of the figure). Best \
          training fitness so far: median (first–third quartile) over the runs. \"Fresh \
          noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
          validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
@@ -1121,6 +1155,8 @@ async fn how_to_search(
         let training = quantile(&s.at(budget), 0.5);
         let training_verdict = if s.new_noise {
             "training not comparable (other noise every generation)"
+        } else if s.more_seeds {
+            "training not comparable (means over more noise seeds)"
         } else if training > quantile(&random_final, 0.75) {
             "above random search's third quartile in training"
         } else if training < quantile(&random_final, 0.25) {
@@ -1145,7 +1181,7 @@ async fn how_to_search(
         let target = quantile(&ga.at(budget), 0.5);
         let reached: Vec<String> = searched
             .iter()
-            .filter(|s| !s.new_noise)
+            .filter(|s| s.comparable_in_training())
             .map(|s| {
                 let mut needed: Vec<f64> =
                     s.curves.iter().filter_map(|c| c.iter().find(|p| p.1 >= target).map(|p| f64::from(p.0))).collect();
@@ -1163,8 +1199,10 @@ async fn how_to_search(
             reached.join(", ")
         )?;
     }
+    // In genome evaluations: the rows with more seeds per genome pay more for each, so they are left out.
     let curves: Vec<plot::SearchCurve> = searched
         .iter()
+        .filter(|s| !s.more_seeds)
         .map(|s| {
             let mut points = Vec::new();
             let longest = s.curves.iter().map(Vec::len).max().unwrap_or(0);
