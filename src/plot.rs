@@ -1,9 +1,10 @@
 //! Figures as SVG (plotters): fitness history (paper Fig. 6), trajectories against the path (Fig. 4),
 //! commands and uncertainty over time (Figs. 5 and 8), a path with its start and end (Fig. 3), one run's
 //! history with its spread, cross-track error over time with degraded localization and stops shaded,
-//! completion of a test suite with its interval, speed and look-ahead per GNSS fix state; for the
-//! dashboard also adaptation curves drawn from the genes and a population's genes in parallel
-//! coordinates.
+//! completion of a test suite with its interval, speed and look-ahead per GNSS fix state, best-so-far
+//! curves of the search strategies and NSGA-II's fronts, one moment of an MCAP recording (drawn from the
+//! file's messages); for the dashboard also adaptation curves drawn from the genes and a population's
+//! genes in parallel coordinates.
 //!
 //! Every function returns the SVG document as a string; the command line writes it to a file.
 
@@ -11,9 +12,9 @@ use anyhow::{Result, anyhow};
 use evoadapt_coordinator::model::GenerationSummary;
 use evoadapt_sim::{Condition, GENE_BOUNDS, GENE_NAMES, Genome, STOPPED_BELOW_M_S, TraceRow};
 use plotters::coord::types::RangedCoordf64;
+use plotters::prelude::*;
 
 use crate::recording::{Recorded, RecordedTick};
-use plotters::prelude::*;
 
 const SIZE: (u32, u32) = (960, 640);
 const COLORS: [RGBColor; 8] = [
@@ -248,12 +249,9 @@ pub fn trajectories(path: &[[f64; 2]], traces: &[(String, &[TraceRow])], title: 
 /// point pure pursuit steered towards from the estimate.
 pub fn recording(recorded: &Recorded, at: f64, window: f64) -> Result<String> {
     let main = &recorded.evaluations[0];
-    let in_window = |ticks: &[RecordedTick]| -> Vec<RecordedTick> {
-        ticks.iter().filter(|t| t.t <= at && t.t >= at - window).cloned().collect()
-    };
-    let shown = in_window(&main.ticks);
+    let shown = within(&main.ticks, at - window, at);
     let Some(now) = shown.last() else { return Err(anyhow!("the recording has no tick in [{}, {at}] s", at - window)) };
-    let baseline = recorded.evaluations.get(1).map(|b| (b.label.as_str(), in_window(&b.ticks)));
+    let baseline = recorded.evaluations.get(1).map(|b| (b.label.as_str(), within(&b.ticks, at - window, at)));
     let ellipse = |tick: &RecordedTick| -> Vec<(f64, f64)> {
         (0..=48)
             .map(|k| {
@@ -305,8 +303,8 @@ pub fn recording(recorded: &Recorded, at: f64, window: f64) -> Result<String> {
         if let Some((label, ticks)) = &baseline {
             line(&mut chart, positions(ticks, |t| t.true_position), COLORS[4], 2, &format!("{label}: true position"))?;
         }
-        line(&mut chart, positions(&shown, |t| t.true_position), COLORS[0], 2, "true position")?;
-        line(&mut chart, positions(&shown, |t| t.estimate), COLORS[3], 2, "estimate")?;
+        line(&mut chart, positions(shown, |t| t.true_position), COLORS[0], 2, "true position")?;
+        line(&mut chart, positions(shown, |t| t.estimate), COLORS[3], 2, "estimate")?;
         let faded = COLORS[0].mix(0.25);
         let mut due = now.t - 2.0;
         for tick in shown.iter().rev() {
@@ -337,6 +335,12 @@ pub fn recording(recorded: &Recorded, at: f64, window: f64) -> Result<String> {
         root.present().map_err(plot_error)?;
     }
     Ok(svg)
+}
+
+/// The ticks (in time order) from `from` to `to` seconds, both included.
+fn within(ticks: &[RecordedTick], from: f64, to: f64) -> &[RecordedTick] {
+    let (first, end) = (ticks.partition_point(|t| t.t < from), ticks.partition_point(|t| t.t <= to));
+    &ticks[first..end.max(first)]
 }
 
 /// Equal scales on both axes, so paths are not distorted.

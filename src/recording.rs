@@ -23,13 +23,42 @@ use serde_json::{Value, json};
 const FRAME: &str = "map";
 /// The vehicle's frame, which `/tf` places in [`FRAME`].
 const VEHICLE_FRAME: &str = "base_link";
+/// Where the baseline's topics go: the same names under this prefix.
+const BASELINE_PREFIX: &str = "/baseline";
+/// The reference path, once.
+const PATH: &str = "/path";
+
+/// The per-tick topics of one evaluation (under its prefix).
+const POSE_TRUE: &str = "/pose/true";
+const POSE_ESTIMATE: &str = "/pose/estimate";
+const TF: &str = "/tf";
+const COVARIANCE: &str = "/covariance";
+const LOOKAHEAD: &str = "/lookahead";
+const COMMANDS: &str = "/commands";
+const EVENTS: &str = "/events";
+
+/// The metadata record of the evaluation whose topics are under `prefix`: `evoadapt` for the recorded
+/// one, `evoadapt.baseline` for the baseline.
+fn metadata_name(prefix: &str) -> String {
+    match prefix.strip_prefix('/') {
+        Some(name) => format!("evoadapt.{name}"),
+        None => "evoadapt".to_owned(),
+    }
+}
 
 /// One evaluation to record: what to call it, the genome, its trace and metrics.
 pub(crate) struct Evaluation<'a> {
     pub(crate) label: &'a str,
-    pub(crate) genome: &'a Genome,
+    pub(crate) genome: Genome,
     pub(crate) trace: &'a [TraceRow],
     pub(crate) metrics: &'a Metrics,
+}
+
+impl<'a> Evaluation<'a> {
+    /// The non-adapted baseline's evaluation.
+    pub(crate) fn baseline(trace: &'a [TraceRow], metrics: &'a Metrics) -> Evaluation<'a> {
+        Evaluation { label: "baseline", genome: Genome::baseline(), trace, metrics }
+    }
 }
 
 /// The recording of `adapted` on `scenario`, with `baseline` on the same scenario under `/baseline/…`.
@@ -54,9 +83,9 @@ pub(crate) fn record(
     let mut channel = |topic: &str, schema: &str| -> Result<u16> {
         Ok(writer.add_channel(schemas[schema], topic, "json", &BTreeMap::new())?)
     };
-    let path_channel = channel("/path", "foxglove.SceneUpdate")?;
+    let path_channel = channel(PATH, "foxglove.SceneUpdate")?;
     let adapted_channels = Channels::add("", &mut channel)?;
-    let baseline_channels = baseline.map(|_| Channels::add("/baseline", &mut channel)).transpose()?;
+    let baseline_channels = baseline.map(|_| Channels::add(BASELINE_PREFIX, &mut channel)).transpose()?;
 
     let mut sequence = 0u32;
     let mut write = |channel_id: u16, t: f64, message: &Value| -> Result<()> {
@@ -83,7 +112,7 @@ pub(crate) fn record(
     let mut metadata = |name: &str, evaluation: &Evaluation| -> Result<()> {
         let fields = BTreeMap::from([
             ("label".to_owned(), evaluation.label.to_owned()),
-            ("genome".to_owned(), serde_json::to_string(evaluation.genome)?),
+            ("genome".to_owned(), serde_json::to_string(&evaluation.genome)?),
             ("metrics".to_owned(), serde_json::to_string(evaluation.metrics)?),
             ("scenario".to_owned(), scenario.scenario().canonical_json()),
             ("scenario_hash".to_owned(), scenario.scenario().content_hash()),
@@ -92,9 +121,9 @@ pub(crate) fn record(
         writer.write_metadata(&mcap::records::Metadata { name: name.to_owned(), metadata: fields })?;
         Ok(())
     };
-    metadata("evoadapt", adapted)?;
+    metadata(&metadata_name(""), adapted)?;
     if let Some(baseline) = baseline {
-        metadata("evoadapt.baseline", baseline)?;
+        metadata(&metadata_name(BASELINE_PREFIX), baseline)?;
     }
     writer.finish()?;
     Ok(writer.into_inner().into_inner())
@@ -117,13 +146,13 @@ impl Channels {
     fn add(prefix: &str, channel: &mut impl FnMut(&str, &str) -> Result<u16>) -> Result<Channels> {
         let mut on = |topic: &str, schema: &str| channel(&format!("{prefix}{topic}"), schema);
         Ok(Channels {
-            true_pose: on("/pose/true", "foxglove.PoseInFrame")?,
-            estimate: on("/pose/estimate", "foxglove.PoseInFrame")?,
-            tf: on("/tf", "foxglove.FrameTransform")?,
-            covariance: on("/covariance", "foxglove.SceneUpdate")?,
-            lookahead: on("/lookahead", "foxglove.SceneUpdate")?,
-            commands: on("/commands", "evoadapt.Commands")?,
-            events: on("/events", "foxglove.Log")?,
+            true_pose: on(POSE_TRUE, "foxglove.PoseInFrame")?,
+            estimate: on(POSE_ESTIMATE, "foxglove.PoseInFrame")?,
+            tf: on(TF, "foxglove.FrameTransform")?,
+            covariance: on(COVARIANCE, "foxglove.SceneUpdate")?,
+            lookahead: on(LOOKAHEAD, "foxglove.SceneUpdate")?,
+            commands: on(COMMANDS, "evoadapt.Commands")?,
+            events: on(EVENTS, "foxglove.Log")?,
             vehicle_frame: if prefix.is_empty() {
                 VEHICLE_FRAME.to_owned()
             } else {
@@ -269,10 +298,8 @@ fn scene(t: f64, id: &str, primitives: Value) -> Value {
         "frame_locked": false, "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [],
         "lines": [], "triangles": [], "texts": [], "models": [],
     });
-    if let (Some(entity), Some(primitives)) = (entity.as_object_mut(), primitives.as_object()) {
-        for (kind, list) in primitives {
-            entity.insert(kind.clone(), list.clone());
-        }
+    if let (Some(entity), Value::Object(primitives)) = (entity.as_object_mut(), primitives) {
+        entity.extend(primitives);
     }
     json!({ "deletions": [], "entities": [entity] })
 }
@@ -417,7 +444,7 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Recorded> {
         let topic = message.channel.topic.as_str();
         let value: Value = serde_json::from_slice(&message.data)
             .with_context(|| format!("{topic}: a message that is not JSON (not an evoadapt recording)"))?;
-        if topic == "/path" {
+        if topic == PATH {
             let points = value
                 .pointer("/entities/0/lines/0/points")
                 .and_then(Value::as_array)
@@ -425,7 +452,7 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Recorded> {
             path = points.iter().map(|p| Ok([number(p, "/x")?, number(p, "/y")?])).collect::<Result<_>>()?;
             continue;
         }
-        let Some((prefix, kind)) = ["/pose/true", "/pose/estimate", "/covariance", "/lookahead", "/commands"]
+        let Some((prefix, kind)) = [POSE_TRUE, POSE_ESTIMATE, COVARIANCE, LOOKAHEAD, COMMANDS]
             .iter()
             .find_map(|kind| topic.strip_suffix(kind).map(|prefix| (prefix, *kind)))
         else {
@@ -441,13 +468,13 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Recorded> {
                 condition: String::new(),
             });
         match kind {
-            "/pose/true" => tick.true_position = position(&value, "/pose/position")?,
-            "/pose/estimate" => tick.estimate = position(&value, "/pose/position")?,
-            "/covariance" => {
+            POSE_TRUE => tick.true_position = position(&value, "/pose/position")?,
+            POSE_ESTIMATE => tick.estimate = position(&value, "/pose/position")?,
+            COVARIANCE => {
                 let [x, y] = position(&value, "/entities/0/spheres/0/size")?;
                 tick.sigma = [x / 2.0, y / 2.0];
             }
-            "/lookahead" => tick.lookahead = position(&value, "/entities/0/spheres/0/pose/position")?,
+            LOOKAHEAD => tick.lookahead = position(&value, "/entities/0/spheres/0/pose/position")?,
             _ => {
                 tick.t = number(&value, "/t")?;
                 tick.condition = value["condition"].as_str().context("/commands without its condition")?.to_owned();
@@ -464,13 +491,8 @@ pub(crate) fn read(bytes: &[u8]) -> Result<Recorded> {
     let evaluations = by_prefix
         .into_iter()
         .map(|(prefix, ticks)| {
-            let name = if prefix.is_empty() {
-                "evoadapt".to_owned()
-            } else {
-                format!("evoadapt.{}", prefix.trim_start_matches('/'))
-            };
             let label = labels
-                .get(&name)
+                .get(&metadata_name(&prefix))
                 .cloned()
                 .unwrap_or_else(|| if prefix.is_empty() { "recorded".into() } else { prefix.clone() });
             let ticks: Vec<RecordedTick> = ticks.into_values().collect();
@@ -502,14 +524,8 @@ mod tests {
         let genome = evoadapt_sim::REFERENCE_ADAPTER;
         let (metrics, trace) = scenario.evaluate_traced(&genome).expect("evaluates");
         let (baseline_metrics, baseline_trace) = scenario.evaluate_traced(&Genome::baseline()).expect("evaluates");
-        let adapted = Evaluation { label: "adapter", genome: &genome, trace: &trace, metrics: &metrics };
-        let baseline_genome = Genome::baseline();
-        let baseline = Evaluation {
-            label: "baseline",
-            genome: &baseline_genome,
-            trace: &baseline_trace,
-            metrics: &baseline_metrics,
-        };
+        let adapted = Evaluation { label: "adapter", genome, trace: &trace, metrics: &metrics };
+        let baseline = Evaluation::baseline(&baseline_trace, &baseline_metrics);
         let bytes = record(&scenario, &adapted, with_baseline.then_some(&baseline)).expect("recorded");
         (bytes, trace, metrics)
     }

@@ -202,15 +202,9 @@ pub(crate) fn recording(
     (metrics, trace): (&Metrics, &[TraceRow]),
     with_baseline: bool,
 ) -> Result<Vec<u8>> {
-    let adapted = recording::Evaluation { label: &resolved.label, genome: &resolved.genome, trace, metrics };
-    let baseline_genome = Genome::baseline();
-    let baseline = with_baseline.then(|| prepared.evaluate_traced(&baseline_genome)).transpose()?;
-    let baseline = baseline.as_ref().map(|(metrics, trace)| recording::Evaluation {
-        label: "baseline",
-        genome: &baseline_genome,
-        trace,
-        metrics,
-    });
+    let adapted = recording::Evaluation { label: &resolved.label, genome: resolved.genome, trace, metrics };
+    let baseline = with_baseline.then(|| prepared.evaluate_traced(&Genome::baseline())).transpose()?;
+    let baseline = baseline.as_ref().map(|(metrics, trace)| recording::Evaluation::baseline(trace, metrics));
     recording::record(prepared, &adapted, baseline.as_ref())
 }
 

@@ -1034,12 +1034,12 @@ async fn how_to_search(
     let mut searched = Vec::new();
     // Per strategy: its store and campaign, for the trade-offs below.
     let mut stores = Vec::new();
+    let default_k = CampaignSpec::default().scenarios_per_genome;
     for (i, search) in SEARCHES.iter().enumerate() {
         let population = match search.population {
             0 => args.population,
             preferred => preferred.min(args.population.max(search.least)),
         };
-        let default_k = CampaignSpec::default().scenarios_per_genome;
         let k = if search.scenarios_per_genome == 0 { default_k } else { search.scenarios_per_genome };
         let generations = (budget * default_k / k / population).max(1);
         let spec = CampaignSpec {

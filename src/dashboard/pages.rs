@@ -364,7 +364,7 @@ pub(super) fn genome_page(v: &GenomeView, logged_in: bool) -> String {
             } }
             button type="submit" { "replay" }
         }
-        p.meta { "scenario " code { (&v.replay.scenario.content_hash()[..12]) } ", path " (format!("{:.0}", path_length(&v.replay.path))) " m" }
+        p.meta { "scenario " code { (&v.replay.prepared.scenario().content_hash()[..12]) } ", path " (format!("{:.0}", v.replay.prepared.path().length())) " m" }
         table #replay-metrics {
             thead { tr { th { "" } @for m in METRIC_NAMES { th.num { (m) } } th { "stop" } } }
             tbody {
@@ -377,10 +377,6 @@ pub(super) fn genome_page(v: &GenomeView, logged_in: bool) -> String {
         figure { img src={ "/genomes/" (g.genome_id) "/commands.svg?scenario=" (scenario) } alt="commands over time"; }
     };
     layout(&format!("Genome {}", g.genome_id), logged_in, body)
-}
-
-fn path_length(points: &[[f64; 2]]) -> f64 {
-    points.windows(2).map(|w| (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1])).sum()
 }
 
 fn seconds(s: Option<f64>) -> String {

@@ -561,8 +561,7 @@ impl ScenarioChoice {
 /// A genome and the baseline replayed on one scenario.
 pub(super) struct Replay {
     pub(super) choice: ScenarioChoice,
-    pub(super) scenario: Scenario,
-    pub(super) path: Vec<[f64; 2]>,
+    pub(super) prepared: PreparedScenario,
     pub(super) genome: (evoadapt_sim::Metrics, Vec<TraceRow>),
     pub(super) baseline: (evoadapt_sim::Metrics, Vec<TraceRow>),
 }
@@ -572,7 +571,7 @@ fn replay(record: &GenomeRecord, config: &evoadapt_coordinator::RunConfig, choic
     let prepared = PreparedScenario::new(&scenario)?;
     let genome = prepared.evaluate_traced(&record.genes)?;
     let baseline = prepared.evaluate_traced(&Genome::baseline())?;
-    Ok(Replay { choice, path: prepared.path().points().to_vec(), scenario, genome, baseline })
+    Ok(Replay { choice, prepared, genome, baseline })
 }
 
 impl Replay {
@@ -596,7 +595,7 @@ async fn replayed(app: &App, genome: u64, q: &GenomeQuery) -> Result<(GenomeReco
 async fn trajectory_svg(State(app): State<App>, Path(genome): Path<u64>, Query(q): Query<GenomeQuery>) -> Page {
     let (record, r) = replayed(&app, genome, &q).await?;
     let title = format!("genome {} against the baseline", record.genome_id);
-    Ok(svg(plot::trajectories(&r.path, &r.traces(record.genome_id), &title)?))
+    Ok(svg(plot::trajectories(r.prepared.path().points(), &r.traces(record.genome_id), &title)?))
 }
 
 async fn cross_track_svg(State(app): State<App>, Path(genome): Path<u64>, Query(q): Query<GenomeQuery>) -> Page {
@@ -647,19 +646,17 @@ async fn trace_csv(State(app): State<App>, Path(genome): Path<u64>, Query(q): Qu
 /// The evaluation the page shows, with the baseline on the same scenario, as an MCAP recording.
 async fn recording_mcap(State(app): State<App>, Path(genome): Path<u64>, Query(q): Query<GenomeQuery>) -> Page {
     let (record, r) = replayed(&app, genome, &q).await?;
-    let prepared = PreparedScenario::new(&r.scenario)?;
-    let label = format!("genome {}", record.genome_id);
-    let baseline_genome = Genome::baseline();
-    let adapted =
-        recording::Evaluation { label: &label, genome: &record.genes, trace: &r.genome.1, metrics: &r.genome.0 };
-    let baseline = recording::Evaluation {
-        label: "baseline",
-        genome: &baseline_genome,
-        trace: &r.baseline.1,
-        metrics: &r.baseline.0,
-    };
-    let bytes = recording::record(&prepared, &adapted, Some(&baseline))?;
-    Ok(download("application/octet-stream", format!("recording-{}-{}.mcap", record.genome_id, r.choice.key()), bytes))
+    let filename = format!("recording-{}-{}.mcap", record.genome_id, r.choice.key());
+    // Serialising and compressing a whole evaluation takes a good part of a second: off the async threads.
+    let bytes = tokio::task::spawn_blocking(move || {
+        let label = format!("genome {}", record.genome_id);
+        let adapted =
+            recording::Evaluation { label: &label, genome: record.genes, trace: &r.genome.1, metrics: &r.genome.0 };
+        let baseline = recording::Evaluation::baseline(&r.baseline.1, &r.baseline.0);
+        recording::record(&r.prepared, &adapted, Some(&baseline))
+    })
+    .await??;
+    Ok(download("application/octet-stream", filename, bytes))
 }
 
 #[derive(Deserialize)]

@@ -106,12 +106,14 @@ pub fn reached(strategy: StrategyConfig, problem: Problem, seed: u64) -> Result<
     if matches!(strategy, StrategyConfig::Nsga2 { .. }) {
         spec.ga.elites = 0;
     }
+    // A bound, not the budget: the search stops once it has evaluated the budget's distinct genomes, and
+    // every generation brings at least one unless a strategy only repeats itself.
     spec.ga.generations = u32::try_from(problem.budget()).unwrap_or(u32::MAX);
     let config = spec.expand()?.remove(0);
     let mut asked = first_generation(&config);
     let mut evaluated: Vec<(f64, f64)> = Vec::with_capacity(problem.budget());
     let mut known = std::collections::HashSet::new();
-    for generation in 0.. {
+    for generation in 0..config.ga.generations {
         let told: Vec<Parent> = asked
             .offspring
             .iter()
