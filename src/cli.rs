@@ -178,6 +178,14 @@ pub(crate) struct CampaignArgs {
     /// sets them) [default: ga].
     #[arg(long, value_enum)]
     pub(crate) strategy: Option<StrategyArg>,
+    /// Race the best N distinct genomes of every generation (and its elites) on more noise seeds before
+    /// they decide anything, in waves until the best N are all raced (see README, "Noise: racing")
+    /// [default: 0, off].
+    #[arg(long)]
+    pub(crate) race_top: Option<u32>,
+    /// Extra noise seeds a raced genome is evaluated on [default: 8].
+    #[arg(long)]
+    pub(crate) race_scenarios: Option<u32>,
     /// NSGA-II's objectives, comma separated, each a stored metric and its direction (fitness,
     /// distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s; :max or :min) [default:
     /// distance_m:max,mean_cross_track_m:min].
@@ -258,6 +266,12 @@ impl CampaignArgs {
         }
         if let Some(k) = self.scenarios_per_genome {
             spec.scenarios_per_genome = k;
+        }
+        if let Some(top) = self.race_top {
+            spec.racing.top = top;
+        }
+        if let Some(scenarios) = self.race_scenarios {
+            spec.racing.scenarios = scenarios;
         }
         if let Some(aggregate) = self.fitness_aggregate {
             spec.fitness_aggregate = aggregate.into();

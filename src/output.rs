@@ -169,13 +169,14 @@ pub fn print_genomes(genomes: &[GenomeRecord], json: bool) -> Result<()> {
         let genes: Vec<String> =
             GENE_NAMES.iter().zip(g.genes.to_array()).map(|(n, v)| format!("{n}={v:.4}")).collect();
         outln!(
-            "genome {} run {} gen {} {} parents {:?} fitness {}",
+            "genome {} run {} gen {} {} parents {:?} fitness {} on {} scenarios",
             g.genome_id,
             g.run_id,
             g.generation,
             g.operator,
             g.parent_ids,
-            g.fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into())
+            g.fitness.map(|f| format!("{f:.3}")).unwrap_or_else(|| "-".into()),
+            g.evaluations
         )?;
         outln!("  {}", genes.join(" "))?;
     }

@@ -16,30 +16,29 @@ fn free_port() -> String {
 
 /// Beside [`SMALL_CAMPAIGN`], in the crash test: one run of each stateful search strategy, whose state
 /// (CMA-ES's distribution, JADE's population, archive and means, NSGA-II's survivors) must survive every
-/// kill.
-const STRATEGY_CAMPAIGNS: [&str; 3] = [
+/// kill, and one that races its best genomes on three more noise seeds (its races, too).
+const STRATEGY_CAMPAIGNS: [&str; 4] = [
     "seeds = [3]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"cmaes\"\n",
     "seeds = [4]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"jade\"\n",
     "seeds = [5]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[strategy]\nkind = \"nsga2\"\n",
+    "seeds = [6]\nscenarios_per_genome = 2\n[ga]\npopulation = 8\ngenerations = 4\n[racing]\ntop = 2\nscenarios = 3\n",
 ];
-
-/// Evaluations of the crash test's campaigns.
-const CRASH_EVALUATIONS: i64 = SMALL_EVALUATIONS + 3 * 8 * 2 * 4;
 
 /// The crash test's campaigns, in the order they are submitted.
 fn crash_campaigns() -> Vec<&'static str> {
     std::iter::once(SMALL_CAMPAIGN).chain(STRATEGY_CAMPAIGNS).collect()
 }
 
-/// The database of `campaigns`, submitted in order, after an uninterrupted run of one coordinator.
-fn uninterrupted(dir: &std::path::Path, campaigns: &[&str]) -> Snapshot {
+/// The database of `campaigns`, submitted in order, after an uninterrupted run of one coordinator, and
+/// how many evaluations it stored.
+fn uninterrupted(dir: &std::path::Path, campaigns: &[&str]) -> (Snapshot, i64) {
     let reference = start_coordinator(&dir.join("reference.db"), "127.0.0.1:0", &[]);
     let _worker = start_worker(&reference.url, 2, &[]);
     for campaign in campaigns {
         submit(&reference.url, dir, campaign);
     }
     wait_until(Duration::from_secs(90), "the reference campaign", || all_finished(&reference.db));
-    snapshot(&reference.db)
+    (snapshot(&reference.db), evaluation_stats(&reference.db).0)
 }
 
 fn integrity(db: &std::path::Path) -> String {
@@ -77,7 +76,9 @@ fn assert_settles_without_spinning(pid: u32, what: &str) {
 #[test]
 fn coordinator_killed_at_twenty_points_loses_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let reference = uninterrupted(dir.path(), &crash_campaigns());
+    let (reference, evaluations) = uninterrupted(dir.path(), &crash_campaigns());
+    // Without racing, runs × population × K × generations; the race adds what it took.
+    assert!(evaluations > SMALL_EVALUATIONS + 4 * 8 * 2 * 4, "{evaluations} evaluations");
 
     let db = dir.path().join("crashes.db");
     let listen = free_port();
@@ -102,7 +103,7 @@ fn coordinator_killed_at_twenty_points_loses_nothing() {
     wait_until(Duration::from_secs(120), "the campaign to finish after the kills", || all_finished(&db));
     assert_eq!(integrity(&db), "ok");
     let (stored, distinct, _) = evaluation_stats(&db);
-    assert_eq!((stored, distinct), (CRASH_EVALUATIONS, CRASH_EVALUATIONS), "nothing lost, nothing doubled");
+    assert_eq!((stored, distinct), (evaluations, evaluations), "nothing lost, nothing doubled");
     assert_eq!(snapshot(&db), reference, "identical to the uninterrupted run, for every strategy");
 }
 
@@ -410,7 +411,7 @@ fn inflating_liar(url: String) -> std::thread::JoinHandle<(usize, usize, bool)> 
 #[test]
 fn an_inflating_liar_beside_honest_workers_is_quarantined_and_changes_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let honest = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
+    let (honest, _) = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
     let coordinator = start_coordinator(&dir.path().join("hostile.db"), "127.0.0.1:0", &[]);
     let campaign = submit(&coordinator.url, dir.path(), SMALL_CAMPAIGN);
     let watched = watched_counts(coordinator.url.clone(), campaign);
@@ -519,7 +520,7 @@ fn failing_worker(
 #[test]
 fn tasks_that_fail_on_one_worker_are_done_by_another_and_change_nothing() {
     let dir = tempfile::tempdir().expect("tempdir");
-    let honest = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
+    let (honest, _) = uninterrupted(dir.path(), &[SMALL_CAMPAIGN]);
     let coordinator = start_coordinator(&dir.path().join("failing.db"), "127.0.0.1:0", &[]);
     let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
     let broken = failing_worker(coordinator.url.clone(), false, stop.clone());

@@ -256,6 +256,9 @@ pub struct CampaignSpec {
     pub max_task_failures: u32,
     /// How each run's reported adapter is chosen on scenarios the GA never saw.
     pub validation: ValidationPolicy,
+    /// Which genomes are evaluated on more noise seeds before they can decide anything (default off).
+    #[serde(skip_serializing_if = "RacingPolicy::is_off")]
+    pub racing: RacingPolicy,
     /// Train every run on all the variants at once instead of one run per variant: a genome's K
     /// scenarios cycle through the variants (scenario k is variant k mod V), and so do its validation
     /// scenarios. It is how an adapter learns more than one kind of degradation — say intermittent
@@ -602,6 +605,67 @@ impl Default for ValidationPolicy {
     }
 }
 
+/// Racing: noise handling for every strategy. A genome's fitness on K noise seeds is partly its luck with
+/// those seeds (one genome's fitness varies by σ ≈ 9 between seeds on the paper's scenario, so the best of
+/// fifty K = 2 means is mostly the luckiest), and the best few become elites, parents and the reported
+/// adapter. With racing on, once a generation's K results are in, its `top` best distinct genomes as the
+/// strategy values them (the fittest, or NSGA-II's front) and its `ga.elites` fittest are evaluated on
+/// `scenarios` more noise seeds (scenario indices K … K + scenarios − 1, the same streams a larger K
+/// would draw) and their fitness becomes the aggregate over all K + `scenarios`. That can move others up:
+/// the race goes on in waves until the best `top` (and the elites) are all raced, so that no genome
+/// reaches those places on K seeds alone — in the spirit of irace's racing and UH-CMA-ES's
+/// re-evaluation of the few candidates that decide. Every extra evaluation is leased to workers,
+/// verified and stored like the others and counts in the run's evaluations; a raced genome carried into
+/// the next generation unchanged carries its extra results too. `top = 0` (the default) turns racing off.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RacingPolicy {
+    /// Distinct genomes at the top of each generation that must be raced (default 0: off).
+    pub top: u32,
+    /// Extra noise seeds a raced genome is evaluated on (default 8; K + scenarios at most
+    /// [`MAX_SCENARIOS_PER_GENOME`]).
+    pub scenarios: u32,
+}
+
+impl Default for RacingPolicy {
+    fn default() -> Self {
+        Self { top: 0, scenarios: 8 }
+    }
+}
+
+impl RacingPolicy {
+    /// Whether racing is off (stored configurations leave it out then, so that theirs stay as they were).
+    pub fn is_off(&self) -> bool {
+        self.top == 0
+    }
+
+    /// Extra scenarios of a raced genome: 0 when racing is off.
+    pub fn extra_scenarios(&self) -> u32 {
+        if self.is_off() { 0 } else { self.scenarios }
+    }
+
+    fn validate(&self, ga: &GaConfig, scenarios_per_genome: u32) -> Result<()> {
+        if self.is_off() {
+            return Ok(());
+        }
+        if self.top > ga.population {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "racing.top: must lie in 0..=population ({}), got {}",
+                ga.population, self.top
+            )));
+        }
+        let most = MAX_SCENARIOS_PER_GENOME.saturating_sub(scenarios_per_genome);
+        if self.scenarios == 0 || self.scenarios > most {
+            return Err(CoordinatorError::InvalidConfig(format!(
+                "racing.scenarios: must lie in 1..={most} (scenarios_per_genome + racing.scenarios at most \
+                 {MAX_SCENARIOS_PER_GENOME}), got {}",
+                self.scenarios
+            )));
+        }
+        Ok(())
+    }
+}
+
 /// Largest [`ValidationPolicy::scenarios`].
 pub const MAX_VALIDATION_SCENARIOS: u32 = 64;
 /// Largest [`ValidationPolicy::candidates`]: the coordinator evaluates them itself.
@@ -659,6 +723,7 @@ impl Default for CampaignSpec {
             verification: VerificationPolicy::default(),
             max_task_failures: DEFAULT_MAX_TASK_FAILURES,
             validation: ValidationPolicy::default(),
+            racing: RacingPolicy::default(),
             mix_variants: false,
         }
     }
@@ -722,6 +787,10 @@ pub struct RunConfig {
     /// resumed one is validated when it finishes).
     #[serde(default)]
     pub validation: ValidationPolicy,
+    /// Which genomes race on more noise seeds (runs stored before racing existed, and runs without it,
+    /// leave it out).
+    #[serde(default, skip_serializing_if = "RacingPolicy::is_off")]
+    pub racing: RacingPolicy,
 }
 
 impl CampaignSpec {
@@ -759,6 +828,7 @@ impl CampaignSpec {
                 self.scenarios_per_genome
             )));
         }
+        self.racing.validate(&self.ga, self.scenarios_per_genome)?;
         for (i, genome) in self.initial_genomes.iter().enumerate() {
             genome.validate().map_err(|e| CoordinatorError::InvalidConfig(format!("initial_genomes[{i}]: {e}")))?;
         }
@@ -802,11 +872,13 @@ impl CampaignSpec {
                 "seeds × path_seeds × variants: {runs} runs, at most {MAX_RUNS_PER_CAMPAIGN} per campaign"
             )));
         }
-        let evaluations = runs as u64 * u64::from(self.ga.population) * u64::from(self.scenarios_per_genome);
+        // A race may reach every genome of a generation, so its extra scenarios count in full.
+        let per_genome = self.scenarios_per_genome + self.racing.extra_scenarios();
+        let evaluations = runs as u64 * u64::from(self.ga.population) * u64::from(per_genome);
         if evaluations > MAX_EVALUATIONS_PER_GENERATION {
             return Err(CoordinatorError::InvalidConfig(format!(
-                "runs × ga.population × scenarios_per_genome: {evaluations} evaluations per generation, at most \
-                 {MAX_EVALUATIONS_PER_GENERATION}"
+                "runs × ga.population × (scenarios_per_genome + racing.scenarios): {evaluations} evaluations per \
+                 generation, at most {MAX_EVALUATIONS_PER_GENERATION}"
             )));
         }
         if !(0.0..=1.0).contains(&self.verification.spot_fraction) {
@@ -905,6 +977,7 @@ impl CampaignSpec {
                         verification: self.verification,
                         max_task_failures: self.max_task_failures,
                         validation: self.validation,
+                        racing: self.racing,
                         sim_version: evoadapt_sim::SIM_VERSION.to_owned(),
                     });
                 }
@@ -966,6 +1039,11 @@ impl RunConfig {
             }
         };
         self.scenario_with(j, derive_indexed_seed(self.seed, "validation-noise", u64::from(j)), path_seed)
+    }
+
+    /// A genome's scenarios in a generation: K, or K + racing's extra ones when the genome is raced.
+    pub fn scenario_count(&self, raced: bool) -> u32 {
+        self.scenarios_per_genome + if raced { self.racing.extra_scenarios() } else { 0 }
     }
 
     /// How many variants the run trains on (1 unless the campaign mixes them).

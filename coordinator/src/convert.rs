@@ -10,7 +10,7 @@ use evoadapt_sim::{Genome, Metrics, Scenario};
 
 use crate::campaign::{
     CampaignSpec, CrossoverKind, FitnessAggregate, GaConfig, MutationKind, NoiseRegime, Objectives, PathRegime,
-    Selection, StrategyConfig, ValidationPolicy, VerificationPolicy,
+    RacingPolicy, Selection, StrategyConfig, ValidationPolicy, VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
 use crate::model::{
@@ -191,6 +191,13 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 candidates: v.candidates.unwrap_or(defaults.validation.candidates),
             },
         },
+        racing: match &s.racing {
+            None => defaults.racing,
+            Some(r) => RacingPolicy {
+                top: r.top.unwrap_or(defaults.racing.top),
+                scenarios: r.scenarios.unwrap_or(defaults.racing.scenarios),
+            },
+        },
         fitness_aggregate: enum_field(
             s.fitness_aggregate,
             "spec.fitness_aggregate",
@@ -294,6 +301,7 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             scenarios: Some(spec.validation.scenarios),
             candidates: Some(spec.validation.candidates),
         }),
+        racing: Some(pb::RacingPolicy { top: Some(spec.racing.top), scenarios: Some(spec.racing.scenarios) }),
         fitness_aggregate: match spec.fitness_aggregate {
             FitnessAggregate::Mean => pb::FitnessAggregate::Mean,
             FitnessAggregate::WorstQuarter => pb::FitnessAggregate::WorstQuarter,
@@ -404,6 +412,7 @@ pub fn genome_to(g: &GenomeRecord) -> pb::Genome {
         parent_ids: g.parent_ids.iter().map(|p| p.0 as u64).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(metrics_to),
+        evaluations: g.evaluations,
         rank: g.rank.map(|r| pb::FrontRank { front: r.front, crowding: r.crowding }),
     }
 }
@@ -419,6 +428,7 @@ pub fn genome_from(g: &pb::Genome) -> Result<GenomeRecord> {
         parent_ids: g.parent_ids.iter().map(|p| GenomeId(*p as i64)).collect(),
         fitness: g.fitness,
         mean_metrics: g.mean_metrics.as_ref().map(|m| metrics_from(Some(m), "genome.mean_metrics")).transpose()?,
+        evaluations: g.evaluations,
         rank: g.rank.map(|r| FrontRank { front: r.front, crowding: r.crowding.filter(|c| c.is_finite()) }),
     })
 }
@@ -942,6 +952,8 @@ mod tests {
             strategy: StrategyConfig::Nsga2 { objectives, eta_c: 3.0, eta_m: 7.0 },
             ..CampaignSpec::default()
         };
+        assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
+        let spec = CampaignSpec { racing: RacingPolicy { top: 3, scenarios: 5 }, ..CampaignSpec::default() };
         assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
     }
 

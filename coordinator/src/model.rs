@@ -290,6 +290,9 @@ pub struct GenomeRecord {
     pub fitness: Option<f64>,
     /// Mean of each metric over the scenarios (stop reason of the first scenario).
     pub mean_metrics: Option<Metrics>,
+    /// Scenarios it has been evaluated on: K, or K + `racing.scenarios` when it was raced.
+    #[serde(default)]
+    pub evaluations: u32,
     /// Where it stands in its generation, for a multi-objective run once the generation is complete.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub rank: Option<FrontRank>,

@@ -220,7 +220,10 @@ pub(super) fn run_page(v: &RunView, can_control: bool, logged_in: bool) -> Strin
                 tr { th { "campaign" } td { (r.campaign_id) } }
                 tr { th { "seed · path · variant" } td { (r.seed) " · " (r.path_index) " · " (r.variant_index) } }
                 tr { th { "generations" } td.generations-done { (r.generations_done) " / " (r.generations) } }
-                tr { th { "population × scenarios per genome" } td { (v.config.ga.population) " × " (v.config.scenarios_per_genome) } }
+                tr { th { "population × scenarios per genome" } td {
+                    (v.config.ga.population) " × " (v.config.scenarios_per_genome)
+                    @if !v.config.racing.is_off() { ", the best " (v.config.racing.top) " raced on " (v.config.racing.scenarios) " more" }
+                } }
                 tr { th { "best fitness (training)" } td.best { (fitness(r.best_fitness)) } }
                 tr { th { "reported adapter (validation)" } td.reported {
                     @if let Some(g) = r.validated_genome_id { (genome_link(g)) ", validation fitness " (fitness(r.validation_fitness)) } @else { "—" }
@@ -324,6 +327,10 @@ pub(super) fn genome_page(v: &GenomeView, logged_in: bool) -> String {
             tr { th { "generation · operator" } td { (g.generation) " · " (g.operator) } }
             tr { th { "parents" } td { @for p in &g.parent_ids { (genome_link(*p)) " " } @if g.parent_ids.is_empty() { "—" } } }
             tr { th { "fitness (training, aggregated over its scenarios)" } td { (fitness(g.fitness)) } }
+            tr { th { "training scenarios" } td.evaluations {
+                (g.evaluations)
+                @if g.evaluations > v.config.scenarios_per_genome { " (raced: " (v.config.scenarios_per_genome) " + " (g.evaluations - v.config.scenarios_per_genome) ")" }
+            } }
             @if v.run.validated_genome_id == Some(g.genome_id) {
                 tr { th { "reported adapter" } td { "yes: chosen on validation, fitness " (fitness(v.run.validation_fitness)) } }
             }

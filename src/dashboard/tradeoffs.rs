@@ -187,6 +187,7 @@ mod tests {
                 [distance, distance, cross_track, 1.0, 240.0],
                 StopReason::Horizon,
             )),
+            evaluations: 2,
             rank: None,
         }
     }

@@ -10,7 +10,7 @@ use crate::error::Result;
 use crate::ga::Offspring;
 use crate::model::{EvalKey, FrontRank, GenerationSummary, GenomeId, KeyHasher, KeyMap, KeySet, REUSED, RunId};
 use crate::scheduler::state::{RunState, ScenarioSlot, State, generation_scenarios};
-use crate::scheduler::{Scheduler, validate, verify};
+use crate::scheduler::{Scheduler, race, validate, verify};
 use crate::store::{EvaluationRow, GenerationRows, NewGenome, WriteOp, WriterHandle};
 use crate::strategy::{self, StrategyState};
 
@@ -115,8 +115,9 @@ impl Scheduler {
             .map(|(id, w)| (id.as_str(), w.confirmed_streak))
             .collect();
         verify::draw_spot_checks(run, |worker| streaks.get(worker).copied());
-        // Other workers confirm first, when there are any; their answers start the completion again.
-        if self.ask_workers_to_confirm(&mut state, run_id, std::time::Instant::now()) {
+        // Other workers confirm first, when there are any, the results of the genomes on top once the
+        // race has settled which those are; their answers start the completion again.
+        if run.is_race_settled() && self.ask_workers_to_confirm(&mut state, run_id, std::time::Instant::now()) {
             return None;
         }
         let run = state.runs.get_mut(&run_id)?;
@@ -139,6 +140,20 @@ impl Scheduler {
             return Ok(true);
         }
         let outcome = outcome?;
+        if let Some(raced) = outcome.race {
+            // Settled: look again, now to confirm and advance. Else race the new set, and look again when
+            // its results are in (at once if they all were known).
+            run.race_settled = raced == run.raced();
+            let ops = run.set_raced(raced).into_ops();
+            if !ops.is_empty() {
+                self.writer.queue(ops);
+            }
+            let again = run.is_complete();
+            if !again {
+                self.work_available.notify_waiters();
+            }
+            return Ok(again);
+        }
         self.verified.fetch_add(outcome.checked as u64, std::sync::atomic::Ordering::Relaxed);
         // Unanswered requests for confirmation are settled by the coordinator's own evaluation now.
         run.confirming.clear();
@@ -230,6 +245,9 @@ pub(super) fn credit(state: &mut State, producers: impl IntoIterator<Item = Stri
 
 /// What completing a generation found, computed off the lock.
 struct Outcome {
+    /// When the race is not settled yet (or the generation's settled race was not recorded): the genomes
+    /// to race; nothing else is computed then.
+    race: Option<Vec<bool>>,
     /// Results the coordinator evaluated again.
     checked: usize,
     /// Of them, those it found equal.
@@ -263,11 +281,24 @@ struct NextGeneration {
 /// Confirms what matters of a complete generation and, if everything holds, breeds the next one: a pure
 /// function of the generation (and the run's configuration), so where and when it runs changes nothing.
 fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
+    if !finished.config.racing.is_off() {
+        let raced = race::settle(finished);
+        if !finished.race_settled || raced != finished.raced() {
+            return Ok(Outcome {
+                race: Some(raced),
+                checked: 0,
+                confirmed: Vec::new(),
+                contradicted: Vec::new(),
+                disputes: Vec::new(),
+                advance: None,
+            });
+        }
+    }
     let fitness = finished.fitness();
     let verify::Checked { confirmed, contradicted, disputes } = verify::check(finished, &fitness)?;
     let checked = confirmed.len() + contradicted.len();
     if !contradicted.is_empty() {
-        return Ok(Outcome { checked, confirmed, contradicted, disputes, advance: None });
+        return Ok(Outcome { race: None, checked, confirmed, contradicted, disputes, advance: None });
     }
     let parents = finished.parents(&fitness);
     let fronts = strategy::fronts(&finished.config, &parents)
@@ -290,6 +321,7 @@ fn compute(run_id: RunId, finished: &RunState) -> Result<Outcome> {
         Some(NextGeneration { rows, scenarios, reused, strategy_state: asked.state })
     };
     Ok(Outcome {
+        race: None,
         checked,
         confirmed,
         contradicted,
@@ -328,11 +360,18 @@ struct Known<'a> {
 /// unvaried copies — about half of each generation at the paper's rates) on a scenario of the same content
 /// gets the stored metrics instead of a second simulation.
 fn reuse_known(finished: &RunState, just_verified: &KeySet, next: &GenerationRows) -> Reused {
+    let k = finished.config.scenarios_per_genome as usize;
     // Identical genomes of the finished generation have identical results; the copy is confirmed (by the
     // coordinator) if any of them was.
     let mut known: HashMap<([u64; 9], &str), Known<'_>, KeyHasher> = HashMap::default();
-    for key in finished.keys() {
-        let (Some(genome), Some(metrics)) = (finished.genome(key.genome), finished.done.get(&key)) else { continue };
+    // The results kept aside (extra scenarios of genomes not raced) are results all the same.
+    // In a fixed order, so that which of identical sources a copy names does not depend on hashing.
+    let mut spare: Vec<(EvalKey, &Metrics)> =
+        finished.spare.iter().map(|(key, spare)| (*key, &spare.metrics)).collect();
+    spare.sort_unstable_by_key(|(key, _)| *key);
+    let done = finished.keys().filter_map(|key| finished.done.get(&key).map(|metrics| (key, metrics)));
+    for (key, metrics) in done.chain(spare) {
+        let Some(genome) = finished.genome(key.genome) else { continue };
         let hash = finished.scenarios[key.scenario as usize].hash.as_str();
         let origin = finished.producer_of(&key);
         let entry = known.entry((genome.to_array().map(f64::to_bits), hash)).or_insert(Known {
@@ -370,6 +409,10 @@ fn reuse_known(finished: &RunState, just_verified: &KeySet, next: &GenerationRow
                 }
                 if let Some(origin) = source.origin {
                     reused.origins.push((key, origin.to_owned()));
+                }
+                // A copy on an extra scenario is written only if its genome is raced (`RunState::set_raced`).
+                if scenario >= k {
+                    continue;
                 }
                 reused.rows.push(EvaluationRow {
                     genome_id: genome.id,

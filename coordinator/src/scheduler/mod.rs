@@ -4,6 +4,7 @@
 //! * `lease` — leases, fair share, backup copies for stragglers, heartbeats, releases, the reaper;
 //! * `submit` — checking and storing results, comparing duplicates;
 //! * `verify` — the coordinator's own re-evaluation of the results that matter, quarantine;
+//! * `race` — which genomes are evaluated on more noise seeds before they decide anything;
 //! * `advance` — completing a generation and starting the next, with reuse of known results;
 //! * `validate` — choosing a finished run's reported adapter on scenarios the GA never saw.
 //!
@@ -22,6 +23,7 @@
 
 mod advance;
 mod lease;
+mod race;
 mod state;
 mod submit;
 #[cfg(test)]
@@ -329,6 +331,9 @@ impl Scheduler {
         let done = run.evaluations.iter().map(|e| (e.key(), e.metrics)).collect();
         let mut state =
             RunState::new(run.campaign_id, run.config, run.status, run.generation, run.genomes, scenarios, done);
+        // Results on extra scenarios come from the database here: the race takes them back without
+        // writing them again (`race`).
+        state.spare.values_mut().for_each(|spare| spare.stored = true);
         state.attempts = run.evaluations.iter().map(|e| (e.key(), e.attempt)).collect();
         state.producers = run.evaluations.iter().map(|e| (e.key(), e.worker_id.clone())).collect();
         let key = |genome: crate::model::GenomeId, scenario: u32| EvalKey { genome, scenario };

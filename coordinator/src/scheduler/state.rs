@@ -39,9 +39,10 @@ impl ScenarioSlot {
     }
 }
 
-/// The K scenarios of a run's generation, in scenario-index order.
+/// The scenarios of a run's generation, in scenario-index order: the K every genome is evaluated on, then
+/// the extra ones of racing ([`crate::campaign::RacingPolicy`]), which only raced genomes are.
 pub(super) fn generation_scenarios(config: &RunConfig, generation: u32) -> Result<Vec<ScenarioSlot>> {
-    (0..config.scenarios_per_genome).map(|k| ScenarioSlot::prepare(config.scenario(generation, k))).collect()
+    (0..config.scenario_count(true)).map(|k| ScenarioSlot::prepare(config.scenario(generation, k))).collect()
 }
 
 /// A live run: its current generation and how far its evaluation has come.
@@ -54,8 +55,21 @@ pub(super) struct RunState {
     /// The generation's genomes; a genome's position is its id's index.
     pub genomes: Vec<(GenomeId, Genome)>,
     pub scenarios: Vec<ScenarioSlot>,
-    /// Results known for this generation (stored, or queued to the writer).
+    /// Results known for this generation's evaluations (stored, or queued to the writer): the K of every
+    /// genome and the extra ones of raced genomes, nothing else.
     pub done: KeyMap<Metrics>,
+    /// Which genomes are raced (by position): their extra scenarios are evaluations of the generation
+    /// (see `race`). All false without racing.
+    raced: Vec<bool>,
+    /// Evaluations of the generation: K per genome and the extra ones per raced genome.
+    tasks: usize,
+    /// Known results on extra scenarios of genomes not raced (now): copies of a raced parent's, which
+    /// count once the genome is raced, and results of genomes that left the race when a corrected result
+    /// changed it.
+    pub spare: KeyMap<Spare>,
+    /// The race has been settled on the generation's current results (see `race`): whoever is asked to
+    /// confirm results is asked only then, for the genomes that came out on top.
+    pub race_settled: bool,
     /// Evaluations to lease, in order; `queued` holds the same keys, for constant-time membership.
     pending: VecDeque<EvalKey>,
     queued: KeySet,
@@ -95,6 +109,36 @@ pub(super) struct RunState {
     pub disputed: KeyMap<(String, Metrics)>,
 }
 
+/// What a change of the raced genomes must write: copies that became the generation's evaluations, and
+/// evaluations of genomes that left the race, which are kept aside in memory only.
+#[derive(Debug, Default)]
+pub(super) struct RaceWrites {
+    pub rows: Vec<crate::store::EvaluationRow>,
+    pub discarded: Vec<(GenomeId, u32)>,
+}
+
+impl RaceWrites {
+    /// The writes, in order.
+    pub fn into_ops(self) -> Vec<crate::store::WriteOp> {
+        let mut ops = Vec::new();
+        if !self.discarded.is_empty() {
+            ops.push(crate::store::WriteOp::DiscardEvaluations(self.discarded));
+        }
+        if !self.rows.is_empty() {
+            ops.push(crate::store::WriteOp::InsertEvaluations(self.rows));
+        }
+        ops
+    }
+}
+
+/// A known result on an extra scenario of a genome that is not raced.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Spare {
+    pub metrics: Metrics,
+    /// In the database already (else a copy, written when its genome is raced).
+    pub stored: bool,
+}
+
 /// A result another worker is asked to evaluate again.
 #[derive(Debug, Clone)]
 pub(super) struct Confirmation {
@@ -121,8 +165,8 @@ pub(super) struct TaskFailures {
 }
 
 impl RunState {
-    /// A run's generation with the results already known; everything else is pending, in population
-    /// order then scenario order.
+    /// A run's generation with the results already known, no genome raced (results on extra scenarios
+    /// are kept aside, not stored); everything else is pending, in population order then scenario order.
     pub fn new(
         campaign_id: i64,
         config: RunConfig,
@@ -132,10 +176,16 @@ impl RunState {
         scenarios: Vec<ScenarioSlot>,
         done: KeyMap<Metrics>,
     ) -> RunState {
+        let k = config.scenarios_per_genome;
+        let (done, extra): (KeyMap<Metrics>, KeyMap<Metrics>) = done.into_iter().partition(|(key, _)| key.scenario < k);
         let mut run = RunState {
             campaign_id,
             status,
             generation,
+            raced: vec![false; genomes.len()],
+            tasks: genomes.len() * k as usize,
+            spare: extra.into_iter().map(|(key, metrics)| (key, Spare { metrics, stored: false })).collect(),
+            race_settled: false,
             genomes,
             scenarios,
             done,
@@ -178,40 +228,115 @@ impl RunState {
 
     /// Every evaluation of the generation, in population order then scenario order.
     pub fn keys(&self) -> impl Iterator<Item = EvalKey> + '_ {
-        self.genomes.iter().flat_map(move |(genome, _)| {
-            (0..self.config.scenarios_per_genome).map(move |scenario| EvalKey { genome: *genome, scenario })
-        })
+        self.genomes.iter().flat_map(move |(genome, _)| self.keys_of(*genome))
+    }
+
+    /// The evaluations of one of the generation's genomes, in scenario order.
+    pub fn keys_of(&self, genome: GenomeId) -> impl Iterator<Item = EvalKey> + use<> {
+        (0..self.scenario_count(genome.index() as usize)).map(move |scenario| EvalKey { genome, scenario })
     }
 
     /// Evaluations in a generation.
     pub fn task_count(&self) -> usize {
-        self.genomes.len() * self.config.scenarios_per_genome as usize
+        self.tasks
     }
 
-    /// Every genome's fitness, in population order: the run's aggregate (by default the mean) of its K
-    /// results, all of which must be known. Computed once per use and passed on, since a generation
-    /// of many genomes costs a hash lookup per result.
-    pub fn fitness(&self) -> Vec<(GenomeId, f64)> {
+    /// How many scenarios the genome at `position` is evaluated on.
+    fn scenario_count(&self, position: usize) -> u32 {
+        self.config.scenario_count(self.raced[position])
+    }
+
+    /// Whether the genomes that decide are final: racing is off, or its race is settled.
+    pub fn is_race_settled(&self) -> bool {
+        self.config.racing.is_off() || self.race_settled
+    }
+
+    /// Which genomes are raced, by position.
+    pub fn raced(&self) -> &[bool] {
+        &self.raced
+    }
+
+    /// Races exactly the genomes `raced` marks (by position): a genome that joins takes the results kept
+    /// aside for it and has the others queued, one that leaves puts its extra results aside. Returns what
+    /// the database must be told so that it holds exactly the generation's evaluations.
+    pub fn set_raced(&mut self, raced: Vec<bool>) -> RaceWrites {
         let k = self.config.scenarios_per_genome;
-        let mut results = Vec::with_capacity(k as usize);
+        let extra = self.config.racing.extra_scenarios();
+        let mut writes = RaceWrites::default();
+        for (position, &now) in raced.iter().enumerate() {
+            if now == self.raced[position] {
+                continue;
+            }
+            let genome = self.genomes[position].0;
+            let keys = (k..k + extra).map(|scenario| EvalKey { genome, scenario });
+            if now {
+                for key in keys {
+                    match self.spare.remove(&key) {
+                        Some(spare) => {
+                            self.done.insert(key, spare.metrics);
+                            if !spare.stored {
+                                self.producers.insert(key, REUSED.to_owned());
+                                writes.rows.push(crate::store::EvaluationRow {
+                                    genome_id: genome,
+                                    scenario_index: key.scenario,
+                                    scenario_hash: self.scenarios[key.scenario as usize].hash.clone(),
+                                    metrics: spare.metrics,
+                                    worker_id: REUSED.to_owned(),
+                                    attempt: 0,
+                                });
+                            }
+                        }
+                        None => {
+                            if self.queued.insert(key) {
+                                self.pending.push_back(key);
+                            }
+                        }
+                    }
+                }
+                self.tasks += extra as usize;
+            } else {
+                // Kept aside as a copy: what the genome's stored evaluations and fitness say must agree.
+                for key in keys {
+                    if let Some(metrics) = self.done.remove(&key) {
+                        self.spare.insert(key, Spare { metrics, stored: false });
+                        writes.discarded.push((genome, key.scenario));
+                    }
+                }
+                self.tasks -= extra as usize;
+            }
+        }
+        self.raced = raced;
+        writes
+    }
+
+    /// Every genome's fitness, in population order: the run's aggregate (by default the mean) of its
+    /// results (K, or K + the extra ones when raced), all of which must be known. Computed once per use
+    /// and passed on, since a generation of many genomes costs a hash lookup per result.
+    pub fn fitness(&self) -> Vec<(GenomeId, f64)> {
+        let mut results = Vec::with_capacity(self.config.scenario_count(true) as usize);
         self.genomes
             .iter()
-            .map(|&(genome, _)| {
+            .enumerate()
+            .map(|(position, &(genome, _))| {
                 results.clear();
-                results.extend((0..k).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness));
+                results.extend(
+                    (0..self.scenario_count(position)).map(|scenario| self.done[&EvalKey { genome, scenario }].fitness),
+                );
                 (genome, self.config.fitness_aggregate.of(&mut results))
             })
             .collect()
     }
 
     /// The generation's members as a strategy is told them, in population order: genes, `fitness` (from
-    /// [`Self::fitness`]), the mean of each metric over the K results and the share of them aborted.
+    /// [`Self::fitness`]), the mean of each metric over the genome's results and the share of them
+    /// aborted.
     pub fn parents(&self, fitness: &[(GenomeId, f64)]) -> Vec<Parent> {
-        let k = self.config.scenarios_per_genome;
         self.genomes
             .iter()
+            .enumerate()
             .zip(fitness)
-            .map(|(&(id, genome), &(_, fitness))| {
+            .map(|((position, &(id, genome)), &(_, fitness))| {
+                let k = self.scenario_count(position);
                 let mut sums = [0.0; METRIC_NAMES.len()];
                 let mut aborted = 0u32;
                 for scenario in 0..k {
@@ -239,7 +364,7 @@ impl RunState {
 
     /// Whether `key` is an evaluation of this generation.
     pub fn contains(&self, key: EvalKey) -> bool {
-        self.genome(key.genome).is_some() && key.scenario < self.config.scenarios_per_genome
+        self.genome(key.genome).is_some() && key.scenario < self.scenario_count(key.genome.index() as usize)
     }
 
     /// The genes of one of the generation's genomes.
@@ -267,7 +392,8 @@ impl RunState {
     pub fn pop_pending(&mut self) -> Option<EvalKey> {
         while let Some(key) = self.pending.pop_front() {
             self.queued.remove(&key);
-            if !self.done.contains_key(&key) {
+            // An extra evaluation of a genome that left the race is no longer wanted.
+            if !self.done.contains_key(&key) && self.contains(key) {
                 return Some(key);
             }
         }

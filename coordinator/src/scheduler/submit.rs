@@ -46,8 +46,12 @@ impl Scheduler {
             for r in results {
                 let run_id = leased[&r.key];
                 // A run that has moved on (its generation completed) or ended keeps its results only in the
-                // database: those are compared after the lock is released.
-                let Some(run) = state.runs.get_mut(&run_id).filter(|run| run.generation == r.key.genome.generation())
+                // database: those are compared after the lock is released; so are results on extra scenarios
+                // of a genome that left the race meanwhile.
+                let Some(run) = state
+                    .runs
+                    .get_mut(&run_id)
+                    .filter(|run| run.generation == r.key.genome.generation() && run.contains(r.key))
                 else {
                     stale.push(*r);
                     continue;

@@ -361,6 +361,134 @@ async fn every_strategy_resumes_mid_run_to_the_same_result() {
     }
 }
 
+/// `spec` racing the best two distinct genomes of each of three generations of six on three more noise
+/// seeds, on the first 30 s of the paper's scenario (long enough for noise to reorder genomes, which the
+/// 0.05-s `tiny` one is not).
+fn racing(spec: CampaignSpec) -> CampaignSpec {
+    let scenario = Scenario { horizon_s: 30.0, ..Scenario::preset("paper").expect("preset") };
+    CampaignSpec {
+        presets: Vec::new(),
+        scenarios: vec![scenario],
+        racing: crate::campaign::RacingPolicy { top: 2, scenarios: 3 },
+        ga: GaConfig { population: 6, generations: 3, ..GaConfig::default() },
+        ..spec
+    }
+}
+
+/// Every stored evaluation of the database's first run, without who made it: (genome, scenario, metrics).
+async fn evaluations(s: &Scheduler) -> Vec<(crate::model::GenomeId, u32, Metrics)> {
+    let run = s.store().list_runs(None).await.expect("runs")[0].run_id;
+    let mut rows: Vec<_> = s
+        .store()
+        .evaluations_of_run(run)
+        .await
+        .expect("evaluations")
+        .into_iter()
+        .map(|e| (e.genome_id, e.scenario_index, e.metrics))
+        .collect();
+    rows.sort_by_key(|(genome, scenario, _)| (*genome, *scenario));
+    rows
+}
+
+#[tokio::test]
+async fn racing_scores_the_best_of_every_generation_on_more_noise_seeds_before_they_decide() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let s = scheduler(&dir.path().join("a.db"), Duration::from_secs(30)).await;
+    let campaign = racing(spec());
+    let config = campaign.expand().expect("runs").remove(0);
+    let (campaign_id, runs) = s.create_campaign(&campaign).await.expect("create");
+    drain(&s, &worker(&s, 1).await).await;
+    let stored = evaluations(&s).await;
+    let genomes = s.store().genomes_of_run(runs[0]).await.expect("genomes");
+    let mut raced_in_all = 0;
+    for generation in 0..3 {
+        let members: Vec<_> = genomes.iter().filter(|g| g.generation == generation).collect();
+        let results_of = |id| -> Vec<(u32, f64)> {
+            stored.iter().filter(|(g, _, _)| *g == id).map(|(_, k, m)| (*k, m.fitness)).collect()
+        };
+        for member in &members {
+            let results = results_of(member.genome_id);
+            let count = results.len() as u32;
+            assert!(count == 2 || count == 5, "K = 2, or K + 3 when raced: {count}");
+            assert_eq!(results.iter().map(|(k, _)| *k).collect::<Vec<_>>(), (0..count).collect::<Vec<_>>());
+            let mean = results.iter().map(|(_, f)| f).sum::<f64>() / f64::from(count);
+            assert_eq!(member.fitness, Some(mean), "the fitness is the mean over every result it has");
+        }
+        // Nobody reaches the top two distinct places, or the elite's, on its K seeds alone.
+        let mut ranked = members.clone();
+        ranked.sort_by(|a, b| b.fitness.expect("scored").total_cmp(&a.fitness.expect("scored")));
+        let mut distinct: Vec<&crate::model::GenomeRecord> = Vec::new();
+        for member in &ranked {
+            if distinct.iter().all(|d| d.genes != member.genes) {
+                distinct.push(member);
+            }
+        }
+        for top in distinct.iter().take(2) {
+            assert_eq!(results_of(top.genome_id).len(), 5, "generation {generation}: a best genome is raced");
+        }
+        let raced = members.iter().filter(|m| results_of(m.genome_id).len() == 5).count();
+        assert!(raced < members.len(), "generation {generation}: not everybody is raced");
+        raced_in_all += raced;
+    }
+    assert!(raced_in_all >= 6, "two or more per generation");
+    // The extra scenarios are those a larger K would draw: noise seeds 2, 3 and 4 of the run.
+    let extra: std::collections::HashSet<String> = (2..5)
+        .map(|k| {
+            evoadapt_sim::PreparedScenario::new(&config.scenario(0, k))
+                .map(|_| config.scenario(0, k).content_hash())
+                .expect("valid")
+        })
+        .collect();
+    let rows = s.store().evaluations_of_run(runs[0]).await.expect("evaluations");
+    assert!(rows.iter().filter(|e| e.scenario_index >= 2).all(|e| extra.contains(&e.scenario_hash)));
+    let (count, _) = s.store().campaign_evaluation_counts(campaign_id).await.expect("counts");
+    let progress = s.store().campaign_progress(campaign_id).await.expect("progress");
+    assert_eq!((progress.evaluations_done, progress.evaluations_total), (count as u64, count as u64));
+    assert_eq!(count as usize, stored.len());
+}
+
+#[tokio::test]
+async fn a_race_stopped_midway_resumes_to_the_same_result_for_every_kind_of_strategy() {
+    for strategy in [
+        crate::campaign::StrategyConfig::Ga {},
+        crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3 },
+        crate::campaign::StrategyConfig::named("nsga2").expect("nsga2"),
+    ] {
+        let campaign = CampaignSpec { strategy, ..racing(spec()) };
+        let dir = tempfile::tempdir().expect("tempdir");
+        let whole = scheduler(&dir.path().join("whole.db"), Duration::from_secs(30)).await;
+        whole.create_campaign(&campaign).await.expect("create");
+        drain(&whole, &worker(&whole, 1).await).await;
+        let resumed = dir.path().join("resumed.db");
+        {
+            let s = scheduler(&resumed, Duration::from_secs(30)).await;
+            s.create_campaign(&campaign).await.expect("create");
+            let w = worker(&s, 1).await;
+            // One evaluation at a time, until the first race evaluation after generation 0's has been
+            // stored, with the next one leased and never submitted: lost with the process.
+            let mut raced_later = false;
+            while let Some(grant) = s.lease(&w, LeaseSize::up_to(1), Duration::ZERO).await.expect("lease") {
+                if raced_later {
+                    break;
+                }
+                s.submit(&w, &grant.lease_id, &results(&grant)).await.expect("submit");
+                let key = grant.tasks[0].key;
+                raced_later = key.genome.generation() >= 1 && key.scenario >= 2;
+            }
+            assert!(raced_later, "{strategy:?}: a later generation races");
+            s.flush().await.expect("flush");
+        }
+        let s = scheduler(&resumed, Duration::from_secs(30)).await;
+        drain(&s, &worker(&s, 1).await).await;
+        assert_eq!(
+            genomes_and_history(&resumed).await,
+            genomes_and_history(&dir.path().join("whole.db")).await,
+            "{strategy:?}: the same genomes, lineage, fitness and history"
+        );
+        assert_eq!(evaluations(&s).await, evaluations(&whole).await, "{strategy:?}: the same evaluations");
+    }
+}
+
 #[tokio::test]
 async fn a_straggling_lease_is_backed_up_once_for_an_idle_worker() {
     let dir = tempfile::tempdir().expect("tempdir");
@@ -482,6 +610,13 @@ async fn snapshot_of(s: &Scheduler) -> Vec<(Vec<crate::model::GenomeRecord>, Vec
 
 #[tokio::test]
 async fn an_inflating_liar_is_caught_before_selection_and_changes_nothing() {
+    for campaign in [spec(), racing(spec())] {
+        an_inflating_liar_changes_nothing_in(campaign).await;
+    }
+}
+
+async fn an_inflating_liar_changes_nothing_in(campaign: CampaignSpec) {
+    let spec = || campaign.clone();
     let dir = tempfile::tempdir().expect("tempdir");
     let honest = scheduler(&dir.path().join("honest.db"), Duration::from_secs(30)).await;
     honest.create_campaign(&by_the_coordinator(spec())).await.expect("create");

@@ -40,17 +40,11 @@ pub(super) fn validate(last: &RunState, fitness: &[(GenomeId, f64)]) -> Result<O
     }
     let told = last.parents(fitness);
     // Identical genes score identically, so each is validated once (elites and unchanged copies repeat).
-    let mut candidates: Vec<(GenomeId, Genome, f64)> = Vec::new();
-    for i in strategy::valued_order(&last.config, &told) {
-        let (id, genome) = (told[i].id, told[i].genome);
-        let bits = genome.to_array().map(f64::to_bits);
-        if candidates.iter().all(|(_, other, _)| other.to_array().map(f64::to_bits) != bits) {
-            candidates.push((id, genome, told[i].fitness));
-        }
-        if candidates.len() == policy.candidates as usize {
-            break;
-        }
-    }
+    let candidates: Vec<(GenomeId, Genome, f64)> =
+        strategy::best_distinct(&last.config, &told, policy.candidates as usize)
+            .into_iter()
+            .map(|i| (told[i].id, told[i].genome, told[i].fitness))
+            .collect();
     let scenarios: Vec<Scenario> = (0..policy.scenarios).map(|j| last.config.validation_scenario(j)).collect();
     let prepared: Vec<PreparedScenario> = scenarios
         .iter()

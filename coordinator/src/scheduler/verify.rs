@@ -154,11 +154,9 @@ fn spot_drawn(run: &RunState) -> &KeySet {
 /// [`RunState::fitness`].
 fn to_check(run: &RunState, fitness: &[(GenomeId, f64)]) -> ToCheck {
     let policy = run.config.verification;
-    let k = run.config.scenarios_per_genome;
     let told = run.parents(fitness);
     let results_of = |order: Vec<usize>, count: usize| -> Vec<EvalKey> {
-        let genomes = order.into_iter().take(count).map(|i| told[i].id);
-        genomes.flat_map(|genome| (0..k).map(move |scenario| EvalKey { genome, scenario })).collect()
+        order.into_iter().take(count).flat_map(|i| run.keys_of(told[i].id)).collect()
     };
     let elite_keys = results_of(strategy::fitness_order(&told), run.config.ga.elites as usize);
     let elites: KeySet = elite_keys.iter().copied().collect();
@@ -394,8 +392,11 @@ impl Scheduler {
             if discarded.is_empty() {
                 continue;
             }
+            // What was settled on them no longer holds.
+            run.race_settled = false;
             for key in &discarded {
                 run.done.remove(key);
+                run.spare.remove(key);
                 run.producers.remove(key);
                 run.confirmers.remove(key);
                 run.origins.remove(key);

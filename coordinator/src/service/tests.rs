@@ -161,6 +161,8 @@ fn campaign() -> impl Strategy<Value = pb::CampaignSpec> {
                 validation: Some(pb::ValidationPolicy { scenarios: Some(k * 40), candidates: Some(k) }),
                 mix_variants: k % 2 == 1,
                 noise_regime: path_regime,
+                // Off, on, and more genomes or scenarios than allowed.
+                racing: (k > 0).then_some(pb::RacingPolicy { top: Some(k * k * 3), scenarios: Some(k * 31) }),
                 // Every kind, unknown ones and out-of-range step sizes included.
                 strategy: Some(pb::Strategy {
                     kind: path_regime,

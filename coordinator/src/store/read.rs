@@ -681,10 +681,13 @@ impl Store {
         Ok((column(&row, "evaluations", "total")?, column(&row, "evaluations", "reused")?))
     }
 
-    /// A campaign's runs (without configurations) and its evaluation counts. Every completed generation
-    /// holds exactly population × K evaluations (one per genome and scenario, simulated or reused), so
-    /// only the generation in progress is counted, over its range of genome ids: milliseconds on a
-    /// campaign of millions of evaluations, where counting them all takes a large part of a second.
+    /// A campaign's runs (without configurations) and its evaluation counts. Without racing, every
+    /// completed generation holds exactly population × K evaluations (one per genome and scenario,
+    /// simulated or reused), so only the generation in progress is counted, over its range of genome
+    /// ids: milliseconds on a campaign of millions of evaluations, where counting them all takes a large
+    /// part of a second. A racing run's generations hold as many as its races took, so its evaluations
+    /// are counted over the run's range, and its generations to come are estimated at population × K +
+    /// `racing.top` × `racing.scenarios` (one wave).
     pub async fn campaign_progress(&self, campaign_id: i64) -> Result<CampaignProgress> {
         let mut runs = self.list_runs(Some(campaign_id)).await?;
         let (mut done, mut total) = (0u64, 0u64);
@@ -693,22 +696,33 @@ impl Store {
                 CoordinatorError::Corrupt(format!("run {} has an unreadable configuration: {e}", run.run_id))
             })?;
             let per_generation = u64::from(config.ga.population) * u64::from(config.scenarios_per_genome);
-            total += per_generation * u64::from(config.ga.generations);
-            done += per_generation * u64::from(run.generations_done);
-            if run.generations_done < config.ga.generations {
-                let first = GenomeId::new(run.run_id, run.generations_done, 0);
-                let next = GenomeId::new(run.run_id, run.generations_done + 1, 0);
-                let in_progress: i64 =
-                    sqlx::query_scalar("SELECT COUNT(*) FROM evaluations WHERE genome_id >= ? AND genome_id < ?")
-                        .bind(first)
-                        .bind(next)
-                        .fetch_one(&self.pool)
-                        .await?;
-                done += in_progress.max(0) as u64;
-            }
+            let generations_left = u64::from(config.ga.generations.saturating_sub(run.generations_done));
+            let in_progress = if run.generations_done < config.ga.generations {
+                self.evaluations_between(run.run_id, run.generations_done, run.generations_done + 1).await?
+            } else {
+                0
+            };
+            let completed = if config.racing.is_off() {
+                per_generation * u64::from(run.generations_done)
+            } else {
+                self.evaluations_between(run.run_id, 0, run.generations_done).await?
+            };
+            let raced = u64::from(config.racing.top) * u64::from(config.racing.extra_scenarios());
+            done += completed + in_progress;
+            total += completed + ((per_generation + raced) * generations_left).max(in_progress);
             run.config_json = String::new();
         }
         Ok(CampaignProgress { runs, evaluations_done: done, evaluations_total: total })
+    }
+
+    /// Evaluations stored for a run's generations `from..to`, counted over their range of genome ids.
+    async fn evaluations_between(&self, run_id: RunId, from: u32, to: u32) -> Result<u64> {
+        let count: i64 = sqlx::query_scalar("SELECT COUNT(*) FROM evaluations WHERE genome_id >= ? AND genome_id < ?")
+            .bind(GenomeId::new(run_id, from, 0))
+            .bind(GenomeId::new(run_id, to, 0))
+            .fetch_one(&self.pool)
+            .await?;
+        Ok(count.max(0) as u64)
     }
 
     /// Number of recorded mismatching duplicates.

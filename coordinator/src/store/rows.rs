@@ -167,7 +167,7 @@ pub fn generation_of(row: &SqliteRow) -> Result<GenerationSummary> {
 /// A row of [`crate::store::read`]'s genome query (a genome with the means of its evaluations).
 pub fn genome_of(row: &SqliteRow) -> Result<GenomeRecord> {
     let parents: [Option<GenomeId>; 2] = [column(row, "genomes", "parent1")?, column(row, "genomes", "parent2")?];
-    let evaluations: i64 = column(row, "evaluations", "evaluations")?;
+    let evaluations: u32 = column(row, "evaluations", "evaluations")?;
     let mean_metrics = if evaluations > 0 { Some(metrics_of(row, "evaluations", "eval_fitness")?) } else { None };
     Ok(GenomeRecord {
         genome_id: column(row, "genomes", "id")?,
@@ -178,6 +178,7 @@ pub fn genome_of(row: &SqliteRow) -> Result<GenomeRecord> {
         parent_ids: parents.into_iter().flatten().collect(),
         fitness: column(row, "genomes", "fitness")?,
         mean_metrics,
+        evaluations,
         rank: column::<Option<u32>>(row, "fronts", "front")?
             .map(|front| -> Result<FrontRank> { Ok(FrontRank { front, crowding: column(row, "fronts", "crowding")? }) })
             .transpose()?,

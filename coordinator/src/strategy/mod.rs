@@ -208,6 +208,17 @@ pub fn valued_order(config: &RunConfig, told: &[Parent]) -> Vec<usize> {
     }
 }
 
+/// The first `count` members of [`valued_order`] with distinct genes (elites and unvaried copies repeat
+/// genes, which score identically): the few best a run races, verifies and validates.
+pub fn best_distinct(config: &RunConfig, told: &[Parent], count: usize) -> Vec<usize> {
+    let mut seen = std::collections::HashSet::new();
+    valued_order(config, told)
+        .into_iter()
+        .filter(|&i| seen.insert(told[i].genome.to_array().map(f64::to_bits)))
+        .take(count)
+        .collect()
+}
+
 /// For a multi-objective run (NSGA-II), each told member's front and crowding distance in its generation
 /// under the run's objectives and constrained domination (the share of its scenarios aborted); `None` for
 /// the single-objective strategies.
