@@ -934,33 +934,49 @@ struct Search {
     /// Noise seeds per genome (0: the campaign default); more of them buy fewer generations, so that
     /// every row simulates about as many scenario-evaluations.
     scenarios_per_genome: u32,
+    /// Genomes raced on [`RACE_SCENARIOS`] more noise seeds at the top of every generation (0: none); the
+    /// row runs fewer generations for them, as if each generation raced one wave.
+    race_top: u32,
 }
 
-const SEARCHES: [Search; 10] = [
-    Search { label: "ga", strategy: "ga", population: 0, least: 2, new_noise: false, scenarios_per_genome: 0 },
-    Search { label: "nsga2", strategy: "nsga2", population: 0, least: 3, new_noise: false, scenarios_per_genome: 0 },
-    Search { label: "random", strategy: "random", population: 0, least: 2, new_noise: false, scenarios_per_genome: 0 },
-    Search { label: "cmaes", strategy: "cmaes", population: 11, least: 3, new_noise: false, scenarios_per_genome: 0 },
-    Search { label: "de", strategy: "de", population: 26, least: 5, new_noise: false, scenarios_per_genome: 0 },
-    Search { label: "jade", strategy: "jade", population: 26, least: 5, new_noise: false, scenarios_per_genome: 0 },
-    Search {
-        label: "ga, new noise every generation",
-        strategy: "ga",
-        population: 0,
-        least: 2,
-        new_noise: true,
-        scenarios_per_genome: 0,
-    },
-    Search {
-        label: "de, new noise every generation",
-        strategy: "de",
-        population: 26,
-        least: 5,
-        new_noise: true,
-        scenarios_per_genome: 0,
-    },
-    Search { label: "ga, K = 8", strategy: "ga", population: 0, least: 2, new_noise: false, scenarios_per_genome: 8 },
-    Search { label: "de, K = 8", strategy: "de", population: 26, least: 5, new_noise: false, scenarios_per_genome: 8 },
+/// Extra noise seeds of a raced genome in "How to search".
+const RACE_SCENARIOS: u32 = 8;
+
+impl Search {
+    /// A row at the campaign's K, on fixed noise, racing nothing.
+    const fn new(label: &'static str, strategy: &'static str, population: u32, least: u32) -> Search {
+        Search { label, strategy, population, least, new_noise: false, scenarios_per_genome: 0, race_top: 0 }
+    }
+
+    /// The row with new noise seeds every generation.
+    const fn with_new_noise(self) -> Search {
+        Search { new_noise: true, ..self }
+    }
+
+    /// The row with `k` noise seeds per genome.
+    const fn with_seeds(self, k: u32) -> Search {
+        Search { scenarios_per_genome: k, ..self }
+    }
+
+    /// The row racing the best `top` genomes of every generation.
+    const fn racing(self, top: u32) -> Search {
+        Search { race_top: top, ..self }
+    }
+}
+
+const SEARCHES: [Search; 12] = [
+    Search::new("ga", "ga", 0, 2),
+    Search::new("nsga2", "nsga2", 0, 3),
+    Search::new("random", "random", 0, 2),
+    Search::new("cmaes", "cmaes", 11, 3),
+    Search::new("de", "de", 26, 5),
+    Search::new("jade", "jade", 26, 5),
+    Search::new("ga, new noise every generation", "ga", 0, 2).with_new_noise(),
+    Search::new("de, new noise every generation", "de", 26, 5).with_new_noise(),
+    Search::new("ga, K = 8", "ga", 0, 2).with_seeds(8),
+    Search::new("de, K = 8", "de", 26, 5).with_seeds(8),
+    Search::new("ga, racing the best 5", "ga", 0, 6).racing(5),
+    Search::new("de, racing the best 5", "de", 26, 6).racing(5),
 ];
 
 /// Noise seeds per run on which each reported adapter is scored afresh.
@@ -1041,7 +1057,9 @@ async fn how_to_search(
             preferred => preferred.min(args.population.max(search.least)),
         };
         let k = if search.scenarios_per_genome == 0 { default_k } else { search.scenarios_per_genome };
-        let generations = (budget * default_k / k / population).max(1);
+        let racing = evoadapt_coordinator::campaign::RacingPolicy { top: search.race_top, scenarios: RACE_SCENARIOS };
+        let per_generation = population * k + racing.top * racing.extra_scenarios();
+        let generations = (budget * default_k / per_generation).max(1);
         let spec = CampaignSpec {
             name: format!("search: {}", search.label),
             seeds: seeds.clone(),
@@ -1049,6 +1067,7 @@ async fn how_to_search(
             strategy: evoadapt_coordinator::StrategyConfig::named(search.strategy)?,
             noise_regime: if search.new_noise { NoiseRegime::PerGeneration } else { NoiseRegime::Fixed },
             scenarios_per_genome: k,
+            racing,
             ..CampaignSpec::default()
         };
         let db = work.join(format!("search-{i}-{}.db", search.strategy));
@@ -1057,7 +1076,7 @@ async fn how_to_search(
         let mut result = Searched {
             name: search.label,
             new_noise: search.new_noise,
-            more_seeds: k > default_k,
+            more_seeds: k > default_k || !racing.is_off(),
             population,
             generations,
             curves: Vec::new(),
@@ -1110,7 +1129,13 @@ async fn how_to_search(
          maxima over many more noise draws and do not compare with the other rows; fresh noise does); the \
          last two score every genome on K = 8 noise seeds instead of 2 and so run a quarter of the genome \
          evaluations, for about the same number of simulated scenario-evaluations (their training means are \
-         over other, more seeds: only fresh noise compares; they are left out of the figure). Best \
+         over other, more seeds: only fresh noise compares; they are left out of the figure); the two \
+         racing rows (`[racing] top = 5, scenarios = {RACE_SCENARIOS}`) evaluate the five best distinct \
+         genomes of every generation and its elite on {RACE_SCENARIOS} more noise seeds once its K = 2 \
+         results are in, in waves until the five best are all raced, and run as many generations as a \
+         budget spent on one wave per generation allows (the column of simulated scenario-evaluations \
+         says what the waves really cost; their raced genomes' training means are over 10 seeds: only \
+         fresh noise compares, and they are left out of the figure). Best \
          training fitness so far: median (first–third quartile) over the runs. \"Fresh \
          noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
          validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",

@@ -434,6 +434,32 @@ fn evolve_searches_with_the_strategy_asked_for() {
 }
 
 #[test]
+fn evolve_races_the_best_of_each_generation_on_more_noise_seeds() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let db = dir.path().join("race.db");
+    let evolve = |extra: &[&str]| {
+        let mut args = vec!["evolve", "--db", s(&db), "--seeds", "1", "--population", "6", "--generations", "3"];
+        args.extend_from_slice(&["--threads", "2", "--race-top", "2"]);
+        args.extend_from_slice(extra);
+        run_cli(&args)
+    };
+    fails(&evolve(&["--race-scenarios", "63"]), 3, "racing.scenarios: must lie in 1..=62");
+    let out = evolve(&["--race-scenarios", "4"]);
+    assert!(out.status.success(), "{}", stderr(&out));
+    let best = run_cli(&["best", "1", "--db", s(&db), "--limit", "50", "--json"]);
+    let best: serde_json::Value = serde_json::from_slice(&best.stdout).expect("json");
+    let counts: Vec<u64> =
+        best.as_array().expect("genomes").iter().map(|g| g["evaluations"].as_u64().expect("count")).collect();
+    assert!(counts.iter().all(|c| *c == 2 || *c == 6), "K = 2, or 2 + 4 when raced: {counts:?}");
+    assert!(counts.contains(&6) && counts.contains(&2), "some raced, not all: {counts:?}");
+    let last = best.as_array().expect("genomes").iter().filter(|g| g["generation"] == 2);
+    let fittest = last.max_by(|a, b| a["fitness"].as_f64().partial_cmp(&b["fitness"].as_f64()).expect("numbers"));
+    assert_eq!(fittest.expect("generation 2")["evaluations"], 6, "the last generation's fittest was raced");
+    let text = stdout(&run_cli(&["best", "1", "--db", s(&db), "--limit", "50"]));
+    assert!(text.contains("on 6 scenarios") && text.contains("on 2 scenarios"), "{text}");
+}
+
+#[test]
 fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run() {
     let dir = tempfile::tempdir().expect("tempdir");
     let db = dir.path().join("nsga2.db");
@@ -626,6 +652,7 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         "## How to search",
         "| cmaes | 6 × 2 |",
         "| nsga2 | 6 × 2 |",
+        "| ga, racing the best 5 | 6 × 1 |",
         "### What one fitness hides",
         "--seeds 2 --population 6",
     ] {

@@ -213,7 +213,8 @@ pub struct CampaignProgress {
     pub runs: Vec<RunInfo>,
     /// Evaluations stored so far (simulated or reused), over all generations.
     pub evaluations_done: u64,
-    /// Evaluations it has when every run finishes (population × scenarios per genome × generations).
+    /// Evaluations it has when every run finishes (population × scenarios per genome × generations); for a
+    /// racing run an estimate ([`crate::Store::campaign_progress`]).
     pub evaluations_total: u64,
 }
 
