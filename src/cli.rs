@@ -148,7 +148,7 @@ pub(crate) struct CampaignArgs {
     /// Comma-separated run seeds [default: 1,2,3,4,5].
     #[arg(long, value_delimiter = ',')]
     pub(crate) seeds: Option<Vec<u64>>,
-    /// Scenario presets, comma separated: paper, gnss, nominal, tiny [default: paper].
+    /// Scenario presets, comma separated: paper, gnss, nominal, tiny, rally [default: paper].
     #[arg(long, value_delimiter = ',')]
     pub(crate) preset: Option<Vec<String>>,
     /// Population size [default: 50].

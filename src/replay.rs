@@ -37,7 +37,7 @@ pub struct ScenarioSource {
     /// A scenario file (JSON or TOML, the fields of evoadapt_sim::Scenario).
     #[arg(long, conflicts_with = "preset")]
     scenario: Option<PathBuf>,
-    /// A scenario preset: paper, gnss, nominal, tiny [default: paper, or the genome's run].
+    /// A scenario preset: paper, gnss, nominal, tiny, rally [default: paper, or the genome's run].
     #[arg(long)]
     preset: Option<String>,
 }

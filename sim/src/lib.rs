@@ -1,6 +1,8 @@
 //! `evoadapt-sim`: the pure, deterministic simulator every fitness evaluation of evoadapt runs.
 //!
-//! A path-following 1:5-scale ground vehicle (a kinematic bicycle with AutoRally's geometry, [`vehicle`])
+//! A path-following 1:5-scale ground vehicle (a kinematic bicycle with AutoRally's geometry, [`vehicle`], or
+//! CommonRoad's dynamic single-track model with AutoRally's mass, inertia and tyres, [`single_track`],
+//! either with steering dead time and lag)
 //! follows a path ([`path`]) with a two-stage controller ([`control`]: Autoware-style pure pursuit, then a
 //! twist-to-actuator stage with a PID speed loop) from an estimated pose that carries time-varying,
 //! correlated localization error ([`localization`]). An uncertainty adapter ([`adapt`], the paper's Equations
@@ -33,6 +35,7 @@ mod lockstep;
 pub mod path;
 pub mod rng;
 pub mod scenario;
+pub mod single_track;
 pub mod vehicle;
 
 pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE_ADAPTER};
@@ -43,7 +46,8 @@ pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule
 pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};
-pub use vehicle::VehicleParams;
+pub use single_track::SingleTrackParams;
+pub use vehicle::{VehicleModel, VehicleParams};
 
 /// Version of the simulator's numerical behaviour. Workers and coordinators of different versions refuse
 /// each other, because the same genome would score differently. Bump it whenever results change.
@@ -55,4 +59,10 @@ pub use vehicle::VehicleParams;
 /// Version 3: the localization can report a mis-calibrated covariance (`covariance_scale`,
 /// `covariance_delay_s`). Scenarios without them evaluate and hash exactly as in version 2, but a version
 /// 2 worker cannot read the scenarios that have them.
-pub const SIM_VERSION: &str = "evoadapt-sim/3";
+///
+/// Version 4: a vehicle may be CommonRoad's dynamic single-track model (`vehicle.model`) and have a
+/// steering dead time and lag (`vehicle.steering_dead_time_s`, `vehicle.steering_time_constant_s`), and
+/// the controller may act on an old pose estimate (`localization.pose_latency_s`). Scenarios without them
+/// evaluate and hash exactly as in version 3 (the golden values are unchanged), but a version 3 worker
+/// cannot read the scenarios that have them.
+pub const SIM_VERSION: &str = "evoadapt-sim/4";

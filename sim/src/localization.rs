@@ -165,7 +165,15 @@ pub struct ErrorModel {
     /// How late the reported Σ is, seconds (default 0). Left out of the JSON when 0.
     #[serde(default, skip_serializing_if = "is_zero")]
     pub covariance_delay_s: f64,
+    /// How old the pose estimate the controller acts on is, seconds: it reads the estimate (true pose and
+    /// error, with its Σ) of this long ago, rounded to whole control periods (default 0, at most
+    /// [`MAX_POSE_LATENCY_S`]). Left out of the JSON when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub pose_latency_s: f64,
 }
+
+/// Longest [`ErrorModel::pose_latency_s`], seconds.
+pub const MAX_POSE_LATENCY_S: f64 = 1.0;
 
 fn one() -> f64 {
     1.0
@@ -178,7 +186,7 @@ fn is_one(x: &f64) -> bool {
 }
 
 #[allow(clippy::trivially_copy_pass_by_ref)]
-fn is_zero(x: &f64) -> bool {
+pub(crate) fn is_zero(x: &f64) -> bool {
     *x == 0.0
 }
 
@@ -195,6 +203,7 @@ impl Default for ErrorModel {
             schedule: Schedule::Outages(OutageParams::default()),
             covariance_scale: 1.0,
             covariance_delay_s: 0.0,
+            pose_latency_s: 0.0,
         }
     }
 }
@@ -209,6 +218,10 @@ impl ErrorModel {
         non_negative("localization.covariance_delay_s", self.covariance_delay_s)?;
         if self.covariance_delay_s > MAX_COVARIANCE_DELAY_S {
             return Err(invalid("localization.covariance_delay_s", format!("at most {MAX_COVARIANCE_DELAY_S} s")));
+        }
+        non_negative("localization.pose_latency_s", self.pose_latency_s)?;
+        if self.pose_latency_s > MAX_POSE_LATENCY_S {
+            return Err(invalid("localization.pose_latency_s", format!("at most {MAX_POSE_LATENCY_S} s")));
         }
         match &self.schedule {
             Schedule::Constant(sigma) => non_negative("localization.schedule.constant", *sigma),

@@ -27,6 +27,8 @@
 // not an iterator written out by hand.
 #![allow(clippy::needless_range_loop)]
 
+use std::collections::VecDeque;
+
 use crate::adapt::Genome;
 use crate::control::{PurePursuit, TwistControllers};
 use crate::error::Result;
@@ -34,7 +36,7 @@ use crate::eval::{Metrics, PreparedScenario, StopReason, TraceRow, fitness};
 use crate::localization::{Condition, ErrorProcess};
 use crate::path::{Path, Projections, Tracker};
 use crate::scenario::Rates;
-use crate::vehicle::{Actuations, StepConstants, Vehicles, rotate};
+use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
 /// register per quantity, and a genome's scenarios usually number 1–16.
@@ -123,6 +125,10 @@ pub(crate) struct Lanes<'a, const W: usize> {
     target_speed: [f64; W],
     step_constants: StepConstants<W>,
     vehicles: Vehicles<W>,
+    /// The steering actuators' dead time and lag, when a lane has them.
+    steering_delays: Option<SteeringDelays<W>>,
+    /// The pose estimates of past control ticks, when a lane's controller acts on an old one.
+    latency: Option<PoseLatency<W>>,
     errors: [ErrorProcess; W],
     condition: [Condition; W],
     position_error: [[f64; 2]; W],
@@ -156,13 +162,15 @@ impl<'a, const W: usize> Lanes<'a, W> {
             ErrorProcess::new(&s[l].localization, localize_period, s[l].noise_seed, s[l].horizon_s)
         });
         let first = std::array::from_fn(|l| errors[l].advance(0.0));
+        let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
+        let control_dt = 1.0 / rates.control_hz as f64;
         Lanes {
             genome: *genome,
             paths: prepared.map(PreparedScenario::path),
             lanes: scenarios.len(),
             live: std::array::from_fn(|l| l < scenarios.len()),
             dt,
-            control_dt: 1.0 / rates.control_hz as f64,
+            control_dt,
             control_every: rates.physics_hz / rates.control_hz,
             localize_every: rates.physics_hz / rates.localization_hz,
             until_localize: rates.physics_hz / rates.localization_hz,
@@ -172,8 +180,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
             finish_s: prepared.map(|p| p.path().length() - p.scenario().end_tolerance_m),
             abort_cross_track: s.map(|s| s.abort_cross_track_m),
             target_speed: s.map(|s| s.controller.target_speed_m_s),
-            step_constants: StepConstants::new(s.map(|s| &s.vehicle), dt),
-            vehicles: Vehicles::at_rest(prepared.map(|p| p.path().start())),
+            vehicles: Vehicles::at_rest(&step_constants, prepared.map(|p| p.path().start())),
+            step_constants,
+            steering_delays: SteeringDelays::new(s.map(|s| &s.vehicle), dt),
+            latency: PoseLatency::new(s.map(|s| (s.localization.pose_latency_s / control_dt).round() as usize)),
             errors,
             condition: first.map(|f| f.condition),
             position_error: first.map(|f| f.position_error),
@@ -219,7 +229,13 @@ impl<'a, const W: usize> Lanes<'a, W> {
             self.control::<TRACE>(t, record);
         }
         self.until_control -= 1;
-        self.vehicles.step(&self.step_constants, &self.actuations);
+        match &mut self.steering_delays {
+            None => self.vehicles.step(&self.step_constants, &self.actuations),
+            Some(delays) => {
+                let seen = delays.apply(&self.actuations);
+                self.vehicles.step(&self.step_constants, &seen);
+            }
+        }
         self.steps += 1;
         Tracker::project_lanes(
             &self.paths,
@@ -281,6 +297,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
             let (c, s) = self.heading_error[l];
             heading[l] = rotate([vehicles.heading_cos[l], vehicles.heading_sin[l]], c, s);
         }
+        let mut uncertainty = self.uncertainty;
+        if let Some(latency) = &mut self.latency {
+            latency.exchange(&mut x, &mut y, &mut heading, &mut uncertainty);
+        }
         Tracker::project_lanes(
             &self.paths,
             &mut self.estimate_trackers,
@@ -289,7 +309,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             &self.live,
             &mut self.estimate_projections,
         );
-        let lookahead: [f64; W] = std::array::from_fn(|l| self.genome.lookahead(self.uncertainty[l]));
+        let lookahead: [f64; W] = std::array::from_fn(|l| self.genome.lookahead(uncertainty[l]));
         let mut v_command = [0.0; W];
         let mut omega_command = [0.0; W];
         for l in 0..W {
@@ -307,7 +327,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let mut v_adapted = [0.0; W];
         let mut omega_adapted = [0.0; W];
         for l in 0..W {
-            (v_adapted[l], omega_adapted[l]) = self.genome.twist(v_command[l], omega_command[l], self.uncertainty[l]);
+            (v_adapted[l], omega_adapted[l]) = self.genome.twist(v_command[l], omega_command[l], uncertainty[l]);
         }
         self.actuations = self.twist_controllers.actuate(&v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
         if TRACE {
@@ -315,7 +335,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 t,
                 true_pose: [vehicles.x[0], vehicles.y[0], vehicles.heading_angle(0)],
                 estimated_pose: [x[0], y[0], libm::atan2(heading[0][1], heading[0][0])],
-                uncertainty: self.uncertainty[0],
+                uncertainty: uncertainty[0],
                 reported_variance: self.reported_variance[0],
                 lookahead_point: self.pursuits[0].target(),
                 lookahead_nominal_m: self.genome.l_b,
@@ -355,6 +375,47 @@ impl<'a, const W: usize> Lanes<'a, W> {
             stop,
         });
         self.live[l] = false;
+    }
+}
+
+/// Pose estimates of past control ticks, per lane: a controller with latency acts on the estimate (and
+/// its uncertainty) of `ticks` control ticks ago; before there was one, on the first.
+struct PoseLatency<const W: usize> {
+    ticks: [usize; W],
+    /// Per lane, the last `ticks` estimates (x, y, heading, uncertainty), oldest first.
+    past: [VecDeque<Estimate>; W],
+}
+
+/// A control tick's pose estimate: position, heading (unit vector) and uncertainty u.
+type Estimate = ([f64; 2], [f64; 2], f64);
+
+impl<const W: usize> PoseLatency<W> {
+    /// `None` when no lane has latency.
+    fn new(ticks: [usize; W]) -> Option<Self> {
+        ticks.iter().any(|&t| t > 0).then(|| Self { ticks, past: std::array::from_fn(|_| VecDeque::new()) })
+    }
+
+    /// Stores this tick's estimates and puts the ones the controllers act on in their place.
+    fn exchange(
+        &mut self,
+        x: &mut [f64; W],
+        y: &mut [f64; W],
+        heading: &mut [[f64; 2]; W],
+        uncertainty: &mut [f64; W],
+    ) {
+        for l in 0..W {
+            if self.ticks[l] == 0 {
+                continue;
+            }
+            let past = &mut self.past[l];
+            let now = ([x[l], y[l]], heading[l], uncertainty[l]);
+            if past.is_empty() {
+                past.extend(std::iter::repeat_n(now, self.ticks[l]));
+            }
+            past.push_back(now);
+            let ([px, py], h, u) = past.pop_front().unwrap_or(now);
+            (x[l], y[l], heading[l], uncertainty[l]) = (px, py, h, u);
+        }
     }
 }
 

@@ -90,14 +90,48 @@ impl Default for Scenario {
 }
 
 /// Names of the built-in scenarios, for [`Scenario::preset`].
-pub const PRESET_NAMES: [&str; 4] = ["paper", "gnss", "nominal", "tiny"];
+pub const PRESET_NAMES: [&str; 5] = ["paper", "gnss", "nominal", "tiny", "rally"];
+
+/// The path of the `rally` preset: 40 generated segments of 10 m (90° arcs of radius 6.4 m).
+pub const RALLY_PATH_SEED: u64 = 7;
+
+/// The `rally` preset: where speed has a price. A 1:5 car at rally speeds — 5 m/s commanded, where a
+/// 6.4-m arc asks for 3.9 m/s² of lateral acceleration and pure pursuit with a short look-ahead nears
+/// its stability margin — as CommonRoad's dynamic single-track model with AutoRally's mass, inertia and
+/// tyres ([`crate::single_track`]), with the delays of a hobby-grade actuation and localization chain
+/// (chosen, not measured: a 50-ms steering dead time and a 50-ms servo lag, about the 0.1 s a standard
+/// RC servo takes for the first 60°, and a pose estimate 50 ms old, as a GNSS/INS pipeline delivers it),
+/// under the GNSS fix-state chain, on a 400-m path, at the default rates.
+fn rally() -> Scenario {
+    Scenario {
+        path: PathSpec::generated(RALLY_PATH_SEED, 40, 10.0),
+        vehicle: VehicleParams {
+            model: crate::vehicle::VehicleModel::SingleTrack(crate::single_track::SingleTrackParams::default()),
+            max_accel_m_s2: 4.0,
+            max_brake_m_s2: 6.0,
+            steering_dead_time_s: 0.05,
+            steering_time_constant_s: 0.05,
+            ..VehicleParams::default()
+        },
+        controller: ControllerParams { target_speed_m_s: 5.0, ..ControllerParams::default() },
+        localization: ErrorModel {
+            schedule: Schedule::GnssFixStates(GnssParams::default()),
+            pose_latency_s: 0.05,
+            ..ErrorModel::default()
+        },
+        horizon_s: 120.0,
+        ..Scenario::default()
+    }
+}
 
 impl Scenario {
     /// A named preset:
     /// * `paper` — [`Scenario::default`], intermittent outages;
     /// * `gnss` — the same path under the GNSS fix-state chain (RTK fix / float / single point);
     /// * `nominal` — the same path at constant RTK-level σ = 0.02 m (no outage);
-    /// * `tiny` — the paper scenario cut to 0.05 s, for measuring service overhead rather than simulation.
+    /// * `tiny` — the paper scenario cut to 0.05 s, for measuring service overhead rather than simulation;
+    /// * `rally` — a dynamic 1:5 car at 5 m/s with actuation and localization delays, under the GNSS chain
+    ///   ([`rally`]).
     pub fn preset(name: &str) -> Result<Scenario> {
         let base = Scenario::default();
         match name {
@@ -114,6 +148,7 @@ impl Scenario {
                 ..base
             }),
             "tiny" => Ok(Scenario { horizon_s: 0.05, ..base }),
+            "rally" => Ok(rally()),
             _ => Err(SimError::UnknownPreset { name: name.to_owned(), known: PRESET_NAMES.join(", ") }),
         }
     }
@@ -138,6 +173,21 @@ impl Scenario {
         }
         if !r.physics_hz.is_multiple_of(r.localization_hz) {
             return Err(invalid("rates.localization_hz", format!("must divide physics_hz ({})", r.physics_hz)));
+        }
+        if let Some(model) = self.vehicle.single_track() {
+            let dt = 1.0 / f64::from(r.physics_hz);
+            let needed = crate::single_track::stiffness(&model, 0.0) * dt / crate::single_track::STABLE_STEP;
+            if needed.is_nan() || needed > f64::from(crate::single_track::MAX_SUBSTEPS) {
+                return Err(invalid(
+                    "vehicle.model",
+                    format!(
+                        "its lateral modes near 0.1 m/s need {needed:.0} Runge–Kutta steps per physics step at \
+                         {} Hz, at most {}: raise rates.physics_hz",
+                        r.physics_hz,
+                        crate::single_track::MAX_SUBSTEPS
+                    ),
+                ));
+            }
         }
         positive("horizon_s", self.horizon_s)?;
         if self.horizon_s * r.physics_hz as f64 > 1e9 {
@@ -203,7 +253,10 @@ mod tests {
         hashes.dedup();
         assert_eq!(hashes.len(), PRESET_NAMES.len());
         let err = Scenario::preset("papr").expect_err("unknown");
-        assert_eq!(err.to_string(), "unknown scenario preset \"papr\"; known presets: paper, gnss, nominal, tiny");
+        assert_eq!(
+            err.to_string(),
+            "unknown scenario preset \"papr\"; known presets: paper, gnss, nominal, tiny, rally"
+        );
     }
 
     #[test]
@@ -227,6 +280,17 @@ mod tests {
         );
         let s = Scenario { horizon_s: f64::NAN, ..Scenario::default() };
         assert!(s.validate().expect_err("NaN").to_string().contains("horizon_s"));
+    }
+
+    #[test]
+    fn a_dynamic_vehicle_too_stiff_for_the_physics_rate_is_refused() {
+        let mut scenario = Scenario::preset("rally").expect("preset");
+        scenario.validate().expect("the rally preset is valid at the default rates");
+        if let crate::vehicle::VehicleModel::SingleTrack(p) = &mut scenario.vehicle.model {
+            p.yaw_inertia_kg_m2 = 1e-4;
+        }
+        let error = scenario.validate().expect_err("a feather's inertia").to_string();
+        assert!(error.contains("vehicle.model") && error.contains("raise rates.physics_hz"), "{error}");
     }
 
     #[test]

@@ -13,10 +13,46 @@
 //! The heading is kept as a unit vector and rotated by small angles from a fifth-order Taylor series of
 //! `ω·dt/2` (error below 1e-13 for any reachable step), and renormalised once per control tick: no sine or
 //! cosine per step, and no dependence on the platform's libm.
+//!
+//! With `model = { kind = "single_track" }` a lane is CommonRoad's dynamic single-track vehicle instead
+//! ([`crate::single_track`]): the servo asks for the steering velocity that reaches the wanted angle
+//! within the step (bounded by the steering rate), the drive for the throttle's acceleration, and a
+//! Runge–Kutta step integrates the seven states; positions and heading handed to the rest of the loop are
+//! the rear axle's, as the kinematic model's are.
+//!
+//! Either model may have a steering actuator with dead time and a first-order lag
+//! ([`SteeringDelays`]): the angle the servo aims for is the commanded one of `steering_dead_time_s` ago,
+//! passed through a lag of time constant `steering_time_constant_s`.
+
+use std::collections::VecDeque;
 
 use serde::{Deserialize, Serialize};
 
-use crate::error::{Result, non_negative, positive};
+use crate::error::{Result, invalid, non_negative, positive};
+use crate::localization::is_zero;
+use crate::single_track::{self, SingleTrackParams};
+
+/// Longest steering dead time or lag time constant, seconds.
+pub const MAX_STEERING_DELAY_S: f64 = 1.0;
+
+/// How a vehicle moves.
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "snake_case")]
+pub enum VehicleModel {
+    /// The kinematic bicycle about the rear axle (the default, and the paper's).
+    #[default]
+    Kinematic,
+    /// CommonRoad's dynamic single-track model ([`crate::single_track`]), with these parameters.
+    SingleTrack(SingleTrackParams),
+}
+
+impl VehicleModel {
+    /// Whether it is the kinematic model (which stored scenarios leave out, so that theirs keep their
+    /// hashes).
+    pub fn is_kinematic(&self) -> bool {
+        matches!(self, VehicleModel::Kinematic)
+    }
+}
 
 /// Geometry and actuator limits of the vehicle. Defaults are AutoRally's (EvoRally's base platform).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -34,6 +70,17 @@ pub struct VehicleParams {
     pub max_brake_m_s2: f64,
     /// Top speed, m/s (default 10.0; the controller commands far less).
     pub top_speed_m_s: f64,
+    /// How the vehicle moves (default the kinematic bicycle). Left out of the JSON when kinematic.
+    #[serde(default, skip_serializing_if = "VehicleModel::is_kinematic")]
+    pub model: VehicleModel,
+    /// Steering dead time, seconds: the servo acts on the command of this long ago (default 0, at most
+    /// 1; whole physics steps). Left out of the JSON when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub steering_dead_time_s: f64,
+    /// Time constant of the steering actuator's first-order lag, seconds (default 0: none, at most 1).
+    /// Left out of the JSON when 0.
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub steering_time_constant_s: f64,
 }
 
 impl Default for VehicleParams {
@@ -45,6 +92,9 @@ impl Default for VehicleParams {
             max_accel_m_s2: 2.0,
             max_brake_m_s2: 4.0,
             top_speed_m_s: 10.0,
+            model: VehicleModel::Kinematic,
+            steering_dead_time_s: 0.0,
+            steering_time_constant_s: 0.0,
         }
     }
 }
@@ -60,7 +110,48 @@ impl VehicleParams {
         positive("vehicle.steering_rate_rad_s", self.steering_rate_rad_s)?;
         non_negative("vehicle.max_accel_m_s2", self.max_accel_m_s2)?;
         non_negative("vehicle.max_brake_m_s2", self.max_brake_m_s2)?;
-        positive("vehicle.top_speed_m_s", self.top_speed_m_s)
+        positive("vehicle.top_speed_m_s", self.top_speed_m_s)?;
+        for (field, seconds) in [
+            ("vehicle.steering_dead_time_s", self.steering_dead_time_s),
+            ("vehicle.steering_time_constant_s", self.steering_time_constant_s),
+        ] {
+            non_negative(field, seconds)?;
+            if seconds > MAX_STEERING_DELAY_S {
+                return Err(invalid(field, format!("must be at most {MAX_STEERING_DELAY_S} s")));
+            }
+        }
+        match &self.model {
+            VehicleModel::Kinematic => Ok(()),
+            VehicleModel::SingleTrack(p) => p.validate(self.wheelbase_m),
+        }
+    }
+
+    /// Whether its steering actuator has a dead time or a lag.
+    pub fn has_steering_delays(&self) -> bool {
+        self.steering_dead_time_s > 0.0 || self.steering_time_constant_s > 0.0
+    }
+
+    /// The single-track model's constants, for a single-track vehicle.
+    pub fn single_track(&self) -> Option<single_track::Model> {
+        let VehicleModel::SingleTrack(p) = &self.model else { return None };
+        Some(single_track::Model {
+            mu: p.friction,
+            c_sf: p.cornering_stiffness_front,
+            c_sr: p.cornering_stiffness_rear,
+            lf: p.cog_to_front_m,
+            lr: self.wheelbase_m - p.cog_to_front_m,
+            h: p.cog_height_m,
+            m: p.mass_kg,
+            i_z: p.yaw_inertia_kg_m2,
+            steering_min: -self.max_steering_rad,
+            steering_max: self.max_steering_rad,
+            steering_v_min: -self.steering_rate_rad_s,
+            steering_v_max: self.steering_rate_rad_s,
+            v_min: 0.0,
+            v_max: self.top_speed_m_s,
+            v_switch: p.v_switch_m_s,
+            a_max: self.max_accel_m_s2.max(self.max_brake_m_s2),
+        })
     }
 }
 
@@ -108,11 +199,14 @@ pub struct Vehicles<const W: usize> {
     pub steering: [f64; W],
     /// `tan(steering)`, recomputed only when the steering angle changes.
     tan_steering: [f64; W],
+    /// Single-track lanes' state ([`single_track::State`]: centre of mass, steering, speed, yaw, yaw rate,
+    /// slip); unused in kinematic lanes.
+    dynamic: [single_track::State; W],
 }
 
 impl<const W: usize> Vehicles<W> {
-    /// Vehicles at rest, lane `l` at `starts[l].0` facing along the unit vector `starts[l].1`.
-    pub fn at_rest(starts: [([f64; 2], [f64; 2]); W]) -> Self {
+    /// Vehicles at rest, lane `l`'s rear axle at `starts[l].0` facing along the unit vector `starts[l].1`.
+    pub fn at_rest(k: &StepConstants<W>, starts: [([f64; 2], [f64; 2]); W]) -> Self {
         Self {
             x: starts.map(|s| s.0[0]),
             y: starts.map(|s| s.0[1]),
@@ -121,6 +215,13 @@ impl<const W: usize> Vehicles<W> {
             speed: [0.0; W],
             steering: [0.0; W],
             tan_steering: [0.0; W],
+            dynamic: std::array::from_fn(|l| match &k.single_track[l] {
+                None => [0.0; 7],
+                Some(model) => {
+                    let ([x, y], [c, s]) = starts[l];
+                    [x + model.lr * c, y + model.lr * s, 0.0, 0.0, libm::atan2(s, c), 0.0, 0.0]
+                }
+            }),
         }
     }
 
@@ -143,9 +244,20 @@ impl<const W: usize> Vehicles<W> {
     }
 
     /// Advances every lane by one fixed step: the steering lane by lane (it branches, and the slew-limited
-    /// case needs a `tan`), then the integration as one loop over the lanes without branches.
+    /// case needs a `tan`), then the integration as one loop over the lanes without branches. Lanes of
+    /// the single-track model, if any, take their own step instead.
     #[inline(always)]
     pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
+        if k.any_single_track {
+            self.step_single_track_lanes(k, command);
+            return;
+        }
+        self.step_kinematic(k, command);
+    }
+
+    /// The kinematic step of every lane.
+    #[inline(always)]
+    fn step_kinematic(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
         for l in 0..W {
             let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
             // In lockstep the lanes' steering changes on the same steps (those after a control tick), so
@@ -181,6 +293,84 @@ impl<const W: usize> Vehicles<W> {
             self.speed[l] = (speed + accel * k.dt).max(0.0).min(k.top_speed[l]);
         }
     }
+
+    /// A step of a group with single-track lanes: those integrate their dynamics, the others their
+    /// kinematics (computed for every lane, which leaves the dynamic state alone, and overwritten in the
+    /// single-track ones).
+    #[inline(never)]
+    fn step_single_track_lanes(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
+        self.step_kinematic(k, command);
+        for l in 0..W {
+            let Some(model) = &k.single_track[l] else { continue };
+            let state = self.dynamic[l];
+            let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
+            // The servo asks for the angle within the step; the model's constraints bound its rate.
+            let steering_velocity = (wanted - state[2]) / k.dt;
+            let throttle = command.throttle[l].clamp(-1.0, 1.0);
+            let accel = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
+            let mut next = single_track::step(model, &state, [steering_velocity, accel], k.dt);
+            // The drive does not reverse: a braking step that ends below zero ends at rest.
+            next[3] = next[3].max(0.0);
+            let (c, s) = (libm::cos(next[4]), libm::sin(next[4]));
+            self.dynamic[l] = next;
+            self.x[l] = next[0] - model.lr * c;
+            self.y[l] = next[1] - model.lr * s;
+            self.heading_cos[l] = c;
+            self.heading_sin[l] = s;
+            self.speed[l] = next[3];
+            self.steering[l] = next[2];
+        }
+    }
+}
+
+/// A steering actuator's dead time and first-order lag, per lane: what the servo aims for is the
+/// command of `steering_dead_time_s` ago (in whole physics steps), lagged with time constant
+/// `steering_time_constant_s` (exactly discretised: each step closes `1 − e^(−dt/τ)` of the gap).
+#[derive(Debug, Clone)]
+pub struct SteeringDelays<const W: usize> {
+    /// Per lane, the commands of the last `dead_steps` steps, oldest first.
+    lines: [VecDeque<f64>; W],
+    dead_steps: [usize; W],
+    lagged: [f64; W],
+    gain: [f64; W],
+    active: [bool; W],
+}
+
+impl<const W: usize> SteeringDelays<W> {
+    /// The actuators of lanes `params`, for steps of `dt` seconds; `None` when no lane has a delay.
+    pub fn new(params: [&VehicleParams; W], dt: f64) -> Option<Self> {
+        if !params.iter().any(|p| p.has_steering_delays()) {
+            return None;
+        }
+        let dead_steps = params.map(|p| (p.steering_dead_time_s / dt).round() as usize);
+        Some(Self {
+            lines: std::array::from_fn(|l| std::iter::repeat_n(0.0, dead_steps[l]).collect()),
+            dead_steps,
+            lagged: [0.0; W],
+            gain: params.map(|p| {
+                if p.steering_time_constant_s > 0.0 { 1.0 - libm::exp(-dt / p.steering_time_constant_s) } else { 1.0 }
+            }),
+            active: params.map(VehicleParams::has_steering_delays),
+        })
+    }
+
+    /// This step's commands as the servos see them.
+    pub fn apply(&mut self, command: &Actuations<W>) -> Actuations<W> {
+        let mut seen = *command;
+        for l in 0..W {
+            if !self.active[l] {
+                continue;
+            }
+            let line = &mut self.lines[l];
+            line.push_back(command.steering_rad[l]);
+            let delayed = if line.len() > self.dead_steps[l] { line.pop_front() } else { None };
+            let delayed = delayed.unwrap_or(0.0);
+            self.lagged[l] += self.gain[l] * (delayed - self.lagged[l]);
+            seen.steering_rad[l] = self.lagged[l];
+            seen.tan_steering[l] = libm::tan(self.lagged[l]);
+        }
+        seen
+    }
 }
 
 /// Per-step constants of every lane, derived once from [`VehicleParams`] and the step length (shared by
@@ -194,6 +384,9 @@ pub struct StepConstants<const W: usize> {
     max_accel: [f64; W],
     max_brake: [f64; W],
     top_speed: [f64; W],
+    /// Single-track lanes' model constants (`None`: kinematic).
+    single_track: [Option<single_track::Model>; W],
+    any_single_track: bool,
 }
 
 impl<const W: usize> StepConstants<W> {
@@ -207,6 +400,8 @@ impl<const W: usize> StepConstants<W> {
             max_accel: params.map(|p| p.max_accel_m_s2),
             max_brake: params.map(|p| p.max_brake_m_s2),
             top_speed: params.map(|p| p.top_speed_m_s),
+            single_track: params.map(VehicleParams::single_track),
+            any_single_track: params.iter().any(|p| p.single_track().is_some()),
         }
     }
 }
@@ -242,7 +437,7 @@ mod tests {
     fn constant_steering_drives_the_bicycle_circle() {
         let params = VehicleParams::default();
         let k = StepConstants::new([&params], 0.01);
-        let mut v = Vehicles::at_rest([([0.0, 0.0], [1.0, 0.0])]);
+        let mut v = Vehicles::at_rest(&k, [([0.0, 0.0], [1.0, 0.0])]);
         v.speed = [1.0];
         let delta = 0.2;
         // Let the steering settle, then drive a full circle of radius L / tan δ.
@@ -259,11 +454,73 @@ mod tests {
         assert!(((v.heading_cos[0].powi(2) + v.heading_sin[0].powi(2)) - 1.0).abs() < 1e-12);
     }
 
+    fn single_track() -> VehicleParams {
+        VehicleParams { model: VehicleModel::SingleTrack(SingleTrackParams::default()), ..VehicleParams::default() }
+    }
+
+    #[test]
+    fn the_single_track_defaults_are_autorally_with_the_centre_of_mass_between_the_axles() {
+        let params = single_track();
+        params.validate().expect("valid");
+        let model = params.single_track().expect("single-track");
+        assert_eq!((model.m, model.i_z, model.lf), (21.7562, 1.124, 0.34));
+        assert!((model.lf + model.lr - 0.570).abs() < 1e-15);
+        assert_eq!((model.mu * model.c_sf, model.steering_max), (4.0, params.max_steering_rad));
+        let beyond = VehicleParams {
+            model: VehicleModel::SingleTrack(SingleTrackParams { cog_to_front_m: 0.6, ..SingleTrackParams::default() }),
+            ..VehicleParams::default()
+        };
+        assert!(beyond.validate().expect_err("outside").to_string().contains("cog_to_front_m"));
+        assert_eq!(VehicleParams::default().single_track(), None);
+    }
+
+    #[test]
+    fn at_a_walking_pace_the_single_track_vehicle_turns_as_its_linear_tyres_say() {
+        // At 1 m/s with δ = 0.2 the tyres barely slip (0.36 m/s² of lateral acceleration). AutoRally's
+        // cornering stiffness is proportional to each axle's load, so the vehicle is neutral-steering:
+        // its steady yaw rate is v·δ/L, the kinematic one's v·tan δ/L (1.4 % more, the linear tyre's
+        // small-angle slip).
+        let dt = 0.005;
+        let (kinematic, dynamic) = (VehicleParams::default(), single_track());
+        let k = StepConstants::new([&kinematic, &dynamic], dt);
+        let mut v = Vehicles::at_rest(&k, [([0.0, 0.0], [1.0, 0.0]); 2]);
+        let command = Actuations { steering_rad: [0.2; 2], tan_steering: [libm::tan(0.2); 2], throttle: [0.0; 2] };
+        for step in 0..4000 {
+            // Up to 1 m/s at 0.5 m/s² on both, then hold it.
+            let throttle = if step < 400 { 0.25 } else { 0.0 };
+            v.step(&k, &Actuations { throttle: [throttle; 2], ..command });
+        }
+        assert!((v.speed[1] - 1.0).abs() < 1e-6 && (v.speed[0] - 1.0).abs() < 1e-6, "{:?}", v.speed);
+        let yaw_rate = v.dynamic[1][5];
+        assert!((yaw_rate / (0.2 / 0.570) - 1.0).abs() < 1e-3, "ψ̇ = {yaw_rate}");
+        assert!(v.dynamic[1][6].abs() < 0.1, "a small slip angle: {}", v.dynamic[1][6]);
+        // Both rear axles stay on circles about their turning centres: the kinematic one's of radius
+        // L / tan δ exactly.
+        let radius = 0.570 / libm::tan(0.2);
+        let centre = [0.0, radius];
+        assert!(((v.x[0] - centre[0]).hypot(v.y[0] - centre[1]) - radius).abs() < 1e-3);
+    }
+
+    #[test]
+    fn steering_dead_time_and_lag_delay_what_the_servo_aims_for() {
+        let dt = 0.01;
+        let params = VehicleParams { steering_dead_time_s: 0.05, steering_time_constant_s: 0.1, ..Default::default() };
+        let mut delays = SteeringDelays::new([&params], dt).expect("delays");
+        let command = Actuations::new(0.2, 0.0);
+        let seen: Vec<f64> = (0..40).map(|_| delays.apply(&command).steering_rad[0]).collect();
+        assert!(seen[..5].iter().all(|&a| a == 0.0), "nothing for 5 steps: {:?}", &seen[..6]);
+        let gain = 1.0 - libm::exp(-0.1);
+        assert!((seen[5] - 0.2 * gain).abs() < 1e-15, "then the lag's first step");
+        // After 0.05 s dead and 3.5 time constants, within e^-3.5 of the command.
+        assert!((seen[39] - 0.2).abs() < 0.2 * libm::exp(-3.4) && seen[39] < 0.2);
+        assert!(SteeringDelays::new([&VehicleParams::default()], dt).is_none(), "none without delays");
+    }
+
     #[test]
     fn limits_are_enforced() {
         let params = VehicleParams::default();
         let k = StepConstants::new([&params], 0.01);
-        let mut v = Vehicles::at_rest([([0.0, 0.0], [1.0, 0.0])]);
+        let mut v = Vehicles::at_rest(&k, [([0.0, 0.0], [1.0, 0.0])]);
         v.step(&k, &Actuations::new(1.0, 5.0));
         assert!((v.steering[0] - 0.08).abs() < 1e-12, "slew-rate limited");
         assert_eq!(v.tan_steering[0], libm::tan(0.08), "tan of the slewed angle");

@@ -45,6 +45,8 @@ fn metrics_match_golden_values() {
         ("paper", "reference_adapter", REFERENCE_ADAPTER),
         ("gnss", "baseline", Genome::baseline()),
         ("gnss", "reference_adapter", REFERENCE_ADAPTER),
+        ("rally", "baseline", Genome::baseline()),
+        ("rally", "reference_adapter", REFERENCE_ADAPTER),
     ] {
         let (key, value) = case(preset, name, &genome);
         actual.insert(key, value);

@@ -1,11 +1,12 @@
 //! The lockstep evaluator against the scalar one: for random genomes and random sets of scenarios (noise,
-//! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration), every metric
+//! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration, kinematic and
+//! dynamic vehicles, steering dead time and lag, pose latency), every metric
 //! of every lane has the bits of evaluating that scenario alone, on the detected vector instructions and on
 //! the baseline ones alike.
 
 use evoadapt_sim::{
     ErrorModel, GENE_BOUNDS, Genome, GnssParams, InstructionSet, PathShape, PathSpec, PreparedScenario, Rates,
-    Scenario, Schedule, evaluate_lockstep, evaluate_lockstep_on,
+    Scenario, Schedule, SingleTrackParams, VehicleModel, evaluate_lockstep, evaluate_lockstep_on,
 };
 use proptest::prelude::*;
 
@@ -29,21 +30,40 @@ fn scenario() -> impl Strategy<Value = Scenario> {
         Just(Schedule::Outages(Default::default())),
         Just(Schedule::GnssFixStates(GnssParams::default())),
     ];
-    let rates =
-        prop_oneof![Just(Rates::default()), Just(Rates { physics_hz: 100, control_hz: 25, localization_hz: 10 }),];
+    let rates = prop_oneof![
+        Just(Rates::default()),
+        Just(Rates { physics_hz: 100, control_hz: 25, localization_hz: 10 }),
+        Just(Rates { physics_hz: 200, control_hz: 50, localization_hz: 20 }),
+    ];
+    // The vehicle: kinematic or dynamic, without or with steering dead time and lag, and the controller
+    // acting on the current or an old pose estimate.
+    let model =
+        prop_oneof![Just(VehicleModel::Kinematic), Just(VehicleModel::SingleTrack(SingleTrackParams::default()))];
+    let delays = prop_oneof![Just((0.0, 0.0, 0.0)), (0.0f64..0.2, 0.0f64..0.2, 0.0f64..0.2)];
+    let vehicle = (model, delays);
     // Calibration: consistent (as by default), or over- or under-confident by a factor and late.
     let calibration = prop_oneof![Just((1.0, 0.0)), (0.2f64..5.0, 0.0f64..3.0)];
-    (path, schedule, rates, any::<u64>(), 0.5f64..2.0, 1.0f64..45.0, calibration).prop_map(
-        |(path, schedule, rates, noise_seed, speed, horizon_s, (covariance_scale, covariance_delay_s))| {
+    (path, schedule, rates, any::<u64>(), 0.5f64..6.0, 1.0f64..45.0, calibration, vehicle).prop_map(
+        |(path, schedule, rates, noise_seed, speed, horizon_s, (covariance_scale, covariance_delay_s), vehicle)| {
+            let (model, (dead_time, lag, latency)) = vehicle;
             let mut s = Scenario {
                 path,
                 rates,
                 noise_seed,
                 horizon_s,
-                localization: ErrorModel { schedule, covariance_scale, covariance_delay_s, ..ErrorModel::default() },
+                localization: ErrorModel {
+                    schedule,
+                    covariance_scale,
+                    covariance_delay_s,
+                    pose_latency_s: latency,
+                    ..ErrorModel::default()
+                },
                 ..Scenario::default()
             };
             s.controller.target_speed_m_s = speed;
+            s.vehicle.model = model;
+            s.vehicle.steering_dead_time_s = dead_time;
+            s.vehicle.steering_time_constant_s = lag;
             s
         },
     )
