@@ -1,6 +1,8 @@
 //! One default-scenario evaluation of a completing genome: the cost of one fitness evaluation; and one
 //! genome on K noise seeds, evaluated one after the other and in lockstep (on the detected vector
-//! instructions, and on the target's baseline ones).
+//! instructions, and on the target's baseline ones); and the vehicle models on the rally preset: the
+//! kinematic bicycle against CommonRoad's single-track model, each with and without the preset's
+//! actuation and pose delays (the baseline controller, which completes the 400-m path in about 82 s).
 //!
 //! Run with `cargo bench -p evoadapt-sim`. Figures are recorded in `docs/PERFORMANCE.md`.
 
@@ -50,5 +52,31 @@ fn evaluate_k_scenarios(c: &mut Criterion) {
     group.finish();
 }
 
-criterion_group!(benches, evaluate_default, evaluate_k_scenarios);
+/// The rally preset with each vehicle model, with its delays and without them.
+fn evaluate_vehicle_models(c: &mut Criterion) {
+    let rally = Scenario::preset("rally").expect("preset");
+    let mut group = c.benchmark_group("rally");
+    for (model, vehicle_model) in
+        [("kinematic", evoadapt_sim::VehicleModel::Kinematic), ("single_track", rally.vehicle.model.clone())]
+    {
+        for delays in [true, false] {
+            let mut scenario = rally.clone();
+            scenario.vehicle.model = vehicle_model.clone();
+            if !delays {
+                scenario.vehicle.steering_dead_time_s = 0.0;
+                scenario.vehicle.steering_time_constant_s = 0.0;
+                scenario.localization.pose_latency_s = 0.0;
+            }
+            let prepared = PreparedScenario::new(&scenario).expect("valid");
+            let name = format!("{model}/{}", if delays { "delays" } else { "no_delays" });
+            eprintln!("{name}: {:?}", prepared.evaluate(&Genome::baseline()).expect("valid"));
+            group.bench_function(&name, |b| {
+                b.iter(|| prepared.evaluate(black_box(&Genome::baseline())).expect("valid"))
+            });
+        }
+    }
+    group.finish();
+}
+
+criterion_group!(benches, evaluate_default, evaluate_k_scenarios, evaluate_vehicle_models);
 criterion_main!(benches);

@@ -1,4 +1,4 @@
-//! Evaluates the reference adapter on the default scenario with noise seeds `1..=K`, `N` times, one
+//! Evaluates the reference adapter on a preset (default `paper`) with noise seeds `1..=K`, `N` times, one
 //! scenario after another or in lockstep, and prints what it did: a fixed workload for counting
 //! instructions, which stay the same from run to run where times do not.
 //!
@@ -7,7 +7,8 @@
 //! valgrind --tool=callgrind target/release/examples/evaluate_many 8 lockstep 2
 //! ```
 //! Arguments: K (default 8), `lockstep`, `lockstep_baseline` (lockstep on the target's baseline
-//! instructions only) or `one_after_another` (default lockstep), N (default 1).
+//! instructions only) or `one_after_another` (default lockstep), N (default 1), the preset (default
+//! `paper`; `rally` for the dynamic vehicle).
 
 use evoadapt_sim::{InstructionSet, Metrics, PreparedScenario, REFERENCE_ADAPTER, Scenario, evaluate_lockstep_on};
 
@@ -16,8 +17,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let k: u64 = args.next().map_or(Ok(8), |a| a.parse())?;
     let mode = args.next().unwrap_or_else(|| "lockstep".to_owned());
     let repeats: u64 = args.next().map_or(Ok(1), |a| a.parse())?;
+    let base = Scenario::preset(&args.next().unwrap_or_else(|| "paper".to_owned()))?;
+    let physics_hz = f64::from(base.rates.physics_hz);
     let prepared: Vec<PreparedScenario> = (1..=k)
-        .map(|noise_seed| PreparedScenario::new(&Scenario { noise_seed, ..Scenario::default() }))
+        .map(|noise_seed| PreparedScenario::new(&Scenario { noise_seed, ..base.clone() }))
         .collect::<Result<_, _>>()?;
     let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
     let started = std::time::Instant::now();
@@ -31,7 +34,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 return Err(format!("unknown mode {other}: lockstep, lockstep_baseline or one_after_another").into());
             }
         };
-        steps += metrics.iter().map(|m| m.sim_time_s * 100.0).sum::<f64>();
+        steps += metrics.iter().map(|m| m.sim_time_s * physics_hz).sum::<f64>();
     }
     let elapsed = started.elapsed().as_secs_f64();
     println!(

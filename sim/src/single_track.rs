@@ -135,6 +135,7 @@ pub type State = [f64; 7];
 
 /// Right-hand side of the differential equations (CommonRoad's `vehicle_dynamics_st`), inputs
 /// (steering velocity, longitudinal acceleration) constrained first.
+#[inline(always)]
 pub fn derivatives(p: &Model, x: &State, u_init: [f64; 2]) -> State {
     let u = [steering_constraints(p, x[2], u_init[0]), acceleration_constraints(p, x[3], u_init[1])];
     if x[3].abs() < KINEMATIC_BELOW_M_S {
@@ -160,9 +161,11 @@ pub fn derivatives(p: &Model, x: &State, u_init: [f64; 2]) -> State {
     // Normal-load terms of the front and rear axle with the longitudinal load transfer.
     let front = G * lr - u[1] * h;
     let rear = G * lf + u[1] * h;
+    // One range reduction for both (the same kernels, and so the same bits, as `sin` and `cos`).
+    let (sin, cos) = libm::sincos(x[6] + x[4]);
     [
-        x[3] * libm::cos(x[6] + x[4]),
-        x[3] * libm::sin(x[6] + x[4]),
+        x[3] * cos,
+        x[3] * sin,
         u[0],
         u[1],
         x[5],
@@ -176,6 +179,7 @@ pub fn derivatives(p: &Model, x: &State, u_init: [f64; 2]) -> State {
 }
 
 /// CommonRoad's `steering_constraints`: no steering further past a limit, and a bounded rate.
+#[inline(always)]
 pub fn steering_constraints(p: &Model, steering_angle: f64, steering_velocity: f64) -> f64 {
     if (steering_angle <= p.steering_min && steering_velocity <= 0.0)
         || (steering_angle >= p.steering_max && steering_velocity >= 0.0)
@@ -192,6 +196,7 @@ pub fn steering_constraints(p: &Model, steering_angle: f64, steering_velocity: f
 
 /// CommonRoad's `acceleration_constraints`: no acceleration past the speed limits, at most `a_max` in
 /// either direction, and above `v_switch` at most the power limit `a_max · v_switch / v`.
+#[inline(always)]
 pub fn acceleration_constraints(p: &Model, velocity: f64, acceleration: f64) -> f64 {
     let pos_limit = if velocity > p.v_switch { p.a_max * p.v_switch / velocity } else { p.a_max };
     if (velocity <= p.v_min && acceleration <= 0.0) || (velocity >= p.v_max && acceleration >= 0.0) {
@@ -214,8 +219,8 @@ pub const MAX_SUBSTEPS: u32 = 64;
 
 /// A bound on the magnitude of the eigenvalues of the lateral dynamics (yaw rate and slip: the
 /// Jacobian of their two equations, which are linear in ψ̇ and β) at speed `v`, by Gershgorin's theorem
-/// (the larger row sum of magnitudes), at the largest acceleration either way (it moves load between
-/// the axles). The tyre terms divide by v (and v²), so near the 0.1-m/s switch the modes are stiff — for
+/// (the larger row sum of magnitudes, each entry bounded term by term so that the bound falls as the
+/// speed rises), at the largest acceleration either way (it moves load between the axles). The tyre terms divide by v (and v²), so near the 0.1-m/s switch the modes are stiff — for
 /// AutoRally a bound of 670 s⁻¹ at 0.1 m/s, where one 100-Hz Runge–Kutta step diverges — and from walking
 /// pace on they are not.
 pub fn stiffness(p: &Model, v: f64) -> f64 {
@@ -228,32 +233,69 @@ pub fn stiffness(p: &Model, v: f64) -> f64 {
         // ∂ψ̈/∂ψ̇, ∂ψ̈/∂β, ∂β̇/∂ψ̇, ∂β̇/∂β of `derivatives`.
         let yaw_yaw = -mu * m / (v * i_z * (lr + lf)) * (lf.powi(2) * c_sf * front + lr.powi(2) * c_sr * rear);
         let yaw_slip = mu * m / (i_z * (lr + lf)) * (lr * c_sr * rear - lf * c_sf * front);
-        let slip_yaw = mu / (v.powi(2) * (lr + lf)) * (c_sr * rear * lr - c_sf * front * lf) - 1.0;
+        let slip_yaw = (mu / (v.powi(2) * (lr + lf)) * (c_sr * rear * lr - c_sf * front * lf)).abs() + 1.0;
         let slip_slip = -mu / (v * (lr + lf)) * (c_sr * rear + c_sf * front);
         (yaw_yaw.abs() + yaw_slip.abs()).max(slip_yaw.abs() + slip_slip.abs())
     };
     bound(-p.a_max).max(bound(p.a_max))
 }
 
-/// How many equal Runge–Kutta steps a physics step of `dt` at speed `v` takes: enough that each stays
-/// within [`STABLE_STEP`] of the [`stiffness`] bound (one at ordinary speeds), at most [`MAX_SUBSTEPS`].
+/// How many equal Runge–Kutta steps a physics step of `dt` from speed `v` takes: enough that each stays
+/// within [`STABLE_STEP`] of the [`stiffness`] bound, at most [`MAX_SUBSTEPS`] — one at ordinary speeds,
+/// and one where the step cannot leave the kinematic form (`|v| + a_max·dt` below the switch: standing
+/// still, say), whose equations have no fast modes.
 pub fn substeps(p: &Model, v: f64, dt: f64) -> u32 {
+    if v.abs() + p.a_max * dt < KINEMATIC_BELOW_M_S {
+        return 1;
+    }
     ((stiffness(p, v) * dt / STABLE_STEP).ceil() as u32).clamp(1, MAX_SUBSTEPS)
 }
 
-/// One physics step of `dt` seconds with the inputs held: [`substeps`] classical Runge–Kutta steps,
-/// their number chosen from the speed at the step's start.
-pub fn step(p: &Model, x: &State, u: [f64; 2], dt: f64) -> State {
-    let n = substeps(p, x[3], dt);
-    let h = dt / f64::from(n);
-    let mut state = *x;
-    for _ in 0..n {
-        state = rk4_step(p, &state, u, h);
+/// Physics steps of one length for one vehicle: [`substeps`] classical Runge–Kutta steps each, their
+/// number chosen from the speed at the step's start (found without computing the bound at speeds where
+/// it allows one step, since it falls as the speed rises).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Integrator {
+    model: Model,
+    dt: f64,
+    /// From this speed up one Runge–Kutta step per physics step is enough.
+    one_step_from: f64,
+}
+
+impl Integrator {
+    /// Steps of `dt` seconds for `model`.
+    pub fn new(model: Model, dt: f64) -> Self {
+        // Bisection for the speed at which the bound allows one step (within 1e-9 m/s, above it).
+        let (mut low, mut high) = (0.0, 1.0);
+        while substeps(&model, high, dt) > 1 {
+            high *= 2.0;
+        }
+        for _ in 0..64 {
+            let middle = 0.5 * (low + high);
+            if substeps(&model, middle, dt) > 1 { low = middle } else { high = middle }
+        }
+        Self { model, dt, one_step_from: high }
     }
-    state
+
+    /// The model.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// One physics step with the inputs held.
+    pub fn step(&self, x: &State, u: [f64; 2]) -> State {
+        let n = if x[3].abs() >= self.one_step_from { 1 } else { substeps(&self.model, x[3], self.dt) };
+        let h = self.dt / f64::from(n);
+        let mut state = *x;
+        for _ in 0..n {
+            state = rk4_step(&self.model, &state, u, h);
+        }
+        state
+    }
 }
 
 /// One classical Runge–Kutta step of `dt` seconds with the inputs held.
+#[inline(always)]
 pub fn rk4_step(p: &Model, x: &State, u: [f64; 2], dt: f64) -> State {
     let along = |x: &State, k: &State, h: f64| -> State { std::array::from_fn(|i| x[i] + h * k[i]) };
     let k1 = derivatives(p, x, u);

@@ -217,9 +217,10 @@ impl<const W: usize> Vehicles<W> {
             tan_steering: [0.0; W],
             dynamic: std::array::from_fn(|l| match &k.single_track[l] {
                 None => [0.0; 7],
-                Some(model) => {
+                Some(integrator) => {
                     let ([x, y], [c, s]) = starts[l];
-                    [x + model.lr * c, y + model.lr * s, 0.0, 0.0, libm::atan2(s, c), 0.0, 0.0]
+                    let lr = integrator.model().lr;
+                    [x + lr * c, y + lr * s, 0.0, 0.0, libm::atan2(s, c), 0.0, 0.0]
                 }
             }),
         }
@@ -299,22 +300,25 @@ impl<const W: usize> Vehicles<W> {
     /// single-track ones).
     #[inline(never)]
     fn step_single_track_lanes(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
-        self.step_kinematic(k, command);
+        if !k.all_single_track {
+            self.step_kinematic(k, command);
+        }
         for l in 0..W {
-            let Some(model) = &k.single_track[l] else { continue };
+            let Some(integrator) = &k.single_track[l] else { continue };
             let state = self.dynamic[l];
             let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
             // The servo asks for the angle within the step; the model's constraints bound its rate.
             let steering_velocity = (wanted - state[2]) / k.dt;
             let throttle = command.throttle[l].clamp(-1.0, 1.0);
             let accel = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
-            let mut next = single_track::step(model, &state, [steering_velocity, accel], k.dt);
+            let mut next = integrator.step(&state, [steering_velocity, accel]);
             // The drive does not reverse: a braking step that ends below zero ends at rest.
             next[3] = next[3].max(0.0);
-            let (c, s) = (libm::cos(next[4]), libm::sin(next[4]));
+            let (s, c) = libm::sincos(next[4]);
             self.dynamic[l] = next;
-            self.x[l] = next[0] - model.lr * c;
-            self.y[l] = next[1] - model.lr * s;
+            let lr = integrator.model().lr;
+            self.x[l] = next[0] - lr * c;
+            self.y[l] = next[1] - lr * s;
             self.heading_cos[l] = c;
             self.heading_sin[l] = s;
             self.speed[l] = next[3];
@@ -334,6 +338,8 @@ pub struct SteeringDelays<const W: usize> {
     lagged: [f64; W],
     gain: [f64; W],
     active: [bool; W],
+    /// Kinematic lanes use the tangent of the angle (single-track ones integrate the angle itself).
+    needs_tan: [bool; W],
 }
 
 impl<const W: usize> SteeringDelays<W> {
@@ -351,6 +357,7 @@ impl<const W: usize> SteeringDelays<W> {
                 if p.steering_time_constant_s > 0.0 { 1.0 - libm::exp(-dt / p.steering_time_constant_s) } else { 1.0 }
             }),
             active: params.map(VehicleParams::has_steering_delays),
+            needs_tan: params.map(|p| p.single_track().is_none()),
         })
     }
 
@@ -367,7 +374,9 @@ impl<const W: usize> SteeringDelays<W> {
             let delayed = delayed.unwrap_or(0.0);
             self.lagged[l] += self.gain[l] * (delayed - self.lagged[l]);
             seen.steering_rad[l] = self.lagged[l];
-            seen.tan_steering[l] = libm::tan(self.lagged[l]);
+            if self.needs_tan[l] {
+                seen.tan_steering[l] = libm::tan(self.lagged[l]);
+            }
         }
         seen
     }
@@ -384,9 +393,10 @@ pub struct StepConstants<const W: usize> {
     max_accel: [f64; W],
     max_brake: [f64; W],
     top_speed: [f64; W],
-    /// Single-track lanes' model constants (`None`: kinematic).
-    single_track: [Option<single_track::Model>; W],
+    /// Single-track lanes' integrators (`None`: kinematic).
+    single_track: [Option<single_track::Integrator>; W],
     any_single_track: bool,
+    all_single_track: bool,
 }
 
 impl<const W: usize> StepConstants<W> {
@@ -400,8 +410,9 @@ impl<const W: usize> StepConstants<W> {
             max_accel: params.map(|p| p.max_accel_m_s2),
             max_brake: params.map(|p| p.max_brake_m_s2),
             top_speed: params.map(|p| p.top_speed_m_s),
-            single_track: params.map(VehicleParams::single_track),
+            single_track: params.map(|p| p.single_track().map(|model| single_track::Integrator::new(model, dt))),
             any_single_track: params.iter().any(|p| p.single_track().is_some()),
+            all_single_track: params.iter().all(|p| p.single_track().is_some()),
         }
     }
 }

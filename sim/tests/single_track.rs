@@ -4,7 +4,7 @@
 //! the constraints act) and a 20-s closed-loop trajectory from rest integrated with the same
 //! Runge–Kutta steps at the default 100-Hz physics rate.
 
-use evoadapt_sim::single_track::{Model, State, derivatives, step, substeps};
+use evoadapt_sim::single_track::{Integrator, Model, State, derivatives, substeps};
 use serde::Deserialize;
 
 #[derive(Deserialize)]
@@ -97,12 +97,13 @@ fn derivatives_agree_with_commonroad_to_1e_12_relative() {
 fn a_closed_loop_trajectory_agrees_with_commonroad_to_a_nanometre() {
     let (model, golden) = golden();
     let run = &golden.closed_loop;
+    let integrator = Integrator::new(model, run.dt);
     let mut state: State = [0.0; 7];
     let mut recorded = Vec::new();
     for n in 0..run.steps {
         let t = n as f64 * run.dt;
         let u = [6.0 * (0.25 * libm::sin(0.8 * t) - state[2]), 1.5 * (5.0 - state[3])];
-        state = step(&model, &state, u, run.dt);
+        state = integrator.step(&state, u);
         if (n + 1) % run.every == 0 {
             recorded.push(state);
         }
@@ -113,6 +114,7 @@ fn a_closed_loop_trajectory_agrees_with_commonroad_to_a_nanometre() {
         assert!(distance <= 1e-9, "after {} s: {distance} m apart", (i + 1) as f64 * run.every as f64 * run.dt);
     }
     assert!(substeps(&model, 0.11, run.dt) > 1 && substeps(&model, 5.0, run.dt) == 1, "the start needs substeps");
+    assert_eq!(substeps(&model, 0.0, run.dt), 1, "standing still does not");
     let end = recorded.last().expect("recorded");
     assert!((end[3] - 5.0).abs() < 1e-6 && end[0].hypot(end[1]) > 10.0, "it drove: {end:?}");
 }

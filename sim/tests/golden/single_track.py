@@ -100,7 +100,7 @@ def stiffness(v):
         rear = G * lf + a * h
         yaw_yaw = -mu * m / (v * i_z * (lr + lf)) * (lf**2 * c_sf * front + lr**2 * c_sr * rear)
         yaw_slip = mu * m / (i_z * (lr + lf)) * (lr * c_sr * rear - lf * c_sf * front)
-        slip_yaw = mu / (v**2 * (lr + lf)) * (c_sr * rear * lr - c_sf * front * lf) - 1.0
+        slip_yaw = abs(mu / (v**2 * (lr + lf)) * (c_sr * rear * lr - c_sf * front * lf)) + 1.0
         slip_slip = -mu / (v * (lr + lf)) * (c_sr * rear + c_sf * front)
         return max(abs(yaw_yaw) + abs(yaw_slip), abs(slip_yaw) + abs(slip_slip))
 
@@ -109,7 +109,10 @@ def stiffness(v):
 
 def step(x, u, dt):
     """evoadapt's physics step (single_track::step): as many equal RK4 steps as the stiffness needs."""
-    n = min(max(math.ceil(stiffness(x[3]) * dt / 2.5), 1), 64)
+    if abs(x[3]) + model["a_max"] * dt < 0.1:
+        n = 1
+    else:
+        n = min(max(math.ceil(stiffness(x[3]) * dt / 2.5), 1), 64)
     h = dt / n
     for _ in range(n):
         x = [float(v) for v in rk4(x, u, h)]
