@@ -42,7 +42,7 @@ pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
 pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, evaluate, fitness};
-pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, Schedule};
+pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, ReceiverJumps, Schedule};
 pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};
@@ -61,8 +61,9 @@ pub use vehicle::{VehicleModel, VehicleParams};
 /// 2 worker cannot read the scenarios that have them.
 ///
 /// Version 4: a vehicle may be CommonRoad's dynamic single-track model (`vehicle.model`) and have a
-/// steering dead time and lag (`vehicle.steering_dead_time_s`, `vehicle.steering_time_constant_s`), and
-/// the controller may act on an old pose estimate (`localization.pose_latency_s`). Scenarios without them
+/// steering dead time and lag (`vehicle.steering_dead_time_s`, `vehicle.steering_time_constant_s`), the
+/// controller may act on an old pose estimate (`localization.pose_latency_s`), and a GNSS error may jump
+/// as a receiver's does (`localization.schedule.gnss.jumps`). Scenarios without them
 /// evaluate and hash exactly as in version 3 (the golden values are unchanged), but a version 3 worker
 /// cannot read the scenarios that have them.
 pub const SIM_VERSION: &str = "evoadapt-sim/4";

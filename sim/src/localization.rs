@@ -117,6 +117,10 @@ pub struct GnssParams {
     pub transitions: [[f64; 3]; 3],
     /// The state at t = 0.
     pub initial_state: usize,
+    /// Whether the error jumps as a receiver's does (default: it drifts smoothly). Left out of the JSON
+    /// when unset.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub jumps: Option<ReceiverJumps>,
 }
 
 impl Default for GnssParams {
@@ -126,7 +130,31 @@ impl Default for GnssParams {
             mean_dwell_s: [40.0, 15.0, 10.0],
             transitions: [[0.0, 0.8, 0.2], [0.6, 0.0, 0.4], [0.3, 0.7, 0.0]],
             initial_state: 0,
+            jumps: None,
         }
+    }
+}
+
+/// A receiver's error jumps instead of drifting: its solution changes in steps when it switches between
+/// single point, float and fixed (NovAtel, OEMV Family Installation and Operation User Manual, rev. 5B,
+/// ch. 5: the RTK solution's accuracy converges in "pronounced steps" at those switches), a float
+/// solution's offset — decimetres to under a metre (Point One Navigation, "Float RTK"), the float σ of
+/// 0.4 m — is a new one each time the ambiguity estimate re-converges, and single-point solutions jump
+/// with multipath. So on entering float or single point the drift is drawn anew from the state's σ, and
+/// within them again at random times (a Poisson process of the given mean interval; both intervals are
+/// chosen, not measured). The draws come from their own stream, `derive_seed(noise_seed, "jumps")`.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReceiverJumps {
+    /// Mean time between re-convergences while in RTK float, seconds (default 8).
+    pub float_every_s: f64,
+    /// Mean time between multipath jumps while in single point, seconds (default 4).
+    pub single_point_every_s: f64,
+}
+
+impl Default for ReceiverJumps {
+    fn default() -> Self {
+        Self { float_every_s: 8.0, single_point_every_s: 4.0 }
     }
 }
 
@@ -252,6 +280,10 @@ impl ErrorModel {
                 }
                 if p.initial_state > 2 {
                     return Err(invalid("localization.schedule.gnss.initial_state", "must be 0, 1 or 2"));
+                }
+                if let Some(jumps) = &p.jumps {
+                    positive("localization.schedule.gnss.jumps.float_every_s", jumps.float_every_s)?;
+                    positive("localization.schedule.gnss.jumps.single_point_every_s", jumps.single_point_every_s)?;
                 }
                 Ok(())
             }
@@ -414,6 +446,36 @@ pub struct ErrorProcess {
     /// empty when it is not.
     delayed: std::collections::VecDeque<[f64; 3]>,
     delay_updates: usize,
+    /// Receiver-like jumps, when the schedule has them.
+    jumps: Option<Jumps>,
+}
+
+/// The running state of [`ReceiverJumps`].
+#[derive(Debug, Clone)]
+struct Jumps {
+    rng: SimRng,
+    /// Chance of a jump per update in float and in single point.
+    float_chance: f64,
+    single_point_chance: f64,
+    /// The condition of the previous update.
+    last: Option<Condition>,
+}
+
+impl Jumps {
+    /// Whether the drift is drawn anew at this update, in `condition`.
+    fn now(&mut self, condition: Condition) -> bool {
+        let entered = self.last != Some(condition);
+        self.last = Some(condition);
+        let chance = match condition {
+            Condition::RtkFloat => self.float_chance,
+            Condition::SinglePoint => self.single_point_chance,
+            _ => return false,
+        };
+        // One uniform per update in these states, whether or not it is entered, so that the stream's
+        // use does not depend on the schedule's history.
+        let draw = self.rng.uniform();
+        entered || draw < chance
+    }
 }
 
 impl ErrorProcess {
@@ -436,6 +498,15 @@ impl ErrorProcess {
             covariance_scale: model.covariance_scale,
             delayed: std::collections::VecDeque::new(),
             delay_updates: (model.covariance_delay_s / update_period_s).round() as usize,
+            jumps: match &model.schedule {
+                Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
+                    rng: SimRng::new(derive_seed(seed, "jumps")),
+                    float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
+                    single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),
+                    last: None,
+                }),
+                _ => None,
+            },
         }
     }
 
@@ -456,6 +527,14 @@ impl ErrorProcess {
     pub(crate) fn advance(&mut self, t: f64) -> Sample {
         let (sigma, condition) = self.profile.at(t);
         let sigmas = [sigma, sigma, self.heading_ratio * sigma];
+        if let Some(jumps) = &mut self.jumps
+            && jumps.now(condition)
+        {
+            for ((drift, variance), sigma) in self.drift.iter_mut().zip(&mut self.variance).zip(sigmas) {
+                *drift = sigma * jumps.rng.normal();
+                *variance = sigma * sigma;
+            }
+        }
         let mut reported = [0.0; 3];
         let mut diag = [0.0; 3];
         let phi2 = self.phi * self.phi;
@@ -551,6 +630,48 @@ mod tests {
         for pair in profile.pieces().windows(2) {
             assert_ne!(pair[0].condition, pair[1].condition, "a jump always changes state");
         }
+    }
+
+    #[test]
+    fn a_receivers_float_offset_jumps_where_a_smooth_drift_does_not() {
+        // Ten minutes in RTK float (σ 0.4 m): steps of the x error larger than 0.3 m between two updates
+        // 50 ms apart. A smooth drift's innovations are about 0.06 m; a re-convergence every 8 s on average
+        // draws a whole new offset.
+        let float = |jumps| ErrorModel {
+            schedule: Schedule::GnssFixStates(GnssParams {
+                initial_state: 1,
+                mean_dwell_s: [40.0, 1e6, 10.0],
+                jumps,
+                ..GnssParams::default()
+            }),
+            ..ErrorModel::default()
+        };
+        let big_steps = |model: &ErrorModel| {
+            let mut process = ErrorProcess::new(model, 0.05, 3, 600.0);
+            let mut last = process.update(0.0).position_error[0];
+            (1..12_000)
+                .filter(|k| {
+                    let e = process.update(*k as f64 * 0.05).position_error[0];
+                    let step = (e - last).abs();
+                    last = e;
+                    step > 0.3
+                })
+                .count()
+        };
+        let (smooth, jumping) = (big_steps(&float(None)), big_steps(&float(Some(ReceiverJumps::default()))));
+        assert_eq!(smooth, 0, "a smooth drift does not jump");
+        // 75 re-convergences expected in 600 s; a new draw moves the offset by more than 0.3 m about half
+        // of the time (the difference of two N(0, 0.4²) draws).
+        assert!((20..=60).contains(&jumping), "{jumping} jumps");
+        assert_eq!(big_steps(&float(Some(ReceiverJumps::default()))), jumping, "the same draws every time");
+        let bad = ErrorModel {
+            schedule: Schedule::GnssFixStates(GnssParams {
+                jumps: Some(ReceiverJumps { float_every_s: 0.0, ..ReceiverJumps::default() }),
+                ..GnssParams::default()
+            }),
+            ..ErrorModel::default()
+        };
+        assert!(bad.validate().expect_err("zero interval").to_string().contains("jumps.float_every_s"));
     }
 
     #[test]

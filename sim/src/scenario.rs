@@ -101,7 +101,8 @@ pub const RALLY_PATH_SEED: u64 = 7;
 /// tyres ([`crate::single_track`]), with the delays of a hobby-grade actuation and localization chain
 /// (chosen, not measured: a 50-ms steering dead time and a 50-ms servo lag, about the 0.1 s a standard
 /// RC servo takes for the first 60°, and a pose estimate 50 ms old, as a GNSS/INS pipeline delivers it),
-/// under the GNSS fix-state chain, on a 400-m path, at the default rates.
+/// under the GNSS fix-state chain with a receiver's jumps ([`crate::localization::ReceiverJumps`]), on a
+/// 400-m path, at the default rates.
 fn rally() -> Scenario {
     Scenario {
         path: PathSpec::generated(RALLY_PATH_SEED, 40, 10.0),
@@ -115,7 +116,10 @@ fn rally() -> Scenario {
         },
         controller: ControllerParams { target_speed_m_s: 5.0, ..ControllerParams::default() },
         localization: ErrorModel {
-            schedule: Schedule::GnssFixStates(GnssParams::default()),
+            schedule: Schedule::GnssFixStates(GnssParams {
+                jumps: Some(crate::localization::ReceiverJumps::default()),
+                ..GnssParams::default()
+            }),
             pose_latency_s: 0.05,
             ..ErrorModel::default()
         },

@@ -6,7 +6,7 @@
 
 use evoadapt_sim::{
     ErrorModel, GENE_BOUNDS, Genome, GnssParams, InstructionSet, PathShape, PathSpec, PreparedScenario, Rates,
-    Scenario, Schedule, SingleTrackParams, VehicleModel, evaluate_lockstep, evaluate_lockstep_on,
+    ReceiverJumps, Scenario, Schedule, SingleTrackParams, VehicleModel, evaluate_lockstep, evaluate_lockstep_on,
 };
 use proptest::prelude::*;
 
@@ -29,6 +29,7 @@ fn scenario() -> impl Strategy<Value = Scenario> {
         (0.0f64..1.5).prop_map(Schedule::Constant),
         Just(Schedule::Outages(Default::default())),
         Just(Schedule::GnssFixStates(GnssParams::default())),
+        Just(Schedule::GnssFixStates(GnssParams { jumps: Some(ReceiverJumps::default()), ..GnssParams::default() })),
     ];
     let rates = prop_oneof![
         Just(Rates::default()),
