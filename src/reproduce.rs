@@ -1,6 +1,7 @@
 //! `evoadapt reproduce`: regenerates every number and figure of `docs/REPRODUCTION.md` from scratch — the
-//! paper's Table II analog and findings, then generalization, per-generation paths and the GNSS
-//! fix-state transfer test the paper left as future work.
+//! paper's Table II analog and findings, then generalization, per-generation paths, the GNSS fix-state
+//! transfer test the paper left as future work, the same question where speed has a price (the dynamic
+//! vehicle of the `rally` preset), and how to search.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -143,6 +144,51 @@ fn held_out(n: u64) -> Vec<Scenario> {
             s
         })
         .collect()
+}
+
+/// The GNSS fix states, in the order the per-state tables list them.
+const FIX_STATES: [Condition; 3] = [Condition::RtkFix, Condition::RtkFloat, Condition::SinglePoint];
+
+/// A controller on scenarios with GNSS fix states: per fix state the mean adapted speed command and
+/// look-ahead, the mean u and the largest |cross-track error| over the control ticks in that state; and
+/// over the scenarios the aborted count and the mean fitness.
+struct PerState {
+    means: StateMeans,
+    uncertainty: [f64; 3],
+    max_xte: [f64; 3],
+    aborted: usize,
+    fitness: f64,
+}
+
+/// Mean (v, L) in RTK fix, RTK float and single point.
+type StateMeans = [(f64, f64); 3];
+
+fn per_state(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<PerState> {
+    let mut sums = [(0.0, 0.0, 0.0, 0usize); 3];
+    let mut max_xte = [0.0f64; 3];
+    let (mut aborted, mut fitness) = (0, 0.0);
+    for scenario in scenarios {
+        let (m, trace) = scenario.evaluate_traced(genome)?;
+        aborted += usize::from(m.stop == StopReason::Aborted);
+        fitness += m.fitness / scenarios.len() as f64;
+        for r in &trace {
+            if let Some(i) = FIX_STATES.iter().position(|c| *c == r.condition) {
+                sums[i].0 += r.v_adapted;
+                sums[i].1 += r.lookahead_m;
+                sums[i].2 += r.uncertainty;
+                sums[i].3 += 1;
+                max_xte[i] = max_xte[i].max(r.cross_track_m.abs());
+            }
+        }
+    }
+    let mean = |x: f64, n: usize| if n == 0 { f64::NAN } else { x / n as f64 };
+    Ok(PerState {
+        means: sums.map(|(v, l, _, n)| (mean(v, n), mean(l, n))),
+        uncertainty: sums.map(|(_, _, u, n)| mean(u, n)),
+        max_xte,
+        aborted,
+        fitness,
+    })
 }
 
 /// The numbers of scenarios per genome compared in the K study (1 is the paper's setup).
@@ -730,49 +776,12 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
     )?;
     writeln!(doc, "| controller | RTK fix: v, L | RTK float: v, L | single point: v, L | aborted |")?;
     writeln!(doc, "|---|---|---|---|---|")?;
-    let states = [Condition::RtkFix, Condition::RtkFloat, Condition::SinglePoint];
     let gnss: Vec<PreparedScenario> = (1..=args.seeds)
         .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..Scenario::preset("gnss").expect("preset") }))
         .collect::<Result<_, _>>()?;
-    // Per fix state: mean v̂, mean L, mean u and the largest |cross-track error|; and the aborted count
-    // and mean fitness over the GNSS scenarios.
-    struct PerState {
-        means: [(f64, f64); 3],
-        uncertainty: [f64; 3],
-        max_xte: [f64; 3],
-        aborted: usize,
-        fitness: f64,
-    }
-    let per_state = |genome: &Genome| -> Result<PerState> {
-        let mut sums = [(0.0, 0.0, 0.0, 0usize); 3];
-        let mut max_xte = [0.0f64; 3];
-        let (mut aborted, mut fitness) = (0, 0.0);
-        for scenario in &gnss {
-            let (m, trace) = scenario.evaluate_traced(genome)?;
-            aborted += usize::from(m.stop == StopReason::Aborted);
-            fitness += m.fitness / gnss.len() as f64;
-            for r in &trace {
-                if let Some(i) = states.iter().position(|c| *c == r.condition) {
-                    sums[i].0 += r.v_adapted;
-                    sums[i].1 += r.lookahead_m;
-                    sums[i].2 += r.uncertainty;
-                    sums[i].3 += 1;
-                    max_xte[i] = max_xte[i].max(r.cross_track_m.abs());
-                }
-            }
-        }
-        let mean = |x: f64, n: usize| if n == 0 { f64::NAN } else { x / n as f64 };
-        Ok(PerState {
-            means: sums.map(|(v, l, _, n)| (mean(v, n), mean(l, n))),
-            uncertainty: sums.map(|(_, _, u, n)| mean(u, n)),
-            max_xte,
-            aborted,
-            fitness,
-        })
-    };
     let mut figure_rows = Vec::new();
     let row = |label: String, genome: &Genome, doc: &mut String| -> Result<PerState> {
-        let p = per_state(genome)?;
+        let p = per_state(genome, &gnss)?;
         let m = p.means;
         writeln!(
             doc,
@@ -805,8 +814,6 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         plot::fix_states(&figure_rows, "Speed command and look-ahead per GNSS fix state")?,
     )?;
     writeln!(doc, "\n![per fix state](figures/fix_states.svg)\n")?;
-    // Mean (v, L) in RTK fix, RTK float and single point.
-    type StateMeans = [(f64, f64); 3];
     let stops_in_single_point = |m: &StateMeans| m[2].0 < 0.05;
     let slower_in_float = |m: &StateMeans| m[1].0 <= 0.8 * m[0].0;
     let count = |set: &[StateMeans], test: &dyn Fn(&StateMeans) -> bool| set.iter().filter(|m| test(m)).count();
@@ -856,7 +863,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         let u_float = p.uncertainty[1];
         let slowed = if g.w_v > 0.0 && u_float.is_finite() {
             let o_v = (u_float - 0.2 / g.w_v).clamp(GENE_BOUNDS[2].0, GENE_BOUNDS[2].1);
-            Some(per_state(&Genome { o_v, ..g })?)
+            Some(per_state(&Genome { o_v, ..g }, &gnss)?)
         } else {
             None
         };
@@ -909,6 +916,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         fixed_held,
         adapters.len()
     )?;
+    where_speed_has_a_price(args, figures, work, &command, &adapters, &mut doc).await?;
     how_to_search(args, figures, work, &command, &mut doc).await?;
     writeln!(
         doc,
@@ -916,6 +924,234 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
          the same command on any machine gives the same tables and figures (`{SIM_VERSION}`)."
     )?;
     Ok(doc)
+}
+
+/// The rally suite held out from evolution: scenario i is the rally preset on generated path seed
+/// 5000 + i (40 segments of 10 m) and noise seed 6000 + i, at a target speed drawn in [4, 6] m/s from the
+/// stream `derive_seed(7000 + i, "rally-held-out")`.
+fn rally_held_out(n: u64) -> Vec<Scenario> {
+    let rally = Scenario::preset("rally").expect("preset");
+    (0..n)
+        .map(|i| {
+            let mut draw = SimRng::new(derive_seed(7000 + i, "rally-held-out"));
+            let mut s =
+                Scenario { path: PathSpec::generated(5000 + i, 40, 10.0), noise_seed: 6000 + i, ..rally.clone() };
+            s.controller.target_speed_m_s = draw.uniform_in(4.0, 6.0);
+            s
+        })
+        .collect()
+}
+
+/// A controller on a suite: completed, total, mean fitness, mean of the runs' mean cross-track errors and
+/// the share of control ticks it stood still.
+fn on_suite(genome: &Genome, suite: &[PreparedScenario]) -> Result<(usize, usize, f64, f64, f64)> {
+    let g = generalize(genome, suite)?;
+    let fitness = suite.iter().map(|s| s.evaluate(genome).map(|m| m.fitness)).sum::<Result<f64, _>>()?;
+    Ok((g.completed, g.total, fitness / suite.len().max(1) as f64, g.mean_xte, g.stopped))
+}
+
+/// "Where speed has a price": adapters evolved on the rally preset (a dynamic vehicle at 5 m/s with
+/// delays, under GNSS fix states), per fix state and on a held-out rally suite, with the W_L ablation;
+/// how the outage adapters' float speed depends on the float σ and on the reported Σ's calibration; and
+/// the two vehicle models side by side on the paper's own scenario.
+async fn where_speed_has_a_price(
+    args: &ReproduceArgs,
+    figures: &Path,
+    work: &Path,
+    command: &str,
+    adapters: &[Evolved],
+    doc: &mut String,
+) -> Result<()> {
+    let k = CampaignSpec::default().scenarios_per_genome;
+    let campaign = CampaignSpec {
+        presets: vec!["rally".into()],
+        scenarios_per_genome: k,
+        ..spec(args, "rally", PathRegime::Fixed)
+    };
+    let (store, campaign_id) =
+        crate::evolve::run_embedded(&work.join("rally.db"), Some(&campaign), args.threads, false, None).await?;
+    let rally = evolved(&store, campaign_id).await?;
+    let preset = Scenario::preset("rally")?;
+    writeln!(
+        doc,
+        "\n## Where speed has a price: the rally preset\n\n*Produced by `{command}` (`{SIM_VERSION}`): {} seeds × \
+         population {} × {} generations, K = {k}, validation as above.*\n\nThe kinematic model at 1 m/s makes \
+         float speed nearly free (above). The `rally` preset gives speed its price: CommonRoad's dynamic \
+         single-track model with AutoRally's mass, inertia and tyres, a 50-ms steering dead time and a 50-ms \
+         servo lag, a pose estimate 50 ms old, 5 m/s commanded on a 400-m path of 6.4-m arcs (3.9 m/s² of \
+         lateral acceleration), under the GNSS fix-state chain of the `gnss` preset. Adapters evolved on it, \
+         per fix state over rally noise seeds 1–{} (mean adapted speed command and look-ahead over the control \
+         ticks in that state):\n",
+        args.seeds, args.population, args.generations, args.seeds
+    )?;
+    let scenarios: Vec<PreparedScenario> = (1..=args.seeds)
+        .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..preset.clone() }))
+        .collect::<Result<_, _>>()?;
+    writeln!(doc, "| controller | RTK fix: v, L | RTK float: v, L | single point: v, L | aborted |")?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let mut figure_rows = Vec::new();
+    let mut evolved_states = Vec::new();
+    let controllers = std::iter::once(("baseline".to_owned(), Genome::baseline()))
+        .chain(rally.iter().map(|e| (format!("rally adapter, seed {}", e.seed), e.record.genes)));
+    for (label, genome) in controllers {
+        let p = per_state(&genome, &scenarios)?;
+        let m = p.means;
+        writeln!(
+            doc,
+            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {}/{} |",
+            m[0].0,
+            m[0].1,
+            m[1].0,
+            m[1].1,
+            m[2].0,
+            m[2].1,
+            p.aborted,
+            scenarios.len()
+        )?;
+        if label != "baseline" {
+            evolved_states.push(m);
+        }
+        figure_rows.push((label, m));
+    }
+    std::fs::write(
+        figures.join("rally_fix_states.svg"),
+        plot::fix_states(&figure_rows, "Rally: speed command and look-ahead per GNSS fix state")?,
+    )?;
+    writeln!(doc, "\n![rally, per fix state](figures/rally_fix_states.svg)\n")?;
+    let count = |test: &dyn Fn(&StateMeans) -> bool| evolved_states.iter().filter(|m| test(m)).count();
+    writeln!(
+        doc,
+        "Of {} rally adapters, {} nearly stop in single point (a mean v of at most 5 % of their fix speed: the \
+         0.05 m/s of the 1-m/s tables above, scaled), {} drive at most 0.8 × their fix speed in float, and {} use \
+         a longer look-ahead in float than in fix (the paper's Fig. 8 has all three).\n",
+        evolved_states.len(),
+        count(&|m| m[2].0 <= 0.05 * m[0].0),
+        count(&|m| m[1].0 <= 0.8 * m[0].0),
+        count(&|m| m[1].1 > m[0].1),
+    )?;
+    // Held out, with the W_L ablation.
+    let held: Vec<PreparedScenario> =
+        rally_held_out(args.held_out).iter().map(PreparedScenario::new).collect::<Result<_, _>>()?;
+    writeln!(
+        doc,
+        "On {} held-out rally scenarios (new 400-m paths and noise, a target speed of 4–6 m/s), each controller \
+         and each rally adapter with W_L set to 0 (the look-ahead then no longer follows u): completed (95 % \
+         interval), mean fitness, mean cross-track error, share of control ticks stood still:\n",
+        held.len()
+    )?;
+    writeln!(
+        doc,
+        "| controller | completed | mean fitness | mean cross-track | stood still | with W_L = 0: completed, mean fitness |"
+    )?;
+    writeln!(doc, "|---|---|---|---|---|---|")?;
+    let (done, total, fitness, xte, still) = on_suite(&Genome::baseline(), &held)?;
+    let (lo, hi) = wilson_95(done, total);
+    writeln!(
+        doc,
+        "| baseline | {done}/{total} ({lo:.0}–{hi:.0} %) | {fitness:.1} | {xte:.3} m | {:.1} % | — |",
+        100.0 * still
+    )?;
+    let mut w_l_neutral = 0;
+    for e in &rally {
+        let (done, total, fitness, xte, still) = on_suite(&e.record.genes, &held)?;
+        let (lo, hi) = wilson_95(done, total);
+        let (done_0, _, fitness_0, _, _) = on_suite(&Genome { w_l: 0.0, ..e.record.genes }, &held)?;
+        w_l_neutral += usize::from((fitness_0 - fitness).abs() <= 0.01 * fitness.abs());
+        writeln!(
+            doc,
+            "| rally adapter, seed {} | {done}/{total} ({lo:.0}–{hi:.0} %) | {fitness:.1} | {xte:.3} m | {:.1} % | \
+             {done_0}/{total}, {fitness_0:.1} |",
+            e.seed,
+            100.0 * still
+        )?;
+    }
+    writeln!(
+        doc,
+        "\nZeroing W_L moves the held-out mean fitness by at most 1 % for {w_l_neutral} of {} rally adapters \
+         (on the paper's scenario, above, the same test).\n",
+        rally.len()
+    )?;
+    // The transfer's dependence on the float σ and on the reported Σ's calibration.
+    let sigmas = [0.2, 0.4, 0.6, 0.8, 1.0];
+    let scales = [0.5, 1.0, 2.0];
+    writeln!(
+        doc,
+        "How the outage adapters (the Table II runs, kinematic, 1 m/s) would treat RTK float depends on where \
+         their evolved offsets sit relative to float's covariance: on the `gnss` preset (noise seeds 1–{}) with \
+         float's σ and the reported Σ's scale changed, the median over the {} adapters of their float/fix \
+         speed ratio, and how many drive at most 0.8 × their fix speed in float:\n",
+        args.seeds,
+        adapters.len()
+    )?;
+    let mut header = "| float σ |".to_owned();
+    let mut rule = "|---|".to_owned();
+    for scale in scales {
+        write!(header, " reported Σ × {scale} |")?;
+        rule.push_str("---|");
+    }
+    writeln!(doc, "{header}\n{rule}")?;
+    for sigma in sigmas {
+        let mut line = format!("| {sigma} m |");
+        for scale in scales {
+            let mut gnss = Scenario::preset("gnss")?;
+            if let Schedule::GnssFixStates(p) = &mut gnss.localization.schedule {
+                p.sigma_m[1] = sigma;
+            }
+            gnss.localization.covariance_scale = scale;
+            let suite: Vec<PreparedScenario> = (1..=args.seeds)
+                .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..gnss.clone() }))
+                .collect::<Result<_, _>>()?;
+            let mut ratios = Vec::new();
+            for e in adapters {
+                let m = per_state(&e.record.genes, &suite)?.means;
+                ratios.push(m[1].0 / m[0].0);
+            }
+            ratios.sort_by(f64::total_cmp);
+            let slower = ratios.iter().filter(|r| **r <= 0.8).count();
+            write!(line, " {:.2} ({slower}/{}) |", quantile(&ratios, 0.5), ratios.len())?;
+        }
+        writeln!(doc, "{line}")?;
+    }
+    // The two vehicle models on the paper's scenario.
+    writeln!(
+        doc,
+        "\nThe kinematic and the dynamic vehicle on the paper's own scenario (each Table II run's scenario, \
+         1 m/s, no delays), the run's adapter and the baseline: mean cross-track error with each model and \
+         how the runs ended.\n"
+    )?;
+    writeln!(
+        doc,
+        "| run (seed) | adapter: kinematic | adapter: single-track | baseline: kinematic | baseline: single-track |"
+    )?;
+    writeln!(doc, "|---|---|---|---|---|")?;
+    let mut largest: f64 = 0.0;
+    for e in adapters {
+        let dynamic = Scenario {
+            vehicle: VehicleParams { model: preset.vehicle.model.clone(), ..e.run_scenario.vehicle.clone() },
+            ..e.run_scenario.clone()
+        };
+        let mut cells = Vec::new();
+        for genome in [e.record.genes, Genome::baseline()] {
+            let kinematic = PreparedScenario::new(&e.run_scenario)?.evaluate(&genome)?;
+            let single_track = PreparedScenario::new(&dynamic)?.evaluate(&genome)?;
+            if kinematic.stop != StopReason::Aborted && single_track.stop != StopReason::Aborted {
+                largest = largest.max((kinematic.mean_cross_track_m - single_track.mean_cross_track_m).abs());
+            }
+            for m in [kinematic, single_track] {
+                cells.push(format!("{:.3} m ({})", m.mean_cross_track_m, m.stop.name()));
+            }
+        }
+        writeln!(doc, "| {} | {} |", e.seed, cells.join(" | "))?;
+    }
+    writeln!(
+        doc,
+        "\nWhere both completed, the two models' mean cross-track errors differ by at most {largest:.3} m: at 1 m/s \
+         and 0.36 m/s² of lateral acceleration the tyres barely slip (AutoRally's cornering stiffness is \
+         proportional to axle load, so the car is neutral-steering and its steady yaw rate is v·δ/L, the \
+         kinematic one's v·tan δ/L), and the slip dynamics settle in a few hundredths of a second. What \
+         separates the models is speed and delay, not the model at walking pace.\n"
+    )?;
+    Ok(())
 }
 
 /// One search "How to search" compares.

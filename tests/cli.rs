@@ -653,6 +653,8 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         "| cmaes | 6 × 2 |",
         "| nsga2 | 6 × 2 |",
         "| ga, racing the best 5 | 6 × 1 |",
+        "## Where speed has a price: the rally preset",
+        "| rally adapter, seed 2 |",
         "### What one fitness hides",
         "--seeds 2 --population 6",
     ] {
@@ -662,7 +664,8 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
     let strip =
         |text: &str| text.replace(s(&dir.path().join("killed")), "OUT").replace(s(&dir.path().join("whole")), "OUT");
     assert_eq!(strip(&again), strip(&doc), "continuing gives the uninterrupted document");
-    for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg", "search_fronts.svg"] {
+    for figure in ["fitness_history.svg", "trajectory.svg", "commands.svg", "search_fronts.svg", "rally_fix_states.svg"]
+    {
         let svg =
             std::fs::read_to_string(dir.path().join("whole").join("figures").join(figure)).expect("figure written");
         assert!(svg.starts_with("<svg"), "{figure}");

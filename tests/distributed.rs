@@ -162,3 +162,27 @@ fn runs_can_be_paused_resumed_and_cancelled() {
         runs(&coordinator.db)[0].status.name() == "finished"
     });
 }
+
+/// The rally preset's dynamic vehicle, with its delays, evolves through a coordinator and a worker, and
+/// its distributed results are the embedded ones.
+#[test]
+fn a_rally_campaign_evolves_distributed_as_embedded() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let campaign =
+        "seeds = [1]\npresets = [\"rally\"]\nscenarios_per_genome = 2\n[ga]\npopulation = 6\ngenerations = 3\n";
+    let coordinator = start_coordinator(&dir.path().join("c.db"), "127.0.0.1:0", &[]);
+    let _worker = start_worker(&coordinator.url, 2, &[]);
+    submit(&coordinator.url, dir.path(), campaign);
+    finish(&coordinator, Duration::from_secs(120));
+    let file = dir.path().join("rally.toml");
+    std::fs::write(&file, campaign).expect("write");
+    let embedded = dir.path().join("embedded.db");
+    let out =
+        run_cli(&["evolve", "--db", embedded.to_str().expect("utf-8"), "--config", file.to_str().expect("utf-8")]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (distributed, embedded) = (snapshot(&coordinator.db), snapshot(&embedded));
+    assert_eq!(distributed.genomes, embedded.genomes, "the same genomes, lineage and fitness");
+    assert_eq!(distributed.history, embedded.history);
+    let best = distributed.best[0][0].mean_metrics.expect("evaluated");
+    assert!(best.distance_m > 100.0, "the dynamic car drove: {best:?}");
+}
