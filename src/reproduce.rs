@@ -163,6 +163,26 @@ struct PerState {
 /// Mean (v, L) in RTK fix, RTK float and single point.
 type StateMeans = [(f64, f64); 3];
 
+/// A per-fix-state table's row: `label`, then the controller's mean v and L in each fix state and how many
+/// of `scenarios` it aborted.
+fn per_state_row(doc: &mut String, label: &str, genome: &Genome, scenarios: &[PreparedScenario]) -> Result<PerState> {
+    let p = per_state(genome, scenarios)?;
+    let m = p.means;
+    writeln!(
+        doc,
+        "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {}/{} |",
+        m[0].0,
+        m[0].1,
+        m[1].0,
+        m[1].1,
+        m[2].0,
+        m[2].1,
+        p.aborted,
+        scenarios.len()
+    )?;
+    Ok(p)
+}
+
 fn per_state(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<PerState> {
     let mut sums = [(0.0, 0.0, 0.0, 0usize); 3];
     let mut max_xte = [0.0f64; 3];
@@ -780,23 +800,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         .map(|seed| PreparedScenario::new(&Scenario { noise_seed: seed, ..Scenario::preset("gnss").expect("preset") }))
         .collect::<Result<_, _>>()?;
     let mut figure_rows = Vec::new();
-    let row = |label: String, genome: &Genome, doc: &mut String| -> Result<PerState> {
-        let p = per_state(genome, &gnss)?;
-        let m = p.means;
-        writeln!(
-            doc,
-            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {}/{} |",
-            m[0].0,
-            m[0].1,
-            m[1].0,
-            m[1].1,
-            m[2].0,
-            m[2].1,
-            p.aborted,
-            gnss.len()
-        )?;
-        Ok(p)
-    };
+    let row = |label: String, genome: &Genome, doc: &mut String| per_state_row(doc, &label, genome, &gnss);
     let baseline_states = row("baseline".into(), &Genome::baseline(), &mut doc)?;
     figure_rows.push(("baseline".to_owned(), baseline_states.means));
     let mut transferred = Vec::new();
@@ -994,20 +998,7 @@ async fn where_speed_has_a_price(
     let controllers = std::iter::once(("baseline".to_owned(), Genome::baseline()))
         .chain(rally.iter().map(|e| (format!("rally adapter, seed {}", e.seed), e.record.genes)));
     for (label, genome) in controllers {
-        let p = per_state(&genome, &scenarios)?;
-        let m = p.means;
-        writeln!(
-            doc,
-            "| {label} | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {:.2} m/s, {:.2} m | {}/{} |",
-            m[0].0,
-            m[0].1,
-            m[1].0,
-            m[1].1,
-            m[2].0,
-            m[2].1,
-            p.aborted,
-            scenarios.len()
-        )?;
+        let m = per_state_row(doc, &label, &genome, &scenarios)?.means;
         if label != "baseline" {
             evolved_states.push(m);
         }
