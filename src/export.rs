@@ -172,6 +172,8 @@ pub async fn export(command: ExportCommand) -> Result<()> {
             if ranked {
                 header.extend(["front", "crowding"]);
             }
+            // Last, so that the columns before it stay where they were: K, or K + racing's when raced.
+            header.push("evaluations");
             let text = table(r.common.format, &header, &genomes, |g| {
                 let mut row = vec![
                     g.genome_id.to_string(),
@@ -187,6 +189,7 @@ pub async fn export(command: ExportCommand) -> Result<()> {
                     row.push(opt(g.rank.map(|r| r.front)));
                     row.push(opt(g.rank.and_then(|r| r.crowding).map(|c| format!("{c:?}"))));
                 }
+                row.push(g.evaluations.to_string());
                 row
             })?;
             emit(r.common.out.as_deref(), &text)

@@ -457,6 +457,13 @@ fn evolve_races_the_best_of_each_generation_on_more_noise_seeds() {
     assert_eq!(fittest.expect("generation 2")["evaluations"], 6, "the last generation's fittest was raced");
     let text = stdout(&run_cli(&["best", "1", "--db", s(&db), "--limit", "50"]));
     assert!(text.contains("on 6 scenarios") && text.contains("on 2 scenarios"), "{text}");
+    // Exports say which genomes were raced, in JSON and as the CSV's last column.
+    let json = run_cli(&["export", "genomes", "1", "--db", s(&db), "--format", "json"]);
+    let json: serde_json::Value = serde_json::from_slice(&json.stdout).expect("json");
+    assert!(json.as_array().expect("genomes").iter().any(|g| g["evaluations"] == 6));
+    let csv = stdout(&run_cli(&["export", "genomes", "1", "--db", s(&db), "--format", "csv"]));
+    assert!(csv.lines().next().is_some_and(|h| h.ends_with(",evaluations")), "{csv}");
+    assert!(csv.lines().any(|l| l.ends_with(",6")) && csv.lines().any(|l| l.ends_with(",2")));
 }
 
 #[test]
