@@ -1265,20 +1265,21 @@ impl Searched {
 
 /// "How to search": the same problem (the default scenario, K = 2 and validation, as `evolve` runs it) at
 /// the same budget in genome evaluations for each strategy, over `--search-seeds` runs each.
-async fn how_to_search(
+/// Runs each of `searches` on `preset` over `--search-seeds` runs at the budget of the paper's GA, and
+/// scores each run's reported adapter on fresh noise; also returns each search's store and campaign.
+async fn run_searches(
     args: &ReproduceArgs,
-    figures: &Path,
     work: &Path,
-    command: &str,
-    doc: &mut String,
-) -> Result<()> {
+    preset: &str,
+    searches: &[Search],
+) -> Result<(Vec<Searched>, Vec<(&'static str, Store, i64)>)> {
     let budget = args.population * args.generations;
     let seeds: Vec<u64> = (1..=args.search_seeds).collect();
     let mut searched = Vec::new();
-    // Per strategy: its store and campaign, for the trade-offs below.
+    // Per strategy: its store and campaign, for the trade-offs.
     let mut stores = Vec::new();
     let default_k = CampaignSpec::default().scenarios_per_genome;
-    for (i, search) in SEARCHES.iter().enumerate() {
+    for (i, search) in searches.iter().enumerate() {
         let population = match search.population {
             0 => args.population,
             preferred => preferred.min(args.population.max(search.least)),
@@ -1295,9 +1296,10 @@ async fn how_to_search(
             noise_regime: if search.new_noise { NoiseRegime::PerGeneration } else { NoiseRegime::Fixed },
             scenarios_per_genome: k,
             racing,
+            presets: vec![preset.into()],
             ..CampaignSpec::default()
         };
-        let db = work.join(format!("search-{i}-{}.db", search.strategy));
+        let db = work.join(format!("search-{preset}-{i}-{}.db", search.strategy));
         let (store, campaign) = crate::evolve::run_embedded(&db, Some(&spec), args.threads, false, None).await?;
         let (stored, reused) = store.campaign_evaluation_counts(campaign).await?;
         let mut result = Searched {
@@ -1339,36 +1341,13 @@ async fn how_to_search(
         searched.push(result);
         stores.push((search.label, store, campaign));
     }
+    Ok((searched, stores))
+}
+
+/// The comparison table of `searched` (which holds random search) at `budget`, with each search's
+/// verdict against random search and how many runs reached the GA's median final training fitness.
+fn search_table(doc: &mut String, searched: &[Searched], budget: u32) -> Result<()> {
     let checkpoints = [budget / 5, 2 * budget / 5, budget];
-    writeln!(
-        doc,
-        "\n## How to search\n\n*Produced by `{command}` (`{SIM_VERSION}`): {} runs per strategy (seeds 1–{}), each \
-         at a budget of {budget} genome evaluations (population × generations, copies included), on the \
-         default scenario with K = 2 noise seeds per genome and the reported adapter chosen on validation, as \
-         `evolve` runs a campaign.*\n\nThe paper's GA against uniform random search, CMA-ES (λ = population − 1) \
-         and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
-         as an elite, and NSGA-II on distance ↑ and mean cross-track error ↓ (N = population − 1, its fitness \
-         columns the Equation 5 fitness it does not optimise; its reported adapter is the member of the last \
-         generation's front, of up to five spread along it by crowding distance, with the best validation \
-         fitness); two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
-         draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
-         its training fitness is that of its own generation's seeds (their best-so-far columns are therefore \
-         maxima over many more noise draws and do not compare with the other rows; fresh noise does); the \
-         last two score every genome on K = 8 noise seeds instead of 2 and so run a quarter of the genome \
-         evaluations, for about the same number of simulated scenario-evaluations (their training means are \
-         over other, more seeds: only fresh noise compares; they are left out of the figure); the two \
-         racing rows (`[racing] top = 5, scenarios = {RACE_SCENARIOS}`) evaluate the five best distinct \
-         genomes of every generation and its elite on {RACE_SCENARIOS} more noise seeds once its K = 2 \
-         results are in, in waves until the five best are all raced, and run as many generations as a \
-         budget spent on one wave per generation allows (the column of simulated scenario-evaluations \
-         says what the waves really cost; their raced genomes' training means are over 10 seeds: only \
-         fresh noise compares, and they are left out of the figure). Best \
-         training fitness so far: median (first–third quartile) over the runs. \"Fresh \
-         noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
-         validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
-        seeds.len(),
-        seeds.len()
-    )?;
     writeln!(
         doc,
         "| strategy | population × generations | scenario-evaluations simulated per run | after {} | after {} | after {} | reported adapter, training | fresh noise |",
@@ -1378,7 +1357,7 @@ async fn how_to_search(
     let cell = |values: &[f64]| {
         format!("{:.1} ({:.1}–{:.1})", quantile(values, 0.5), quantile(values, 0.25), quantile(values, 0.75))
     };
-    for s in &searched {
+    for s in searched {
         let mut training = s.training.clone();
         training.sort_by(f64::total_cmp);
         let (fresh, se) = mean_and_se(&s.fresh);
@@ -1451,6 +1430,48 @@ async fn how_to_search(
             reached.join(", ")
         )?;
     }
+    Ok(())
+}
+
+async fn how_to_search(
+    args: &ReproduceArgs,
+    figures: &Path,
+    work: &Path,
+    command: &str,
+    doc: &mut String,
+) -> Result<()> {
+    let budget = args.population * args.generations;
+    let seeds = args.search_seeds;
+    let (searched, stores) = run_searches(args, work, "paper", &SEARCHES).await?;
+    writeln!(
+        doc,
+        "\n## How to search\n\n*Produced by `{command}` (`{SIM_VERSION}`): {} runs per strategy (seeds 1–{}), each \
+         at a budget of {budget} genome evaluations (population × generations, copies included), on the \
+         default scenario with K = 2 noise seeds per genome and the reported adapter chosen on validation, as \
+         `evolve` runs a campaign.*\n\nThe paper's GA against uniform random search, CMA-ES (λ = population − 1) \
+         and differential evolution (DE/rand/1/bin and JADE, NP = population − 1), each keeping its best genome \
+         as an elite, and NSGA-II on distance ↑ and mean cross-track error ↓ (N = population − 1, its fitness \
+         columns the Equation 5 fitness it does not optimise; its reported adapter is the member of the last \
+         generation's front, of up to five spread along it by crowding distance, with the best validation \
+         fitness); two rows resample noise (`noise_regime = \"per_generation\"`): every generation \
+         draws K new noise seeds, so a surviving genome is scored again on noise it was not chosen on, and \
+         its training fitness is that of its own generation's seeds (their best-so-far columns are therefore \
+         maxima over many more noise draws and do not compare with the other rows; fresh noise does); the \
+         last two score every genome on K = 8 noise seeds instead of 2 and so run a quarter of the genome \
+         evaluations, for about the same number of simulated scenario-evaluations (their training means are \
+         over other, more seeds: only fresh noise compares; they are left out of the figure); the two \
+         racing rows (`[racing] top = 5, scenarios = {RACE_SCENARIOS}`) evaluate the five best distinct \
+         genomes of every generation and its elite on {RACE_SCENARIOS} more noise seeds once its K = 2 \
+         results are in, in waves until the five best are all raced, and run as many generations as a \
+         budget spent on one wave per generation allows (the column of simulated scenario-evaluations \
+         says what the waves really cost; their raced genomes' training means are over 10 seeds: only \
+         fresh noise compares, and they are left out of the figure). Best \
+         training fitness so far: median (first–third quartile) over the runs. \"Fresh \
+         noise\": each run's reported adapter scored on {FRESH_NOISE_SEEDS} noise seeds no run trained or \
+         validated on (its run's scenario; the stream `fresh-noise`), mean over the runs ± 2 standard errors.\n",
+        seeds, seeds
+    )?;
+    search_table(doc, &searched, budget)?;
     // In genome evaluations: the rows with more seeds per genome pay more for each, so they are left out.
     let curves: Vec<plot::SearchCurve> = searched
         .iter()
@@ -1471,7 +1492,33 @@ async fn how_to_search(
         plot::search_curves(&curves, "Best training fitness so far: median and interquartile band")?,
     )?;
     writeln!(doc, "![best so far per strategy](figures/search_strategies.svg)\n")?;
-    tradeoffs(&stores, figures, doc).await
+    tradeoffs(&stores, figures, doc).await?;
+    how_to_search_on_rally(args, work, command, doc).await
+}
+
+/// The searches "How to search" repeats on the rally preset: the paper's GA, the random baseline, and the
+/// two that were best on fresh noise or in training on the paper's scenario.
+const RALLY_SEARCHES: [Search; 4] = [
+    Search::new("ga", "ga", 0, 2),
+    Search::new("random", "random", 0, 2),
+    Search::new("cmaes", "cmaes", 11, 3),
+    Search::new("de", "de", 26, 5),
+];
+
+/// "How to search" again where speed has a price: on the rally preset.
+async fn how_to_search_on_rally(args: &ReproduceArgs, work: &Path, command: &str, doc: &mut String) -> Result<()> {
+    let budget = args.population * args.generations;
+    let (searched, _) = run_searches(args, work, "rally", &RALLY_SEARCHES).await?;
+    writeln!(
+        doc,
+        "### On the rally preset\n\n*Produced by `{command}` (`{SIM_VERSION}`): {} runs per strategy, the same \
+         budgets and settings as above, on the `rally` preset (the dynamic vehicle of \"Where speed has a \
+         price\"); fresh noise: {FRESH_NOISE_SEEDS} unseen noise seeds of each run's rally scenario.*\n\nThe \
+         same question where the adapter's speed has consequences: does the way of searching change the \
+         adapter a user gets?\n",
+        args.search_seeds
+    )?;
+    search_table(doc, &searched, budget)
 }
 
 /// "What one fitness hides": each NSGA-II run's front of distance against mean cross-track error,

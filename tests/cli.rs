@@ -661,6 +661,7 @@ fn reproduce_writes_the_document_and_its_figures_and_continues_after_sigkill() {
         "| nsga2 | 6 × 2 |",
         "| ga, racing the best 5 | 6 × 1 |",
         "## Where speed has a price: the rally preset",
+        "### On the rally preset",
         "| rally adapter, seed 2 |",
         "### What one fitness hides",
         "--seeds 2 --population 6",
