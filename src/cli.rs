@@ -187,8 +187,8 @@ pub(crate) struct CampaignArgs {
     #[arg(long)]
     pub(crate) race_scenarios: Option<u32>,
     /// NSGA-II's objectives, comma separated, each a stored metric and its direction (fitness,
-    /// distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s; :max or :min) [default:
-    /// distance_m:max,mean_cross_track_m:min].
+    /// distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s, still_s; :max or :min)
+    /// [default: distance_m:max,mean_cross_track_m:min].
     #[arg(long, value_delimiter = ',')]
     pub(crate) objectives: Option<Vec<String>>,
 }

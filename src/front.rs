@@ -32,8 +32,8 @@ pub(crate) struct FrontArgs {
     #[arg(long)]
     pub(crate) validated: bool,
     /// Objectives, comma separated, each a stored metric and its direction (fitness, distance_m,
-    /// mean_cross_track_m, max_cross_track_m, sim_time_s; :max or :min) [default: an NSGA-II run's own,
-    /// else distance_m:max,mean_cross_track_m:min].
+    /// mean_cross_track_m, max_cross_track_m, sim_time_s, still_s; :max or :min) [default: an NSGA-II
+    /// run's own, else distance_m:max,mean_cross_track_m:min].
     #[arg(long, value_delimiter = ',')]
     pub(crate) objectives: Option<Vec<String>>,
     #[command(flatten)]

@@ -155,9 +155,15 @@ pub fn search_curves(curves: &[SearchCurve], title: &str) -> Result<String> {
     Ok(svg)
 }
 
-/// Fronts of distance against mean cross-track error (one per run, each sorted by distance), with two
-/// sets of adapters placed on them: the GA's (black crosses) and the front's own reported ones (blue).
-pub fn fronts(fronts: &[Vec<(f64, f64)>], ga: &[(f64, f64)], own: &[(f64, f64)], title: &str) -> Result<String> {
+/// Fronts of distance against a second objective to minimise, described by `y_description` (one per run,
+/// each sorted by distance), with two sets of adapters placed on them: the GA's (black crosses) and the front's own reported ones (blue).
+pub fn fronts(
+    fronts: &[Vec<(f64, f64)>],
+    ga: &[(f64, f64)],
+    own: &[(f64, f64)],
+    y_description: &str,
+    title: &str,
+) -> Result<String> {
     let mut svg = String::new();
     {
         let root = SVGBackend::with_string(&mut svg, SIZE).into_drawing_area();
@@ -173,7 +179,7 @@ pub fn fronts(fronts: &[Vec<(f64, f64)>], ga: &[(f64, f64)], own: &[(f64, f64)],
         chart
             .configure_mesh()
             .x_desc("distance travelled, m (more is better)")
-            .y_desc("mean cross-track error, m (less is better)")
+            .y_desc(y_description)
             .draw()
             .map_err(plot_error)?;
         let red = COLORS[1];

@@ -9,9 +9,10 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result};
 use clap::Args;
 use evoadapt_coordinator::campaign::NoiseRegime;
+use evoadapt_coordinator::campaign::Objectives;
 use evoadapt_coordinator::model::GenomeRecord;
 use evoadapt_coordinator::strategy::pareto;
-use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store};
+use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store, StrategyConfig};
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
     Condition, GENE_BOUNDS, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION,
@@ -1164,6 +1165,8 @@ struct Search {
     /// Genomes raced on [`RACE_SCENARIOS`] more noise seeds at the top of every generation (0: none); the
     /// row runs fewer generations for them, as if each generation raced one wave.
     race_top: u32,
+    /// NSGA-II's objectives (empty: its default, distance against mean cross-track error).
+    objectives: &'static [&'static str],
 }
 
 /// Extra noise seeds of a raced genome in "How to search".
@@ -1172,7 +1175,16 @@ const RACE_SCENARIOS: u32 = 8;
 impl Search {
     /// A row at the campaign's K, on fixed noise, racing nothing.
     const fn new(label: &'static str, strategy: &'static str, population: u32, least: u32) -> Search {
-        Search { label, strategy, population, least, new_noise: false, scenarios_per_genome: 0, race_top: 0 }
+        Search {
+            label,
+            strategy,
+            population,
+            least,
+            new_noise: false,
+            scenarios_per_genome: 0,
+            race_top: 0,
+            objectives: &[],
+        }
     }
 
     /// The row with new noise seeds every generation.
@@ -1189,11 +1201,20 @@ impl Search {
     const fn racing(self, top: u32) -> Search {
         Search { race_top: top, ..self }
     }
+
+    /// The NSGA-II row trading off `objectives`.
+    const fn trading(self, objectives: &'static [&'static str]) -> Search {
+        Search { objectives, ..self }
+    }
 }
 
-const SEARCHES: [Search; 12] = [
+/// The label of the NSGA-II row that trades distance against the time stood still.
+const NSGA2_STILL: &str = "nsga2, distance against time stood still";
+
+const SEARCHES: [Search; 13] = [
     Search::new("ga", "ga", 0, 2),
     Search::new("nsga2", "nsga2", 0, 3),
+    Search::new(NSGA2_STILL, "nsga2", 0, 3).trading(&["distance_m:max", "still_s:min"]),
     Search::new("random", "random", 0, 2),
     Search::new("cmaes", "cmaes", 11, 3),
     Search::new("de", "de", 26, 5),
@@ -1292,7 +1313,12 @@ async fn run_searches(
             name: format!("search: {}", search.label),
             seeds: seeds.clone(),
             ga: GaConfig { population, generations, ..GaConfig::default() },
-            strategy: evoadapt_coordinator::StrategyConfig::named(search.strategy)?,
+            strategy: match evoadapt_coordinator::StrategyConfig::named(search.strategy)? {
+                StrategyConfig::Nsga2 { eta_c, eta_m, .. } if !search.objectives.is_empty() => {
+                    StrategyConfig::Nsga2 { objectives: Objectives::parse(search.objectives)?, eta_c, eta_m }
+                }
+                strategy => strategy,
+            },
             noise_regime: if search.new_noise { NoiseRegime::PerGeneration } else { NoiseRegime::Fixed },
             scenarios_per_genome: k,
             racing,
@@ -1473,9 +1499,11 @@ async fn how_to_search(
     )?;
     search_table(doc, &searched, budget)?;
     // In genome evaluations: the rows with more seeds per genome pay more for each, so they are left out.
+    // The second NSGA-II row is left out too: it does not aim at fitness any more than the first does, and
+    // the figure has eight colours.
     let curves: Vec<plot::SearchCurve> = searched
         .iter()
-        .filter(|s| !s.more_seeds)
+        .filter(|s| !s.more_seeds && s.name != NSGA2_STILL)
         .map(|s| {
             let mut points = Vec::new();
             let longest = s.curves.iter().map(Vec::len).max().unwrap_or(0);
@@ -1521,13 +1549,72 @@ async fn how_to_search_on_rally(args: &ReproduceArgs, work: &Path, command: &str
     search_table(doc, &searched, budget)
 }
 
-/// "What one fitness hides": each NSGA-II run's front of distance against mean cross-track error,
-/// with the GA's reported adapter of the same seed — trained on the same scenarios — placed on it.
+/// A second objective "What one fitness hides" sets against distance travelled, minimised: the NSGA-II
+/// row that traded it off, how it is read from a genome's mean metrics, and how it is written.
+struct Against {
+    /// The label of the NSGA-II row of [`SEARCHES`] whose runs traded distance against it.
+    search: &'static str,
+    /// Its value in a genome's mean metrics.
+    value: fn(&Metrics) -> f64,
+    /// What it is, in a sentence's words.
+    words: &'static str,
+    /// The figure's file and its axis.
+    figure: &'static str,
+    axis: &'static str,
+    /// A value with its unit.
+    show: fn(f64) -> String,
+}
+
+const AGAINST_CROSS_TRACK: Against = Against {
+    search: "nsga2",
+    value: |m| m.mean_cross_track_m,
+    words: "mean cross-track error",
+    figure: "search_fronts.svg",
+    axis: "mean cross-track error, m (less is better)",
+    show: |v| format!("{v:.3} m"),
+};
+
+const AGAINST_STILL: Against = Against {
+    search: NSGA2_STILL,
+    value: |m| m.still_s,
+    words: "time stood still",
+    figure: "search_fronts_still.svg",
+    axis: "time stood still, s (less is better)",
+    show: |v| format!("{v:.1} s"),
+};
+
+/// "What one fitness hides": each NSGA-II run's front of distance against mean cross-track error, and
+/// of the runs that traded distance against the time stood still, with the GA's reported adapter of the
+/// same seed — trained on the same scenarios — placed on each.
 async fn tradeoffs(stores: &[(&str, Store, i64)], figures: &Path, doc: &mut String) -> Result<()> {
+    writeln!(
+        doc,
+        "### What one fitness hides
+
+Equation 5 weighs distance against cross-track error at fixed rates, and does not see how long an \
+         adapter stands still as long as it arrives. NSGA-II searches such trade-offs itself: each run's first \
+         front over all it evaluated (training scenarios' means), with the GA's reported adapter of the same \
+         seed — trained on the same two scenarios — placed on it. \"Beaten by\": front members with at least \
+         its distance and at most its value of the other objective.\n"
+    )?;
+    for against in [AGAINST_CROSS_TRACK, AGAINST_STILL] {
+        front_against(stores, &against, figures, doc).await?;
+    }
+    Ok(())
+}
+
+/// One table and figure of [`tradeoffs`]: the fronts of distance against `against`.
+async fn front_against(
+    stores: &[(&str, Store, i64)],
+    against: &Against,
+    figures: &Path,
+    doc: &mut String,
+) -> Result<()> {
     let find = |label: &str| stores.iter().find(|s| s.0 == label).context("compared above");
-    let ((_, nsga2, nsga2_campaign), (_, ga, ga_campaign)) = (find("nsga2")?, find("ga")?);
+    let ((_, nsga2, nsga2_campaign), (_, ga, ga_campaign)) = (find(against.search)?, find("ga")?);
     let ga_runs = ga.list_runs(Some(*ga_campaign)).await?;
-    let point = |g: &GenomeRecord| g.mean_metrics.map(|m| (m.distance_m, m.mean_cross_track_m));
+    let point = |g: &GenomeRecord| g.mean_metrics.map(|m| (m.distance_m, (against.value)(&m)));
+    let show = |p: (f64, f64)| format!("{:.1} m, {}", p.0, (against.show)(p.1));
     let mut fronts = Vec::new();
     let (mut ga_points, mut nsga2_points) = (Vec::new(), Vec::new());
     let mut rows = Vec::new();
@@ -1549,31 +1636,19 @@ async fn tradeoffs(stores: &[(&str, Store, i64)], figures: &Path, doc: &mut Stri
         beyond += usize::from(front.iter().all(|p| p.1 > ga_adapter.1));
         let (far, close) = (front.last().copied().unwrap_or_default(), front.first().copied().unwrap_or_default());
         rows.push(format!(
-            "| {} | {} | {:.1} m at {:.3} m … {:.1} m at {:.3} m | {:.1} m at {:.3} m | {dominated_by} |",
+            "| {} | {} | {} … {} | {} | {dominated_by} |",
             run.seed,
             front.len(),
-            close.0,
-            close.1,
-            far.0,
-            far.1,
-            ga_adapter.0,
-            ga_adapter.1
+            show(close),
+            show(far),
+            show(ga_adapter)
         ));
         fronts.push(front);
         ga_points.push(ga_adapter);
         nsga2_points.push(nsga2_adapter);
     }
-    writeln!(
-        doc,
-        "### What one fitness hides
-
-Equation 5 weighs distance against cross-track error at fixed rates. \
-         NSGA-II searches the trade-off itself: each run's first front over all it evaluated (distance travelled \
-         against mean cross-track error, training scenarios' means), with the GA's reported adapter of the \
-         same seed — trained on the same two scenarios — placed on it. \"Beaten by\": front members with at \
-         least its distance and at most its cross-track error.\n"
-    )?;
-    writeln!(doc, "| seed | front members | closest … farthest | GA's reported adapter | beaten by |")?;
+    writeln!(doc, "Distance travelled against {}:\n", against.words)?;
+    writeln!(doc, "| seed | front members | least … most distance | GA's reported adapter | beaten by |")?;
     writeln!(doc, "|---|---|---|---|---|")?;
     for row in &rows {
         writeln!(doc, "{row}")?;
@@ -1583,16 +1658,21 @@ Equation 5 weighs distance against cross-track error at fixed rates. \
         "\nThe GA's adapter is beaten by its seed's NSGA-II front in {beaten} of {} runs{}.\n",
         rows.len(),
         if beyond > 0 {
-            format!(", and follows the path more closely than every member of that front in {beyond}")
+            format!(", and has less {} than every member of that front in {beyond}", against.words)
         } else {
             String::new()
         }
     )?;
+    let title = format!("NSGA-II fronts (red) of distance against {} and the reported adapters", against.words);
     std::fs::write(
-        figures.join("search_fronts.svg"),
-        plot::fronts(&fronts, &ga_points, &nsga2_points, "NSGA-II fronts (red) and the reported adapters")?,
+        figures.join(against.figure),
+        plot::fronts(&fronts, &ga_points, &nsga2_points, against.axis, &title)?,
     )?;
-    writeln!(doc, "![NSGA-II fronts with the GA's adapters](figures/search_fronts.svg)\n")?;
+    writeln!(
+        doc,
+        "![NSGA-II fronts of distance against {} with the GA's adapters](figures/{})\n",
+        against.words, against.figure
+    )?;
     Ok(())
 }
 

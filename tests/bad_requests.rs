@@ -75,19 +75,7 @@ async fn lease_one(
     let genome =
         evoadapt_sim::Genome::from_array([g.w_v, g.w_omega, g.o_v, g.o_omega, g.l_b, g.l_min, g.l_max, g.w_l, g.o_l]);
     let m = evoadapt_sim::evaluate(&genome, &scenario).expect("valid");
-    let metrics = pb::Metrics {
-        fitness: m.fitness,
-        distance_m: m.distance_m,
-        mean_cross_track_m: m.mean_cross_track_m,
-        max_cross_track_m: m.max_cross_track_m,
-        sim_time_s: m.sim_time_s,
-        stop: match m.stop {
-            evoadapt_sim::StopReason::Horizon => pb::StopReason::Horizon,
-            evoadapt_sim::StopReason::PathEnd => pb::StopReason::PathEnd,
-            evoadapt_sim::StopReason::Aborted => pb::StopReason::Aborted,
-        } as i32,
-    };
-    (lease, metrics)
+    (lease, evoadapt_proto::convert::metrics_to(&m))
 }
 
 fn submit_one(me: &pb::RegisterResponse, lease: &pb::LeaseResponse, metrics: pb::Metrics) -> pb::SubmitRequest {

@@ -37,7 +37,7 @@ fn strategies(c: &mut Criterion) {
                         id: GenomeId::new(RunId(1), generation, i as u32),
                         genome: o.genome,
                         fitness,
-                        means: [fitness, genes[0], genes[0] * genes[1], 0.0, 0.0],
+                        means: [fitness, genes[0], genes[0] * genes[1], 0.0, 0.0, 0.0],
                         aborted: 0.0,
                     }
                 })

@@ -239,7 +239,7 @@ mod tests {
                 id: GenomeId(i as i64 + 1),
                 genome: o.genome,
                 fitness: o.genome.w_v * 10.0 + i as f64 * 0.01,
-                means: [0.0; 5],
+                means: [0.0; evoadapt_sim::METRICS],
                 aborted: 0.0,
             })
             .collect()

@@ -61,6 +61,7 @@ pub mod convert {
             mean_cross_track_m: m.mean_cross_track_m,
             max_cross_track_m: m.max_cross_track_m,
             sim_time_s: m.sim_time_s,
+            still_s: m.still_s,
             stop,
         })
     }
@@ -78,6 +79,7 @@ pub mod convert {
             mean_cross_track_m: m.mean_cross_track_m,
             max_cross_track_m: m.max_cross_track_m,
             sim_time_s: m.sim_time_s,
+            still_s: m.still_s,
             stop: stop as i32,
         }
     }
@@ -94,6 +96,7 @@ pub mod convert {
                 mean_cross_track_m: 0.1,
                 max_cross_track_m: 0.3,
                 sim_time_s: 240.0,
+                still_s: 12.5,
                 stop: StopReason::PathEnd,
             };
             assert_eq!(metrics_from(Some(&metrics_to(&m)), "m"), Ok(m));

@@ -73,28 +73,38 @@ pub struct Metrics {
     pub max_cross_track_m: f64,
     /// Simulated time until the stop, seconds.
     pub sim_time_s: f64,
+    /// Simulated time the vehicle spent standing still — slower than [`STOPPED_BELOW_M_S`] after a
+    /// physics step — seconds. What Equation 5 cannot see: an adapter that stops in bad localization keeps its
+    /// cross-track error low at no cost to fitness as long as it still reaches the end in time.
+    /// (`NaN` in evaluations made before `evoadapt-sim/4`, which did not measure it.)
+    pub still_s: f64,
     /// Why the run stopped.
     pub stop: StopReason,
 }
 
 /// Names of the numeric metrics in the order of [`Metrics::numbers`]; stored columns and exported fields
 /// carry these names. The one place that lists them, with the two functions below.
-pub const METRIC_NAMES: [&str; 5] = ["fitness", "distance_m", "mean_cross_track_m", "max_cross_track_m", "sim_time_s"];
+pub const METRIC_NAMES: [&str; METRICS] =
+    ["fitness", "distance_m", "mean_cross_track_m", "max_cross_track_m", "sim_time_s", "still_s"];
+
+/// How many numeric metrics there are.
+pub const METRICS: usize = 6;
 
 impl Metrics {
     /// The numeric metrics in [`METRIC_NAMES`] order.
-    pub fn numbers(&self) -> [f64; 5] {
-        [self.fitness, self.distance_m, self.mean_cross_track_m, self.max_cross_track_m, self.sim_time_s]
+    pub fn numbers(&self) -> [f64; METRICS] {
+        [self.fitness, self.distance_m, self.mean_cross_track_m, self.max_cross_track_m, self.sim_time_s, self.still_s]
     }
 
     /// Metrics from numbers in [`METRIC_NAMES`] order.
-    pub fn from_numbers(n: [f64; 5], stop: StopReason) -> Metrics {
+    pub fn from_numbers(n: [f64; METRICS], stop: StopReason) -> Metrics {
         Metrics {
             fitness: n[0],
             distance_m: n[1],
             mean_cross_track_m: n[2],
             max_cross_track_m: n[3],
             sim_time_s: n[4],
+            still_s: n[5],
             stop,
         }
     }
@@ -108,7 +118,7 @@ impl Metrics {
     /// The mean of each numeric metric over `all`, with the stop reason of the first; `None` when empty.
     pub fn mean(all: &[Metrics]) -> Option<Metrics> {
         let first = all.first()?;
-        let mut sums = [0.0; 5];
+        let mut sums = [0.0; METRICS];
         for m in all {
             for (sum, value) in sums.iter_mut().zip(m.numbers()) {
                 *sum += value;
@@ -156,8 +166,9 @@ pub struct TraceRow {
     pub condition: Condition,
 }
 
-/// Below this measured speed the vehicle stands still, m/s: the figures shade it, recordings log it and
-/// the reproduction counts it.
+/// Below this measured speed the vehicle stands still, m/s: slower than a path-following robot visibly
+/// moves (5 % of the paper's 1 m/s, 1 % of the rally preset's 5 m/s). [`Metrics::still_s`] counts it, the
+/// figures shade it, recordings log it and the reproduction counts it.
 pub const STOPPED_BELOW_M_S: f64 = 0.05;
 
 impl TraceRow {
@@ -224,14 +235,14 @@ mod tests {
 
     #[test]
     fn metrics_numbers_round_trip_and_compare_by_bits() {
-        let m = Metrics::from_numbers([1.0, 2.0, 0.5, 0.75, 3.0], StopReason::PathEnd);
+        let m = Metrics::from_numbers([1.0, 2.0, 0.5, 0.75, 3.0, 0.25], StopReason::PathEnd);
         assert_eq!(Metrics::from_numbers(m.numbers(), m.stop), m);
         assert!(m.bit_eq(&m));
         let negative_zero = Metrics { fitness: -0.0, ..Metrics { fitness: 0.0, ..m } };
         assert!(!negative_zero.bit_eq(&Metrics { fitness: 0.0, ..m }), "bits, not values");
         assert!(!m.bit_eq(&Metrics { stop: StopReason::Aborted, ..m }));
-        let mean = Metrics::mean(&[m, Metrics::from_numbers([3.0; 5], StopReason::Horizon)]).expect("two");
-        assert_eq!((mean.numbers(), mean.stop), ([2.0, 2.5, 1.75, 1.875, 3.0], StopReason::PathEnd));
+        let mean = Metrics::mean(&[m, Metrics::from_numbers([3.0; METRICS], StopReason::Horizon)]).expect("two");
+        assert_eq!((mean.numbers(), mean.stop), ([2.0, 2.5, 1.75, 1.875, 3.0, 1.625], StopReason::PathEnd));
         assert_eq!(Metrics::mean(&[]), None);
         for stop in StopReason::ALL {
             assert_eq!(StopReason::from_name(stop.name()), Some(stop));
@@ -266,6 +277,26 @@ mod tests {
         assert_eq!(trace.len(), 100);
         assert_eq!(metrics, prepared.evaluate(&Genome::baseline()).expect("valid"));
         assert!(trace.windows(2).all(|w| w[1].t > w[0].t));
+    }
+
+    #[test]
+    fn still_time_is_the_time_spent_below_the_stop_speed() {
+        // The reference adapter stops in the paper scenario's outages; the baseline never stops but for its
+        // first steps from rest.
+        let prepared = PreparedScenario::new(&Scenario::preset("paper").expect("preset")).expect("valid");
+        let control_dt = 1.0 / prepared.scenario().rates.control_hz as f64;
+        for genome in [crate::REFERENCE_ADAPTER, Genome::baseline()] {
+            let (metrics, trace) = prepared.evaluate_traced(&genome).expect("valid");
+            // The trace samples the speed once per control tick, so each stop or start may be off by one tick.
+            let still_ticks = trace.iter().filter(|r| r.stands_still()).count() as f64;
+            let changes = trace.windows(2).filter(|w| w[0].stands_still() != w[1].stands_still()).count() as f64;
+            let ticks = metrics.still_s / control_dt;
+            assert!((ticks - still_ticks).abs() <= changes + 1.0, "{genome:?}: {ticks} against {still_ticks} ticks");
+            assert!((0.0..=metrics.sim_time_s).contains(&metrics.still_s), "{metrics:?}");
+        }
+        let stopping = prepared.evaluate(&crate::REFERENCE_ADAPTER).expect("valid");
+        let moving = prepared.evaluate(&Genome::baseline()).expect("valid");
+        assert!(stopping.still_s > 10.0 && moving.still_s < 0.5, "{stopping:?} {moving:?}");
     }
 
     #[test]

@@ -41,7 +41,9 @@ pub mod vehicle;
 pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE_ADAPTER};
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
-pub use eval::{METRIC_NAMES, Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, evaluate, fitness};
+pub use eval::{
+    METRIC_NAMES, METRICS, Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, evaluate, fitness,
+};
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, ReceiverJumps, Schedule};
 pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
 pub use path::{Path, PathShape, PathSpec};

@@ -32,7 +32,7 @@ use std::collections::VecDeque;
 use crate::adapt::Genome;
 use crate::control::{PurePursuit, TwistControllers};
 use crate::error::Result;
-use crate::eval::{Metrics, PreparedScenario, StopReason, TraceRow, fitness};
+use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 use crate::localization::{Condition, ErrorProcess};
 use crate::path::{Path, Projections, Tracker};
 use crate::scenario::Rates;
@@ -145,6 +145,8 @@ pub(crate) struct Lanes<'a, const W: usize> {
     actuations: Actuations<W>,
     sum_abs: [f64; W],
     max_abs: [f64; W],
+    /// Physics steps after which the vehicle stood still.
+    still_steps: [u64; W],
     metrics: [Option<Metrics>; W],
 }
 
@@ -199,6 +201,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             actuations: Actuations::default(),
             sum_abs: [0.0; W],
             max_abs: [0.0; W],
+            still_steps: [0; W],
             metrics: [None; W],
         }
     }
@@ -251,6 +254,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             let abs = self.true_projections.cross_track[l].abs();
             self.sum_abs[l] += abs;
             self.max_abs[l] = self.max_abs[l].max(abs);
+            self.still_steps[l] += u64::from(self.vehicles.speed[l] < STOPPED_BELOW_M_S);
             stops[l] = self.live[l]
                 & ((abs > self.abort_cross_track[l])
                     | (self.true_projections.s[l] >= self.finish_s[l])
@@ -372,6 +376,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             mean_cross_track_m: mean,
             max_cross_track_m: self.max_abs[l],
             sim_time_s: self.steps as f64 * self.dt,
+            still_s: self.still_steps[l] as f64 * self.dt,
             stop,
         });
         self.live[l] = false;

@@ -31,7 +31,8 @@ fn case(preset: &str, name: &str, genome: &Genome) -> (String, Value) {
         "mean_cross_track_m": format!("{:016x}", m.mean_cross_track_m.to_bits()),
         "max_cross_track_m": format!("{:016x}", m.max_cross_track_m.to_bits()),
         "sim_time_s": format!("{:016x}", m.sim_time_s.to_bits()),
-        "readable": format!("fitness {} distance {} mean {} max {} time {}", m.fitness, m.distance_m, m.mean_cross_track_m, m.max_cross_track_m, m.sim_time_s),
+        "still_s": format!("{:016x}", m.still_s.to_bits()),
+        "readable": format!("fitness {} distance {} mean {} max {} time {} still {}", m.fitness, m.distance_m, m.mean_cross_track_m, m.max_cross_track_m, m.sim_time_s, m.still_s),
     });
     (key, value)
 }

@@ -184,7 +184,7 @@ mod tests {
             parent_ids: Vec::new(),
             fitness: Some(distance),
             mean_metrics: Some(Metrics::from_numbers(
-                [distance, distance, cross_track, 1.0, 240.0],
+                [distance, distance, cross_track, 1.0, 240.0, 0.0],
                 StopReason::Horizon,
             )),
             evaluations: 2,

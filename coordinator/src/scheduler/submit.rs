@@ -214,6 +214,9 @@ pub fn validate_metrics(m: &Metrics, slot: &ScenarioSlot) -> Result<()> {
     if m.sim_time_s <= 0.0 || m.sim_time_s > scenario.horizon_s + step {
         return bad(format!("sim_time_s {} lies outside (0, {}]", m.sim_time_s, scenario.horizon_s));
     }
+    if m.still_s > m.sim_time_s {
+        return bad(format!("still_s {} exceeds sim_time_s {}", m.still_s, m.sim_time_s));
+    }
     let expected = evoadapt_sim::fitness(m.distance_m, m.mean_cross_track_m);
     if expected.to_bits() != m.fitness.to_bits() {
         return bad(format!(

@@ -234,6 +234,9 @@ async fn a_different_duplicate_is_recorded_as_a_mismatch_and_an_impossible_resul
     let far = Metrics { distance_m: 1e6, ..honest[0].metrics };
     let refused = s.submit(&w, &grant.lease_id, &[Submitted { metrics: far, ..honest[0] }]).await;
     assert!(matches!(refused, Err(CoordinatorError::InvalidArgument(m)) if m.contains("exceeds the path length")));
+    let still = Metrics { still_s: honest[0].metrics.sim_time_s + 0.01, ..honest[0].metrics };
+    let refused = s.submit(&w, &grant.lease_id, &[Submitted { metrics: still, ..honest[0] }]).await;
+    assert!(matches!(refused, Err(CoordinatorError::InvalidArgument(ref m)) if m.contains("still_s")), "{refused:?}");
     assert_eq!(s.submit(&w, &grant.lease_id, &honest).await.expect("submit").accepted, 1);
     let other = Metrics { sim_time_s: honest[0].metrics.sim_time_s / 2.0, ..honest[0].metrics };
     let outcome = s.submit(&w, &grant.lease_id, &[Submitted { metrics: other, ..honest[0] }]).await.expect("submit");

@@ -81,13 +81,15 @@ fn text(known: &'static str) -> impl Strategy<Value = String> {
 
 fn metrics() -> impl Strategy<Value = Option<pb::Metrics>> {
     let number = prop_oneof![any::<f64>(), 0.0f64..300.0, Just(f64::NAN), Just(-0.0)];
-    proptest::option::of((number.clone(), number.clone(), number.clone(), number.clone(), number, -1i32..5).prop_map(
-        |(fitness, distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s, stop)| pb::Metrics {
+    let numbers = (number.clone(), number.clone(), number.clone(), number.clone(), number.clone(), number);
+    proptest::option::of((numbers, -1i32..5).prop_map(
+        |((fitness, distance_m, mean_cross_track_m, max_cross_track_m, sim_time_s, still_s), stop)| pb::Metrics {
             fitness,
             distance_m,
             mean_cross_track_m,
             max_cross_track_m,
             sim_time_s,
+            still_s,
             stop,
         },
     ))

@@ -4,7 +4,7 @@
 
 use std::sync::LazyLock;
 
-use evoadapt_sim::{GENE_NAMES, Genome, METRIC_NAMES, Metrics, StopReason};
+use evoadapt_sim::{GENE_NAMES, Genome, METRIC_NAMES, METRICS, Metrics, StopReason};
 use sqlx::sqlite::SqliteRow;
 use sqlx::{Decode, Row, Sqlite, Type};
 
@@ -50,9 +50,12 @@ pub fn genes_of(row: &SqliteRow) -> Result<Genome> {
 /// Metrics from the metric columns (named as in [`METRIC_NAMES`], but `fitness` read from
 /// `fitness_column` where a query renames it) and `stop`.
 fn metrics_of(row: &SqliteRow, table: &str, fitness_column: &str) -> Result<Metrics> {
-    let mut numbers = [0.0; 5];
+    let mut numbers = [0.0; METRICS];
     for (value, name) in numbers.iter_mut().zip(METRIC_NAMES) {
-        *value = column(row, table, if name == "fitness" { fitness_column } else { name })?;
+        let stored: Option<f64> = column(row, table, if name == "fitness" { fitness_column } else { name })?;
+        // SQLite stores a NaN as NULL, and NULL is what `still_s` holds for simulators that did not measure
+        // it (migration 0010); every other metric column is NOT NULL.
+        *value = stored.unwrap_or(f64::NAN);
     }
     Ok(Metrics::from_numbers(numbers, stop_of(row, table)?))
 }

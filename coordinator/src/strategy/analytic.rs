@@ -124,7 +124,7 @@ pub fn reached(strategy: StrategyConfig, problem: Problem, seed: u64) -> Result<
                     id: GenomeId::new(RunId(1), generation, i as u32),
                     genome: o.genome,
                     fitness: -(f1 + f2),
-                    means: [-(f1 + f2), f1, f2, 0.0, 0.0],
+                    means: [-(f1 + f2), f1, f2, 0.0, 0.0, 0.0],
                     aborted: 0.0,
                 }
             })

@@ -225,7 +225,7 @@ mod tests {
                 id: GenomeId::new(RunId(1), generation, i as u32),
                 genome: o.genome,
                 fitness: -point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
-                means: [0.0; 5],
+                means: [0.0; evoadapt_sim::METRICS],
                 aborted: 0.0,
             })
             .collect()

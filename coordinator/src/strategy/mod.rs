@@ -278,7 +278,7 @@ mod tests {
                 id: GenomeId::new(crate::model::RunId(1), generation, i as u32),
                 genome: o.genome,
                 fitness: 10.0 - point_of(&o.genome).iter().map(|u| (u - 0.3) * (u - 0.3)).sum::<f64>(),
-                means: [0.0, point_of(&o.genome)[0], point_of(&o.genome)[1], 0.0, 0.0],
+                means: [0.0, point_of(&o.genome)[0], point_of(&o.genome)[1], 0.0, 0.0, 0.0],
                 aborted: 0.0,
             })
             .collect()

@@ -252,7 +252,7 @@ mod tests {
                     id: GenomeId::new(RunId(1), generation, i as u32),
                     genome: o.genome,
                     fitness: u[0],
-                    means: [u[0], u[0], u[0] * u[0] + off, 0.0, 0.0],
+                    means: [u[0], u[0], u[0] * u[0] + off, 0.0, 0.0, 0.0],
                     aborted: if u[1] > 0.9 { 0.5 } else { 0.0 },
                 }
             })
