@@ -346,6 +346,12 @@ fn upgrading_a_database_of_0_1_keeps_every_run_and_starts_nothing_by_itself() {
     let history = run_cli(&["history", "1", "--db", s(&db), "--json"]);
     assert!(history.status.success(), "{}", stderr(&history));
     assert!(stdout(&history).contains("\"best_fitness\": 145.15683473523123"), "{}", stdout(&history));
+    // … and what 0.1 did not measure reads as not measured, never as zero.
+    let evaluations = run_cli(&["export", "evaluations", "1", "--db", s(&db), "--format", "json"]);
+    assert!(evaluations.status.success(), "{}", stderr(&evaluations));
+    let evaluations: serde_json::Value = serde_json::from_str(&stdout(&evaluations)).expect("json");
+    let first = &evaluations[0]["metrics"];
+    assert!(first["still_s"].is_null() && first["fitness"].is_f64(), "{first}");
 
     fails(&run_cli(&["resume", "2", "--db", s(&db)]), 3, "run 2 needs evoadapt-sim/1");
     let cancelled = run_cli(&["cancel", "2", "--db", s(&db)]);
