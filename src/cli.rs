@@ -191,6 +191,10 @@ pub(crate) struct CampaignArgs {
     /// [default: distance_m:max,mean_cross_track_m:min].
     #[arg(long, value_delimiter = ',')]
     pub(crate) objectives: Option<Vec<String>>,
+    /// CMA-ES with IPOP restarts: from a random mean with twice the population whenever the search has
+    /// converged or stalled (its thresholds `tol_fun`, `tol_x` in the campaign file's [strategy]).
+    #[arg(long)]
+    pub(crate) ipop: bool,
 }
 
 /// `--objectives` items, parsed.
@@ -308,6 +312,16 @@ impl CampaignArgs {
                 .into());
             };
             *objectives = objectives_arg(texts)?;
+        }
+        if self.ipop {
+            let StrategyConfig::Cmaes { ipop, .. } = &mut spec.strategy else {
+                return Err(CliError::bad_input(format!(
+                    "--ipop: only CMA-ES restarts (add --strategy cmaes); this campaign searches with {}",
+                    spec.strategy.name()
+                ))
+                .into());
+            };
+            *ipop = true;
         }
         spec.expand()?;
         Ok(spec)

@@ -287,6 +287,18 @@ pub enum StrategyConfig {
         /// Initial step size, as a share of every gene's range (default 0.3).
         #[serde(default = "default_sigma0")]
         sigma0: f64,
+        /// IPOP: restart from a random mean with twice the population whenever the search has converged
+        /// or stalled (default false).
+        #[serde(default)]
+        ipop: bool,
+        /// IPOP's `tol_fun`: recent best fitnesses within this range mean convergence (default 1e-11,
+        /// pycma's `tolfun`; only with `ipop`).
+        #[serde(default = "default_tolerance")]
+        tol_fun: f64,
+        /// IPOP's `tol_x`: a step below this share of every gene's range means convergence (default
+        /// 1e-11, pycma's `tolx`; only with `ipop`).
+        #[serde(default = "default_tolerance")]
+        tol_x: f64,
     },
     /// DE/rand/1/bin on NP = population − elites ([`crate::strategy::de`]).
     De {
@@ -469,6 +481,10 @@ fn default_jade_p() -> f64 {
     0.05
 }
 
+fn default_tolerance() -> f64 {
+    1e-11
+}
+
 fn default_sigma0() -> f64 {
     0.3
 }
@@ -502,7 +518,12 @@ impl StrategyConfig {
         match name {
             "ga" => Ok(StrategyConfig::Ga {}),
             "random" => Ok(StrategyConfig::Random {}),
-            "cmaes" => Ok(StrategyConfig::Cmaes { sigma0: default_sigma0() }),
+            "cmaes" => Ok(StrategyConfig::Cmaes {
+                sigma0: default_sigma0(),
+                ipop: false,
+                tol_fun: default_tolerance(),
+                tol_x: default_tolerance(),
+            }),
             "de" => Ok(StrategyConfig::De { f: default_de_f(), cr: default_de_cr() }),
             "jade" => Ok(StrategyConfig::Jade { c: default_jade_c(), p: default_jade_p() }),
             "nsga2" => Ok(StrategyConfig::Nsga2 {
@@ -561,11 +582,23 @@ impl StrategyConfig {
                 ga.population, ga.elites
             )));
         }
-        if let StrategyConfig::Cmaes { sigma0 } = self {
+        if let StrategyConfig::Cmaes { sigma0, ipop, tol_fun, tol_x } = self {
             if !(*sigma0 > 0.0 && *sigma0 <= 1.0) {
                 return Err(CoordinatorError::InvalidConfig(format!(
                     "strategy.sigma0: must lie in (0, 1], got {sigma0}"
                 )));
+            }
+            for (field, tolerance) in [("tol_fun", tol_fun), ("tol_x", tol_x)] {
+                if !(tolerance.is_finite() && *tolerance > 0.0) {
+                    return Err(CoordinatorError::InvalidConfig(format!(
+                        "strategy.{field}: must be a finite number > 0, got {tolerance}"
+                    )));
+                }
+                if !ipop && *tolerance != default_tolerance() {
+                    return Err(CoordinatorError::InvalidConfig(format!(
+                        "strategy.{field}: applies only to IPOP restarts; set ipop = true or leave it out"
+                    )));
+                }
             }
             if ga.population < ga.elites + 2 {
                 return Err(CoordinatorError::InvalidConfig(format!(
@@ -1134,11 +1167,14 @@ mod tests {
     #[test]
     fn a_strategy_is_chosen_in_the_file_checked_and_left_out_of_a_gas_stored_form() {
         let spec = CampaignSpec::from_toml("[strategy]\nkind = \"cmaes\"\nsigma0 = 0.2\n").expect("toml");
-        assert_eq!(spec.strategy, StrategyConfig::Cmaes { sigma0: 0.2 });
+        assert_eq!(spec.strategy, StrategyConfig::Cmaes { sigma0: 0.2, ipop: false, tol_fun: 1e-11, tol_x: 1e-11 });
         assert_eq!(
             CampaignSpec::from_toml("[strategy]\nkind = \"cmaes\"\n").expect("toml").strategy,
-            StrategyConfig::Cmaes { sigma0: 0.3 }
+            StrategyConfig::named("cmaes").expect("cmaes")
         );
+        let ipop = CampaignSpec::from_toml("[strategy]\nkind = \"cmaes\"\nipop = true\ntol_x = 1e-3\n").expect("toml");
+        assert_eq!(ipop.strategy, StrategyConfig::Cmaes { sigma0: 0.3, ipop: true, tol_fun: 1e-11, tol_x: 1e-3 });
+        ipop.expand().expect("valid");
         assert_eq!(
             CampaignSpec::from_toml("[strategy]\nkind = \"random\"\n").expect("toml").strategy,
             StrategyConfig::Random {}
@@ -1147,6 +1183,8 @@ mod tests {
             ("[strategy]\nkind = \"annealing\"\n", "annealing"),
             ("[strategy]\nkind = \"random\"\nsigma0 = 0.2\n", "sigma0"),
             ("[strategy]\nkind = \"cmaes\"\nsigma0 = 0.0\n", "strategy.sigma0"),
+            ("[strategy]\nkind = \"cmaes\"\ntol_x = 1e-3\n", "strategy.tol_x: applies only to IPOP"),
+            ("[strategy]\nkind = \"cmaes\"\nipop = true\ntol_fun = 0.0\n", "strategy.tol_fun: must be"),
             ("[strategy]\nkind = \"cmaes\"\n[ga]\npopulation = 2\nelites = 1\n", "ga.population"),
         ] {
             let refused = CampaignSpec::from_toml(text).and_then(|spec| spec.expand()).expect_err(text).to_string();

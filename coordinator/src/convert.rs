@@ -124,9 +124,12 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 ("objectives", (!strategy.objectives.is_empty()).then_some(0.0)),
                 ("eta_c", strategy.eta_c),
                 ("eta_m", strategy.eta_m),
+                ("ipop", strategy.ipop.map(f64::from)),
+                ("tol_fun", strategy.tol_fun),
+                ("tol_x", strategy.tol_x),
             ];
             let takes: &[&str] = match chosen {
-                StrategyConfig::Cmaes { .. } => &["sigma0"],
+                StrategyConfig::Cmaes { .. } => &["sigma0", "ipop", "tol_fun", "tol_x"],
                 StrategyConfig::De { .. } => &["f", "cr"],
                 StrategyConfig::Jade { .. } => &["c", "p"],
                 StrategyConfig::Nsga2 { .. } => &["objectives", "eta_c", "eta_m"],
@@ -136,7 +139,12 @@ pub fn campaign_from(spec: Option<&pb::CampaignSpec>) -> Result<CampaignSpec> {
                 return Err(invalid(format!("spec.strategy.{name} is not a parameter of strategy {kind}")));
             }
             match chosen {
-                StrategyConfig::Cmaes { sigma0 } => StrategyConfig::Cmaes { sigma0: strategy.sigma0.unwrap_or(sigma0) },
+                StrategyConfig::Cmaes { sigma0, ipop, tol_fun, tol_x } => StrategyConfig::Cmaes {
+                    sigma0: strategy.sigma0.unwrap_or(sigma0),
+                    ipop: strategy.ipop.unwrap_or(ipop),
+                    tol_fun: strategy.tol_fun.unwrap_or(tol_fun),
+                    tol_x: strategy.tol_x.unwrap_or(tol_x),
+                },
                 StrategyConfig::De { f, cr } => {
                     StrategyConfig::De { f: strategy.f.unwrap_or(f), cr: strategy.cr.unwrap_or(cr) }
                 }
@@ -282,9 +290,13 @@ pub fn campaign_to(spec: &CampaignSpec) -> pb::CampaignSpec {
             match spec.strategy {
                 StrategyConfig::Ga {} => kind(pb::StrategyKind::Ga),
                 StrategyConfig::Random {} => kind(pb::StrategyKind::Random),
-                StrategyConfig::Cmaes { sigma0 } => {
-                    pb::Strategy { sigma0: Some(sigma0), ..kind(pb::StrategyKind::Cmaes) }
-                }
+                StrategyConfig::Cmaes { sigma0, ipop, tol_fun, tol_x } => pb::Strategy {
+                    sigma0: Some(sigma0),
+                    ipop: Some(ipop),
+                    tol_fun: Some(tol_fun),
+                    tol_x: Some(tol_x),
+                    ..kind(pb::StrategyKind::Cmaes)
+                },
                 StrategyConfig::De { f, cr } => pb::Strategy { f: Some(f), cr: Some(cr), ..kind(pb::StrategyKind::De) },
                 StrategyConfig::Jade { c, p } => {
                     pb::Strategy { c: Some(c), p: Some(p), ..kind(pb::StrategyKind::Jade) }
@@ -955,6 +967,9 @@ mod tests {
         assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
         let spec = CampaignSpec { racing: RacingPolicy { top: 3, scenarios: 5 }, ..CampaignSpec::default() };
         assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
+        let ipop = StrategyConfig::Cmaes { sigma0: 0.2, ipop: true, tol_fun: 1e-6, tol_x: 1e-3 };
+        let spec = CampaignSpec { strategy: ipop, ..CampaignSpec::default() };
+        assert_eq!(campaign_from(Some(&campaign_to(&spec))).expect("valid"), spec);
     }
 
     #[test]
@@ -968,6 +983,9 @@ mod tests {
         wire.strategy = Some(strategy(pb::StrategyKind::Cmaes, &["fitness:max", "sim_time_s:min"]));
         let refused = campaign_from(Some(&wire)).expect_err("not CMA-ES's").to_string();
         assert!(refused.contains("spec.strategy.objectives is not a parameter of strategy cmaes"), "{refused}");
+        wire.strategy = Some(pb::Strategy { ipop: Some(true), ..strategy(pb::StrategyKind::De, &[]) });
+        let refused = campaign_from(Some(&wire)).expect_err("not DE's").to_string();
+        assert!(refused.contains("spec.strategy.ipop is not a parameter of strategy de"), "{refused}");
         wire.strategy = Some(strategy(pb::StrategyKind::Nsga2, &["fitness:max", "speed:max"]));
         let refused = campaign_from(Some(&wire)).expect_err("unknown metric").to_string();
         assert!(refused.contains("spec.strategy.objective \"speed\": unknown metric"), "{refused}");

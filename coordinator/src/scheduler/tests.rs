@@ -322,7 +322,10 @@ async fn a_half_evaluated_generation_resumes_to_the_same_result() {
 async fn every_strategy_resumes_mid_run_to_the_same_result() {
     for strategy in [
         crate::campaign::StrategyConfig::Random {},
-        crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3 },
+        crate::campaign::StrategyConfig::named("cmaes").expect("cmaes"),
+        // Restarting after every iteration (any step is below tol_x = 1): the third generation, where the
+        // run stops, is the first half of a λ = 10 iteration.
+        crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3, ipop: true, tol_fun: 1e-11, tol_x: 1.0 },
         crate::campaign::StrategyConfig::De { f: 0.5, cr: 0.9 },
         crate::campaign::StrategyConfig::Jade { c: 0.1, p: 0.05 },
         crate::campaign::StrategyConfig::named("nsga2").expect("nsga2"),
@@ -454,7 +457,7 @@ async fn racing_scores_the_best_of_every_generation_on_more_noise_seeds_before_t
 async fn a_race_stopped_midway_resumes_to_the_same_result_for_every_kind_of_strategy() {
     for strategy in [
         crate::campaign::StrategyConfig::Ga {},
-        crate::campaign::StrategyConfig::Cmaes { sigma0: 0.3 },
+        crate::campaign::StrategyConfig::named("cmaes").expect("cmaes"),
         crate::campaign::StrategyConfig::named("nsga2").expect("nsga2"),
     ] {
         let campaign = CampaignSpec { strategy, ..racing(spec()) };

@@ -12,8 +12,23 @@
 //! is what the distribution is told, as Hansen recommends for repair (tutorial, appendix B.3) — instead of
 //! pycma's smooth boundary transformation.
 //!
-//! Pure: the normal deviates come from the run seed (`derive_indexed_seed(seed, "cmaes", generation)`)
-//! and the state, serialisable, is stored with each generation it sampled.
+//! # IPOP restarts
+//! With `ipop`, a run restarts CMA-ES whenever its distribution has converged or stalled, each time from a
+//! uniformly random mean with σ0 and twice the population before — IPOP-CMA-ES (Auger and Hansen, "A
+//! Restart CMA Evolution Strategy With Increasing Population Size", CEC 2005), whose larger populations
+//! find the wide basins a local search misses. The stopping criteria are that paper's (with pycma's
+//! default thresholds `tolfun` = `tolx` = 1e-11, which a campaign may raise): the best values of the last
+//! 10 + ⌈30n/λ⌉ iterations are all equal, or they and the latest iteration's values lie within `tol_fun`;
+//! σ·√C_ii and σ·|p_c,i| are below `tol_x` in every coordinate; adding 0.1 σ along a principal axis
+//! (one per iteration, in turn) or 0.2 σ√C_ii to any coordinate leaves the mean unchanged; the
+//! condition number of C exceeds 1e14. A run's generation size stays `population`: an iteration of λ =
+//! (population − elites)·2^r candidates spans 2^r generations, which sample from the same distribution,
+//! and the state holds the candidates evaluated so far until the iteration is complete (budgets stay in
+//! genome evaluations, and a run resumes mid-iteration exactly).
+//!
+//! Pure: the normal deviates come from the run seed (`derive_indexed_seed(seed, "cmaes", generation)`, a
+//! restart's mean from `derive_indexed_seed(seed, "cmaes-restart", r)`) and the state, serialisable, is
+//! stored with each generation it sampled.
 
 use evoadapt_sim::rng::{SimRng, derive_indexed_seed};
 use nalgebra::{SMatrix, SVector};
@@ -91,6 +106,43 @@ pub struct CmaState {
     pub inverse_sqrt: [[f64; N]; N],
     /// `evaluations` at the last decomposition.
     pub decomposed_at: u64,
+    /// IPOP restarts so far: this instance's λ is (population − elites)·2^restarts.
+    #[serde(default)]
+    pub restarts: u32,
+    /// This iteration's candidates evaluated so far and their values, while its λ spans more than one
+    /// generation (IPOP after a restart).
+    #[serde(default)]
+    pub pending: Vec<([f64; N], f64)>,
+    /// The best value of each recent iteration, oldest first (for the `tol_fun` criterion).
+    #[serde(default)]
+    pub recent_best: Vec<f64>,
+}
+
+/// When IPOP restarts — the thresholds of its stopping criteria (the module documentation lists them) —
+/// and with which step size.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RestartRule {
+    /// σ0 of every instance.
+    pub sigma0: f64,
+    /// Range of recent best values (and the latest values) below which the search has converged.
+    pub tol_fun: f64,
+    /// Step length in every coordinate below which it has converged, in the unit cube's coordinates.
+    pub tol_x: f64,
+}
+
+/// A stopping criterion that held, by the name pycma gives it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stop {
+    /// The recent best values are equal, or lie within `tol_fun` with the latest values.
+    TolFun,
+    /// The step is below `tol_x` in every coordinate.
+    TolX,
+    /// A step of 0.1 σ along a principal axis does not move the mean.
+    NoEffectAxis,
+    /// A step of 0.2 σ√C_ii in some coordinate does not move the mean.
+    NoEffectCoord,
+    /// C's condition number exceeds 1e14.
+    ConditionCov,
 }
 
 fn matrix(rows: &[[f64; N]; N]) -> Matrix {
@@ -119,6 +171,9 @@ impl CmaState {
             eigenvalues: [1.0; N],
             inverse_sqrt: identity(),
             decomposed_at: 0,
+            restarts: 0,
+            pending: Vec::new(),
+            recent_best: Vec::new(),
         }
     }
 
@@ -150,11 +205,11 @@ impl CmaState {
         self.decomposed_at = self.evaluations;
     }
 
-    /// λ candidates m + σ·B·D·z, z standard normal from `rng` (purecma's `ask`).
-    pub fn ask(&mut self, constants: &Constants, rng: &mut SimRng) -> Vec<[f64; N]> {
+    /// `count` candidates m + σ·B·D·z, z standard normal from `rng` (purecma's `ask`, which draws λ).
+    pub fn ask(&mut self, constants: &Constants, count: usize, rng: &mut SimRng) -> Vec<[f64; N]> {
         self.decompose_if_due(constants);
         let basis = matrix(&self.eigenbasis);
-        (0..constants.lambda)
+        (0..count)
             .map(|_| {
                 let z = Vector::from_fn(|i, _| self.sigma * self.eigenvalues[i].sqrt() * rng.normal());
                 let y = basis * z;
@@ -214,6 +269,79 @@ impl CmaState {
         self.mean = std::array::from_fn(|i| mean[i]);
         let squared: f64 = self.path_sigma.iter().map(|x| x * x).sum();
         self.sigma *= ((constants.cs / constants.damps) * (squared / n - 1.0) / 2.0).min(1.0).exp();
+    }
+
+    /// Adds a generation's `slots` evaluated candidates (points and values, lower better) to the
+    /// iteration; once it holds λ of them, tells the distribution and, under `ipop`, checks the stopping
+    /// criteria: a criterion that holds starts the next instance ([`CmaState::restarted`], from the run's
+    /// `seed`) and is returned.
+    pub fn tell_generation(
+        &mut self,
+        slots: usize,
+        candidates: &[([f64; N], f64)],
+        ipop: Option<RestartRule>,
+        seed: u64,
+    ) -> Option<Stop> {
+        self.pending.extend_from_slice(candidates);
+        let constants = Constants::new(self.lambda(slots));
+        if self.pending.len() < constants.lambda {
+            return None;
+        }
+        let (points, values): (Vec<[f64; N]>, Vec<f64>) = std::mem::take(&mut self.pending).into_iter().unzip();
+        self.tell(&constants, &points, &values);
+        let history = 10 + (30.0 * N as f64 / constants.lambda as f64).ceil() as usize;
+        self.recent_best.push(values.iter().copied().fold(f64::INFINITY, f64::min));
+        if self.recent_best.len() > history {
+            self.recent_best.remove(0);
+        }
+        let rule = ipop?;
+        let stop = self.stop(&constants, &rule, &values, history)?;
+        *self = self.restarted(rule.sigma0, seed);
+        Some(stop)
+    }
+
+    /// The first of the stopping criteria that holds after an iteration with `values`.
+    fn stop(&mut self, constants: &Constants, rule: &RestartRule, values: &[f64], history: usize) -> Option<Stop> {
+        let range = |values: &mut dyn Iterator<Item = f64>| {
+            let (low, high) = values.fold((f64::INFINITY, f64::NEG_INFINITY), |(l, h), v| (l.min(v), h.max(v)));
+            high - low
+        };
+        if self.recent_best.len() == history
+            && (range(&mut self.recent_best.iter().copied()) == 0.0
+                || range(&mut self.recent_best.iter().chain(values).copied()) < rule.tol_fun)
+        {
+            return Some(Stop::TolFun);
+        }
+        if (0..N).all(|i| {
+            self.sigma * self.covariance[i][i].sqrt() < rule.tol_x && self.sigma * self.path_c[i].abs() < rule.tol_x
+        }) {
+            return Some(Stop::TolX);
+        }
+        // The criteria below read the eigensystem; renew it as the next ask would.
+        self.decompose_if_due(constants);
+        let axis = (self.evaluations / constants.lambda as u64) as usize % N;
+        let along = 0.1 * self.sigma * self.eigenvalues[axis].sqrt();
+        if (0..N).all(|j| self.mean[j] == self.mean[j] + along * self.eigenbasis[j][axis]) {
+            return Some(Stop::NoEffectAxis);
+        }
+        if (0..N).any(|i| self.mean[i] == self.mean[i] + 0.2 * self.sigma * self.covariance[i][i].sqrt()) {
+            return Some(Stop::NoEffectCoord);
+        }
+        let (low, high) = self.eigenvalues.iter().fold((f64::INFINITY, 0.0f64), |(l, h), &v| (l.min(v), h.max(v)));
+        (high > 1e14 * low).then_some(Stop::ConditionCov)
+    }
+
+    /// The next IPOP instance: a uniformly random mean in the unit cube, σ0, C = I, twice the population.
+    pub fn restarted(&self, sigma0: f64, seed: u64) -> CmaState {
+        let restarts = self.restarts + 1;
+        let mut rng = SimRng::new(derive_indexed_seed(seed, "cmaes-restart", u64::from(restarts)));
+        let mean = std::array::from_fn(|_| rng.uniform());
+        CmaState { restarts, ..CmaState::new(mean, sigma0) }
+    }
+
+    /// This instance's λ when a generation has `slots` candidates.
+    pub fn lambda(&self, slots: usize) -> usize {
+        slots << self.restarts
     }
 }
 
@@ -305,6 +433,58 @@ mod tests {
     }
 
     #[test]
+    fn ipop_restarts_a_converged_search_with_twice_the_population_spread_over_generations() {
+        // The sphere around 0.3 in the unit cube, ten candidates per generation.
+        let sphere = |u: &[f64; N]| u.iter().map(|x| (x - 0.3) * (x - 0.3)).sum::<f64>();
+        let rule = RestartRule { sigma0: 0.3, tol_fun: 1e-11, tol_x: 1e-11 };
+        let mut state = CmaState::new([0.5; N], 0.3);
+        let mut stops = Vec::new();
+        for generation in 0..2000u32 {
+            let constants = Constants::new(state.lambda(10));
+            let points = state.ask(&constants, 10, &mut rng(7, generation));
+            let told: Vec<([f64; N], f64)> = points.iter().map(|u| (*u, sphere(u))).collect();
+            let before = state.clone();
+            if let Some(stop) = state.tell_generation(10, &told, Some(rule), 7) {
+                stops.push(stop);
+                assert!(before.sigma < 1e-6 || stop != Stop::TolX, "{stop:?} at σ {}", before.sigma);
+                assert!(sphere(&before.mean) < 1e-9, "the first instance converged: {:?}", before.mean);
+                assert_eq!(
+                    (state.restarts, state.lambda(10), state.sigma),
+                    (before.restarts + 1, 10 << state.restarts, 0.3)
+                );
+                assert_eq!(state, before.restarted(0.3, 7), "a restart is a function of the seed and its number");
+                assert!(state.pending.is_empty() && state.evaluations == 0 && state.recent_best.is_empty());
+            } else if state.restarts > 0 && state.pending.is_empty() {
+                assert_eq!(state.evaluations % state.lambda(10) as u64, 0, "told once per whole iteration");
+            }
+            if state.restarts == 2 {
+                break;
+            }
+        }
+        assert_eq!(stops.len(), 2, "two restarts in 2 000 generations: {stops:?}");
+        assert!(stops.iter().all(|s| *s == Stop::TolFun || *s == Stop::TolX), "{stops:?}");
+        // After the first restart an iteration of λ = 20 spans two generations: the first half waits.
+        let mut waiting = CmaState::new([0.5; N], 0.3).restarted(0.3, 7);
+        let constants = Constants::new(waiting.lambda(10));
+        let points = waiting.ask(&constants, 10, &mut rng(7, 0));
+        let told: Vec<([f64; N], f64)> = points.iter().map(|u| (*u, sphere(u))).collect();
+        let mean = waiting.mean;
+        assert_eq!(waiting.tell_generation(10, &told, Some(rule), 7), None);
+        assert_eq!((waiting.pending.len(), waiting.mean, waiting.evaluations), (10, mean, 0), "not told yet");
+        assert_eq!(waiting.tell_generation(10, &told, Some(rule), 7), None);
+        assert_eq!((waiting.pending.len(), waiting.evaluations), (0, 20), "told once, with all twenty");
+        // Without IPOP nothing restarts, however converged.
+        let mut plain = CmaState::new([0.3; N], 1e-13);
+        for generation in 0..60 {
+            let constants = Constants::new(plain.lambda(10));
+            let told: Vec<([f64; N], f64)> =
+                plain.ask(&constants, 10, &mut rng(7, generation)).iter().map(|u| (*u, sphere(u))).collect();
+            assert_eq!(plain.tell_generation(10, &told, None, 7), None);
+        }
+        assert_eq!(plain.restarts, 0);
+    }
+
+    #[test]
     fn samples_have_the_distributions_mean_and_covariance_and_repeat_from_the_seed() {
         let constants = Constants::new(8);
         let mut state = CmaState::new([0.5; N], 0.2);
@@ -314,7 +494,7 @@ mod tests {
         let mut rng = SimRng::new(3);
         let mut samples = Vec::new();
         for _ in 0..4000 {
-            samples.extend(state.ask(&constants, &mut rng));
+            samples.extend(state.ask(&constants, 8, &mut rng));
         }
         let count = samples.len() as f64;
         let mean0 = samples.iter().map(|s| s[0]).sum::<f64>() / count;
@@ -323,7 +503,7 @@ mod tests {
         assert!((mean0 - 0.5).abs() < 0.005, "{mean0}");
         assert!((cov01 - 0.02).abs() < 0.002, "σ² · 0.5 = 0.02: {cov01}");
         assert!((var2 - 0.04).abs() < 0.002, "σ² = 0.04: {var2}");
-        let again = state.clone().ask(&constants, &mut SimRng::new(9));
-        assert_eq!(again, state.clone().ask(&constants, &mut SimRng::new(9)), "the same deviates, the same samples");
+        let again = state.clone().ask(&constants, 8, &mut SimRng::new(9));
+        assert_eq!(again, state.clone().ask(&constants, 8, &mut SimRng::new(9)), "the same deviates, the same samples");
     }
 }

@@ -101,14 +101,13 @@ pub fn first_generation(config: &RunConfig) -> Asked {
             offspring: ga::initial_population(ga_config, config.seed, &config.initial_genomes),
             state: StrategyState::Nsga2(Box::default()),
         },
-        StrategyConfig::Cmaes { sigma0 } => {
+        StrategyConfig::Cmaes { sigma0, .. } => {
             let elites = ga_config.elites as usize;
             // The elite places of generation 0 hold the initial genomes, or uniform draws (the GA's).
             let mut offspring = ga::initial_population(ga_config, config.seed, &config.initial_genomes);
             offspring.truncate(elites);
             let mut state = cmaes::CmaState::new([0.5; N], sigma0);
-            let constants = cmaes::Constants::new(ga_config.population as usize - elites);
-            offspring.extend(sampled(&mut state, &constants, config.seed, 0));
+            offspring.extend(sampled(&mut state, ga_config.population as usize - elites, config.seed, 0));
             Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
         }
     }
@@ -140,17 +139,17 @@ pub fn next_generation(
             }));
             Asked { offspring, state: StrategyState::Stateless }
         }
-        (StrategyConfig::Cmaes { .. }, StrategyState::Cmaes(state)) => {
-            let constants = cmaes::Constants::new(population - ga_config.elites as usize);
+        (StrategyConfig::Cmaes { sigma0, ipop, tol_fun, tol_x }, StrategyState::Cmaes(state)) => {
+            let slots = population - ga_config.elites as usize;
             // The candidates are the members after the elite places; told minus the fitness (lower
             // better), as the genomes were evaluated (repaired into the box).
-            let candidates = &previous[elites..];
-            let points: Vec<[f64; N]> = candidates.iter().map(|p| point_of(&p.genome)).collect();
-            let values: Vec<f64> = candidates.iter().map(|p| -p.fitness).collect();
+            let candidates: Vec<([f64; N], f64)> =
+                previous[elites..].iter().map(|p| (point_of(&p.genome), -p.fitness)).collect();
             let mut state = state.as_ref().clone();
-            state.tell(&constants, &points, &values);
+            let rule = ipop.then_some(cmaes::RestartRule { sigma0, tol_fun, tol_x });
+            state.tell_generation(slots, &candidates, rule, config.seed);
             let mut offspring = best_so_far(previous, elites);
-            offspring.extend(sampled(&mut state, &constants, config.seed, generation));
+            offspring.extend(sampled(&mut state, slots, config.seed, generation));
             Asked { offspring, state: StrategyState::Cmaes(Box::new(state)) }
         }
         (StrategyConfig::De { f, cr }, StrategyState::De(state)) => {
@@ -245,14 +244,16 @@ fn best_so_far(previous: &[Parent], count: usize) -> Vec<Offspring> {
         .collect()
 }
 
-/// λ genomes sampled from CMA-ES's distribution for `generation`.
+/// A generation's `slots` genomes sampled from CMA-ES's distribution (all λ of an iteration, or, after
+/// IPOP restarts, its share of them).
 fn sampled(
     state: &mut cmaes::CmaState,
-    constants: &cmaes::Constants,
+    slots: usize,
     seed: u64,
     generation: u32,
 ) -> impl Iterator<Item = Offspring> + use<> {
-    let points = state.ask(constants, &mut cmaes::rng(seed, generation));
+    let constants = cmaes::Constants::new(state.lambda(slots));
+    let points = state.ask(&constants, slots, &mut cmaes::rng(seed, generation));
     points.into_iter().map(|u| Offspring { genome: genome_of(&u), operator: Operator::Sampled, parents: Vec::new() })
 }
 
@@ -301,7 +302,7 @@ mod tests {
         for strategy in [
             StrategyConfig::Ga {},
             StrategyConfig::Random {},
-            StrategyConfig::Cmaes { sigma0: 0.3 },
+            StrategyConfig::named("cmaes").expect("cmaes"),
             StrategyConfig::De { f: 0.5, cr: 0.9 },
             StrategyConfig::Jade { c: 0.1, p: 0.05 },
             StrategyConfig::named("nsga2").expect("nsga2"),
@@ -338,7 +339,7 @@ mod tests {
             }
             best
         };
-        let cma = best_after(StrategyConfig::Cmaes { sigma0: 0.3 });
+        let cma = best_after(StrategyConfig::named("cmaes").expect("cmaes"));
         let random = best_after(StrategyConfig::Random {});
         assert!(cma > 10.0 - 2e-3, "CMA-ES closes in on the optimum: {cma}");
         assert!(cma > random, "and beats random search: {cma} against {random}");
