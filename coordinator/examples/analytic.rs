@@ -1,6 +1,6 @@
 //! The strategies on analytic problems beside their reference implementations (the table in
 //! docs/PERFORMANCE.md, "Strategies on analytic problems"): each strategy's best value (sphere,
-//! Rosenbrock) or hypervolume (ZDT) at the problem's budget over 10 seeds, median and range, next to what
+//! Rosenbrock, Rastrigin) or hypervolume (ZDT) at the problem's budget over 10 seeds, median and range, next to what
 //! `coordinator/src/strategy/golden/analytic.py` measured with pycma, pymoo and uniform sampling.
 //!
 //!     cargo run --release -p evoadapt-coordinator --example analytic
@@ -13,10 +13,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     println!("| problem (budget) | strategy | evoadapt: median (min – max) | reference | its median (min – max) |");
     println!("|---|---|---|---|---|");
     for problem in Problem::ALL {
-        for name in ["random", "ga", "cmaes", "de", "jade", "nsga2"] {
-            let strategy = StrategyConfig::named(name)?;
-            // NSGA-II only where there is a front; the single-objective ones everywhere.
-            if matches!(strategy, StrategyConfig::Nsga2 { .. }) != problem.is_multi_objective() && name != "random" {
+        for name in analytic::STRATEGIES {
+            let strategy = analytic::strategy(name)?;
+            // NSGA-II only where there is a front; the single-objective ones everywhere; IPOP where its
+            // restarts matter and its reference is.
+            if matches!(strategy, StrategyConfig::Nsga2 { .. }) != problem.is_multi_objective() && name != "random"
+                || name == "cmaes_ipop" && problem != Problem::Rastrigin
+            {
                 continue;
             }
             let ours = analytic::spread(strategy, problem, 10)?;
@@ -37,7 +40,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 problem.name(),
                 problem.budget(),
                 summary(&ours),
-                reference["reference"].as_str().unwrap_or("none on PyPI"),
+                reference["reference"].as_str().unwrap_or("none run"),
                 summary(&theirs)
             );
         }

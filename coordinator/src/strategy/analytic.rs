@@ -1,12 +1,12 @@
-//! Analytic problems for checking the strategies against reference implementations: 9-D sphere and
-//! Rosenbrock, and ZDT1 and ZDT2 with 9 variables, searched through the same [`first_generation`] /
+//! Analytic problems for checking the strategies against reference implementations: 9-D sphere,
+//! Rosenbrock and Rastrigin (where CMA-ES's IPOP restarts are checked), and ZDT1 and ZDT2 with 9 variables, searched through the same [`first_generation`] /
 //! [`next_generation`] calls a run makes, at a fixed budget of evaluations.
 //!
 //! The problems live in the unit cube the continuous strategies search and are evaluated at the point of
 //! the repaired genome (clipped to the box, look-ahead bounds ordered): what a strategy is told is what
-//! was evaluated, as in a run. Their optima are left alone by the repair: sphere and Rosenbrock have
-//! theirs at the reference adapter's point, ZDT's Pareto set is `u_1 … u_8 = 0`. The measure is the best
-//! value among everything evaluated within the budget (sphere, Rosenbrock), or the hypervolume with
+//! was evaluated, as in a run. Their optima are left alone by the repair: sphere, Rosenbrock and
+//! Rastrigin have theirs at the reference adapter's point, ZDT's Pareto set is `u_1 … u_8 = 0`. The measure is the best
+//! value among everything evaluated within the budget (sphere, Rosenbrock, Rastrigin), or the hypervolume with
 //! reference point (1.1, 1.1) of the non-dominated set of everything evaluated (ZDT).
 //! `golden/analytic.py` measures the same with pycma, pymoo's DE and NSGA-II and uniform sampling over
 //! 10 seeds; the test below holds each strategy's median within its reference's spread, and
@@ -27,6 +27,9 @@ pub enum Problem {
     Sphere,
     /// Rosenbrock's function of `x = 1 + 4 (u − c)`: its valley from `x = 1` at the reference adapter.
     Rosenbrock,
+    /// Rastrigin's function of `x = 10 (u − c)`: about ten local minima across each coordinate, its
+    /// global one at the reference adapter.
+    Rastrigin,
     /// ZDT1 (convex front) with 9 variables.
     Zdt1,
     /// ZDT2 (concave front) with 9 variables.
@@ -35,13 +38,15 @@ pub enum Problem {
 
 impl Problem {
     /// Every problem, in the table's order.
-    pub const ALL: [Problem; 4] = [Problem::Sphere, Problem::Rosenbrock, Problem::Zdt1, Problem::Zdt2];
+    pub const ALL: [Problem; 5] =
+        [Problem::Sphere, Problem::Rosenbrock, Problem::Rastrigin, Problem::Zdt1, Problem::Zdt2];
 
     /// Its name in the reference file.
     pub fn name(self) -> &'static str {
         match self {
             Problem::Sphere => "sphere",
             Problem::Rosenbrock => "rosenbrock",
+            Problem::Rastrigin => "rastrigin",
             Problem::Zdt1 => "zdt1",
             Problem::Zdt2 => "zdt2",
         }
@@ -54,7 +59,12 @@ impl Problem {
 
     /// The evaluations a search may make on it.
     pub fn budget(self) -> usize {
-        if self.is_multi_objective() { 5_000 } else { 2_000 }
+        match self {
+            Problem::Zdt1 | Problem::Zdt2 => 5_000,
+            // Its local minima need the restarts' larger populations, and evaluations for them.
+            Problem::Rastrigin => 10_000,
+            Problem::Sphere | Problem::Rosenbrock => 2_000,
+        }
     }
 
     /// Its objectives at `u` (minimised): one, or ZDT's two.
@@ -67,6 +77,11 @@ impl Problem {
                 let f = x.windows(2).map(|w| 100.0 * (w[1] - w[0] * w[0]).powi(2) + (1.0 - w[0]).powi(2)).sum();
                 (f, 0.0)
             }
+            Problem::Rastrigin => {
+                let x = u.iter().zip(centre).map(|(u, c)| 10.0 * (u - c));
+                let f = x.map(|x| x * x - 10.0 * (2.0 * std::f64::consts::PI * x).cos()).sum::<f64>();
+                (10.0 * N as f64 + f, 0.0)
+            }
             Problem::Zdt1 | Problem::Zdt2 => {
                 let f1 = u[0];
                 let g = 1.0 + 9.0 / (N as f64 - 1.0) * u[1..].iter().sum::<f64>();
@@ -75,6 +90,20 @@ impl Problem {
                 (f1, f2)
             }
         }
+    }
+}
+
+/// The strategies the table compares, by the names the reference file gives them: each strategy, and
+/// `cmaes_ipop`, CMA-ES with IPOP restarts (pycma's thresholds).
+pub const STRATEGIES: [&str; 7] = ["random", "ga", "cmaes", "cmaes_ipop", "de", "jade", "nsga2"];
+
+/// The strategy of a name in [`STRATEGIES`], with its default parameters.
+pub fn strategy(name: &str) -> Result<StrategyConfig> {
+    match (name, StrategyConfig::named(name.trim_end_matches("_ipop"))?) {
+        ("cmaes_ipop", StrategyConfig::Cmaes { sigma0, tol_fun, tol_x, .. }) => {
+            Ok(StrategyConfig::Cmaes { sigma0, ipop: true, tol_fun, tol_x })
+        }
+        (_, strategy) => Ok(strategy),
     }
 }
 
@@ -218,7 +247,7 @@ mod tests {
         for problem in Problem::ALL {
             let entries = reference["problems"][problem.name()].as_object().expect("the problem's references");
             for (name, entry) in entries {
-                let strategy = StrategyConfig::named(name).expect("a strategy");
+                let strategy = strategy(name).expect("a strategy");
                 let theirs: Vec<f64> =
                     entry["values"].as_array().expect("values").iter().map(|v| v.as_f64().expect("number")).collect();
                 let ours = median(&spread(strategy, problem, 10).expect("runs"));

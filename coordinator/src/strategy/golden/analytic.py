@@ -6,8 +6,9 @@ each strategy's median lies within its reference's spread.
 
 The problems live in the unit cube the continuous strategies search, evaluated after evoadapt's own
 repair (clip to the cube, then sort the three look-ahead coordinates 4, 5, 6 into l_min <= l_b <= l_max,
-which is the same in cube coordinates because those genes share one box): 9-D sphere and Rosenbrock with
-their optimum at the reference adapter's point, and ZDT1 and ZDT2 with 9 variables (their Pareto sets,
+which is the same in cube coordinates because those genes share one box): 9-D sphere, Rosenbrock and
+Rastrigin (of 10 (u - c), about ten local minima across each coordinate) with their optimum at the
+reference adapter's point c, and ZDT1 and ZDT2 with 9 variables (their Pareto sets,
 u_1..u_8 = 0, are left alone by the repair). What is compared: the best value found within the budget
 (sphere, Rosenbrock), and the hypervolume, with reference point (1.1, 1.1), of the non-dominated set of
 every point evaluated within the budget (ZDT) -- the same measure on both sides, over everything each
@@ -36,6 +37,8 @@ LOWER = np.array([0.0, 0.0, 0.0, 0.0, 0.5, 0.5, 0.5, -5.0, 0.0])
 UPPER = np.array([10.0, 10.0, 1.0, 1.0, 10.0, 10.0, 10.0, 5.0, 1.0])
 CENTRE = (np.array([7.2, 3.8, 0.2, 0.2, 2.2, 0.6, 2.7, -1.9, 0.0]) - LOWER) / (UPPER - LOWER)
 SINGLE_BUDGET = 2000
+# Rastrigin's many local minima need the restarts' larger populations and more evaluations.
+RASTRIGIN_BUDGET = 10000
 ZDT_BUDGET = 5000
 
 
@@ -54,6 +57,11 @@ def sphere(u):
 def rosenbrock(u):
     x = 1.0 + 4.0 * (repaired(u) - CENTRE)
     return float(np.sum(100.0 * (x[1:] - x[:-1] ** 2) ** 2 + (1.0 - x[:-1]) ** 2))
+
+
+def rastrigin(u):
+    x = 10.0 * (repaired(u) - CENTRE)
+    return float(10.0 * N + np.sum(x * x - 10.0 * np.cos(2.0 * np.pi * x)))
 
 
 def zdt(u, which):
@@ -107,6 +115,28 @@ def pycma(f, budget, seed):
     return best
 
 
+def pycma_ipop(f, budget, seed):
+    """IPOP: pycma's CMA-ES run until its own stopping criteria (tolfun, tolx at 1e-11 and the rest of its
+    defaults) hold, then again from a uniformly random mean with twice the population, until the budget."""
+    rng = np.random.default_rng(seed)
+    best, used, restarts = np.inf, 0, 0
+    while used < budget:
+        es = cma.CMAEvolutionStrategy(
+            rng.random(N),
+            0.3,
+            {"popsize": 10 * 2**restarts, "bounds": [0.0, 1.0], "seed": seed + 1 + restarts, "verbose": -9,
+             "tolfun": 1e-11, "tolx": 1e-11, "maxfevals": budget - used},
+        )
+        while used < budget and not es.stop():
+            xs = es.ask()
+            values = [f(x) for x in xs]
+            best = min([best] + values[: budget - used])
+            used += len(xs)
+            es.tell(xs, values)
+        restarts += 1
+    return best
+
+
 def pymoo_de(f, budget, seed):
     problem = Recorded(f, 1, budget)
     algorithm = DE(
@@ -137,7 +167,7 @@ fronts = {"zdt1": lambda u: zdt(u, 1), "zdt2": lambda u: zdt(u, 2)}
 out = {
     "source": f"cma {cma.__version__}, pymoo {pymoo.__version__}, numpy {np.__version__}",
     "centre": CENTRE.tolist(),
-    "budgets": {"single": SINGLE_BUDGET, "zdt": ZDT_BUDGET},
+    "budgets": {"single": SINGLE_BUDGET, "rastrigin": RASTRIGIN_BUDGET, "zdt": ZDT_BUDGET},
     "problems": {},
 }
 for name, f in single.items():
@@ -146,6 +176,17 @@ for name, f in single.items():
         "cmaes": {"reference": "pycma, popsize 10, sigma0 0.3, BoundTransform", "values": spread(pycma, f, SINGLE_BUDGET)},
         "de": {"reference": "pymoo DE/rand/1/bin, 50, F 0.5, CR 0.9", "values": spread(pymoo_de, f, SINGLE_BUDGET)},
     }
+out["problems"]["rastrigin"] = {
+    "random": {"reference": "numpy uniform", "values": spread(random_search, rastrigin, RASTRIGIN_BUDGET)},
+    "cmaes": {
+        "reference": "pycma, popsize 10, sigma0 0.3, BoundTransform",
+        "values": spread(pycma, rastrigin, RASTRIGIN_BUDGET),
+    },
+    "cmaes_ipop": {
+        "reference": "pycma restarted IPOP-style: random mean, popsize 10 * 2^r, its own stopping criteria",
+        "values": spread(pycma_ipop, rastrigin, RASTRIGIN_BUDGET),
+    },
+}
 for name, f in fronts.items():
     out["problems"][name] = {
         "random": {"reference": "numpy uniform", "values": spread(random_front, f, ZDT_BUDGET)},
