@@ -1167,7 +1167,19 @@ struct Search {
     race_top: u32,
     /// NSGA-II's objectives (empty: its default, distance against mean cross-track error).
     objectives: &'static [&'static str],
+    /// Whether CMA-ES restarts (IPOP, with [`IPOP_TOL_FUN`] and [`IPOP_TOL_X`]).
+    ipop: bool,
 }
+
+/// The IPOP row's stopping thresholds: pycma's 1e-11 would never stop a search of 1 250 evaluations,
+/// whose step stays above 1e-3 of a gene's range; fitness is ~160 here, and best values within 0.1 of
+/// each other over 37 iterations, or a step below 0.1 % of every gene's range, make no difference an
+/// adapter's fitness could show.
+const IPOP_TOL_FUN: f64 = 0.1;
+const IPOP_TOL_X: f64 = 1e-3;
+
+/// The label of the CMA-ES row with IPOP restarts.
+const CMAES_IPOP: &str = "cmaes, IPOP restarts";
 
 /// Extra noise seeds of a raced genome in "How to search".
 const RACE_SCENARIOS: u32 = 8;
@@ -1184,6 +1196,7 @@ impl Search {
             scenarios_per_genome: 0,
             race_top: 0,
             objectives: &[],
+            ipop: false,
         }
     }
 
@@ -1206,17 +1219,23 @@ impl Search {
     const fn trading(self, objectives: &'static [&'static str]) -> Search {
         Search { objectives, ..self }
     }
+
+    /// The CMA-ES row with IPOP restarts.
+    const fn restarting(self) -> Search {
+        Search { ipop: true, ..self }
+    }
 }
 
 /// The label of the NSGA-II row that trades distance against the time stood still.
 const NSGA2_STILL: &str = "nsga2, distance against time stood still";
 
-const SEARCHES: [Search; 13] = [
+const SEARCHES: [Search; 14] = [
     Search::new("ga", "ga", 0, 2),
     Search::new("nsga2", "nsga2", 0, 3),
     Search::new(NSGA2_STILL, "nsga2", 0, 3).trading(&["distance_m:max", "still_s:min"]),
     Search::new("random", "random", 0, 2),
     Search::new("cmaes", "cmaes", 11, 3),
+    Search::new(CMAES_IPOP, "cmaes", 11, 3).restarting(),
     Search::new("de", "de", 26, 5),
     Search::new("jade", "jade", 26, 5),
     Search::new("ga, new noise every generation", "ga", 0, 2).with_new_noise(),
@@ -1316,6 +1335,9 @@ async fn run_searches(
             strategy: match evoadapt_coordinator::StrategyConfig::named(search.strategy)? {
                 StrategyConfig::Nsga2 { eta_c, eta_m, .. } if !search.objectives.is_empty() => {
                     StrategyConfig::Nsga2 { objectives: Objectives::parse(search.objectives)?, eta_c, eta_m }
+                }
+                StrategyConfig::Cmaes { sigma0, .. } if search.ipop => {
+                    StrategyConfig::Cmaes { sigma0, ipop: true, tol_fun: IPOP_TOL_FUN, tol_x: IPOP_TOL_X }
                 }
                 strategy => strategy,
             },
@@ -1498,12 +1520,14 @@ async fn how_to_search(
         seeds, seeds
     )?;
     search_table(doc, &searched, budget)?;
+    restarts(&stores, doc).await?;
     // In genome evaluations: the rows with more seeds per genome pay more for each, so they are left out.
-    // The second NSGA-II row is left out too: it does not aim at fitness any more than the first does, and
-    // the figure has eight colours.
+    // The second NSGA-II row and the IPOP row are left out too, for the figure's eight colours: the first
+    // does not aim at fitness any more than the first NSGA-II row does, the second is CMA-ES's curve until
+    // its first restart.
     let curves: Vec<plot::SearchCurve> = searched
         .iter()
-        .filter(|s| !s.more_seeds && s.name != NSGA2_STILL)
+        .filter(|s| !s.more_seeds && s.name != NSGA2_STILL && s.name != CMAES_IPOP)
         .map(|s| {
             let mut points = Vec::new();
             let longest = s.curves.iter().map(Vec::len).max().unwrap_or(0);
@@ -1549,6 +1573,29 @@ async fn how_to_search_on_rally(args: &ReproduceArgs, work: &Path, command: &str
     search_table(doc, &searched, budget)
 }
 
+/// How often the IPOP row's runs restarted CMA-ES (from each run's last stored state).
+async fn restarts(stores: &[(&str, Store, i64)], doc: &mut String) -> Result<()> {
+    let (_, store, campaign) = stores.iter().find(|s| s.0 == CMAES_IPOP).context("compared above")?;
+    let mut counts = Vec::new();
+    for run in store.list_runs(Some(*campaign)).await? {
+        let states = store.strategy_states(run.run_id).await?;
+        let (_, last) = states.last().context("a CMA-ES run stores its states")?;
+        let state: serde_json::Value = serde_json::from_str(last)?;
+        counts.push(state["restarts"].as_u64().unwrap_or(0));
+    }
+    let restarted = counts.iter().filter(|&&c| c > 0).count();
+    writeln!(
+        doc,
+        "The IPOP row (`ipop = true`, `tol_fun = {IPOP_TOL_FUN}`, `tol_x = {IPOP_TOL_X}`: fitness is about 160 \
+         here, and a step below 0.1 % of every gene's range changes nothing an adapter's fitness could show; \
+         pycma's 1e-11 would never stop a search of this budget) restarted CMA-ES in {restarted} of {} runs \
+         ({} restarts in all).\n",
+        counts.len(),
+        counts.iter().sum::<u64>()
+    )?;
+    Ok(())
+}
+
 /// A second objective "What one fitness hides" sets against distance travelled, minimised: the NSGA-II
 /// row that traded it off, how it is read from a genome's mean metrics, and how it is written.
 struct Against {
@@ -1563,6 +1610,8 @@ struct Against {
     axis: &'static str,
     /// A value with its unit.
     show: fn(f64) -> String,
+    /// Whether the table also shows the mean cross-track error, which the fronts do not trade off.
+    with_cross_track: bool,
 }
 
 const AGAINST_CROSS_TRACK: Against = Against {
@@ -1572,6 +1621,7 @@ const AGAINST_CROSS_TRACK: Against = Against {
     figure: "search_fronts.svg",
     axis: "mean cross-track error, m (less is better)",
     show: |v| format!("{v:.3} m"),
+    with_cross_track: false,
 };
 
 const AGAINST_STILL: Against = Against {
@@ -1581,6 +1631,7 @@ const AGAINST_STILL: Against = Against {
     figure: "search_fronts_still.svg",
     axis: "time stood still, s (less is better)",
     show: |v| format!("{v:.1} s"),
+    with_cross_track: true,
 };
 
 /// "What one fitness hides": each NSGA-II run's front of distance against mean cross-track error, and
@@ -1614,6 +1665,7 @@ async fn front_against(
     let ((_, nsga2, nsga2_campaign), (_, ga, ga_campaign)) = (find(against.search)?, find("ga")?);
     let ga_runs = ga.list_runs(Some(*ga_campaign)).await?;
     let point = |g: &GenomeRecord| g.mean_metrics.map(|m| (m.distance_m, (against.value)(&m)));
+    let cross_track = |g: &GenomeRecord| g.mean_metrics.map_or(f64::NAN, |m| m.mean_cross_track_m);
     let show = |p: (f64, f64)| format!("{:.1} m, {}", p.0, (against.show)(p.1));
     let mut fronts = Vec::new();
     let (mut ga_points, mut nsga2_points) = (Vec::new(), Vec::new());
@@ -1621,13 +1673,22 @@ async fn front_against(
     let (mut beaten, mut beyond) = (0, 0);
     for run in nsga2.list_runs(Some(*nsga2_campaign)).await? {
         // Everything the run evaluated: its first front over all generations.
-        let evaluated: Vec<(f64, f64)> = nsga2.genomes_of_run(run.run_id).await?.iter().filter_map(point).collect();
+        let genomes: Vec<GenomeRecord> =
+            nsga2.genomes_of_run(run.run_id).await?.into_iter().filter(|g| g.mean_metrics.is_some()).collect();
+        let evaluated: Vec<(f64, f64)> = genomes.iter().filter_map(point).collect();
         let minimised: Vec<Vec<f64>> = evaluated.iter().map(|p| vec![-p.0, p.1]).collect();
-        let mut front: Vec<(f64, f64)> = pareto::first_front(&minimised).into_iter().map(|i| evaluated[i]).collect();
+        let first = pareto::first_front(&minimised);
+        let (low, high) = first
+            .iter()
+            .map(|&i| cross_track(&genomes[i]))
+            .fold((f64::INFINITY, 0.0f64), |(l, h), x| (l.min(x), h.max(x)));
+        let mut front: Vec<(f64, f64)> = first.into_iter().map(|i| evaluated[i]).collect();
         front.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.total_cmp(&b.1)));
         front.dedup();
         let ga_run = ga_runs.iter().find(|r| r.seed == run.seed).context("the GA ran the same seeds")?;
-        let ga_adapter = crate::evolve::reported_genome(ga, ga_run).await?.and_then(|g| point(&g));
+        let ga_genome = crate::evolve::reported_genome(ga, ga_run).await?;
+        let ga_cross_track = ga_genome.as_ref().map_or(f64::NAN, cross_track);
+        let ga_adapter = ga_genome.and_then(|g| point(&g));
         let nsga2_adapter = crate::evolve::reported_genome(nsga2, &run).await?.and_then(|g| point(&g));
         let (Some(ga_adapter), Some(nsga2_adapter)) = (ga_adapter, nsga2_adapter) else { continue };
         let dominated_by =
@@ -1635,8 +1696,13 @@ async fn front_against(
         beaten += usize::from(dominated_by > 0);
         beyond += usize::from(front.iter().all(|p| p.1 > ga_adapter.1));
         let (far, close) = (front.last().copied().unwrap_or_default(), front.first().copied().unwrap_or_default());
+        let cross_track_cell = if against.with_cross_track {
+            format!(" {low:.3}–{high:.3} m ({ga_cross_track:.3} m) |")
+        } else {
+            String::new()
+        };
         rows.push(format!(
-            "| {} | {} | {} … {} | {} | {dominated_by} |",
+            "| {} | {} | {} … {} | {} | {dominated_by} |{cross_track_cell}",
             run.seed,
             front.len(),
             show(close),
@@ -1648,8 +1714,17 @@ async fn front_against(
         nsga2_points.push(nsga2_adapter);
     }
     writeln!(doc, "Distance travelled against {}:\n", against.words)?;
-    writeln!(doc, "| seed | front members | least … most distance | GA's reported adapter | beaten by |")?;
-    writeln!(doc, "|---|---|---|---|---|")?;
+    if against.with_cross_track {
+        writeln!(
+            doc,
+            "| seed | front members | least … most distance | GA's reported adapter | beaten by | front's mean \
+             cross-track error (GA's adapter's) |"
+        )?;
+        writeln!(doc, "|---|---|---|---|---|---|")?;
+    } else {
+        writeln!(doc, "| seed | front members | least … most distance | GA's reported adapter | beaten by |")?;
+        writeln!(doc, "|---|---|---|---|---|")?;
+    }
     for row in &rows {
         writeln!(doc, "{row}")?;
     }
@@ -1663,6 +1738,14 @@ async fn front_against(
             String::new()
         }
     )?;
+    if against.with_cross_track {
+        writeln!(
+            doc,
+            "This front does not trade off the cross-track error (the last column), which Equation 5 weighs: \
+             that an adapter which never stands still reaches farther is only half of the trade-off, and the \
+             row's fresh-noise fitness in the table above is the other half.\n"
+        )?;
+    }
     let title = format!("NSGA-II fronts (red) of distance against {} and the reported adapters", against.words);
     std::fs::write(
         figures.join(against.figure),

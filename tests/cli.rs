@@ -483,6 +483,7 @@ fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run()
         run_cli(&args)
     };
     fails(&evolve(&["--objectives", "fitness:max,sim_time_s:min"]), 3, "only NSGA-II has objectives");
+    fails(&evolve(&["--ipop"]), 3, "--ipop: only CMA-ES restarts");
     fails(&evolve(&["--strategy", "nsga2", "--objectives", "fitness:max"]), 3, "at least two objectives");
     let out = evolve(&["--strategy", "nsga2", "--objectives", "distance_m:max,max_cross_track_m:min"]);
     assert!(out.status.success(), "{}", stderr(&out));
@@ -531,6 +532,13 @@ fn nsga2_trades_off_the_objectives_asked_for_and_front_reads_them_from_the_run()
             assert!(!beats, "{a:?} beats {b:?}");
         }
     }
+    // The time stood still is an objective like the others, measured on every evaluation.
+    let still = run_cli(&["front", "1", "--db", s(&db), "--objectives", "distance_m:max,still_s:min", "--json"]);
+    assert!(still.status.success(), "{}", stderr(&still));
+    let still: serde_json::Value = serde_json::from_slice(&still.stdout).expect("json");
+    let seconds: Vec<f64> =
+        still.as_array().expect("members").iter().filter_map(|m| m["objectives"]["still_s"].as_f64()).collect();
+    assert!(!seconds.is_empty() && seconds.iter().all(|s| (0.0..=240.0).contains(s)), "{still}");
     let both = run_cli(&["front", "1", "--db", s(&db), "--validated", "--generation", "1"]);
     assert_eq!(both.status.code(), Some(2), "clap: one or the other: {}", stderr(&both));
     assert!(stderr(&both).contains("cannot be used with"));
