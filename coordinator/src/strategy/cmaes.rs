@@ -22,9 +22,9 @@
 //! σ·√C_ii and σ·|p_c,i| are below `tol_x` in every coordinate; adding 0.1 σ along a principal axis
 //! (one per iteration, in turn) or 0.2 σ√C_ii to any coordinate leaves the mean unchanged; the
 //! condition number of C exceeds 1e14. A run's generation size stays `population`: an iteration of λ =
-//! (population − elites)·2^r candidates spans 2^r generations, which sample from the same distribution,
-//! and the state holds the candidates evaluated so far until the iteration is complete (budgets stay in
-//! genome evaluations, and a run resumes mid-iteration exactly).
+//! (population − elites)·2^r candidates (r up to [`MAX_DOUBLINGS`]) spans 2^r generations, which sample
+//! from the same distribution, and the state holds the candidates evaluated so far until the iteration is
+//! complete (budgets stay in genome evaluations, and a run resumes mid-iteration exactly).
 //!
 //! Pure: the normal deviates come from the run seed (`derive_indexed_seed(seed, "cmaes", generation)`, a
 //! restart's mean from `derive_indexed_seed(seed, "cmaes-restart", r)`) and the state, serialisable, is
@@ -106,7 +106,7 @@ pub struct CmaState {
     pub inverse_sqrt: [[f64; N]; N],
     /// `evaluations` at the last decomposition.
     pub decomposed_at: u64,
-    /// IPOP restarts so far: this instance's λ is (population − elites)·2^restarts.
+    /// IPOP restarts so far: this instance's λ is (population − elites)·2^min(restarts, 5).
     #[serde(default)]
     pub restarts: u32,
     /// This iteration's candidates evaluated so far and their values, while its λ spans more than one
@@ -117,6 +117,11 @@ pub struct CmaState {
     #[serde(default)]
     pub recent_best: Vec<f64>,
 }
+
+/// How many times IPOP doubles λ at most; later restarts keep λ = 32·(population − elites). Budgets end
+/// the doubling anyway (λ = 32 × 10 needs 31 generations of 11 for one iteration), and the stored state,
+/// which holds an iteration's candidates until it is complete, stays bounded by 32 generations' worth.
+pub const MAX_DOUBLINGS: u32 = 5;
 
 /// When IPOP restarts — the thresholds of its stopping criteria (the module documentation lists them) —
 /// and with which step size.
@@ -339,9 +344,10 @@ impl CmaState {
         CmaState { restarts, ..CmaState::new(mean, sigma0) }
     }
 
-    /// This instance's λ when a generation has `slots` candidates.
+    /// This instance's λ when a generation has `slots` candidates: doubled at each restart, up to
+    /// [`MAX_DOUBLINGS`] times.
     pub fn lambda(&self, slots: usize) -> usize {
-        slots << self.restarts
+        slots << self.restarts.min(MAX_DOUBLINGS)
     }
 }
 
