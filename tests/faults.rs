@@ -135,10 +135,11 @@ fn worker_churn_completes_with_exactly_one_evaluation_each() {
 #[test]
 fn stalled_worker_results_are_recognised_as_duplicates() {
     let dir = tempfile::tempdir().expect("tempdir");
-    // The coordinator recognises the stalled worker's lease for 20 lease timeouts after it expires, and
-    // the rescuer must finish the campaign within that window: with 800 ms (a 16-s window) it did not on a
-    // slow, loaded CI machine, and the late results were refused as unknown instead of compared.
-    let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "2000"]);
+    // The stalled worker keeps its results for 10 lease timeouts (`LATE_DELIVERY_LEASES`) and the
+    // coordinator recognises its lease for 20, so the rescuer must finish the campaign within 10: with
+    // 800 ms (8 s) it did not on a slow, loaded CI machine, and with 2 s (20 s) it once did not either,
+    // beside the other fault tests on two cores (the worker then dropped its 49 late results).
+    let coordinator = start_coordinator(&dir.path().join("stall.db"), "127.0.0.1:0", &["--lease-timeout-ms", "5000"]);
     let mut stalled = Proc {
         child: std::process::Command::new(binary())
             .args(["worker", "--coordinator", &coordinator.url, "--threads", "1"])
