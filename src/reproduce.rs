@@ -11,7 +11,7 @@ use clap::Args;
 use evoadapt_coordinator::campaign::NoiseRegime;
 use evoadapt_coordinator::campaign::Objectives;
 use evoadapt_coordinator::model::GenomeRecord;
-use evoadapt_coordinator::strategy::pareto;
+use evoadapt_coordinator::strategy::{StrategyState, pareto};
 use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store, StrategyConfig};
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
@@ -1580,8 +1580,10 @@ async fn restarts(stores: &[(&str, Store, i64)], doc: &mut String) -> Result<()>
     for run in store.list_runs(Some(*campaign)).await? {
         let states = store.strategy_states(run.run_id).await?;
         let (_, last) = states.last().context("a CMA-ES run stores its states")?;
-        let state: serde_json::Value = serde_json::from_str(last)?;
-        counts.push(state["restarts"].as_u64().unwrap_or(0));
+        let StrategyState::Cmaes(state) = StrategyState::from_stored(Some(last))? else {
+            anyhow::bail!("run {} of the IPOP row stored no CMA-ES state", run.run_id);
+        };
+        counts.push(state.restarts);
     }
     let restarted = counts.iter().filter(|&&c| c > 0).count();
     writeln!(
@@ -1591,7 +1593,7 @@ async fn restarts(stores: &[(&str, Store, i64)], doc: &mut String) -> Result<()>
          pycma's 1e-11 would never stop a search of this budget) restarted CMA-ES in {restarted} of {} runs \
          ({} restarts in all).\n",
         counts.len(),
-        counts.iter().sum::<u64>()
+        counts.iter().sum::<u32>()
     )?;
     Ok(())
 }
