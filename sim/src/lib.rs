@@ -13,8 +13,9 @@
 //!
 //! # What this crate must never do
 //! It performs no I/O (files, network, clocks, environment), spawns no threads and depends on no tokio,
-//! tonic or sqlx. It draws randomness only from seeded streams ([`rng`]) and computes transcendental
-//! functions with the `libm` crate, so the same inputs give bit-identical [`Metrics`] on every thread, run
+//! tonic or sqlx. It draws randomness only from seeded streams ([`rng`], [`noise`]) and computes
+//! transcendental functions with the `libm` crate or with branch-free ports of its fdlibm kernels
+//! (`lanemath`, pure arithmetic), so the same inputs give bit-identical [`Metrics`] on every thread, run
 //! and machine. It contains no `unsafe`: the loop's choice of vector instructions at run time
 //! ([`InstructionSet`]) is `pulp`'s, and no choice changes a bit. Anything that changes results must
 //! bump [`SIM_VERSION`].
@@ -30,8 +31,10 @@ pub mod adapt;
 pub mod control;
 pub mod error;
 pub mod eval;
+mod lanemath;
 pub mod localization;
 mod lockstep;
+pub mod noise;
 pub mod path;
 pub mod rng;
 pub mod scenario;

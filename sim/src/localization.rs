@@ -40,6 +40,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, ordered, positive};
+use crate::noise::{self, StreamKeys};
 use crate::rng::{SimRng, derive_seed};
 
 /// What the localization is doing during a piece of the schedule.
@@ -431,29 +432,79 @@ impl Estimate {
     }
 }
 
-/// The running error process of one evaluation.
+/// The running error process of one evaluation: [`ErrorLanes`] with one lane, for callers outside the
+/// simulation loop.
 #[derive(Debug, Clone)]
-pub struct ErrorProcess {
-    profile: SigmaProfile,
-    rng: SimRng,
-    phi: f64,
-    white_fraction: f64,
-    heading_ratio: f64,
-    drift: [f64; 3],
-    variance: [f64; 3],
-    covariance_scale: f64,
-    /// The last `delay + 1` consistent covariance diagonals, oldest first, when the reported Σ is late;
-    /// empty when it is not.
-    delayed: std::collections::VecDeque<[f64; 3]>,
-    delay_updates: usize,
-    /// Receiver-like jumps, when the schedule has them.
-    jumps: Option<Jumps>,
+pub struct ErrorProcess(ErrorLanes<1>);
+
+impl ErrorProcess {
+    /// Starts the process at t = 0 with the drift drawn from its stationary distribution.
+    pub fn new(model: &ErrorModel, update_period_s: f64, seed: u64, horizon_s: f64) -> Self {
+        Self(ErrorLanes::new([model], update_period_s, [seed], [horizon_s]))
+    }
+
+    /// Advances the process to time `t` (one localization update) and reports the error.
+    pub fn update(&mut self, t: f64) -> Estimate {
+        let samples = self.0.advance(t);
+        let d = samples.covariance_diagonal.map(|axis| axis[0]);
+        Estimate {
+            position_error: [samples.position_error[0][0], samples.position_error[1][0]],
+            heading_error: samples.heading_error[0],
+            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(d[0], d[1], d[2])),
+            condition: samples.condition[0],
+        }
+    }
+}
+
+/// The error processes of `W` evaluations whose localization updates fall on the same times, as a
+/// structure of arrays: one update of every lane is straight-line arithmetic over the lanes (the
+/// deviates of [`crate::noise`], the drift's growth or shrinkage as a select), except for what few
+/// scenarios have — a late covariance, receiver jumps — and the walk of each lane's σ schedule, which
+/// are lane by lane.
+#[derive(Debug, Clone)]
+pub(crate) struct ErrorLanes<const W: usize> {
+    profiles: [SigmaProfile; W],
+    /// Each lane's stream of deviates, `derive_seed(seed, "localization")`.
+    keys: StreamKeys<W>,
+    /// Updates so far: update `n` takes draw `n` of the streams (draw 0 gave the initial drift).
+    updates: u64,
+    phi: [f64; W],
+    white_fraction: [f64; W],
+    heading_ratio: [f64; W],
+    covariance_scale: [f64; W],
+    /// Per axis (x, y, θ) and lane: the drift and its variance.
+    drift: [[f64; W]; 3],
+    variance: [[f64; W]; 3],
+    /// Per lane, when its reported Σ is late: the last `delay + 1` consistent covariance diagonals,
+    /// oldest first.
+    delayed: [Option<DelayedCovariance>; W],
+    /// Receiver-like jumps, for the lanes whose schedule has them.
+    jumps: [Option<Jumps>; W],
+}
+
+#[derive(Debug, Clone)]
+struct DelayedCovariance {
+    updates: usize,
+    past: std::collections::VecDeque<[f64; 3]>,
+}
+
+impl DelayedCovariance {
+    /// Stores this update's diagonal and returns the one reported now. The first update fills the
+    /// buffer, so that until the delay has passed the first Σ is reported.
+    fn exchange(&mut self, diagonal: [f64; 3]) -> [f64; 3] {
+        if self.past.is_empty() {
+            self.past.extend(std::iter::repeat_n(diagonal, self.updates));
+        }
+        self.past.push_back(diagonal);
+        self.past.pop_front().unwrap_or(diagonal)
+    }
 }
 
 /// The running state of [`ReceiverJumps`].
 #[derive(Debug, Clone)]
 struct Jumps {
-    rng: SimRng,
+    /// The jumps' stream of deviates, `derive_seed(seed, "jumps")`.
+    key: StreamKeys<1>,
     /// Chance of a jump per update in float and in single point.
     float_chance: f64,
     single_point_chance: f64,
@@ -462,130 +513,145 @@ struct Jumps {
 }
 
 impl Jumps {
-    /// Whether the drift is drawn anew at this update, in `condition`.
-    fn now(&mut self, condition: Condition) -> bool {
+    /// The drift's new draw (three standard normal deviates) if it jumps at update `update`, in
+    /// `condition`. The deviates and the chance's uniform deviate are those of the update's draw of the
+    /// jumps' stream, so whether one jump happens does not move the numbers of another.
+    fn now(&mut self, condition: Condition, update: u64) -> Option<[f64; 3]> {
         let entered = self.last != Some(condition);
         self.last = Some(condition);
         let chance = match condition {
             Condition::RtkFloat => self.float_chance,
             Condition::SinglePoint => self.single_point_chance,
-            _ => return false,
+            _ => return None,
         };
-        // One uniform per update in these states, whether or not it is entered, so that the stream's
-        // use does not depend on the schedule's history.
-        let draw = self.rng.uniform();
-        entered || draw < chance
+        (entered || noise::uniform(&self.key, update) < chance).then(|| {
+            let z = noise::normals(&self.key, update);
+            [z[0][0], z[1][0], z[2][0]]
+        })
     }
 }
 
-impl ErrorProcess {
-    /// Starts the process at t = 0 with the drift drawn from its stationary distribution.
-    pub fn new(model: &ErrorModel, update_period_s: f64, seed: u64, horizon_s: f64) -> Self {
-        let mut profile = SigmaProfile::compile(&model.schedule, seed, horizon_s);
-        let mut rng = SimRng::new(derive_seed(seed, "localization"));
-        let (sigma, _) = profile.at(0.0);
-        let sigmas = [sigma, sigma, model.heading_sigma_per_m * sigma];
-        let variance = sigmas.map(|s| s * s);
-        let drift = sigmas.map(|s| s * rng.normal());
+// A loop over the lanes indexes several arrays with one lane index: that is the structure of arrays, not
+// an iterator written out by hand.
+#[allow(clippy::needless_range_loop)]
+impl<const W: usize> ErrorLanes<W> {
+    /// Starts each lane's process at t = 0 with the drift drawn from its stationary distribution.
+    pub(crate) fn new(models: [&ErrorModel; W], update_period_s: f64, seeds: [u64; W], horizons_s: [f64; W]) -> Self {
+        let mut profiles: [SigmaProfile; W] =
+            std::array::from_fn(|l| SigmaProfile::compile(&models[l].schedule, seeds[l], horizons_s[l]));
+        let keys = StreamKeys::new(seeds.map(|seed| derive_seed(seed, "localization")));
+        let heading_ratio = models.map(|m| m.heading_sigma_per_m);
+        let sigma: [f64; W] = std::array::from_fn(|l| profiles[l].at(0.0).0);
+        let first = noise::normals(&keys, 0);
+        let sigmas = |axis: usize, l: usize| if axis == 2 { heading_ratio[l] * sigma[l] } else { sigma[l] };
         Self {
-            profile,
-            rng,
-            phi: libm::exp(-update_period_s / model.time_constant_s),
-            white_fraction: model.white_fraction,
-            heading_ratio: model.heading_sigma_per_m,
-            drift,
-            variance,
-            covariance_scale: model.covariance_scale,
-            delayed: std::collections::VecDeque::new(),
-            delay_updates: (model.covariance_delay_s / update_period_s).round() as usize,
-            jumps: match &model.schedule {
+            profiles,
+            keys,
+            updates: 0,
+            phi: models.map(|m| libm::exp(-update_period_s / m.time_constant_s)),
+            white_fraction: models.map(|m| m.white_fraction),
+            heading_ratio,
+            covariance_scale: models.map(|m| m.covariance_scale),
+            drift: std::array::from_fn(|axis| std::array::from_fn(|l| sigmas(axis, l) * first[2 * axis][l])),
+            variance: std::array::from_fn(|axis| std::array::from_fn(|l| sigmas(axis, l) * sigmas(axis, l))),
+            delayed: models.map(|m| {
+                let updates = (m.covariance_delay_s / update_period_s).round() as usize;
+                (updates > 0).then(|| DelayedCovariance { updates, past: std::collections::VecDeque::new() })
+            }),
+            jumps: std::array::from_fn(|l| match &models[l].schedule {
                 Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
-                    rng: SimRng::new(derive_seed(seed, "jumps")),
+                    key: StreamKeys::new([derive_seed(seeds[l], "jumps")]),
                     float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
                     single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),
                     last: None,
                 }),
                 _ => None,
-            },
+            }),
         }
     }
 
-    /// Advances the process to time `t` (one localization update) and reports the error.
-    pub fn update(&mut self, t: f64) -> Estimate {
-        let sample = self.advance(t);
-        let d = sample.covariance_diagonal;
-        Estimate {
-            position_error: sample.position_error,
-            heading_error: sample.heading_error,
-            covariance: nalgebra::Matrix3::from_diagonal(&nalgebra::Vector3::new(d[0], d[1], d[2])),
-            condition: sample.condition,
+    /// Advances every lane to time `t` (one localization update) and reports the errors.
+    #[inline(always)]
+    pub(crate) fn advance(&mut self, t: f64) -> Samples<W> {
+        self.updates += 1;
+        let mut sigma = [0.0; W];
+        let mut condition = [Condition::Nominal; W];
+        for l in 0..W {
+            (sigma[l], condition[l]) = self.profiles[l].at(t);
         }
-    }
-
-    /// [`ErrorProcess::update`] without building the covariance matrix: what the simulation loop reads.
-    #[inline]
-    pub(crate) fn advance(&mut self, t: f64) -> Sample {
-        let (sigma, condition) = self.profile.at(t);
-        let sigmas = [sigma, sigma, self.heading_ratio * sigma];
-        if let Some(jumps) = &mut self.jumps
-            && jumps.now(condition)
-        {
-            for ((drift, variance), sigma) in self.drift.iter_mut().zip(&mut self.variance).zip(sigmas) {
-                *drift = sigma * jumps.rng.normal();
-                *variance = sigma * sigma;
+        let sigmas: [[f64; W]; 3] = [sigma, sigma, std::array::from_fn(|l| self.heading_ratio[l] * sigma[l])];
+        for l in 0..W {
+            if let Some(jumps) = &mut self.jumps[l]
+                && let Some(z) = jumps.now(condition[l], self.updates)
+            {
+                for axis in 0..3 {
+                    self.drift[axis][l] = sigmas[axis][l] * z[axis];
+                    self.variance[axis][l] = sigmas[axis][l] * sigmas[axis][l];
+                }
             }
         }
-        let mut reported = [0.0; 3];
-        let mut diag = [0.0; 3];
-        let phi2 = self.phi * self.phi;
+        let z = noise::normals(&self.keys, self.updates);
+        let mut reported = [[0.0; W]; 3];
+        let mut diagonal = [[0.0; W]; 3];
         for axis in 0..3 {
-            let q = sigmas[axis] * sigmas[axis];
-            if q >= self.variance[axis] {
-                self.drift[axis] = self.phi * self.drift[axis] + ((1.0 - phi2) * q).sqrt() * self.rng.normal();
-                self.variance[axis] = phi2 * self.variance[axis] + (1.0 - phi2) * q;
-            } else {
-                let shrink = if self.variance[axis] > 0.0 { (q / self.variance[axis]).sqrt() } else { 0.0 };
-                self.drift[axis] *= shrink;
-                self.variance[axis] = q;
+            for l in 0..W {
+                let phi = self.phi[l];
+                let phi2 = phi * phi;
+                let q = sigmas[axis][l] * sigmas[axis][l];
+                let (drift, variance) = (self.drift[axis][l], self.variance[axis][l]);
+                // σ at or above the drift's: it grows towards σ; below: a fix pulls it back. Both are
+                // computed and one is selected. The shrinking one is selected only when the variance
+                // exceeds q ≥ 0, so its division is by a positive number whenever it counts.
+                let grows = q >= variance;
+                let grown = phi * drift + ((1.0 - phi2) * q).sqrt() * z[2 * axis][l];
+                let shrunk = drift * (q / variance).sqrt();
+                self.drift[axis][l] = if grows { grown } else { shrunk };
+                self.variance[axis][l] = if grows { phi2 * variance + (1.0 - phi2) * q } else { q };
+                let white = self.white_fraction[l] * sigmas[axis][l];
+                reported[axis][l] = self.drift[axis][l] + white * z[2 * axis + 1][l];
+                diagonal[axis][l] = self.variance[axis][l] + white * white;
             }
-            let white = self.white_fraction * sigmas[axis];
-            reported[axis] = self.drift[axis] + white * self.rng.normal();
-            diag[axis] = self.variance[axis] + white * white;
         }
-        if self.delay_updates > 0 {
-            // The first update fills the buffer, so that until `delay` has passed the first Σ is reported.
-            if self.delayed.is_empty() {
-                self.delayed.extend(std::iter::repeat_n(diag, self.delay_updates));
+        for l in 0..W {
+            if let Some(delayed) = &mut self.delayed[l] {
+                let late = delayed.exchange([diagonal[0][l], diagonal[1][l], diagonal[2][l]]);
+                for axis in 0..3 {
+                    diagonal[axis][l] = late[axis];
+                }
             }
-            self.delayed.push_back(diag);
-            diag = self.delayed.pop_front().unwrap_or(diag);
         }
-        Sample {
+        for axis in 0..3 {
+            for l in 0..W {
+                diagonal[axis][l] *= self.covariance_scale[l];
+            }
+        }
+        Samples {
             position_error: [reported[0], reported[1]],
             heading_error: reported[2],
-            covariance_diagonal: diag.map(|d| d * self.covariance_scale),
+            covariance_diagonal: diagonal,
             condition,
         }
     }
 }
 
-/// One localization update as the simulation loop reads it: the error and the diagonal of the reported
-/// covariance (which is diagonal: the axes are independent).
+/// One localization update of every lane as the simulation loop reads it: the error and the diagonal of
+/// the reported covariance (which is diagonal: the axes are independent), per axis and lane.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub(crate) struct Sample {
-    pub position_error: [f64; 2],
-    pub heading_error: f64,
-    pub covariance_diagonal: [f64; 3],
-    pub condition: Condition,
+pub(crate) struct Samples<const W: usize> {
+    pub position_error: [[f64; W]; 2],
+    pub heading_error: [f64; W],
+    pub covariance_diagonal: [[f64; W]; 3],
+    pub condition: [Condition; W],
 }
 
-impl Sample {
-    /// `u = ‖Σ‖_F` of the diagonal Σ, summed in the order nalgebra's `norm` sums a 3 × 3 matrix (column by
-    /// column, so the zero entries add nothing), so that it equals [`Estimate::uncertainty`] bit for bit.
-    #[inline]
-    pub fn uncertainty(&self) -> f64 {
+impl<const W: usize> Samples<W> {
+    /// `u = ‖Σ‖_F` of lane `l`'s diagonal Σ, summed in the order nalgebra's `norm` sums a 3 × 3 matrix
+    /// (column by column, so the zero entries add nothing), so that it equals [`Estimate::uncertainty`]
+    /// bit for bit.
+    #[inline(always)]
+    pub fn uncertainty(&self, l: usize) -> f64 {
         let d = self.covariance_diagonal;
-        (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        (d[0][l] * d[0][l] + d[1][l] * d[1][l] + d[2][l] * d[2][l]).sqrt()
     }
 }
 
@@ -634,9 +700,10 @@ mod tests {
 
     #[test]
     fn a_receivers_float_offset_jumps_where_a_smooth_drift_does_not() {
-        // Ten minutes in RTK float (σ 0.4 m): steps of the x error larger than 0.3 m between two updates
-        // 50 ms apart. A smooth drift's innovations are about 0.06 m; a re-convergence every 8 s on average
-        // draws a whole new offset.
+        // Ten minutes in RTK float (σ 0.4 m): steps of the x error larger than 0.5 m between two updates
+        // 50 ms apart. A smooth drift's steps have a standard deviation of 0.08 m (its innovation and two
+        // white-noise draws), so 0.5 m is six of them; a re-convergence every 8 s on average draws a whole
+        // new offset.
         let float = |jumps| ErrorModel {
             schedule: Schedule::GnssFixStates(GnssParams {
                 initial_state: 1,
@@ -654,15 +721,15 @@ mod tests {
                     let e = process.update(*k as f64 * 0.05).position_error[0];
                     let step = (e - last).abs();
                     last = e;
-                    step > 0.3
+                    step > 0.5
                 })
                 .count()
         };
         let (smooth, jumping) = (big_steps(&float(None)), big_steps(&float(Some(ReceiverJumps::default()))));
         assert_eq!(smooth, 0, "a smooth drift does not jump");
-        // 75 re-convergences expected in 600 s; a new draw moves the offset by more than 0.3 m about half
-        // of the time (the difference of two N(0, 0.4²) draws).
-        assert!((20..=60).contains(&jumping), "{jumping} jumps");
+        // 75 re-convergences expected in 600 s; a new draw moves the offset by more than 0.5 m 38 % of the
+        // time (the difference of two N(0, 0.4²) draws): 28 expected.
+        assert!((14..=45).contains(&jumping), "{jumping} jumps");
         assert_eq!(big_steps(&float(Some(ReceiverJumps::default()))), jumping, "the same draws every time");
         let bad = ErrorModel {
             schedule: Schedule::GnssFixStates(GnssParams {
@@ -740,11 +807,11 @@ mod tests {
         let mut b = a.clone();
         for k in 0..4800 {
             let t = k as f64 * 0.05;
-            let (estimate, sample) = (a.update(t), b.advance(t));
-            assert_eq!(estimate.uncertainty().to_bits(), sample.uncertainty().to_bits(), "update {k}");
+            let (estimate, samples) = (a.update(t), b.0.advance(t));
+            assert_eq!(estimate.uncertainty().to_bits(), samples.uncertainty(0).to_bits(), "update {k}");
             assert_eq!(
                 (estimate.position_error, estimate.heading_error),
-                (sample.position_error, sample.heading_error)
+                ([samples.position_error[0][0], samples.position_error[1][0]], samples.heading_error[0])
             );
         }
     }

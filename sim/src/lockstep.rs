@@ -7,8 +7,11 @@
 //! lane (a structure of arrays), and every stage of a step — vehicle integration, projection, adapter,
 //! controller — is a loop over the lanes: the compiler turns those loops into vector instructions, and
 //! where it cannot (libm calls, table lookups) the lanes' independent chains still overlap in the
-//! processor. The rare branches (a projection that must walk to another segment, pure pursuit's cursor,
-//! a slew-limited steering `tan`, the ziggurat's rejections) are taken lane by lane.
+//! processor. The localization update draws every lane's deviates at once from a counter-based stream
+//! ([`crate::noise`]: no state, no rejection loop) and updates the drifts with selects. The rare branches
+//! (a projection that must walk to another segment, pure pursuit's cursor, a slew-limited steering
+//! `tan`, a late covariance, receiver jumps) are taken lane by lane.
+
 //!
 //! # Why the results cannot differ by a bit
 //! Each lane performs exactly the operations of a one-lane evaluation, in the same order, on its own
@@ -33,7 +36,8 @@ use crate::adapt::Genome;
 use crate::control::{PurePursuit, TwistControllers};
 use crate::error::Result;
 use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
-use crate::localization::{Condition, ErrorProcess};
+use crate::lanemath::cos_sin_quarter;
+use crate::localization::{Condition, ErrorLanes};
 use crate::path::{Path, Projections, Tracker};
 use crate::scenario::Rates;
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
@@ -129,13 +133,15 @@ pub(crate) struct Lanes<'a, const W: usize> {
     steering_delays: Option<SteeringDelays<W>>,
     /// The pose estimates of past control ticks, when a lane's controller acts on an old one.
     latency: Option<PoseLatency<W>>,
-    errors: [ErrorProcess; W],
+    errors: ErrorLanes<W>,
     condition: [Condition; W],
-    position_error: [[f64; 2]; W],
-    heading_error: [(f64, f64); W],
+    /// Per axis (x, y) and lane.
+    position_error: [[f64; W]; 2],
+    /// cos and sin of the heading error, per lane.
+    heading_error: [[f64; W]; 2],
     uncertainty: [f64; W],
-    /// The reported Σ's diagonal (for traces).
-    reported_variance: [[f64; 3]; W],
+    /// The reported Σ's diagonal, per axis and lane (for traces).
+    reported_variance: [[f64; W]; 3],
     true_trackers: [Tracker; W],
     true_projections: Projections<W>,
     estimate_trackers: [Tracker; W],
@@ -160,10 +166,13 @@ impl<'a, const W: usize> Lanes<'a, W> {
         debug_assert!(s.iter().all(|x| x.rates == *rates), "lanes share their rates");
         let dt = 1.0 / rates.physics_hz as f64;
         let localize_period = 1.0 / rates.localization_hz as f64;
-        let mut errors: [ErrorProcess; W] = std::array::from_fn(|l| {
-            ErrorProcess::new(&s[l].localization, localize_period, s[l].noise_seed, s[l].horizon_s)
-        });
-        let first = std::array::from_fn(|l| errors[l].advance(0.0));
+        let mut errors = ErrorLanes::new(
+            s.map(|s| &s.localization),
+            localize_period,
+            s.map(|s| s.noise_seed),
+            s.map(|s| s.horizon_s),
+        );
+        let first = errors.advance(0.0);
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
         Lanes {
@@ -187,11 +196,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
             steering_delays: SteeringDelays::new(s.map(|s| &s.vehicle), dt),
             latency: PoseLatency::new(s.map(|s| (s.localization.pose_latency_s / control_dt).round() as usize)),
             errors,
-            condition: first.map(|f| f.condition),
-            position_error: first.map(|f| f.position_error),
-            heading_error: first.map(|f| cos_sin(f.heading_error)),
-            uncertainty: first.map(|f| f.uncertainty()),
-            reported_variance: first.map(|f| f.covariance_diagonal),
+            condition: first.condition,
+            position_error: first.position_error,
+            heading_error: cos_sin(&first.heading_error),
+            uncertainty: std::array::from_fn(|l| first.uncertainty(l)),
+            reported_variance: first.covariance_diagonal,
             true_trackers: std::array::from_fn(|_| Tracker::new()),
             true_projections: Projections::default(),
             estimate_trackers: std::array::from_fn(|_| Tracker::new()),
@@ -273,16 +282,12 @@ impl<'a, const W: usize> Lanes<'a, W> {
     /// A localization update of every live lane.
     #[inline(always)]
     fn localize(&mut self, t: f64) {
-        for l in 0..W {
-            if self.live[l] {
-                let sample = self.errors[l].advance(t);
-                self.condition[l] = sample.condition;
-                self.position_error[l] = sample.position_error;
-                self.heading_error[l] = cos_sin(sample.heading_error);
-                self.uncertainty[l] = sample.uncertainty();
-                self.reported_variance[l] = sample.covariance_diagonal;
-            }
-        }
+        let samples = self.errors.advance(t);
+        self.condition = samples.condition;
+        self.position_error = samples.position_error;
+        self.heading_error = cos_sin(&samples.heading_error);
+        self.uncertainty = std::array::from_fn(|l| samples.uncertainty(l));
+        self.reported_variance = samples.covariance_diagonal;
     }
 
     /// A control tick: each lane's controller reads its estimated pose (true pose + current error), adapts
@@ -296,9 +301,9 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let mut y = [0.0; W];
         let mut heading = [[0.0; 2]; W];
         for l in 0..W {
-            x[l] = vehicles.x[l] + self.position_error[l][0];
-            y[l] = vehicles.y[l] + self.position_error[l][1];
-            let (c, s) = self.heading_error[l];
+            x[l] = vehicles.x[l] + self.position_error[0][l];
+            y[l] = vehicles.y[l] + self.position_error[1][l];
+            let [c, s] = self.heading_error.map(|h| h[l]);
             heading[l] = rotate([vehicles.heading_cos[l], vehicles.heading_sin[l]], c, s);
         }
         let mut uncertainty = self.uncertainty;
@@ -340,7 +345,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 true_pose: [vehicles.x[0], vehicles.y[0], vehicles.heading_angle(0)],
                 estimated_pose: [x[0], y[0], libm::atan2(heading[0][1], heading[0][0])],
                 uncertainty: uncertainty[0],
-                reported_variance: self.reported_variance[0],
+                reported_variance: self.reported_variance.map(|axis| axis[0]),
                 lookahead_point: self.pursuits[0].target(),
                 lookahead_nominal_m: self.genome.l_b,
                 lookahead_m: lookahead[0],
@@ -443,20 +448,26 @@ impl<const W: usize, const TRACE: bool, R: FnMut(TraceRow)> pulp::WithSimd for T
     }
 }
 
-/// cos and sin of a heading error. Errors are small (σθ is a few hundredths of a radian per metre of
-/// position σ), where Taylor series to the 10th/11th order are within 1e-12 of the exact values and need no
-/// libm call; larger angles use `libm`.
-#[inline]
-fn cos_sin(a: f64) -> (f64, f64) {
-    if a.abs() >= 0.5 {
-        return (libm::cos(a), libm::sin(a));
+/// cos and sin of every lane's heading error. Errors are small (σθ is a few hundredths of a radian per
+/// metre of position σ), so fdlibm's kernels, exact to an ulp for |a| ≤ π/4, serve every lane without a
+/// branch; a lane beyond that (five standard deviations at the largest σ of the presets) is redone with
+/// `libm`.
+#[inline(always)]
+fn cos_sin<const W: usize>(a: &[f64; W]) -> [[f64; W]; 2] {
+    let mut out = [[0.0; W]; 2];
+    let mut any_large = false;
+    for l in 0..W {
+        (out[0][l], out[1][l]) = cos_sin_quarter(a[l]);
+        any_large |= a[l].abs() > std::f64::consts::FRAC_PI_4;
     }
-    let a2 = a * a;
-    // Multiplying by constant reciprocals (folded at compile time) instead of dividing keeps this cheap.
-    let term = |x: f64, n: f64| a2 * (1.0 / n) * x;
-    let cos = 1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 90.0), 56.0), 30.0), 12.0), 2.0);
-    let sin = a * (1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0 - term(1.0, 110.0), 72.0), 42.0), 20.0), 6.0));
-    (cos, sin)
+    if any_large {
+        for l in 0..W {
+            if a[l].abs() > std::f64::consts::FRAC_PI_4 {
+                (out[0][l], out[1][l]) = (libm::cos(a[l]), libm::sin(a[l]));
+            }
+        }
+    }
+    out
 }
 
 #[cfg(test)]
@@ -464,12 +475,12 @@ mod tests {
     use super::*;
 
     #[test]
-    fn small_angle_cos_sin_matches_libm() {
-        for k in -500..=500 {
-            let a = k as f64 * 0.001;
-            let (c, s) = cos_sin(a);
-            assert!((c - libm::cos(a)).abs() < 1e-12 && (s - libm::sin(a)).abs() < 1e-12, "{a}");
+    fn heading_error_cos_sin_is_libms_to_an_ulp_at_every_size() {
+        let angles: [f64; 8] = [0.0, 1e-9, -0.01, 0.3, -0.7, 0.785, 1.2, -3.0];
+        let [c, s] = cos_sin(&angles);
+        for l in 0..8 {
+            let close = |x: f64, y: f64| x.to_bits().abs_diff(y.to_bits()) <= 1;
+            assert!(close(c[l], libm::cos(angles[l])) && close(s[l], libm::sin(angles[l])), "{}", angles[l]);
         }
-        assert_eq!(cos_sin(0.7), (libm::cos(0.7), libm::sin(0.7)));
     }
 }

@@ -1,0 +1,123 @@
+//! Transcendental functions without branches, for the simulation loop's lanes.
+//!
+//! libm's functions branch on their argument (range reduction, special cases), so a loop over lanes that
+//! calls them runs lane by lane. These kernels are straight-line arithmetic and bit operations on
+//! arguments the loop guarantees to be in range, so a loop over lanes compiles to vector instructions. They
+//! are fdlibm's (Sun Microsystems, 1993; the algorithms and coefficients of `e_log.c`, `k_sin.c` and
+//! `k_cos.c`, as the `libm` crate ports them) with the branches for arguments outside the stated range
+//! removed: on that range they return libm's bits or differ by at most one unit in the last place (the
+//! tests state and check the bound). Every lane width runs the same operations, so a result does not
+//! depend on how many lanes ran beside it.
+
+// fdlibm's coefficients as published, with more digits than a double holds (they round to the bits
+// fdlibm uses), so that they can be compared with its sources.
+#![allow(clippy::excessive_precision)]
+
+/// `ln(2)` split so that `k · LN2_HI` is exact for the exponents `ln` meets.
+const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
+const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
+const LG1: f64 = 6.666_666_666_666_735_130e-01;
+const LG2: f64 = 3.999_999_999_940_941_908e-01;
+const LG3: f64 = 2.857_142_874_366_239_149e-01;
+const LG4: f64 = 2.222_219_843_214_978_396e-01;
+const LG5: f64 = 1.818_357_216_161_805_012e-01;
+const LG6: f64 = 1.531_383_769_920_937_332e-01;
+const LG7: f64 = 1.479_819_860_511_658_591e-01;
+
+/// The natural logarithm of a positive, normal, finite `x` (for the loop: a uniform deviate in (0, 1]).
+///
+/// fdlibm's method: `x = 2^k · m` with `m` in [√½, √2), and `ln m` from `s = (m − 1)/(m + 1)` by a
+/// polynomial in `s²`. The split into `k` and `m` is integer arithmetic on the bits (the same adjustment
+/// as musl's `log`), and `k` becomes a float through the 2^52 trick, because AVX2 has no 64-bit integer
+/// conversion.
+#[inline(always)]
+pub(crate) fn ln(x: f64) -> f64 {
+    const SQRT_HALF_BITS: u64 = 0x3fe6_a09e_667f_3bcd;
+    const ONE_BITS: u64 = 0x3ff0_0000_0000_0000;
+    const TWO_52: f64 = 4_503_599_627_370_496.0;
+    // Adding 1 − √½ to the bits carries into the exponent exactly when the mantissa is at least √2/2·2.
+    let shifted = x.to_bits().wrapping_add(ONE_BITS - SQRT_HALF_BITS);
+    let biased_exponent = shifted >> 52;
+    let k = f64::from_bits(0x4330_0000_0000_0000 | biased_exponent) - (TWO_52 + 1023.0);
+    let m = f64::from_bits((shifted & 0x000f_ffff_ffff_ffff) + SQRT_HALF_BITS);
+    let f = m - 1.0;
+    let hfsq = 0.5 * f * f;
+    let s = f / (2.0 + f);
+    let z = s * s;
+    let w = z * z;
+    let t1 = w * (LG2 + w * (LG4 + w * LG6));
+    let t2 = z * (LG1 + w * (LG3 + w * (LG5 + w * LG7)));
+    let r = t2 + t1;
+    s * (hfsq + r) + k * LN2_LO - hfsq + f + k * LN2_HI
+}
+
+const S1: f64 = -1.666_666_666_666_663_243_48e-01;
+const S2: f64 = 8.333_333_333_322_489_461_24e-03;
+const S3: f64 = -1.984_126_982_985_794_931_34e-04;
+const S4: f64 = 2.755_731_370_707_006_767_89e-06;
+const S5: f64 = -2.505_076_025_340_686_341_95e-08;
+const S6: f64 = 1.589_690_995_211_550_102_21e-10;
+const C1: f64 = 4.166_666_666_666_660_190_37e-02;
+const C2: f64 = -1.388_888_888_887_410_957_49e-03;
+const C3: f64 = 2.480_158_728_947_672_941_78e-05;
+const C4: f64 = -2.755_731_435_139_066_330_35e-07;
+const C5: f64 = 2.087_572_321_298_174_827_90e-09;
+const C6: f64 = -1.135_964_755_778_819_482_65e-11;
+
+/// `(cos x, sin x)` for `|x| ≤ π/4`: fdlibm's kernels, which need no range reduction there.
+#[inline(always)]
+pub(crate) fn cos_sin_quarter(x: f64) -> (f64, f64) {
+    let z = x * x;
+    let w = z * z;
+    let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let sin = x + z * x * (S1 + z * r);
+    let r = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let one_minus_hz = 1.0 - hz;
+    let cos = one_minus_hz + (((1.0 - one_minus_hz) - hz) + z * r);
+    (cos, sin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Distance in units in the last place between two finite doubles of the same sign.
+    fn ulps(a: f64, b: f64) -> u64 {
+        if a == b {
+            return 0;
+        }
+        assert_eq!(a.is_sign_negative(), b.is_sign_negative(), "{a} {b}");
+        a.to_bits().abs_diff(b.to_bits())
+    }
+
+    #[test]
+    fn ln_is_within_one_ulp_of_libm_on_the_unit_interval_and_beyond() {
+        let mut worst = 0;
+        // Every binade a 52-bit uniform deviate reaches (2^-53 to 1), with pseudo-random mantissas, and
+        // a few beyond it.
+        for k in 0..2_000_000u64 {
+            let exponent = 1023 - 53 + k % 58;
+            let x = f64::from_bits((exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff));
+            worst = worst.max(ulps(ln(x), libm::log(x)));
+        }
+        for x in [1.0, 0.5, 2f64.powi(-52), 1.0 - f64::EPSILON / 2.0, 0.75, 1e10, std::f64::consts::E] {
+            worst = worst.max(ulps(ln(x), libm::log(x)));
+        }
+        assert!(worst <= 1, "{worst} ulps");
+        assert_eq!(ln(1.0), 0.0);
+    }
+
+    #[test]
+    fn cos_sin_quarter_is_within_one_ulp_of_libm() {
+        let quarter = std::f64::consts::FRAC_PI_4;
+        let mut worst = (0, 0);
+        for k in -1_000_000..=1_000_000 {
+            let x = quarter * k as f64 / 1_000_000.0;
+            let (c, s) = cos_sin_quarter(x);
+            worst.0 = worst.0.max(ulps(c, libm::cos(x)));
+            worst.1 = worst.1.max(ulps(s, libm::sin(x)));
+        }
+        assert!(worst.0 <= 1 && worst.1 <= 1, "{worst:?} ulps");
+    }
+}
