@@ -11,7 +11,13 @@
 //! ([`crate::noise`]: no state, no rejection loop) and updates the drifts with selects. The rare branches
 //! (a projection that must walk to another segment, pure pursuit's cursor, a slew-limited steering
 //! `tan`, a late covariance, receiver jumps) are taken lane by lane.
-
+//!
+//! # Where the true pose is measured
+//! The true pose is projected onto the path (cross-track error, progress, the abort and finish tests)
+//! after the physics steps whose pose the next control tick reads — at the control rate, 50 Hz by
+//! default — and at a lane's horizon, not after every physics step: the projections were the loop's
+//! largest part. The mean cross-track error is the mean over those measurements. Which steps a lane
+//! measures depends on its own horizon only, never on the other lanes'.
 //!
 //! # Why the results cannot differ by a bit
 //! Each lane performs exactly the operations of a one-lane evaluation, in the same order, on its own
@@ -122,8 +128,12 @@ pub(crate) struct Lanes<'a, const W: usize> {
     until_localize: u32,
     until_control: u32,
     steps: u64,
+    /// Per lane, the measurements of the true pose so far (its projections onto the path).
+    measurements: [u64; W],
     // Per lane: what ends the run, and the controller's speed.
     total_steps: [u64; W],
+    /// The fewest `total_steps` of a live lane.
+    next_horizon: u64,
     finish_s: [f64; W],
     abort_cross_track: [f64; W],
     target_speed: [f64; W],
@@ -175,11 +185,13 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let first = errors.advance(0.0);
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
+        let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
+        let live = std::array::from_fn(|l| l < scenarios.len());
         Lanes {
             genome: *genome,
             paths: prepared.map(PreparedScenario::path),
             lanes: scenarios.len(),
-            live: std::array::from_fn(|l| l < scenarios.len()),
+            live,
             dt,
             control_dt,
             control_every: rates.physics_hz / rates.control_hz,
@@ -187,7 +199,9 @@ impl<'a, const W: usize> Lanes<'a, W> {
             until_localize: rates.physics_hz / rates.localization_hz,
             until_control: 0,
             steps: 0,
-            total_steps: s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64),
+            measurements: [0; W],
+            total_steps,
+            next_horizon: next_horizon(&total_steps, &live),
             finish_s: prepared.map(|p| p.path().length() - p.scenario().end_tolerance_m),
             abort_cross_track: s.map(|s| s.abort_cross_track_m),
             target_speed: s.map(|s| s.controller.target_speed_m_s),
@@ -249,22 +263,36 @@ impl<'a, const W: usize> Lanes<'a, W> {
             }
         }
         self.steps += 1;
+        for l in 0..W {
+            self.still_steps[l] += u64::from(self.vehicles.speed[l] < STOPPED_BELOW_M_S);
+        }
+        // Each lane's true pose is measured where the next control tick will read it, and at the lane's
+        // horizon: never because of another lane, so that a lane's results do not depend on its company.
+        let control_tick = self.until_control == 0;
+        if !control_tick && self.steps < self.next_horizon {
+            return;
+        }
+        let measured: [bool; W] = if control_tick {
+            self.live
+        } else {
+            std::array::from_fn(|l| self.live[l] & (self.steps >= self.total_steps[l]))
+        };
         Tracker::project_lanes(
             &self.paths,
             &mut self.true_trackers,
             &self.vehicles.x,
             &self.vehicles.y,
-            &self.live,
+            &measured,
             &mut self.true_projections,
         );
         let mut any_stops = false;
         let mut stops = [false; W];
         for l in 0..W {
-            let abs = self.true_projections.cross_track[l].abs();
+            let abs = if measured[l] { self.true_projections.cross_track[l].abs() } else { 0.0 };
+            self.measurements[l] += u64::from(measured[l]);
             self.sum_abs[l] += abs;
             self.max_abs[l] = self.max_abs[l].max(abs);
-            self.still_steps[l] += u64::from(self.vehicles.speed[l] < STOPPED_BELOW_M_S);
-            stops[l] = self.live[l]
+            stops[l] = measured[l]
                 & ((abs > self.abort_cross_track[l])
                     | (self.true_projections.s[l] >= self.finish_s[l])
                     | (self.steps >= self.total_steps[l]));
@@ -276,6 +304,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                     self.stop(l);
                 }
             }
+            self.next_horizon = next_horizon(&self.total_steps, &self.live);
         }
     }
 
@@ -374,7 +403,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         } else {
             StopReason::Horizon
         };
-        let mean = self.sum_abs[l] / self.steps as f64;
+        let mean = self.sum_abs[l] / self.measurements[l] as f64;
         self.metrics[l] = Some(Metrics {
             fitness: fitness(progress, mean),
             distance_m: progress,
@@ -386,6 +415,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
         });
         self.live[l] = false;
     }
+}
+
+/// The fewest physics steps to the horizon of a live lane (`u64::MAX` when none is live).
+fn next_horizon<const W: usize>(total_steps: &[u64; W], live: &[bool; W]) -> u64 {
+    (0..W).filter(|&l| live[l]).map(|l| total_steps[l]).min().unwrap_or(u64::MAX)
 }
 
 /// Pose estimates of past control ticks, per lane: a controller with latency acts on the estimate (and
