@@ -468,10 +468,11 @@ pub(crate) struct ErrorLanes<const W: usize> {
     keys: StreamKeys<W>,
     /// Updates so far: update `n` takes draw `n` of the streams (draw 0 gave the initial drift).
     updates: u64,
-    phi: [f64; W],
-    white_fraction: [f64; W],
     heading_ratio: [f64; W],
-    covariance_scale: [f64; W],
+    /// Per axis and lane (the same for the three axes of a lane, so that the update is one loop).
+    phi: [[f64; W]; 3],
+    white_fraction: [[f64; W]; 3],
+    covariance_scale: [[f64; W]; 3],
     /// Per axis (x, y, θ) and lane: the drift and its variance.
     drift: [[f64; W]; 3],
     variance: [[f64; W]; 3],
@@ -480,6 +481,9 @@ pub(crate) struct ErrorLanes<const W: usize> {
     delayed: [Option<DelayedCovariance>; W],
     /// Receiver-like jumps, for the lanes whose schedule has them.
     jumps: [Option<Jumps>; W],
+    /// Whether any lane has a late covariance, and whether any has jumps.
+    any_delayed: bool,
+    any_jumps: bool,
 }
 
 #[derive(Debug, Clone)]
@@ -544,29 +548,33 @@ impl<const W: usize> ErrorLanes<W> {
         let sigma: [f64; W] = std::array::from_fn(|l| profiles[l].at(0.0).0);
         let first = noise::normals(&keys, 0);
         let sigmas = |axis: usize, l: usize| if axis == 2 { heading_ratio[l] * sigma[l] } else { sigma[l] };
+        let delayed: [Option<DelayedCovariance>; W] = models.map(|m| {
+            let updates = (m.covariance_delay_s / update_period_s).round() as usize;
+            (updates > 0).then(|| DelayedCovariance { updates, past: std::collections::VecDeque::new() })
+        });
+        let jumps: [Option<Jumps>; W] = std::array::from_fn(|l| match &models[l].schedule {
+            Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
+                key: StreamKeys::new([derive_seed(seeds[l], "jumps")]),
+                float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
+                single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),
+                last: None,
+            }),
+            _ => None,
+        });
         Self {
             profiles,
             keys,
             updates: 0,
-            phi: models.map(|m| libm::exp(-update_period_s / m.time_constant_s)),
-            white_fraction: models.map(|m| m.white_fraction),
+            phi: [models.map(|m| libm::exp(-update_period_s / m.time_constant_s)); 3],
+            white_fraction: [models.map(|m| m.white_fraction); 3],
             heading_ratio,
-            covariance_scale: models.map(|m| m.covariance_scale),
+            covariance_scale: [models.map(|m| m.covariance_scale); 3],
             drift: std::array::from_fn(|axis| std::array::from_fn(|l| sigmas(axis, l) * first[2 * axis][l])),
             variance: std::array::from_fn(|axis| std::array::from_fn(|l| sigmas(axis, l) * sigmas(axis, l))),
-            delayed: models.map(|m| {
-                let updates = (m.covariance_delay_s / update_period_s).round() as usize;
-                (updates > 0).then(|| DelayedCovariance { updates, past: std::collections::VecDeque::new() })
-            }),
-            jumps: std::array::from_fn(|l| match &models[l].schedule {
-                Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
-                    key: StreamKeys::new([derive_seed(seeds[l], "jumps")]),
-                    float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
-                    single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),
-                    last: None,
-                }),
-                _ => None,
-            }),
+            any_delayed: delayed.iter().any(Option::is_some),
+            any_jumps: jumps.iter().any(Option::is_some),
+            delayed,
+            jumps,
         }
     }
 
@@ -580,50 +588,58 @@ impl<const W: usize> ErrorLanes<W> {
             (sigma[l], condition[l]) = self.profiles[l].at(t);
         }
         let sigmas: [[f64; W]; 3] = [sigma, sigma, std::array::from_fn(|l| self.heading_ratio[l] * sigma[l])];
-        for l in 0..W {
-            if let Some(jumps) = &mut self.jumps[l]
-                && let Some(z) = jumps.now(condition[l], self.updates)
-            {
-                for axis in 0..3 {
-                    self.drift[axis][l] = sigmas[axis][l] * z[axis];
-                    self.variance[axis][l] = sigmas[axis][l] * sigmas[axis][l];
+        if self.any_jumps {
+            for l in 0..W {
+                if let Some(jumps) = &mut self.jumps[l]
+                    && let Some(z) = jumps.now(condition[l], self.updates)
+                {
+                    for axis in 0..3 {
+                        self.drift[axis][l] = sigmas[axis][l] * z[axis];
+                        self.variance[axis][l] = sigmas[axis][l] * sigmas[axis][l];
+                    }
                 }
             }
         }
         let z = noise::normals(&self.keys, self.updates);
+        let drift_deviates = [z[0], z[2], z[4]];
+        let white_deviates = [z[1], z[3], z[5]];
         let mut reported = [[0.0; W]; 3];
         let mut diagonal = [[0.0; W]; 3];
-        for axis in 0..3 {
-            for l in 0..W {
-                let phi = self.phi[l];
-                let phi2 = phi * phi;
-                let q = sigmas[axis][l] * sigmas[axis][l];
-                let (drift, variance) = (self.drift[axis][l], self.variance[axis][l]);
-                // σ at or above the drift's: it grows towards σ; below: a fix pulls it back. Both are
-                // computed and one is selected. The shrinking one is selected only when the variance
-                // exceeds q ≥ 0, so its division is by a positive number whenever it counts.
-                let grows = q >= variance;
-                let grown = phi * drift + ((1.0 - phi2) * q).sqrt() * z[2 * axis][l];
-                let shrunk = drift * (q / variance).sqrt();
-                self.drift[axis][l] = if grows { grown } else { shrunk };
-                self.variance[axis][l] = if grows { phi2 * variance + (1.0 - phi2) * q } else { q };
-                let white = self.white_fraction[l] * sigmas[axis][l];
-                reported[axis][l] = self.drift[axis][l] + white * z[2 * axis + 1][l];
-                diagonal[axis][l] = self.variance[axis][l] + white * white;
-            }
+        // One loop over every (axis, lane), so that one lane's three axes fill a vector as well as many
+        // lanes do.
+        let (drift, variance) = (self.drift.as_flattened_mut(), self.variance.as_flattened_mut());
+        let (phi, white_fraction) = (self.phi.as_flattened(), self.white_fraction.as_flattened());
+        let (sigmas, drift_deviates, white_deviates) =
+            (sigmas.as_flattened(), drift_deviates.as_flattened(), white_deviates.as_flattened());
+        let (reported_flat, diagonal_flat) = (reported.as_flattened_mut(), diagonal.as_flattened_mut());
+        for i in 0..3 * W {
+            let phi2 = phi[i] * phi[i];
+            let q = sigmas[i] * sigmas[i];
+            // σ at or above the drift's: it grows towards σ; below: a fix pulls it back. Both are computed
+            // and one is selected. The shrinking one is selected only when the variance exceeds q ≥ 0, so
+            // its division is by a positive number whenever it counts.
+            let grows = q >= variance[i];
+            let grown = phi[i] * drift[i] + ((1.0 - phi2) * q).sqrt() * drift_deviates[i];
+            let shrunk = drift[i] * (q / variance[i]).sqrt();
+            drift[i] = if grows { grown } else { shrunk };
+            variance[i] = if grows { phi2 * variance[i] + (1.0 - phi2) * q } else { q };
+            let white = white_fraction[i] * sigmas[i];
+            reported_flat[i] = drift[i] + white * white_deviates[i];
+            diagonal_flat[i] = variance[i] + white * white;
         }
-        for l in 0..W {
-            if let Some(delayed) = &mut self.delayed[l] {
-                let late = delayed.exchange([diagonal[0][l], diagonal[1][l], diagonal[2][l]]);
-                for axis in 0..3 {
-                    diagonal[axis][l] = late[axis];
+        if self.any_delayed {
+            for l in 0..W {
+                if let Some(delayed) = &mut self.delayed[l] {
+                    let late = delayed.exchange([diagonal[0][l], diagonal[1][l], diagonal[2][l]]);
+                    for axis in 0..3 {
+                        diagonal[axis][l] = late[axis];
+                    }
                 }
             }
         }
-        for axis in 0..3 {
-            for l in 0..W {
-                diagonal[axis][l] *= self.covariance_scale[l];
-            }
+        let scale = self.covariance_scale.as_flattened();
+        for (d, scale) in diagonal.as_flattened_mut().iter_mut().zip(scale) {
+            *d *= scale;
         }
         Samples {
             position_error: [reported[0], reported[1]],

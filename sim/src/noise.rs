@@ -33,17 +33,18 @@ const PHILOX_M1: u32 = 0xcd9e_8d57;
 const PHILOX_W0: u32 = 0x9e37_79b9;
 const PHILOX_W1: u32 = 0xbb67_ae85;
 
-/// The Philox4x32-10 block of `counter` under `key` (Random123's `philox4x32` with its default ten rounds).
-pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
-    philox(counter, &StreamKeys::new([u64::from(key[0]) | u64::from(key[1]) << 32])).map(|word| word[0])
-}
+/// Philox blocks per draw and lane, and Box–Muller pairs per draw and lane.
+const BLOCKS: usize = 2;
+const PAIRS: usize = NORMALS_PER_DRAW / 2;
 
-/// The keys of `W` streams, one per lane, as Philox's rounds read them: `rounds[r][word][lane]` is word
-/// `word` of round `r`'s key (the Weyl sequence `key + r·W`), which depends on the stream only and so is
-/// computed once per stream; held in 64-bit lanes like the counter words.
+/// The keys of `W` streams, one per lane, as Philox's rounds read them: `rounds[r][word][b][lane]` is
+/// word `word` of round `r`'s key (the Weyl sequence `key + r·W`) for block `b` of a draw of the lane's
+/// stream (the same for both blocks: stored twice, so that the rounds run over every (block, lane) in one
+/// loop). It depends on the stream only and so is computed once; it is held in 64-bit lanes like the
+/// counter words.
 #[derive(Debug, Clone)]
 pub(crate) struct StreamKeys<const W: usize> {
-    rounds: [[[u64; W]; 2]; 10],
+    rounds: [[[[u64; W]; BLOCKS]; 2]; 10],
 }
 
 impl<const W: usize> StreamKeys<W> {
@@ -52,31 +53,52 @@ impl<const W: usize> StreamKeys<W> {
         Self {
             rounds: std::array::from_fn(|r| {
                 let r = r as u32;
-                [
-                    seeds.map(|seed| u64::from((seed as u32).wrapping_add(r.wrapping_mul(PHILOX_W0)))),
-                    seeds.map(|seed| u64::from(((seed >> 32) as u32).wrapping_add(r.wrapping_mul(PHILOX_W1)))),
-                ]
+                let low = seeds.map(|seed| u64::from((seed as u32).wrapping_add(r.wrapping_mul(PHILOX_W0))));
+                let high = seeds.map(|seed| u64::from(((seed >> 32) as u32).wrapping_add(r.wrapping_mul(PHILOX_W1))));
+                [[low; BLOCKS], [high; BLOCKS]]
             }),
         }
     }
 }
 
-/// Philox4x32-10 of one counter under every lane's key: `[word][lane]`. Each round is a loop over the
-/// lanes, which compiles to vector multiplications.
+/// Philox4x32-10 of blocks `[draw, draw >> 32, b, 0]`, `b` = 0 and 1, under every lane's key:
+/// `[word][b][lane]`. Each round is one loop over every (block, lane), which compiles to vector
+/// multiplications — for one lane too, whose two blocks fill a 128-bit vector.
 #[inline(always)]
-fn philox<const W: usize>(counter: [u32; 4], keys: &StreamKeys<W>) -> [[u32; W]; 4] {
+fn philox_blocks<const W: usize>(draw: u64, keys: &StreamKeys<W>) -> [[[u64; W]; BLOCKS]; 4] {
     // The words are held in 64-bit lanes: AVX2 multiplies 32-bit halves of 64-bit lanes into 64-bit
     // products (`vpmuludq`) and has no cheap way to narrow 64-bit lanes back to 32 bits between rounds.
     const LOW: u64 = 0xffff_ffff;
-    let [mut c0, mut c1, mut c2, mut c3] = counter.map(|word| [u64::from(word); W]);
+    let mut words = [
+        [[draw & LOW; W]; BLOCKS],
+        [[draw >> 32; W]; BLOCKS],
+        std::array::from_fn(|b| [b as u64; W]),
+        [[0; W]; BLOCKS],
+    ];
     for [k0, k1] in &keys.rounds {
-        for l in 0..W {
-            let p0 = (c0[l] & LOW) * u64::from(PHILOX_M0);
-            let p1 = (c2[l] & LOW) * u64::from(PHILOX_M1);
-            (c0[l], c1[l], c2[l], c3[l]) = ((p1 >> 32) ^ c1[l] ^ k0[l], p1 & LOW, (p0 >> 32) ^ c3[l] ^ k1[l], p0 & LOW);
+        let [c0, c1, c2, c3] = &mut words;
+        let (c0, c1, c2, c3) =
+            (c0.as_flattened_mut(), c1.as_flattened_mut(), c2.as_flattened_mut(), c3.as_flattened_mut());
+        let (k0, k1) = (k0.as_flattened(), k1.as_flattened());
+        for i in 0..BLOCKS * W {
+            let p0 = (c0[i] & LOW) * u64::from(PHILOX_M0);
+            let p1 = (c2[i] & LOW) * u64::from(PHILOX_M1);
+            (c0[i], c1[i], c2[i], c3[i]) = ((p1 >> 32) ^ c1[i] ^ k0[i], p1 & LOW, (p0 >> 32) ^ c3[i] ^ k1[i], p0 & LOW);
         }
     }
-    [c0, c1, c2, c3].map(|word| word.map(|w| w as u32))
+    words
+}
+
+/// The Philox4x32-10 block of `counter` under `key` (Random123's `philox4x32` with its default ten rounds).
+pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
+    let keys = StreamKeys::new([u64::from(key[0]) | u64::from(key[1]) << 32]);
+    let mut c = counter.map(u64::from);
+    for [k0, k1] in &keys.rounds {
+        let p0 = c[0] * u64::from(PHILOX_M0);
+        let p1 = c[2] * u64::from(PHILOX_M1);
+        c = [(p1 >> 32) ^ c[1] ^ k0[0][0], p1 & 0xffff_ffff, (p0 >> 32) ^ c[3] ^ k1[0][0], p0 & 0xffff_ffff];
+    }
+    c.map(|word| word as u32)
 }
 
 /// Two standard normal deviates from two 32-bit words, by the Box–Muller transform.
@@ -101,26 +123,32 @@ fn box_muller(radius_bits: u32, angle_bits: u32) -> (f64, f64) {
 
 /// The deviates of draw `draw` of the streams keyed `keys`, one stream per lane: `[k][lane]` is the
 /// `k`-th of the draw's [`NORMALS_PER_DRAW`] deviates of that lane. Block `[draw, draw >> 32, b, 0]` for
-/// `b` = 0 gives deviates 0–3 and `b` = 1 deviates 4 and 5 (the block's other half is unused).
+/// `b` = 0 gives deviates 0–3 (words 0 and 1, then 2 and 3) and `b` = 1 deviates 4 and 5 (words 0 and 1;
+/// the block's other half is unused).
 #[inline(always)]
 pub(crate) fn normals<const W: usize>(keys: &StreamKeys<W>, draw: u64) -> [[f64; W]; NORMALS_PER_DRAW] {
-    let counter = |b: u32| [draw as u32, (draw >> 32) as u32, b, 0];
-    let first = philox(counter(0), keys);
-    let second = philox(counter(1), keys);
-    let mut out = [[0.0; W]; NORMALS_PER_DRAW];
-    for l in 0..W {
-        (out[0][l], out[1][l]) = box_muller(first[0][l], first[1][l]);
-        (out[2][l], out[3][l]) = box_muller(first[2][l], first[3][l]);
-        (out[4][l], out[5][l]) = box_muller(second[0][l], second[1][l]);
+    let [w0, w1, w2, w3] = philox_blocks(draw, keys);
+    // Pair p of lane l: its radius and angle words.
+    let radius: [[u32; W]; PAIRS] = [w0[0], w2[0], w0[1]].map(|words| words.map(|w| w as u32));
+    let angle: [[u32; W]; PAIRS] = [w1[0], w3[0], w1[1]].map(|words| words.map(|w| w as u32));
+    let mut first = [[0.0; W]; PAIRS];
+    let mut second = [[0.0; W]; PAIRS];
+    {
+        let (radius, angle) = (radius.as_flattened(), angle.as_flattened());
+        let (first, second) = (first.as_flattened_mut(), second.as_flattened_mut());
+        for i in 0..PAIRS * W {
+            (first[i], second[i]) = box_muller(radius[i], angle[i]);
+        }
     }
-    out
+    [first[0], second[0], first[1], second[1], first[2], second[2]]
 }
 
 /// A uniform deviate in [0, 1) (52 bits) of draw `draw` of the stream keyed `key`, from the draw's third
 /// block, which [`normals`] does not use.
 pub(crate) fn uniform(key: &StreamKeys<1>, draw: u64) -> f64 {
-    let [a, b, ..] = philox([draw as u32, (draw >> 32) as u32, 2, 0], key);
-    f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a[0]) | u64::from(b[0]) << 32) >> 12) - 1.0
+    let seed = key.rounds[0][0][0][0] | key.rounds[0][1][0][0] << 32;
+    let [a, b, ..] = philox4x32_10([draw as u32, (draw >> 32) as u32, 2, 0], [seed as u32, (seed >> 32) as u32]);
+    f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a) | u64::from(b) << 32) >> 12) - 1.0
 }
 
 #[cfg(test)]
