@@ -40,7 +40,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, ordered, positive};
-use crate::noise::{self, StreamKeys};
+use crate::noise::{self, NormalStreams};
 use crate::rng::{SimRng, derive_seed};
 
 /// What the localization is doing during a piece of the schedule.
@@ -445,7 +445,7 @@ impl ErrorProcess {
 
     /// Advances the process to time `t` (one localization update) and reports the error.
     pub fn update(&mut self, t: f64) -> Estimate {
-        let samples = self.0.advance(t);
+        let samples = self.0.advance(pulp::Scalar::new(), t);
         let d = samples.covariance_diagonal.map(|axis| axis[0]);
         Estimate {
             position_error: [samples.position_error[0][0], samples.position_error[1][0]],
@@ -465,7 +465,7 @@ impl ErrorProcess {
 pub(crate) struct ErrorLanes<const W: usize> {
     profiles: [SigmaProfile; W],
     /// Each lane's stream of deviates, `derive_seed(seed, "localization")`.
-    keys: StreamKeys<W>,
+    deviates: NormalStreams<W>,
     /// Updates so far: update `n` takes draw `n` of the streams (draw 0 gave the initial drift).
     updates: u64,
     heading_ratio: [f64; W],
@@ -508,7 +508,8 @@ impl DelayedCovariance {
 #[derive(Debug, Clone)]
 struct Jumps {
     /// The jumps' stream of deviates, `derive_seed(seed, "jumps")`.
-    key: StreamKeys<1>,
+    seed: u64,
+    deviates: NormalStreams<1>,
     /// Chance of a jump per update in float and in single point.
     float_chance: f64,
     single_point_chance: f64,
@@ -528,8 +529,8 @@ impl Jumps {
             Condition::SinglePoint => self.single_point_chance,
             _ => return None,
         };
-        (entered || noise::uniform(&self.key, update) < chance).then(|| {
-            let z = noise::normals(&self.key, update);
+        (entered || noise::uniform(self.seed, update) < chance).then(|| {
+            let z = self.deviates.draw(pulp::Scalar::new(), update);
             [z[0][0], z[1][0], z[2][0]]
         })
     }
@@ -543,10 +544,10 @@ impl<const W: usize> ErrorLanes<W> {
     pub(crate) fn new(models: [&ErrorModel; W], update_period_s: f64, seeds: [u64; W], horizons_s: [f64; W]) -> Self {
         let mut profiles: [SigmaProfile; W] =
             std::array::from_fn(|l| SigmaProfile::compile(&models[l].schedule, seeds[l], horizons_s[l]));
-        let keys = StreamKeys::new(seeds.map(|seed| derive_seed(seed, "localization")));
+        let mut deviates = NormalStreams::new(seeds.map(|seed| derive_seed(seed, "localization")));
         let heading_ratio = models.map(|m| m.heading_sigma_per_m);
         let sigma: [f64; W] = std::array::from_fn(|l| profiles[l].at(0.0).0);
-        let first = noise::normals(&keys, 0);
+        let first = deviates.draw(pulp::Scalar::new(), 0);
         let sigmas = |axis: usize, l: usize| if axis == 2 { heading_ratio[l] * sigma[l] } else { sigma[l] };
         let delayed: [Option<DelayedCovariance>; W] = models.map(|m| {
             let updates = (m.covariance_delay_s / update_period_s).round() as usize;
@@ -554,7 +555,8 @@ impl<const W: usize> ErrorLanes<W> {
         });
         let jumps: [Option<Jumps>; W] = std::array::from_fn(|l| match &models[l].schedule {
             Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
-                key: StreamKeys::new([derive_seed(seeds[l], "jumps")]),
+                seed: derive_seed(seeds[l], "jumps"),
+                deviates: NormalStreams::new([derive_seed(seeds[l], "jumps")]),
                 float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
                 single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),
                 last: None,
@@ -563,7 +565,7 @@ impl<const W: usize> ErrorLanes<W> {
         });
         Self {
             profiles,
-            keys,
+            deviates,
             updates: 0,
             phi: [models.map(|m| libm::exp(-update_period_s / m.time_constant_s)); 3],
             white_fraction: [models.map(|m| m.white_fraction); 3],
@@ -580,7 +582,7 @@ impl<const W: usize> ErrorLanes<W> {
 
     /// Advances every lane to time `t` (one localization update) and reports the errors.
     #[inline(always)]
-    pub(crate) fn advance(&mut self, t: f64) -> Samples<W> {
+    pub(crate) fn advance<S: pulp::Simd>(&mut self, simd: S, t: f64) -> Samples<W> {
         self.updates += 1;
         let mut sigma = [0.0; W];
         let mut condition = [Condition::Nominal; W];
@@ -600,7 +602,7 @@ impl<const W: usize> ErrorLanes<W> {
                 }
             }
         }
-        let z = noise::normals(&self.keys, self.updates);
+        let z = self.deviates.draw(simd, self.updates);
         let drift_deviates = [z[0], z[2], z[4]];
         let white_deviates = [z[1], z[3], z[5]];
         let mut reported = [[0.0; W]; 3];
@@ -823,7 +825,7 @@ mod tests {
         let mut b = a.clone();
         for k in 0..4800 {
             let t = k as f64 * 0.05;
-            let (estimate, samples) = (a.update(t), b.0.advance(t));
+            let (estimate, samples) = (a.update(t), b.0.advance(pulp::Scalar::new(), t));
             assert_eq!(estimate.uncertainty().to_bits(), samples.uncertainty(0).to_bits(), "update {k}");
             assert_eq!(
                 (estimate.position_error, estimate.heading_error),

@@ -182,7 +182,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             s.map(|s| s.noise_seed),
             s.map(|s| s.horizon_s),
         );
-        let first = errors.advance(0.0);
+        let first = errors.advance(pulp::Scalar::new(), 0.0);
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
         let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
@@ -243,11 +243,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
     /// Advances one physics step (with the localization update and control tick due before it) and
     /// records the metrics of the lanes that stop.
     #[inline(always)]
-    fn step<const TRACE: bool>(&mut self, record: &mut impl FnMut(TraceRow)) {
+    fn step<S: pulp::Simd, const TRACE: bool>(&mut self, simd: S, record: &mut impl FnMut(TraceRow)) {
         let t = self.steps as f64 * self.dt;
         if self.until_localize == 0 {
             self.until_localize = self.localize_every;
-            self.localize(t);
+            self.localize(simd, t);
         }
         self.until_localize -= 1;
         if self.until_control == 0 {
@@ -310,8 +310,8 @@ impl<'a, const W: usize> Lanes<'a, W> {
 
     /// A localization update of every live lane.
     #[inline(always)]
-    fn localize(&mut self, t: f64) {
-        let samples = self.errors.advance(t);
+    fn localize<S: pulp::Simd>(&mut self, simd: S, t: f64) {
+        let samples = self.errors.advance(simd, t);
         self.condition = samples.condition;
         self.position_error = samples.position_error;
         self.heading_error = cos_sin(&samples.heading_error);
@@ -475,9 +475,9 @@ impl<const W: usize, const TRACE: bool, R: FnMut(TraceRow)> pulp::WithSimd for T
     type Output = ();
 
     #[inline(always)]
-    fn with_simd<S: pulp::Simd>(self, _: S) {
+    fn with_simd<S: pulp::Simd>(self, simd: S) {
         while self.lanes.live.iter().any(|&l| l) {
-            self.lanes.step::<TRACE>(self.record);
+            self.lanes.step::<S, TRACE>(simd, self.record);
         }
     }
 }

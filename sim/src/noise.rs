@@ -22,6 +22,13 @@
 //! distribution off at `√(−2 ln 2⁻³²)` ≈ 6.66, a tail probability of 3·10⁻¹¹ (once in 400 years of
 //! simulated localization at 20 Hz), and resolve the angle to 2π/2³²; 52-bit uniforms would take a
 //! third block per draw for nothing a simulation can see.
+//!
+//! # How it is computed
+//! [`NormalStreams`] computes eight draws of each lane's stream at once, so that every loop is eight
+//! draws long whatever the number of lanes: Philox's rounds in the 32-bit lanes of the loop's vector
+//! instructions (`pulp`'s widening multiplication, eight blocks per AVX2 register), the Box–Muller
+//! transform in loops the compiler vectorizes. Since a draw is a function of its index, the numbers do
+//! not depend on the batching, the lane width or the instructions (tests check all three).
 
 use crate::lanemath::{cos_sin_quarter, ln};
 
@@ -36,69 +43,132 @@ const PHILOX_W1: u32 = 0xbb67_ae85;
 /// Philox blocks per draw and lane, and Box–Muller pairs per draw and lane.
 const BLOCKS: usize = 2;
 const PAIRS: usize = NORMALS_PER_DRAW / 2;
+/// Draws computed together. The deviates of a draw are a function of the key and the draw's index, so
+/// computing the next eight at once gives the same numbers as computing them one at a time; it makes the
+/// loops eight draws long for every lane, so that they run in vector instructions however few lanes
+/// there are (one lane's two blocks of a single draw do not fill a vector, and the compiler leaves so
+/// short a loop scalar).
+const BATCH: usize = 8;
 
-/// The keys of `W` streams, one per lane, as Philox's rounds read them: `rounds[r][word][b][lane]` is
-/// word `word` of round `r`'s key (the Weyl sequence `key + r·W`) for block `b` of a draw of the lane's
-/// stream (the same for both blocks: stored twice, so that the rounds run over every (block, lane) in one
-/// loop). It depends on the stream only and so is computed once; it is held in 64-bit lanes like the
-/// counter words.
-#[derive(Debug, Clone)]
-pub(crate) struct StreamKeys<const W: usize> {
-    rounds: [[[[u64; W]; BLOCKS]; 2]; 10],
+/// Philox4x32-10's round keys of a stream: round `r`'s key is the Weyl sequence `key + r·(W0, W1)`. They
+/// depend on the stream only, so they are computed once.
+fn round_keys(seed: u64) -> [[u32; 2]; 10] {
+    std::array::from_fn(|r| {
+        let r = r as u32;
+        [
+            (seed as u32).wrapping_add(r.wrapping_mul(PHILOX_W0)),
+            ((seed >> 32) as u32).wrapping_add(r.wrapping_mul(PHILOX_W1)),
+        ]
+    })
 }
 
-impl<const W: usize> StreamKeys<W> {
-    /// The keys of the streams whose 64-bit seeds are `seeds` (low word first).
-    pub(crate) fn new(seeds: [u64; W]) -> Self {
-        Self {
-            rounds: std::array::from_fn(|r| {
-                let r = r as u32;
-                let low = seeds.map(|seed| u64::from((seed as u32).wrapping_add(r.wrapping_mul(PHILOX_W0))));
-                let high = seeds.map(|seed| u64::from(((seed >> 32) as u32).wrapping_add(r.wrapping_mul(PHILOX_W1))));
-                [[low; BLOCKS], [high; BLOCKS]]
-            }),
-        }
-    }
-}
-
-/// Philox4x32-10 of blocks `[draw, draw >> 32, b, 0]`, `b` = 0 and 1, under every lane's key:
-/// `[word][b][lane]`. Each round is one loop over every (block, lane), which compiles to vector
-/// multiplications — for one lane too, whose two blocks fill a 128-bit vector.
+/// One Philox4x32 round of one block.
 #[inline(always)]
-fn philox_blocks<const W: usize>(draw: u64, keys: &StreamKeys<W>) -> [[[u64; W]; BLOCKS]; 4] {
-    // The words are held in 64-bit lanes: AVX2 multiplies 32-bit halves of 64-bit lanes into 64-bit
-    // products (`vpmuludq`) and has no cheap way to narrow 64-bit lanes back to 32 bits between rounds.
-    const LOW: u64 = 0xffff_ffff;
-    let mut words = [
-        [[draw & LOW; W]; BLOCKS],
-        [[draw >> 32; W]; BLOCKS],
-        std::array::from_fn(|b| [b as u64; W]),
-        [[0; W]; BLOCKS],
-    ];
-    for [k0, k1] in &keys.rounds {
-        let [c0, c1, c2, c3] = &mut words;
-        let (c0, c1, c2, c3) =
-            (c0.as_flattened_mut(), c1.as_flattened_mut(), c2.as_flattened_mut(), c3.as_flattened_mut());
-        let (k0, k1) = (k0.as_flattened(), k1.as_flattened());
-        for i in 0..BLOCKS * W {
-            let p0 = (c0[i] & LOW) * u64::from(PHILOX_M0);
-            let p1 = (c2[i] & LOW) * u64::from(PHILOX_M1);
-            (c0[i], c1[i], c2[i], c3[i]) = ((p1 >> 32) ^ c1[i] ^ k0[i], p1 & LOW, (p0 >> 32) ^ c3[i] ^ k1[i], p0 & LOW);
-        }
-    }
-    words
+fn round([c0, c1, c2, c3]: [u32; 4], [k0, k1]: [u32; 2]) -> [u32; 4] {
+    let p0 = u64::from(PHILOX_M0) * u64::from(c0);
+    let p1 = u64::from(PHILOX_M1) * u64::from(c2);
+    [(p1 >> 32) as u32 ^ c1 ^ k0, p1 as u32, (p0 >> 32) as u32 ^ c3 ^ k1, p0 as u32]
 }
 
 /// The Philox4x32-10 block of `counter` under `key` (Random123's `philox4x32` with its default ten rounds).
 pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
-    let keys = StreamKeys::new([u64::from(key[0]) | u64::from(key[1]) << 32]);
-    let mut c = counter.map(u64::from);
-    for [k0, k1] in &keys.rounds {
-        let p0 = c[0] * u64::from(PHILOX_M0);
-        let p1 = c[2] * u64::from(PHILOX_M1);
-        c = [(p1 >> 32) ^ c[1] ^ k0[0][0], p1 & 0xffff_ffff, (p0 >> 32) ^ c[3] ^ k1[0][0], p0 & 0xffff_ffff];
+    round_keys(u64::from(key[0]) | u64::from(key[1]) << 32).iter().fold(counter, |c, &k| round(c, k))
+}
+
+/// Philox4x32-10 of [`BATCH`] blocks under one key, in place: `words[w][d]` is word `w` of block `d`. The
+/// blocks run side by side in `S`'s vectors of 32-bit lanes, whose widening multiplication gives a
+/// round's products directly; what does not fill a vector (on the baseline instructions, everything)
+/// takes [`round`].
+#[inline(always)]
+fn philox_batch<S: pulp::Simd>(simd: S, words: &mut [[u32; BATCH]; 4], keys: &[[u32; 2]; 10]) {
+    let [w0, w1, w2, w3] = words;
+    let ((v0, t0), (v1, t1), (v2, t2), (v3, t3)) =
+        (S::as_mut_simd_u32s(w0), S::as_mut_simd_u32s(w1), S::as_mut_simd_u32s(w2), S::as_mut_simd_u32s(w3));
+    let (m0, m1) = (simd.splat_u32s(PHILOX_M0), simd.splat_u32s(PHILOX_M1));
+    for i in 0..v0.len() {
+        let (mut c0, mut c1, mut c2, mut c3) = (v0[i], v1[i], v2[i], v3[i]);
+        for &[k0, k1] in keys {
+            let (lo0, hi0) = simd.widening_mul_u32s(m0, c0);
+            let (lo1, hi1) = simd.widening_mul_u32s(m1, c2);
+            (c0, c1, c2, c3) = (
+                simd.xor_u32s(simd.xor_u32s(hi1, c1), simd.splat_u32s(k0)),
+                lo1,
+                simd.xor_u32s(simd.xor_u32s(hi0, c3), simd.splat_u32s(k1)),
+                lo0,
+            );
+        }
+        (v0[i], v1[i], v2[i], v3[i]) = (c0, c1, c2, c3);
     }
-    c.map(|word| word as u32)
+    for i in 0..t0.len() {
+        [t0[i], t1[i], t2[i], t3[i]] = keys.iter().fold([t0[i], t1[i], t2[i], t3[i]], |c, &k| round(c, k));
+    }
+}
+
+/// The normal deviates of `W` streams (one per lane), computed [`BATCH`] draws at a time.
+#[derive(Debug, Clone)]
+pub(crate) struct NormalStreams<const W: usize> {
+    /// Each lane's round keys.
+    keys: [[[u32; 2]; 10]; W],
+    /// The first draw in `deviates`.
+    first: u64,
+    /// `deviates[lane][k][d]`: deviate `k` of draw `first + d` of the lane's stream.
+    deviates: [[[f64; BATCH]; NORMALS_PER_DRAW]; W],
+}
+
+impl<const W: usize> NormalStreams<W> {
+    /// The streams whose 64-bit seeds are `seeds` (the keys, low word first).
+    pub(crate) fn new(seeds: [u64; W]) -> Self {
+        let mut streams =
+            Self { keys: seeds.map(round_keys), first: 0, deviates: [[[0.0; BATCH]; NORMALS_PER_DRAW]; W] };
+        streams.fill(pulp::Scalar::new(), 0);
+        streams
+    }
+
+    /// The deviates of draw `draw`: `[k][lane]` is the `k`-th of its [`NORMALS_PER_DRAW`] deviates of that
+    /// lane's stream. Block `[draw, draw >> 32, b, 0]` for `b` = 0 gives deviates 0–3 (words 0 and 1, then
+    /// 2 and 3) and `b` = 1 deviates 4 and 5 (words 0 and 1; its other half is unused). Every `S` gives
+    /// the same numbers.
+    #[inline(always)]
+    pub(crate) fn draw<S: pulp::Simd>(&mut self, simd: S, draw: u64) -> [[f64; W]; NORMALS_PER_DRAW] {
+        if draw.wrapping_sub(self.first) >= BATCH as u64 {
+            self.fill(simd, draw);
+        }
+        let d = (draw - self.first) as usize;
+        std::array::from_fn(|k| std::array::from_fn(|l| self.deviates[l][k][d]))
+    }
+
+    /// Computes draws `first..first + BATCH`.
+    #[inline(always)]
+    fn fill<S: pulp::Simd>(&mut self, simd: S, first: u64) {
+        self.first = first;
+        let draws: [u64; BATCH] = std::array::from_fn(|d| first.wrapping_add(d as u64));
+        let (low, high) = (draws.map(|n| n as u32), draws.map(|n| (n >> 32) as u32));
+        for l in 0..W {
+            // Plain loops rather than closures here: a closure is a function of its own, compiled without
+            // the vector instructions that `simd` stands for, and would call each of its operations.
+            let mut blocks = [[low, high, [0; BATCH], [0; BATCH]]; BLOCKS];
+            for (b, words) in blocks.iter_mut().enumerate() {
+                words[2] = [b as u32; BATCH];
+                philox_batch(simd, words, &self.keys[l]);
+            }
+            // Pair p: its radius and angle words.
+            let radius = [blocks[0][0], blocks[0][2], blocks[1][0]];
+            let angle = [blocks[0][1], blocks[0][3], blocks[1][1]];
+            for p in 0..PAIRS {
+                for d in 0..BATCH {
+                    (self.deviates[l][2 * p][d], self.deviates[l][2 * p + 1][d]) =
+                        box_muller(radius[p][d], angle[p][d]);
+                }
+            }
+        }
+    }
+}
+
+/// A uniform deviate in [0, 1) (52 bits) of draw `draw` of the stream of `seed`, from the draw's third
+/// block, which [`NormalStreams::draw`] does not use.
+pub(crate) fn uniform(seed: u64, draw: u64) -> f64 {
+    let [a, b, ..] = philox4x32_10([draw as u32, (draw >> 32) as u32, 2, 0], [seed as u32, (seed >> 32) as u32]);
+    f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a) | u64::from(b) << 32) >> 12) - 1.0
 }
 
 /// Two standard normal deviates from two 32-bit words, by the Box–Muller transform.
@@ -121,36 +191,6 @@ fn box_muller(radius_bits: u32, angle_bits: u32) -> (f64, f64) {
     (radius * f64::from_bits(cos.to_bits() ^ negate), radius * f64::from_bits(sin.to_bits() ^ negate))
 }
 
-/// The deviates of draw `draw` of the streams keyed `keys`, one stream per lane: `[k][lane]` is the
-/// `k`-th of the draw's [`NORMALS_PER_DRAW`] deviates of that lane. Block `[draw, draw >> 32, b, 0]` for
-/// `b` = 0 gives deviates 0–3 (words 0 and 1, then 2 and 3) and `b` = 1 deviates 4 and 5 (words 0 and 1;
-/// the block's other half is unused).
-#[inline(always)]
-pub(crate) fn normals<const W: usize>(keys: &StreamKeys<W>, draw: u64) -> [[f64; W]; NORMALS_PER_DRAW] {
-    let [w0, w1, w2, w3] = philox_blocks(draw, keys);
-    // Pair p of lane l: its radius and angle words.
-    let radius: [[u32; W]; PAIRS] = [w0[0], w2[0], w0[1]].map(|words| words.map(|w| w as u32));
-    let angle: [[u32; W]; PAIRS] = [w1[0], w3[0], w1[1]].map(|words| words.map(|w| w as u32));
-    let mut first = [[0.0; W]; PAIRS];
-    let mut second = [[0.0; W]; PAIRS];
-    {
-        let (radius, angle) = (radius.as_flattened(), angle.as_flattened());
-        let (first, second) = (first.as_flattened_mut(), second.as_flattened_mut());
-        for i in 0..PAIRS * W {
-            (first[i], second[i]) = box_muller(radius[i], angle[i]);
-        }
-    }
-    [first[0], second[0], first[1], second[1], first[2], second[2]]
-}
-
-/// A uniform deviate in [0, 1) (52 bits) of draw `draw` of the stream keyed `key`, from the draw's third
-/// block, which [`normals`] does not use.
-pub(crate) fn uniform(key: &StreamKeys<1>, draw: u64) -> f64 {
-    let seed = key.rounds[0][0][0][0] | key.rounds[0][1][0][0] << 32;
-    let [a, b, ..] = philox4x32_10([draw as u32, (draw >> 32) as u32, 2, 0], [seed as u32, (seed >> 32) as u32]);
-    f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a) | u64::from(b) << 32) >> 12) - 1.0
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -169,8 +209,8 @@ mod tests {
 
     /// `count` deviates of one stream, draw after draw.
     fn stream(key: u64, count: usize) -> Vec<f64> {
-        let keys = StreamKeys::new([key]);
-        (0..).flat_map(|draw| normals(&keys, draw).map(|lane| lane[0])).take(count).collect()
+        let mut streams = NormalStreams::new([key]);
+        (0..).flat_map(|draw| streams.draw(pulp::Scalar::new(), draw).map(|lane| lane[0])).take(count).collect()
     }
 
     /// The standard normal distribution function.
@@ -236,17 +276,29 @@ mod tests {
     }
 
     #[test]
-    fn every_lane_width_gives_each_lane_its_own_stream() {
+    fn every_lane_width_order_of_draws_and_instruction_set_gives_the_same_deviates() {
         let seeds: [u64; 8] = std::array::from_fn(|l| derive_seed(l as u64, "localization"));
-        let keys = StreamKeys::new(seeds);
-        for draw in [0, 1, 77, u64::from(u32::MAX) + 3] {
-            let eight = normals(&keys, draw);
-            for l in 0..8 {
-                let one = normals(&StreamKeys::new([seeds[l]]), draw);
-                for k in 0..NORMALS_PER_DRAW {
-                    assert_eq!(eight[k][l].to_bits(), one[k][0].to_bits(), "draw {draw}, lane {l}, deviate {k}");
+        let mut eight = NormalStreams::new(seeds);
+        let mut ones = seeds.map(|seed| NormalStreams::new([seed]));
+        // In order, then jumping back and far ahead (the batches are refilled wherever a draw falls), on
+        // the detected vector instructions and on scalar ones.
+        struct Compare<'a>(&'a mut NormalStreams<8>, &'a mut [NormalStreams<1>; 8]);
+        impl pulp::WithSimd for Compare<'_> {
+            type Output = ();
+            fn with_simd<S: pulp::Simd>(self, simd: S) {
+                for draw in (0..20).chain([3, 77, u64::from(u32::MAX) + 3, 5]) {
+                    let all = self.0.draw(simd, draw);
+                    for (l, lane) in self.1.iter_mut().enumerate() {
+                        let one = lane.draw(pulp::Scalar::new(), draw);
+                        for k in 0..NORMALS_PER_DRAW {
+                            assert_eq!(all[k][l].to_bits(), one[k][0].to_bits(), "draw {draw}, lane {l}, deviate {k}");
+                        }
+                    }
                 }
             }
         }
+        pulp::Arch::new().dispatch(Compare(&mut eight, &mut ones));
+        let fresh = NormalStreams::new([seeds[2]]).draw(pulp::Scalar::new(), 77);
+        assert_eq!(fresh, ones[2].draw(pulp::Scalar::new(), 77), "a fresh stream agrees");
     }
 }
