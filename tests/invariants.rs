@@ -148,6 +148,7 @@ const RELEASES: &[(&str, i64, &str, &str)] = &[
     ("0.2.0", 8, "evoadapt.v1/2", "evoadapt-sim/3"),
     ("0.3.0", 9, "evoadapt.v1/2", "evoadapt-sim/3"),
     ("0.4.0", 10, "evoadapt.v1/2", "evoadapt-sim/4"),
+    ("0.5.0", 10, "evoadapt.v1/2", "evoadapt-sim/5"),
 ];
 
 #[test]

@@ -71,4 +71,11 @@ pub use vehicle::{VehicleModel, VehicleParams};
 /// as a receiver's does (`localization.schedule.gnss.jumps`). Scenarios without them
 /// evaluate and hash exactly as in version 3 (the golden values are unchanged), but a version 3 worker
 /// cannot read the scenarios that have them.
-pub const SIM_VERSION: &str = "evoadapt-sim/4";
+///
+/// Version 5: every result changes, for speed. The localization error's normal deviates come from a
+/// counter-based stream (Philox4x32-10 and the Box–Muller transform, [`noise`]) instead of ChaCha8 and a
+/// ziggurat, keyed by the same seeds, so that every lane of the loop draws its numbers at once; and the
+/// true pose is measured (projected onto the path for the cross-track error, the progress and the stop
+/// tests) at the control rate — where the controller reads it — and at the horizon, instead of after
+/// every physics step. A noise seed keeps naming one stream, but its numbers differ from version 4's.
+pub const SIM_VERSION: &str = "evoadapt-sim/5";

@@ -40,9 +40,10 @@ impl Default for Rates {
 
 /// The path of the paper-like default scenario: 20 generated segments of 10 m.
 pub const DEFAULT_PATH_SEED: u64 = 2;
-/// Noise seed of the default scenario. Chosen so the non-adapted baseline fails during an early outage (at
-/// about 80 s), as in the paper; over noise seeds 1–29 the baseline aborts in 21 cases and the
-/// [`crate::REFERENCE_ADAPTER`] finishes all of them with mean cross-track error below 0.08 m.
+/// Noise seed of the default scenario. Chosen so the non-adapted baseline fails during an early outage, as
+/// in the paper (at about 80 s until simulator version 4; at 42 s in version 5, whose noise stream draws
+/// other numbers from the same seeds); over noise seeds 1–29 the baseline aborts in 26 cases and the
+/// [`crate::REFERENCE_ADAPTER`] completes all of them with mean cross-track error below 0.09 m.
 pub const DEFAULT_NOISE_SEED: u64 = 4;
 
 /// Most pieces a σ(t) schedule may have over one horizon (the paper's schedule has about 20).
