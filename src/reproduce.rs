@@ -888,25 +888,33 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         )?;
     }
     let largest = changes.iter().fold(0.0f64, |m, c| m.max(c.abs()));
+    let gain = changes.iter().fold(0.0f64, |m, c| m.max(*c));
+    let loss = changes.iter().fold(0.0f64, |m, c| m.max(-c));
     let within_one = changes.iter().filter(|c| c.abs() <= 1.0).count();
     let held = mixed_completion.iter().filter(|c| **c >= 0.95).count();
-    let why = if largest <= 3.0 {
+    let model = "The reason is in the model: a float solution's error is a slowly drifting offset of about 0.4 m \
+                 that does not grow with speed and stays far from the 2.5 m abort, so driving slower covers less \
+                 distance (which fitness rewards) without reducing the cross-track error (which it penalizes). On \
+                 the car, slower driving presumably helped through what this kinematic model leaves out (tracking \
+                 lag and tyre dynamics that grow with speed, a controller reacting to a jumping estimate); \
+                 reproducing the finding needs a vehicle model in which speed makes a given localization error \
+                 costlier.";
+    let why = if gain > 3.0 {
+        format!(
+            "Moving float speed to about 0.8 × raised the mean fitness by up to {gain:.1} %: there is a reward to \
+             find, and the GA did not find it everywhere within this budget."
+        )
+    } else if largest <= 3.0 {
         format!(
             "Float speed is nearly free of consequence here: moving it to about 0.8 × changed the mean fitness by \
              at most {largest:.1} % ({within_one} of {} within 1 %), so selection barely acts on it and the \
-             evolved float speed is whatever the adapter's outage behaviour implies. The reason is in the \
-             model: a float solution's error is a slowly drifting offset of about 0.4 m that does not grow with \
-             speed and stays far from the 2.5 m abort, so driving slower covers less distance (which fitness \
-             rewards) without reducing the cross-track error (which it penalizes). On the car, slower driving \
-             presumably helped through what this kinematic model leaves out (tracking lag and tyre dynamics that \
-             grow with speed, a controller reacting to a jumping estimate); reproducing the finding needs a \
-             vehicle model in which speed makes a given localization error costlier.",
+             evolved float speed is whatever the adapter's outage behaviour implies. {model}",
             changes.len()
         )
     } else {
         format!(
-            "Moving float speed to about 0.8 × changed the mean fitness by up to {largest:.1} %: there is a \
-             reward to find, and the GA did not find it everywhere within this budget."
+            "Slowing in float does not pay here: moving float speed to about 0.8 × lowered the mean fitness by up \
+             to {loss:.1} % and raised it by at most {gain:.1} %, so selection keeps the fix speed. {model}"
         )
     };
     writeln!(
