@@ -1,8 +1,10 @@
 //! Seeded randomness with a documented, platform-independent derivation.
 //!
 //! Every random number in evoadapt comes from a [`SimRng`], a ChaCha8 stream whose output is fixed by the
-//! `rand_chacha` crate's specification (it does not change between platforms or releases of that crate).
-//! Independent streams are derived from one seed with [`derive_seed`]:
+//! `rand_chacha` crate's specification (it does not change between platforms or releases of that crate),
+//! except the localization error's normal deviates, which come from the counter-based streams of
+//! [`crate::noise`] (Philox4x32-10, keyed by seeds derived here). Independent streams are derived from one
+//! seed with [`derive_seed`]:
 //!
 //! ```text
 //! derive_seed(seed, label) = splitmix64(seed ^ fnv1a64(label))
