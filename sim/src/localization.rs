@@ -432,8 +432,8 @@ impl Estimate {
     }
 }
 
-/// The running error process of one evaluation: [`ErrorLanes`] with one lane, for callers outside the
-/// simulation loop.
+/// The running error process of one evaluation: the simulation loop's `ErrorLanes` with one lane, for
+/// callers outside the loop.
 #[derive(Debug, Clone)]
 pub struct ErrorProcess(ErrorLanes<1>);
 

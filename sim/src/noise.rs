@@ -18,13 +18,13 @@
 //! noise. Draw `n` (localization update `n`) is the counter blocks `[n, n >> 32, b, 0]`, whose 32-bit
 //! words are turned into deviates two at a time by the Box–Muller transform — no rejection, so every
 //! lane takes the same path: one word gives `u₁ ∈ (0, 1]`, the next an angle θ, and the pair is
-//! `r (cos θ, sin θ)` with `r = √(−2 ln u₁)` and the kernels of [`crate::lanemath`]. 32-bit words cut the
+//! `r (cos θ, sin θ)` with `r = √(−2 ln u₁)` and the kernels of `lanemath`. 32-bit words cut the
 //! distribution off at `√(−2 ln 2⁻³²)` ≈ 6.66, a tail probability of 3·10⁻¹¹ (once in 400 years of
 //! simulated localization at 20 Hz), and resolve the angle to 2π/2³²; 52-bit uniforms would take a
 //! third block per draw for nothing a simulation can see.
 //!
 //! # How it is computed
-//! [`NormalStreams`] computes eight draws of each lane's stream at once, so that every loop is eight
+//! `NormalStreams` computes eight draws of each lane's stream at once, so that every loop is eight
 //! draws long whatever the number of lanes: Philox's rounds in the 32-bit lanes of the loop's vector
 //! instructions (`pulp`'s widening multiplication, eight blocks per AVX2 register), the Box–Muller
 //! transform in loops the compiler vectorizes. Since a draw is a function of its index, the numbers do

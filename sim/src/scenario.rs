@@ -136,7 +136,7 @@ impl Scenario {
     /// * `nominal` — the same path at constant RTK-level σ = 0.02 m (no outage);
     /// * `tiny` — the paper scenario cut to 0.05 s, for measuring service overhead rather than simulation;
     /// * `rally` — a dynamic 1:5 car at 5 m/s with actuation and localization delays, under the GNSS chain
-    ///   ([`rally`]).
+    ///   (its parameters and their sources are documented at this module's `rally`).
     pub fn preset(name: &str) -> Result<Scenario> {
         let base = Scenario::default();
         match name {
