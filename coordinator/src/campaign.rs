@@ -211,10 +211,12 @@ impl FitnessAggregate {
 }
 
 /// K by default. Measured by `evoadapt reproduce` (docs/REPRODUCTION.md, "How many scenarios per
-/// genome"): the paper's setup, K = 1, lets a genome win on one lucky noise seed — its five seeds'
-/// validation-chosen adapters completed 436 of 500 held-out scenarios (84–90 %) — while K = 2 completed
-/// all 500 (99–100 %), as did K = 4 and 8 at two and four times the simulation. Two is the smallest K that
-/// buys the robustness; the paper's experiment itself is `--scenarios-per-genome 1`.
+/// genome"): the paper's setup, K = 1, lets a genome win on one lucky noise seed. Under simulator version
+/// 4, when this default was chosen, its five seeds' validation-chosen adapters completed 436 of 500
+/// held-out scenarios (84–90 %) and K = 2 all 500, as did K = 4 and 8. Under version 5 they complete 472
+/// (K = 1), 476 (K = 2, 93–97 %), 493 (K = 4, 97–99 %) and 491 (K = 8): K = 4 generalizes measurably better
+/// at twice the simulation, and `--scenarios-per-genome 4` buys it; the default stays 2, the cheaper
+/// setting that still beats the paper's own (docs/REPRODUCTION-VERSIONS.md compares the two versions).
 pub const DEFAULT_SCENARIOS_PER_GENOME: u32 = 2;
 
 /// What a user submits: seeds × paths × variants, with GA settings. Serde form is the TOML campaign file.
