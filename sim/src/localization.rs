@@ -40,7 +40,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, ordered, positive};
-use crate::noise::{self, NormalStreams};
+use crate::noise::NormalStreams;
 use crate::rng::{SimRng, derive_seed};
 
 /// What the localization is doing during a piece of the schedule.
@@ -481,7 +481,8 @@ pub(crate) struct ErrorLanes<const W: usize> {
     delayed: [Option<DelayedCovariance>; W],
     /// Receiver-like jumps, for the lanes whose schedule has them.
     jumps: [Option<Jumps>; W],
-    /// Whether any lane has a late covariance, and whether any has jumps.
+    /// Whether any lane has a late covariance, and whether any has jumps: one test per update on the
+    /// loop's path instead of one per lane.
     any_delayed: bool,
     any_jumps: bool,
 }
@@ -508,7 +509,6 @@ impl DelayedCovariance {
 #[derive(Debug, Clone)]
 struct Jumps {
     /// The jumps' stream of deviates, `derive_seed(seed, "jumps")`.
-    seed: u64,
     deviates: NormalStreams<1>,
     /// Chance of a jump per update in float and in single point.
     float_chance: f64,
@@ -529,7 +529,7 @@ impl Jumps {
             Condition::SinglePoint => self.single_point_chance,
             _ => return None,
         };
-        (entered || noise::uniform(self.seed, update) < chance).then(|| {
+        (entered || self.deviates.uniform(0, update) < chance).then(|| {
             let z = self.deviates.draw(pulp::Scalar::new(), update);
             [z[0][0], z[1][0], z[2][0]]
         })
@@ -555,7 +555,6 @@ impl<const W: usize> ErrorLanes<W> {
         });
         let jumps: [Option<Jumps>; W] = std::array::from_fn(|l| match &models[l].schedule {
             Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {
-                seed: derive_seed(seeds[l], "jumps"),
                 deviates: NormalStreams::new([derive_seed(seeds[l], "jumps")]),
                 float_chance: 1.0 - libm::exp(-update_period_s / j.float_every_s),
                 single_point_chance: 1.0 - libm::exp(-update_period_s / j.single_point_every_s),

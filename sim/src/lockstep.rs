@@ -308,7 +308,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         }
     }
 
-    /// A localization update of every live lane.
+    /// A localization update of every lane (a lane that stopped is computed and not read).
     #[inline(always)]
     fn localize<S: pulp::Simd>(&mut self, simd: S, t: f64) {
         let samples = self.errors.advance(simd, t);

@@ -70,9 +70,15 @@ fn round([c0, c1, c2, c3]: [u32; 4], [k0, k1]: [u32; 2]) -> [u32; 4] {
     [(p1 >> 32) as u32 ^ c1 ^ k0, p1 as u32, (p0 >> 32) as u32 ^ c3 ^ k1, p0 as u32]
 }
 
+/// The ten rounds of one block under a stream's round keys.
+#[inline(always)]
+fn block(counter: [u32; 4], keys: &[[u32; 2]; 10]) -> [u32; 4] {
+    keys.iter().fold(counter, |c, &k| round(c, k))
+}
+
 /// The Philox4x32-10 block of `counter` under `key` (Random123's `philox4x32` with its default ten rounds).
 pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
-    round_keys(u64::from(key[0]) | u64::from(key[1]) << 32).iter().fold(counter, |c, &k| round(c, k))
+    block(counter, &round_keys(u64::from(key[0]) | u64::from(key[1]) << 32))
 }
 
 /// Philox4x32-10 of [`BATCH`] blocks under one key, in place: `words[w][d]` is word `w` of block `d`. The
@@ -100,7 +106,7 @@ fn philox_batch<S: pulp::Simd>(simd: S, words: &mut [[u32; BATCH]; 4], keys: &[[
         (v0[i], v1[i], v2[i], v3[i]) = (c0, c1, c2, c3);
     }
     for i in 0..t0.len() {
-        [t0[i], t1[i], t2[i], t3[i]] = keys.iter().fold([t0[i], t1[i], t2[i], t3[i]], |c, &k| round(c, k));
+        [t0[i], t1[i], t2[i], t3[i]] = block([t0[i], t1[i], t2[i], t3[i]], keys);
     }
 }
 
@@ -137,6 +143,13 @@ impl<const W: usize> NormalStreams<W> {
         std::array::from_fn(|k| std::array::from_fn(|l| self.deviates[l][k][d]))
     }
 
+    /// A uniform deviate in [0, 1) (52 bits) of draw `draw` of lane `lane`'s stream, from the draw's third
+    /// block, which [`NormalStreams::draw`] does not use.
+    pub(crate) fn uniform(&self, lane: usize, draw: u64) -> f64 {
+        let [a, b, ..] = block([draw as u32, (draw >> 32) as u32, 2, 0], &self.keys[lane]);
+        f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a) | u64::from(b) << 32) >> 12) - 1.0
+    }
+
     /// Computes draws `first..first + BATCH`.
     #[inline(always)]
     fn fill<S: pulp::Simd>(&mut self, simd: S, first: u64) {
@@ -162,13 +175,6 @@ impl<const W: usize> NormalStreams<W> {
             }
         }
     }
-}
-
-/// A uniform deviate in [0, 1) (52 bits) of draw `draw` of the stream of `seed`, from the draw's third
-/// block, which [`NormalStreams::draw`] does not use.
-pub(crate) fn uniform(seed: u64, draw: u64) -> f64 {
-    let [a, b, ..] = philox4x32_10([draw as u32, (draw >> 32) as u32, 2, 0], [seed as u32, (seed >> 32) as u32]);
-    f64::from_bits(0x3ff0_0000_0000_0000 | (u64::from(a) | u64::from(b) << 32) >> 12) - 1.0
 }
 
 /// Two standard normal deviates from two 32-bit words, by the Box–Muller transform.
