@@ -17,6 +17,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
+use crate::lanemath::clamp;
 
 /// Names of the nine genes in their canonical order (Table I).
 pub const GENE_NAMES: [&str; 9] = ["w_v", "w_omega", "o_v", "o_omega", "l_b", "l_min", "l_max", "w_l", "o_l"];
@@ -139,17 +140,17 @@ impl Genome {
     }
 
     /// The adapted look-ahead distance at uncertainty `u`.
-    #[inline]
+    #[inline(always)]
     pub fn lookahead(&self, u: f64) -> f64 {
-        (self.l_b * (1.0 - self.w_l * relu(u - self.o_l))).clamp(self.l_min, self.l_max)
+        clamp(self.l_b * (1.0 - self.w_l * relu(u - self.o_l)), self.l_min, self.l_max)
     }
 
     /// The adapted twist `(v̂, ω̂)` for a commanded twist `(v, ω)` at uncertainty `u` (`v >= 0`).
-    #[inline]
+    #[inline(always)]
     pub fn twist(&self, v: f64, omega: f64, u: f64) -> (f64, f64) {
-        let v_hat = (v * (1.0 - self.w_v * relu(u - self.o_v))).clamp(0.0, v);
+        let v_hat = clamp(v * (1.0 - self.w_v * relu(u - self.o_v)), 0.0, v);
         let magnitude = omega.abs();
-        let omega_hat = (magnitude * (1.0 - self.w_omega * relu(u - self.o_omega))).clamp(0.0, magnitude);
+        let omega_hat = clamp(magnitude * (1.0 - self.w_omega * relu(u - self.o_omega)), 0.0, magnitude);
         (v_hat, omega_hat.copysign(omega))
     }
 }

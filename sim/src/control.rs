@@ -14,10 +14,13 @@
 //! Steering `δ = atan(wheelbase·ω / |v|)` (held when `|v|` is nearly zero), limited by the vehicle; a PID loop
 //! on speed error gives throttle (positive) or brake (negative) in `[−1, 1]`, with a clamped integral.
 
+use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, non_negative, positive};
+use crate::lanemath::{atan, clamp};
 use crate::path::{Path, distance_sq};
+use crate::vector::{F64s, chunks, fills};
 use crate::vehicle::{Actuations, VehicleParams};
 
 /// Parameters of both controller stages.
@@ -54,30 +57,32 @@ impl ControllerParams {
 }
 
 /// Stage 1: pure pursuit with an incremental look-ahead search.
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 pub struct PurePursuit {
-    /// Index of the first sample at or beyond the look-ahead circle, from the previous tick.
-    cursor: usize,
-    /// The look-ahead point of the last tick (for traces).
-    target: [f64; 2],
+    lanes: PurePursuits<1>,
+}
+
+impl Default for PurePursuit {
+    fn default() -> Self {
+        Self::new()
+    }
 }
 
 impl PurePursuit {
     /// A controller at the start of the path.
     pub fn new() -> Self {
-        Self::default()
+        Self { lanes: PurePursuits::new() }
     }
 
     /// The look-ahead point the last [`PurePursuit::twist`] steered towards.
     pub fn target(&self) -> [f64; 2] {
-        self.target
+        self.lanes.target(0)
     }
 
     /// The twist `(v, ω)` towards the look-ahead point at distance `lookahead` from the estimated pose.
     ///
     /// `segment` is the polyline segment of the estimate's projection; `heading` is the estimated heading as
     /// a unit vector.
-    #[inline(always)]
     pub fn twist(
         &mut self,
         path: &Path,
@@ -87,46 +92,203 @@ impl PurePursuit {
         lookahead: f64,
         speed: f64,
     ) -> (f64, f64) {
+        let pose = PursuedPoses {
+            segment: &[segment],
+            x: &[position[0]],
+            y: &[position[1]],
+            heading_cos: &[heading[0]],
+            heading_sin: &[heading[1]],
+        };
+        let ([v], [omega]) = self.lanes.twist(pulp::Scalar::new(), &[path], pose, &[lookahead], &[speed], &[1.0]);
+        (v, omega)
+    }
+}
+
+/// What pure pursuit reads of `W` lanes' estimated poses: the segment of each one's projection, its
+/// position and its heading as a unit vector.
+#[derive(Clone, Copy)]
+pub(crate) struct PursuedPoses<'p, const W: usize> {
+    pub segment: &'p [usize; W],
+    pub x: &'p [f64; W],
+    pub y: &'p [f64; W],
+    pub heading_cos: &'p [f64; W],
+    pub heading_sin: &'p [f64; W],
+}
+
+/// Pure pursuit for `W` lanes, as a structure of arrays: each lane's cursor, and the two samples around
+/// it (the last inside the look-ahead circle and the first at or beyond it), kept beside it so that the
+/// usual tick — the cursor stays — loads every lane's samples with one vector load per coordinate.
+#[derive(Debug, Clone)]
+pub(crate) struct PurePursuits<const W: usize> {
+    /// Index of the first sample at or beyond the look-ahead circle, from the previous tick.
+    cursor: [usize; W],
+    /// `cursor` as a double, and 1.0 where it is the path's sample count (no sample beyond the circle).
+    cursor_index: [f64; W],
+    at_end: [f64; W],
+    /// Samples `cursor − 1` and `min(cursor, n − 1)`.
+    inside_x: [f64; W],
+    inside_y: [f64; W],
+    beyond_x: [f64; W],
+    beyond_y: [f64; W],
+    /// The look-ahead point of the last tick (for traces).
+    target_x: [f64; W],
+    target_y: [f64; W],
+}
+
+impl<const W: usize> PurePursuits<W> {
+    /// Controllers at the start of their paths (cursor 0, before any sample a tick can ask for, so the
+    /// first tick searches).
+    pub(crate) fn new() -> Self {
+        Self {
+            cursor: [0; W],
+            cursor_index: [0.0; W],
+            at_end: [0.0; W],
+            inside_x: [0.0; W],
+            inside_y: [0.0; W],
+            beyond_x: [0.0; W],
+            beyond_y: [0.0; W],
+            target_x: [0.0; W],
+            target_y: [0.0; W],
+        }
+    }
+
+    /// Lane `l`'s look-ahead point of the last tick.
+    pub(crate) fn target(&self, l: usize) -> [f64; 2] {
+        [self.target_x[l], self.target_y[l]]
+    }
+
+    /// Each lane's twist `(v, ω)` towards its look-ahead point at distance `lookahead[l]` from its
+    /// estimated pose, for the lanes where `live` is 1.0 (the others get `(0, 0)`).
+    ///
+    /// From the estimate's projection, the look-ahead point is where the circle of radius L around the
+    /// vehicle meets the path ahead, interpolated between samples; if the estimate is farther than L from
+    /// the path, the next sample ahead is the target; if the path's end lies within L, the end is the
+    /// target, and if that end is behind the vehicle there is no target and the twist is zero. The usual
+    /// case of the search (the cursor stays) is tested for all lanes at once; a lane where it fails walks
+    /// its cursor; then every lane's target and twist are computed in `S`'s vectors.
+    #[inline(always)]
+    pub(crate) fn twist<S: Simd>(
+        &mut self,
+        simd: S,
+        paths: &[&Path; W],
+        pose: PursuedPoses<'_, W>,
+        lookahead: &[f64; W],
+        speed: &[f64; W],
+        live: &[f64; W],
+    ) -> ([f64; W], [f64; W]) {
+        let first: [f64; W] = std::array::from_fn(|l| (pose.segment[l] + 1) as f64);
+        let search = if fills::<S, W>() {
+            self.cursor_stays(simd, &first, pose, lookahead, live)
+        } else {
+            self.cursor_stays(pulp::Scalar::new(), &first, pose, lookahead, live)
+        };
+        for l in 0..W {
+            if search[l] != 0.0 {
+                self.search(l, paths[l], pose.segment[l] + 1, [pose.x[l], pose.y[l]], lookahead[l]);
+            }
+        }
+        if fills::<S, W>() {
+            self.steer(simd, pose, lookahead, speed, live)
+        } else {
+            self.steer(pulp::Scalar::new(), pose, lookahead, speed, live)
+        }
+    }
+
+    /// 1.0 for the live lanes whose cursor moves this tick: it is behind the sample after the projection
+    /// (`first`), the sample before it is not inside the circle, or the sample at it is.
+    #[inline(always)]
+    fn cursor_stays<S: Simd>(
+        &self,
+        simd: S,
+        first: &[f64; W],
+        pose: PursuedPoses<'_, W>,
+        lookahead: &[f64; W],
+        live: &[f64; W],
+    ) -> [f64; W] {
+        let mut search = [0.0; W];
+        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let (x, y) = (load(pose.x), load(pose.y));
+            let radius_sq = load(lookahead) * load(lookahead);
+            let (cursor, first) = (load(&self.cursor_index), load(first));
+            // `distance_sq(sample, position)`, as the search computes it.
+            let (dx, dy) = (x - load(&self.inside_x), y - load(&self.inside_y));
+            let inside = (dx * dx + dy * dy).lt(radius_sq);
+            let (dx, dy) = (x - load(&self.beyond_x), y - load(&self.beyond_y));
+            let beyond = (dx * dx + dy * dy).ge(radius_sq);
+            let at_end = load(&self.at_end).gt(zero);
+            let stays = first.le(cursor) & (cursor.le(first) | inside) & (at_end | beyond);
+            (load(live).gt(zero) & !stays).select(one, zero).store(&mut search, chunk);
+        }
+        search
+    }
+
+    /// Moves lane `l`'s cursor to the first sample at or beyond the circle, from sample `first` on.
+    #[inline(never)]
+    fn search(&mut self, l: usize, path: &Path, first: usize, position: [f64; 2], lookahead: f64) {
         let points = path.points();
         let n = points.len();
-        let first = segment + 1;
         let radius_sq = lookahead * lookahead;
-        let mut k = self.cursor.max(first);
+        let mut k = self.cursor[l].max(first);
         while k > first && distance_sq(points[k - 1], position) >= radius_sq {
             k -= 1;
         }
         while k < n && distance_sq(points[k], position) < radius_sq {
             k += 1;
         }
-        self.cursor = k;
-        let (target, at_end) = if k == n {
-            (points[n - 1], true)
-        } else {
-            let a = points[k - 1];
-            let b = points[k];
-            let f = [a[0] - position[0], a[1] - position[1]];
-            if f[0] * f[0] + f[1] * f[1] >= radius_sq {
-                (b, false)
-            } else {
-                let d = [b[0] - a[0], b[1] - a[1]];
-                let dd = d[0] * d[0] + d[1] * d[1];
-                let fd = f[0] * d[0] + f[1] * d[1];
-                let ff = f[0] * f[0] + f[1] * f[1];
-                let tau = (-fd + (fd * fd - dd * (ff - radius_sq)).sqrt()) / dd;
-                ([a[0] + tau * d[0], a[1] + tau * d[1]], false)
-            }
-        };
-        self.target = target;
-        let dx = target[0] - position[0];
-        let dy = target[1] - position[1];
-        let x = heading[0] * dx + heading[1] * dy;
-        let y = -heading[1] * dx + heading[0] * dy;
-        let r2 = x * x + y * y;
-        if (at_end && x <= 0.0) || r2 <= 1e-12 {
-            return (0.0, 0.0);
+        self.cursor[l] = k;
+        self.cursor_index[l] = k as f64;
+        self.at_end[l] = f64::from(u8::from(k == n));
+        [self.inside_x[l], self.inside_y[l]] = points[k - 1];
+        [self.beyond_x[l], self.beyond_y[l]] = points[k.min(n - 1)];
+    }
+
+    /// The target and twist of every lane from its cursor's samples.
+    #[inline(always)]
+    fn steer<S: Simd>(
+        &mut self,
+        simd: S,
+        pose: PursuedPoses<'_, W>,
+        lookahead: &[f64; W],
+        speed: &[f64; W],
+        live: &[f64; W],
+    ) -> ([f64; W], [f64; W]) {
+        let (mut v, mut omega) = ([0.0; W], [0.0; W]);
+        let zero = F64s::splat(simd, 0.0);
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let (px, py) = (load(pose.x), load(pose.y));
+            let radius_sq = load(lookahead) * load(lookahead);
+            let (ax, ay, bx, by) =
+                (load(&self.inside_x), load(&self.inside_y), load(&self.beyond_x), load(&self.beyond_y));
+            let at_end = load(&self.at_end).gt(zero);
+            // Where the circle leaves the segment from the sample inside it to the one beyond: `a + τ·d`.
+            let (fx, fy) = (ax - px, ay - py);
+            let ff = fx * fx + fy * fy;
+            let (dx, dy) = (bx - ax, by - ay);
+            let dd = dx * dx + dy * dy;
+            let fd = fx * dx + fy * dy;
+            let tau = (-fd + (fd * fd - dd * (ff - radius_sq)).sqrt()) / dd;
+            // At the end the sample beyond is the end; when even the inside sample is outside the circle
+            // (the estimate is far from the path) it is the next sample ahead.
+            let on_sample = at_end | ff.ge(radius_sq);
+            let target_x = on_sample.select(bx, ax + tau * dx);
+            let target_y = on_sample.select(by, ay + tau * dy);
+            target_x.store(&mut self.target_x, chunk);
+            target_y.store(&mut self.target_y, chunk);
+            let (heading_cos, heading_sin) = (load(pose.heading_cos), load(pose.heading_sin));
+            let (dx, dy) = (target_x - px, target_y - py);
+            let x = heading_cos * dx + heading_sin * dy;
+            let y = -heading_sin * dx + heading_cos * dy;
+            let r2 = x * x + y * y;
+            let stop = (at_end & x.le(zero)) | r2.le(F64s::splat(simd, 1e-12)) | !load(live).gt(zero);
+            let curvature = 2.0 * y / r2;
+            let speed = load(speed);
+            stop.select(zero, speed).store(&mut v, chunk);
+            stop.select(zero, curvature * speed).store(&mut omega, chunk);
         }
-        let curvature = 2.0 * y / r2;
-        (speed, curvature * speed)
+        (v, omega)
     }
 }
 
@@ -140,9 +302,9 @@ pub struct TwistControllers<const W: usize> {
     tan_steering: [f64; W],
     wheelbase: [f64; W],
     max_steering: [f64; W],
-    /// `tan(+max_steering)` and `tan(−max_steering)`: the tangent of a limited steering angle, computed
-    /// once instead of on every tick that hits the limit (the same libm call, so the same bits).
-    tan_limit: [[f64; 2]; W],
+    /// `tan(+max_steering)` and `tan(−max_steering)` per lane: the tangent of a limited steering angle,
+    /// computed once instead of on every tick that hits the limit (the same libm call, so the same bits).
+    tan_limit: [[f64; W]; 2],
     kp: [f64; W],
     ki: [f64; W],
     kd: [f64; W],
@@ -160,7 +322,10 @@ impl<const W: usize> TwistControllers<W> {
             tan_steering: [0.0; W],
             wheelbase: vehicle.map(|v| v.wheelbase_m),
             max_steering: vehicle.map(|v| v.max_steering_rad),
-            tan_limit: vehicle.map(|v| [libm::tan(v.max_steering_rad), libm::tan(-v.max_steering_rad)]),
+            tan_limit: [
+                vehicle.map(|v| libm::tan(v.max_steering_rad)),
+                vehicle.map(|v| libm::tan(-v.max_steering_rad)),
+            ],
             kp: params.map(|p| p.speed_kp),
             ki: params.map(|p| p.speed_ki),
             kd: params.map(|p| p.speed_kd),
@@ -169,32 +334,35 @@ impl<const W: usize> TwistControllers<W> {
     }
 
     /// Actuator commands for twists `(v, ω)` given the measured speeds; `dt` is the control period.
+    ///
+    /// One loop over the lanes without branches: what a lane would skip (the steering when it stands,
+    /// the integral without an integral gain) is computed and not selected, so the loop runs on vector
+    /// instructions, `atan` included ([`crate::lanemath::atan`], libm's bits).
     #[inline(always)]
     pub fn actuate(&mut self, v: &[f64; W], omega: &[f64; W], measured_speed: &[f64; W], dt: f64) -> Actuations<W> {
         let mut out = Actuations::default();
-        // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
-        let moving: [bool; W] = std::array::from_fn(|l| v[l].abs() > 1e-3);
-        let tan: [f64; W] = std::array::from_fn(|l| self.wheelbase[l] * omega[l] / v[l].abs());
-        let angle: [f64; W] = std::array::from_fn(|l| if moving[l] { libm::atan(tan[l]) } else { 0.0 });
         for l in 0..W {
-            let within = angle[l].abs() <= self.max_steering[l];
-            let limited = self.max_steering[l].copysign(angle[l]);
-            let limited_tan = self.tan_limit[l][usize::from(angle[l].is_sign_negative())];
-            if moving[l] {
-                self.steering[l] = if within { angle[l] } else { limited };
-                self.tan_steering[l] = if within { tan[l] } else { limited_tan };
-            }
+            // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
+            let moving = v[l].abs() > 1e-3;
+            let tan = self.wheelbase[l] * omega[l] / v[l].abs();
+            let angle = atan(tan);
+            let within = angle.abs() <= self.max_steering[l];
+            let limited = self.max_steering[l].copysign(angle);
+            let limited_tan = if angle.is_sign_negative() { self.tan_limit[1][l] } else { self.tan_limit[0][l] };
+            let steering = if within { angle } else { limited };
+            let tan_steering = if within { tan } else { limited_tan };
+            self.steering[l] = if moving { steering } else { self.steering[l] };
+            self.tan_steering[l] = if moving { tan_steering } else { self.tan_steering[l] };
             let error = v[l] - measured_speed[l];
-            if self.ki[l] > 0.0 {
-                let bound = self.integral_bound[l];
-                self.integral[l] = (self.integral[l] + error * dt).clamp(-bound, bound);
-            }
+            let bound = self.integral_bound[l];
+            let integral = clamp(self.integral[l] + error * dt, -bound, bound);
+            self.integral[l] = if self.ki[l] > 0.0 { integral } else { self.integral[l] };
             let derivative = (error - self.last_error[l]) / dt;
             self.last_error[l] = error;
             let throttle = self.kp[l] * error + self.ki[l] * self.integral[l] + self.kd[l] * derivative;
             out.steering_rad[l] = self.steering[l];
             out.tan_steering[l] = self.tan_steering[l];
-            out.throttle[l] = throttle.clamp(-1.0, 1.0);
+            out.throttle[l] = clamp(throttle, -1.0, 1.0);
         }
         out
     }

@@ -78,6 +78,89 @@ pub(crate) fn cos_sin_quarter(x: f64) -> (f64, f64) {
     (cos, sin)
 }
 
+/// fdlibm's `atan(x)` at the breakpoints of its argument reduction: `atan(0.5)`, `atan(1)`, `atan(1.5)`,
+/// `atan(∞)`, each as a high part and the low part the high part misses.
+const ATAN_HI: [f64; 4] = [
+    4.636_476_090_008_060_935_15e-01,
+    7.853_981_633_974_482_789_99e-01,
+    9.827_937_232_473_290_540_82e-01,
+    1.570_796_326_794_896_558_00e+00,
+];
+const ATAN_LO: [f64; 4] = [
+    2.269_877_745_296_168_709_24e-17,
+    3.061_616_997_868_383_017_93e-17,
+    1.390_331_103_123_099_845_16e-17,
+    6.123_233_995_736_766_035_87e-17,
+];
+/// fdlibm's odd polynomial for `atan` on `|x| < 7/16`.
+const AT: [f64; 11] = [
+    3.333_333_333_333_293_180_27e-01,
+    -1.999_999_999_987_648_324_76e-01,
+    1.428_571_427_250_346_637_11e-01,
+    -1.111_111_040_546_235_578_80e-01,
+    9.090_887_133_436_506_561_96e-02,
+    -7.691_876_205_044_829_994_95e-02,
+    6.661_073_137_387_531_206_69e-02,
+    -5.833_570_133_790_573_486_45e-02,
+    4.976_877_994_615_932_360_17e-02,
+    -3.653_157_274_421_691_552_70e-02,
+    1.628_582_011_536_578_236_23e-02,
+];
+
+/// `atan(x)` for every `x`, bit for bit `libm::atan`: fdlibm's reduction computed for all five of its
+/// intervals at once and the interval's numerator, denominator and constants selected, so that one
+/// division and one polynomial serve every lane. On each interval it performs exactly libm's operations
+/// in libm's order, so its bits are libm's by construction (the test checks two million arguments
+/// over every binade it reduces differently, and the intervals' edges).
+#[inline(always)]
+pub(crate) fn atan(x: f64) -> f64 {
+    let ax = x.abs();
+    // libm compares the high word of |x|'s bits with these; on non-negative doubles that is comparing
+    // the doubles themselves with the doubles whose high word they are (NaN falls through every test and
+    // is returned at the end).
+    let below_2_pow_minus_27 = ax < f64::from_bits(0x3e40_0000_0000_0000);
+    let below_7_16 = ax < 0.4375;
+    let below_11_16 = ax < 0.6875;
+    let below_19_16 = ax < 1.1875;
+    let below_39_16 = ax < 2.4375;
+    let below_2_pow_66 = ax < f64::from_bits(0x4410_0000_0000_0000);
+    let (numerator, denominator, hi, lo) = if below_11_16 {
+        (2. * ax - 1., 2. + ax, ATAN_HI[0], ATAN_LO[0])
+    } else if below_19_16 {
+        (ax - 1., ax + 1., ATAN_HI[1], ATAN_LO[1])
+    } else if below_39_16 {
+        (ax - 1.5, 1. + 1.5 * ax, ATAN_HI[2], ATAN_LO[2])
+    } else {
+        (-1., ax, ATAN_HI[3], ATAN_LO[3])
+    };
+    let reduced = if below_7_16 { x } else { numerator / denominator };
+    let z = reduced * reduced;
+    let w = z * z;
+    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    let near_zero = reduced - reduced * (s1 + s2);
+    let magnitude = hi - (reduced * (s1 + s2) - lo - reduced);
+    // libm's value beyond 2^66, with its addend (which rounds away).
+    let magnitude = if below_2_pow_66 { magnitude } else { ATAN_HI[3] + f64::from_bits(0x0380_0000) };
+    let reduced_result = if x.is_sign_negative() { -magnitude } else { magnitude };
+    if below_2_pow_minus_27 | x.is_nan() {
+        x
+    } else if below_7_16 {
+        near_zero
+    } else {
+        reduced_result
+    }
+}
+
+/// `x` limited to `[min, max]`: `f64::clamp`'s comparisons and result, without its check that
+/// `min ≤ max` (a branch per call, which keeps a loop over lanes from becoming vector instructions).
+/// Callers guarantee the order.
+#[inline(always)]
+pub(crate) fn clamp(x: f64, min: f64, max: f64) -> f64 {
+    let x = if x < min { min } else { x };
+    if x > max { max } else { x }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -119,5 +202,34 @@ mod tests {
             worst.1 = worst.1.max(ulps(s, libm::sin(x)));
         }
         assert!(worst.0 <= 1 && worst.1 <= 1, "{worst:?} ulps");
+    }
+
+    #[test]
+    fn atan_is_libms_bit_for_bit_everywhere() {
+        // Every binade from 2^-40 to 2^80 with pseudo-random mantissas and both signs: all five reduction
+        // intervals, the tiny and huge cases and their edges.
+        for k in 0..2_000_000u64 {
+            let exponent = 1023 - 40 + k % 121;
+            let sign = (k & 1) << 63;
+            let x = f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff));
+            assert_eq!(atan(x).to_bits(), libm::atan(x).to_bits(), "{x:e}");
+        }
+        let edges = [0.0, 2f64.powi(-27), 0.4375, 0.6875, 1.1875, 2.4375, 2f64.powi(66), f64::INFINITY, 1e-310];
+        for edge in edges {
+            for x in [edge, edge.next_down(), edge.next_up(), -edge, -edge.next_up()] {
+                assert_eq!(atan(x).to_bits(), libm::atan(x).to_bits(), "{x:e}");
+            }
+        }
+        assert!(atan(f64::NAN).is_nan());
+    }
+
+    #[test]
+    fn clamp_is_f64_clamp() {
+        let values = [-2.0, -1.0, -0.0, 0.0, 0.5, 1.0, 3.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+        for x in values {
+            for (min, max) in [(-1.0, 1.0), (0.0, 0.0), (-0.0, 0.0), (0.0, 2.0), (1.0, 1.0)] {
+                assert_eq!(clamp(x, min, max).to_bits(), x.clamp(min, max).to_bits(), "{x} in [{min}, {max}]");
+            }
+        }
     }
 }

@@ -39,6 +39,7 @@ pub mod path;
 pub mod rng;
 pub mod scenario;
 pub mod single_track;
+mod vector;
 pub mod vehicle;
 
 pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE_ADAPTER};

@@ -39,12 +39,12 @@
 use std::collections::VecDeque;
 
 use crate::adapt::Genome;
-use crate::control::{PurePursuit, TwistControllers};
+use crate::control::{PurePursuits, PursuedPoses, TwistControllers};
 use crate::error::Result;
 use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
-use crate::path::{Path, Projections, Tracker};
+use crate::path::{Path, Projections, Trackers};
 use crate::scenario::Rates;
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
@@ -152,11 +152,11 @@ pub(crate) struct Lanes<'a, const W: usize> {
     uncertainty: [f64; W],
     /// The reported Σ's diagonal, per axis and lane (for traces).
     reported_variance: [[f64; W]; 3],
-    true_trackers: [Tracker; W],
+    true_trackers: Trackers<'a, W>,
     true_projections: Projections<W>,
-    estimate_trackers: [Tracker; W],
+    estimate_trackers: Trackers<'a, W>,
     estimate_projections: Projections<W>,
-    pursuits: [PurePursuit; W],
+    pursuits: PurePursuits<W>,
     twist_controllers: TwistControllers<W>,
     actuations: Actuations<W>,
     sum_abs: [f64; W],
@@ -215,11 +215,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
             heading_error: cos_sin(&first.heading_error),
             uncertainty: std::array::from_fn(|l| first.uncertainty(l)),
             reported_variance: first.covariance_diagonal,
-            true_trackers: std::array::from_fn(|_| Tracker::new()),
+            true_trackers: Trackers::new(prepared.map(PreparedScenario::path)),
             true_projections: Projections::default(),
-            estimate_trackers: std::array::from_fn(|_| Tracker::new()),
+            estimate_trackers: Trackers::new(prepared.map(PreparedScenario::path)),
             estimate_projections: Projections::default(),
-            pursuits: std::array::from_fn(|_| PurePursuit::new()),
+            pursuits: PurePursuits::new(),
             twist_controllers: TwistControllers::new(s.map(|s| &s.controller), s.map(|s| &s.vehicle)),
             actuations: Actuations::default(),
             sum_abs: [0.0; W],
@@ -252,7 +252,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         self.until_localize -= 1;
         if self.until_control == 0 {
             self.until_control = self.control_every;
-            self.control::<TRACE>(t, record);
+            self.control::<S, TRACE>(simd, t, record);
         }
         self.until_control -= 1;
         match &mut self.steering_delays {
@@ -277,12 +277,12 @@ impl<'a, const W: usize> Lanes<'a, W> {
         } else {
             std::array::from_fn(|l| self.live[l] & (self.steps >= self.total_steps[l]))
         };
-        Tracker::project_lanes(
-            &self.paths,
-            &mut self.true_trackers,
+        let measured_flags = measured.map(|m| f64::from(u8::from(m)));
+        self.true_trackers.project(
+            simd,
             &self.vehicles.x,
             &self.vehicles.y,
-            &measured,
+            &measured_flags,
             &mut self.true_projections,
         );
         let mut any_stops = false;
@@ -323,45 +323,35 @@ impl<'a, const W: usize> Lanes<'a, W> {
     /// the look-ahead and twist with the genome, and sets the actuators, which then hold until the next
     /// control tick.
     #[inline(always)]
-    fn control<const TRACE: bool>(&mut self, t: f64, record: &mut impl FnMut(TraceRow)) {
+    fn control<S: pulp::Simd, const TRACE: bool>(&mut self, simd: S, t: f64, record: &mut impl FnMut(TraceRow)) {
         let vehicles = &mut self.vehicles;
         vehicles.renormalize();
         let mut x = [0.0; W];
         let mut y = [0.0; W];
-        let mut heading = [[0.0; 2]; W];
+        let mut heading_cos = [0.0; W];
+        let mut heading_sin = [0.0; W];
         for l in 0..W {
             x[l] = vehicles.x[l] + self.position_error[0][l];
             y[l] = vehicles.y[l] + self.position_error[1][l];
             let [c, s] = self.heading_error.map(|h| h[l]);
-            heading[l] = rotate([vehicles.heading_cos[l], vehicles.heading_sin[l]], c, s);
+            [heading_cos[l], heading_sin[l]] = rotate([vehicles.heading_cos[l], vehicles.heading_sin[l]], c, s);
         }
         let mut uncertainty = self.uncertainty;
         if let Some(latency) = &mut self.latency {
-            latency.exchange(&mut x, &mut y, &mut heading, &mut uncertainty);
+            latency.exchange(&mut x, &mut y, (&mut heading_cos, &mut heading_sin), &mut uncertainty);
         }
-        Tracker::project_lanes(
-            &self.paths,
-            &mut self.estimate_trackers,
-            &x,
-            &y,
-            &self.live,
-            &mut self.estimate_projections,
-        );
+        let live = self.live.map(|m| f64::from(u8::from(m)));
+        self.estimate_trackers.project(simd, &x, &y, &live, &mut self.estimate_projections);
         let lookahead: [f64; W] = std::array::from_fn(|l| self.genome.lookahead(uncertainty[l]));
-        let mut v_command = [0.0; W];
-        let mut omega_command = [0.0; W];
-        for l in 0..W {
-            if self.live[l] {
-                (v_command[l], omega_command[l]) = self.pursuits[l].twist(
-                    self.paths[l],
-                    self.estimate_projections.segment[l],
-                    [x[l], y[l]],
-                    heading[l],
-                    lookahead[l],
-                    self.target_speed[l],
-                );
-            }
-        }
+        let pose = PursuedPoses {
+            segment: &self.estimate_projections.segment,
+            x: &x,
+            y: &y,
+            heading_cos: &heading_cos,
+            heading_sin: &heading_sin,
+        };
+        let (v_command, omega_command) =
+            self.pursuits.twist(simd, &self.paths, pose, &lookahead, &self.target_speed, &live);
         let mut v_adapted = [0.0; W];
         let mut omega_adapted = [0.0; W];
         for l in 0..W {
@@ -372,10 +362,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
             record(TraceRow {
                 t,
                 true_pose: [vehicles.x[0], vehicles.y[0], vehicles.heading_angle(0)],
-                estimated_pose: [x[0], y[0], libm::atan2(heading[0][1], heading[0][0])],
+                estimated_pose: [x[0], y[0], libm::atan2(heading_sin[0], heading_cos[0])],
                 uncertainty: uncertainty[0],
                 reported_variance: self.reported_variance.map(|axis| axis[0]),
-                lookahead_point: self.pursuits[0].target(),
+                lookahead_point: self.pursuits.target(0),
                 lookahead_nominal_m: self.genome.l_b,
                 lookahead_m: lookahead[0],
                 v_command: v_command[0],
@@ -444,7 +434,7 @@ impl<const W: usize> PoseLatency<W> {
         &mut self,
         x: &mut [f64; W],
         y: &mut [f64; W],
-        heading: &mut [[f64; 2]; W],
+        (heading_cos, heading_sin): (&mut [f64; W], &mut [f64; W]),
         uncertainty: &mut [f64; W],
     ) {
         for l in 0..W {
@@ -452,13 +442,13 @@ impl<const W: usize> PoseLatency<W> {
                 continue;
             }
             let past = &mut self.past[l];
-            let now = ([x[l], y[l]], heading[l], uncertainty[l]);
+            let now = ([x[l], y[l]], [heading_cos[l], heading_sin[l]], uncertainty[l]);
             if past.is_empty() {
                 past.extend(std::iter::repeat_n(now, self.ticks[l]));
             }
             past.push_back(now);
-            let ([px, py], h, u) = past.pop_front().unwrap_or(now);
-            (x[l], y[l], heading[l], uncertainty[l]) = (px, py, h, u);
+            let ([px, py], [hc, hs], u) = past.pop_front().unwrap_or(now);
+            (x[l], y[l], heading_cos[l], heading_sin[l], uncertainty[l]) = (px, py, hc, hs, u);
         }
     }
 }

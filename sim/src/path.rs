@@ -16,10 +16,12 @@
 //! (outside a corner the joint vertex is closest; inside one, the nearer of the two segments), and can never
 //! jump ahead to a later part of the path that happens to pass nearby.
 
+use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::rng::{SimRng, derive_seed};
+use crate::vector::{F64s, chunks, fills};
 
 /// One generated segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -396,7 +398,7 @@ pub struct Projection {
     pub cross_track: f64,
 }
 
-/// The projections of the lanes of a lockstep evaluation (see [`Tracker::project_lanes`]).
+/// The projections of the lanes of a lockstep evaluation (see [`Trackers::project`]).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Projections<const W: usize> {
     /// Index of the polyline segment the closest point lies on.
@@ -413,57 +415,165 @@ impl<const W: usize> Default for Projections<W> {
     }
 }
 
-/// The usual case of a projection, computed without branches: `p` projects inside the previous answer's
-/// segment, the bounds rule out both neighbours, and the path has no legs to measure. When `holds` is
-/// false the numbers mean nothing and the general walk answers; when it is true, the walk would compute
-/// exactly these numbers.
-struct UsualProjection {
-    holds: bool,
-    segment: usize,
-    along: f64,
-    s: f64,
-    cross_track: f64,
+/// The segment records `W` lanes are on, as a structure of arrays (one array per field, one entry per
+/// lane), so that the usual case of their projections loads each field of every lane with one vector
+/// load. Flags are 1.0 where true.
+#[derive(Debug, Clone)]
+struct SegmentLanes<const W: usize> {
+    start_x: [f64; W],
+    start_y: [f64; W],
+    dir_x: [f64; W],
+    dir_y: [f64; W],
+    len: [f64; W],
+    arc: [f64; W],
+    kink_start: [f64; W],
+    kink_end: [f64; W],
+    /// The segment is its path's first, its last; its path has no legs.
+    first: [f64; W],
+    last: [f64; W],
+    no_legs: [f64; W],
 }
 
-impl UsualProjection {
-    #[inline(always)]
-    fn of(path: &Path, previous: usize, p: [f64; 2]) -> Self {
-        let last = path.segments.len() - 1;
-        let i = previous.min(last);
-        Self::on(&path.segments[i], i, i == 0, i == last, path.legs.is_empty(), p)
-    }
-
-    /// The usual case on segment `i`, the path's first and/or last when said.
-    #[inline(always)]
-    fn on(seg: &Segment, i: usize, first: bool, last: bool, no_legs: bool, p: [f64; 2]) -> Self {
-        let rx = p[0] - seg.start[0];
-        let ry = p[1] - seg.start[1];
-        let along = rx * seg.dir[0] + ry * seg.dir[1];
-        let inside = (along >= 0.0) & (along <= seg.len) & no_legs;
-        let ahead = seg.len - along;
-        let wx = rx - seg.len * seg.dir[0];
-        let wy = ry - seg.len * seg.dir[1];
-        let next_ruled_out = last | (4.0 * ahead * ahead > (wx * wx + wy * wy) * seg.kink_end);
-        let previous_ruled_out = first | (4.0 * along * along > (rx * rx + ry * ry) * seg.kink_start);
-        let side = seg.dir[0] * ry - seg.dir[1] * rx;
-        UsualProjection {
-            holds: inside & next_ruled_out & previous_ruled_out,
-            segment: i,
-            along,
-            s: seg.arc + along,
-            cross_track: side.abs().copysign(side),
+impl<const W: usize> SegmentLanes<W> {
+    /// Lane `l` on each path's segment `segment[l]`.
+    fn new(paths: &[&Path; W], segment: [usize; W]) -> Self {
+        let mut lanes = SegmentLanes {
+            start_x: [0.0; W],
+            start_y: [0.0; W],
+            dir_x: [0.0; W],
+            dir_y: [0.0; W],
+            len: [0.0; W],
+            arc: [0.0; W],
+            kink_start: [0.0; W],
+            kink_end: [0.0; W],
+            first: [0.0; W],
+            last: [0.0; W],
+            no_legs: [0.0; W],
+        };
+        for l in 0..W {
+            lanes.set(l, paths[l], segment[l]);
         }
+        lanes
     }
 
-    /// The answer, when the usual case holds.
+    /// Puts lane `l` on `path`'s segment `i`.
     #[inline(always)]
-    fn projection(&self, path: &Path) -> Projection {
-        let seg = &path.segments[self.segment];
-        Projection {
-            segment: self.segment,
-            point: [seg.start[0] + self.along * seg.dir[0], seg.start[1] + self.along * seg.dir[1]],
-            s: self.s,
-            cross_track: self.cross_track,
+    fn set(&mut self, l: usize, path: &Path, i: usize) {
+        let seg = &path.segments[i];
+        let flag = |b: bool| f64::from(u8::from(b));
+        (self.start_x[l], self.start_y[l], self.dir_x[l], self.dir_y[l]) =
+            (seg.start[0], seg.start[1], seg.dir[0], seg.dir[1]);
+        (self.len[l], self.arc[l], self.kink_start[l], self.kink_end[l]) =
+            (seg.len, seg.arc, seg.kink_start, seg.kink_end);
+        (self.first[l], self.last[l]) = (flag(i == 0), flag(i + 1 == path.segments.len()));
+        self.no_legs[l] = flag(path.legs.is_empty());
+    }
+
+    /// The usual case of the projections of the points `(x[l], y[l])` onto the lanes' segments, in `S`'s
+    /// vectors ([`crate::vector`]): the point projects inside the segment, the bounds rule out both
+    /// neighbours, and the path has no legs to measure. Where it holds and `live` is set, the arc length
+    /// and signed cross-track error are written to `s` and `cross_track` — exactly the walk's numbers
+    /// there (the same operations on the same segment); the returned flags are 1.0 where the lane is live
+    /// and the usual case does not hold, so that the general case must answer.
+    #[inline(always)]
+    fn project_usual<S: Simd>(
+        &self,
+        simd: S,
+        (x, y): (&[f64; W], &[f64; W]),
+        live: &[f64; W],
+        (s, cross_track): (&mut [f64; W], &mut [f64; W]),
+    ) -> [f64; W] {
+        let mut general = [0.0; W];
+        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let flag = |array: &[f64; W]| F64s::load(simd, array, chunk).gt(zero);
+            let (len, dir_x, dir_y) = (load(&self.len), load(&self.dir_x), load(&self.dir_y));
+            let rx = load(x) - load(&self.start_x);
+            let ry = load(y) - load(&self.start_y);
+            let along = rx * dir_x + ry * dir_y;
+            let inside = along.ge(zero) & along.le(len) & flag(&self.no_legs);
+            let ahead = len - along;
+            let wx = rx - len * dir_x;
+            let wy = ry - len * dir_y;
+            let next_ruled_out =
+                flag(&self.last) | (4.0 * ahead * ahead).gt((wx * wx + wy * wy) * load(&self.kink_end));
+            let previous_ruled_out =
+                flag(&self.first) | (4.0 * along * along).gt((rx * rx + ry * ry) * load(&self.kink_start));
+            // The signed distance: `side.abs().copysign(side)` is `side`, bit for bit.
+            let side = dir_x * ry - dir_y * rx;
+            let live = flag(live);
+            let answered = live & inside & next_ruled_out & previous_ruled_out;
+            answered.select(load(&self.arc) + along, load(s)).store(s, chunk);
+            answered.select(side, load(cross_track)).store(cross_track, chunk);
+            (live & !answered).select(one, zero).store(&mut general, chunk);
+        }
+        general
+    }
+}
+
+/// The usual case of one projection from segment `i`, with its closest point.
+#[inline(always)]
+fn usual_projection(path: &Path, i: usize, p: [f64; 2]) -> Option<Projection> {
+    let i = i.min(path.segments.len() - 1);
+    let (mut s, mut cross_track) = ([0.0], [0.0]);
+    let general = SegmentLanes::<1>::new(&[path], [i]).project_usual(
+        pulp::Scalar::new(),
+        (&[p[0]], &[p[1]]),
+        &[1.0],
+        (&mut s, &mut cross_track),
+    );
+    (general[0] == 0.0).then(|| {
+        let seg = &path.segments[i];
+        // The distance along the segment as `project_usual` computed it.
+        let along = (p[0] - seg.start[0]) * seg.dir[0] + (p[1] - seg.start[1]) * seg.dir[1];
+        let point = [seg.start[0] + along * seg.dir[0], seg.start[1] + along * seg.dir[1]];
+        Projection { segment: i, point, s: s[0], cross_track: cross_track[0] }
+    })
+}
+
+/// `W` trackers, one per lane of a lockstep evaluation, with the segment each one is on.
+#[derive(Debug, Clone)]
+pub(crate) struct Trackers<'a, const W: usize> {
+    paths: [&'a Path; W],
+    trackers: [Tracker; W],
+    /// The segment record of each tracker's segment.
+    current: SegmentLanes<W>,
+}
+
+impl<'a, const W: usize> Trackers<'a, W> {
+    /// Trackers at the start of their paths.
+    pub(crate) fn new(paths: [&'a Path; W]) -> Self {
+        Self { paths, trackers: std::array::from_fn(|_| Tracker::new()), current: SegmentLanes::new(&paths, [0; W]) }
+    }
+
+    /// Projects the points `(x[l], y[l])` onto `paths[l]`, for the lanes whose `live` is 1.0, and writes
+    /// the segment, arc length and cross-track error of each to `out`: [`Tracker::project`] for the lanes
+    /// of a lockstep evaluation. The usual case is computed for all lanes at once in `S`'s vectors; the
+    /// lanes where it does not hold take the general case one by one. Lanes that are not live keep what
+    /// they had.
+    #[inline(always)]
+    pub(crate) fn project<S: Simd>(
+        &mut self,
+        simd: S,
+        x: &[f64; W],
+        y: &[f64; W],
+        live: &[f64; W],
+        out: &mut Projections<W>,
+    ) {
+        let outputs = (&mut out.s, &mut out.cross_track);
+        let general = if fills::<S, W>() {
+            self.current.project_usual(simd, (x, y), live, outputs)
+        } else {
+            self.current.project_usual(pulp::Scalar::new(), (x, y), live, outputs)
+        };
+        for l in 0..W {
+            if general[l] != 0.0 {
+                let projection = self.trackers[l].beyond_usual(self.paths[l], [x[l], y[l]]);
+                (out.segment[l], out.s[l], out.cross_track[l]) =
+                    (projection.segment, projection.s, projection.cross_track);
+                self.current.set(l, self.paths[l], projection.segment);
+            }
         }
     }
 }
@@ -504,10 +614,9 @@ impl Tracker {
     /// jump to a later part of the path that merely passes close.
     #[inline]
     pub fn project(&mut self, path: &Path, p: [f64; 2]) -> Projection {
-        let usual = UsualProjection::of(path, self.segment, p);
-        if usual.holds {
+        if let Some(usual) = usual_projection(path, self.segment, p) {
             self.segment = usual.segment;
-            return usual.projection(path);
+            return usual;
         }
         self.beyond_usual(path, p)
     }
@@ -522,39 +631,13 @@ impl Tracker {
         if i + 1 < path.segments.len() && path.legs.is_empty() {
             let (along, here) = closest_on_segment(path, i, p);
             if along >= path.segments[i].len && closest_on_segment(path, i + 1, p).1 < here {
-                let usual = UsualProjection::of(path, i + 1, p);
-                if usual.holds {
+                if let Some(usual) = usual_projection(path, i + 1, p) {
                     self.segment = i + 1;
-                    return usual.projection(path);
+                    return usual;
                 }
             }
         }
         self.walk(path, p)
-    }
-
-    /// Projects the points `(x[l], y[l])` onto `paths[l]` with `trackers[l]`, for the lanes whose `live` is
-    /// set, and returns the segment, arc length and cross-track error of each: [`Tracker::project`] for the
-    /// lanes of a lockstep evaluation, lane by lane: each lane reads a different segment record, and the
-    /// branch into the general case is taken by all lanes or none on most steps, so it predicts. (A
-    /// branch-free usual case over all lanes followed by the walks cost 2 % more instructions.) Lanes that
-    /// are not live keep what they had.
-    #[inline(always)]
-    pub(crate) fn project_lanes<const W: usize>(
-        paths: &[&Path; W],
-        trackers: &mut [Tracker; W],
-        x: &[f64; W],
-        y: &[f64; W],
-        live: &[bool; W],
-        out: &mut Projections<W>,
-    ) {
-        for l in 0..W {
-            if live[l] {
-                let projection = trackers[l].project(paths[l], [x[l], y[l]]);
-                out.segment[l] = projection.segment;
-                out.s[l] = projection.s;
-                out.cross_track[l] = projection.cross_track;
-            }
-        }
     }
 
     /// The general case of [`Tracker::project`]: the descent over segments and legs.

@@ -1,0 +1,246 @@
+//! Lane arithmetic in vector registers: `[f64; W]` arrays (one entry per lane of a lockstep evaluation)
+//! loaded in chunks of `S`'s width and computed with operators, so that a kernel reads like the scalar
+//! expression it transcribes.
+//!
+//! # Why not leave it to the compiler
+//! The compiler vectorizes a loop over lanes only when it can prove every branch a select and finds no
+//! better pairing inside one lane; on the controller's and the projections' loops it did neither (each
+//! lane ran on its own, half of a register's lanes pairing two terms of one polynomial). Written here,
+//! the lanes are the vector lanes by construction.
+//!
+//! # Why the bits are the same
+//! Every operator is one IEEE-754 operation per lane (`+ − × ÷ √`, comparisons, selects, sign-bit
+//! masks), exactly what the scalar expression performs, never fused; so any chunk width, `pulp::Scalar`
+//! included, gives every lane the bits of the scalar code. The last chunk of a width that does not divide
+//! `W` is padded with zeros, computed, and not stored. Loads and stores are casts of the arrays (pulp's
+//! partial loads are assembly the compiler cannot see through, and cost more than the arithmetic).
+
+use std::ops::{Add, BitAnd, BitOr, Div, Mul, Neg, Not, Sub};
+
+use pulp::Simd;
+
+/// Room for one register of the widest instruction set (AVX-512's 8 doubles, twice over).
+const PADDED: usize = 16;
+
+/// Chunks of `S`'s width that cover `W` lanes.
+#[inline(always)]
+pub(crate) fn chunks<S: Simd, const W: usize>() -> usize {
+    W.div_ceil(S::F64_LANES)
+}
+
+/// Whether `W` lanes fill at least one of `S`'s registers. Kernels run narrower groups of lanes on
+/// `pulp::Scalar` instead (the same bits): padding a register costs more than the lanes gain.
+#[inline(always)]
+pub(crate) fn fills<S: Simd, const W: usize>() -> bool {
+    W >= S::F64_LANES
+}
+
+/// One register of lane values.
+#[derive(Clone, Copy)]
+pub(crate) struct F64s<S: Simd> {
+    simd: S,
+    value: S::f64s,
+}
+
+/// One register of lane conditions (all bits set where true).
+#[derive(Clone, Copy)]
+pub(crate) struct Mask<S: Simd> {
+    simd: S,
+    value: S::m64s,
+}
+
+impl<S: Simd> F64s<S> {
+    /// Chunk `chunk` of `array`.
+    #[inline(always)]
+    pub(crate) fn load<const W: usize>(simd: S, array: &[f64; W], chunk: usize) -> Self {
+        let (whole, rest) = S::as_simd_f64s(array);
+        let value = match whole.get(chunk) {
+            Some(&value) => value,
+            None => {
+                let mut padded = [0.0; PADDED];
+                padded[..rest.len()].copy_from_slice(rest);
+                S::as_simd_f64s(&padded[..S::F64_LANES]).0[0]
+            }
+        };
+        F64s { simd, value }
+    }
+
+    /// Writes this register to chunk `chunk` of `array`.
+    #[inline(always)]
+    pub(crate) fn store<const W: usize>(self, array: &mut [f64; W], chunk: usize) {
+        let (whole, rest) = S::as_mut_simd_f64s(array);
+        match whole.get_mut(chunk) {
+            Some(slot) => *slot = self.value,
+            None => {
+                let mut padded = [0.0; PADDED];
+                S::as_mut_simd_f64s(&mut padded[..S::F64_LANES]).0[0] = self.value;
+                let n = rest.len();
+                rest.copy_from_slice(&padded[..n]);
+            }
+        }
+    }
+
+    /// `x` in every lane.
+    #[inline(always)]
+    pub(crate) fn splat(simd: S, x: f64) -> Self {
+        F64s { simd, value: simd.splat_f64s(x) }
+    }
+
+    /// `f64::abs` (clears the sign bit).
+    #[inline(always)]
+    pub(crate) fn abs(self) -> Self {
+        F64s { value: self.simd.abs_f64s(self.value), ..self }
+    }
+
+    /// `f64::sqrt`.
+    #[inline(always)]
+    pub(crate) fn sqrt(self) -> Self {
+        F64s { value: self.simd.sqrt_f64s(self.value), ..self }
+    }
+
+    /// `self < other`.
+    #[inline(always)]
+    pub(crate) fn lt(self, other: Self) -> Mask<S> {
+        Mask { simd: self.simd, value: self.simd.less_than_f64s(self.value, other.value) }
+    }
+
+    /// `self <= other`.
+    #[inline(always)]
+    pub(crate) fn le(self, other: Self) -> Mask<S> {
+        Mask { simd: self.simd, value: self.simd.less_than_or_equal_f64s(self.value, other.value) }
+    }
+
+    /// `self > other`.
+    #[inline(always)]
+    pub(crate) fn gt(self, other: Self) -> Mask<S> {
+        Mask { simd: self.simd, value: self.simd.greater_than_f64s(self.value, other.value) }
+    }
+
+    /// `self >= other`.
+    #[inline(always)]
+    pub(crate) fn ge(self, other: Self) -> Mask<S> {
+        Mask { simd: self.simd, value: self.simd.greater_than_or_equal_f64s(self.value, other.value) }
+    }
+}
+
+impl<S: Simd> Mask<S> {
+    /// `if self { if_true } else { if_false }`, lane by lane.
+    #[inline(always)]
+    pub(crate) fn select(self, if_true: F64s<S>, if_false: F64s<S>) -> F64s<S> {
+        F64s { simd: self.simd, value: self.simd.select_f64s(self.value, if_true.value, if_false.value) }
+    }
+}
+
+macro_rules! binary {
+    ($trait:ident, $method:ident, $simd:ident) => {
+        impl<S: Simd> $trait for F64s<S> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, other: Self) -> Self {
+                F64s { value: self.simd.$simd(self.value, other.value), ..self }
+            }
+        }
+        impl<S: Simd> $trait<f64> for F64s<S> {
+            type Output = Self;
+            #[inline(always)]
+            fn $method(self, other: f64) -> Self {
+                F64s { value: self.simd.$simd(self.value, self.simd.splat_f64s(other)), ..self }
+            }
+        }
+        impl<S: Simd> $trait<F64s<S>> for f64 {
+            type Output = F64s<S>;
+            #[inline(always)]
+            fn $method(self, other: F64s<S>) -> F64s<S> {
+                F64s { value: other.simd.$simd(other.simd.splat_f64s(self), other.value), ..other }
+            }
+        }
+    };
+}
+
+binary!(Add, add, add_f64s);
+binary!(Sub, sub, sub_f64s);
+binary!(Mul, mul, mul_f64s);
+binary!(Div, div, div_f64s);
+
+impl<S: Simd> Neg for F64s<S> {
+    type Output = Self;
+    /// Flips the sign bit, as `-x` does.
+    #[inline(always)]
+    fn neg(self) -> Self {
+        F64s { value: self.simd.xor_f64s(self.value, self.simd.splat_f64s(-0.0)), ..self }
+    }
+}
+
+impl<S: Simd> BitAnd for Mask<S> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitand(self, other: Self) -> Self {
+        Mask { value: self.simd.and_m64s(self.value, other.value), ..self }
+    }
+}
+
+impl<S: Simd> BitOr for Mask<S> {
+    type Output = Self;
+    #[inline(always)]
+    fn bitor(self, other: Self) -> Self {
+        Mask { value: self.simd.or_m64s(self.value, other.value), ..self }
+    }
+}
+
+impl<S: Simd> Not for Mask<S> {
+    type Output = Self;
+    #[inline(always)]
+    fn not(self) -> Self {
+        Mask { value: self.simd.not_m64s(self.value), ..self }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A kernel with every operator, run on 5 lanes (a width that leaves a partial chunk on every
+    /// instruction set).
+    fn kernel<S: Simd>(simd: S, a: &[f64; 5], b: &[f64; 5], out: &mut [f64; 5], flags: &mut [f64; 5]) {
+        for chunk in 0..chunks::<S, 5>() {
+            let (x, y) = (F64s::load(simd, a, chunk), F64s::load(simd, b, chunk));
+            let picked = (x.lt(y) | x.ge(y * 2.0)).select(-(x * y - 1.0) / (y + 0.5), (x.abs() + 2.0).sqrt());
+            picked.store(out, chunk);
+            (!(x.le(y) & y.gt(F64s::splat(simd, 0.0))))
+                .select(F64s::splat(simd, 1.0), F64s::splat(simd, 0.0))
+                .store(flags, chunk);
+        }
+    }
+
+    struct Run {
+        a: [f64; 5],
+        b: [f64; 5],
+    }
+
+    impl pulp::WithSimd for Run {
+        type Output = ([f64; 5], [f64; 5]);
+        fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
+            let mut out = ([0.0; 5], [0.0; 5]);
+            kernel(simd, &self.a, &self.b, &mut out.0, &mut out.1);
+            out
+        }
+    }
+
+    #[test]
+    fn every_width_computes_the_scalar_expression() {
+        let a: [f64; 5] = [1.5, -2.0, 0.3, -0.0, 7.0];
+        let b: [f64; 5] = [2.0, -3.0, 0.1, 4.0, 3.0];
+        let expected: Vec<(u64, bool)> = (0..5)
+            .map(|l| {
+                let (x, y) = (a[l], b[l]);
+                let picked = if x < y || x >= y * 2.0 { -(x * y - 1.0) / (y + 0.5) } else { (x.abs() + 2.0).sqrt() };
+                (picked.to_bits(), !(x <= y && y > 0.0))
+            })
+            .collect();
+        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+            let (out, flags) = arch.dispatch(Run { a, b });
+            let got: Vec<(u64, bool)> = (0..5).map(|l| (out[l].to_bits(), flags[l] != 0.0)).collect();
+            assert_eq!(got, expected);
+        }
+    }
+}
