@@ -14,10 +14,11 @@
 //!
 //! Below its offset each equation is the identity; above it the parameter changes linearly with u.
 
+use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::lanemath::clamp;
+use crate::vector::{F64s, chunks, fills};
 
 /// Names of the nine genes in their canonical order (Table I).
 pub const GENE_NAMES: [&str; 9] = ["w_v", "w_omega", "o_v", "o_omega", "l_b", "l_min", "l_max", "w_l", "o_l"];
@@ -140,24 +141,72 @@ impl Genome {
     }
 
     /// The adapted look-ahead distance at uncertainty `u`.
-    #[inline(always)]
     pub fn lookahead(&self, u: f64) -> f64 {
-        clamp(self.l_b * (1.0 - self.w_l * relu(u - self.o_l)), self.l_min, self.l_max)
+        self.lookahead_lanes(pulp::Scalar::new(), &[u])[0]
     }
 
     /// The adapted twist `(v̂, ω̂)` for a commanded twist `(v, ω)` at uncertainty `u` (`v >= 0`).
-    #[inline(always)]
     pub fn twist(&self, v: f64, omega: f64, u: f64) -> (f64, f64) {
-        let v_hat = clamp(v * (1.0 - self.w_v * relu(u - self.o_v)), 0.0, v);
-        let magnitude = omega.abs();
-        let omega_hat = clamp(magnitude * (1.0 - self.w_omega * relu(u - self.o_omega)), 0.0, magnitude);
-        (v_hat, omega_hat.copysign(omega))
+        let ([v_hat], [omega_hat]) = self.twist_lanes(pulp::Scalar::new(), &[v], &[omega], &[u]);
+        (v_hat, omega_hat)
+    }
+
+    /// [`Genome::lookahead`] of every lane, in `S`'s vectors.
+    #[inline(always)]
+    pub(crate) fn lookahead_lanes<S: Simd, const W: usize>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
+        if fills::<S, W>() { self.lookahead_on(simd, u) } else { self.lookahead_on(pulp::Scalar::new(), u) }
+    }
+
+    #[inline(always)]
+    fn lookahead_on<S: Simd, const W: usize>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
+        let mut lookahead = [0.0; W];
+        let c = |value: f64| F64s::splat(simd, value);
+        for chunk in 0..chunks::<S, W>() {
+            let u = F64s::load(simd, u, chunk);
+            let l = self.l_b * (1.0 - self.w_l * relu(u - self.o_l));
+            l.clamp(c(self.l_min), c(self.l_max)).store(&mut lookahead, chunk);
+        }
+        lookahead
+    }
+
+    /// [`Genome::twist`] of every lane, in `S`'s vectors.
+    #[inline(always)]
+    pub(crate) fn twist_lanes<S: Simd, const W: usize>(
+        &self,
+        simd: S,
+        v: &[f64; W],
+        omega: &[f64; W],
+        u: &[f64; W],
+    ) -> ([f64; W], [f64; W]) {
+        if fills::<S, W>() { self.twist_on(simd, v, omega, u) } else { self.twist_on(pulp::Scalar::new(), v, omega, u) }
+    }
+
+    #[inline(always)]
+    fn twist_on<S: Simd, const W: usize>(
+        &self,
+        simd: S,
+        v: &[f64; W],
+        omega: &[f64; W],
+        u: &[f64; W],
+    ) -> ([f64; W], [f64; W]) {
+        let (mut v_hat, mut omega_hat) = ([0.0; W], [0.0; W]);
+        let zero = F64s::splat(simd, 0.0);
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let (v, omega, u) = (load(v), load(omega), load(u));
+            (v * (1.0 - self.w_v * relu(u - self.o_v))).clamp(zero, v).store(&mut v_hat, chunk);
+            let magnitude = omega.abs();
+            let scaled = (magnitude * (1.0 - self.w_omega * relu(u - self.o_omega))).clamp(zero, magnitude);
+            scaled.copysign(omega).store(&mut omega_hat, chunk);
+        }
+        (v_hat, omega_hat)
     }
 }
 
-#[inline]
-fn relu(x: f64) -> f64 {
-    x.max(0.0)
+/// `max(x, 0)`; `x` is never NaN here (u and the offsets are finite).
+#[inline(always)]
+fn relu<S: Simd>(x: F64s<S>) -> F64s<S> {
+    x.max(F64s::splat_like(x, 0.0))
 }
 
 #[cfg(test)]

@@ -18,7 +18,7 @@ use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, non_negative, positive};
-use crate::lanemath::{atan, clamp};
+use crate::lanemath::atan;
 use crate::path::{Path, distance_sq};
 use crate::vector::{F64s, chunks, fills};
 use crate::vehicle::{Actuations, VehicleParams};
@@ -335,34 +335,63 @@ impl<const W: usize> TwistControllers<W> {
 
     /// Actuator commands for twists `(v, ω)` given the measured speeds; `dt` is the control period.
     ///
-    /// One loop over the lanes without branches: what a lane would skip (the steering when it stands,
-    /// the integral without an integral gain) is computed and not selected, so the loop runs on vector
-    /// instructions, `atan` included ([`crate::lanemath::atan`], libm's bits).
+    /// Computed in `S`'s vectors, without branches: what a lane would skip (the steering when it stands,
+    /// the integral without an integral gain) is computed and not selected; `atan` is
+    /// [`crate::lanemath::atan`], libm's bits.
     #[inline(always)]
-    pub fn actuate(&mut self, v: &[f64; W], omega: &[f64; W], measured_speed: &[f64; W], dt: f64) -> Actuations<W> {
+    pub fn actuate<S: Simd>(
+        &mut self,
+        simd: S,
+        v: &[f64; W],
+        omega: &[f64; W],
+        measured_speed: &[f64; W],
+        dt: f64,
+    ) -> Actuations<W> {
+        if fills::<S, W>() {
+            self.actuate_on(simd, v, omega, measured_speed, dt)
+        } else {
+            self.actuate_on(pulp::Scalar::new(), v, omega, measured_speed, dt)
+        }
+    }
+
+    #[inline(always)]
+    fn actuate_on<S: Simd>(
+        &mut self,
+        simd: S,
+        v: &[f64; W],
+        omega: &[f64; W],
+        measured_speed: &[f64; W],
+        dt: f64,
+    ) -> Actuations<W> {
         let mut out = Actuations::default();
-        for l in 0..W {
+        let c = |value: f64| F64s::splat(simd, value);
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let (v, omega) = (load(v), load(omega));
             // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
-            let moving = v[l].abs() > 1e-3;
-            let tan = self.wheelbase[l] * omega[l] / v[l].abs();
+            let moving = v.abs().gt(c(1e-3));
+            let tan = load(&self.wheelbase) * omega / v.abs();
             let angle = atan(tan);
-            let within = angle.abs() <= self.max_steering[l];
-            let limited = self.max_steering[l].copysign(angle);
-            let limited_tan = if angle.is_sign_negative() { self.tan_limit[1][l] } else { self.tan_limit[0][l] };
-            let steering = if within { angle } else { limited };
-            let tan_steering = if within { tan } else { limited_tan };
-            self.steering[l] = if moving { steering } else { self.steering[l] };
-            self.tan_steering[l] = if moving { tan_steering } else { self.tan_steering[l] };
-            let error = v[l] - measured_speed[l];
-            let bound = self.integral_bound[l];
-            let integral = clamp(self.integral[l] + error * dt, -bound, bound);
-            self.integral[l] = if self.ki[l] > 0.0 { integral } else { self.integral[l] };
-            let derivative = (error - self.last_error[l]) / dt;
-            self.last_error[l] = error;
-            let throttle = self.kp[l] * error + self.ki[l] * self.integral[l] + self.kd[l] * derivative;
-            out.steering_rad[l] = self.steering[l];
-            out.tan_steering[l] = self.tan_steering[l];
-            out.throttle[l] = clamp(throttle, -1.0, 1.0);
+            let max_steering = load(&self.max_steering);
+            let within = angle.abs().le(max_steering);
+            let limited = max_steering.copysign(angle);
+            let limited_tan = angle.is_sign_negative().select(load(&self.tan_limit[1]), load(&self.tan_limit[0]));
+            let steering = moving.select(within.select(angle, limited), load(&self.steering));
+            let tan_steering = moving.select(within.select(tan, limited_tan), load(&self.tan_steering));
+            steering.store(&mut self.steering, chunk);
+            tan_steering.store(&mut self.tan_steering, chunk);
+            let error = v - load(measured_speed);
+            let bound = load(&self.integral_bound);
+            let ki = load(&self.ki);
+            let integral = load(&self.integral);
+            let integral = ki.gt(c(0.0)).select((integral + error * dt).clamp(-bound, bound), integral);
+            integral.store(&mut self.integral, chunk);
+            let derivative = (error - load(&self.last_error)) / dt;
+            error.store(&mut self.last_error, chunk);
+            let throttle = load(&self.kp) * error + ki * integral + load(&self.kd) * derivative;
+            steering.store(&mut out.steering_rad, chunk);
+            tan_steering.store(&mut out.tan_steering, chunk);
+            throttle.clamp(c(-1.0), c(1.0)).store(&mut out.throttle, chunk);
         }
         out
     }
@@ -420,16 +449,16 @@ mod tests {
         let params = ControllerParams::default();
         let vehicle = VehicleParams::default();
         let mut c = TwistControllers::new([&params], [&vehicle]);
-        let a = c.actuate(&[1.0], &[0.0], &[0.0], 0.02);
+        let a = c.actuate(pulp::Scalar::new(), &[1.0], &[0.0], &[0.0], 0.02);
         assert!(a.throttle[0] > 0.99);
-        let a = c.actuate(&[0.0], &[0.0], &[2.0], 0.02);
+        let a = c.actuate(pulp::Scalar::new(), &[0.0], &[0.0], &[2.0], 0.02);
         assert!(a.throttle[0] < 0.0);
-        let a = c.actuate(&[1.0], &[0.5], &[1.0], 0.02);
+        let a = c.actuate(pulp::Scalar::new(), &[1.0], &[0.5], &[1.0], 0.02);
         assert!((a.steering_rad[0] - libm::atan(0.57 * 0.5)).abs() < 1e-12);
-        let a = c.actuate(&[1.0], &[50.0], &[1.0], 0.02);
+        let a = c.actuate(pulp::Scalar::new(), &[1.0], &[50.0], &[1.0], 0.02);
         assert_eq!(a.steering_rad[0], vehicle.max_steering_rad);
         assert_eq!(a.tan_steering[0], libm::tan(vehicle.max_steering_rad));
-        let a = c.actuate(&[1.0], &[-50.0], &[1.0], 0.02);
+        let a = c.actuate(pulp::Scalar::new(), &[1.0], &[-50.0], &[1.0], 0.02);
         assert_eq!(
             (a.steering_rad[0], a.tan_steering[0]),
             (-vehicle.max_steering_rad, libm::tan(-vehicle.max_steering_rad))

@@ -13,6 +13,10 @@
 // fdlibm uses), so that they can be compared with its sources.
 #![allow(clippy::excessive_precision)]
 
+use pulp::Simd;
+
+use crate::vector::F64s;
+
 /// `ln(2)` split so that `k · LN2_HI` is exact for the exponents `ln` meets.
 const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
 const LN2_LO: f64 = 1.908_214_929_270_587_700_02e-10;
@@ -107,33 +111,35 @@ const AT: [f64; 11] = [
     1.628_582_011_536_578_236_23e-02,
 ];
 
-/// `atan(x)` for every `x`, bit for bit `libm::atan`: fdlibm's reduction computed for all five of its
-/// intervals at once and the interval's numerator, denominator and constants selected, so that one
-/// division and one polynomial serve every lane. On each interval it performs exactly libm's operations
-/// in libm's order, so its bits are libm's by construction (the test checks two million arguments
-/// over every binade it reduces differently, and the intervals' edges).
+/// `atan(x)` for every `x`, bit for bit `libm::atan`, in every lane of a vector: fdlibm's reduction
+/// computed for all five of its intervals at once and the interval's numerator, denominator and
+/// constants selected, so that one division and one polynomial serve every lane. On each interval it
+/// performs exactly libm's operations in libm's order, so its bits are libm's by construction (the test
+/// checks two million arguments over every binade it reduces differently, and the intervals' edges).
 #[inline(always)]
-pub(crate) fn atan(x: f64) -> f64 {
+pub(crate) fn atan<S: Simd>(x: F64s<S>) -> F64s<S> {
+    let c = |value: f64| F64s::splat_like(x, value);
     let ax = x.abs();
     // libm compares the high word of |x|'s bits with these; on non-negative doubles that is comparing
     // the doubles themselves with the doubles whose high word they are (NaN falls through every test and
     // is returned at the end).
-    let below_2_pow_minus_27 = ax < f64::from_bits(0x3e40_0000_0000_0000);
-    let below_7_16 = ax < 0.4375;
-    let below_11_16 = ax < 0.6875;
-    let below_19_16 = ax < 1.1875;
-    let below_39_16 = ax < 2.4375;
-    let below_2_pow_66 = ax < f64::from_bits(0x4410_0000_0000_0000);
-    let (numerator, denominator, hi, lo) = if below_11_16 {
-        (2. * ax - 1., 2. + ax, ATAN_HI[0], ATAN_LO[0])
-    } else if below_19_16 {
-        (ax - 1., ax + 1., ATAN_HI[1], ATAN_LO[1])
-    } else if below_39_16 {
-        (ax - 1.5, 1. + 1.5 * ax, ATAN_HI[2], ATAN_LO[2])
-    } else {
-        (-1., ax, ATAN_HI[3], ATAN_LO[3])
+    let below_2_pow_minus_27 = ax.lt(c(f64::from_bits(0x3e40_0000_0000_0000)));
+    let below_7_16 = ax.lt(c(0.4375));
+    let below_11_16 = ax.lt(c(0.6875));
+    let below_19_16 = ax.lt(c(1.1875));
+    let below_39_16 = ax.lt(c(2.4375));
+    let below_2_pow_66 = ax.lt(c(f64::from_bits(0x4410_0000_0000_0000)));
+    // The intervals from the last: [39/16, 2^66), [19/16, 39/16), [11/16, 19/16), [7/16, 11/16).
+    let pick = |candidates: [F64s<S>; 4]| {
+        let v = below_39_16.select(candidates[2], candidates[3]);
+        let v = below_19_16.select(candidates[1], v);
+        below_11_16.select(candidates[0], v)
     };
-    let reduced = if below_7_16 { x } else { numerator / denominator };
+    let numerator = pick([2. * ax - 1., ax - 1., ax - 1.5, c(-1.)]);
+    let denominator = pick([2. + ax, ax + 1., 1. + 1.5 * ax, ax]);
+    let hi = pick(ATAN_HI.map(c));
+    let lo = pick(ATAN_LO.map(c));
+    let reduced = below_7_16.select(x, numerator / denominator);
     let z = reduced * reduced;
     let w = z * z;
     let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
@@ -141,24 +147,10 @@ pub(crate) fn atan(x: f64) -> f64 {
     let near_zero = reduced - reduced * (s1 + s2);
     let magnitude = hi - (reduced * (s1 + s2) - lo - reduced);
     // libm's value beyond 2^66, with its addend (which rounds away).
-    let magnitude = if below_2_pow_66 { magnitude } else { ATAN_HI[3] + f64::from_bits(0x0380_0000) };
-    let reduced_result = if x.is_sign_negative() { -magnitude } else { magnitude };
-    if below_2_pow_minus_27 | x.is_nan() {
-        x
-    } else if below_7_16 {
-        near_zero
-    } else {
-        reduced_result
-    }
-}
-
-/// `x` limited to `[min, max]`: `f64::clamp`'s comparisons and result, without its check that
-/// `min ≤ max` (a branch per call, which keeps a loop over lanes from becoming vector instructions).
-/// Callers guarantee the order.
-#[inline(always)]
-pub(crate) fn clamp(x: f64, min: f64, max: f64) -> f64 {
-    let x = if x < min { min } else { x };
-    if x > max { max } else { x }
+    let magnitude = below_2_pow_66.select(magnitude, c(ATAN_HI[3] + f64::from_bits(0x0380_0000)));
+    // libm negates a positive magnitude for a negative `x`: the magnitude with `x`'s sign.
+    let reduced_result = magnitude.copysign(x);
+    (below_2_pow_minus_27 | x.is_nan()).select(x, below_7_16.select(near_zero, reduced_result))
 }
 
 #[cfg(test)]
@@ -204,32 +196,56 @@ mod tests {
         assert!(worst.0 <= 1 && worst.1 <= 1, "{worst:?} ulps");
     }
 
+    /// `atan` on every lane of `xs`, in `S`'s vectors.
+    struct Atan<'a>(&'a [f64; 8]);
+
+    impl pulp::WithSimd for Atan<'_> {
+        type Output = [f64; 8];
+        fn with_simd<S: Simd>(self, simd: S) -> [f64; 8] {
+            let mut out = [0.0; 8];
+            for chunk in 0..crate::vector::chunks::<S, 8>() {
+                atan(F64s::load(simd, self.0, chunk)).store(&mut out, chunk);
+            }
+            out
+        }
+    }
+
+    fn assert_atan_is_libms(xs: &[f64; 8]) {
+        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+            let got = arch.dispatch(Atan(xs));
+            for (x, y) in xs.iter().zip(got) {
+                assert_eq!(y.to_bits(), libm::atan(*x).to_bits(), "{x:e}");
+            }
+        }
+    }
+
     #[test]
     fn atan_is_libms_bit_for_bit_everywhere() {
         // Every binade from 2^-40 to 2^80 with pseudo-random mantissas and both signs: all five reduction
         // intervals, the tiny and huge cases and their edges.
-        for k in 0..2_000_000u64 {
-            let exponent = 1023 - 40 + k % 121;
-            let sign = (k & 1) << 63;
-            let x = f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff));
-            assert_eq!(atan(x).to_bits(), libm::atan(x).to_bits(), "{x:e}");
+        for k in (0..2_000_000u64).step_by(8) {
+            let xs: [f64; 8] = std::array::from_fn(|i| {
+                let k = k + i as u64;
+                let exponent = 1023 - 40 + k % 121;
+                let sign = (k & 1) << 63;
+                f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff))
+            });
+            assert_atan_is_libms(&xs);
         }
         let edges = [0.0, 2f64.powi(-27), 0.4375, 0.6875, 1.1875, 2.4375, 2f64.powi(66), f64::INFINITY, 1e-310];
         for edge in edges {
-            for x in [edge, edge.next_down(), edge.next_up(), -edge, -edge.next_up()] {
-                assert_eq!(atan(x).to_bits(), libm::atan(x).to_bits(), "{x:e}");
-            }
+            assert_atan_is_libms(&[
+                edge,
+                edge.next_down(),
+                edge.next_up(),
+                -edge,
+                -edge.next_up(),
+                -edge.next_down(),
+                1.0,
+                -1.0,
+            ]);
         }
-        assert!(atan(f64::NAN).is_nan());
-    }
-
-    #[test]
-    fn clamp_is_f64_clamp() {
-        let values = [-2.0, -1.0, -0.0, 0.0, 0.5, 1.0, 3.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
-        for x in values {
-            for (min, max) in [(-1.0, 1.0), (0.0, 0.0), (-0.0, 0.0), (0.0, 2.0), (1.0, 1.0)] {
-                assert_eq!(clamp(x, min, max).to_bits(), x.clamp(min, max).to_bits(), "{x} in [{min}, {max}]");
-            }
-        }
+        let nan = Atan(&[f64::NAN; 8]);
+        assert!(pulp::Arch::new().dispatch(nan).iter().all(|y| y.is_nan()));
     }
 }

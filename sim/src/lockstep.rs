@@ -256,10 +256,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
         }
         self.until_control -= 1;
         match &mut self.steering_delays {
-            None => self.vehicles.step(&self.step_constants, &self.actuations),
+            None => self.vehicles.step_on(simd, &self.step_constants, &self.actuations),
             Some(delays) => {
                 let seen = delays.apply(&self.actuations);
-                self.vehicles.step(&self.step_constants, &seen);
+                self.vehicles.step_on(simd, &self.step_constants, &seen);
             }
         }
         self.steps += 1;
@@ -342,7 +342,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         }
         let live = self.live.map(|m| f64::from(u8::from(m)));
         self.estimate_trackers.project(simd, &x, &y, &live, &mut self.estimate_projections);
-        let lookahead: [f64; W] = std::array::from_fn(|l| self.genome.lookahead(uncertainty[l]));
+        let lookahead = self.genome.lookahead_lanes(simd, &uncertainty);
         let pose = PursuedPoses {
             segment: &self.estimate_projections.segment,
             x: &x,
@@ -352,12 +352,9 @@ impl<'a, const W: usize> Lanes<'a, W> {
         };
         let (v_command, omega_command) =
             self.pursuits.twist(simd, &self.paths, pose, &lookahead, &self.target_speed, &live);
-        let mut v_adapted = [0.0; W];
-        let mut omega_adapted = [0.0; W];
-        for l in 0..W {
-            (v_adapted[l], omega_adapted[l]) = self.genome.twist(v_command[l], omega_command[l], uncertainty[l]);
-        }
-        self.actuations = self.twist_controllers.actuate(&v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
+        let (v_adapted, omega_adapted) = self.genome.twist_lanes(simd, &v_command, &omega_command, &uncertainty);
+        self.actuations =
+            self.twist_controllers.actuate(simd, &v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
         if TRACE {
             record(TraceRow {
                 t,

@@ -86,6 +86,12 @@ impl<S: Simd> F64s<S> {
         F64s { simd, value: simd.splat_f64s(x) }
     }
 
+    /// `x` in every lane, on `like`'s instructions.
+    #[inline(always)]
+    pub(crate) fn splat_like(like: Self, x: f64) -> Self {
+        Self::splat(like.simd, x)
+    }
+
     /// `f64::abs` (clears the sign bit).
     #[inline(always)]
     pub(crate) fn abs(self) -> Self {
@@ -96,6 +102,54 @@ impl<S: Simd> F64s<S> {
     #[inline(always)]
     pub(crate) fn sqrt(self) -> Self {
         F64s { value: self.simd.sqrt_f64s(self.value), ..self }
+    }
+
+    /// `f64::copysign`: the magnitude of `self` with the sign of `sign`.
+    #[inline(always)]
+    pub(crate) fn copysign(self, sign: Self) -> Self {
+        let simd = self.simd;
+        let sign_bit = simd.splat_f64s(-0.0);
+        let magnitude = simd.and_f64s(simd.not_f64s(sign_bit), self.value);
+        F64s { value: simd.or_f64s(magnitude, simd.and_f64s(sign_bit, sign.value)), ..self }
+    }
+
+    /// `f64::clamp` without its check that `min ≤ max`: its comparisons and results, lane by lane.
+    #[inline(always)]
+    pub(crate) fn clamp(self, min: Self, max: Self) -> Self {
+        let x = self.lt(min).select(min, self);
+        x.gt(max).select(max, x)
+    }
+
+    /// `max(self, other)` for lanes that are not NaN: `other` where it is greater, else `self` — what
+    /// `f64::max` compiles to on x86-64 in scalar code (which of two zeros it returns is otherwise
+    /// unspecified).
+    #[inline(always)]
+    pub(crate) fn max(self, other: Self) -> Self {
+        other.gt(self).select(other, self)
+    }
+
+    /// `min(self, other)` for lanes that are not NaN: `other` where it is less, else `self`.
+    #[inline(always)]
+    pub(crate) fn min(self, other: Self) -> Self {
+        other.lt(self).select(other, self)
+    }
+
+    /// `self == other`.
+    #[inline(always)]
+    pub(crate) fn eq(self, other: Self) -> Mask<S> {
+        Mask { simd: self.simd, value: self.simd.equal_f64s(self.value, other.value) }
+    }
+
+    /// `f64::is_sign_negative`.
+    #[inline(always)]
+    pub(crate) fn is_sign_negative(self) -> Mask<S> {
+        F64s::splat(self.simd, 1.0).copysign(self).lt(F64s::splat(self.simd, 0.0))
+    }
+
+    /// `f64::is_nan`.
+    #[inline(always)]
+    pub(crate) fn is_nan(self) -> Mask<S> {
+        !self.eq(self)
     }
 
     /// `self < other`.
@@ -223,6 +277,24 @@ mod tests {
             let mut out = ([0.0; 5], [0.0; 5]);
             kernel(simd, &self.a, &self.b, &mut out.0, &mut out.1);
             out
+        }
+    }
+
+    /// `F64s::clamp` on one lane.
+    fn clamp(x: f64, min: f64, max: f64) -> f64 {
+        let s = pulp::Scalar::new();
+        let mut out = [0.0];
+        F64s::load(s, &[x], 0).clamp(F64s::splat(s, min), F64s::splat(s, max)).store(&mut out, 0);
+        out[0]
+    }
+
+    #[test]
+    fn clamp_is_f64_clamp() {
+        let values = [-2.0, -1.0, -0.0, 0.0, 0.5, 1.0, 3.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY];
+        for x in values {
+            for (min, max) in [(-1.0, 1.0), (0.0, 0.0), (-0.0, 0.0), (0.0, 2.0), (1.0, 1.0)] {
+                assert_eq!(clamp(x, min, max).to_bits(), x.clamp(min, max).to_bits(), "{x} in [{min}, {max}]");
+            }
         }
     }
 

@@ -26,11 +26,13 @@
 
 use std::collections::VecDeque;
 
+use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, positive};
 use crate::localization::is_zero;
 use crate::single_track::{self, SingleTrackParams};
+use crate::vector::{F64s, chunks, fills};
 
 /// Longest steering dead time or lag time constant, seconds.
 pub const MAX_STEERING_DELAY_S: f64 = 1.0;
@@ -244,54 +246,81 @@ impl<const W: usize> Vehicles<W> {
         libm::atan2(self.heading_sin[l], self.heading_cos[l])
     }
 
-    /// Advances every lane by one fixed step: the steering lane by lane (it branches, and the slew-limited
-    /// case needs a `tan`), then the integration as one loop over the lanes without branches. Lanes of
-    /// the single-track model, if any, take their own step instead.
-    #[inline(always)]
+    /// Advances every lane by one fixed step (on the target's baseline instructions; the simulation loop
+    /// calls [`Vehicles::step_on`] with the ones it runs on).
     pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
+        self.step_on(pulp::Scalar::new(), k, command);
+    }
+
+    /// Advances every lane by one fixed step, in `S`'s vectors: the servos and the integration without
+    /// branches; a lane whose servo slews at its rate limit then takes libm's `tan` of its new angle. Lanes
+    /// of the single-track model, if any, take their own step instead.
+    #[inline(always)]
+    pub(crate) fn step_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
         if k.any_single_track {
-            self.step_single_track_lanes(k, command);
+            self.step_single_track_lanes(simd, k, command);
             return;
         }
-        self.step_kinematic(k, command);
+        self.step_kinematic(simd, k, command);
     }
 
     /// The kinematic step of every lane.
     #[inline(always)]
-    fn step_kinematic(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
-        for l in 0..W {
-            let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
-            // In lockstep the lanes' steering changes on the same steps (those after a control tick), so
-            // this branch is as predictable as in a single evaluation.
-            if wanted != self.steering[l] {
-                let change = wanted - self.steering[l];
-                let limit = k.max_steering_change[l];
-                if change.abs() <= limit && wanted == command.steering_rad[l] {
-                    self.steering[l] = wanted;
-                    self.tan_steering[l] = command.tan_steering[l];
-                } else {
-                    self.steering[l] += change.max(-limit).min(limit);
-                    self.tan_steering[l] = libm::tan(self.steering[l]);
-                }
-            }
+    fn step_kinematic<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
+        if fills::<S, W>() {
+            self.kinematic_on(simd, k, command);
+        } else {
+            self.kinematic_on(pulp::Scalar::new(), k, command);
+        }
+    }
+
+    #[inline(always)]
+    fn kinematic_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
+        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+        let mut slewed = [0.0; W];
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let commanded = load(&command.steering_rad);
+            let max_steering = load(&k.max_steering);
+            let wanted = commanded.max(-max_steering).min(max_steering);
+            let steering = load(&self.steering);
+            let change = wanted - steering;
+            let limit = load(&k.max_steering_change);
+            // The command is reached within the step (its tangent is the controller's), or the servo
+            // slews at its rate.
+            let changed = !wanted.eq(steering);
+            let reached = change.abs().le(limit) & wanted.eq(commanded);
+            let slewing = steering + change.max(-limit).min(limit);
+            changed.select(reached.select(wanted, slewing), steering).store(&mut self.steering, chunk);
+            let tan_steering = (changed & reached).select(load(&command.tan_steering), load(&self.tan_steering));
+            tan_steering.store(&mut self.tan_steering, chunk);
+            (changed & !reached).select(one, zero).store(&mut slewed, chunk);
         }
         for l in 0..W {
-            let throttle = command.throttle[l].clamp(-1.0, 1.0);
-            let accel = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
-            let speed = self.speed[l];
-            let half_turn = speed * self.tan_steering[l] * k.half_dt_per_wheelbase[l];
-            let (c, s) = small_angle_cos_sin(half_turn);
+            if slewed[l] != 0.0 {
+                self.tan_steering[l] = libm::tan(self.steering[l]);
+            }
+        }
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let throttle = load(&command.throttle).clamp(-one, one);
+            let accel = throttle * throttle.ge(zero).select(load(&k.max_accel), load(&k.max_brake));
+            let speed = load(&self.speed);
+            let half_turn = speed * load(&self.tan_steering) * load(&k.half_dt_per_wheelbase);
+            // cos and sin of the small angle by their Taylor series to fifth order.
+            let a2 = half_turn * half_turn;
+            let c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
+            let s = half_turn * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
             // The midpoint heading moves the position; the full turn (double angle, computed beside it
             // rather than as a second rotation after it) moves the heading.
-            let heading = [self.heading_cos[l], self.heading_sin[l]];
-            let mid = rotate(heading, c, s);
+            let (heading_cos, heading_sin) = (load(&self.heading_cos), load(&self.heading_sin));
             let travel = speed * k.dt;
-            self.x[l] += travel * mid[0];
-            self.y[l] += travel * mid[1];
-            let turned = rotate(heading, c * c - s * s, 2.0 * c * s);
-            self.heading_cos[l] = turned[0];
-            self.heading_sin[l] = turned[1];
-            self.speed[l] = (speed + accel * k.dt).max(0.0).min(k.top_speed[l]);
+            (load(&self.x) + travel * (heading_cos * c - heading_sin * s)).store(&mut self.x, chunk);
+            (load(&self.y) + travel * (heading_cos * s + heading_sin * c)).store(&mut self.y, chunk);
+            let (c2, s2) = (c * c - s * s, 2.0 * c * s);
+            (heading_cos * c2 - heading_sin * s2).store(&mut self.heading_cos, chunk);
+            (heading_cos * s2 + heading_sin * c2).store(&mut self.heading_sin, chunk);
+            (speed + accel * k.dt).max(zero).min(load(&k.top_speed)).store(&mut self.speed, chunk);
         }
     }
 
@@ -299,9 +328,9 @@ impl<const W: usize> Vehicles<W> {
     /// kinematics (computed for every lane, which leaves the dynamic state alone, and overwritten in the
     /// single-track ones).
     #[inline(never)]
-    fn step_single_track_lanes(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
+    fn step_single_track_lanes<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
         if !k.all_single_track {
-            self.step_kinematic(k, command);
+            self.step_kinematic(simd, k, command);
         }
         for l in 0..W {
             let Some(integrator) = &k.single_track[l] else { continue };
@@ -415,15 +444,6 @@ impl<const W: usize> StepConstants<W> {
             all_single_track: params.iter().all(|p| p.single_track().is_some()),
         }
     }
-}
-
-/// cos and sin of a small angle by their Taylor series to fifth order.
-#[inline(always)]
-fn small_angle_cos_sin(a: f64) -> (f64, f64) {
-    let a2 = a * a;
-    let cos = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
-    let sin = a * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
-    (cos, sin)
 }
 
 /// Rotates a vector by the angle whose cosine and sine are given.
