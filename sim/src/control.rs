@@ -93,7 +93,7 @@ impl PurePursuit {
         speed: f64,
     ) -> (f64, f64) {
         let pose = PursuedPoses {
-            segment: &[segment],
+            segment: &[segment as f64],
             x: &[position[0]],
             y: &[position[1]],
             heading_cos: &[heading[0]],
@@ -108,7 +108,8 @@ impl PurePursuit {
 /// position and its heading as a unit vector.
 #[derive(Clone, Copy)]
 pub(crate) struct PursuedPoses<'p, const W: usize> {
-    pub segment: &'p [usize; W],
+    /// The segment index as a double ([`crate::path::Projections::segment`]).
+    pub segment: &'p [f64; W],
     pub x: &'p [f64; W],
     pub y: &'p [f64; W],
     pub heading_cos: &'p [f64; W],
@@ -176,15 +177,14 @@ impl<const W: usize> PurePursuits<W> {
         speed: &[f64; W],
         live: &[f64; W],
     ) -> ([f64; W], [f64; W]) {
-        let first: [f64; W] = std::array::from_fn(|l| (pose.segment[l] + 1) as f64);
         let search = if fills::<S, W>() {
-            self.cursor_stays(simd, &first, pose, lookahead, live)
+            self.cursor_stays(simd, pose, lookahead, live)
         } else {
-            self.cursor_stays(pulp::Scalar::new(), &first, pose, lookahead, live)
+            self.cursor_stays(pulp::Scalar::new(), pose, lookahead, live)
         };
         for l in 0..W {
             if search[l] != 0.0 {
-                self.search(l, paths[l], pose.segment[l] + 1, [pose.x[l], pose.y[l]], lookahead[l]);
+                self.search(l, paths[l], pose.segment[l] as usize + 1, [pose.x[l], pose.y[l]], lookahead[l]);
             }
         }
         if fills::<S, W>() {
@@ -195,12 +195,11 @@ impl<const W: usize> PurePursuits<W> {
     }
 
     /// 1.0 for the live lanes whose cursor moves this tick: it is behind the sample after the projection
-    /// (`first`), the sample before it is not inside the circle, or the sample at it is.
+    /// (the search's `first`), the sample before it is not inside the circle, or the sample at it is.
     #[inline(always)]
     fn cursor_stays<S: Simd>(
         &self,
         simd: S,
-        first: &[f64; W],
         pose: PursuedPoses<'_, W>,
         lookahead: &[f64; W],
         live: &[f64; W],
@@ -211,7 +210,7 @@ impl<const W: usize> PurePursuits<W> {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
             let (x, y) = (load(pose.x), load(pose.y));
             let radius_sq = load(lookahead) * load(lookahead);
-            let (cursor, first) = (load(&self.cursor_index), load(first));
+            let (cursor, first) = (load(&self.cursor_index), load(pose.segment) + 1.0);
             // `distance_sq(sample, position)`, as the search computes it.
             let (dx, dy) = (x - load(&self.inside_x), y - load(&self.inside_y));
             let inside = (dx * dx + dy * dy).lt(radius_sq);

@@ -46,6 +46,7 @@ use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
 use crate::path::{Path, Projections, Trackers};
 use crate::scenario::Rates;
+use crate::vector::{F64s, chunks, fills};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
@@ -118,7 +119,8 @@ pub(crate) struct Lanes<'a, const W: usize> {
     paths: [&'a Path; W],
     /// Lanes `0..lanes` hold scenarios; the rest, if any, repeat lane 0 and are never live.
     lanes: usize,
-    live: [bool; W],
+    /// 1.0 in the lanes still running (flags are 1.0 where true, for the vector kernels).
+    live: [f64; W],
     // Shared by the lanes: the rates.
     dt: f64,
     control_dt: f64,
@@ -129,7 +131,7 @@ pub(crate) struct Lanes<'a, const W: usize> {
     until_control: u32,
     steps: u64,
     /// Per lane, the measurements of the true pose so far (its projections onto the path).
-    measurements: [u64; W],
+    measurements: [f64; W],
     // Per lane: what ends the run, and the controller's speed.
     total_steps: [u64; W],
     /// The fewest `total_steps` of a live lane.
@@ -162,7 +164,7 @@ pub(crate) struct Lanes<'a, const W: usize> {
     sum_abs: [f64; W],
     max_abs: [f64; W],
     /// Physics steps after which the vehicle stood still.
-    still_steps: [u64; W],
+    still_steps: [f64; W],
     metrics: [Option<Metrics>; W],
 }
 
@@ -186,7 +188,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
         let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
-        let live = std::array::from_fn(|l| l < scenarios.len());
+        let live = std::array::from_fn(|l| flag(l < scenarios.len()));
         Lanes {
             genome: *genome,
             paths: prepared.map(PreparedScenario::path),
@@ -199,7 +201,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             until_localize: rates.physics_hz / rates.localization_hz,
             until_control: 0,
             steps: 0,
-            measurements: [0; W],
+            measurements: [0.0; W],
             total_steps,
             next_horizon: next_horizon(&total_steps, &live),
             finish_s: prepared.map(|p| p.path().length() - p.scenario().end_tolerance_m),
@@ -224,7 +226,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             actuations: Actuations::default(),
             sum_abs: [0.0; W],
             max_abs: [0.0; W],
-            still_steps: [0; W],
+            still_steps: [0.0; W],
             metrics: [None; W],
         }
     }
@@ -263,49 +265,64 @@ impl<'a, const W: usize> Lanes<'a, W> {
             }
         }
         self.steps += 1;
-        for l in 0..W {
-            self.still_steps[l] += u64::from(self.vehicles.speed[l] < STOPPED_BELOW_M_S);
-        }
         // Each lane's true pose is measured where the next control tick will read it, and at the lane's
         // horizon: never because of another lane, so that a lane's results do not depend on its company.
         let control_tick = self.until_control == 0;
-        if !control_tick && self.steps < self.next_horizon {
-            return;
+        let horizon = self.steps >= self.next_horizon;
+        let at_horizon: [f64; W] =
+            if horizon { std::array::from_fn(|l| flag(self.steps >= self.total_steps[l])) } else { [0.0; W] };
+        let measured: [f64; W] =
+            if control_tick { self.live } else { std::array::from_fn(|l| self.live[l] * at_horizon[l]) };
+        if control_tick | horizon {
+            self.true_trackers.project(simd, &self.vehicles.x, &self.vehicles.y, &measured, &mut self.true_projections);
         }
-        let measured: [bool; W] = if control_tick {
-            self.live
+        let stops = if fills::<S, W>() {
+            self.measure(simd, control_tick | horizon, &measured, &at_horizon)
         } else {
-            std::array::from_fn(|l| self.live[l] & (self.steps >= self.total_steps[l]))
+            self.measure(pulp::Scalar::new(), control_tick | horizon, &measured, &at_horizon)
         };
-        let measured_flags = measured.map(|m| f64::from(u8::from(m)));
-        self.true_trackers.project(
-            simd,
-            &self.vehicles.x,
-            &self.vehicles.y,
-            &measured_flags,
-            &mut self.true_projections,
-        );
-        let mut any_stops = false;
-        let mut stops = [false; W];
-        for l in 0..W {
-            let abs = if measured[l] { self.true_projections.cross_track[l].abs() } else { 0.0 };
-            self.measurements[l] += u64::from(measured[l]);
-            self.sum_abs[l] += abs;
-            self.max_abs[l] = self.max_abs[l].max(abs);
-            stops[l] = measured[l]
-                & ((abs > self.abort_cross_track[l])
-                    | (self.true_projections.s[l] >= self.finish_s[l])
-                    | (self.steps >= self.total_steps[l]));
-            any_stops |= stops[l];
-        }
-        if any_stops {
+        if stops.iter().any(|&stop| stop != 0.0) {
             for l in 0..W {
-                if stops[l] {
+                if stops[l] != 0.0 {
                     self.stop(l);
                 }
             }
             self.next_horizon = next_horizon(&self.total_steps, &self.live);
         }
+    }
+
+    /// Counts the steps after which each vehicle stands still and, when the true poses were just
+    /// `measured` (1.0 in the lanes whose were), adds their cross-track errors to the lanes' statistics.
+    /// Returns 1.0 for the lanes that stop: measured and aborted, at the path's end or `at_horizon`.
+    #[inline(always)]
+    fn measure<S: pulp::Simd>(
+        &mut self,
+        simd: S,
+        any_measured: bool,
+        measured: &[f64; W],
+        at_horizon: &[f64; W],
+    ) -> [f64; W] {
+        let mut stops = [0.0; W];
+        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let still = load(&self.vehicles.speed).lt(F64s::splat(simd, STOPPED_BELOW_M_S));
+            (load(&self.still_steps) + still.select(one, zero)).store(&mut self.still_steps, chunk);
+            if !any_measured {
+                continue;
+            }
+            let measured = load(measured).gt(zero);
+            let abs = measured.select(load(&self.true_projections.cross_track).abs(), zero);
+            (load(&self.measurements) + measured.select(one, zero)).store(&mut self.measurements, chunk);
+            (load(&self.sum_abs) + abs).store(&mut self.sum_abs, chunk);
+            load(&self.max_abs).max(abs).store(&mut self.max_abs, chunk);
+            let stop = measured
+                & (abs.gt(load(&self.abort_cross_track))
+                    | load(&self.true_projections.s).ge(load(&self.finish_s))
+                    | load(at_horizon).gt(zero));
+            stop.select(one, zero).store(&mut stops, chunk);
+        }
+        stops
     }
 
     /// A localization update of every lane (a lane that stopped is computed and not read).
@@ -340,8 +357,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         if let Some(latency) = &mut self.latency {
             latency.exchange(&mut x, &mut y, (&mut heading_cos, &mut heading_sin), &mut uncertainty);
         }
-        let live = self.live.map(|m| f64::from(u8::from(m)));
-        self.estimate_trackers.project(simd, &x, &y, &live, &mut self.estimate_projections);
+        self.estimate_trackers.project(simd, &x, &y, &self.live, &mut self.estimate_projections);
         let lookahead = self.genome.lookahead_lanes(simd, &uncertainty);
         let pose = PursuedPoses {
             segment: &self.estimate_projections.segment,
@@ -351,7 +367,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             heading_sin: &heading_sin,
         };
         let (v_command, omega_command) =
-            self.pursuits.twist(simd, &self.paths, pose, &lookahead, &self.target_speed, &live);
+            self.pursuits.twist(simd, &self.paths, pose, &lookahead, &self.target_speed, &self.live);
         let (v_adapted, omega_adapted) = self.genome.twist_lanes(simd, &v_command, &omega_command, &uncertainty);
         self.actuations =
             self.twist_controllers.actuate(simd, &v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
@@ -390,23 +406,28 @@ impl<'a, const W: usize> Lanes<'a, W> {
         } else {
             StopReason::Horizon
         };
-        let mean = self.sum_abs[l] / self.measurements[l] as f64;
+        let mean = self.sum_abs[l] / self.measurements[l];
         self.metrics[l] = Some(Metrics {
             fitness: fitness(progress, mean),
             distance_m: progress,
             mean_cross_track_m: mean,
             max_cross_track_m: self.max_abs[l],
             sim_time_s: self.steps as f64 * self.dt,
-            still_s: self.still_steps[l] as f64 * self.dt,
+            still_s: self.still_steps[l] * self.dt,
             stop,
         });
-        self.live[l] = false;
+        self.live[l] = 0.0;
     }
 }
 
+/// 1.0 where `b`, else 0.0.
+fn flag(b: bool) -> f64 {
+    f64::from(u8::from(b))
+}
+
 /// The fewest physics steps to the horizon of a live lane (`u64::MAX` when none is live).
-fn next_horizon<const W: usize>(total_steps: &[u64; W], live: &[bool; W]) -> u64 {
-    (0..W).filter(|&l| live[l]).map(|l| total_steps[l]).min().unwrap_or(u64::MAX)
+fn next_horizon<const W: usize>(total_steps: &[u64; W], live: &[f64; W]) -> u64 {
+    (0..W).filter(|&l| live[l] != 0.0).map(|l| total_steps[l]).min().unwrap_or(u64::MAX)
 }
 
 /// Pose estimates of past control ticks, per lane: a controller with latency acts on the estimate (and
@@ -463,7 +484,7 @@ impl<const W: usize, const TRACE: bool, R: FnMut(TraceRow)> pulp::WithSimd for T
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, simd: S) {
-        while self.lanes.live.iter().any(|&l| l) {
+        while self.lanes.live.iter().any(|&l| l != 0.0) {
             self.lanes.step::<S, TRACE>(simd, self.record);
         }
     }

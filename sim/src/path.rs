@@ -401,8 +401,9 @@ pub struct Projection {
 /// The projections of the lanes of a lockstep evaluation (see [`Trackers::project`]).
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct Projections<const W: usize> {
-    /// Index of the polyline segment the closest point lies on.
-    pub segment: [usize; W],
+    /// Index of the polyline segment the closest point lies on, as a double (exact) for the vector
+    /// kernels that compare it.
+    pub segment: [f64; W],
     /// Arc length of the closest point.
     pub s: [f64; W],
     /// Signed distance to the closest point: positive left of the path's direction, negative right.
@@ -411,7 +412,7 @@ pub(crate) struct Projections<const W: usize> {
 
 impl<const W: usize> Default for Projections<W> {
     fn default() -> Self {
-        Self { segment: [0; W], s: [0.0; W], cross_track: [0.0; W] }
+        Self { segment: [0.0; W], s: [0.0; W], cross_track: [0.0; W] }
     }
 }
 
@@ -571,7 +572,7 @@ impl<'a, const W: usize> Trackers<'a, W> {
             if general[l] != 0.0 {
                 let projection = self.trackers[l].beyond_usual(self.paths[l], [x[l], y[l]]);
                 (out.segment[l], out.s[l], out.cross_track[l]) =
-                    (projection.segment, projection.s, projection.cross_track);
+                    (projection.segment as f64, projection.s, projection.cross_track);
                 self.current.set(l, self.paths[l], projection.segment);
             }
         }
