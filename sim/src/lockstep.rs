@@ -130,7 +130,8 @@ pub(crate) struct Lanes<'a, const W: usize> {
     until_localize: u32,
     until_control: u32,
     steps: u64,
-    /// Per lane, the measurements of the true pose so far (its projections onto the path).
+    /// Per lane, how many times the true pose was measured so far (projected onto the path); counts are
+    /// doubles, exact far beyond any horizon, for the vector kernels.
     measurements: [f64; W],
     // Per lane: what ends the run, and the controller's speed.
     total_steps: [u64; W],
@@ -163,7 +164,7 @@ pub(crate) struct Lanes<'a, const W: usize> {
     actuations: Actuations<W>,
     sum_abs: [f64; W],
     max_abs: [f64; W],
-    /// Physics steps after which the vehicle stood still.
+    /// Physics steps after which the vehicle stood still (a double, as `measurements`).
     still_steps: [f64; W],
     metrics: [Option<Metrics>; W],
 }
