@@ -646,6 +646,11 @@ impl Tracker {
     fn walk(&mut self, path: &Path, p: [f64; 2]) -> Projection {
         let last = path.segments.len() - 1;
         let mut i = self.segment.min(last);
+        // What the descent already knows: the squared distance to segment `i`, and the neighbour it came
+        // from, which is farther (it moved because `i` is strictly closer), so that looking back at it
+        // would not move — the same walk without measuring twice what it measured once.
+        let mut here: Option<f64> = None;
+        let mut came_from: Option<usize> = None;
         let (along, inside, side) = loop {
             let seg = &path.segments[i];
             let (a, d, len) = (seg.start, seg.dir, seg.len);
@@ -653,26 +658,34 @@ impl Tracker {
             let ry = p[1] - a[1];
             let along = rx * d[0] + ry * d[1];
             let inside = along >= 0.0 && along <= len;
-            if i < last {
+            if i < last && came_from != Some(i + 1) {
                 let wx = rx - len * d[0];
                 let wy = ry - len * d[1];
                 let ahead = len - along;
                 if !inside || 4.0 * ahead * ahead <= (wx * wx + wy * wy) * seg.kink_end {
-                    let here = closest_on_segment(path, i, p).1;
-                    if closest_on_segment(path, i + 1, p).1 < here {
+                    let distance = *here.get_or_insert_with(|| closest_on_segment(path, i, p).1);
+                    let next = closest_on_segment(path, i + 1, p).1;
+                    if next < distance {
+                        (came_from, here) = (Some(i), Some(next));
                         i += 1;
                         continue;
                     }
                 }
             }
-            if i > 0 && (!inside || 4.0 * along * along <= (rx * rx + ry * ry) * seg.kink_start) {
-                let here = closest_on_segment(path, i, p).1;
-                if closest_on_segment(path, i - 1, p).1 < here {
+            if i > 0
+                && came_from != Some(i - 1)
+                && (!inside || 4.0 * along * along <= (rx * rx + ry * ry) * seg.kink_start)
+            {
+                let distance = *here.get_or_insert_with(|| closest_on_segment(path, i, p).1);
+                let previous = closest_on_segment(path, i - 1, p).1;
+                if previous < distance {
+                    (came_from, here) = (Some(i), Some(previous));
                     i -= 1;
                     continue;
                 }
             }
             if let Some(closer) = closer_leg(path, i, p) {
+                (came_from, here) = (None, None);
                 i = closer;
                 continue;
             }
