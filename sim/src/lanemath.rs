@@ -83,7 +83,9 @@ pub(crate) fn cos_sin_quarter(x: f64) -> (f64, f64) {
 }
 
 /// fdlibm's `atan(x)` at the breakpoints of its argument reduction: `atan(0.5)`, `atan(1)`, `atan(1.5)`,
-/// `atan(∞)`, each as a high part and the low part the high part misses.
+/// `atan(∞)`, each as a high part and the low part the high part misses. (Two of the high parts are π/4
+/// and π/2 to the bit; fdlibm's digits are kept, to compare with its source.)
+#[allow(clippy::approx_constant)]
 const ATAN_HI: [f64; 4] = [
     4.636_476_090_008_060_935_15e-01,
     7.853_981_633_974_482_789_99e-01,

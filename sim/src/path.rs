@@ -631,11 +631,12 @@ impl Tracker {
         let i = self.segment.min(path.segments.len() - 1);
         if i + 1 < path.segments.len() && path.legs.is_empty() {
             let (along, here) = closest_on_segment(path, i, p);
-            if along >= path.segments[i].len && closest_on_segment(path, i + 1, p).1 < here {
-                if let Some(usual) = usual_projection(path, i + 1, p) {
-                    self.segment = i + 1;
-                    return usual;
-                }
+            if along >= path.segments[i].len
+                && closest_on_segment(path, i + 1, p).1 < here
+                && let Some(usual) = usual_projection(path, i + 1, p)
+            {
+                self.segment = i + 1;
+                return usual;
             }
         }
         self.walk(path, p)

@@ -296,9 +296,9 @@ impl<const W: usize> Vehicles<W> {
             tan_steering.store(&mut self.tan_steering, chunk);
             (changed & !reached).select(one, zero).store(&mut slewed, chunk);
         }
-        for l in 0..W {
-            if slewed[l] != 0.0 {
-                self.tan_steering[l] = libm::tan(self.steering[l]);
+        for ((tan, &steering), &slewed) in self.tan_steering.iter_mut().zip(&self.steering).zip(&slewed) {
+            if slewed != 0.0 {
+                *tan = libm::tan(steering);
             }
         }
         for chunk in 0..chunks::<S, W>() {
