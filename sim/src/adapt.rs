@@ -142,61 +142,82 @@ impl Genome {
 
     /// The adapted look-ahead distance at uncertainty `u`.
     pub fn lookahead(&self, u: f64) -> f64 {
-        self.lookahead_lanes(pulp::Scalar::new(), &[u])[0]
+        GenomeLanes::new([self]).lookahead(pulp::Scalar::new(), &[u])[0]
     }
 
     /// The adapted twist `(v̂, ω̂)` for a commanded twist `(v, ω)` at uncertainty `u` (`v >= 0`).
     pub fn twist(&self, v: f64, omega: f64, u: f64) -> (f64, f64) {
-        let ([v_hat], [omega_hat]) = self.twist_lanes(pulp::Scalar::new(), &[v], &[omega], &[u]);
+        let ([v_hat], [omega_hat]) = GenomeLanes::new([self]).twist(pulp::Scalar::new(), &[v], &[omega], &[u]);
         (v_hat, omega_hat)
+    }
+}
+
+/// The genomes of `W` lanes, one array per gene, for the adapter's vector kernels: lanes may carry
+/// different genomes.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct GenomeLanes<const W: usize> {
+    w_v: [f64; W],
+    w_omega: [f64; W],
+    o_v: [f64; W],
+    o_omega: [f64; W],
+    /// Each lane's nominal look-ahead `L_b` (traces report it).
+    pub l_b: [f64; W],
+    l_min: [f64; W],
+    l_max: [f64; W],
+    w_l: [f64; W],
+    o_l: [f64; W],
+}
+
+impl<const W: usize> GenomeLanes<W> {
+    /// Lane `l` with `genomes[l]`.
+    pub(crate) fn new(genomes: [&Genome; W]) -> Self {
+        Self {
+            w_v: genomes.map(|g| g.w_v),
+            w_omega: genomes.map(|g| g.w_omega),
+            o_v: genomes.map(|g| g.o_v),
+            o_omega: genomes.map(|g| g.o_omega),
+            l_b: genomes.map(|g| g.l_b),
+            l_min: genomes.map(|g| g.l_min),
+            l_max: genomes.map(|g| g.l_max),
+            w_l: genomes.map(|g| g.w_l),
+            o_l: genomes.map(|g| g.o_l),
+        }
     }
 
     /// [`Genome::lookahead`] of every lane, in `S`'s vectors.
     #[inline(always)]
-    pub(crate) fn lookahead_lanes<S: Simd, const W: usize>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
+    pub(crate) fn lookahead<S: Simd>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
         if fills::<S, W>() { self.lookahead_on(simd, u) } else { self.lookahead_on(pulp::Scalar::new(), u) }
     }
 
     #[inline(always)]
-    fn lookahead_on<S: Simd, const W: usize>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
+    fn lookahead_on<S: Simd>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
         let mut lookahead = [0.0; W];
-        let c = |value: f64| F64s::splat(simd, value);
         for chunk in 0..chunks::<S, W>() {
-            let u = F64s::load(simd, u, chunk);
-            let l = self.l_b * (1.0 - self.w_l * relu(u - self.o_l));
-            l.clamp(c(self.l_min), c(self.l_max)).store(&mut lookahead, chunk);
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let l = load(&self.l_b) * (1.0 - load(&self.w_l) * relu(load(u) - load(&self.o_l)));
+            l.clamp(load(&self.l_min), load(&self.l_max)).store(&mut lookahead, chunk);
         }
         lookahead
     }
 
     /// [`Genome::twist`] of every lane, in `S`'s vectors.
     #[inline(always)]
-    pub(crate) fn twist_lanes<S: Simd, const W: usize>(
-        &self,
-        simd: S,
-        v: &[f64; W],
-        omega: &[f64; W],
-        u: &[f64; W],
-    ) -> ([f64; W], [f64; W]) {
+    pub(crate) fn twist<S: Simd>(&self, simd: S, v: &[f64; W], omega: &[f64; W], u: &[f64; W]) -> ([f64; W], [f64; W]) {
         if fills::<S, W>() { self.twist_on(simd, v, omega, u) } else { self.twist_on(pulp::Scalar::new(), v, omega, u) }
     }
 
     #[inline(always)]
-    fn twist_on<S: Simd, const W: usize>(
-        &self,
-        simd: S,
-        v: &[f64; W],
-        omega: &[f64; W],
-        u: &[f64; W],
-    ) -> ([f64; W], [f64; W]) {
+    fn twist_on<S: Simd>(&self, simd: S, v: &[f64; W], omega: &[f64; W], u: &[f64; W]) -> ([f64; W], [f64; W]) {
         let (mut v_hat, mut omega_hat) = ([0.0; W], [0.0; W]);
         let zero = F64s::splat(simd, 0.0);
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
             let (v, omega, u) = (load(v), load(omega), load(u));
-            (v * (1.0 - self.w_v * relu(u - self.o_v))).clamp(zero, v).store(&mut v_hat, chunk);
+            (v * (1.0 - load(&self.w_v) * relu(u - load(&self.o_v)))).clamp(zero, v).store(&mut v_hat, chunk);
             let magnitude = omega.abs();
-            let scaled = (magnitude * (1.0 - self.w_omega * relu(u - self.o_omega))).clamp(zero, magnitude);
+            let scaled =
+                (magnitude * (1.0 - load(&self.w_omega) * relu(u - load(&self.o_omega)))).clamp(zero, magnitude);
             scaled.copysign(omega).store(&mut omega_hat, chunk);
         }
         (v_hat, omega_hat)

@@ -219,7 +219,7 @@ impl PreparedScenario {
     /// The simulation loop of one evaluation: the lockstep loop with one lane. `TRACE` is a compile-time
     /// switch so the untraced loop computes no trace rows.
     fn run<const TRACE: bool>(&self, genome: &Genome, record: &mut impl FnMut(TraceRow)) -> Metrics {
-        let metrics = Lanes::<1>::new(genome, &[self]).run::<TRACE>(InstructionSet::Detected, record);
+        let metrics = Lanes::<1>::new(&[(genome, self)]).run::<TRACE>(InstructionSet::Detected, record);
         metrics[0]
     }
 }

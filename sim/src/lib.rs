@@ -49,7 +49,7 @@ pub use eval::{
     METRIC_NAMES, METRICS, Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, evaluate, fitness,
 };
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, ReceiverJumps, Schedule};
-pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on};
+pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on, evaluate_pairs, evaluate_pairs_on};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};
 pub use single_track::SingleTrackParams;

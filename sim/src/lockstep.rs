@@ -1,16 +1,19 @@
-//! The simulation loop, over `W` lanes at once: one genome on up to `W` scenarios, advancing together.
+//! The simulation loop, over `W` lanes at once: up to `W` evaluations (genome, scenario), advancing
+//! together.
 //!
 //! # Why lanes
 //! One evaluation is a long chain of dependent floating-point operations: each physics step needs the
-//! previous one, so a single evaluation leaves most of a core's execution units idle. The scenarios of one
-//! genome are independent of each other. Here every quantity of the state is an array with one entry per
-//! lane (a structure of arrays), and every stage of a step — vehicle integration, projection, adapter,
-//! controller — is a loop over the lanes: the compiler turns those loops into vector instructions, and
-//! where it cannot (libm calls, table lookups) the lanes' independent chains still overlap in the
-//! processor. The localization update draws every lane's deviates at once from a counter-based stream
-//! ([`crate::noise`]: no state, no rejection loop) and updates the drifts with selects. The rare branches
-//! (a projection that must walk to another segment, pure pursuit's cursor, a slew-limited steering
-//! `tan`, a late covariance, receiver jumps) are taken lane by lane.
+//! previous one, so a single evaluation leaves most of a core's execution units idle. Evaluations — a
+//! genome's scenarios, or several genomes' — are independent of each other. Here every quantity of the
+//! state is an array with one entry per lane (a structure of arrays), and every stage of a step — vehicle integration, projection, pure
+//! pursuit, adapter, controller, statistics — is a kernel over the lanes written on [`crate::vector`]'s
+//! registers, so that one vector instruction serves four lanes on AVX2. What a kernel reads of each lane's
+//! path is kept beside it as arrays (the segment its tracker is on, the samples around its pursuit's
+//! cursor) and refreshed when it changes, so the usual step loads it with vector loads rather than lane
+//! by lane. The localization update draws every lane's deviates at once from a counter-based stream
+//! ([`crate::noise`]: no state, no rejection loop) and updates the drifts with selects. The rare cases (a
+//! projection that must walk to another segment, pure pursuit's cursor moving, a slew-limited steering
+//! `tan`, a late covariance, receiver jumps) are flagged by the kernels and taken lane by lane.
 //!
 //! # Where the true pose is measured
 //! The true pose is projected onto the path (cross-track error, progress, the abort and finish tests)
@@ -25,7 +28,10 @@
 //! ever combines two lanes. `W = 1` is the scalar evaluator ([`crate::PreparedScenario::evaluate`]), so
 //! the one-lane and many-lane evaluators are one piece of code. Rust never fuses a multiply and an add
 //! on its own, and vector and scalar IEEE-754 arithmetic round alike, so the target's vector width
-//! does not change a result either.
+//! does not change a result either. Where a lane-by-lane loop branched, a kernel computes both sides and
+//! selects one, so a lane's value is still the one its branch computed. (The kernels replaced loops that
+//! ran lane by lane in version 5's first release; the same 600 metrics of `examples/metrics`, bit for
+//! bit, and the golden values show that they compute what those did.)
 //!
 //! Lanes must share the loop's rates (their localization and control ticks then fall on the same
 //! steps); everything else — noise, path, vehicle, controller, horizon — may differ. A lane that stops
@@ -38,7 +44,7 @@
 
 use std::collections::VecDeque;
 
-use crate::adapt::Genome;
+use crate::adapt::{Genome, GenomeLanes};
 use crate::control::{PurePursuits, PursuedPoses, TwistControllers};
 use crate::error::Result;
 use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
@@ -50,7 +56,7 @@ use crate::vector::{F64s, chunks, fills};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
-/// register per quantity, and a genome's scenarios usually number 1–16.
+/// register per quantity, and a worker's lease holds several genomes' scenarios.
 const MAX_LANES: usize = 8;
 
 /// The instructions the simulation loop runs on. Every choice gives the same bits; the choice exists so
@@ -90,32 +96,48 @@ pub fn evaluate_lockstep_on(
     scenarios: &[&PreparedScenario],
 ) -> Result<Vec<Metrics>> {
     genome.validate()?;
-    let mut results: Vec<Option<Metrics>> = vec![None; scenarios.len()];
-    let mut pending: Vec<usize> = (0..scenarios.len()).collect();
+    let pairs: Vec<(&Genome, &PreparedScenario)> = scenarios.iter().map(|&s| (genome, s)).collect();
+    evaluate_pairs_on(instructions, &pairs).into_iter().collect()
+}
+
+/// Evaluates each (genome, scenario) pair, in lockstep with the others: lanes may carry different
+/// genomes, so that a worker fills eight lanes from several genomes when each has fewer scenarios (at
+/// `evolve`'s default of two scenarios per genome, four genomes at a time). Returns each pair's metrics
+/// in order, bit-identical to [`PreparedScenario::evaluate`] on its own, or why its genome is invalid
+/// (which fails that genome's pairs only).
+pub fn evaluate_pairs(pairs: &[(&Genome, &PreparedScenario)]) -> Vec<Result<Metrics>> {
+    evaluate_pairs_on(InstructionSet::Detected, pairs)
+}
+
+/// [`evaluate_pairs`] on the given instructions.
+pub fn evaluate_pairs_on(instructions: InstructionSet, pairs: &[(&Genome, &PreparedScenario)]) -> Vec<Result<Metrics>> {
+    let mut results: Vec<Option<Result<Metrics>>> =
+        pairs.iter().map(|(genome, _)| genome.validate().err().map(Err)).collect();
+    let mut pending: Vec<usize> = (0..pairs.len()).filter(|&i| results[i].is_none()).collect();
     while let Some(&first) = pending.first() {
-        let rates = &scenarios[first].scenario().rates;
+        let rates = &pairs[first].1.scenario().rates;
         let (group, rest): (Vec<usize>, Vec<usize>) =
-            pending.iter().partition(|&&i| scenarios[i].scenario().rates == *rates);
+            pending.iter().partition(|&&i| pairs[i].1.scenario().rates == *rates);
         for chunk in group.chunks(MAX_LANES) {
-            let lanes: Vec<&PreparedScenario> = chunk.iter().map(|&i| scenarios[i]).collect();
+            let lanes: Vec<(&Genome, &PreparedScenario)> = chunk.iter().map(|&i| pairs[i]).collect();
             let metrics = match chunk.len() {
-                1 => Lanes::<1>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
-                2 => Lanes::<2>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
-                3 | 4 => Lanes::<4>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
-                _ => Lanes::<MAX_LANES>::new(genome, &lanes).run::<false>(instructions, &mut |_| {}),
+                1 => Lanes::<1>::new(&lanes).run::<false>(instructions, &mut |_| {}),
+                2 => Lanes::<2>::new(&lanes).run::<false>(instructions, &mut |_| {}),
+                3 | 4 => Lanes::<4>::new(&lanes).run::<false>(instructions, &mut |_| {}),
+                _ => Lanes::<MAX_LANES>::new(&lanes).run::<false>(instructions, &mut |_| {}),
             };
             for (&i, m) in chunk.iter().zip(metrics) {
-                results[i] = Some(m);
+                results[i] = Some(Ok(m));
             }
         }
         pending = rest;
     }
-    Ok(results.into_iter().flatten().collect())
+    results.into_iter().flatten().collect()
 }
 
 /// The state `W` evaluations carry from one physics step to the next.
 pub(crate) struct Lanes<'a, const W: usize> {
-    genome: Genome,
+    genomes: GenomeLanes<W>,
     paths: [&'a Path; W],
     /// Lanes `0..lanes` hold scenarios; the rest, if any, repeat lane 0 and are never live.
     lanes: usize,
@@ -170,10 +192,12 @@ pub(crate) struct Lanes<'a, const W: usize> {
 }
 
 impl<'a, const W: usize> Lanes<'a, W> {
-    /// Vehicles at rest at the start of their paths, with the localization's first estimate.
-    pub(crate) fn new(genome: &Genome, scenarios: &[&'a PreparedScenario]) -> Self {
-        assert!(!scenarios.is_empty() && scenarios.len() <= W, "1 to {W} scenarios per group of lanes");
-        let prepared: [&'a PreparedScenario; W] = std::array::from_fn(|l| scenarios[l.min(scenarios.len() - 1)]);
+    /// Vehicles at rest at the start of their paths, with the localization's first estimate: lane `l`
+    /// evaluates `pairs[l]`'s genome (validated) on its scenario.
+    pub(crate) fn new(pairs: &[(&Genome, &'a PreparedScenario)]) -> Self {
+        assert!(!pairs.is_empty() && pairs.len() <= W, "1 to {W} scenarios per group of lanes");
+        let pair = |l: usize| pairs[l.min(pairs.len() - 1)];
+        let prepared: [&'a PreparedScenario; W] = std::array::from_fn(|l| pair(l).1);
         let s = prepared.map(PreparedScenario::scenario);
         let rates: &Rates = &s[0].rates;
         debug_assert!(s.iter().all(|x| x.rates == *rates), "lanes share their rates");
@@ -189,11 +213,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
         let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
-        let live = std::array::from_fn(|l| flag(l < scenarios.len()));
+        let live = std::array::from_fn(|l| flag(l < pairs.len()));
         Lanes {
-            genome: *genome,
+            genomes: GenomeLanes::new(std::array::from_fn(|l| pair(l).0)),
             paths: prepared.map(PreparedScenario::path),
-            lanes: scenarios.len(),
+            lanes: pairs.len(),
             live,
             dt,
             control_dt,
@@ -359,7 +383,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
             latency.exchange(&mut x, &mut y, (&mut heading_cos, &mut heading_sin), &mut uncertainty);
         }
         self.estimate_trackers.project(simd, &x, &y, &self.live, &mut self.estimate_projections);
-        let lookahead = self.genome.lookahead_lanes(simd, &uncertainty);
+        let lookahead = self.genomes.lookahead(simd, &uncertainty);
         let pose = PursuedPoses {
             segment: &self.estimate_projections.segment,
             x: &x,
@@ -369,7 +393,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         };
         let (v_command, omega_command) =
             self.pursuits.twist(simd, &self.paths, pose, &lookahead, &self.target_speed, &self.live);
-        let (v_adapted, omega_adapted) = self.genome.twist_lanes(simd, &v_command, &omega_command, &uncertainty);
+        let (v_adapted, omega_adapted) = self.genomes.twist(simd, &v_command, &omega_command, &uncertainty);
         self.actuations =
             self.twist_controllers.actuate(simd, &v_adapted, &omega_adapted, &vehicles.speed, self.control_dt);
         if TRACE {
@@ -380,7 +404,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 uncertainty: uncertainty[0],
                 reported_variance: self.reported_variance.map(|axis| axis[0]),
                 lookahead_point: self.pursuits.target(0),
-                lookahead_nominal_m: self.genome.l_b,
+                lookahead_nominal_m: self.genomes.l_b[0],
                 lookahead_m: lookahead[0],
                 v_command: v_command[0],
                 omega_command: omega_command[0],

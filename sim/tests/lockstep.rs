@@ -2,11 +2,12 @@
 //! generated and waypoint paths, speeds, rates, horizons, schedules, covariance calibration, kinematic and
 //! dynamic vehicles, steering dead time and lag, pose latency), every metric
 //! of every lane has the bits of evaluating that scenario alone, on the detected vector instructions and on
-//! the baseline ones alike.
+//! the baseline ones alike — and so when the lanes carry different genomes.
 
 use evoadapt_sim::{
     ErrorModel, GENE_BOUNDS, Genome, GnssParams, InstructionSet, PathShape, PathSpec, PreparedScenario, Rates,
     ReceiverJumps, Scenario, Schedule, SingleTrackParams, VehicleModel, evaluate_lockstep, evaluate_lockstep_on,
+    evaluate_pairs, evaluate_pairs_on,
 };
 use proptest::prelude::*;
 
@@ -90,6 +91,42 @@ proptest! {
             prop_assert!(lane.bit_eq(&alone), "{:?} != {:?}", lane, alone);
             prop_assert!(on_baseline.bit_eq(&alone), "baseline instructions: {:?} != {:?}", on_baseline, alone);
         }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn lanes_of_different_genomes_have_the_bits_of_scalar_evaluations(
+        pairs in proptest::collection::vec((genome(), scenario()), 1..12),
+    ) {
+        // Each lane its own genome, in groups of 8, 4, 2 and 1 lanes.
+        let prepared: Vec<(Genome, PreparedScenario)> =
+            pairs.iter().filter_map(|(g, s)| PreparedScenario::new(s).ok().map(|p| (*g, p))).collect();
+        let lanes: Vec<(&Genome, &PreparedScenario)> = prepared.iter().map(|(g, p)| (g, p)).collect();
+        for instructions in [InstructionSet::Detected, InstructionSet::Baseline] {
+            let together = evaluate_pairs_on(instructions, &lanes);
+            prop_assert_eq!(together.len(), lanes.len());
+            for (lane, (genome, scenario)) in together.iter().zip(&lanes) {
+                let alone = scenario.evaluate(genome).expect("valid genome");
+                let lane = lane.as_ref().expect("valid genome");
+                prop_assert!(lane.bit_eq(&alone), "{:?}: {:?} != {:?}", instructions, lane, alone);
+            }
+        }
+    }
+}
+
+#[test]
+fn an_invalid_genome_fails_only_its_own_pairs() {
+    let prepared = PreparedScenario::new(&Scenario::default()).expect("valid");
+    let invalid = Genome { w_v: -1.0, ..Genome::baseline() };
+    let valid = evoadapt_sim::REFERENCE_ADAPTER;
+    let results = evaluate_pairs(&[(&valid, &prepared), (&invalid, &prepared), (&valid, &prepared)]);
+    assert!(results[1].is_err());
+    let alone = prepared.evaluate(&valid).expect("valid");
+    for result in [&results[0], &results[2]] {
+        assert!(result.as_ref().expect("valid genome").bit_eq(&alone));
     }
 }
 

@@ -43,12 +43,14 @@ pub(crate) type Outcome = Result<Metrics, EvaluationError>;
 /// Evaluates every task of a lease on `threads` threads; the outcomes keep the lease's task order. A task
 /// fails alone: a scenario that cannot be built fails the tasks that use it, not the others.
 ///
-/// The tasks of one genome that follow each other in the lease (the coordinator lists a genome's
-/// scenarios together) are one unit of work, evaluated in lockstep by [`evoadapt_sim::evaluate_lockstep`];
-/// its results are bit-identical to evaluating each task alone.
+/// Consecutive tasks — one genome's scenarios or several genomes' — are one unit of work of up to eight,
+/// evaluated in lockstep by [`evoadapt_sim::evaluate_pairs`], whose lanes may carry different genomes;
+/// its results are bit-identical to evaluating each task alone, so how the lease is cut does not matter
+/// to them. Units are as large as keeps every thread busy: eight tasks fill two AVX2 registers per
+/// quantity, and at the default two scenarios per genome a genome alone would fill half of one.
 pub(crate) fn evaluate_lease(lease: &Lease, threads: usize, counters: &Counters) -> Vec<Outcome> {
     let prepared = prepare_scenarios(&lease.scenarios);
-    let units = units_of(&lease.tasks);
+    let units = units_of(lease.tasks.len(), threads);
     let next = AtomicUsize::new(0);
     let slots: Vec<Mutex<Option<Outcome>>> = lease.tasks.iter().map(|_| Mutex::new(None)).collect();
     std::thread::scope(|scope| {
@@ -69,24 +71,19 @@ pub(crate) fn evaluate_lease(lease: &Lease, threads: usize, counters: &Counters)
     slots.into_iter().map(|slot| slot.into_inner().ok().flatten().unwrap_or(Err(EvaluationError::Panicked))).collect()
 }
 
-/// The lease's tasks cut into runs of consecutive tasks with the same genome.
-fn units_of(tasks: &[Task]) -> Vec<std::ops::Range<usize>> {
-    let mut units: Vec<std::ops::Range<usize>> = Vec::new();
-    for (i, task) in tasks.iter().enumerate() {
-        match units.last_mut() {
-            Some(unit) if same_genome(&tasks[unit.start], task) => unit.end = i + 1,
-            _ => units.push(i..i + 1),
-        }
-    }
-    units
+/// Most tasks evaluated in lockstep as one unit (a group of lanes of the simulator's loop).
+const TASKS_PER_UNIT: usize = 8;
+
+/// `tasks` consecutive tasks cut into units of equal size, at most [`TASKS_PER_UNIT`], and at least one
+/// per thread while there are that many tasks.
+fn units_of(tasks: usize, threads: usize) -> Vec<std::ops::Range<usize>> {
+    let size = tasks.div_ceil(threads.max(1)).clamp(1, TASKS_PER_UNIT);
+    (0..tasks).step_by(size).map(|start| start..(start + size).min(tasks)).collect()
 }
 
-fn same_genome(a: &Task, b: &Task) -> bool {
-    a.genome_id == b.genome_id && a.genome.to_array().map(f64::to_bits) == b.genome.to_array().map(f64::to_bits)
-}
-
-/// The outcomes of tasks that share one genome, in their order: the tasks whose scenario is usable are
-/// evaluated together, the others fail with their scenario's error.
+/// The outcomes of consecutive tasks, in their order: the tasks whose scenario is usable are evaluated
+/// together, the others fail with their scenario's error; a task whose genome the simulator refuses fails
+/// with that.
 fn evaluate_unit(
     tasks: &[Task],
     prepared: &HashMap<String, Result<PreparedScenario, EvaluationError>>,
@@ -101,12 +98,13 @@ fn evaluate_unit(
                 .map_err(Clone::clone)
         })
         .collect();
-    let usable: Vec<&PreparedScenario> = scenarios.iter().filter_map(|s| s.as_ref().ok().copied()).collect();
-    let genome_id = tasks[0].genome_id;
-    let mut metrics = match evoadapt_sim::evaluate_lockstep(&tasks[0].genome, &usable) {
-        Ok(metrics) => metrics.into_iter().map(Ok).collect::<Vec<_>>().into_iter(),
-        Err(e) => vec![Err(EvaluationError::Genome { genome_id, reason: e.to_string() }); usable.len()].into_iter(),
-    };
+    let usable: Vec<(&Task, &PreparedScenario)> =
+        tasks.iter().zip(&scenarios).filter_map(|(task, s)| s.as_ref().ok().map(|&s| (task, s))).collect();
+    let pairs: Vec<(&evoadapt_sim::Genome, &PreparedScenario)> =
+        usable.iter().map(|(task, scenario)| (&task.genome, *scenario)).collect();
+    let mut metrics = evoadapt_sim::evaluate_pairs(&pairs).into_iter().zip(&usable).map(|(result, (task, _))| {
+        result.map_err(|e| EvaluationError::Genome { genome_id: task.genome_id, reason: e.to_string() })
+    });
     scenarios
         .into_iter()
         .map(|scenario| match scenario {
@@ -175,10 +173,19 @@ mod tests {
     }
 
     #[test]
-    fn a_genomes_scenarios_are_evaluated_together_and_each_equals_a_direct_evaluation() {
-        // Two genomes on three noise seeds each, listed genome by genome as the coordinator leases them,
-        // and a task of the first genome whose scenario the lease lacks: it fails alone, the others are
-        // the bits of evaluating each task by itself.
+    fn leases_are_cut_into_units_of_up_to_eight_that_keep_every_thread_busy() {
+        assert_eq!(units_of(0, 2), vec![]);
+        assert_eq!(units_of(7, 2), vec![0..4, 4..7]);
+        assert_eq!(units_of(16, 2), vec![0..8, 8..16]);
+        assert_eq!(units_of(20, 1), vec![0..8, 8..16, 16..20]);
+        assert_eq!(units_of(3, 8), vec![0..1, 1..2, 2..3]);
+    }
+
+    #[test]
+    fn genomes_evaluated_together_each_equal_a_direct_evaluation() {
+        // Two genomes on three noise seeds each, listed genome by genome as the coordinator leases them
+        // (on one thread, one unit: lanes of both genomes), and a task of the first genome whose scenario
+        // the lease lacks: it fails alone, the others are the bits of evaluating each task by itself.
         let scenarios: Vec<Scenario> = (0..3)
             .map(|seed| Scenario { noise_seed: seed, horizon_s: 20.0, ..Scenario::preset("nominal").expect("preset") })
             .collect();
@@ -195,18 +202,19 @@ mod tests {
             }
         }
         tasks.insert(1, Task { scenario_hash: "elsewhere".into(), ..tasks[0].clone() });
-        assert_eq!(units_of(&tasks), vec![0..4, 4..7]);
         let lease = Lease {
             id: "l".into(),
             scenarios: scenarios.iter().map(|s| (s.content_hash(), s.canonical_json())).collect(),
             tasks,
         };
-        let outcomes = evaluate_lease(&lease, 2, &Counters::default());
-        assert_eq!(outcomes[1], Err(EvaluationError::MissingScenario("elsewhere".into())));
-        for (task, outcome) in lease.tasks.iter().zip(&outcomes).filter(|(t, _)| t.scenario_hash != "elsewhere") {
-            let scenario = &scenarios[task.scenario_index as usize];
-            let direct = evoadapt_sim::evaluate(&task.genome, scenario).expect("valid");
-            assert!(outcome.as_ref().is_ok_and(|m| m.bit_eq(&direct)), "{task:?}");
+        for threads in [1, 2] {
+            let outcomes = evaluate_lease(&lease, threads, &Counters::default());
+            assert_eq!(outcomes[1], Err(EvaluationError::MissingScenario("elsewhere".into())));
+            for (task, outcome) in lease.tasks.iter().zip(&outcomes).filter(|(t, _)| t.scenario_hash != "elsewhere") {
+                let scenario = &scenarios[task.scenario_index as usize];
+                let direct = evoadapt_sim::evaluate(&task.genome, scenario).expect("valid");
+                assert!(outcome.as_ref().is_ok_and(|m| m.bit_eq(&direct)), "{task:?}");
+            }
         }
     }
 
