@@ -16,7 +16,7 @@ use evoadapt_coordinator::{CampaignSpec, GaConfig, PathRegime, RunConfig, Store,
 use evoadapt_sim::rng::{SimRng, derive_seed};
 use evoadapt_sim::{
     Condition, GENE_BOUNDS, GENE_NAMES, Genome, Metrics, OutageParams, PathSpec, PreparedScenario, SIM_VERSION,
-    STOPPED_BELOW_M_S, Scenario, Schedule, StopReason, VehicleParams,
+    STOPPED_BELOW_M_S, Scenario, Schedule, StopReason, VehicleParams, evaluate_lockstep,
 };
 
 use crate::plot;
@@ -225,6 +225,8 @@ struct Generalization {
     distance: f64,
     /// Share of control ticks spent stopped.
     stopped: f64,
+    /// Sum of the runs' fitness, in the scenarios' order.
+    fitness_sum: f64,
 }
 
 fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<Generalization> {
@@ -250,6 +252,7 @@ fn generalize(genome: &Genome, scenarios: &[PreparedScenario]) -> Result<General
         max_xte: metrics.iter().map(|m| m.max_cross_track_m).fold(0.0, f64::max),
         distance: metrics.iter().map(|m| m.distance_m).sum::<f64>() / n,
         stopped: stopped as f64 / ticks.max(1) as f64,
+        fitness_sum: metrics.iter().map(|m| m.fitness).sum::<f64>(),
     })
 }
 
@@ -687,7 +690,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         let mut cells = Vec::new();
         let mut means = Vec::new();
         for variant in &variants {
-            let metrics: Vec<Metrics> = held_prepared.iter().map(|s| s.evaluate(variant)).collect::<Result<_, _>>()?;
+            let metrics = evaluate_lockstep(variant, &held_prepared.iter().collect::<Vec<_>>())?;
             let completed = metrics.iter().filter(|m| m.stop != StopReason::Aborted).count();
             let mean = metrics.iter().map(|m| m.fitness).sum::<f64>() / metrics.len().max(1) as f64;
             cells.push(format!("{completed}/{}, {mean:.1}", metrics.len()));
@@ -742,8 +745,7 @@ async fn run(args: &ReproduceArgs, figures: &Path, work: &Path) -> Result<String
         let (stored, _) = k_store.campaign_evaluation_counts(k_campaign).await?;
         let (mut completed, mut trials, mut distance, mut xte, mut fitness) = (0, 0, 0.0, 0.0, 0.0);
         for e in evolved(&k_store, k_campaign).await? {
-            for scenario in &held_prepared {
-                let m = scenario.evaluate(&e.record.genes)?;
+            for m in evaluate_lockstep(&e.record.genes, &held_prepared.iter().collect::<Vec<_>>())? {
                 completed += usize::from(m.stop != StopReason::Aborted);
                 trials += 1;
                 distance += m.distance_m;
@@ -959,8 +961,7 @@ fn rally_held_out(n: u64) -> Vec<Scenario> {
 /// the share of control ticks it stood still.
 fn on_suite(genome: &Genome, suite: &[PreparedScenario]) -> Result<(usize, usize, f64, f64, f64)> {
     let g = generalize(genome, suite)?;
-    let fitness = suite.iter().map(|s| s.evaluate(genome).map(|m| m.fitness)).sum::<Result<f64, _>>()?;
-    Ok((g.completed, g.total, fitness / suite.len().max(1) as f64, g.mean_xte, g.stopped))
+    Ok((g.completed, g.total, g.fitness_sum / suite.len().max(1) as f64, g.mean_xte, g.stopped))
 }
 
 /// "Where speed has a price": adapters evolved on the rally preset (a dynamic vehicle at 5 m/s with
@@ -1384,13 +1385,17 @@ async fn run_searches(
             let record = crate::evolve::reported_genome(&store, &run).await?.context("a finished run has genomes")?;
             result.training.push(record.mean_metrics.map_or(f64::NAN, |m| m.fitness));
             let config: RunConfig = serde_json::from_str(&run.config_json)?;
+            let fresh: Vec<PreparedScenario> = (0..FRESH_NOISE_SEEDS)
+                .map(|j| {
+                    PreparedScenario::new(&Scenario {
+                        noise_seed: evoadapt_sim::rng::derive_indexed_seed(run.seed, "fresh-noise", j),
+                        ..config.base_scenario.clone()
+                    })
+                })
+                .collect::<Result<_, _>>()?;
             let mut total = 0.0;
-            for j in 0..FRESH_NOISE_SEEDS {
-                let scenario = Scenario {
-                    noise_seed: evoadapt_sim::rng::derive_indexed_seed(run.seed, "fresh-noise", j),
-                    ..config.base_scenario.clone()
-                };
-                total += PreparedScenario::new(&scenario)?.evaluate(&record.genes)?.fitness;
+            for m in evaluate_lockstep(&record.genes, &fresh.iter().collect::<Vec<_>>())? {
+                total += m.fitness;
             }
             result.fresh.push(total / FRESH_NOISE_SEEDS as f64);
         }

@@ -118,6 +118,9 @@ const AT: [f64; 11] = [
 /// constants selected, so that one division and one polynomial serve every lane. On each interval it
 /// performs exactly libm's operations in libm's order, so its bits are libm's by construction (the test
 /// checks two million arguments over every binade it reduces differently, and the intervals' edges).
+///
+/// The loop's arguments (tangents of steering angles) are nearly always below 7/16, where libm reduces
+/// nothing: when every lane's is, only that interval is computed (the same operations, so the same bits).
 #[inline(always)]
 pub(crate) fn atan<S: Simd>(x: F64s<S>) -> F64s<S> {
     let c = |value: f64| F64s::splat_like(x, value);
@@ -127,6 +130,9 @@ pub(crate) fn atan<S: Simd>(x: F64s<S>) -> F64s<S> {
     // is returned at the end).
     let below_2_pow_minus_27 = ax.lt(c(f64::from_bits(0x3e40_0000_0000_0000)));
     let below_7_16 = ax.lt(c(0.4375));
+    if !(!below_7_16).any() {
+        return below_2_pow_minus_27.select(x, x - x * atan_series(x));
+    }
     let below_11_16 = ax.lt(c(0.6875));
     let below_19_16 = ax.lt(c(1.1875));
     let below_39_16 = ax.lt(c(2.4375));
@@ -142,17 +148,24 @@ pub(crate) fn atan<S: Simd>(x: F64s<S>) -> F64s<S> {
     let hi = pick(ATAN_HI.map(c));
     let lo = pick(ATAN_LO.map(c));
     let reduced = below_7_16.select(x, numerator / denominator);
-    let z = reduced * reduced;
-    let w = z * z;
-    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
-    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
-    let near_zero = reduced - reduced * (s1 + s2);
-    let magnitude = hi - (reduced * (s1 + s2) - lo - reduced);
+    let series = atan_series(reduced);
+    let near_zero = reduced - reduced * series;
+    let magnitude = hi - (reduced * series - lo - reduced);
     // libm's value beyond 2^66, with its addend (which rounds away).
     let magnitude = below_2_pow_66.select(magnitude, c(ATAN_HI[3] + f64::from_bits(0x0380_0000)));
     // libm negates a positive magnitude for a negative `x`: the magnitude with `x`'s sign.
     let reduced_result = magnitude.copysign(x);
     (below_2_pow_minus_27 | x.is_nan()).select(x, below_7_16.select(near_zero, reduced_result))
+}
+
+/// fdlibm's `s1 + s2`: the odd and even halves of its polynomial in the reduced argument's square.
+#[inline(always)]
+fn atan_series<S: Simd>(reduced: F64s<S>) -> F64s<S> {
+    let z = reduced * reduced;
+    let w = z * z;
+    let s1 = z * (AT[0] + w * (AT[2] + w * (AT[4] + w * (AT[6] + w * (AT[8] + w * AT[10])))));
+    let s2 = w * (AT[1] + w * (AT[3] + w * (AT[5] + w * (AT[7] + w * AT[9]))));
+    s1 + s2
 }
 
 #[cfg(test)]

@@ -178,6 +178,12 @@ impl<S: Simd> F64s<S> {
 }
 
 impl<S: Simd> Mask<S> {
+    /// Whether any lane is true.
+    #[inline(always)]
+    pub(crate) fn any(self) -> bool {
+        self.simd.first_true_m64s(self.value) < S::F64_LANES
+    }
+
     /// `if self { if_true } else { if_false }`, lane by lane.
     #[inline(always)]
     pub(crate) fn select(self, if_true: F64s<S>, if_false: F64s<S>) -> F64s<S> {

@@ -289,6 +289,10 @@ impl<const W: usize> Vehicles<W> {
             // The command is reached within the step (its tangent is the controller's), or the servo
             // slews at its rate.
             let changed = !wanted.eq(steering);
+            if !changed.any() {
+                // On most steps between commands every servo is where it was told to be.
+                continue;
+            }
             let reached = change.abs().le(limit) & wanted.eq(commanded);
             let slewing = steering + change.max(-limit).min(limit);
             changed.select(reached.select(wanted, slewing), steering).store(&mut self.steering, chunk);
