@@ -18,7 +18,7 @@ use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
-use crate::vector::{F64s, chunks, fills};
+use crate::vector::{F64s, chunks_of, on_lanes};
 
 /// Names of the nine genes in their canonical order (Table I).
 pub const GENE_NAMES: [&str; 9] = ["w_v", "w_omega", "o_v", "o_omega", "l_b", "l_min", "l_max", "w_l", "o_l"];
@@ -187,40 +187,34 @@ impl<const W: usize> GenomeLanes<W> {
     /// [`Genome::lookahead`] of every lane, in `S`'s vectors.
     #[inline(always)]
     pub(crate) fn lookahead<S: Simd>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
-        if fills::<S, W>() { self.lookahead_on(simd, u) } else { self.lookahead_on(pulp::Scalar::new(), u) }
-    }
-
-    #[inline(always)]
-    fn lookahead_on<S: Simd>(&self, simd: S, u: &[f64; W]) -> [f64; W] {
-        let mut lookahead = [0.0; W];
-        for chunk in 0..chunks::<S, W>() {
-            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let l = load(&self.l_b) * (1.0 - load(&self.w_l) * relu(load(u) - load(&self.o_l)));
-            l.clamp(load(&self.l_min), load(&self.l_max)).store(&mut lookahead, chunk);
-        }
-        lookahead
+        on_lanes!(S, simd, |simd| {
+            let mut lookahead = [0.0; W];
+            for chunk in 0..chunks_of::<_, W>(simd) {
+                let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+                let l = load(&self.l_b) * (1.0 - load(&self.w_l) * relu(load(u) - load(&self.o_l)));
+                l.clamp(load(&self.l_min), load(&self.l_max)).store(&mut lookahead, chunk);
+            }
+            lookahead
+        })
     }
 
     /// [`Genome::twist`] of every lane, in `S`'s vectors.
     #[inline(always)]
     pub(crate) fn twist<S: Simd>(&self, simd: S, v: &[f64; W], omega: &[f64; W], u: &[f64; W]) -> ([f64; W], [f64; W]) {
-        if fills::<S, W>() { self.twist_on(simd, v, omega, u) } else { self.twist_on(pulp::Scalar::new(), v, omega, u) }
-    }
-
-    #[inline(always)]
-    fn twist_on<S: Simd>(&self, simd: S, v: &[f64; W], omega: &[f64; W], u: &[f64; W]) -> ([f64; W], [f64; W]) {
-        let (mut v_hat, mut omega_hat) = ([0.0; W], [0.0; W]);
-        let zero = F64s::splat(simd, 0.0);
-        for chunk in 0..chunks::<S, W>() {
-            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let (v, omega, u) = (load(v), load(omega), load(u));
-            (v * (1.0 - load(&self.w_v) * relu(u - load(&self.o_v)))).clamp(zero, v).store(&mut v_hat, chunk);
-            let magnitude = omega.abs();
-            let scaled =
-                (magnitude * (1.0 - load(&self.w_omega) * relu(u - load(&self.o_omega)))).clamp(zero, magnitude);
-            scaled.copysign(omega).store(&mut omega_hat, chunk);
-        }
-        (v_hat, omega_hat)
+        on_lanes!(S, simd, |simd| {
+            let (mut v_hat, mut omega_hat) = ([0.0; W], [0.0; W]);
+            let zero = F64s::splat(simd, 0.0);
+            for chunk in 0..chunks_of::<_, W>(simd) {
+                let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+                let (v, omega, u) = (load(v), load(omega), load(u));
+                (v * (1.0 - load(&self.w_v) * relu(u - load(&self.o_v)))).clamp(zero, v).store(&mut v_hat, chunk);
+                let magnitude = omega.abs();
+                let scaled =
+                    (magnitude * (1.0 - load(&self.w_omega) * relu(u - load(&self.o_omega)))).clamp(zero, magnitude);
+                scaled.copysign(omega).store(&mut omega_hat, chunk);
+            }
+            (v_hat, omega_hat)
+        })
     }
 }
 

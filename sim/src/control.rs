@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, non_negative, positive};
 use crate::lanemath::atan;
 use crate::path::{Path, distance_sq};
-use crate::vector::{F64s, chunks, fills};
+use crate::vector::{F64s, chunks, chunks_of, on_lanes};
 use crate::vehicle::{Actuations, VehicleParams};
 
 /// Parameters of both controller stages.
@@ -177,21 +177,13 @@ impl<const W: usize> PurePursuits<W> {
         speed: &[f64; W],
         live: &[f64; W],
     ) -> ([f64; W], [f64; W]) {
-        let search = if fills::<S, W>() {
-            self.cursor_stays(simd, pose, lookahead, live)
-        } else {
-            self.cursor_stays(pulp::Scalar::new(), pose, lookahead, live)
-        };
+        let search = on_lanes!(S, simd, |s| self.cursor_stays(s, pose, lookahead, live));
         for l in 0..W {
             if search[l] != 0.0 {
                 self.search(l, paths[l], pose.segment[l] as usize + 1, [pose.x[l], pose.y[l]], lookahead[l]);
             }
         }
-        if fills::<S, W>() {
-            self.steer(simd, pose, lookahead, speed, live)
-        } else {
-            self.steer(pulp::Scalar::new(), pose, lookahead, speed, live)
-        }
+        on_lanes!(S, simd, |s| self.steer(s, pose, lookahead, speed, live))
     }
 
     /// 1.0 for the live lanes whose cursor moves this tick: it is behind the sample after the projection
@@ -336,7 +328,7 @@ impl<const W: usize> TwistControllers<W> {
     ///
     /// Computed in `S`'s vectors, without branches: what a lane would skip (the steering when it stands,
     /// the integral without an integral gain) is computed and not selected; `atan` is
-    /// [`crate::lanemath::atan`], libm's bits.
+    /// fdlibm's, branch-free, with libm's bits.
     #[inline(always)]
     pub fn actuate<S: Simd>(
         &mut self,
@@ -346,53 +338,39 @@ impl<const W: usize> TwistControllers<W> {
         measured_speed: &[f64; W],
         dt: f64,
     ) -> Actuations<W> {
-        if fills::<S, W>() {
-            self.actuate_on(simd, v, omega, measured_speed, dt)
-        } else {
-            self.actuate_on(pulp::Scalar::new(), v, omega, measured_speed, dt)
-        }
-    }
-
-    #[inline(always)]
-    fn actuate_on<S: Simd>(
-        &mut self,
-        simd: S,
-        v: &[f64; W],
-        omega: &[f64; W],
-        measured_speed: &[f64; W],
-        dt: f64,
-    ) -> Actuations<W> {
-        let mut out = Actuations::default();
-        let c = |value: f64| F64s::splat(simd, value);
-        for chunk in 0..chunks::<S, W>() {
-            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let (v, omega) = (load(v), load(omega));
-            // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
-            let moving = v.abs().gt(c(1e-3));
-            let tan = load(&self.wheelbase) * omega / v.abs();
-            let angle = atan(tan);
-            let max_steering = load(&self.max_steering);
-            let within = angle.abs().le(max_steering);
-            let limited = max_steering.copysign(angle);
-            let limited_tan = angle.is_sign_negative().select(load(&self.tan_limit[1]), load(&self.tan_limit[0]));
-            let steering = moving.select(within.select(angle, limited), load(&self.steering));
-            let tan_steering = moving.select(within.select(tan, limited_tan), load(&self.tan_steering));
-            steering.store(&mut self.steering, chunk);
-            tan_steering.store(&mut self.tan_steering, chunk);
-            let error = v - load(measured_speed);
-            let bound = load(&self.integral_bound);
-            let ki = load(&self.ki);
-            let integral = load(&self.integral);
-            let integral = ki.gt(c(0.0)).select((integral + error * dt).clamp(-bound, bound), integral);
-            integral.store(&mut self.integral, chunk);
-            let derivative = (error - load(&self.last_error)) / dt;
-            error.store(&mut self.last_error, chunk);
-            let throttle = load(&self.kp) * error + ki * integral + load(&self.kd) * derivative;
-            steering.store(&mut out.steering_rad, chunk);
-            tan_steering.store(&mut out.tan_steering, chunk);
-            throttle.clamp(c(-1.0), c(1.0)).store(&mut out.throttle, chunk);
-        }
-        out
+        on_lanes!(S, simd, |simd| {
+            let mut out = Actuations::default();
+            let c = |value: f64| F64s::splat(simd, value);
+            for chunk in 0..chunks_of::<_, W>(simd) {
+                let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+                let (v, omega) = (load(v), load(omega));
+                // Below 1 mm/s the steering is held: the ratio ω/|v| means nothing there.
+                let moving = v.abs().gt(c(1e-3));
+                let tan = load(&self.wheelbase) * omega / v.abs();
+                let angle = atan(tan);
+                let max_steering = load(&self.max_steering);
+                let within = angle.abs().le(max_steering);
+                let limited = max_steering.copysign(angle);
+                let limited_tan = angle.is_sign_negative().select(load(&self.tan_limit[1]), load(&self.tan_limit[0]));
+                let steering = moving.select(within.select(angle, limited), load(&self.steering));
+                let tan_steering = moving.select(within.select(tan, limited_tan), load(&self.tan_steering));
+                steering.store(&mut self.steering, chunk);
+                tan_steering.store(&mut self.tan_steering, chunk);
+                let error = v - load(measured_speed);
+                let bound = load(&self.integral_bound);
+                let ki = load(&self.ki);
+                let integral = load(&self.integral);
+                let integral = ki.gt(c(0.0)).select((integral + error * dt).clamp(-bound, bound), integral);
+                integral.store(&mut self.integral, chunk);
+                let derivative = (error - load(&self.last_error)) / dt;
+                error.store(&mut self.last_error, chunk);
+                let throttle = load(&self.kp) * error + ki * integral + load(&self.kd) * derivative;
+                steering.store(&mut out.steering_rad, chunk);
+                tan_steering.store(&mut out.tan_steering, chunk);
+                throttle.clamp(c(-1.0), c(1.0)).store(&mut out.throttle, chunk);
+            }
+            out
+        })
     }
 }
 

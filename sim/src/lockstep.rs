@@ -52,7 +52,7 @@ use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
 use crate::path::{Path, Projections, Trackers};
 use crate::scenario::Rates;
-use crate::vector::{F64s, chunks, fills};
+use crate::vector::{F64s, chunks, on_lanes};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
@@ -301,11 +301,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         if control_tick | horizon {
             self.true_trackers.project(simd, &self.vehicles.x, &self.vehicles.y, &measured, &mut self.true_projections);
         }
-        let stops = if fills::<S, W>() {
-            self.measure(simd, control_tick | horizon, &measured, &at_horizon)
-        } else {
-            self.measure(pulp::Scalar::new(), control_tick | horizon, &measured, &at_horizon)
-        };
+        let stops = on_lanes!(S, simd, |s| self.measure(s, control_tick | horizon, &measured, &at_horizon));
         if stops.iter().any(|&stop| stop != 0.0) {
             for l in 0..W {
                 if stops[l] != 0.0 {

@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::rng::{SimRng, derive_seed};
-use crate::vector::{F64s, chunks, fills};
+use crate::vector::{F64s, chunks, on_lanes};
 
 /// One generated segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -563,11 +563,7 @@ impl<'a, const W: usize> Trackers<'a, W> {
         out: &mut Projections<W>,
     ) {
         let outputs = (&mut out.s, &mut out.cross_track);
-        let general = if fills::<S, W>() {
-            self.current.project_usual(simd, (x, y), live, outputs)
-        } else {
-            self.current.project_usual(pulp::Scalar::new(), (x, y), live, outputs)
-        };
+        let general = on_lanes!(S, simd, |s| self.current.project_usual(s, (x, y), live, outputs));
         for l in 0..W {
             if general[l] != 0.0 {
                 let projection = self.trackers[l].beyond_usual(self.paths[l], [x[l], y[l]]);

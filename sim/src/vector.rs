@@ -28,12 +28,37 @@ pub(crate) fn chunks<S: Simd, const W: usize>() -> usize {
     W.div_ceil(S::F64_LANES)
 }
 
+/// [`chunks`] of the instructions `simd` stands for (in a kernel's body under [`on_lanes`], whose
+/// instructions are `S`'s or `pulp::Scalar`'s).
+#[inline(always)]
+pub(crate) fn chunks_of<T: Simd, const W: usize>(_simd: T) -> usize {
+    chunks::<T, W>()
+}
+
 /// Whether `W` lanes fill at least one of `S`'s registers. Kernels run narrower groups of lanes on
 /// `pulp::Scalar` instead (the same bits): padding a register costs more than the lanes gain.
 #[inline(always)]
 pub(crate) fn fills<S: Simd, const W: usize>() -> bool {
     W >= S::F64_LANES
 }
+
+/// `$body` with `$s` bound to `$simd` when `W` lanes fill `S`'s registers ([`fills`]), and to
+/// `pulp::Scalar` otherwise: how every kernel is called. The body is compiled for both, so it must name
+/// its chunks by [`chunks_of`]`(s)`, not by `S`.
+macro_rules! on_lanes {
+    ($S:ty, $simd:expr, |$s:ident| $body:expr) => {
+        if $crate::vector::fills::<$S, W>() {
+            // The body names the instructions as its caller did.
+            #[allow(clippy::redundant_locals)]
+            let $s = $simd;
+            $body
+        } else {
+            let $s = pulp::Scalar::new();
+            $body
+        }
+    };
+}
+pub(crate) use on_lanes;
 
 /// One register of lane values.
 #[derive(Clone, Copy)]

@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, invalid, non_negative, positive};
 use crate::localization::is_zero;
 use crate::single_track::{self, SingleTrackParams};
-use crate::vector::{F64s, chunks, fills};
+use crate::vector::{F64s, chunks_of, on_lanes};
 
 /// Longest steering dead time or lag time constant, seconds.
 pub const MAX_STEERING_DELAY_S: f64 = 1.0;
@@ -247,7 +247,7 @@ impl<const W: usize> Vehicles<W> {
     }
 
     /// Advances every lane by one fixed step (on the target's baseline instructions; the simulation loop
-    /// calls [`Vehicles::step_on`] with the ones it runs on).
+    /// calls its crate-private `step_on` with the ones it runs on).
     pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
         self.step_on(pulp::Scalar::new(), k, command);
     }
@@ -267,65 +267,58 @@ impl<const W: usize> Vehicles<W> {
     /// The kinematic step of every lane.
     #[inline(always)]
     fn step_kinematic<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
-        if fills::<S, W>() {
-            self.kinematic_on(simd, k, command);
-        } else {
-            self.kinematic_on(pulp::Scalar::new(), k, command);
-        }
-    }
-
-    #[inline(always)]
-    fn kinematic_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
-        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
-        let mut slewed = [0.0; W];
-        for chunk in 0..chunks::<S, W>() {
-            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let commanded = load(&command.steering_rad);
-            let max_steering = load(&k.max_steering);
-            let wanted = commanded.max(-max_steering).min(max_steering);
-            let steering = load(&self.steering);
-            let change = wanted - steering;
-            let limit = load(&k.max_steering_change);
-            // The command is reached within the step (its tangent is the controller's), or the servo
-            // slews at its rate.
-            let changed = !wanted.eq(steering);
-            if !changed.any() {
-                // On most steps between commands every servo is where it was told to be.
-                continue;
+        on_lanes!(S, simd, |simd| {
+            let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+            let mut slewed = [0.0; W];
+            for chunk in 0..chunks_of::<_, W>(simd) {
+                let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+                let commanded = load(&command.steering_rad);
+                let max_steering = load(&k.max_steering);
+                let wanted = commanded.max(-max_steering).min(max_steering);
+                let steering = load(&self.steering);
+                let change = wanted - steering;
+                let limit = load(&k.max_steering_change);
+                // The command is reached within the step (its tangent is the controller's), or the servo
+                // slews at its rate.
+                let changed = !wanted.eq(steering);
+                if !changed.any() {
+                    // On most steps between commands every servo is where it was told to be.
+                    continue;
+                }
+                let reached = change.abs().le(limit) & wanted.eq(commanded);
+                let slewing = steering + change.max(-limit).min(limit);
+                changed.select(reached.select(wanted, slewing), steering).store(&mut self.steering, chunk);
+                let tan_steering = (changed & reached).select(load(&command.tan_steering), load(&self.tan_steering));
+                tan_steering.store(&mut self.tan_steering, chunk);
+                (changed & !reached).select(one, zero).store(&mut slewed, chunk);
             }
-            let reached = change.abs().le(limit) & wanted.eq(commanded);
-            let slewing = steering + change.max(-limit).min(limit);
-            changed.select(reached.select(wanted, slewing), steering).store(&mut self.steering, chunk);
-            let tan_steering = (changed & reached).select(load(&command.tan_steering), load(&self.tan_steering));
-            tan_steering.store(&mut self.tan_steering, chunk);
-            (changed & !reached).select(one, zero).store(&mut slewed, chunk);
-        }
-        for ((tan, &steering), &slewed) in self.tan_steering.iter_mut().zip(&self.steering).zip(&slewed) {
-            if slewed != 0.0 {
-                *tan = libm::tan(steering);
+            for ((tan, &steering), &slewed) in self.tan_steering.iter_mut().zip(&self.steering).zip(&slewed) {
+                if slewed != 0.0 {
+                    *tan = libm::tan(steering);
+                }
             }
-        }
-        for chunk in 0..chunks::<S, W>() {
-            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let throttle = load(&command.throttle).clamp(-one, one);
-            let accel = throttle * throttle.ge(zero).select(load(&k.max_accel), load(&k.max_brake));
-            let speed = load(&self.speed);
-            let half_turn = speed * load(&self.tan_steering) * load(&k.half_dt_per_wheelbase);
-            // cos and sin of the small angle by their Taylor series to fifth order.
-            let a2 = half_turn * half_turn;
-            let c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
-            let s = half_turn * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
-            // The midpoint heading moves the position; the full turn (double angle, computed beside it
-            // rather than as a second rotation after it) moves the heading.
-            let (heading_cos, heading_sin) = (load(&self.heading_cos), load(&self.heading_sin));
-            let travel = speed * k.dt;
-            (load(&self.x) + travel * (heading_cos * c - heading_sin * s)).store(&mut self.x, chunk);
-            (load(&self.y) + travel * (heading_cos * s + heading_sin * c)).store(&mut self.y, chunk);
-            let (c2, s2) = (c * c - s * s, 2.0 * c * s);
-            (heading_cos * c2 - heading_sin * s2).store(&mut self.heading_cos, chunk);
-            (heading_cos * s2 + heading_sin * c2).store(&mut self.heading_sin, chunk);
-            (speed + accel * k.dt).max(zero).min(load(&k.top_speed)).store(&mut self.speed, chunk);
-        }
+            for chunk in 0..chunks_of::<_, W>(simd) {
+                let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+                let throttle = load(&command.throttle).clamp(-one, one);
+                let accel = throttle * throttle.ge(zero).select(load(&k.max_accel), load(&k.max_brake));
+                let speed = load(&self.speed);
+                let half_turn = speed * load(&self.tan_steering) * load(&k.half_dt_per_wheelbase);
+                // cos and sin of the small angle by their Taylor series to fifth order.
+                let a2 = half_turn * half_turn;
+                let c = 1.0 - a2 * (0.5 - a2 * (1.0 / 24.0));
+                let s = half_turn * (1.0 - a2 * (1.0 / 6.0 - a2 * (1.0 / 120.0)));
+                // The midpoint heading moves the position; the full turn (double angle, computed beside it
+                // rather than as a second rotation after it) moves the heading.
+                let (heading_cos, heading_sin) = (load(&self.heading_cos), load(&self.heading_sin));
+                let travel = speed * k.dt;
+                (load(&self.x) + travel * (heading_cos * c - heading_sin * s)).store(&mut self.x, chunk);
+                (load(&self.y) + travel * (heading_cos * s + heading_sin * c)).store(&mut self.y, chunk);
+                let (c2, s2) = (c * c - s * s, 2.0 * c * s);
+                (heading_cos * c2 - heading_sin * s2).store(&mut self.heading_cos, chunk);
+                (heading_cos * s2 + heading_sin * c2).store(&mut self.heading_sin, chunk);
+                (speed + accel * k.dt).max(zero).min(load(&k.top_speed)).store(&mut self.speed, chunk);
+            }
+        });
     }
 
     /// A step of a group with single-track lanes: those integrate their dynamics, the others their
