@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, non_negative, positive};
 use crate::lanemath::atan;
 use crate::path::{Path, distance_sq};
-use crate::vector::{F64s, chunks, chunks_of, on_lanes};
+use crate::vector::{F64s, chunks, chunks_of, flag, on_lanes};
 use crate::vehicle::{Actuations, VehicleParams};
 
 /// Parameters of both controller stages.
@@ -121,10 +121,10 @@ pub(crate) struct PursuedPoses<'p, const W: usize> {
 /// usual tick — the cursor stays — loads every lane's samples with one vector load per coordinate.
 #[derive(Debug, Clone)]
 pub(crate) struct PurePursuits<const W: usize> {
-    /// Index of the first sample at or beyond the look-ahead circle, from the previous tick.
-    cursor: [usize; W],
-    /// `cursor` as a double, and 1.0 where it is the path's sample count (no sample beyond the circle).
-    cursor_index: [f64; W],
+    /// Index of the first sample at or beyond the look-ahead circle, from the previous tick (a double,
+    /// exact, for the kernels that compare it), and 1.0 where it is the path's sample count (no sample
+    /// beyond the circle).
+    cursor: [f64; W],
     at_end: [f64; W],
     /// Samples `cursor − 1` and `min(cursor, n − 1)`.
     inside_x: [f64; W],
@@ -141,8 +141,7 @@ impl<const W: usize> PurePursuits<W> {
     /// first tick searches).
     pub(crate) fn new() -> Self {
         Self {
-            cursor: [0; W],
-            cursor_index: [0.0; W],
+            cursor: [0.0; W],
             at_end: [0.0; W],
             inside_x: [0.0; W],
             inside_y: [0.0; W],
@@ -202,7 +201,7 @@ impl<const W: usize> PurePursuits<W> {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
             let (x, y) = (load(pose.x), load(pose.y));
             let radius_sq = load(lookahead) * load(lookahead);
-            let (cursor, first) = (load(&self.cursor_index), load(pose.segment) + 1.0);
+            let (cursor, first) = (load(&self.cursor), load(pose.segment) + 1.0);
             // `distance_sq(sample, position)`, as the search computes it.
             let (dx, dy) = (x - load(&self.inside_x), y - load(&self.inside_y));
             let inside = (dx * dx + dy * dy).lt(radius_sq);
@@ -221,16 +220,15 @@ impl<const W: usize> PurePursuits<W> {
         let points = path.points();
         let n = points.len();
         let radius_sq = lookahead * lookahead;
-        let mut k = self.cursor[l].max(first);
+        let mut k = (self.cursor[l] as usize).max(first);
         while k > first && distance_sq(points[k - 1], position) >= radius_sq {
             k -= 1;
         }
         while k < n && distance_sq(points[k], position) < radius_sq {
             k += 1;
         }
-        self.cursor[l] = k;
-        self.cursor_index[l] = k as f64;
-        self.at_end[l] = f64::from(u8::from(k == n));
+        self.cursor[l] = k as f64;
+        self.at_end[l] = flag(k == n);
         [self.inside_x[l], self.inside_y[l]] = points[k - 1];
         [self.beyond_x[l], self.beyond_y[l]] = points[k.min(n - 1)];
     }

@@ -5,9 +5,10 @@
 //! One evaluation is a long chain of dependent floating-point operations: each physics step needs the
 //! previous one, so a single evaluation leaves most of a core's execution units idle. Evaluations — a
 //! genome's scenarios, or several genomes' — are independent of each other. Here every quantity of the
-//! state is an array with one entry per lane (a structure of arrays), and every stage of a step — vehicle integration, projection, pure
-//! pursuit, adapter, controller, statistics — is a kernel over the lanes written on [`crate::vector`]'s
-//! registers, so that one vector instruction serves four lanes on AVX2. What a kernel reads of each lane's
+//! state is an array with one entry per lane (a structure of arrays), and every stage of a step —
+//! vehicle integration, projection, pure pursuit, adapter, controller, statistics — is a kernel over the
+//! lanes written on [`crate::vector`]'s registers, so that one vector instruction serves four lanes on
+//! AVX2. What a kernel reads of each lane's
 //! path is kept beside it as arrays (the segment its tracker is on, the samples around its pursuit's
 //! cursor) and refreshed when it changes, so the usual step loads it with vector loads rather than lane
 //! by lane. The localization update draws every lane's deviates at once from a counter-based stream
@@ -52,7 +53,7 @@ use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
 use crate::path::{Path, Projections, Trackers};
 use crate::scenario::Rates;
-use crate::vector::{F64s, chunks, on_lanes};
+use crate::vector::{F64s, chunks, flag, on_lanes};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
@@ -177,9 +178,9 @@ pub(crate) struct Lanes<'a, const W: usize> {
     uncertainty: [f64; W],
     /// The reported Σ's diagonal, per axis and lane (for traces).
     reported_variance: [[f64; W]; 3],
-    true_trackers: Trackers<'a, W>,
+    true_trackers: Trackers<W>,
     true_projections: Projections<W>,
-    estimate_trackers: Trackers<'a, W>,
+    estimate_trackers: Trackers<W>,
     estimate_projections: Projections<W>,
     pursuits: PurePursuits<W>,
     twist_controllers: TwistControllers<W>,
@@ -214,9 +215,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let control_dt = 1.0 / rates.control_hz as f64;
         let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
         let live = std::array::from_fn(|l| flag(l < pairs.len()));
+        let paths = prepared.map(PreparedScenario::path);
         Lanes {
             genomes: GenomeLanes::new(std::array::from_fn(|l| pair(l).0)),
-            paths: prepared.map(PreparedScenario::path),
+            paths,
             lanes: pairs.len(),
             live,
             dt,
@@ -242,9 +244,9 @@ impl<'a, const W: usize> Lanes<'a, W> {
             heading_error: cos_sin(&first.heading_error),
             uncertainty: std::array::from_fn(|l| first.uncertainty(l)),
             reported_variance: first.covariance_diagonal,
-            true_trackers: Trackers::new(prepared.map(PreparedScenario::path)),
+            true_trackers: Trackers::new(&paths),
             true_projections: Projections::default(),
-            estimate_trackers: Trackers::new(prepared.map(PreparedScenario::path)),
+            estimate_trackers: Trackers::new(&paths),
             estimate_projections: Projections::default(),
             pursuits: PurePursuits::new(),
             twist_controllers: TwistControllers::new(s.map(|s| &s.controller), s.map(|s| &s.vehicle)),
@@ -299,7 +301,13 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let measured: [f64; W] =
             if control_tick { self.live } else { std::array::from_fn(|l| self.live[l] * at_horizon[l]) };
         if control_tick | horizon {
-            self.true_trackers.project(simd, &self.vehicles.x, &self.vehicles.y, &measured, &mut self.true_projections);
+            self.true_trackers.project(
+                simd,
+                &self.paths,
+                (&self.vehicles.x, &self.vehicles.y),
+                &measured,
+                &mut self.true_projections,
+            );
         }
         let stops = on_lanes!(S, simd, |s| self.measure(s, control_tick | horizon, &measured, &at_horizon));
         if stops.iter().any(|&stop| stop != 0.0) {
@@ -378,7 +386,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         if let Some(latency) = &mut self.latency {
             latency.exchange(&mut x, &mut y, (&mut heading_cos, &mut heading_sin), &mut uncertainty);
         }
-        self.estimate_trackers.project(simd, &x, &y, &self.live, &mut self.estimate_projections);
+        self.estimate_trackers.project(simd, &self.paths, (&x, &y), &self.live, &mut self.estimate_projections);
         let lookahead = self.genomes.lookahead(simd, &uncertainty);
         let pose = PursuedPoses {
             segment: &self.estimate_projections.segment,
@@ -439,11 +447,6 @@ impl<'a, const W: usize> Lanes<'a, W> {
         });
         self.live[l] = 0.0;
     }
-}
-
-/// 1.0 where `b`, else 0.0.
-fn flag(b: bool) -> f64 {
-    f64::from(u8::from(b))
 }
 
 /// The fewest physics steps to the horizon of a live lane (`u64::MAX` when none is live).

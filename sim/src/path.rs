@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::rng::{SimRng, derive_seed};
-use crate::vector::{F64s, chunks, on_lanes};
+use crate::vector::{F64s, chunks, flag, on_lanes};
 
 /// One generated segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -461,7 +461,6 @@ impl<const W: usize> SegmentLanes<W> {
     #[inline(always)]
     fn set(&mut self, l: usize, path: &Path, i: usize) {
         let seg = &path.segments[i];
-        let flag = |b: bool| f64::from(u8::from(b));
         (self.start_x[l], self.start_y[l], self.dir_x[l], self.dir_y[l]) =
             (seg.start[0], seg.start[1], seg.dir[0], seg.dir[1]);
         (self.len[l], self.arc[l], self.kink_start[l], self.kink_end[l]) =
@@ -488,22 +487,22 @@ impl<const W: usize> SegmentLanes<W> {
         let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let flag = |array: &[f64; W]| F64s::load(simd, array, chunk).gt(zero);
+            let is_set = |array: &[f64; W]| F64s::load(simd, array, chunk).gt(zero);
             let (len, dir_x, dir_y) = (load(&self.len), load(&self.dir_x), load(&self.dir_y));
             let rx = load(x) - load(&self.start_x);
             let ry = load(y) - load(&self.start_y);
             let along = rx * dir_x + ry * dir_y;
-            let inside = along.ge(zero) & along.le(len) & flag(&self.no_legs);
+            let inside = along.ge(zero) & along.le(len) & is_set(&self.no_legs);
             let ahead = len - along;
             let wx = rx - len * dir_x;
             let wy = ry - len * dir_y;
             let next_ruled_out =
-                flag(&self.last) | (4.0 * ahead * ahead).gt((wx * wx + wy * wy) * load(&self.kink_end));
+                is_set(&self.last) | (4.0 * ahead * ahead).gt((wx * wx + wy * wy) * load(&self.kink_end));
             let previous_ruled_out =
-                flag(&self.first) | (4.0 * along * along).gt((rx * rx + ry * ry) * load(&self.kink_start));
+                is_set(&self.first) | (4.0 * along * along).gt((rx * rx + ry * ry) * load(&self.kink_start));
             // The signed distance: `side.abs().copysign(side)` is `side`, bit for bit.
             let side = dir_x * ry - dir_y * rx;
-            let live = flag(live);
+            let live = is_set(live);
             let answered = live & inside & next_ruled_out & previous_ruled_out;
             answered.select(load(&self.arc) + along, load(s)).store(s, chunk);
             answered.select(side, load(cross_track)).store(cross_track, chunk);
@@ -535,30 +534,29 @@ fn usual_projection(path: &Path, i: usize, p: [f64; 2]) -> Option<Projection> {
 
 /// `W` trackers, one per lane of a lockstep evaluation, with the segment each one is on.
 #[derive(Debug, Clone)]
-pub(crate) struct Trackers<'a, const W: usize> {
-    paths: [&'a Path; W],
+pub(crate) struct Trackers<const W: usize> {
     trackers: [Tracker; W],
     /// The segment record of each tracker's segment.
     current: SegmentLanes<W>,
 }
 
-impl<'a, const W: usize> Trackers<'a, W> {
-    /// Trackers at the start of their paths.
-    pub(crate) fn new(paths: [&'a Path; W]) -> Self {
-        Self { paths, trackers: std::array::from_fn(|_| Tracker::new()), current: SegmentLanes::new(&paths, [0; W]) }
+impl<const W: usize> Trackers<W> {
+    /// Trackers at the start of `paths`.
+    pub(crate) fn new(paths: &[&Path; W]) -> Self {
+        Self { trackers: std::array::from_fn(|_| Tracker::new()), current: SegmentLanes::new(paths, [0; W]) }
     }
 
-    /// Projects the points `(x[l], y[l])` onto `paths[l]`, for the lanes whose `live` is 1.0, and writes
-    /// the segment, arc length and cross-track error of each to `out`: [`Tracker::project`] for the lanes
-    /// of a lockstep evaluation. The usual case is computed for all lanes at once in `S`'s vectors; the
-    /// lanes where it does not hold take the general case one by one. Lanes that are not live keep what
-    /// they had.
+    /// Projects the points `(x[l], y[l])` onto `paths[l]` (the paths the trackers were made on), for the
+    /// lanes whose `live` is 1.0, and writes the segment, arc length and cross-track error of each to
+    /// `out`: [`Tracker::project`] for the lanes of a lockstep evaluation. The usual case is computed for
+    /// all lanes at once in `S`'s vectors; the lanes where it does not hold take the general case one by
+    /// one. Lanes that are not live keep what they had.
     #[inline(always)]
     pub(crate) fn project<S: Simd>(
         &mut self,
         simd: S,
-        x: &[f64; W],
-        y: &[f64; W],
+        paths: &[&Path; W],
+        (x, y): (&[f64; W], &[f64; W]),
         live: &[f64; W],
         out: &mut Projections<W>,
     ) {
@@ -566,10 +564,10 @@ impl<'a, const W: usize> Trackers<'a, W> {
         let general = on_lanes!(S, simd, |s| self.current.project_usual(s, (x, y), live, outputs));
         for l in 0..W {
             if general[l] != 0.0 {
-                let projection = self.trackers[l].beyond_usual(self.paths[l], [x[l], y[l]]);
+                let projection = self.trackers[l].beyond_usual(paths[l], [x[l], y[l]]);
                 (out.segment[l], out.s[l], out.cross_track[l]) =
                     (projection.segment as f64, projection.s, projection.cross_track);
-                self.current.set(l, self.paths[l], projection.segment);
+                self.current.set(l, paths[l], projection.segment);
             }
         }
     }

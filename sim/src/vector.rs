@@ -42,6 +42,13 @@ pub(crate) fn fills<S: Simd, const W: usize>() -> bool {
     W >= S::F64_LANES
 }
 
+/// 1.0 where `b`, else 0.0: a condition as the kernels read it from an array of lanes (see
+/// [`F64s::gt`] against zero).
+#[inline(always)]
+pub(crate) fn flag(b: bool) -> f64 {
+    f64::from(u8::from(b))
+}
+
 /// `$body` with `$s` bound to `$simd` when `W` lanes fill `S`'s registers ([`fills`]), and to
 /// `pulp::Scalar` otherwise: how every kernel is called. The body is compiled for both, so it must name
 /// its chunks by [`chunks_of`]`(s)`, not by `S`.
