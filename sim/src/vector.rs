@@ -42,6 +42,13 @@ pub(crate) fn fills<S: Simd, const W: usize>() -> bool {
     W >= S::F64_LANES
 }
 
+/// Whether `S` stands for x86-64 vector registers, whose MAXPD and MINPD are selects (`pulp::Scalar`'s
+/// `max_f64s` is `f64::max`, whose choice between zeros and NaN handling are not those selects).
+#[allow(non_snake_case)]
+const fn X86_VECTORS<S: Simd>() -> bool {
+    cfg!(target_arch = "x86_64") && std::mem::size_of::<S::f64s>() > std::mem::size_of::<f64>()
+}
+
 /// 1.0 where `b`, else 0.0: a condition as the kernels read it from an array of lanes (see
 /// [`F64s::gt`] against zero).
 #[inline(always)]
@@ -148,22 +155,33 @@ impl<S: Simd> F64s<S> {
     /// `f64::clamp` without its check that `min ≤ max`: its comparisons and results, lane by lane.
     #[inline(always)]
     pub(crate) fn clamp(self, min: Self, max: Self) -> Self {
-        let x = self.lt(min).select(min, self);
-        x.gt(max).select(max, x)
+        self.max(min).min(max)
     }
 
     /// `max(self, other)` for lanes that are not NaN: `other` where it is greater, else `self` — what
     /// `f64::max` compiles to on x86-64 in scalar code (which of two zeros it returns is otherwise
-    /// unspecified).
+    /// unspecified). With NaN it is `self`, so that [`F64s::clamp`] keeps a NaN as `f64::clamp` does.
     #[inline(always)]
     pub(crate) fn max(self, other: Self) -> Self {
-        other.gt(self).select(other, self)
+        if const { X86_VECTORS::<S>() } {
+            // MAXPD(a, b) is `a > b ? a : b` lane by lane, NaN and zeros included: this select, in one
+            // instruction.
+            F64s { value: self.simd.max_f64s(other.value, self.value), ..self }
+        } else {
+            other.gt(self).select(other, self)
+        }
     }
 
-    /// `min(self, other)` for lanes that are not NaN: `other` where it is less, else `self`.
+    /// `min(self, other)` for lanes that are not NaN: `other` where it is less, else `self` (`self` with
+    /// NaN).
     #[inline(always)]
     pub(crate) fn min(self, other: Self) -> Self {
-        other.lt(self).select(other, self)
+        if const { X86_VECTORS::<S>() } {
+            // MINPD(a, b) is `a < b ? a : b`.
+            F64s { value: self.simd.min_f64s(other.value, self.value), ..self }
+        } else {
+            other.lt(self).select(other, self)
+        }
     }
 
     /// `self == other`.
