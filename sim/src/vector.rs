@@ -354,6 +354,48 @@ mod tests {
         }
     }
 
+    /// `max`, `min` and `clamp` of 8 lane pairs (a register or two on every vector instruction set).
+    struct MaxMinClamp {
+        a: [f64; 8],
+        b: [f64; 8],
+    }
+
+    impl pulp::WithSimd for MaxMinClamp {
+        type Output = [[f64; 8]; 3];
+        fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
+            let mut out = [[0.0; 8]; 3];
+            for chunk in 0..chunks::<S, 8>() {
+                let (x, y) = (F64s::load(simd, &self.a, chunk), F64s::load(simd, &self.b, chunk));
+                x.max(y).store(&mut out[0], chunk);
+                x.min(y).store(&mut out[1], chunk);
+                x.clamp(F64s::splat(simd, -0.0), y.abs()).store(&mut out[2], chunk);
+            }
+            out
+        }
+    }
+
+    #[test]
+    fn max_and_min_are_their_selects_and_clamp_is_f64_clamp_on_every_instruction_set() {
+        let values = [0.0, -0.0, 1.0, -1.0, f64::NAN, f64::INFINITY, f64::NEG_INFINITY, 2.5];
+        for shift in 0..8 {
+            let a = values;
+            let b: [f64; 8] = std::array::from_fn(|l| values[(l + shift) % 8]);
+            let expected: [[u64; 8]; 3] = [
+                std::array::from_fn(|l| if b[l] > a[l] { b[l] } else { a[l] }.to_bits()),
+                std::array::from_fn(|l| if b[l] < a[l] { b[l] } else { a[l] }.to_bits()),
+                // NaN bounds are outside clamp's contract (f64::clamp panics on them).
+                std::array::from_fn(|l| if b[l].is_nan() { 0 } else { a[l].clamp(-0.0, b[l].abs()).to_bits() }),
+            ];
+            for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+                let got = arch.dispatch(MaxMinClamp { a, b }).map(|lanes| lanes.map(f64::to_bits));
+                for l in (0..8).filter(|&l| !b[l].is_nan()) {
+                    assert_eq!(got[2][l], expected[2][l], "clamp({}, -0, {})", a[l], b[l].abs());
+                }
+                assert_eq!(got[..2], expected[..2], "{a:?} against {b:?}");
+            }
+        }
+    }
+
     #[test]
     fn every_width_computes_the_scalar_expression() {
         let a: [f64; 5] = [1.5, -2.0, 0.3, -0.0, 7.0];
