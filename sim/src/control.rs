@@ -20,7 +20,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, non_negative, positive};
 use crate::lanemath::atan;
 use crate::path::{Path, distance_sq};
-use crate::vector::{F64s, chunks, chunks_of, flag, on_lanes};
+use crate::vector::{F64s, Flagged, chunks, chunks_of, flag, on_lanes};
 use crate::vehicle::{Actuations, VehicleParams};
 
 /// Parameters of both controller stages.
@@ -177,15 +177,13 @@ impl<const W: usize> PurePursuits<W> {
         live: &[f64; W],
     ) -> ([f64; W], [f64; W]) {
         let search = on_lanes!(S, simd, |s| self.cursor_stays(s, pose, lookahead, live));
-        for l in 0..W {
-            if search[l] != 0.0 {
-                self.search(l, paths[l], pose.segment[l] as usize + 1, [pose.x[l], pose.y[l]], lookahead[l]);
-            }
+        for l in search.lanes() {
+            self.search(l, paths[l], pose.segment[l] as usize + 1, [pose.x[l], pose.y[l]], lookahead[l]);
         }
         on_lanes!(S, simd, |s| self.steer(s, pose, lookahead, speed, live))
     }
 
-    /// 1.0 for the live lanes whose cursor moves this tick: it is behind the sample after the projection
+    /// Flags the live lanes whose cursor moves this tick: it is behind the sample after the projection
     /// (the search's `first`), the sample before it is not inside the circle, or the sample at it is.
     #[inline(always)]
     fn cursor_stays<S: Simd>(
@@ -194,9 +192,9 @@ impl<const W: usize> PurePursuits<W> {
         pose: PursuedPoses<'_, W>,
         lookahead: &[f64; W],
         live: &[f64; W],
-    ) -> [f64; W] {
-        let mut search = [0.0; W];
-        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+    ) -> Flagged<W> {
+        let mut search = Flagged::none();
+        let zero = F64s::splat(simd, 0.0);
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
             let (x, y) = (load(pose.x), load(pose.y));
@@ -209,7 +207,7 @@ impl<const W: usize> PurePursuits<W> {
             let beyond = (dx * dx + dy * dy).ge(radius_sq);
             let at_end = load(&self.at_end).gt(zero);
             let stays = first.le(cursor) & (cursor.le(first) | inside) & (at_end | beyond);
-            (load(live).gt(zero) & !stays).select(one, zero).store(&mut search, chunk);
+            search.mark(load(live).gt(zero) & !stays, chunk);
         }
         search
     }

@@ -53,7 +53,7 @@ use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
 use crate::path::{Path, Projections, Trackers};
 use crate::scenario::Rates;
-use crate::vector::{F64s, chunks, flag, on_lanes};
+use crate::vector::{F64s, Flagged, chunks, flag, on_lanes};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
 /// Lanes per group of the lockstep evaluator: 8 f64 lanes fill two 256-bit or one 512-bit vector
@@ -310,11 +310,9 @@ impl<'a, const W: usize> Lanes<'a, W> {
             );
         }
         let stops = on_lanes!(S, simd, |s| self.measure(s, control_tick | horizon, &measured, &at_horizon));
-        if stops.iter().any(|&stop| stop != 0.0) {
-            for l in 0..W {
-                if stops[l] != 0.0 {
-                    self.stop(l);
-                }
+        if stops.any() {
+            for l in stops.lanes() {
+                self.stop(l);
             }
             self.next_horizon = next_horizon(&self.total_steps, &self.live);
         }
@@ -322,7 +320,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
 
     /// Counts the steps after which each vehicle stands still and, when the true poses were just
     /// `measured` (1.0 in the lanes whose were), adds their cross-track errors to the lanes' statistics.
-    /// Returns 1.0 for the lanes that stop: measured and aborted, at the path's end or `at_horizon`.
+    /// Flags the lanes that stop: measured and aborted, at the path's end or `at_horizon`.
     #[inline(always)]
     fn measure<S: pulp::Simd>(
         &mut self,
@@ -330,8 +328,8 @@ impl<'a, const W: usize> Lanes<'a, W> {
         any_measured: bool,
         measured: &[f64; W],
         at_horizon: &[f64; W],
-    ) -> [f64; W] {
-        let mut stops = [0.0; W];
+    ) -> Flagged<W> {
+        let mut stops = Flagged::none();
         let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
@@ -349,7 +347,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
                 & (abs.gt(load(&self.abort_cross_track))
                     | load(&self.true_projections.s).ge(load(&self.finish_s))
                     | load(at_horizon).gt(zero));
-            stop.select(one, zero).store(&mut stops, chunk);
+            stops.mark(stop, chunk);
         }
         stops
     }

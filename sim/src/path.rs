@@ -21,7 +21,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, SimError};
 use crate::rng::{SimRng, derive_seed};
-use crate::vector::{F64s, chunks, flag, on_lanes};
+use crate::vector::{F64s, Flagged, chunks, flag, on_lanes};
 
 /// One generated segment.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
@@ -473,8 +473,8 @@ impl<const W: usize> SegmentLanes<W> {
     /// vectors ([`crate::vector`]): the point projects inside the segment, the bounds rule out both
     /// neighbours, and the path has no legs to measure. Where it holds and `live` is set, the arc length
     /// and signed cross-track error are written to `s` and `cross_track` — exactly the walk's numbers
-    /// there (the same operations on the same segment); the returned flags are 1.0 where the lane is live
-    /// and the usual case does not hold, so that the general case must answer.
+    /// there (the same operations on the same segment); the lanes flagged are the live ones where the
+    /// usual case does not hold, so that the general case must answer.
     #[inline(always)]
     fn project_usual<S: Simd>(
         &self,
@@ -482,9 +482,9 @@ impl<const W: usize> SegmentLanes<W> {
         (x, y): (&[f64; W], &[f64; W]),
         live: &[f64; W],
         (s, cross_track): (&mut [f64; W], &mut [f64; W]),
-    ) -> [f64; W] {
-        let mut general = [0.0; W];
-        let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
+    ) -> Flagged<W> {
+        let mut general = Flagged::none();
+        let zero = F64s::splat(simd, 0.0);
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
             let is_set = |array: &[f64; W]| F64s::load(simd, array, chunk).gt(zero);
@@ -506,7 +506,7 @@ impl<const W: usize> SegmentLanes<W> {
             let answered = live & inside & next_ruled_out & previous_ruled_out;
             answered.select(load(&self.arc) + along, load(s)).store(s, chunk);
             answered.select(side, load(cross_track)).store(cross_track, chunk);
-            (live & !answered).select(one, zero).store(&mut general, chunk);
+            general.mark(live & !answered, chunk);
         }
         general
     }
@@ -523,7 +523,7 @@ fn usual_projection(path: &Path, i: usize, p: [f64; 2]) -> Option<Projection> {
         &[1.0],
         (&mut s, &mut cross_track),
     );
-    (general[0] == 0.0).then(|| {
+    (!general.is(0)).then(|| {
         let seg = &path.segments[i];
         // The distance along the segment as `project_usual` computed it.
         let along = (p[0] - seg.start[0]) * seg.dir[0] + (p[1] - seg.start[1]) * seg.dir[1];
@@ -562,13 +562,11 @@ impl<const W: usize> Trackers<W> {
     ) {
         let outputs = (&mut out.s, &mut out.cross_track);
         let general = on_lanes!(S, simd, |s| self.current.project_usual(s, (x, y), live, outputs));
-        for l in 0..W {
-            if general[l] != 0.0 {
-                let projection = self.trackers[l].beyond_usual(paths[l], [x[l], y[l]]);
-                (out.segment[l], out.s[l], out.cross_track[l]) =
-                    (projection.segment as f64, projection.s, projection.cross_track);
-                self.current.set(l, paths[l], projection.segment);
-            }
+        for l in general.lanes() {
+            let projection = self.trackers[l].beyond_usual(paths[l], [x[l], y[l]]);
+            (out.segment[l], out.s[l], out.cross_track[l]) =
+                (projection.segment as f64, projection.s, projection.cross_track);
+            self.current.set(l, paths[l], projection.segment);
         }
     }
 }

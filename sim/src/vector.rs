@@ -56,6 +56,52 @@ pub(crate) fn flag(b: bool) -> f64 {
     f64::from(u8::from(b))
 }
 
+/// The lanes a kernel flags for lane-by-lane work (the rare cases: a projection's walk, a cursor's
+/// search, a slewing servo's `tan`, a stop), and whether it flagged any: on most steps no lane is, and
+/// then the pass over them is one branch instead of a compare and a branch per lane.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Flagged<const W: usize> {
+    /// 1.0 where flagged.
+    flags: [f64; W],
+    /// Whether any lane of a marked register is set, padding included (the padding of a partial chunk
+    /// can only cost a pass that finds nothing).
+    any: bool,
+}
+
+impl<const W: usize> Flagged<W> {
+    /// No lane flagged.
+    #[inline(always)]
+    pub(crate) fn none() -> Self {
+        Self { flags: [0.0; W], any: false }
+    }
+
+    /// Flags chunk `chunk`'s lanes where `mask` is true (and clears the others).
+    #[inline(always)]
+    pub(crate) fn mark<S: Simd>(&mut self, mask: Mask<S>, chunk: usize) {
+        let (zero, one) = (F64s::splat(mask.simd, 0.0), F64s::splat(mask.simd, 1.0));
+        mask.select(one, zero).store(&mut self.flags, chunk);
+        self.any |= mask.any();
+    }
+
+    /// Whether any lane is flagged.
+    #[inline(always)]
+    pub(crate) fn any(&self) -> bool {
+        self.any
+    }
+
+    /// Whether lane `l` is flagged.
+    #[inline(always)]
+    pub(crate) fn is(&self, l: usize) -> bool {
+        self.flags[l] != 0.0
+    }
+
+    /// The flagged lanes, in order.
+    #[inline(always)]
+    pub(crate) fn lanes(&self) -> impl Iterator<Item = usize> + '_ {
+        (0..if self.any { W } else { 0 }).filter(|&l| self.flags[l] != 0.0)
+    }
+}
+
 /// `$body` with `$s` bound to `$simd` when `W` lanes fill `S`'s registers ([`fills`]), and to
 /// `pulp::Scalar` otherwise: how every kernel is called. The body is compiled for both, so it must name
 /// its chunks by [`chunks_of`]`(s)`, not by `S`.

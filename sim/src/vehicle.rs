@@ -32,7 +32,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, invalid, non_negative, positive};
 use crate::localization::is_zero;
 use crate::single_track::{self, SingleTrackParams};
-use crate::vector::{F64s, chunks_of, on_lanes};
+use crate::vector::{F64s, Flagged, chunks_of, on_lanes};
 
 /// Longest steering dead time or lag time constant, seconds.
 pub const MAX_STEERING_DELAY_S: f64 = 1.0;
@@ -269,7 +269,7 @@ impl<const W: usize> Vehicles<W> {
     fn step_kinematic<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
         on_lanes!(S, simd, |simd| {
             let (zero, one) = (F64s::splat(simd, 0.0), F64s::splat(simd, 1.0));
-            let mut slewed = [0.0; W];
+            let mut slewed = Flagged::<W>::none();
             for chunk in 0..chunks_of::<_, W>(simd) {
                 let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
                 let commanded = load(&command.steering_rad);
@@ -290,12 +290,10 @@ impl<const W: usize> Vehicles<W> {
                 changed.select(reached.select(wanted, slewing), steering).store(&mut self.steering, chunk);
                 let tan_steering = (changed & reached).select(load(&command.tan_steering), load(&self.tan_steering));
                 tan_steering.store(&mut self.tan_steering, chunk);
-                (changed & !reached).select(one, zero).store(&mut slewed, chunk);
+                slewed.mark(changed & !reached, chunk);
             }
-            for ((tan, &steering), &slewed) in self.tan_steering.iter_mut().zip(&self.steering).zip(&slewed) {
-                if slewed != 0.0 {
-                    *tan = libm::tan(steering);
-                }
+            for l in slewed.lanes() {
+                self.tan_steering[l] = libm::tan(self.steering[l]);
             }
             for chunk in 0..chunks_of::<_, W>(simd) {
                 let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
