@@ -28,13 +28,13 @@ import sys
 import tempfile
 
 
-def instruction_counts(binary, k, mode, repeats):
+def instruction_counts(binary, k, mode, repeats, preset):
     """Instructions executed at each address of `binary` (not of the libraries) in one run."""
     with tempfile.TemporaryDirectory() as directory:
         out = os.path.join(directory, "callgrind.out")
         subprocess.run(
             ["valgrind", "--tool=callgrind", "--dump-instr=yes", "--compress-pos=no",
-             "--compress-strings=no", "--dump-line=no", f"--callgrind-out-file={out}", binary, str(k), mode, str(repeats)],
+             "--compress-strings=no", "--dump-line=no", f"--callgrind-out-file={out}", binary, str(k), mode, str(repeats), preset],
             check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         counts = collections.Counter()
         target = os.path.realpath(binary)
@@ -86,13 +86,14 @@ def main():
     parser.add_argument("binary", help="evaluate_many built with line tables")
     parser.add_argument("k", type=int, nargs="?", default=8, help="scenarios (lanes), default 8")
     parser.add_argument("mode", nargs="?", default="lockstep", help="as evaluate_many's, default lockstep")
+    parser.add_argument("--preset", default="paper", help="the scenario preset, as evaluate_many's")
     parser.add_argument("--depth", type=int, default=1, help="inline frames below the stage to show")
     parser.add_argument("--steps", type=float, default=24000.0,
                         help="physics steps per evaluation, for the per-lane-step column (default 24000: "
-                             "the paper preset's 240 s at 100 Hz)")
+                             "the paper preset's 240 s at 100 Hz; an evaluation that stops early takes fewer)")
     args = parser.parse_args()
-    once = instruction_counts(args.binary, args.k, args.mode, 1)
-    twice = instruction_counts(args.binary, args.k, args.mode, 2)
+    once = instruction_counts(args.binary, args.k, args.mode, 1, args.preset)
+    twice = instruction_counts(args.binary, args.k, args.mode, 2, args.preset)
     per_evaluation = {a: (twice[a] - once.get(a, 0)) / args.k for a in twice}
     chains = inline_chains(args.binary, sorted(per_evaluation))
     stages = collections.Counter()

@@ -285,10 +285,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
         }
         self.until_control -= 1;
         match &mut self.steering_delays {
-            None => self.vehicles.step_on(simd, &self.step_constants, &self.actuations),
+            None => self.vehicles.step_on(simd, &self.step_constants, &self.actuations, &self.live),
             Some(delays) => {
                 let seen = delays.apply(&self.actuations);
-                self.vehicles.step_on(simd, &self.step_constants, &seen);
+                self.vehicles.step_on(simd, &self.step_constants, &seen, &self.live);
             }
         }
         self.steps += 1;

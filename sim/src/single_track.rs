@@ -140,20 +140,20 @@ pub fn derivatives(p: &Model, x: &State, u_init: [f64; 2]) -> State {
     let u = [steering_constraints(p, x[2], u_init[0]), acceleration_constraints(p, x[3], u_init[1])];
     if x[3].abs() < KINEMATIC_BELOW_M_S {
         let lwb = p.lf + p.lr;
+        // Each function of each argument is evaluated once (CommonRoad's code calls tan(δ) three times and
+        // cos(β) twice), and sin and cos of one argument together: libm's sincos is its sin and cos, bit
+        // for bit, with one range reduction. The vehicle stands still in this branch, which at times is
+        // a third of a run's steps.
+        let (tan_delta, cos_delta) = (libm::tan(x[2]), libm::cos(x[2]));
+        let (sin_slip, cos_slip) = libm::sincos(x[6]);
         // CommonRoad's `vehicle_dynamics_ks_cog`, whose own constraints leave `u` as it is.
-        let beta = libm::atan(libm::tan(x[2]) * p.lr / lwb);
-        let f_ks = [
-            x[3] * libm::cos(beta + x[4]),
-            x[3] * libm::sin(beta + x[4]),
-            u[0],
-            u[1],
-            x[3] * libm::cos(beta) * libm::tan(x[2]) / lwb,
-        ];
-        let (cos_delta, tan_delta) = (libm::cos(x[2]), libm::tan(x[2]));
+        let beta = libm::atan(tan_delta * p.lr / lwb);
+        let (sin_course, cos_course) = libm::sincos(beta + x[4]);
+        let f_ks = [x[3] * cos_course, x[3] * sin_course, u[0], u[1], x[3] * libm::cos(beta) * tan_delta / lwb];
         let d_beta = (p.lr * u[0]) / (lwb * cos_delta.powi(2) * (1.0 + (tan_delta.powi(2) * p.lr / lwb).powi(2)));
         let dd_psi = 1.0 / lwb
-            * (u[1] * libm::cos(x[6]) * tan_delta - x[3] * libm::sin(x[6]) * d_beta * tan_delta
-                + x[3] * libm::cos(x[6]) * u[0] / cos_delta.powi(2));
+            * (u[1] * cos_slip * tan_delta - x[3] * sin_slip * d_beta * tan_delta
+                + x[3] * cos_slip * u[0] / cos_delta.powi(2));
         return [f_ks[0], f_ks[1], f_ks[2], f_ks[3], f_ks[4], dd_psi, d_beta];
     }
     let (mu, m, i_z, lf, lr, h) = (p.mu, p.m, p.i_z, p.lf, p.lr, p.h);

@@ -249,16 +249,17 @@ impl<const W: usize> Vehicles<W> {
     /// Advances every lane by one fixed step (on the target's baseline instructions; the simulation loop
     /// calls its crate-private `step_on` with the ones it runs on).
     pub fn step(&mut self, k: &StepConstants<W>, command: &Actuations<W>) {
-        self.step_on(pulp::Scalar::new(), k, command);
+        self.step_on(pulp::Scalar::new(), k, command, &[1.0; W]);
     }
 
     /// Advances every lane by one fixed step, in `S`'s vectors: the servos and the integration without
     /// branches; a lane whose servo slews at its rate limit then takes libm's `tan` of its new angle. Lanes
-    /// of the single-track model, if any, take their own step instead.
+    /// of the single-track model, if any, take their own step instead, where `live` is 1.0 (a lane that
+    /// stopped is never read again, and its integration is the costliest work of a step).
     #[inline(always)]
-    pub(crate) fn step_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
+    pub(crate) fn step_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>, live: &[f64; W]) {
         if k.any_single_track {
-            self.step_single_track_lanes(simd, k, command);
+            self.step_single_track_lanes(simd, k, command, live);
             return;
         }
         self.step_kinematic(simd, k, command);
@@ -323,11 +324,17 @@ impl<const W: usize> Vehicles<W> {
     /// kinematics (computed for every lane, which leaves the dynamic state alone, and overwritten in the
     /// single-track ones).
     #[inline(never)]
-    fn step_single_track_lanes<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>) {
+    fn step_single_track_lanes<S: Simd>(
+        &mut self,
+        simd: S,
+        k: &StepConstants<W>,
+        command: &Actuations<W>,
+        live: &[f64; W],
+    ) {
         if !k.all_single_track {
             self.step_kinematic(simd, k, command);
         }
-        for l in 0..W {
+        for l in (0..W).filter(|&l| live[l] != 0.0) {
             let Some(integrator) = &k.single_track[l] else { continue };
             let state = self.dynamic[l];
             let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
