@@ -29,6 +29,7 @@
 
 pub mod adapt;
 pub mod control;
+mod delay;
 pub mod error;
 pub mod eval;
 mod lanemath;

@@ -39,6 +39,7 @@
 
 use serde::{Deserialize, Serialize};
 
+use crate::delay::DelayLine;
 use crate::error::{Result, invalid, non_negative, ordered, positive};
 use crate::noise::NormalStreams;
 use crate::rng::{SimRng, derive_seed};
@@ -476,33 +477,14 @@ pub(crate) struct ErrorLanes<const W: usize> {
     /// Per axis (x, y, θ) and lane: the drift and its variance.
     drift: [[f64; W]; 3],
     variance: [[f64; W]; 3],
-    /// Per lane, when its reported Σ is late: the last `delay + 1` consistent covariance diagonals,
-    /// oldest first.
-    delayed: [Option<DelayedCovariance>; W],
+    /// Per lane, when its reported Σ is late: the consistent covariance diagonals of the delay.
+    delayed: [Option<DelayLine<[f64; 3]>>; W],
     /// Receiver-like jumps, for the lanes whose schedule has them.
     jumps: [Option<Jumps>; W],
     /// Whether any lane has a late covariance, and whether any has jumps: one test per update on the
     /// loop's path instead of one per lane.
     any_delayed: bool,
     any_jumps: bool,
-}
-
-#[derive(Debug, Clone)]
-struct DelayedCovariance {
-    updates: usize,
-    past: std::collections::VecDeque<[f64; 3]>,
-}
-
-impl DelayedCovariance {
-    /// Stores this update's diagonal and returns the one reported now. The first update fills the
-    /// buffer, so that until the delay has passed the first Σ is reported.
-    fn exchange(&mut self, diagonal: [f64; 3]) -> [f64; 3] {
-        if self.past.is_empty() {
-            self.past.extend(std::iter::repeat_n(diagonal, self.updates));
-        }
-        self.past.push_back(diagonal);
-        self.past.pop_front().unwrap_or(diagonal)
-    }
 }
 
 /// The running state of [`ReceiverJumps`].
@@ -549,9 +531,10 @@ impl<const W: usize> ErrorLanes<W> {
         let sigma: [f64; W] = std::array::from_fn(|l| profiles[l].at(0.0).0);
         let first = deviates.draw(pulp::Scalar::new(), 0);
         let sigmas = |axis: usize, l: usize| if axis == 2 { heading_ratio[l] * sigma[l] } else { sigma[l] };
-        let delayed: [Option<DelayedCovariance>; W] = models.map(|m| {
+        // Until the delay has passed, the first Σ is reported.
+        let delayed: [Option<DelayLine<[f64; 3]>>; W] = models.map(|m| {
             let updates = (m.covariance_delay_s / update_period_s).round() as usize;
-            (updates > 0).then(|| DelayedCovariance { updates, past: std::collections::VecDeque::new() })
+            (updates > 0).then(|| DelayLine::holding_first(updates))
         });
         let jumps: [Option<Jumps>; W] = std::array::from_fn(|l| match &models[l].schedule {
             Schedule::GnssFixStates(GnssParams { jumps: Some(j), .. }) => Some(Jumps {

@@ -43,10 +43,9 @@
 // not an iterator written out by hand.
 #![allow(clippy::needless_range_loop)]
 
-use std::collections::VecDeque;
-
 use crate::adapt::{Genome, GenomeLanes};
 use crate::control::{PurePursuits, PursuedPoses, TwistControllers};
+use crate::delay::DelayLine;
 use crate::error::Result;
 use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 use crate::lanemath::cos_sin_quarter;
@@ -456,8 +455,8 @@ fn next_horizon<const W: usize>(total_steps: &[u64; W], live: &[f64; W]) -> u64 
 /// its uncertainty) of `ticks` control ticks ago; before there was one, on the first.
 struct PoseLatency<const W: usize> {
     ticks: [usize; W],
-    /// Per lane, the last `ticks` estimates (x, y, heading, uncertainty), oldest first.
-    past: [VecDeque<Estimate>; W],
+    /// Per lane, the last `ticks` estimates (x, y, heading, uncertainty).
+    past: [DelayLine<Estimate>; W],
 }
 
 /// A control tick's pose estimate: position, heading (unit vector) and uncertainty u.
@@ -466,7 +465,7 @@ type Estimate = ([f64; 2], [f64; 2], f64);
 impl<const W: usize> PoseLatency<W> {
     /// `None` when no lane has latency.
     fn new(ticks: [usize; W]) -> Option<Self> {
-        ticks.iter().any(|&t| t > 0).then(|| Self { ticks, past: std::array::from_fn(|_| VecDeque::new()) })
+        ticks.iter().any(|&t| t > 0).then(|| Self { ticks, past: ticks.map(DelayLine::holding_first) })
     }
 
     /// Stores this tick's estimates and puts the ones the controllers act on in their place.
@@ -481,13 +480,8 @@ impl<const W: usize> PoseLatency<W> {
             if self.ticks[l] == 0 {
                 continue;
             }
-            let past = &mut self.past[l];
             let now = ([x[l], y[l]], [heading_cos[l], heading_sin[l]], uncertainty[l]);
-            if past.is_empty() {
-                past.extend(std::iter::repeat_n(now, self.ticks[l]));
-            }
-            past.push_back(now);
-            let ([px, py], [hc, hs], u) = past.pop_front().unwrap_or(now);
+            let ([px, py], [hc, hs], u) = self.past[l].exchange(now);
             (x[l], y[l], heading_cos[l], heading_sin[l], uncertainty[l]) = (px, py, hc, hs, u);
         }
     }

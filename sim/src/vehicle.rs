@@ -25,6 +25,8 @@
 //! passed through a lag of time constant `steering_time_constant_s`.
 
 use pulp::Simd;
+
+use crate::delay::DelayLine;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, positive};
@@ -361,11 +363,8 @@ impl<const W: usize> Vehicles<W> {
 /// `steering_time_constant_s` (exactly discretised: each step closes `1 − e^(−dt/τ)` of the gap).
 #[derive(Debug, Clone)]
 pub struct SteeringDelays<const W: usize> {
-    /// Per lane, the commands of the last `dead_steps` steps (zeros before there were any), as a ring
-    /// whose `oldest[l]`-th entry is the oldest: each step takes that one out and puts the new one in its
-    /// place.
-    lines: [Vec<f64>; W],
-    oldest: [usize; W],
+    /// Per lane, the commands of the last `steering_dead_time_s` (zeros before there were any).
+    lines: [DelayLine<f64>; W],
     lagged: [f64; W],
     gain: [f64; W],
     active: [bool; W],
@@ -381,8 +380,7 @@ impl<const W: usize> SteeringDelays<W> {
         }
         let dead_steps = params.map(|p| (p.steering_dead_time_s / dt).round() as usize);
         Some(Self {
-            lines: dead_steps.map(|steps| vec![0.0; steps]),
-            oldest: [0; W],
+            lines: dead_steps.map(|steps| DelayLine::new(steps, 0.0)),
             lagged: [0.0; W],
             gain: params.map(|p| {
                 if p.steering_time_constant_s > 0.0 { 1.0 - libm::exp(-dt / p.steering_time_constant_s) } else { 1.0 }
@@ -399,15 +397,7 @@ impl<const W: usize> SteeringDelays<W> {
             if !self.active[l] {
                 continue;
             }
-            let delayed = match self.lines[l].get_mut(self.oldest[l]) {
-                Some(oldest) => {
-                    let delayed = std::mem::replace(oldest, command.steering_rad[l]);
-                    self.oldest[l] = if self.oldest[l] + 1 == self.lines[l].len() { 0 } else { self.oldest[l] + 1 };
-                    delayed
-                }
-                // No dead time: the servo sees the command at once.
-                None => command.steering_rad[l],
-            };
+            let delayed = self.lines[l].exchange(command.steering_rad[l]);
             self.lagged[l] += self.gain[l] * (delayed - self.lagged[l]);
             seen.steering_rad[l] = self.lagged[l];
             if self.needs_tan[l] {
