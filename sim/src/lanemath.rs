@@ -15,7 +15,7 @@
 
 use pulp::Simd;
 
-use crate::vector::F64s;
+use crate::vector::{F64s, Flagged, Mask, chunks, on_lanes};
 
 /// `ln(2)` split so that `k · LN2_HI` is exact for the exponents `ln` meets.
 const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
@@ -80,6 +80,107 @@ pub(crate) fn cos_sin_quarter(x: f64) -> (f64, f64) {
     let one_minus_hz = 1.0 - hz;
     let cos = one_minus_hz + (((1.0 - one_minus_hz) - hz) + z * r);
     (cos, sin)
+}
+
+/// fdlibm's `__rem_pio2` constants: π/2 in a 33-bit head and its tail, `2/π` (fdlibm's `invpio2`,
+/// 0x3FE45F30_6DC9C883, which is the standard library's rounding of it), and 1.5 · 2⁵² (adding and
+/// subtracting it rounds to an integer).
+const PIO2_1: f64 = 1.570_796_326_734_125_614_17e+00;
+const PIO2_1T: f64 = 6.077_100_506_506_192_249_32e-11;
+const INV_PIO2: f64 = std::f64::consts::FRAC_2_PI;
+const TO_INT: f64 = 1.5 / f64::EPSILON;
+
+/// The double whose high word is `high` and low word zero: libm tests `|x|`'s high word against
+/// constants, which on non-negative doubles is comparing `|x|` with these.
+const fn high_word(high: u64) -> f64 {
+    f64::from_bits(high << 32)
+}
+
+/// `(sin x, cos x)` in every lane, bit for bit `libm::sincos` (which is `libm::sin` and `libm::cos`)
+/// where the returned mask is false; where it is true the lane needs libm itself.
+///
+/// libm's reduction by π/2 takes one of three forms by the size of `|x|`: none up to π/4; up to 9π/4 a
+/// quadrant `n` chosen by comparing the high word with four constants; beyond that, up to 2²⁰·π/2,
+/// `n = rint(x · 2/π)`. Both reduced forms then compute `y₀ = (x − n·π/2₁) − n·π/2₁ₜ` and its tail
+/// `y₁` with the same operations, so every lane computes them with its own `n` (the constants `n·π/2₁`
+/// are exact products, `n·π/2₁ₜ` the product libm's constant folding rounds, as here). Then fdlibm's
+/// `k_sin` and `k_cos` of `(y₀, y₁)` and the quadrant's swap and signs. The mask marks what this does
+/// not transcribe: the three high words where libm switches to the large form because of cancellation,
+/// the large form's second and third rounds (when `y₀` lost more than 16 bits of `x`'s exponent),
+/// arguments beyond 2²⁰·π/2, infinities and NaN — for the simulation's angles, almost never.
+#[inline(always)]
+pub(crate) fn sin_cos<S: Simd>(x: F64s<S>) -> (F64s<S>, F64s<S>, Mask<S>) {
+    let c = |value: f64| F64s::splat_like(x, value);
+    let ax = x.abs();
+    let in_high_word = |high: u64| ax.ge(c(high_word(high))) & ax.lt(c(high_word(high + 1)));
+    let tiny = ax.lt(c(high_word(0x3e46a09e)));
+    let quarter = ax.lt(c(high_word(0x3fe921fb + 1)));
+    let small = ax.lt(c(high_word(0x401c463b + 1)));
+    let medium = ax.lt(c(high_word(0x413921fb)));
+    // The quadrant of libm's small form: ±1 to ~3π/4, ±2 to ~5π/4, ±3 to ~7π/4, ±4 to ~9π/4.
+    let small_quadrant = ax.lt(c(high_word(0x4002d97c + 1))).select(
+        c(1.0),
+        ax.lt(c(high_word(0x400f6a7a + 1))).select(c(2.0), ax.lt(c(high_word(0x4015fdbc + 1))).select(c(3.0), c(4.0))),
+    );
+    let rounded = (x * INV_PIO2 + TO_INT) - TO_INT;
+    let n = quarter.select(c(0.0), small.select(small_quadrant.copysign(x), rounded));
+    let r = x - n * PIO2_1;
+    let w = n * PIO2_1T;
+    let y0 = quarter.select(x, r - w);
+    let y1 = quarter.select(c(0.0), (r - y0) - w);
+    // The large form's first round is not enough when y₀'s exponent is more than 16 below x's.
+    let second_round = !small & y0.abs().lt(ax.and_bits(0x7ff0_0000_0000_0000) * f64::from_bits(0x3ef0_0000_0000_0000));
+    let cancellation =
+        in_high_word(0x3ff921fb) | in_high_word(0x400921fb) | in_high_word(0x4012d97c) | in_high_word(0x401921fb);
+    let libm_needed = second_round | cancellation | !medium | x.is_nan();
+    // fdlibm's k_sin (with its tail for a reduced argument) and k_cos.
+    let z = y0 * y0;
+    let w = z * z;
+    let r = S2 + z * (S3 + z * S4) + z * w * (S5 + z * S6);
+    let v = z * y0;
+    let sin = quarter.select(y0 + v * (S1 + z * r), y0 - ((z * (0.5 * y1 - v * r) - y1) - v * S1));
+    let r = z * (C1 + z * (C2 + z * C3)) + w * w * (C4 + z * (C5 + z * C6));
+    let hz = 0.5 * z;
+    let w = 1.0 - hz;
+    let cos = w + (((1.0 - w) - hz) + (z * r - y0 * y1));
+    // The quadrant n mod 4 (n − 4·⌊n/4⌋, exact: ⌊n/4⌋ is n/4 − 3/8 rounded, which has no ties).
+    let quadrant = n - 4.0 * (((n * 0.25 - 0.375) + TO_INT) - TO_INT);
+    let odd = quadrant.eq(c(1.0)) | quadrant.eq(c(3.0));
+    let (sin_out, cos_out) = (odd.select(cos, sin), odd.select(sin, cos));
+    let sin_out = quadrant.ge(c(2.0)).select(-sin_out, sin_out);
+    let cos_out = (quadrant.eq(c(1.0)) | quadrant.eq(c(2.0))).select(-cos_out, cos_out);
+    (tiny.select(x, sin_out), tiny.select(c(1.0), cos_out), libm_needed)
+}
+
+/// `libm::sincos` of every lane of `x`: [`sin_cos`] in `S`'s vectors (on `pulp::Scalar` when the lanes
+/// do not fill them), and libm for the lanes it leaves to libm, in a function compiled for those
+/// instructions.
+pub(crate) fn sin_cos_lanes<S: Simd, const W: usize>(simd: S, x: &[f64; W]) -> ([f64; W], [f64; W]) {
+    struct SinCos<'a, const W: usize>(&'a [f64; W]);
+    impl<const W: usize> pulp::WithSimd for SinCos<'_, W> {
+        type Output = ([f64; W], [f64; W]);
+        #[inline(always)]
+        fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
+            on_lanes!(S, simd, |s| sin_cos_of(s, self.0))
+        }
+    }
+    simd.vectorize(SinCos(x))
+}
+
+#[inline(always)]
+fn sin_cos_of<S: Simd, const W: usize>(simd: S, x: &[f64; W]) -> ([f64; W], [f64; W]) {
+    let (mut sin, mut cos) = ([0.0; W], [0.0; W]);
+    let mut libm_needed = Flagged::<W>::none();
+    for chunk in 0..chunks::<S, W>() {
+        let (s, c, needed) = sin_cos(F64s::load(simd, x, chunk));
+        s.store(&mut sin, chunk);
+        c.store(&mut cos, chunk);
+        libm_needed.mark(needed, chunk);
+    }
+    for l in libm_needed.lanes() {
+        (sin[l], cos[l]) = libm::sincos(x[l]);
+    }
+    (sin, cos)
 }
 
 /// fdlibm's `atan(x)` at the breakpoints of its argument reduction: `atan(0.5)`, `atan(1)`, `atan(1.5)`,
@@ -209,6 +310,87 @@ mod tests {
             worst.1 = worst.1.max(ulps(s, libm::sin(x)));
         }
         assert!(worst.0 <= 1 && worst.1 <= 1, "{worst:?} ulps");
+    }
+
+    /// `sin_cos` on every lane of `xs`, in `S`'s vectors: the sines, cosines and whether libm is needed.
+    struct SinCos<'a>(&'a [f64; 8]);
+
+    impl pulp::WithSimd for SinCos<'_> {
+        type Output = [[f64; 8]; 3];
+        fn with_simd<S: Simd>(self, simd: S) -> [[f64; 8]; 3] {
+            let mut out = [[0.0; 8]; 3];
+            for chunk in 0..crate::vector::chunks::<S, 8>() {
+                let (sin, cos, libm_needed) = sin_cos(F64s::load(simd, self.0, chunk));
+                sin.store(&mut out[0], chunk);
+                cos.store(&mut out[1], chunk);
+                libm_needed.select(F64s::splat(simd, 1.0), F64s::splat(simd, 0.0)).store(&mut out[2], chunk);
+            }
+            out
+        }
+    }
+
+    /// Checks `sin_cos` against libm on `xs` on both instruction sets; returns how many lanes needed libm.
+    fn assert_sin_cos_is_libms(xs: &[f64; 8]) -> usize {
+        let mut needed = 0;
+        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+            let [sin, cos, libm_needed] = arch.dispatch(SinCos(xs));
+            for l in 0..8 {
+                if libm_needed[l] != 0.0 {
+                    needed += 1;
+                    continue;
+                }
+                let (s, c) = libm::sincos(xs[l]);
+                assert_eq!((sin[l].to_bits(), cos[l].to_bits()), (s.to_bits(), c.to_bits()), "{:e}", xs[l]);
+            }
+        }
+        needed
+    }
+
+    #[test]
+    fn sin_cos_is_libms_bit_for_bit_where_it_does_not_ask_for_libm() {
+        assert_eq!(INV_PIO2.to_bits(), 0x3fe4_5f30_6dc9_c883, "fdlibm's invpio2");
+        // Every binade from 2^-40 to 2^24 with pseudo-random mantissas and both signs (no reduction, the
+        // small and the large form), and angles of a few turns densely.
+        for k in (0..2_000_000u64).step_by(8) {
+            let xs: [f64; 8] = std::array::from_fn(|i| {
+                let k = k + i as u64;
+                let exponent = 1023 - 40 + k % 65;
+                let sign = (k & 1) << 63;
+                f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff))
+            });
+            assert_sin_cos_is_libms(&xs);
+        }
+        // Headings of a few turns either way, densely: libm's second round (y₀ within 2⁻¹⁶·2^⌊log₂|x|⌋ of
+        // zero) and its switches of form are all that ask for libm, a few lanes in ten thousand.
+        let mut needed = 0;
+        for k in (0..2_000_000u64).step_by(8) {
+            let turns: [f64; 8] = std::array::from_fn(|i| (k + i as u64) as f64 * 1.3e-5 - 13.0);
+            needed += assert_sin_cos_is_libms(&turns);
+        }
+        assert!(needed < 2 * 2_000_000 / 1000, "{needed} of {} lanes needed libm", 2 * 2_000_000);
+        // The edges of every form and quadrant, and the high words where libm changes form.
+        let edges = [
+            0x3e46a09e, 0x3fe921fb, 0x3ff921fb, 0x4002d97c, 0x400921fb, 0x400f6a7a, 0x4012d97c, 0x4015fdbc, 0x401921fb,
+            0x401c463b, 0x413921fb,
+        ];
+        for high in edges {
+            let at = high_word(high);
+            let above = high_word(high + 1);
+            assert_sin_cos_is_libms(&[
+                at,
+                at.next_down(),
+                above,
+                above.next_down(),
+                -at,
+                -above.next_down(),
+                0.0,
+                -0.0,
+            ]);
+        }
+        let [sin, cos, needed] =
+            pulp::Arch::new().dispatch(SinCos(&[f64::NAN, f64::INFINITY, 1e300, 1.0, 0.0, 0.0, 0.0, 0.0]));
+        assert_eq!(needed[..4], [1.0, 1.0, 1.0, 0.0]);
+        assert_eq!((sin[4], cos[4]), (0.0, 1.0));
     }
 
     /// `atan` on every lane of `xs`, in `S`'s vectors.

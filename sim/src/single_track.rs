@@ -17,9 +17,12 @@
 //! Python to rounding (`sim/tests/single_track.rs` checks 1e-12 relative on 1 000 random states and inputs,
 //! and a closed-loop trajectory to 1e-9 m, against values its committed script generated).
 
+use pulp::Simd;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, positive};
+use crate::lanemath::sin_cos;
+use crate::vector::{F64s, Flagged, Mask, chunks, on_lanes};
 
 /// Gravity, as CommonRoad sets it.
 const G: f64 = 9.81;
@@ -303,4 +306,268 @@ pub fn rk4_step(p: &Model, x: &State, u: [f64; 2], dt: f64) -> State {
     let k3 = derivatives(p, &along(x, &k2, 0.5 * dt), u);
     let k4 = derivatives(p, &along(x, &k3, dt), u);
     std::array::from_fn(|i| x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]))
+}
+
+/// The single-track models of `W` lanes as a structure of arrays, for a lane kernel of their physics
+/// step: [`Integrator::step`]'s operations in `S`'s vectors, for the lanes whose step is one Runge–Kutta
+/// step in the dynamic form (from [`Integrator`]'s one-step speed up, where every lane of a running
+/// vehicle spends nearly all its steps).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct ModelLanes<const W: usize> {
+    mu: [f64; W],
+    c_sf: [f64; W],
+    c_sr: [f64; W],
+    lf: [f64; W],
+    lr: [f64; W],
+    h: [f64; W],
+    m: [f64; W],
+    i_z: [f64; W],
+    steering_min: [f64; W],
+    steering_max: [f64; W],
+    steering_v_min: [f64; W],
+    steering_v_max: [f64; W],
+    v_min: [f64; W],
+    v_max: [f64; W],
+    v_switch: [f64; W],
+    a_max: [f64; W],
+    one_step_from: [f64; W],
+    /// The physics step, the same for every lane.
+    dt: f64,
+}
+
+/// One lane chunk's model parameters, loaded.
+struct Loaded<S: Simd> {
+    mu: F64s<S>,
+    c_sf: F64s<S>,
+    c_sr: F64s<S>,
+    lf: F64s<S>,
+    lr: F64s<S>,
+    h: F64s<S>,
+    m: F64s<S>,
+    i_z: F64s<S>,
+    steering_min: F64s<S>,
+    steering_max: F64s<S>,
+    steering_v_min: F64s<S>,
+    steering_v_max: F64s<S>,
+    v_min: F64s<S>,
+    v_max: F64s<S>,
+    v_switch: F64s<S>,
+    a_max: F64s<S>,
+}
+
+/// A state of the lanes of one chunk, component by component.
+type StateLanes<S> = [F64s<S>; 7];
+
+impl<const W: usize> ModelLanes<W> {
+    /// The lanes' integrators (all of one physics step); a lane without one computes the first lane's
+    /// model, and is not read. `None` when no lane has one.
+    pub(crate) fn new(integrators: &[Option<Integrator>; W]) -> Option<Self> {
+        let first = integrators.iter().flatten().next()?;
+        let of = |l: usize| integrators[l].as_ref().unwrap_or(first);
+        let field = |f: fn(&Integrator) -> f64| -> [f64; W] { std::array::from_fn(|l| f(of(l))) };
+        Some(Self {
+            mu: field(|i| i.model.mu),
+            c_sf: field(|i| i.model.c_sf),
+            c_sr: field(|i| i.model.c_sr),
+            lf: field(|i| i.model.lf),
+            lr: field(|i| i.model.lr),
+            h: field(|i| i.model.h),
+            m: field(|i| i.model.m),
+            i_z: field(|i| i.model.i_z),
+            steering_min: field(|i| i.model.steering_min),
+            steering_max: field(|i| i.model.steering_max),
+            steering_v_min: field(|i| i.model.steering_v_min),
+            steering_v_max: field(|i| i.model.steering_v_max),
+            v_min: field(|i| i.model.v_min),
+            v_max: field(|i| i.model.v_max),
+            v_switch: field(|i| i.model.v_switch),
+            a_max: field(|i| i.model.a_max),
+            one_step_from: field(|i| i.one_step_from),
+            dt: first.dt,
+        })
+    }
+
+    /// One physics step of every lane: `state[i][l]` is component `i` of lane `l`'s state, `inputs` the
+    /// steering velocities and accelerations held over it. Returns the states after the step and flags
+    /// the lanes whose step this does not compute — several Runge–Kutta steps (below the one-step speed),
+    /// a stage in the kinematic form, or an angle whose sine needs libm — which [`Integrator::step`] must
+    /// take instead; the others' bits are its bits (the same operations in the same order).
+    ///
+    /// The kernel runs on `S`'s instructions when the lanes fill its registers, on `pulp::Scalar`
+    /// otherwise, in a function compiled for them (so that a caller compiled without them can call it).
+    pub(crate) fn step_on<S: Simd>(
+        &self,
+        simd: S,
+        state: &[[f64; W]; 7],
+        inputs: [&[f64; W]; 2],
+    ) -> ([[f64; W]; 7], Flagged<W>) {
+        struct Step<'a, const W: usize> {
+            lanes: &'a ModelLanes<W>,
+            state: &'a [[f64; W]; 7],
+            inputs: [&'a [f64; W]; 2],
+        }
+        impl<const W: usize> pulp::WithSimd for Step<'_, W> {
+            type Output = ([[f64; W]; 7], Flagged<W>);
+            #[inline(always)]
+            fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
+                on_lanes!(S, simd, |s| self.lanes.step(s, self.state, self.inputs))
+            }
+        }
+        simd.vectorize(Step { lanes: self, state, inputs })
+    }
+
+    #[inline(always)]
+    fn step<S: Simd>(&self, simd: S, state: &[[f64; W]; 7], inputs: [&[f64; W]; 2]) -> ([[f64; W]; 7], Flagged<W>) {
+        let mut next = [[0.0; W]; 7];
+        let mut elsewhere = Flagged::none();
+        for chunk in 0..chunks::<S, W>() {
+            let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
+            let p = Loaded {
+                mu: load(&self.mu),
+                c_sf: load(&self.c_sf),
+                c_sr: load(&self.c_sr),
+                lf: load(&self.lf),
+                lr: load(&self.lr),
+                h: load(&self.h),
+                m: load(&self.m),
+                i_z: load(&self.i_z),
+                steering_min: load(&self.steering_min),
+                steering_max: load(&self.steering_max),
+                steering_v_min: load(&self.steering_v_min),
+                steering_v_max: load(&self.steering_v_max),
+                v_min: load(&self.v_min),
+                v_max: load(&self.v_max),
+                v_switch: load(&self.v_switch),
+                a_max: load(&self.a_max),
+            };
+            let x: StateLanes<S> = std::array::from_fn(|i| load(&state[i]));
+            let u = [load(inputs[0]), load(inputs[1])];
+            let dt = self.dt;
+            let along = |k: &StateLanes<S>, h: f64| -> StateLanes<S> { std::array::from_fn(|i| x[i] + h * k[i]) };
+            let (k1, not1) = derivative_lanes(&p, &x, u);
+            let (k2, not2) = derivative_lanes(&p, &along(&k1, 0.5 * dt), u);
+            let (k3, not3) = derivative_lanes(&p, &along(&k2, 0.5 * dt), u);
+            let (k4, not4) = derivative_lanes(&p, &along(&k3, dt), u);
+            for i in 0..7 {
+                (x[i] + dt / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])).store(&mut next[i], chunk);
+            }
+            let substeps = !x[3].abs().ge(load(&self.one_step_from));
+            elsewhere.mark(substeps | not1 | not2 | not3 | not4, chunk);
+        }
+        (next, elsewhere)
+    }
+}
+
+/// [`derivatives`] in the dynamic form, for the lanes of one chunk, with [`steering_constraints`] and
+/// [`acceleration_constraints`] as selects; the mask marks the lanes in the kinematic form (their result
+/// here is not `derivatives`') or whose sine and cosine need libm.
+#[inline(always)]
+fn derivative_lanes<S: Simd>(p: &Loaded<S>, x: &StateLanes<S>, u_init: [F64s<S>; 2]) -> (StateLanes<S>, Mask<S>) {
+    let c = |value: f64| F64s::splat_like(x[0], value);
+    let zero = c(0.0);
+    let (angle, rate) = (x[2], u_init[0]);
+    let held = (angle.le(p.steering_min) & rate.le(zero)) | (angle.ge(p.steering_max) & rate.ge(zero));
+    let bounded_rate =
+        rate.le(p.steering_v_min).select(p.steering_v_min, rate.ge(p.steering_v_max).select(p.steering_v_max, rate));
+    let u0 = held.select(zero, bounded_rate);
+    let (velocity, acceleration) = (x[3], u_init[1]);
+    let pos_limit = velocity.gt(p.v_switch).select(p.a_max * p.v_switch / velocity, p.a_max);
+    let stopped = (velocity.le(p.v_min) & acceleration.le(zero)) | (velocity.ge(p.v_max) & acceleration.ge(zero));
+    let bounded =
+        acceleration.le(-p.a_max).select(-p.a_max, acceleration.ge(pos_limit).select(pos_limit, acceleration));
+    let u1 = stopped.select(zero, bounded);
+    let kinematic = x[3].abs().lt(c(KINEMATIC_BELOW_M_S));
+    let (mu, m, i_z, lf, lr, h) = (p.mu, p.m, p.i_z, p.lf, p.lr, p.h);
+    let (c_sf, c_sr) = (p.c_sf, p.c_sr);
+    let front = G * lr - u1 * h;
+    let rear = G * lf + u1 * h;
+    let (sin, cos, libm_needed) = sin_cos(x[6] + x[4]);
+    let derivative = [
+        x[3] * cos,
+        x[3] * sin,
+        u0,
+        u1,
+        x[5],
+        -mu * m / (x[3] * i_z * (lr + lf)) * (lf * lf * c_sf * front + lr * lr * c_sr * rear) * x[5]
+            + mu * m / (i_z * (lr + lf)) * (lr * c_sr * rear - lf * c_sf * front) * x[6]
+            + mu * m / (i_z * (lr + lf)) * lf * c_sf * front * x[2],
+        (mu / (x[3] * x[3] * (lr + lf)) * (c_sr * rear * lr - c_sf * front * lf) - 1.0) * x[5]
+            - mu / (x[3] * (lr + lf)) * (c_sr * rear + c_sf * front) * x[6]
+            + mu / (x[3] * (lr + lf)) * (c_sf * front) * x[2],
+    ];
+    (derivative, kinematic | libm_needed)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `ModelLanes::step_on` of eight lanes on the instructions `S`.
+    struct Step<'a>(&'a ModelLanes<8>, &'a [[f64; 8]; 7], [&'a [f64; 8]; 2]);
+
+    impl pulp::WithSimd for Step<'_> {
+        type Output = ([[f64; 8]; 7], Flagged<8>);
+        fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
+            self.0.step_on(simd, self.1, self.2)
+        }
+    }
+
+    #[test]
+    fn the_lane_kernel_takes_integrator_steps_bit_for_bit_and_leaves_only_slow_lanes_to_it() {
+        let vehicle = crate::Scenario::preset("rally").expect("preset").vehicle;
+        let integrator = Integrator::new(vehicle.single_track().expect("single-track"), 0.01);
+        let lanes = ModelLanes::new(&[Some(integrator); 8]).expect("single-track lanes");
+        let model = integrator.model;
+        let mut seed = 0x5eed_u64;
+        let mut uniform = |low: f64, high: f64| {
+            seed = crate::rng::splitmix64(seed);
+            low + (high - low) * (seed >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let (mut taken, mut fast) = (0, 0);
+        for group in 0..4000 {
+            // States across the envelope (steering at and beyond its stops, standing still, around the
+            // kinematic switch, up to the top speed, headings of several turns), inputs beyond the limits.
+            let mut state = [[0.0; 8]; 7];
+            let mut inputs = [[0.0; 8]; 2];
+            for l in 0..8 {
+                let speed = match (group + l) % 5 {
+                    0 => 0.0,
+                    1 => uniform(0.0, 2.0 * KINEMATIC_BELOW_M_S),
+                    2 => model.v_max,
+                    _ => uniform(0.0, model.v_max),
+                };
+                let steering = if l == 3 { model.steering_max } else { uniform(-1.2, 1.2) * model.steering_max };
+                let s = [uniform(-50.0, 50.0), uniform(-50.0, 50.0), steering, speed, uniform(-40.0, 40.0)];
+                let s = [s[0], s[1], s[2], s[3], s[4], uniform(-4.0, 4.0), uniform(-0.4, 0.4)];
+                for i in 0..7 {
+                    state[i][l] = s[i];
+                }
+                inputs[0][l] = uniform(-1.5, 1.5) * model.steering_v_max;
+                inputs[1][l] = uniform(-1.5, 1.5) * model.a_max;
+            }
+            for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+                let (next, elsewhere) = arch.dispatch(Step(&lanes, &state, [&inputs[0], &inputs[1]]));
+                for l in 0..8 {
+                    let one: State = std::array::from_fn(|i| state[i][l]);
+                    if one[3].abs() >= integrator.one_step_from {
+                        fast += 1;
+                    }
+                    if elsewhere.is(l) {
+                        continue;
+                    }
+                    taken += 1;
+                    let expected = integrator.step(&one, [inputs[0][l], inputs[1][l]]);
+                    let got: State = std::array::from_fn(|i| next[i][l]);
+                    assert_eq!(
+                        got.map(f64::to_bits),
+                        expected.map(f64::to_bits),
+                        "{one:?} {:?}",
+                        [inputs[0][l], inputs[1][l]]
+                    );
+                }
+            }
+        }
+        // Every lane fast enough for one step in the dynamic form is taken but for libm's rare angles.
+        assert!(taken * 1000 >= fast * 999, "{taken} of {fast} fast lanes taken");
+    }
 }

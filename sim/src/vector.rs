@@ -189,6 +189,12 @@ impl<S: Simd> F64s<S> {
         F64s { value: self.simd.sqrt_f64s(self.value), ..self }
     }
 
+    /// The bits of `self` where `bits` has ones, zeros elsewhere (`f64::from_bits(x.to_bits() & bits)`).
+    #[inline(always)]
+    pub(crate) fn and_bits(self, bits: u64) -> Self {
+        F64s { value: self.simd.and_f64s(self.value, self.simd.splat_f64s(f64::from_bits(bits))), ..self }
+    }
+
     /// `f64::copysign`: the magnitude of `self` with the sign of `sign`.
     #[inline(always)]
     pub(crate) fn copysign(self, sign: Self) -> Self {

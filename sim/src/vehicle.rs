@@ -27,6 +27,7 @@
 use pulp::Simd;
 
 use crate::delay::DelayLine;
+use crate::lanemath::sin_cos_lanes;
 use serde::{Deserialize, Serialize};
 
 use crate::error::{Result, invalid, non_negative, positive};
@@ -258,8 +259,8 @@ impl<const W: usize> Vehicles<W> {
     /// stopped is never read again, and its integration is the costliest work of a step).
     #[inline(always)]
     pub(crate) fn step_on<S: Simd>(&mut self, simd: S, k: &StepConstants<W>, command: &Actuations<W>, live: &[f64; W]) {
-        if k.any_single_track {
-            self.step_single_track_lanes(simd, k, command, live);
+        if let Some(lanes) = &k.single_track_lanes {
+            self.step_single_track_lanes(simd, k, lanes, command, live);
             return;
         }
         self.step_kinematic(simd, k, command);
@@ -322,31 +323,52 @@ impl<const W: usize> Vehicles<W> {
 
     /// A step of a group with single-track lanes: those integrate their dynamics, the others their
     /// kinematics (computed for every lane, which leaves the dynamic state alone, and overwritten in the
-    /// single-track ones).
+    /// single-track ones). The live single-track lanes' Runge–Kutta steps run in `S`'s vectors
+    /// ([`single_track::ModelLanes::step`]); a lane it cannot take (at low speed, say) takes its
+    /// [`single_track::Integrator::step`], the same arithmetic one lane at a time. Out of the loop's line
+    /// (a kinematic group never comes here); its kernels re-enter `S`'s instructions through pulp.
+    // One lane index into several arrays: the structure of arrays, not an iterator written out by hand.
+    #[allow(clippy::needless_range_loop)]
     #[inline(never)]
     fn step_single_track_lanes<S: Simd>(
         &mut self,
         simd: S,
         k: &StepConstants<W>,
+        lanes: &single_track::ModelLanes<W>,
         command: &Actuations<W>,
         live: &[f64; W],
     ) {
         if !k.all_single_track {
             self.step_kinematic(simd, k, command);
         }
-        for l in (0..W).filter(|&l| live[l] != 0.0) {
-            let Some(integrator) = &k.single_track[l] else { continue };
-            let state = self.dynamic[l];
+        let mut inputs = [[0.0; W]; 2];
+        for l in 0..W {
             let wanted = command.steering_rad[l].max(-k.max_steering[l]).min(k.max_steering[l]);
             // The servo asks for the angle within the step; the model's constraints bound its rate.
-            let steering_velocity = (wanted - state[2]) / k.dt;
+            inputs[0][l] = (wanted - self.dynamic[l][2]) / k.dt;
             let throttle = command.throttle[l].clamp(-1.0, 1.0);
-            let accel = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
-            let mut next = integrator.step(&state, [steering_velocity, accel]);
+            inputs[1][l] = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
+        }
+        let state: [[f64; W]; 7] = std::array::from_fn(|i| std::array::from_fn(|l| self.dynamic[l][i]));
+        let (stepped, elsewhere) = lanes.step_on(simd, &state, [&inputs[0], &inputs[1]]);
+        let mut yaw = [0.0; W];
+        for l in (0..W).filter(|&l| live[l] != 0.0) {
+            let Some(integrator) = &k.single_track[l] else { continue };
+            let mut next: single_track::State = if elsewhere.is(l) {
+                integrator.step(&self.dynamic[l], [inputs[0][l], inputs[1][l]])
+            } else {
+                std::array::from_fn(|i| stepped[i][l])
+            };
             // The drive does not reverse: a braking step that ends below zero ends at rest.
             next[3] = next[3].max(0.0);
-            let (s, c) = libm::sincos(next[4]);
             self.dynamic[l] = next;
+            yaw[l] = next[4];
+        }
+        let (sin, cos) = sin_cos_lanes(simd, &yaw);
+        for l in (0..W).filter(|&l| live[l] != 0.0) {
+            let Some(integrator) = &k.single_track[l] else { continue };
+            let next = self.dynamic[l];
+            let (s, c) = (sin[l], cos[l]);
             let lr = integrator.model().lr;
             self.x[l] = next[0] - lr * c;
             self.y[l] = next[1] - lr * s;
@@ -421,13 +443,15 @@ pub struct StepConstants<const W: usize> {
     top_speed: [f64; W],
     /// Single-track lanes' integrators (`None`: kinematic).
     single_track: [Option<single_track::Integrator>; W],
-    any_single_track: bool,
+    /// The single-track lanes' models for the lane kernel of their step, if any lane has one.
+    single_track_lanes: Option<single_track::ModelLanes<W>>,
     all_single_track: bool,
 }
 
 impl<const W: usize> StepConstants<W> {
     /// Constants for steps of `dt` seconds, lane `l` with vehicle `params[l]`.
     pub fn new(params: [&VehicleParams; W], dt: f64) -> Self {
+        let single_track = params.map(|p| p.single_track().map(|model| single_track::Integrator::new(model, dt)));
         Self {
             dt,
             half_dt_per_wheelbase: params.map(|p| 0.5 * dt / p.wheelbase_m),
@@ -436,8 +460,8 @@ impl<const W: usize> StepConstants<W> {
             max_accel: params.map(|p| p.max_accel_m_s2),
             max_brake: params.map(|p| p.max_brake_m_s2),
             top_speed: params.map(|p| p.top_speed_m_s),
-            single_track: params.map(|p| p.single_track().map(|model| single_track::Integrator::new(model, dt))),
-            any_single_track: params.iter().any(|p| p.single_track().is_some()),
+            single_track_lanes: single_track::ModelLanes::new(&single_track),
+            single_track,
             all_single_track: params.iter().all(|p| p.single_track().is_some()),
         }
     }
