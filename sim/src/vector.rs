@@ -64,7 +64,9 @@ pub(crate) struct Flagged<const W: usize> {
     /// 1.0 where flagged.
     flags: [f64; W],
     /// Whether any lane of a marked register is set, padding included (the padding of a partial chunk
-    /// can only cost a pass that finds nothing).
+    /// can only cost a pass that finds nothing); always, once `pulp::Scalar`'s one-lane registers are
+    /// marked (testing each lane as it is marked and again in the pass cost 10 % of the baseline
+    /// instructions' loop).
     any: bool,
 }
 
@@ -80,7 +82,7 @@ impl<const W: usize> Flagged<W> {
     pub(crate) fn mark<S: Simd>(&mut self, mask: Mask<S>, chunk: usize) {
         let (zero, one) = (F64s::splat(mask.simd, 0.0), F64s::splat(mask.simd, 1.0));
         mask.select(one, zero).store(&mut self.flags, chunk);
-        self.any |= mask.any();
+        self.any |= std::mem::size_of::<S::f64s>() == std::mem::size_of::<f64>() || mask.any();
     }
 
     /// Whether any lane is flagged.
