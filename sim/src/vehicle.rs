@@ -33,7 +33,7 @@ use serde::{Deserialize, Serialize};
 use crate::error::{Result, invalid, non_negative, positive};
 use crate::localization::is_zero;
 use crate::single_track::{self, SingleTrackParams};
-use crate::vector::{F64s, Flagged, chunks_of, on_lanes};
+use crate::vector::{F64s, Flagged, chunks_of, fills, on_lanes};
 
 /// Longest steering dead time or lag time constant, seconds.
 pub const MAX_STEERING_DELAY_S: f64 = 1.0;
@@ -349,22 +349,30 @@ impl<const W: usize> Vehicles<W> {
             let throttle = command.throttle[l].clamp(-1.0, 1.0);
             inputs[1][l] = if throttle >= 0.0 { throttle * k.max_accel[l] } else { throttle * k.max_brake[l] };
         }
-        let state: [[f64; W]; 7] = std::array::from_fn(|i| std::array::from_fn(|l| self.dynamic[l][i]));
-        let (stepped, elsewhere) = lanes.step_on(simd, &state, [&inputs[0], &inputs[1]]);
+        // Lanes too few to fill a register take Integrator::step one by one (the kernel's bits, and on
+        // pulp::Scalar the kernel's selects compute what libm's branches skip).
+        let kernel = fills::<S, W>().then(|| {
+            let state: [[f64; W]; 7] = std::array::from_fn(|i| std::array::from_fn(|l| self.dynamic[l][i]));
+            lanes.step_on(simd, &state, [&inputs[0], &inputs[1]])
+        });
         let mut yaw = [0.0; W];
         for l in (0..W).filter(|&l| live[l] != 0.0) {
             let Some(integrator) = &k.single_track[l] else { continue };
-            let mut next: single_track::State = if elsewhere.is(l) {
-                integrator.step(&self.dynamic[l], [inputs[0][l], inputs[1][l]])
-            } else {
-                std::array::from_fn(|i| stepped[i][l])
+            let mut next: single_track::State = match &kernel {
+                Some((stepped, elsewhere)) if !elsewhere.is(l) => std::array::from_fn(|i| stepped[i][l]),
+                _ => integrator.step(&self.dynamic[l], [inputs[0][l], inputs[1][l]]),
             };
             // The drive does not reverse: a braking step that ends below zero ends at rest.
             next[3] = next[3].max(0.0);
             self.dynamic[l] = next;
             yaw[l] = next[4];
         }
-        let (sin, cos) = sin_cos_lanes(simd, &yaw);
+        let (sin, cos) = if fills::<S, W>() {
+            sin_cos_lanes(simd, &yaw)
+        } else {
+            let both = yaw.map(libm::sincos);
+            (both.map(|(s, _)| s), both.map(|(_, c)| c))
+        };
         for l in (0..W).filter(|&l| live[l] != 0.0) {
             let Some(integrator) = &k.single_track[l] else { continue };
             let next = self.dynamic[l];
