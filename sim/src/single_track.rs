@@ -314,45 +314,82 @@ pub fn rk4_step(p: &Model, x: &State, u: [f64; 2], dt: f64) -> State {
 /// vehicle spends nearly all its steps).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct ModelLanes<const W: usize> {
-    mu: [f64; W],
-    c_sf: [f64; W],
-    c_sr: [f64; W],
-    lf: [f64; W],
-    lr: [f64; W],
-    h: [f64; W],
-    m: [f64; W],
-    i_z: [f64; W],
-    steering_min: [f64; W],
-    steering_max: [f64; W],
-    steering_v_min: [f64; W],
-    steering_v_max: [f64; W],
-    v_min: [f64; W],
-    v_max: [f64; W],
-    v_switch: [f64; W],
-    a_max: [f64; W],
+    /// Each of [`Model`]'s parameters, one entry per lane.
+    model: ModelFields<[f64; W]>,
     one_step_from: [f64; W],
     /// The physics step, the same for every lane.
     dt: f64,
 }
 
-/// One lane chunk's model parameters, loaded.
-struct Loaded<S: Simd> {
-    mu: F64s<S>,
-    c_sf: F64s<S>,
-    c_sr: F64s<S>,
-    lf: F64s<S>,
-    lr: F64s<S>,
-    h: F64s<S>,
-    m: F64s<S>,
-    i_z: F64s<S>,
-    steering_min: F64s<S>,
-    steering_max: F64s<S>,
-    steering_v_min: F64s<S>,
-    steering_v_max: F64s<S>,
-    v_min: F64s<S>,
-    v_max: F64s<S>,
-    v_switch: F64s<S>,
-    a_max: F64s<S>,
+/// [`Model`]'s parameters, each a `T`: every lane's (`[f64; W]`), or a chunk's lanes in
+/// registers.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ModelFields<T> {
+    mu: T,
+    c_sf: T,
+    c_sr: T,
+    lf: T,
+    lr: T,
+    h: T,
+    m: T,
+    i_z: T,
+    steering_min: T,
+    steering_max: T,
+    steering_v_min: T,
+    steering_v_max: T,
+    v_min: T,
+    v_max: T,
+    v_switch: T,
+    a_max: T,
+}
+
+impl<T> ModelFields<T> {
+    /// Each parameter through `f`.
+    #[inline(always)]
+    fn map<U>(&self, f: impl Fn(&T) -> U) -> ModelFields<U> {
+        ModelFields {
+            mu: f(&self.mu),
+            c_sf: f(&self.c_sf),
+            c_sr: f(&self.c_sr),
+            lf: f(&self.lf),
+            lr: f(&self.lr),
+            h: f(&self.h),
+            m: f(&self.m),
+            i_z: f(&self.i_z),
+            steering_min: f(&self.steering_min),
+            steering_max: f(&self.steering_max),
+            steering_v_min: f(&self.steering_v_min),
+            steering_v_max: f(&self.steering_v_max),
+            v_min: f(&self.v_min),
+            v_max: f(&self.v_max),
+            v_switch: f(&self.v_switch),
+            a_max: f(&self.a_max),
+        }
+    }
+}
+
+impl<const W: usize> ModelFields<[f64; W]> {
+    /// Every lane's parameters, lane `l`'s from `models[l]`.
+    fn of_lanes(models: [&Model; W]) -> Self {
+        ModelFields {
+            mu: models.map(|p| p.mu),
+            c_sf: models.map(|p| p.c_sf),
+            c_sr: models.map(|p| p.c_sr),
+            lf: models.map(|p| p.lf),
+            lr: models.map(|p| p.lr),
+            h: models.map(|p| p.h),
+            m: models.map(|p| p.m),
+            i_z: models.map(|p| p.i_z),
+            steering_min: models.map(|p| p.steering_min),
+            steering_max: models.map(|p| p.steering_max),
+            steering_v_min: models.map(|p| p.steering_v_min),
+            steering_v_max: models.map(|p| p.steering_v_max),
+            v_min: models.map(|p| p.v_min),
+            v_max: models.map(|p| p.v_max),
+            v_switch: models.map(|p| p.v_switch),
+            a_max: models.map(|p| p.a_max),
+        }
+    }
 }
 
 /// A state of the lanes of one chunk, component by component.
@@ -364,25 +401,9 @@ impl<const W: usize> ModelLanes<W> {
     pub(crate) fn new(integrators: &[Option<Integrator>; W]) -> Option<Self> {
         let first = integrators.iter().flatten().next()?;
         let of = |l: usize| integrators[l].as_ref().unwrap_or(first);
-        let field = |f: fn(&Integrator) -> f64| -> [f64; W] { std::array::from_fn(|l| f(of(l))) };
         Some(Self {
-            mu: field(|i| i.model.mu),
-            c_sf: field(|i| i.model.c_sf),
-            c_sr: field(|i| i.model.c_sr),
-            lf: field(|i| i.model.lf),
-            lr: field(|i| i.model.lr),
-            h: field(|i| i.model.h),
-            m: field(|i| i.model.m),
-            i_z: field(|i| i.model.i_z),
-            steering_min: field(|i| i.model.steering_min),
-            steering_max: field(|i| i.model.steering_max),
-            steering_v_min: field(|i| i.model.steering_v_min),
-            steering_v_max: field(|i| i.model.steering_v_max),
-            v_min: field(|i| i.model.v_min),
-            v_max: field(|i| i.model.v_max),
-            v_switch: field(|i| i.model.v_switch),
-            a_max: field(|i| i.model.a_max),
-            one_step_from: field(|i| i.one_step_from),
+            model: ModelFields::of_lanes(std::array::from_fn(|l| &of(l).model)),
+            one_step_from: std::array::from_fn(|l| of(l).one_step_from),
             dt: first.dt,
         })
     }
@@ -422,24 +443,7 @@ impl<const W: usize> ModelLanes<W> {
         let mut elsewhere = Flagged::none();
         for chunk in 0..chunks::<S, W>() {
             let load = |array: &[f64; W]| F64s::load(simd, array, chunk);
-            let p = Loaded {
-                mu: load(&self.mu),
-                c_sf: load(&self.c_sf),
-                c_sr: load(&self.c_sr),
-                lf: load(&self.lf),
-                lr: load(&self.lr),
-                h: load(&self.h),
-                m: load(&self.m),
-                i_z: load(&self.i_z),
-                steering_min: load(&self.steering_min),
-                steering_max: load(&self.steering_max),
-                steering_v_min: load(&self.steering_v_min),
-                steering_v_max: load(&self.steering_v_max),
-                v_min: load(&self.v_min),
-                v_max: load(&self.v_max),
-                v_switch: load(&self.v_switch),
-                a_max: load(&self.a_max),
-            };
+            let p = self.model.map(|lanes| load(lanes));
             let x: StateLanes<S> = std::array::from_fn(|i| load(&state[i]));
             let u = [load(inputs[0]), load(inputs[1])];
             let dt = self.dt;
@@ -462,7 +466,11 @@ impl<const W: usize> ModelLanes<W> {
 /// [`acceleration_constraints`] as selects; the mask marks the lanes in the kinematic form (their result
 /// here is not `derivatives`') or whose sine and cosine need libm.
 #[inline(always)]
-fn derivative_lanes<S: Simd>(p: &Loaded<S>, x: &StateLanes<S>, u_init: [F64s<S>; 2]) -> (StateLanes<S>, Mask<S>) {
+fn derivative_lanes<S: Simd>(
+    p: &ModelFields<F64s<S>>,
+    x: &StateLanes<S>,
+    u_init: [F64s<S>; 2],
+) -> (StateLanes<S>, Mask<S>) {
     let c = |value: f64| F64s::splat_like(x[0], value);
     let zero = c(0.0);
     let (angle, rate) = (x[2], u_init[0]);
