@@ -25,12 +25,11 @@
 //! passed through a lag of time constant `steering_time_constant_s`.
 
 use pulp::Simd;
-
-use crate::delay::DelayLine;
-use crate::lanemath::sin_cos_lanes;
 use serde::{Deserialize, Serialize};
 
+use crate::delay::DelayLine;
 use crate::error::{Result, invalid, non_negative, positive};
+use crate::lanemath::sin_cos_lanes;
 use crate::localization::is_zero;
 use crate::single_track::{self, SingleTrackParams};
 use crate::vector::{F64s, Flagged, chunks_of, fills, on_lanes};
@@ -324,7 +323,7 @@ impl<const W: usize> Vehicles<W> {
     /// A step of a group with single-track lanes: those integrate their dynamics, the others their
     /// kinematics (computed for every lane, which leaves the dynamic state alone, and overwritten in the
     /// single-track ones). The live single-track lanes' Runge–Kutta steps run in `S`'s vectors
-    /// ([`single_track::ModelLanes::step`]); a lane it cannot take (at low speed, say) takes its
+    /// ([`single_track::ModelLanes::step_on`]); a lane it cannot take (at low speed, say) takes its
     /// [`single_track::Integrator::step`], the same arithmetic one lane at a time. Out of the loop's line
     /// (a kinematic group never comes here); its kernels re-enter `S`'s instructions through pulp.
     // One lane index into several arrays: the structure of arrays, not an iterator written out by hand.
