@@ -15,7 +15,7 @@
 
 use pulp::Simd;
 
-use crate::vector::{F64s, Flagged, Mask, chunks, on_lanes};
+use crate::vector::{F64s, Flagged, Mask, chunks, fills};
 
 /// `ln(2)` split so that `k · LN2_HI` is exact for the exponents `ln` meets.
 const LN2_HI: f64 = 6.931_471_803_691_238_164_90e-01;
@@ -152,17 +152,20 @@ pub(crate) fn sin_cos<S: Simd>(x: F64s<S>) -> (F64s<S>, F64s<S>, Mask<S>) {
     (tiny.select(x, sin_out), tiny.select(c(1.0), cos_out), libm_needed)
 }
 
-/// `libm::sincos` of every lane of `x`: [`sin_cos`] in `S`'s vectors (on `pulp::Scalar` when the lanes
-/// do not fill them), and libm for the lanes it leaves to libm, in a function compiled for those
-/// instructions.
+/// `libm::sincos` of every lane of `x`: [`sin_cos`] in `S`'s vectors, in a function compiled for them,
+/// and libm for the lanes it leaves to libm — and for all of them when they do not fill a register (on
+/// `pulp::Scalar` the kernel's selects compute what libm's branches skip).
 pub(crate) fn sin_cos_lanes<S: Simd, const W: usize>(simd: S, x: &[f64; W]) -> ([f64; W], [f64; W]) {
     struct SinCos<'a, const W: usize>(&'a [f64; W]);
     impl<const W: usize> pulp::WithSimd for SinCos<'_, W> {
         type Output = ([f64; W], [f64; W]);
         #[inline(always)]
         fn with_simd<S: Simd>(self, simd: S) -> Self::Output {
-            on_lanes!(S, simd, |s| sin_cos_of(s, self.0))
+            sin_cos_of(simd, self.0)
         }
+    }
+    if !fills::<S, W>() {
+        return libm_sin_cos(x);
     }
     simd.vectorize(SinCos(x))
 }
@@ -181,6 +184,12 @@ fn sin_cos_of<S: Simd, const W: usize>(simd: S, x: &[f64; W]) -> ([f64; W], [f64
         (sin[l], cos[l]) = libm::sincos(x[l]);
     }
     (sin, cos)
+}
+
+/// `libm::sincos` of every lane, one by one.
+fn libm_sin_cos<const W: usize>(x: &[f64; W]) -> ([f64; W], [f64; W]) {
+    let both = x.map(libm::sincos);
+    (both.map(|(sin, _)| sin), both.map(|(_, cos)| cos))
 }
 
 /// fdlibm's `atan(x)` at the breakpoints of its argument reduction: `atan(0.5)`, `atan(1)`, `atan(1.5)`,
@@ -312,6 +321,17 @@ mod tests {
         assert!(worst.0 <= 1 && worst.1 <= 1, "{worst:?} ulps");
     }
 
+    /// Eight arguments from `k` on: pseudo-random mantissas, both signs, and exponents cycling through the
+    /// `binades` binades from 2^-40 up.
+    fn binade_arguments(k: u64, binades: u64) -> [f64; 8] {
+        std::array::from_fn(|i| {
+            let k = k + i as u64;
+            let exponent = 1023 - 40 + k % binades;
+            let sign = (k & 1) << 63;
+            f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff))
+        })
+    }
+
     /// `sin_cos` on every lane of `xs`, in `S`'s vectors: the sines, cosines and whether libm is needed.
     struct SinCos<'a>(&'a [f64; 8]);
 
@@ -352,13 +372,7 @@ mod tests {
         // Every binade from 2^-40 to 2^24 with pseudo-random mantissas and both signs (no reduction, the
         // small and the large form), and angles of a few turns densely.
         for k in (0..2_000_000u64).step_by(8) {
-            let xs: [f64; 8] = std::array::from_fn(|i| {
-                let k = k + i as u64;
-                let exponent = 1023 - 40 + k % 65;
-                let sign = (k & 1) << 63;
-                f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff))
-            });
-            assert_sin_cos_is_libms(&xs);
+            assert_sin_cos_is_libms(&binade_arguments(k, 65));
         }
         // Headings of a few turns either way, densely: libm's second round (y₀ within 2⁻¹⁶·2^⌊log₂|x|⌋ of
         // zero) and its switches of form are all that ask for libm, a few lanes in ten thousand.
@@ -421,13 +435,7 @@ mod tests {
         // Every binade from 2^-40 to 2^80 with pseudo-random mantissas and both signs: all five reduction
         // intervals, the tiny and huge cases and their edges.
         for k in (0..2_000_000u64).step_by(8) {
-            let xs: [f64; 8] = std::array::from_fn(|i| {
-                let k = k + i as u64;
-                let exponent = 1023 - 40 + k % 121;
-                let sign = (k & 1) << 63;
-                f64::from_bits(sign | (exponent << 52) | (crate::rng::splitmix64(k) & 0x000f_ffff_ffff_ffff))
-            });
-            assert_atan_is_libms(&xs);
+            assert_atan_is_libms(&binade_arguments(k, 121));
         }
         let edges = [0.0, 2f64.powi(-27), 0.4375, 0.6875, 1.1875, 2.4375, 2f64.powi(66), f64::INFINITY, 1e-310];
         for edge in edges {

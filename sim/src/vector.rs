@@ -46,7 +46,7 @@ pub(crate) fn fills<S: Simd, const W: usize>() -> bool {
 /// `max_f64s` is `f64::max`, whose choice between zeros and NaN handling are not those selects).
 #[allow(non_snake_case)]
 const fn X86_VECTORS<S: Simd>() -> bool {
-    cfg!(target_arch = "x86_64") && std::mem::size_of::<S::f64s>() > std::mem::size_of::<f64>()
+    cfg!(target_arch = "x86_64") && S::F64_LANES > 1
 }
 
 /// 1.0 where `b`, else 0.0: a condition as the kernels read it from an array of lanes (see
@@ -82,7 +82,7 @@ impl<const W: usize> Flagged<W> {
     pub(crate) fn mark<S: Simd>(&mut self, mask: Mask<S>, chunk: usize) {
         let (zero, one) = (F64s::splat(mask.simd, 0.0), F64s::splat(mask.simd, 1.0));
         mask.select(one, zero).store(&mut self.flags, chunk);
-        self.any |= std::mem::size_of::<S::f64s>() == std::mem::size_of::<f64>() || mask.any();
+        self.any |= S::F64_LANES == 1 || mask.any();
     }
 
     /// Whether any lane is flagged.

@@ -366,12 +366,7 @@ impl<const W: usize> Vehicles<W> {
             self.dynamic[l] = next;
             yaw[l] = next[4];
         }
-        let (sin, cos) = if fills::<S, W>() {
-            sin_cos_lanes(simd, &yaw)
-        } else {
-            let both = yaw.map(libm::sincos);
-            (both.map(|(s, _)| s), both.map(|(_, c)| c))
-        };
+        let (sin, cos) = sin_cos_lanes(simd, &yaw);
         for l in (0..W).filter(|&l| live[l] != 0.0) {
             let Some(integrator) = &k.single_track[l] else { continue };
             let next = self.dynamic[l];
