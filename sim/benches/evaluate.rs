@@ -45,6 +45,9 @@ fn evaluate_k_scenarios(c: &mut Criterion) {
         group.bench_with_input(BenchmarkId::new("lockstep", k), &lanes, |b, lanes| {
             b.iter(|| evaluate_lockstep_on(InstructionSet::Detected, black_box(&genome), lanes).expect("valid"))
         });
+        group.bench_with_input(BenchmarkId::new("lockstep_avx2", k), &lanes, |b, lanes| {
+            b.iter(|| evaluate_lockstep_on(InstructionSet::Avx2, black_box(&genome), lanes).expect("valid"))
+        });
         group.bench_with_input(BenchmarkId::new("lockstep_baseline_instructions", k), &lanes, |b, lanes| {
             b.iter(|| evaluate_lockstep_on(InstructionSet::Baseline, black_box(&genome), lanes).expect("valid"))
         });

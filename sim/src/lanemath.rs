@@ -352,7 +352,7 @@ mod tests {
     /// Checks `sin_cos` against libm on `xs` on both instruction sets; returns how many lanes needed libm.
     fn assert_sin_cos_is_libms(xs: &[f64; 8]) -> usize {
         let mut needed = 0;
-        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+        for arch in crate::vector::every_arch() {
             let [sin, cos, libm_needed] = arch.dispatch(SinCos(xs));
             for l in 0..8 {
                 if libm_needed[l] != 0.0 {
@@ -401,10 +401,11 @@ mod tests {
                 -0.0,
             ]);
         }
-        let [sin, cos, needed] =
-            pulp::Arch::new().dispatch(SinCos(&[f64::NAN, f64::INFINITY, 1e300, 1.0, 0.0, 0.0, 0.0, 0.0]));
-        assert_eq!(needed[..4], [1.0, 1.0, 1.0, 0.0]);
-        assert_eq!((sin[4], cos[4]), (0.0, 1.0));
+        for arch in crate::vector::every_arch() {
+            let [sin, cos, needed] = arch.dispatch(SinCos(&[f64::NAN, f64::INFINITY, 1e300, 1.0, 0.0, 0.0, 0.0, 0.0]));
+            assert_eq!(needed[..4], [1.0, 1.0, 1.0, 0.0]);
+            assert_eq!((sin[4], cos[4]), (0.0, 1.0));
+        }
     }
 
     /// `atan` on every lane of `xs`, in `S`'s vectors.
@@ -422,7 +423,7 @@ mod tests {
     }
 
     fn assert_atan_is_libms(xs: &[f64; 8]) {
-        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+        for arch in crate::vector::every_arch() {
             let got = arch.dispatch(Atan(xs));
             for (x, y) in xs.iter().zip(got) {
                 assert_eq!(y.to_bits(), libm::atan(*x).to_bits(), "{x:e}");
@@ -450,7 +451,10 @@ mod tests {
                 -1.0,
             ]);
         }
-        let nan = Atan(&[f64::NAN; 8]);
-        assert!(pulp::Arch::new().dispatch(nan).iter().all(|y| y.is_nan()));
+        assert!(
+            crate::vector::every_arch()
+                .into_iter()
+                .all(|arch| arch.dispatch(Atan(&[f64::NAN; 8])).iter().all(|y| y.is_nan()))
+        );
     }
 }

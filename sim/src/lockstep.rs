@@ -63,19 +63,46 @@ const MAX_LANES: usize = 8;
 /// that tests can show that and benchmarks can measure what the wider instructions gain.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum InstructionSet {
-    /// The widest vector instructions this processor has that the loop is compiled for (on x86-64,
-    /// AVX2 where present), detected at run time.
+    /// The widest vector instructions this processor has that pay for the group, detected at run time:
+    /// on x86-64, AVX-512 for groups of eight lanes (one 512-bit register per quantity) and AVX2 for
+    /// smaller groups, which would leave most of a 512-bit register padding (measured: 8 to 20 % slower
+    /// than AVX2 for groups of one to four lanes, docs/PERFORMANCE.md); AVX2 where AVX-512 is absent.
     #[default]
     Detected,
+    /// On x86-64, AVX2 where present even when AVX-512 is (elsewhere, as `Detected`): what the loop ran
+    /// on before it used AVX-512, for tests and benchmarks on processors that have both.
+    Avx2,
     /// The target's baseline instructions only (on x86-64, SSE2).
     Baseline,
 }
 
 impl InstructionSet {
-    fn arch(self) -> pulp::Arch {
+    /// Every choice, to compare their results.
+    pub const ALL: [InstructionSet; 3] = [InstructionSet::Detected, InstructionSet::Avx2, InstructionSet::Baseline];
+
+    /// Runs `op` on the instructions chosen for a group of `W` lanes.
+    #[inline(always)]
+    fn dispatch<const W: usize, Op: pulp::WithSimd>(self, op: Op) -> Op::Output {
+        #[cfg(target_arch = "x86_64")]
+        {
+            use pulp::Simd;
+            if self == InstructionSet::Detected
+                && W >= MAX_LANES
+                && let Some(avx512) = pulp::x86::V4::try_new()
+            {
+                return Simd::vectorize(avx512, op);
+            }
+            if self != InstructionSet::Baseline
+                && let Some(avx2) = pulp::x86::V3::try_new()
+            {
+                return Simd::vectorize(avx2, op);
+            }
+            Simd::vectorize(pulp::Scalar::new(), op)
+        }
+        #[cfg(not(target_arch = "x86_64"))]
         match self {
-            InstructionSet::Detected => pulp::Arch::new(),
-            InstructionSet::Baseline => pulp::Arch::Scalar,
+            InstructionSet::Baseline => pulp::Simd::vectorize(pulp::Scalar::new(), op),
+            InstructionSet::Detected | InstructionSet::Avx2 => pulp::Arch::new().dispatch(op),
         }
     }
 }
@@ -264,7 +291,7 @@ impl<'a, const W: usize> Lanes<'a, W> {
         instructions: InstructionSet,
         record: &mut impl FnMut(TraceRow),
     ) -> Vec<Metrics> {
-        instructions.arch().dispatch(ToTheEnd::<W, TRACE, _> { lanes: &mut self, record });
+        instructions.dispatch::<W, _>(ToTheEnd::<W, TRACE, _> { lanes: &mut self, record });
         self.metrics[..self.lanes].iter().flatten().copied().collect()
     }
 

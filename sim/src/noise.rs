@@ -81,13 +81,12 @@ pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     block(counter, &round_keys(u64::from(key[0]) | u64::from(key[1]) << 32))
 }
 
-/// Philox4x32-10 of [`BATCH`] blocks under one key, in place: `words[w][d]` is word `w` of block `d`. The
-/// blocks run side by side in `S`'s vectors of 32-bit lanes, whose widening multiplication gives a
-/// round's products directly; what does not fill a vector (on the baseline instructions, everything)
-/// takes [`round`].
+/// Philox4x32-10 of as many blocks as the slices hold, under one key, in place: `words[w][d]` is word `w`
+/// of block `d`. The blocks run side by side in `S`'s vectors of 32-bit lanes, whose widening
+/// multiplication gives a round's products directly; what does not fill a vector (on the baseline
+/// instructions, everything) takes [`round`].
 #[inline(always)]
-fn philox_batch<S: pulp::Simd>(simd: S, words: &mut [[u32; BATCH]; 4], keys: &[[u32; 2]; 10]) {
-    let [w0, w1, w2, w3] = words;
+fn philox_batch<S: pulp::Simd>(simd: S, [w0, w1, w2, w3]: [&mut [u32]; 4], keys: &[[u32; 2]; 10]) {
     let ((v0, t0), (v1, t1), (v2, t2), (v3, t3)) =
         (S::as_mut_simd_u32s(w0), S::as_mut_simd_u32s(w1), S::as_mut_simd_u32s(w2), S::as_mut_simd_u32s(w3));
     let (m0, m1) = (simd.splat_u32s(PHILOX_M0), simd.splat_u32s(PHILOX_M1));
@@ -157,16 +156,16 @@ impl<const W: usize> NormalStreams<W> {
         let draws: [u64; BATCH] = std::array::from_fn(|d| first.wrapping_add(d as u64));
         let (low, high) = (draws.map(|n| n as u32), draws.map(|n| (n >> 32) as u32));
         for l in 0..W {
-            // Plain loops rather than closures here: a closure is a function of its own, compiled without
-            // the vector instructions that `simd` stands for, and would call each of its operations.
-            let mut blocks = [[low, high, [0; BATCH], [0; BATCH]]; BLOCKS];
-            for (b, words) in blocks.iter_mut().enumerate() {
-                words[2] = [b as u32; BATCH];
-                philox_batch(simd, words, &self.keys[l]);
-            }
-            // Pair p: its radius and angle words.
-            let radius = [blocks[0][0], blocks[0][2], blocks[1][0]];
-            let angle = [blocks[0][1], blocks[0][3], blocks[1][1]];
+            // Both blocks of the batch's draws at once (`words[w][b][d]`: word w of block b of draw d):
+            // sixteen blocks fill one register of AVX-512's 32-bit lanes, or two of AVX2's.
+            let block_index: [[u32; BATCH]; BLOCKS] = std::array::from_fn(|b| [b as u32; BATCH]);
+            let mut words = [[low; BLOCKS], [high; BLOCKS], block_index, [[0; BATCH]; BLOCKS]];
+            philox_batch(simd, words.each_mut().map(|w| w.as_flattened_mut()), &self.keys[l]);
+            // Pair p: its radius and angle words. Plain loops rather than closures here: a closure is a
+            // function of its own, compiled without the vector instructions that `simd` stands for, and
+            // would call each of its operations.
+            let radius = [words[0][0], words[2][0], words[0][1]];
+            let angle = [words[1][0], words[3][0], words[1][1]];
             for p in 0..PAIRS {
                 for d in 0..BATCH {
                     (self.deviates[l][2 * p][d], self.deviates[l][2 * p + 1][d]) =
@@ -284,10 +283,8 @@ mod tests {
     #[test]
     fn every_lane_width_order_of_draws_and_instruction_set_gives_the_same_deviates() {
         let seeds: [u64; 8] = std::array::from_fn(|l| derive_seed(l as u64, "localization"));
-        let mut eight = NormalStreams::new(seeds);
-        let mut ones = seeds.map(|seed| NormalStreams::new([seed]));
         // In order, then jumping back and far ahead (the batches are refilled wherever a draw falls), on
-        // the detected vector instructions and on scalar ones.
+        // every instruction set the processor has and on scalar ones.
         struct Compare<'a>(&'a mut NormalStreams<8>, &'a mut [NormalStreams<1>; 8]);
         impl pulp::WithSimd for Compare<'_> {
             type Output = ();
@@ -303,8 +300,12 @@ mod tests {
                 }
             }
         }
-        pulp::Arch::new().dispatch(Compare(&mut eight, &mut ones));
-        let fresh = NormalStreams::new([seeds[2]]).draw(pulp::Scalar::new(), 77);
-        assert_eq!(fresh, ones[2].draw(pulp::Scalar::new(), 77), "a fresh stream agrees");
+        for arch in crate::vector::every_arch() {
+            let mut eight = NormalStreams::new(seeds);
+            let mut ones = seeds.map(|seed| NormalStreams::new([seed]));
+            arch.dispatch(Compare(&mut eight, &mut ones));
+            let fresh = NormalStreams::new([seeds[2]]).draw(pulp::Scalar::new(), 77);
+            assert_eq!(fresh, ones[2].draw(pulp::Scalar::new(), 77), "a fresh stream agrees");
+        }
     }
 }

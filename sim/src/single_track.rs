@@ -553,7 +553,7 @@ mod tests {
                 inputs[0][l] = uniform(-1.5, 1.5) * model.steering_v_max;
                 inputs[1][l] = uniform(-1.5, 1.5) * model.a_max;
             }
-            for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+            for arch in crate::vector::every_arch() {
                 let (next, elsewhere) = arch.dispatch(Step(&lanes, &state, [&inputs[0], &inputs[1]]));
                 for l in 0..8 {
                     let one: State = std::array::from_fn(|i| state[i][l]);

@@ -359,6 +359,22 @@ impl<S: Simd> Not for Mask<S> {
     }
 }
 
+/// Every instruction set this processor runs that the loop is compiled for, widest first, with
+/// `pulp::Scalar` last: what the tests of the kernels compare.
+#[cfg(test)]
+pub(crate) fn every_arch() -> Vec<pulp::Arch> {
+    let mut arches = Vec::new();
+    #[cfg(target_arch = "x86_64")]
+    {
+        arches.extend(pulp::x86::V4::try_new().map(pulp::Arch::V4));
+        arches.extend(pulp::x86::V3::try_new().map(pulp::Arch::V3));
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    arches.push(pulp::Arch::new());
+    arches.push(pulp::Arch::Scalar);
+    arches
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -440,7 +456,7 @@ mod tests {
                 // NaN bounds are outside clamp's contract (f64::clamp panics on them).
                 std::array::from_fn(|l| if b[l].is_nan() { 0 } else { a[l].clamp(-0.0, b[l].abs()).to_bits() }),
             ];
-            for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+            for arch in crate::vector::every_arch() {
                 let got = arch.dispatch(MaxMinClamp { a, b }).map(|lanes| lanes.map(f64::to_bits));
                 for l in (0..8).filter(|&l| !b[l].is_nan()) {
                     assert_eq!(got[2][l], expected[2][l], "clamp({}, -0, {})", a[l], b[l].abs());
@@ -461,7 +477,7 @@ mod tests {
                 (picked.to_bits(), !(x <= y && y > 0.0))
             })
             .collect();
-        for arch in [pulp::Arch::new(), pulp::Arch::Scalar] {
+        for arch in crate::vector::every_arch() {
             let (out, flags) = arch.dispatch(Run { a, b });
             let got: Vec<(u64, bool)> = (0..5).map(|l| (out[l].to_bits(), flags[l] != 0.0)).collect();
             assert_eq!(got, expected);

@@ -82,14 +82,13 @@ proptest! {
         // Up to 17 scenarios: groups of 8, 4, 2 and 1 lanes, and scenarios of different rates in one call.
         let prepared: Vec<PreparedScenario> = scenarios.iter().filter_map(|s| PreparedScenario::new(s).ok()).collect();
         let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
-        let together = evaluate_lockstep(&genome, &lanes).expect("valid genome");
-        let baseline = evaluate_lockstep_on(InstructionSet::Baseline, &genome, &lanes).expect("valid genome");
-        prop_assert_eq!(together.len(), prepared.len());
-        prop_assert_eq!(baseline.len(), prepared.len());
-        for ((lane, on_baseline), scenario) in together.iter().zip(&baseline).zip(&prepared) {
-            let alone = scenario.evaluate(&genome).expect("valid genome");
-            prop_assert!(lane.bit_eq(&alone), "{:?} != {:?}", lane, alone);
-            prop_assert!(on_baseline.bit_eq(&alone), "baseline instructions: {:?} != {:?}", on_baseline, alone);
+        for instructions in InstructionSet::ALL {
+            let together = evaluate_lockstep_on(instructions, &genome, &lanes).expect("valid genome");
+            prop_assert_eq!(together.len(), prepared.len());
+            for (lane, scenario) in together.iter().zip(&prepared) {
+                let alone = scenario.evaluate(&genome).expect("valid genome");
+                prop_assert!(lane.bit_eq(&alone), "{:?}: {:?} != {:?}", instructions, lane, alone);
+            }
         }
     }
 }
@@ -105,7 +104,7 @@ proptest! {
         let prepared: Vec<(Genome, PreparedScenario)> =
             pairs.iter().filter_map(|(g, s)| PreparedScenario::new(s).ok().map(|p| (*g, p))).collect();
         let lanes: Vec<(&Genome, &PreparedScenario)> = prepared.iter().map(|(g, p)| (g, p)).collect();
-        for instructions in [InstructionSet::Detected, InstructionSet::Baseline] {
+        for instructions in InstructionSet::ALL {
             let together = evaluate_pairs_on(instructions, &lanes);
             prop_assert_eq!(together.len(), lanes.len());
             for (lane, (genome, scenario)) in together.iter().zip(&lanes) {
