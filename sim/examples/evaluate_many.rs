@@ -7,9 +7,10 @@
 //! valgrind --tool=callgrind target/release/examples/evaluate_many 8 lockstep 2
 //! ```
 //! Arguments: K (default 8), `lockstep`, `lockstep_avx2` (lockstep on AVX2 even where AVX-512 is
-//! present), `lockstep_baseline` (lockstep on the target's baseline instructions only) or `one_after_another` (default lockstep), N (default 1), the preset (default
-//! `paper`; `rally` for the dynamic vehicle) and, optionally, `kinematic` to run the preset with the
-//! kinematic vehicle instead of its own (the rally preset's cost with each model).
+//! present), `lockstep_baseline` (lockstep on the target's baseline instructions only) or
+//! `one_after_another` (default lockstep), N (default 1), the preset (default `paper`; `rally` for the
+//! dynamic vehicle) and, optionally, `kinematic` to run the preset with the kinematic vehicle instead of
+//! its own (the rally preset's cost with each model).
 
 use evoadapt_sim::{
     InstructionSet, Metrics, PreparedScenario, REFERENCE_ADAPTER, Scenario, VehicleModel, evaluate_lockstep_on,

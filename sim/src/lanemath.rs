@@ -349,7 +349,7 @@ mod tests {
         }
     }
 
-    /// Checks `sin_cos` against libm on `xs` on both instruction sets; returns how many lanes needed libm.
+    /// Checks `sin_cos` against libm on `xs` on every instruction set; returns how many lanes needed libm.
     fn assert_sin_cos_is_libms(xs: &[f64; 8]) -> usize {
         let mut needed = 0;
         for arch in crate::vector::every_arch() {

@@ -161,11 +161,11 @@ impl<const W: usize> NormalStreams<W> {
             let block_index: [[u32; BATCH]; BLOCKS] = std::array::from_fn(|b| [b as u32; BATCH]);
             let mut words = [[low; BLOCKS], [high; BLOCKS], block_index, [[0; BATCH]; BLOCKS]];
             philox_batch(simd, words.each_mut().map(|w| w.as_flattened_mut()), &self.keys[l]);
-            // Pair p: its radius and angle words. Plain loops rather than closures here: a closure is a
-            // function of its own, compiled without the vector instructions that `simd` stands for, and
-            // would call each of its operations.
+            // Pair p: its radius and angle words.
             let radius = [words[0][0], words[2][0], words[0][1]];
             let angle = [words[1][0], words[3][0], words[1][1]];
+            // Plain loops rather than a closure: a closure is a function of its own, compiled without the
+            // vector instructions that `simd` stands for, and would call each of its operations.
             for p in 0..PAIRS {
                 for d in 0..BATCH {
                     (self.deviates[l][2 * p][d], self.deviates[l][2 * p + 1][d]) =

@@ -82,12 +82,12 @@ proptest! {
         // Up to 17 scenarios: groups of 8, 4, 2 and 1 lanes, and scenarios of different rates in one call.
         let prepared: Vec<PreparedScenario> = scenarios.iter().filter_map(|s| PreparedScenario::new(s).ok()).collect();
         let lanes: Vec<&PreparedScenario> = prepared.iter().collect();
+        let alone: Vec<_> = prepared.iter().map(|scenario| scenario.evaluate(&genome).expect("valid genome")).collect();
         for instructions in InstructionSet::ALL {
             let together = evaluate_lockstep_on(instructions, &genome, &lanes).expect("valid genome");
             prop_assert_eq!(together.len(), prepared.len());
-            for (lane, scenario) in together.iter().zip(&prepared) {
-                let alone = scenario.evaluate(&genome).expect("valid genome");
-                prop_assert!(lane.bit_eq(&alone), "{:?}: {:?} != {:?}", instructions, lane, alone);
+            for (lane, alone) in together.iter().zip(&alone) {
+                prop_assert!(lane.bit_eq(alone), "{:?}: {:?} != {:?}", instructions, lane, alone);
             }
         }
     }
