@@ -74,9 +74,13 @@ def inline_chains(binary, addresses):
 
 
 def stage_of(chain, depth):
-    """The frames just inside the loop's `step` (called from `with_simd`), or the outermost own function."""
+    """The frames just inside the loop's `step` (called from `with_simd`), or the outermost own function.
+
+    Where `with_simd` is the function pulp's dispatch compiled it into (one lane: nothing else is
+    inlined around it), the line tables name that frame after the function, `…::vectorize::imp_fastcall`.
+    """
     for k in range(1, len(chain)):
-        if chain[k] == "step" and chain[k - 1] == "with_simd":
+        if chain[k] == "step" and (chain[k - 1] == "with_simd" or chain[k - 1].endswith("vectorize::imp_fastcall")):
             return " > ".join(chain[k + 1:k + 1 + depth]) or "step"
     return "[own] " + (chain[0] if chain else "?")
 
