@@ -8,7 +8,7 @@
 //! correlated localization error ([`localization`]). An uncertainty adapter ([`adapt`], the paper's Equations
 //! 1–4 in corrected form, nine genes) changes the look-ahead distance and scales the velocity commands as
 //! `u = ‖Σ‖_F` rises. The loop advances a genome's scenarios together, lane by lane
-//! ([`evaluate_lockstep`]; one scenario is one lane), and [`eval`] scores each with Equation 5;
+//! ([`evaluate_lockstep`] in [`eval`]; one scenario is one lane), and [`metrics`] scores each with Equation 5;
 //! [`Scenario`] describes one evaluation completely.
 //!
 //! # What this crate must never do
@@ -35,6 +35,7 @@ pub mod eval;
 mod lanemath;
 pub mod localization;
 mod lockstep;
+pub mod metrics;
 pub mod noise;
 pub mod path;
 pub mod rng;
@@ -47,10 +48,11 @@ pub use adapt::{BASELINE_LOOKAHEAD_M, GENE_BOUNDS, GENE_NAMES, Genome, REFERENCE
 pub use control::ControllerParams;
 pub use error::{Result, SimError};
 pub use eval::{
-    METRIC_NAMES, METRICS, Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, evaluate, fitness,
+    PreparedScenario, evaluate, evaluate_lockstep, evaluate_lockstep_on, evaluate_pairs, evaluate_pairs_on,
 };
 pub use localization::{Condition, ErrorModel, GnssParams, OutageParams, ReceiverJumps, Schedule};
-pub use lockstep::{InstructionSet, evaluate_lockstep, evaluate_lockstep_on, evaluate_pairs, evaluate_pairs_on};
+pub use lockstep::InstructionSet;
+pub use metrics::{METRIC_NAMES, METRICS, Metrics, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 pub use path::{Path, PathShape, PathSpec};
 pub use scenario::{PRESET_NAMES, Rates, Scenario};
 pub use single_track::SingleTrackParams;

@@ -46,12 +46,11 @@
 use crate::adapt::{Genome, GenomeLanes};
 use crate::control::{PurePursuits, PursuedPoses, TwistControllers};
 use crate::delay::DelayLine;
-use crate::error::Result;
-use crate::eval::{Metrics, PreparedScenario, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 use crate::lanemath::cos_sin_quarter;
 use crate::localization::{Condition, ErrorLanes};
+use crate::metrics::{Metrics, STOPPED_BELOW_M_S, StopReason, TraceRow, fitness};
 use crate::path::{Path, Projections, Trackers};
-use crate::scenario::Rates;
+use crate::scenario::{Rates, Scenario};
 use crate::vector::{F64s, Flagged, chunks, flag, on_lanes};
 use crate::vehicle::{Actuations, SteeringDelays, StepConstants, Vehicles, rotate};
 
@@ -107,46 +106,19 @@ impl InstructionSet {
     }
 }
 
-/// Evaluates one validated genome on several prepared scenarios in lockstep and returns their metrics
-/// in the order of `scenarios`, each bit-identical to [`PreparedScenario::evaluate`] on its own.
-///
-/// Scenarios with the same rates are evaluated together, up to eight at a time; see the module
-/// documentation for how and why.
-pub fn evaluate_lockstep(genome: &Genome, scenarios: &[&PreparedScenario]) -> Result<Vec<Metrics>> {
-    evaluate_lockstep_on(InstructionSet::Detected, genome, scenarios)
-}
-
-/// [`evaluate_lockstep`] on the given instructions.
-pub fn evaluate_lockstep_on(
+/// Evaluates each (genome, scenario, its built path), genomes and scenarios validated, and returns their
+/// metrics in order: those with the same rates in groups of up to [`MAX_LANES`] lanes.
+pub(crate) fn evaluate_in_groups(
     instructions: InstructionSet,
-    genome: &Genome,
-    scenarios: &[&PreparedScenario],
-) -> Result<Vec<Metrics>> {
-    genome.validate()?;
-    let pairs: Vec<(&Genome, &PreparedScenario)> = scenarios.iter().map(|&s| (genome, s)).collect();
-    evaluate_pairs_on(instructions, &pairs).into_iter().collect()
-}
-
-/// Evaluates each (genome, scenario) pair, in lockstep with the others: lanes may carry different
-/// genomes, so that a worker fills eight lanes from several genomes when each has fewer scenarios (at
-/// `evolve`'s default of two scenarios per genome, four genomes at a time). Returns each pair's metrics
-/// in order, bit-identical to [`PreparedScenario::evaluate`] on its own, or why its genome is invalid
-/// (which fails that genome's pairs only).
-pub fn evaluate_pairs(pairs: &[(&Genome, &PreparedScenario)]) -> Vec<Result<Metrics>> {
-    evaluate_pairs_on(InstructionSet::Detected, pairs)
-}
-
-/// [`evaluate_pairs`] on the given instructions.
-pub fn evaluate_pairs_on(instructions: InstructionSet, pairs: &[(&Genome, &PreparedScenario)]) -> Vec<Result<Metrics>> {
-    let mut results: Vec<Option<Result<Metrics>>> =
-        pairs.iter().map(|(genome, _)| genome.validate().err().map(Err)).collect();
-    let mut pending: Vec<usize> = (0..pairs.len()).filter(|&i| results[i].is_none()).collect();
+    evaluations: &[(&Genome, &Scenario, &Path)],
+) -> Vec<Metrics> {
+    let mut results: Vec<Option<Metrics>> = vec![None; evaluations.len()];
+    let mut pending: Vec<usize> = (0..evaluations.len()).collect();
     while let Some(&first) = pending.first() {
-        let rates = &pairs[first].1.scenario().rates;
-        let (group, rest): (Vec<usize>, Vec<usize>) =
-            pending.iter().partition(|&&i| pairs[i].1.scenario().rates == *rates);
+        let rates = &evaluations[first].1.rates;
+        let (group, rest): (Vec<usize>, Vec<usize>) = pending.iter().partition(|&&i| evaluations[i].1.rates == *rates);
         for chunk in group.chunks(MAX_LANES) {
-            let lanes: Vec<(&Genome, &PreparedScenario)> = chunk.iter().map(|&i| pairs[i]).collect();
+            let lanes: Vec<(&Genome, &Scenario, &Path)> = chunk.iter().map(|&i| evaluations[i]).collect();
             let metrics = match chunk.len() {
                 1 => Lanes::<1>::new(&lanes).run::<false>(instructions, &mut |_| {}),
                 2 => Lanes::<2>::new(&lanes).run::<false>(instructions, &mut |_| {}),
@@ -154,7 +126,7 @@ pub fn evaluate_pairs_on(instructions: InstructionSet, pairs: &[(&Genome, &Prepa
                 _ => Lanes::<MAX_LANES>::new(&lanes).run::<false>(instructions, &mut |_| {}),
             };
             for (&i, m) in chunk.iter().zip(metrics) {
-                results[i] = Some(Ok(m));
+                results[i] = Some(m);
             }
         }
         pending = rest;
@@ -220,12 +192,13 @@ pub(crate) struct Lanes<'a, const W: usize> {
 
 impl<'a, const W: usize> Lanes<'a, W> {
     /// Vehicles at rest at the start of their paths, with the localization's first estimate: lane `l`
-    /// evaluates `pairs[l]`'s genome (validated) on its scenario.
-    pub(crate) fn new(pairs: &[(&Genome, &'a PreparedScenario)]) -> Self {
-        assert!(!pairs.is_empty() && pairs.len() <= W, "1 to {W} scenarios per group of lanes");
-        let pair = |l: usize| pairs[l.min(pairs.len() - 1)];
-        let prepared: [&'a PreparedScenario; W] = std::array::from_fn(|l| pair(l).1);
-        let s = prepared.map(PreparedScenario::scenario);
+    /// evaluates `evaluations[l]`'s genome (validated) on its scenario (validated), whose path is given
+    /// built.
+    pub(crate) fn new(evaluations: &[(&Genome, &'a Scenario, &'a Path)]) -> Self {
+        assert!(!evaluations.is_empty() && evaluations.len() <= W, "1 to {W} scenarios per group of lanes");
+        let lane = |l: usize| evaluations[l.min(evaluations.len() - 1)];
+        let s: [&'a Scenario; W] = std::array::from_fn(|l| lane(l).1);
+        let paths: [&'a Path; W] = std::array::from_fn(|l| lane(l).2);
         let rates: &Rates = &s[0].rates;
         debug_assert!(s.iter().all(|x| x.rates == *rates), "lanes share their rates");
         let dt = 1.0 / rates.physics_hz as f64;
@@ -240,12 +213,11 @@ impl<'a, const W: usize> Lanes<'a, W> {
         let step_constants = StepConstants::new(s.map(|s| &s.vehicle), dt);
         let control_dt = 1.0 / rates.control_hz as f64;
         let total_steps = s.map(|s| (s.horizon_s * rates.physics_hz as f64).round().max(1.0) as u64);
-        let live = std::array::from_fn(|l| flag(l < pairs.len()));
-        let paths = prepared.map(PreparedScenario::path);
+        let live = std::array::from_fn(|l| flag(l < evaluations.len()));
         Lanes {
-            genomes: GenomeLanes::new(std::array::from_fn(|l| pair(l).0)),
+            genomes: GenomeLanes::new(std::array::from_fn(|l| lane(l).0)),
             paths,
-            lanes: pairs.len(),
+            lanes: evaluations.len(),
             live,
             dt,
             control_dt,
@@ -257,10 +229,10 @@ impl<'a, const W: usize> Lanes<'a, W> {
             measurements: [0.0; W],
             total_steps,
             next_horizon: next_horizon(&total_steps, &live),
-            finish_s: prepared.map(|p| p.path().length() - p.scenario().end_tolerance_m),
+            finish_s: std::array::from_fn(|l| paths[l].length() - s[l].end_tolerance_m),
             abort_cross_track: s.map(|s| s.abort_cross_track_m),
             target_speed: s.map(|s| s.controller.target_speed_m_s),
-            vehicles: Vehicles::at_rest(&step_constants, prepared.map(|p| p.path().start())),
+            vehicles: Vehicles::at_rest(&step_constants, paths.map(Path::start)),
             step_constants,
             steering_delays: SteeringDelays::new(s.map(|s| &s.vehicle), dt),
             latency: PoseLatency::new(s.map(|s| (s.localization.pose_latency_s / control_dt).round() as usize)),
