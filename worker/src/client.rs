@@ -1,19 +1,18 @@
 //! The worker's side of `evoadapt.v1.WorkerService`: the one place in this crate that builds and reads
 //! wire messages. Leases arrive as [`Lease`]s of domain values; results leave as metrics.
 
-use std::collections::HashMap;
 use std::time::Duration;
 
 use evoadapt_proto::auth::{ClientAuth, SessionSecret};
 use evoadapt_proto::convert::{genes_from, metrics_to};
 use evoadapt_proto::v1 as pb;
 use evoadapt_proto::v1::worker_service_client::WorkerServiceClient;
-use evoadapt_sim::Genome;
 use tonic::Status;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::{Channel, Endpoint};
 
 use crate::evaluate::Outcome;
+use crate::lease::{Lease, Task};
 use crate::{LeaseSize, WorkerConfig};
 
 /// The worker's gRPC client, with the bearer token added to every call.
@@ -35,27 +34,6 @@ fn within<T>(message: T, deadline: Duration) -> tonic::Request<T> {
     let mut request = tonic::Request::new(message);
     request.set_timeout(deadline);
     request
-}
-
-/// One evaluation to run.
-#[derive(Debug, Clone)]
-pub(crate) struct Task {
-    /// Genome id as the coordinator sent it.
-    pub genome_id: u64,
-    /// Scenario index.
-    pub scenario_index: u32,
-    /// Content hash of the scenario, a key of [`Lease::scenarios`].
-    pub scenario_hash: String,
-    /// The genes.
-    pub genome: Genome,
-}
-
-/// A lease: its id, its tasks, and the canonical JSON of each scenario they use, by hash.
-#[derive(Debug, Clone)]
-pub(crate) struct Lease {
-    pub id: String,
-    pub tasks: Vec<Task>,
-    pub scenarios: HashMap<String, String>,
 }
 
 /// A registration with a coordinator.

@@ -7,7 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use evoadapt_sim::{Metrics, PreparedScenario, Scenario};
 
 use crate::Counters;
-use crate::client::{Lease, Task};
+use crate::lease::{Lease, Task};
 
 /// Why a task could not be evaluated. The worker reports it when it gives the lease back, so that the
 /// coordinator hands the task to another worker (and fails its run if no worker can evaluate it).

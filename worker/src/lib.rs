@@ -11,6 +11,7 @@
 //! (which answers its waiting lease request at once) and exits.
 //!
 //! * `client` — the wire messages of the worker service (the only module that touches them);
+//! * `lease` — a lease's tasks and scenarios, the values `client` makes from the wire;
 //! * `evaluate` — a lease's evaluation on all threads.
 //!
 //! # What this crate must never do
@@ -20,6 +21,7 @@
 
 mod client;
 mod evaluate;
+mod lease;
 
 use std::future::Future;
 use std::sync::Arc;
@@ -31,8 +33,9 @@ use tokio::task::JoinHandle;
 use tonic::Code;
 use tonic::transport::Endpoint;
 
-use client::{Client, Lease, Session};
+use client::{Client, Session};
 pub use evaluate::EvaluationError;
+use lease::Lease;
 
 /// How many evaluations a lease request asks for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
