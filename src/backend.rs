@@ -7,6 +7,7 @@ use std::time::Duration;
 use anyhow::{Context, Result};
 use evoadapt_coordinator::Store;
 use evoadapt_coordinator::convert;
+use evoadapt_coordinator::limits::MAX_BEST;
 use evoadapt_coordinator::model::{
     CampaignProgress, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, WorkerStatus,
 };
@@ -128,7 +129,7 @@ impl Backend {
                 Ok((convert::genomes_from(&page.genomes)?, !page.next_page_token.is_empty()))
             }
             Backend::File(store) => {
-                let page = Page { offset, size: limit.clamp(1, convert::MAX_BEST) };
+                let page = Page { offset, size: limit.clamp(1, MAX_BEST) };
                 let (genomes, next) = store.best_genomes_page(run_id, generation, page).await?;
                 Ok((genomes, next.is_some()))
             }

@@ -10,6 +10,11 @@ use evoadapt_sim::{Genome, METRIC_NAMES, PathShape, PathSpec, Scenario};
 use serde::{Deserialize, Serialize};
 
 use crate::error::{CoordinatorError, Result};
+use crate::limits::{
+    MAX_CAMPAIGN_NAME_BYTES, MAX_EVALUATIONS_PER_GENERATION, MAX_GENERATIONS, MAX_POPULATION, MAX_RUNS_PER_CAMPAIGN,
+    MAX_SCENARIO_BYTES, MAX_SCENARIOS_PER_GENOME, MAX_TASK_FAILURES, MAX_VALIDATION_CANDIDATES,
+    MAX_VALIDATION_SCENARIOS,
+};
 
 /// How a run picks its path.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
@@ -126,22 +131,6 @@ impl Default for GaConfig {
         }
     }
 }
-
-/// Largest population.
-pub const MAX_POPULATION: u32 = 100_000;
-/// Most scenarios (noise seeds) per genome.
-pub const MAX_SCENARIOS_PER_GENOME: u32 = 64;
-/// Most runs one campaign may expand into (seeds × paths × variants).
-pub const MAX_RUNS_PER_CAMPAIGN: usize = 1_000;
-/// Most evaluations one generation of a campaign may have (runs × population × scenarios per genome):
-/// what the coordinator holds in memory for the campaign at once, about 200 bytes each.
-pub const MAX_EVALUATIONS_PER_GENERATION: u64 = 2_000_000;
-/// Most generations.
-pub const MAX_GENERATIONS: u32 = 100_000;
-/// Longest campaign name, in bytes.
-pub const MAX_CAMPAIGN_NAME_BYTES: usize = 256;
-// Genome ids pack the generation and the index in 20 bits each.
-const _: () = assert!(MAX_POPULATION <= crate::model::MAX_INDEX && MAX_GENERATIONS <= crate::model::MAX_INDEX);
 
 impl GaConfig {
     /// Checks every parameter; the error names the field.
@@ -701,11 +690,6 @@ impl RacingPolicy {
     }
 }
 
-/// Largest [`ValidationPolicy::scenarios`].
-pub const MAX_VALIDATION_SCENARIOS: u32 = 64;
-/// Largest [`ValidationPolicy::candidates`]: the coordinator evaluates them itself.
-pub const MAX_VALIDATION_CANDIDATES: u32 = 100;
-
 /// How workers' results are confirmed before they can decide anything. Evaluation is deterministic, so a
 /// second evaluation is an exact check: before a generation's fitnesses are used (selection, elitism,
 /// reuse of metrics, the reported best), every result of the generation's best `elites + top_extra`
@@ -764,14 +748,8 @@ impl Default for CampaignSpec {
     }
 }
 
-/// Largest scenario (canonical JSON, bytes): runs store it, leases and `GetRun` carry it.
-pub const MAX_SCENARIO_BYTES: usize = 512 * 1024;
-
 /// Default of [`CampaignSpec::max_task_failures`].
 pub const DEFAULT_MAX_TASK_FAILURES: u32 = 3;
-
-/// Largest [`CampaignSpec::max_task_failures`]: the failures of one evaluation are kept in memory.
-pub const MAX_TASK_FAILURES: u32 = 100;
 
 fn default_max_task_failures() -> u32 {
     DEFAULT_MAX_TASK_FAILURES

@@ -13,6 +13,7 @@ use crate::campaign::{
     RacingPolicy, Selection, StrategyConfig, ValidationPolicy, VerificationPolicy,
 };
 use crate::error::{CoordinatorError, Result};
+use crate::limits::{DEFAULT_PAGE_SIZE, MAX_PAGE_SIZE};
 use crate::model::{
     CampaignProgress, EvalKey, FrontRank, GenerationSummary, GenomeId, GenomeRecord, RunId, RunInfo, RunStatus,
     WorkerStatus,
@@ -602,13 +603,6 @@ pub fn lineage_to(genomes: &[GenomeRecord], next: Option<u64>) -> pb::LineageRes
     pb::LineageResponse { genomes: genomes.iter().map(genome_to).collect(), next_page_token: token_to(next) }
 }
 
-/// Default and largest page sizes of paginated listings.
-pub const DEFAULT_PAGE_SIZE: u32 = 1000;
-/// See [`DEFAULT_PAGE_SIZE`].
-pub const MAX_PAGE_SIZE: u32 = 10_000;
-/// Largest `BestGenomes` answer.
-pub const MAX_BEST: u32 = 1000;
-
 /// A page from a request's size and token (an offset, opaque to clients).
 pub fn page_from(page_size: u32, page_token: &str) -> Result<Page> {
     let size = if page_size == 0 { DEFAULT_PAGE_SIZE } else { page_size.min(MAX_PAGE_SIZE) };
@@ -782,7 +776,7 @@ pub struct ServiceInfo {
 
 /// The coordinator's versions and limits to the wire.
 pub fn info_to(info: &ServiceInfo) -> pb::Info {
-    use crate::campaign as c;
+    use crate::limits;
     let millis = |d: std::time::Duration| d.as_millis().min(u128::from(u64::MAX)) as u64;
     pb::Info {
         protocol_version: evoadapt_proto::PROTOCOL_VERSION.into(),
@@ -791,26 +785,26 @@ pub fn info_to(info: &ServiceInfo) -> pb::Info {
         lease_timeout_ms: millis(info.lease_timeout).min(u64::from(u32::MAX)) as u32,
         max_lease_age_ms: millis(info.max_lease_age),
         max_lease_tasks: info.max_lease_tasks,
-        max_population: c::MAX_POPULATION,
-        max_generations: c::MAX_GENERATIONS,
-        max_scenarios_per_genome: c::MAX_SCENARIOS_PER_GENOME,
-        max_runs_per_campaign: c::MAX_RUNS_PER_CAMPAIGN as u64,
-        max_evaluations_per_generation: c::MAX_EVALUATIONS_PER_GENERATION,
+        max_population: limits::MAX_POPULATION,
+        max_generations: limits::MAX_GENERATIONS,
+        max_scenarios_per_genome: limits::MAX_SCENARIOS_PER_GENOME,
+        max_runs_per_campaign: limits::MAX_RUNS_PER_CAMPAIGN as u64,
+        max_evaluations_per_generation: limits::MAX_EVALUATIONS_PER_GENERATION,
         max_path_samples: evoadapt_sim::path::MAX_PATH_SAMPLES as u64,
-        max_worker_threads: crate::scheduler::MAX_WORKER_THREADS,
-        max_registered_workers: crate::scheduler::MAX_REGISTERED_WORKERS as u64,
+        max_worker_threads: limits::MAX_WORKER_THREADS,
+        max_registered_workers: limits::MAX_REGISTERED_WORKERS as u64,
         token_required: info.token_required,
-        max_watch_streams: crate::service::MAX_WATCH_STREAMS as u32,
-        max_watch_streams_per_client: crate::service::MAX_WATCH_STREAMS_PER_CLIENT as u32,
-        max_task_failures: c::MAX_TASK_FAILURES,
-        max_scenario_bytes: c::MAX_SCENARIO_BYTES as u64,
-        max_validation_scenarios: c::MAX_VALIDATION_SCENARIOS,
-        max_validation_candidates: c::MAX_VALIDATION_CANDIDATES,
-        max_campaign_name_bytes: c::MAX_CAMPAIGN_NAME_BYTES as u32,
-        max_worker_name_bytes: crate::scheduler::MAX_WORKER_NAME_BYTES as u32,
-        max_version_bytes: crate::scheduler::MAX_VERSION_BYTES as u32,
-        max_unproven_sessions_per_client: crate::scheduler::MAX_UNPROVEN_SESSIONS_PER_CLIENT as u32,
-        unproven_idle_ms: crate::scheduler::UNPROVEN_IDLE.as_millis() as u32,
+        max_watch_streams: limits::MAX_WATCH_STREAMS as u32,
+        max_watch_streams_per_client: limits::MAX_WATCH_STREAMS_PER_CLIENT as u32,
+        max_task_failures: limits::MAX_TASK_FAILURES,
+        max_scenario_bytes: limits::MAX_SCENARIO_BYTES as u64,
+        max_validation_scenarios: limits::MAX_VALIDATION_SCENARIOS,
+        max_validation_candidates: limits::MAX_VALIDATION_CANDIDATES,
+        max_campaign_name_bytes: limits::MAX_CAMPAIGN_NAME_BYTES as u32,
+        max_worker_name_bytes: limits::MAX_WORKER_NAME_BYTES as u32,
+        max_version_bytes: limits::MAX_VERSION_BYTES as u32,
+        max_unproven_sessions_per_client: limits::MAX_UNPROVEN_SESSIONS_PER_CLIENT as u32,
+        unproven_idle_ms: limits::UNPROVEN_IDLE.as_millis() as u32,
     }
 }
 

@@ -21,6 +21,7 @@ pub mod campaign;
 pub mod convert;
 pub mod error;
 pub mod ga;
+pub mod limits;
 pub mod model;
 pub mod scheduler;
 pub mod server;

@@ -37,7 +37,7 @@ const MAX_TREE_DEPTH: u32 = 8;
 /// Genomes per page of a population table (by fitness).
 pub(super) const POPULATION_PAGE: u32 = 200;
 /// Genomes drawn in a population's parallel coordinates: the fittest, as many as one request returns.
-const GENES_DRAWN: u32 = evoadapt_coordinator::convert::MAX_BEST;
+const GENES_DRAWN: u32 = evoadapt_coordinator::limits::MAX_BEST;
 
 /// What every handler shares.
 #[derive(Clone)]
@@ -52,8 +52,8 @@ pub(super) struct App {
 
 /// Most event streams open at once, and per client address (as for the coordinator's watch streams):
 /// five hundred streams took the coordinator from 19 % to over 100 % CPU.
-pub(super) const MAX_EVENT_STREAMS: usize = evoadapt_coordinator::service::MAX_WATCH_STREAMS;
-pub(super) const MAX_EVENT_STREAMS_PER_CLIENT: usize = evoadapt_coordinator::service::MAX_WATCH_STREAMS_PER_CLIENT;
+pub(super) const MAX_EVENT_STREAMS: usize = evoadapt_coordinator::limits::MAX_WATCH_STREAMS;
+pub(super) const MAX_EVENT_STREAMS_PER_CLIENT: usize = evoadapt_coordinator::limits::MAX_WATCH_STREAMS_PER_CLIENT;
 
 /// Every route, behind the gate, with headers that keep pages from being framed or sniffed and scripts
 /// from anywhere but the dashboard itself. (The referrer policy is `same-origin`, not `no-referrer`:

@@ -5,12 +5,10 @@ use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
 use crate::error::{CoordinatorError, Result};
+use crate::limits::{MAX_FAILURE_REASON, MAX_REGISTERED_WORKERS, MAX_UNPROVEN_SESSIONS_PER_CLIENT, UNPROVEN_IDLE};
 use crate::model::{EvalKey, RunId, RunStatus};
 use crate::scheduler::state::{Lease, MAX_STRIKES, State, TaskFailures, WorkerSeen};
-use crate::scheduler::{
-    Grant, LeaseSize, LeasedTask, MAX_REGISTERED_WORKERS, MAX_UNPROVEN_SESSIONS_PER_CLIENT, Scheduler, UNPROVEN_IDLE,
-    WORKER_IDLE_TIMEOUTS, WorkerSession,
-};
+use crate::scheduler::{Grant, LeaseSize, LeasedTask, Scheduler, WORKER_IDLE_TIMEOUTS, WorkerSession};
 use crate::store::{WriteOp, WriterHandle};
 use evoadapt_proto::auth::random_hex;
 
@@ -466,9 +464,6 @@ pub(super) fn fail_run(state: &mut State, run_id: RunId, reason: String) -> Writ
     state.runs.remove(&run_id);
     WriteOp::FailRun { run_id, reason }
 }
-
-/// Longest failure reason kept, in bytes: reasons come from workers and are stored.
-pub const MAX_FAILURE_REASON: usize = 1000;
 
 /// A worker's reason, cut to [`MAX_FAILURE_REASON`] bytes at a character boundary.
 fn bounded_reason(reason: &str) -> String {

@@ -43,35 +43,18 @@ use evoadapt_proto::auth::SessionSecret;
 
 use crate::campaign::CampaignSpec;
 use crate::error::{CoordinatorError, Result};
+use crate::limits::{MAX_VERSION_BYTES, MAX_WORKER_NAME_BYTES, MAX_WORKER_THREADS};
 use crate::model::{EvalKey, KeyMap, RunId, RunStatus, WorkerStatus, cannot_continue};
 use crate::store::{LoadedRun, NewCampaign, NewRun, Store, WriteConnection, WriteOp, WriterHandle, writer};
 use advance::{generation_rows, members, scenario_rows};
-pub use lease::{MAX_FAILURE_REASON, TaskFailure};
+pub use lease::TaskFailure;
 pub use state::ScenarioSlot;
 use state::{RunState, State, WorkerSeen, generation_scenarios};
 pub use submit::validate_metrics;
 
-/// Most workers registered at once. When the table is full, a registration makes room by forgetting
-/// the session idle longest among those that never delivered a result and hold no lease.
-pub const MAX_REGISTERED_WORKERS: usize = 10_000;
-/// Most sessions one client (its client certificate under mutual TLS, else its address) may hold that
-/// have not delivered a result yet: beyond it that client's registrations are refused, not anyone else's.
-/// High enough for a thousand single-thread sessions of one load generator on one address.
-pub const MAX_UNPROVEN_SESSIONS_PER_CLIENT: usize = 1024;
-/// A session that never delivered a result and holds no lease is forgotten after this long without a
-/// call: longer than a long poll ([`SchedulerConfig::max_wait`] is 10 s), far shorter than
-/// [`WORKER_IDLE_TIMEOUTS`], so that registrations nobody uses do not hold places for minutes.
-pub const UNPROVEN_IDLE: Duration = Duration::from_secs(15);
-/// Longest worker name a registration may carry, in bytes (a host name has at most 253).
-pub const MAX_WORKER_NAME_BYTES: usize = 256;
-/// Longest protocol or simulator version string a registration may carry, in bytes.
-pub const MAX_VERSION_BYTES: usize = 64;
 /// A worker silent for this many lease timeouts (and holding no lease) is forgotten; it registers again
 /// if it comes back.
 pub const WORKER_IDLE_TIMEOUTS: u32 = 20;
-
-/// Most evaluation threads a worker may declare (it sizes the worker's share of the work).
-pub const MAX_WORKER_THREADS: u32 = 1024;
 
 /// A record as stored JSON.
 fn json<T: serde::Serialize>(value: &T) -> Result<String> {
@@ -425,9 +408,9 @@ impl Scheduler {
     /// [`SchedulerConfig::bind_worker_names`], is a name first registered with another certificate.
     ///
     /// Admission: `address` (the connection's peer) or, under mutual TLS, the certificate names the
-    /// client; a client holding [`MAX_UNPROVEN_SESSIONS_PER_CLIENT`] sessions that have not delivered is
+    /// client; a client holding [`MAX_UNPROVEN_SESSIONS_PER_CLIENT`](crate::limits::MAX_UNPROVEN_SESSIONS_PER_CLIENT) sessions that have not delivered is
     /// refused, and a full table makes room by forgetting the longest-idle such session of anyone that
-    /// holds no lease ([`MAX_REGISTERED_WORKERS`]). Free text is bounded before anything is kept.
+    /// holds no lease ([`MAX_REGISTERED_WORKERS`](crate::limits::MAX_REGISTERED_WORKERS)). Free text is bounded before anything is kept.
     pub async fn register(
         &self,
         name: &str,

@@ -11,6 +11,7 @@ use super::lease::STRAGGLER_MIN;
 use super::state::MAX_STRIKES;
 use super::*;
 use crate::campaign::{GaConfig, VerificationPolicy};
+use crate::limits::{MAX_REGISTERED_WORKERS, MAX_UNPROVEN_SESSIONS_PER_CLIENT, UNPROVEN_IDLE};
 use crate::store::Store;
 
 /// One run of population 4, 3 generations, 2 scenarios per genome, on the 0.05-s `tiny` scenario.

@@ -14,6 +14,7 @@ use tonic::{Request, Response, Status};
 
 use crate::convert::{self, required};
 use crate::error::CoordinatorError;
+use crate::limits::{MAX_BEST, MAX_WATCH_STREAMS, MAX_WATCH_STREAMS_PER_CLIENT};
 use crate::model::{RunId, RunStatus};
 use crate::scheduler::Scheduler;
 use crate::store::Page;
@@ -98,12 +99,6 @@ pub struct CampaignApi {
     /// The open watch streams, by client.
     watch_slots: Arc<StreamSlots>,
 }
-
-/// Most watch streams open at once: each costs a task and a database query per update.
-pub const MAX_WATCH_STREAMS: usize = 256;
-
-/// Most watch streams one client address may hold, so that one client cannot take every place.
-pub const MAX_WATCH_STREAMS_PER_CLIENT: usize = 16;
 
 /// Places for long-lived streams (gRPC watches here, the dashboard's event streams), counted in all and
 /// per client address (`None`: a transport without one): each open stream costs a task and a query per
@@ -337,7 +332,7 @@ impl pb::campaign_service_server::CampaignService for CampaignApi {
     ) -> Result<Response<pb::BestGenomesResponse>, Status> {
         let r = request.into_inner();
         let run_id = convert::run_id_from(r.run_id, "run_id")?;
-        let limit = if r.limit == 0 { 1 } else { r.limit.min(convert::MAX_BEST) };
+        let limit = if r.limit == 0 { 1 } else { r.limit.min(MAX_BEST) };
         let Page { offset, .. } = convert::page_from(limit, &r.page_token)?;
         let (genomes, next) =
             self.scheduler.store().best_genomes_page(run_id, r.generation, Page { offset, size: limit }).await?;
