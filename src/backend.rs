@@ -18,7 +18,7 @@ use evoadapt_proto::v1::campaign_service_client::CampaignServiceClient;
 use tonic::service::interceptor::InterceptedService;
 use tonic::transport::Channel;
 
-use crate::cli::{ConnectArgs, Location};
+use crate::args::{ConnectArgs, Location};
 use crate::exit::CliError;
 
 /// A run id given on the command line, which must be positive.

@@ -1,20 +1,49 @@
 //! `evoadapt evolve`: a whole campaign in one process, and the Table II-style summary it ends with.
 
 use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Duration;
 
 use anyhow::{Result, anyhow};
+use clap::Args;
 use evoadapt_coordinator::model::{GenomeRecord, RunInfo};
 use evoadapt_coordinator::{CampaignSpec, CoordinatorConfig, RunConfig, Store, StrategyConfig, convert};
 use evoadapt_sim::{Genome, Metrics, PreparedScenario};
 
+use crate::args::{CampaignArgs, DashboardHosts, worker_config};
 use crate::backend::connect;
-use crate::cli::{EvolveArgs, worker_config};
 use crate::exit::CliError;
 use crate::output::outln;
 use crate::remote::watch;
-use crate::serve::shutdown_signal;
+use crate::signal::shutdown_signal;
+
+#[derive(Debug, Args)]
+pub(crate) struct EvolveArgs {
+    /// The SQLite database; re-running on the same file continues its unfinished campaign.
+    #[arg(long, default_value = "evoadapt.db")]
+    pub(crate) db: PathBuf,
+    /// Only continue an interrupted campaign; never start a new one.
+    #[arg(long, conflicts_with = "new")]
+    pub(crate) resume: bool,
+    /// Start a new campaign even when one with the same settings has finished in this database (without
+    /// it, the same command again prints that campaign's summary).
+    #[arg(long)]
+    pub(crate) new: bool,
+    /// Evaluation threads [default: all cores].
+    #[arg(long)]
+    pub(crate) threads: Option<usize>,
+    /// Print the summary as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    /// Serve the browser dashboard on this address while the campaign runs (e.g. 127.0.0.1:8080).
+    #[arg(long)]
+    pub(crate) http: Option<SocketAddr>,
+    #[command(flatten)]
+    pub(crate) http_hosts: DashboardHosts,
+    #[command(flatten)]
+    pub(crate) campaign: CampaignArgs,
+}
 
 /// `evoadapt evolve`: runs (or continues) the campaign, then prints the summary.
 pub(crate) async fn evolve(args: EvolveArgs) -> Result<()> {

@@ -12,8 +12,8 @@ use evoadapt_coordinator::model::{GenomeRecord, RunId};
 use evoadapt_coordinator::strategy::pareto;
 use evoadapt_sim::{METRIC_NAMES, StopReason};
 
+use crate::args::{Source, objectives_arg};
 use crate::backend::{Backend, run_id};
-use crate::cli::{Source, objectives_arg};
 use crate::exit::CliError;
 use crate::output::outln;
 

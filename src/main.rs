@@ -8,6 +8,7 @@ use std::process::ExitCode;
 use anyhow::Result;
 use clap::Parser;
 
+mod args;
 mod backend;
 mod cli;
 mod dashboard;
@@ -19,16 +20,16 @@ mod migrate;
 mod output;
 mod plot;
 mod progress;
+mod query;
 mod recording;
 mod remote;
 mod replay;
 mod reproduce;
 mod serve;
+mod signal;
 
-use backend::{genome_id, run_id};
 use cli::{Cli, Command};
 use exit::ExitKind;
-use output::{print_genomes, print_history, print_runs};
 
 // Why jemalloc: see the `jemalloc` feature in Cargo.toml.
 #[cfg(all(feature = "jemalloc", not(target_env = "msvc")))]
@@ -83,10 +84,7 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Coordinator(args) => serve::coordinator(args).await,
         Command::Worker(args) => serve::worker(args).await,
         Command::Submit(args) => remote::submit(args).await,
-        Command::Watch(args) => {
-            let mut client = backend::connect(&args.coordinator, Some(&args.auth)).await?;
-            remote::no_failed_runs(&remote::watch(&mut client, args.campaign).await?)
-        }
+        Command::Watch(args) => remote::watch_campaign(args).await,
         Command::Pause(args) => remote::control(args, |mut c, r| Box::pin(async move { c.pause_run(r).await })).await,
         Command::Resume(args) => remote::control(args, |mut c, r| Box::pin(async move { c.resume_run(r).await })).await,
         Command::Cancel(args) => remote::control(args, |mut c, r| Box::pin(async move { c.cancel_run(r).await })).await,
@@ -95,45 +93,11 @@ async fn dispatch(command: Command) -> Result<()> {
         Command::Simulate(args) => replay::simulate(args).await,
         Command::Plot(command) => replay::plot(command).await,
         Command::Export(command) => export::export(command).await,
-        Command::Campaigns(args) => {
-            let campaigns = args.source.location.open().await?.list_campaigns().await?;
-            output::print_campaigns(&campaigns, args.source.json)
-        }
-        Command::Runs(args) => {
-            let runs = args.source.location.open().await?.list_runs().await?;
-            print_runs(&runs, args.source.json)
-        }
-        Command::History(args) => {
-            let mut source = args.source.location.open().await?;
-            let run = source.run(run_id(args.run)?).await?;
-            print_history(&source.history(run.run_id).await?, args.source.json)?;
-            if let Some(failure) = &run.failure {
-                eprintln!("run {} failed after {} generations: {failure}", run.run_id, run.generations_done);
-            }
-            Ok(())
-        }
-        Command::Lineage(args) => {
-            let genomes = args.source.location.open().await?.lineage(genome_id(args.genome)?, args.depth).await?;
-            print_genomes(&genomes, args.source.json)
-        }
-        Command::Audit(args) => {
-            let tainted = args.source.location.open().await?.audit(run_id(args.run)?).await?;
-            output::print_audit(args.run, &tainted, args.source.json)
-        }
-        Command::Best(args) => {
-            let mut backend = args.source.location.open().await?;
-            let run = backend.run(run_id(args.run)?).await?;
-            let mut genomes = backend.best(run.run_id, None, 0, args.limit).await?.0;
-            // The adapter the run reports comes first, then the others by training fitness.
-            if let (Some(reported), false) = (run.validated_genome_id, args.by_training) {
-                genomes.retain(|g| g.genome_id != reported);
-                genomes.truncate(args.limit.saturating_sub(1) as usize);
-                genomes.insert(0, backend.genome(reported).await?);
-            }
-            if !args.source.json {
-                output::print_reported(&run, args.by_training)?;
-            }
-            print_genomes(&genomes, args.source.json)
-        }
+        Command::Campaigns(args) => query::campaigns(args).await,
+        Command::Runs(args) => query::runs(args).await,
+        Command::History(args) => query::history(args).await,
+        Command::Lineage(args) => query::lineage(args).await,
+        Command::Audit(args) => query::audit(args).await,
+        Command::Best(args) => query::best(args).await,
     }
 }

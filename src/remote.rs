@@ -1,18 +1,63 @@
 //! Commands that act on a live coordinator: `submit`, `watch`, and `pause`/`resume`/`cancel`.
 
 use std::future::Future;
+use std::path::PathBuf;
 use std::pin::Pin;
 
 use anyhow::Result;
+use clap::Args;
 use evoadapt_coordinator::convert;
 use evoadapt_coordinator::model::{RunInfo, RunStatus};
 use evoadapt_proto::v1 as pb;
 
+use crate::args::{CampaignArgs, ConnectArgs};
 use crate::backend::{Client, connect, run_id};
-use crate::cli::{RunControl, SubmitArgs};
 use crate::exit::CliError;
 use crate::output::{outln, print_runs};
 use crate::progress;
+
+#[derive(Debug, Args)]
+pub(crate) struct SubmitArgs {
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    /// Print the answer as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) campaign: CampaignArgs,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct RunControl {
+    /// Run id.
+    pub(crate) run: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    /// Act on this database file instead, with no coordinator running on it (one is started in this
+    /// process for the change and stopped after it).
+    #[arg(long, conflicts_with = "coordinator")]
+    pub(crate) db: Option<PathBuf>,
+    /// Print the run as JSON.
+    #[arg(long)]
+    pub(crate) json: bool,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
+
+#[derive(Debug, Args)]
+pub(crate) struct WatchArgs {
+    /// Campaign id (from `submit`).
+    pub(crate) campaign: u64,
+    /// The coordinator's URL.
+    #[arg(long, default_value = "http://127.0.0.1:50051")]
+    pub(crate) coordinator: String,
+    #[command(flatten)]
+    pub(crate) auth: ConnectArgs,
+}
 
 /// `evoadapt submit`: sends the campaign and prints its id and runs.
 pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
@@ -25,6 +70,12 @@ pub(crate) async fn submit(args: SubmitArgs) -> Result<()> {
         outln!("campaign {} with runs {:?}", response.campaign_id, response.run_ids)?;
         outln!("follow it with: evoadapt watch {} --coordinator {}", response.campaign_id, args.coordinator)
     }
+}
+
+/// `evoadapt watch`: follows a campaign until it ends; fails if a run failed.
+pub(crate) async fn watch_campaign(args: WatchArgs) -> Result<()> {
+    let mut client = connect(&args.coordinator, Some(&args.auth)).await?;
+    no_failed_runs(&watch(&mut client, args.campaign).await?)
 }
 
 /// Follows a campaign's progress until every run has ended; returns the runs as they ended.

@@ -28,7 +28,7 @@ pub struct GenomeSource {
     #[arg(long)]
     baseline: bool,
     #[command(flatten)]
-    location: crate::cli::Location,
+    location: crate::args::Location,
 }
 
 /// Which scenario to replay on.
@@ -273,7 +273,7 @@ pub enum PlotCommand {
         #[arg(required = true)]
         runs: Vec<u64>,
         #[command(flatten)]
-        location: crate::cli::Location,
+        location: crate::args::Location,
         /// Output SVG file.
         #[arg(long)]
         out: PathBuf,

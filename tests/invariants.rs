@@ -191,3 +191,89 @@ fn search_strategies_do_no_io_and_read_no_clock_or_outside_randomness() {
         }
     }
 }
+
+/// Each crate's top-level modules (a file `x.rs` or a directory `x/`) and the others each one names in its
+/// code (`crate::x`, `use crate::{x, …}`), comments and unit tests left out.
+fn module_dependencies(source_dir: &str) -> std::collections::BTreeMap<String, std::collections::BTreeSet<String>> {
+    let dir = root().join(source_dir);
+    let mut modules = std::collections::BTreeMap::<String, std::collections::BTreeSet<String>>::new();
+    for file in sources().iter().filter(|f| f.starts_with(&dir)) {
+        let inside = file.strip_prefix(&dir).expect("under its crate");
+        let first = inside.components().next().expect("a file").as_os_str().to_string_lossy();
+        let module = first.trim_end_matches(".rs").to_owned();
+        if module == "lib" || module == "main" {
+            continue;
+        }
+        let code: String =
+            code_of(file).lines().map(|l| l.split("//").next().unwrap_or("")).collect::<Vec<_>>().join("\n");
+        let named = modules.entry(module.clone()).or_default();
+        for (i, _) in code.match_indices("crate::") {
+            let rest = &code[i + "crate::".len()..];
+            let items = match rest.strip_prefix('{') {
+                Some(group) => group.split('}').next().unwrap_or("").split(',').map(str::trim).collect::<Vec<_>>(),
+                None => vec![rest],
+            };
+            for item in items {
+                let name: String =
+                    item.chars().take_while(|c| c.is_ascii_lowercase() || *c == '_' || c.is_ascii_digit()).collect();
+                if !name.is_empty() && name != module {
+                    named.insert(name);
+                }
+            }
+        }
+    }
+    let known: std::collections::BTreeSet<String> = modules.keys().cloned().collect();
+    for named in modules.values_mut() {
+        named.retain(|m| known.contains(m));
+    }
+    modules
+}
+
+/// A circle of modules that name each other, if there is one (depth-first search).
+fn a_circle(modules: &std::collections::BTreeMap<String, std::collections::BTreeSet<String>>) -> Option<Vec<String>> {
+    fn visit<'a>(
+        module: &'a str,
+        modules: &'a std::collections::BTreeMap<String, std::collections::BTreeSet<String>>,
+        path: &mut Vec<&'a str>,
+        done: &mut HashSet<&'a str>,
+    ) -> Option<Vec<String>> {
+        if let Some(start) = path.iter().position(|m| *m == module) {
+            return Some(path[start..].iter().chain([&module]).map(|m| m.to_string()).collect());
+        }
+        if !done.insert(module) {
+            return None;
+        }
+        path.push(module);
+        for next in &modules[module] {
+            if let Some(circle) = visit(next, modules, path, done) {
+                return Some(circle);
+            }
+        }
+        path.pop();
+        None
+    }
+    let mut done = HashSet::new();
+    modules.keys().find_map(|m| visit(m, modules, &mut Vec::new(), &mut done))
+}
+
+#[test]
+fn no_crate_has_modules_that_depend_on_each_other_in_a_circle() {
+    // A circle makes two modules one: neither can be read, tested or moved without the other. Types both
+    // need go to a leaf module that names neither (`sim::metrics`, `worker::lease`, `coordinator::limits`,
+    // the command line's `args`).
+    for dir in ["src", "sim/src", "proto/src", "coordinator/src", "worker/src"] {
+        let modules = module_dependencies(dir);
+        assert!(
+            modules.values().any(|named| !named.is_empty()) || dir == "proto/src",
+            "{dir}: the scan finds dependencies"
+        );
+        assert_eq!(a_circle(&modules), None, "{dir}: modules that depend on each other in a circle");
+    }
+    // The check itself finds a circle where there is one.
+    let circle = std::collections::BTreeMap::from([
+        ("a".to_owned(), std::collections::BTreeSet::from(["b".to_owned()])),
+        ("b".to_owned(), std::collections::BTreeSet::from(["c".to_owned()])),
+        ("c".to_owned(), std::collections::BTreeSet::from(["a".to_owned()])),
+    ]);
+    assert_eq!(a_circle(&circle), Some(vec!["a".into(), "b".into(), "c".into(), "a".into()]));
+}

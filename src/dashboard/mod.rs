@@ -26,8 +26,8 @@ use evoadapt_coordinator::service::StreamSlots;
 use evoadapt_proto::auth::Token;
 use tokio::sync::watch;
 
+use crate::args::{DashboardHosts, Location};
 use crate::backend::Backend;
-use crate::cli::{DashboardHosts, Location};
 pub(crate) use source::{Control, Source};
 
 /// `evoadapt dashboard`.
@@ -53,7 +53,7 @@ pub(crate) async fn dashboard(args: DashboardArgs) -> Result<()> {
     let token = args.location.auth.token.resolve()?;
     let running = start(args.listen, Source { reads, control }, token, args.hosts.names).await?;
     eprintln!("dashboard on http://{}/", running.addr);
-    crate::serve::shutdown_signal().await;
+    crate::signal::shutdown_signal().await;
     running.stop().await
 }
 
