@@ -69,7 +69,7 @@ pub(crate) struct CampaignArgs {
     #[arg(long, value_delimiter = ',')]
     pub(crate) objectives: Option<Vec<String>>,
     /// CMA-ES with IPOP restarts: from a random mean with twice the population whenever the search has
-    /// converged or stalled (its thresholds `tol_fun`, `tol_x` in the campaign file's [strategy]).
+    /// converged or stalled (its thresholds `tol_fun`, `tol_x` in the campaign file's `[strategy]`).
     #[arg(long)]
     pub(crate) ipop: bool,
 }

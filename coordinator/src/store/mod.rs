@@ -182,7 +182,7 @@ pub struct Upgrade {
 }
 
 /// `evoadapt migrate`: upgrades a database to this release's schema, keeping a copy as it was (see
-/// [`back_up_before_migrating`]), under the one-writer lock; `None` when it already had this schema.
+/// `back_up_before_migrating`), under the one-writer lock; `None` when it already had this schema.
 pub async fn migrate_file(path: &Path) -> Result<Option<Upgrade>> {
     if !path.exists() {
         return Err(database_error(path, "no such file"));
