@@ -1,6 +1,6 @@
 //! ARCHITECTURE.md's invariants that a test can hold: each fails when someone breaks the rule it names.
 
-use std::collections::HashSet;
+use std::collections::{BTreeMap, BTreeSet, HashSet};
 use std::path::{Path, PathBuf};
 
 fn root() -> PathBuf {
@@ -192,11 +192,14 @@ fn search_strategies_do_no_io_and_read_no_clock_or_outside_randomness() {
     }
 }
 
+/// A crate's top-level modules, each with the others it names.
+type ModuleGraph = BTreeMap<String, BTreeSet<String>>;
+
 /// Each crate's top-level modules (a file `x.rs` or a directory `x/`) and the others each one names in its
 /// code (`crate::x`, `use crate::{x, …}`), comments and unit tests left out.
-fn module_dependencies(source_dir: &str) -> std::collections::BTreeMap<String, std::collections::BTreeSet<String>> {
+fn module_dependencies(source_dir: &str) -> ModuleGraph {
     let dir = root().join(source_dir);
-    let mut modules = std::collections::BTreeMap::<String, std::collections::BTreeSet<String>>::new();
+    let mut modules = ModuleGraph::new();
     for file in sources().iter().filter(|f| f.starts_with(&dir)) {
         let inside = file.strip_prefix(&dir).expect("under its crate");
         let first = inside.components().next().expect("a file").as_os_str().to_string_lossy();
@@ -222,7 +225,7 @@ fn module_dependencies(source_dir: &str) -> std::collections::BTreeMap<String, s
             }
         }
     }
-    let known: std::collections::BTreeSet<String> = modules.keys().cloned().collect();
+    let known: BTreeSet<String> = modules.keys().cloned().collect();
     for named in modules.values_mut() {
         named.retain(|m| known.contains(m));
     }
@@ -230,10 +233,10 @@ fn module_dependencies(source_dir: &str) -> std::collections::BTreeMap<String, s
 }
 
 /// A circle of modules that name each other, if there is one (depth-first search).
-fn a_circle(modules: &std::collections::BTreeMap<String, std::collections::BTreeSet<String>>) -> Option<Vec<String>> {
+fn a_circle(modules: &ModuleGraph) -> Option<Vec<String>> {
     fn visit<'a>(
         module: &'a str,
-        modules: &'a std::collections::BTreeMap<String, std::collections::BTreeSet<String>>,
+        modules: &'a ModuleGraph,
         path: &mut Vec<&'a str>,
         done: &mut HashSet<&'a str>,
     ) -> Option<Vec<String>> {
@@ -270,10 +273,10 @@ fn no_crate_has_modules_that_depend_on_each_other_in_a_circle() {
         assert_eq!(a_circle(&modules), None, "{dir}: modules that depend on each other in a circle");
     }
     // The check itself finds a circle where there is one.
-    let circle = std::collections::BTreeMap::from([
-        ("a".to_owned(), std::collections::BTreeSet::from(["b".to_owned()])),
-        ("b".to_owned(), std::collections::BTreeSet::from(["c".to_owned()])),
-        ("c".to_owned(), std::collections::BTreeSet::from(["a".to_owned()])),
+    let circle = ModuleGraph::from([
+        ("a".to_owned(), BTreeSet::from(["b".to_owned()])),
+        ("b".to_owned(), BTreeSet::from(["c".to_owned()])),
+        ("c".to_owned(), BTreeSet::from(["a".to_owned()])),
     ]);
     assert_eq!(a_circle(&circle), Some(vec!["a".into(), "b".into(), "c".into(), "a".into()]));
 }

@@ -456,7 +456,7 @@ mod tests {
                 // NaN bounds are outside clamp's contract (f64::clamp panics on them).
                 std::array::from_fn(|l| if b[l].is_nan() { 0 } else { a[l].clamp(-0.0, b[l].abs()).to_bits() }),
             ];
-            for arch in crate::vector::every_arch() {
+            for arch in every_arch() {
                 let got = arch.dispatch(MaxMinClamp { a, b }).map(|lanes| lanes.map(f64::to_bits));
                 for l in (0..8).filter(|&l| !b[l].is_nan()) {
                     assert_eq!(got[2][l], expected[2][l], "clamp({}, -0, {})", a[l], b[l].abs());
@@ -477,7 +477,7 @@ mod tests {
                 (picked.to_bits(), !(x <= y && y > 0.0))
             })
             .collect();
-        for arch in crate::vector::every_arch() {
+        for arch in every_arch() {
             let (out, flags) = arch.dispatch(Run { a, b });
             let got: Vec<(u64, bool)> = (0..5).map(|l| (out[l].to_bits(), flags[l] != 0.0)).collect();
             assert_eq!(got, expected);
